@@ -1,0 +1,112 @@
+"""The QSS driver: a closed-loop driver that tracks the QSS reference on the centreline.
+
+It reads only the environment's observation (``f1_env.core.OBS_NAMES``) and knows the car's
+own limits (traction force in the scheduled gear, brake torque, drag, mass), which is what a
+racing driver knows of their car.
+
+* **Speed**: feed-forward of the reference acceleration, read from the reference speeds ahead
+  (``a = d(V^2/2)/ds``), plus a proportional term on the speed error; the demanded force is
+  turned into throttle (through the traction force available) or brake (through the full-pedal
+  brake force). Throttle is eased when the rear slip ratio passes the tyre's peak.
+* **Steering**: feed-forward of the centreline curvature a short time ahead through the
+  kinematic steer angle ``atan(L kappa)``, with pure-pursuit feedback on the lateral offset and
+  heading error, and yaw-rate feedback against the curvature being driven.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from f1_env import core, qss
+from f1_env import powertrain as ptm
+from f1_env.params import VehicleParams
+from f1_env.tyre import peak_slip
+
+_IDX = {name: i for i, name in enumerate(core.OBS_NAMES)}
+_CURV_IDX = [_IDX[f"curvature_{int(d)}m"] for d in core.CURVATURE_PREVIEW_M]
+_REF_IDX = [_IDX[f"ref_speed_{int(d)}m"] for d in core.SPEED_PREVIEW_M]
+
+
+@dataclasses.dataclass(frozen=True)
+class DriverGains:
+    """Tuning of the QSS driver (SI units)."""
+
+    speed_gain_1ps: float = 2.0  # acceleration per m/s of speed error
+    accel_preview_s: float = 0.10  # where the reference acceleration is read, ahead in time
+    speed_preview_s: float = 0.05  # where the reference speed is read
+    steer_preview_s: float = 0.12  # where the curvature feed-forward is read
+    pursuit_time_s: float = 0.9  # pure-pursuit look-ahead distance / speed
+    pursuit_min_m: float = 8.0
+    pursuit_max_m: float = 60.0
+    yaw_gain_s: float = 0.15  # steer [rad] per rad/s of yaw-rate error
+    slip_band: float = 0.05  # throttle fades to zero this far past the peak slip ratio
+
+
+class QSSDriver:
+    """Closed-loop QSS driver for ``track`` with the car ``params`` (default car).
+
+    ``jax_policy(obs)`` is pure JAX (usable inside ``jit``/``vmap``/``lax.scan``);
+    ``predict(obs, state=None, episode_start=None, deterministic=True)`` follows the
+    stable-baselines3 protocol, so scripts can treat it like a learned driver.
+    """
+
+    def __init__(self, track, params: VehicleParams | None = None,
+                 gains: DriverGains | None = None):
+        self.track = track
+        self.params = VehicleParams() if params is None else params
+        self.gains = gains or DriverGains()
+        self.profile = qss.speed_profile(track, self.params)
+        self._predict = jax.jit(jax.vmap(self.jax_policy))
+
+    def jax_policy(self, obs):
+        p, g = self.params, self.gains
+        ch, pt = p.chassis, p.powertrain
+        o = obs
+        vx = o[_IDX["vx"]] * core.SPEED_SCALE_MPS
+        v = jnp.maximum(vx, 1.0)
+        n = o[_IDX["n"]] * 6.0
+        xi = o[_IDX["heading_error"]] * (jnp.pi / 4)
+        r = o[_IDX["yaw_rate"]] * core.YAW_RATE_SCALE_RADPS
+        slip = o[_IDX["slip_ratio_rear"]] * core.SLIP_SCALE
+        curv_d = jnp.asarray(core.CURVATURE_PREVIEW_M, obs.dtype)
+        ref_d = jnp.asarray(core.SPEED_PREVIEW_M, obs.dtype)
+        curv = o[jnp.asarray(_CURV_IDX)] * core.CURVATURE_SCALE_1PM
+        ref = o[jnp.asarray(_REF_IDX)] * core.SPEED_SCALE_MPS
+
+        # --- speed
+        d_a = v * g.accel_preview_s
+        h = 5.0
+        v_lo = jnp.interp(d_a, ref_d, ref)
+        v_hi = jnp.interp(d_a + h, ref_d, ref)
+        a_ff = (v_hi * v_hi - v_lo * v_lo) / (2.0 * h)
+        v_tgt = jnp.interp(v * g.speed_preview_s, ref_d, ref)
+        a_cmd = a_ff + g.speed_gain_1ps * (v_tgt - vx)
+        drag = 0.5 * p.aero.air_density_kgpm3 * p.aero.drag_area_m2 * vx * jnp.abs(vx)
+        force = ch.mass_kg * a_cmd + drag
+        traction = jnp.maximum(qss.traction_force_n(jnp.maximum(vx, 0.5), p), 1.0)
+        brake_full = ptm.max_brake_torque_nm(p.brakes) / pt.wheel_radius_m
+        throttle = jnp.clip(force / traction, 0.0, 1.0)
+        kappa_peak = peak_slip(p.tyre.b_long, p.tyre.c_long, p.tyre.e_long)
+        throttle = throttle * jnp.clip(1.0 - (slip - kappa_peak) / g.slip_band, 0.0, 1.0)
+        brake = jnp.clip(-force / brake_full, 0.0, 1.0)
+
+        # --- steering
+        kappa_ff = jnp.interp(v * g.steer_preview_s, curv_d, curv)
+        ld = jnp.clip(v * g.pursuit_time_s, g.pursuit_min_m, g.pursuit_max_m)
+        kappa_cmd = kappa_ff - 2.0 * (n + ld * jnp.sin(xi)) / (ld * ld)
+        wheelbase = ch.cog_to_front_m + ch.cog_to_rear_m
+        steer = jnp.arctan(wheelbase * kappa_cmd) + g.yaw_gain_s * (v * kappa_cmd - r)
+        steer_norm = steer / p.steering.max_angle_rad
+        return jnp.clip(jnp.stack([steer_norm, 2.0 * throttle - 1.0, 2.0 * brake - 1.0]),
+                        -1.0, 1.0).astype(obs.dtype)
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        """SB3-style: ``(action, state)``; accepts one observation or a batch."""
+        obs = np.asarray(observation, dtype=np.float32)
+        single = obs.ndim == 1
+        act = np.asarray(self._predict(obs[None] if single else obs), dtype=np.float32)
+        return (act[0] if single else act), state

@@ -1,0 +1,272 @@
+"""The F1Lap environment as pure functions (gymnax style).
+
+``reset(key, params) -> (obs, state)`` and
+``step(key, state, action, params) -> (obs, state, reward, terminated, truncated, info)``
+over two pytrees, :class:`EnvState` and :class:`EnvParams`. Both functions are jitted once;
+``jax.vmap`` over states (and keys, actions) gives the batched environment. The Gymnasium
+classes in :mod:`f1_env.env` are thin adapters over these.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from f1_env import dynamics, qss, trackdata
+from f1_env.params import VehicleParams
+from f1_env.trackdata import TrackData
+
+CURVATURE_PREVIEW_M = (0.0, 10.0, 20.0, 35.0, 50.0, 75.0, 100.0, 150.0, 200.0, 250.0, 300.0)
+SPEED_PREVIEW_M = (0.0, 5.0, 10.0, 25.0, 50.0, 100.0, 200.0, 300.0)
+NUM_SECTORS = 3
+
+# Termination reasons (info["reason"]).
+RUNNING, LAP_COMPLETED, OFF_TRACK, SPUN, NON_FINITE, TIME_LIMIT = range(6)
+REASONS = ("running", "lap_completed", "off_track", "spun", "non_finite", "time_limit")
+
+# Observation scaling: physical value / scale.
+SPEED_SCALE_MPS = 100.0
+LATERAL_SPEED_SCALE_MPS = 10.0
+YAW_RATE_SCALE_RADPS = 2.0
+CURVATURE_SCALE_1PM = 1.0 / 25.0  # a 25 m radius reads 1
+SLIP_SCALE = 0.2
+RPM_SCALE = 15000.0
+
+
+def _obs_layout():
+    names = ["vx", "vy", "yaw_rate", "n", "heading_error", "edge_left", "edge_right"]
+    names += [f"curvature_{int(d)}m" for d in CURVATURE_PREVIEW_M]
+    names += ["slip_ratio_rear", "gear", "engine_rpm", "steer"]
+    names += ["prev_steer", "prev_throttle", "prev_brake"]
+    names += [f"ref_speed_{int(d)}m" for d in SPEED_PREVIEW_M]
+    return tuple(names)
+
+
+OBS_NAMES = _obs_layout()
+OBS_SIZE = len(OBS_NAMES)
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class EnvParams:
+    """Everything fixed during an episode: car, track, reference, rates, reward, limits."""
+
+    vehicle: VehicleParams
+    track: TrackData
+    ref_speed_mps: jax.Array  # QSS reference on the track grid (N,)
+    ref_time_s: jax.Array  # (N,)
+    ref_lap_time_s: jax.Array
+    start_speed_mps: jax.Array
+    control_dt_s: jax.Array
+    max_time_s: jax.Array  # truncation
+    off_track_margin_m: jax.Array  # centre beyond an edge by more than this ends the episode
+    crash_penalty_s: jax.Array  # reward on termination off track / spun / non-finite
+    start_noise: jax.Array  # (3,) half-ranges of (n [m], heading error [rad], speed fraction)
+    num_substeps: int = dataclasses.field(metadata=dict(static=True))
+    laps: int = dataclasses.field(metadata=dict(static=True))
+    reward: str = dataclasses.field(metadata=dict(static=True))
+    randomize_start: bool = dataclasses.field(metadata=dict(static=True))
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class EnvState:
+    vehicle: dynamics.VehicleState
+    time_s: jax.Array
+    steps: jax.Array  # int32
+    prev_action: jax.Array  # (3,) in [-1, 1]
+    split_times_s: jax.Array  # (laps * NUM_SECTORS,) time at each sector end, -1 = not yet
+    done: jax.Array  # bool
+    reason: jax.Array  # int32, one of REASONS
+
+
+def make_params(track, vehicle: VehicleParams | None = None, *, laps=1, start_speed_mps=None,
+                control_hz=20.0, physics_hz=100.0, reward="qss_delta", randomize_start=False,
+                max_lap_time_factor=2.0, off_track_margin_m=1.0, crash_penalty_s=10.0,
+                start_noise=(0.5, 0.02, 0.03), profile=None, dtype=None) -> EnvParams:
+    """Build :class:`EnvParams` for ``track`` (a :class:`f1_env.track.Track`).
+
+    ``start_speed_mps`` defaults to the track's standing speed (open tracks) or the QSS
+    reference speed at s = 0 (closed tracks, a flying start).
+    """
+    vehicle = VehicleParams() if vehicle is None else vehicle
+    if reward not in ("qss_delta", "progress"):
+        raise ValueError(f"reward = {reward!r}: must be 'qss_delta' or 'progress'")
+    if not (isinstance(laps, (int, np.integer)) and laps >= 1):
+        raise ValueError(f"laps = {laps!r}: must be an integer >= 1")
+    if laps > 1 and not track.closed:
+        raise ValueError(f"laps = {laps}: track {track.name!r} is open, so only 1 lap")
+    for name, value in (("control_hz", control_hz), ("physics_hz", physics_hz),
+                        ("max_lap_time_factor", max_lap_time_factor)):
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+            raise ValueError(f"{name} = {value!r}: must be a positive number")
+    if max_lap_time_factor < 1.0:
+        raise ValueError(f"max_lap_time_factor = {max_lap_time_factor!r}: must be >= 1")
+    num_substeps = max(1, int(math.ceil(physics_hz / control_hz - 1e-9)))
+    dtype = dtype or jnp.asarray(0.0).dtype
+    f = lambda x: jnp.asarray(x, dtype)
+    profile = profile or qss.speed_profile(track, vehicle, dtype=dtype)
+    if start_speed_mps is None:
+        start_speed_mps = float(profile.speed_mps[0]) if track.closed else track.start_speed_mps
+    if not (math.isfinite(start_speed_mps) and 0.0 <= start_speed_mps <= 120.0):
+        raise ValueError(f"start_speed_mps = {start_speed_mps!r}: must be in [0, 120] m/s")
+    ref_lap = float(profile.lap_time_s)
+    return EnvParams(
+        vehicle=vehicle, track=TrackData.from_track(track, dtype),
+        ref_speed_mps=f(profile.speed_mps), ref_time_s=f(profile.time_s),
+        ref_lap_time_s=f(ref_lap), start_speed_mps=f(start_speed_mps),
+        control_dt_s=f(1.0 / control_hz), max_time_s=f(max_lap_time_factor * ref_lap * laps),
+        off_track_margin_m=f(off_track_margin_m), crash_penalty_s=f(crash_penalty_s),
+        start_noise=f(start_noise), num_substeps=num_substeps, laps=int(laps), reward=reward,
+        randomize_start=bool(randomize_start))
+
+
+# ----------------------------------------------------------------------------------------------
+
+
+def ref_time(params: EnvParams, s_m):
+    """QSS reference time [s] at progress ``s_m`` (counting laps on closed tracks)."""
+    td = params.track
+    t = trackdata.sample(td, params.ref_time_s, s_m)
+    if td.closed:
+        return jnp.floor(s_m / td.length_m) * params.ref_lap_time_s + t
+    return t
+
+
+def race_length_m(params: EnvParams):
+    return params.track.length_m * params.laps
+
+
+def observation(state: EnvState, params: EnvParams):
+    """The observation vector (float), layout ``OBS_NAMES``, scaled to roughly [-1, 1]."""
+    v, td = state.vehicle, params.track
+    vp = params.vehicle
+    s = v.s_m
+    left, right = trackdata.half_widths(td, s)
+    curv = jnp.stack([trackdata.curvature(td, s + d) for d in CURVATURE_PREVIEW_M])
+    ref = jnp.stack([trackdata.sample(td, params.ref_speed_mps, s + d) for d in SPEED_PREVIEW_M])
+    out = dynamics.outputs(v, 0.0, 0.0, vp, td)
+    n_gears = vp.powertrain.gear_ratios.shape[-1]
+    scalars = jnp.stack([
+        v.vx_mps / SPEED_SCALE_MPS,
+        v.vy_mps / LATERAL_SPEED_SCALE_MPS,
+        v.yaw_rate_radps / YAW_RATE_SCALE_RADPS,
+        v.n_m / left.dtype.type(6.0),
+        v.heading_error_rad / (jnp.pi / 4),
+        (left - v.n_m) / 6.0,
+        (right + v.n_m) / 6.0,
+    ])
+    tail = jnp.stack([
+        jnp.clip(v.slip_ratio_rear / SLIP_SCALE, -5.0, 5.0),
+        2.0 * v.gear.astype(s.dtype) / (n_gears - 1) - 1.0,
+        2.0 * out["engine_rpm"] / RPM_SCALE - 1.0,
+        v.steer_rad / vp.steering.max_angle_rad,
+    ])
+    return jnp.concatenate([scalars, curv / CURVATURE_SCALE_1PM, tail, state.prev_action,
+                            ref / SPEED_SCALE_MPS]).astype(s.dtype)
+
+
+def action_to_controls(action, params: EnvParams):
+    """[-1, 1]^3 -> (steer command [rad], throttle [0, 1], brake [0, 1]); clipped."""
+    a = jnp.clip(action, -1.0, 1.0)
+    steer = a[0] * params.vehicle.steering.max_angle_rad
+    return steer, 0.5 * (a[1] + 1.0), 0.5 * (a[2] + 1.0)
+
+
+def reset(key, params: EnvParams):
+    """Start of an episode: at s = 0 on the centreline (perturbed when ``randomize_start``)."""
+    speed = params.start_speed_mps
+    n0 = xi0 = jnp.zeros_like(speed)
+    if params.randomize_start:
+        u = jax.random.uniform(key, (3,), speed.dtype, -1.0, 1.0) * params.start_noise
+        n0, xi0 = u[0], u[1]
+        speed = speed * (1.0 - 0.5 * (u[2] + params.start_noise[2]))
+    veh = dynamics.initial_state(speed, params.vehicle, n_m=n0, heading_error_rad=xi0,
+                                 dtype=speed.dtype)
+    state = EnvState(
+        vehicle=veh, time_s=jnp.zeros_like(speed), steps=jnp.zeros((), jnp.int32),
+        prev_action=jnp.array([0.0, -1.0, -1.0], speed.dtype),
+        split_times_s=-jnp.ones(params.laps * NUM_SECTORS, speed.dtype),
+        done=jnp.zeros((), bool), reason=jnp.zeros((), jnp.int32))
+    return observation(state, params), state
+
+
+def _finite(tree):
+    leaves = [jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(tree)
+              if jnp.issubdtype(jnp.asarray(x).dtype, jnp.floating)]
+    return jnp.all(jnp.stack(leaves))
+
+
+def step(key, state: EnvState, action, params: EnvParams):
+    """Advance one control period. Returns (obs, state, reward, terminated, truncated, info).
+
+    ``info`` holds the reward's parts (they sum to the reward), the termination reason and the
+    telemetry of the new state. Progress is clipped at the finish line, and the finish time is
+    interpolated within the step, so the return of a completed lap under ``"qss_delta"`` is the
+    reference lap time minus the lap time.
+    """
+    del key  # the dynamics are deterministic
+    steer, throttle, brake = action_to_controls(action, params)
+    dt = params.control_dt_s
+    veh0 = state.vehicle
+    veh = dynamics.advance(veh0, steer, throttle, brake, params.vehicle, params.track,
+                           dt / params.num_substeps, params.num_substeps)
+    finite = _finite(veh)
+    veh = jax.tree_util.tree_map(lambda new, old: jnp.where(finite, new, old), veh, veh0)
+
+    s0, s1 = veh0.s_m, veh.s_m
+    finish = race_length_m(params)
+    moved = s1 - s0
+    crossed = finite & (s1 >= finish)
+    frac = jnp.where(crossed, jnp.clip((finish - s0) / jnp.where(moved > 0, moved, 1.0), 0.0, 1.0),
+                     1.0)
+    t0 = state.time_s
+    t1 = t0 + frac * dt
+    s_end = jnp.where(crossed, finish, s1)
+
+    # Sector splits: boundaries at k * L / NUM_SECTORS, times interpolated within the step.
+    bounds = finish * jnp.arange(1, params.laps * NUM_SECTORS + 1) / (params.laps * NUM_SECTORS)
+    hit = (s0 < bounds) & (s_end >= bounds) & (state.split_times_s < 0) & finite
+    t_hit = t0 + dt * jnp.clip((bounds - s0) / jnp.where(moved > 0, moved, 1.0), 0.0, 1.0)
+    t_hit = jnp.where(bounds >= finish, t1, t_hit)
+    splits = jnp.where(hit, t_hit, state.split_times_s)
+
+    left, right = trackdata.half_widths(params.track, veh.s_m)
+    margin = params.off_track_margin_m
+    off = (veh.n_m > left + margin) | (veh.n_m < -(right + margin))
+    spun = (jnp.abs(veh.heading_error_rad) > 0.5 * jnp.pi) | (veh.vx_mps < -1.0)
+    reason = jnp.where(~finite, NON_FINITE,
+             jnp.where(crossed, LAP_COMPLETED,
+             jnp.where(off, OFF_TRACK,
+             jnp.where(spun, SPUN, RUNNING))))
+    terminated = reason != RUNNING
+    truncated = ~terminated & (t1 >= params.max_time_s)
+    reason = jnp.where(truncated, TIME_LIMIT, reason)
+
+    crash = (reason == OFF_TRACK) | (reason == SPUN) | (reason == NON_FINITE)
+    penalty = jnp.where(crash, -params.crash_penalty_s, 0.0)
+    if params.reward == "qss_delta":
+        gained = ref_time(params, s_end) - ref_time(params, s0)
+        spent = -(t1 - t0)
+        parts = {"reward_ref_time": gained, "reward_time": spent, "reward_crash": penalty}
+    else:
+        parts = {"reward_progress": (s_end - s0) / 100.0, "reward_crash": penalty}
+    reward = sum(parts.values())
+
+    prev_action = jnp.clip(action, -1.0, 1.0).astype(state.prev_action.dtype)
+    new = EnvState(vehicle=veh, time_s=t1, steps=state.steps + 1, prev_action=prev_action,
+                   split_times_s=splits, done=terminated | truncated, reason=reason)
+    out = dynamics.outputs(veh, throttle, brake, params.vehicle, params.track)
+    info = dict(parts)
+    info.update(reason=reason, time_s=t1, s_m=s_end, speed_mps=out["speed_mps"],
+                ax_mps2=out["ax_mps2"], ay_mps2=out["ay_mps2"], engine_rpm=out["engine_rpm"],
+                gear=veh.gear + 1, steer_rad=veh.steer_rad, throttle=throttle, brake=brake)
+    return observation(new, params), new, reward, terminated, truncated, info
+
+
+reset_jit = jax.jit(reset)
+step_jit = jax.jit(step)

@@ -1,0 +1,240 @@
+"""Dynamic bicycle model in track (Frenet) coordinates, and its integrator.
+
+State (SEED_NOTES 5): progress ``s`` along the centreline, lateral offset ``n`` (left +),
+heading error ``xi`` (car yaw minus centreline heading), body velocities ``vx, vy``, yaw rate
+``r``, rear-axle wheel speed ``omega``, and the lagged longitudinal acceleration that sets the
+load transfer (SEED_NOTES 9). Forces follow the seed's eqs. (1)-(6):
+
+* slip angles, eq. (1); rear slip ratio, eq. (2);
+* Newton-Euler in the body frame, eq. (3);
+* axle loads from weight, aero and longitudinal load transfer, eq. (4) + ``m a_x h / L``;
+* magic-formula tyres, eq. (5), capped per axle by the friction ellipse, eq. (6);
+* front brake force applied at the front contact patch, rear brake and drive torques on the
+  rear wheel, whose spin dynamics ``I_w dw/dt = T_drive - T_brake - F_xr r_w`` close the loop;
+  the rear slip ratio follows eq. (2) through a first-order relaxation length (transient slip),
+  which keeps it finite at standstill.
+
+The wheel-spin mode is stiff at low speed (its rate grows like ``C_kappa r_w^2 / (I_w v_x)``) and
+so is the lateral mode, so the continuous state is integrated with the L-stable, second-order
+Rosenbrock method ROS2 (Verwer et al. 1999), which is second order for any Jacobian
+approximation and stays stable from standstill to top speed with substeps of ~10 ms.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+
+from f1_env import powertrain as ptm
+from f1_env import trackdata
+from f1_env.tyre import friction_ellipse, linear_tyre, magic_formula
+
+# Regularising speeds [m/s] / wheel speed [rad/s] for the low-speed limit of eqs. (1)-(2) and
+# for the sign of the brake torques (smooth, so the Jacobian stays informative).
+V_LOW_MPS = 1.0
+V_BRAKE_MPS = 0.5
+OMEGA_BRAKE_RADPS = 1.0
+MIN_AXLE_LOAD_N = 50.0
+
+STATE_FIELDS = ("s_m", "n_m", "heading_error_rad", "vx_mps", "vy_mps", "yaw_rate_radps",
+                "omega_rear_radps", "slip_ratio_rear", "ax_lag_mps2")
+NUM_CONTINUOUS = len(STATE_FIELDS)
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class VehicleState:
+    """Everything that evolves in time for one car. Scalars (or batches under ``vmap``)."""
+
+    s_m: jax.Array  # progress along the centreline [m], keeps counting over laps
+    n_m: jax.Array  # lateral offset from the centreline [m], left positive
+    heading_error_rad: jax.Array  # yaw minus centreline heading [rad]
+    vx_mps: jax.Array  # body longitudinal velocity [m/s]
+    vy_mps: jax.Array  # body lateral velocity [m/s], left positive
+    yaw_rate_radps: jax.Array  # [rad/s], counter-clockwise positive
+    omega_rear_radps: jax.Array  # rear-axle wheel speed [rad/s]
+    slip_ratio_rear: jax.Array  # rear slip ratio [-], relaxes towards eq. (2)
+    ax_lag_mps2: jax.Array  # lagged longitudinal acceleration for the load transfer [m/s^2]
+    steer_rad: jax.Array  # road-wheel steer angle (after the rate limit) [rad]
+    gear: jax.Array  # int32, 0 = 1st gear
+    shift_timer_s: jax.Array  # remaining torque interrupt [s]
+
+    def vector(self):
+        return jnp.stack([getattr(self, f) for f in STATE_FIELDS])
+
+    def with_vector(self, x):
+        return dataclasses.replace(self, **{f: x[i] for i, f in enumerate(STATE_FIELDS)})
+
+
+def initial_state(speed_mps, params, *, s_m=0.0, n_m=0.0, heading_error_rad=0.0,
+                  dtype=None) -> VehicleState:
+    """A car rolling straight at ``speed_mps`` (wheels rolling freely) in a gear that suits it."""
+    dtype = dtype or jnp.asarray(0.0).dtype
+    f = lambda x: jnp.asarray(x, dtype)
+    pt = params.powertrain
+    omega = f(speed_mps) / pt.wheel_radius_m
+    rpm = omega * pt.gear_ratios * ptm.RPM_PER_RADPS
+    # The lowest gear whose engine speed is under the upshift point: where the box settles
+    # when accelerating through this speed.
+    gear = jnp.minimum(jnp.sum(rpm >= pt.upshift_rpm), pt.gear_ratios.shape[-1] - 1)
+    return VehicleState(
+        s_m=f(s_m), n_m=f(n_m), heading_error_rad=f(heading_error_rad), vx_mps=f(speed_mps),
+        vy_mps=f(0.0), yaw_rate_radps=f(0.0), omega_rear_radps=omega, slip_ratio_rear=f(0.0),
+        ax_lag_mps2=f(0.0),
+        steer_rad=f(0.0), gear=gear.astype(jnp.int32), shift_timer_s=f(0.0))
+
+
+def axle_loads_n(vx_mps, ax_mps2, params):
+    """Eq. (4) plus the quasi-static longitudinal load transfer: (front, rear) loads [N]."""
+    ch, ae = params.chassis, params.aero
+    wheelbase = ch.cog_to_front_m + ch.cog_to_rear_m
+    weight = ch.mass_kg * ch.gravity_mps2
+    downforce = 0.5 * ae.air_density_kgpm3 * ae.downforce_area_m2 * vx_mps * vx_mps
+    transfer = ch.mass_kg * ax_mps2 * ch.cog_height_m / wheelbase
+    front = weight * ch.cog_to_rear_m / wheelbase + ae.balance_front * downforce - transfer
+    rear = weight * ch.cog_to_front_m / wheelbase + (1.0 - ae.balance_front) * downforce + transfer
+    return front, rear
+
+
+def drag_n(vx_mps, params):
+    ae = params.aero
+    return 0.5 * ae.air_density_kgpm3 * ae.drag_area_m2 * vx_mps * jnp.abs(vx_mps)
+
+
+def forces(x, steer_rad, throttle, brake, gear, in_shift, params, kappa_1pm, *,
+           unsaturated=False):
+    """Tyre and body forces for the continuous state vector ``x`` (order of STATE_FIELDS).
+
+    Returns a dict of named quantities (loads, slips, axle forces, body accelerations).
+    ``unsaturated=True`` swaps eqs. (5)-(6) for linear tyres (the integrator's step matrix).
+    """
+    tyre = linear_tyre if unsaturated else magic_formula
+    _, n, xi, vx, vy, r, omega, kappa_r, ax_lag = (x[i] for i in range(NUM_CONTINUOUS))
+    ch, ty, pt = params.chassis, params.tyre, params.powertrain
+    a, b = ch.cog_to_front_m, ch.cog_to_rear_m
+
+    fz_f, fz_r = axle_loads_n(vx, ax_lag, params)
+    fz_f = jnp.maximum(fz_f, MIN_AXLE_LOAD_N)
+    fz_r = jnp.maximum(fz_r, MIN_AXLE_LOAD_N)
+
+    vx_den = jnp.sqrt(vx * vx + V_LOW_MPS * V_LOW_MPS)
+    alpha_f = steer_rad - jnp.arctan((vy + a * r) / vx_den)  # eq. (1)
+    alpha_r = -jnp.arctan((vy - b * r) / vx_den)
+
+    t_brake_f, t_brake_r = ptm.brake_torques_nm(brake, params.brakes)
+    fx_f_raw = -t_brake_f / pt.wheel_radius_m * jnp.tanh(vx / V_BRAKE_MPS)
+    fy_f_raw = tyre(alpha_f, fz_f, ty.mu, ty.b_lat, ty.c_lat, ty.e_lat)
+    fx_r_raw = tyre(kappa_r, fz_r, ty.mu, ty.b_long, ty.c_long, ty.e_long)
+    fy_r_raw = tyre(alpha_r, fz_r, ty.mu, ty.b_lat, ty.c_lat, ty.e_lat)
+    if unsaturated:
+        fx_f, fy_f, fx_r, fy_r = fx_f_raw, fy_f_raw, fx_r_raw, fy_r_raw
+    else:
+        fx_f, fy_f = friction_ellipse(fx_f_raw, fy_f_raw, fz_f, ty.mu)  # eq. (6)
+        fx_r, fy_r = friction_ellipse(fx_r_raw, fy_r_raw, fz_r, ty.mu)
+
+    cd, sd = jnp.cos(steer_rad), jnp.sin(steer_rad)
+    drag = drag_n(vx, params)
+    fx_body = fx_f * cd - fy_f * sd + fx_r - drag  # eq. (3)
+    fy_body = fx_f * sd + fy_f * cd + fy_r
+    mz = a * (fx_f * sd + fy_f * cd) - b * fy_r
+
+    t_drive = ptm.drive_torque_nm(omega, gear, throttle, in_shift, pt)
+    return dict(
+        fz_front_n=fz_f, fz_rear_n=fz_r, alpha_front_rad=alpha_f, alpha_rear_rad=alpha_r,
+        slip_ratio_rear=kappa_r, fx_front_n=fx_f, fy_front_n=fy_f, fx_rear_n=fx_r,
+        fy_rear_n=fy_r, drag_n=drag, drive_torque_nm=t_drive, brake_torque_rear_nm=t_brake_r,
+        ax_mps2=fx_body / ch.mass_kg, ay_mps2=fy_body / ch.mass_kg, mz_nm=mz,
+    )
+
+
+def derivatives(x, steer_rad, throttle, brake, gear, in_shift, params, td, *,
+                unsaturated=False):
+    """Time derivative of the continuous state (eq. (3), wheel spin, Frenet kinematics)."""
+    s, n, xi, vx, vy, r, omega, kappa_r, ax_lag = (x[i] for i in range(NUM_CONTINUOUS))
+    kappa = trackdata.curvature(td, s)
+    f = forces(x, steer_rad, throttle, brake, gear, in_shift, params, kappa,
+               unsaturated=unsaturated)
+    ch, pt = params.chassis, params.powertrain
+
+    dvx = f["ax_mps2"] + vy * r
+    dvy = f["ay_mps2"] - vx * r
+    dr = f["mz_nm"] / ch.yaw_inertia_kgm2
+    brake_r = f["brake_torque_rear_nm"] * jnp.tanh(omega / OMEGA_BRAKE_RADPS)
+    domega = (f["drive_torque_nm"] - brake_r - f["fx_rear_n"] * pt.wheel_radius_m) / (
+        pt.rear_wheel_inertia_kgm2)
+    # Transient slip (Pacejka 2002, sec. 7.2): the slip ratio relaxes towards eq. (2) over the
+    # relaxation length. Its steady state is eq. (2); it stays finite at standstill, and the
+    # stiff part of the wheel loop becomes linear, which the Rosenbrock step handles exactly.
+    slip_speed = omega * pt.wheel_radius_m - vx
+    dkappa = (slip_speed - jnp.abs(vx) * kappa_r) / params.tyre.relaxation_length_m
+    dax = (f["ax_mps2"] - ax_lag) / ch.load_transfer_lag_s
+
+    # Curvilinear kinematics: progress, offset and heading error relative to the centreline.
+    ds = (vx * jnp.cos(xi) - vy * jnp.sin(xi)) / jnp.maximum(1.0 - n * kappa, 0.05)
+    dn = vx * jnp.sin(xi) + vy * jnp.cos(xi)
+    dxi = r - kappa * ds
+    return jnp.stack([ds, dn, dxi, dvx, dvy, dr, domega, dkappa, dax])
+
+
+_GAMMA = 1.0 + 1.0 / jnp.sqrt(2.0)
+
+
+def ros2_step(fun, x, h, jac_fun=None):
+    """One step of ROS2 (L-stable, order 2 for any Jacobian) for autonomous ``x' = fun(x)``.
+
+    ``jac_fun`` is the function whose Jacobian builds the step matrix (default ``fun``).
+    """
+    jac = jax.jacfwd(jac_fun or fun)(x)
+    w = jnp.eye(x.shape[0], dtype=x.dtype) - _GAMMA * h * jac
+    lu = jax.scipy.linalg.lu_factor(w)
+    f0 = fun(x)
+    k1 = jax.scipy.linalg.lu_solve(lu, f0)
+    k2 = jax.scipy.linalg.lu_solve(lu, fun(x + h * k1) - 2.0 * k1)
+    return x + h * (1.5 * k1 + 0.5 * k2)
+
+
+def substep(state: VehicleState, steer_cmd_rad, throttle, brake, params, td, dt_s):
+    """Advance one physics substep: steering actuator, continuous state, gearbox."""
+    st = params.steering
+    steer_cmd = jnp.clip(steer_cmd_rad, -st.max_angle_rad, st.max_angle_rad)
+    max_move = st.max_rate_radps * dt_s
+    steer = state.steer_rad + jnp.clip(steer_cmd - state.steer_rad, -max_move, max_move)
+    in_shift = (state.shift_timer_s > 0.0).astype(state.vx_mps.dtype)
+
+    args = (steer, throttle, brake, state.gear, in_shift, params, td)
+    fun = lambda x: derivatives(x, *args)
+    # The step matrix is the Jacobian of the car on unsaturated (linear) tyres. It carries the
+    # stiffness of the tyre loops everywhere, also past the peak and on the friction ellipse,
+    # where the true Jacobian loses it while a 10 ms step can still swing back into it.
+    jac_fun = lambda x: derivatives(x, *args, unsaturated=True)
+    x = ros2_step(fun, state.vector(), dt_s, jac_fun)
+    gear, timer = ptm.gearbox_update(state.gear, state.shift_timer_s, x[3], dt_s,
+                                     params.powertrain)
+    return dataclasses.replace(state.with_vector(x), steer_rad=steer, gear=gear,
+                               shift_timer_s=timer)
+
+
+def advance(state: VehicleState, steer_cmd_rad, throttle, brake, params, td, dt_s, num_substeps):
+    """Hold the controls for ``num_substeps`` substeps of ``dt_s`` (``lax.scan``)."""
+
+    def body(st, _):
+        return substep(st, steer_cmd_rad, throttle, brake, params, td, dt_s), None
+
+    state, _ = jax.lax.scan(body, state, None, length=num_substeps)
+    return state
+
+
+def outputs(state: VehicleState, throttle, brake, params, td):
+    """Telemetry at ``state`` for the given pedals: forces, accelerations, rpm, slip."""
+    in_shift = (state.shift_timer_s > 0.0).astype(state.vx_mps.dtype)
+    kappa = trackdata.curvature(td, state.s_m)
+    f = forces(state.vector(), state.steer_rad, throttle, brake, state.gear, in_shift, params,
+               kappa)
+    pt = params.powertrain
+    rpm = jnp.maximum(ptm.engine_rpm(state.omega_rear_radps, state.gear, pt), pt.idle_rpm)
+    f["engine_rpm"] = rpm
+    f["curvature_1pm"] = kappa
+    f["speed_mps"] = jnp.hypot(state.vx_mps, state.vy_mps)
+    return f

@@ -1,0 +1,296 @@
+"""Quasi-steady-state (QSS) lap-time reference, built from this car's own limits.
+
+The reference speed ``V(s)`` is the classic forward/backward construction (Casanova 2000,
+ch. 4) over a g-g-V envelope derived from the vehicle model rather than a point-mass circle
+(SEED_NOTES 7):
+
+* **Lateral**, per axle with yaw balance: in steady cornering the axles carry ``m a_y b/L``
+  (front) and ``m a_y a/L`` (rear) of the lateral force; each must fit in ``mu * Fz`` of its
+  axle, with its share of the downforce and the longitudinal load transfer ``m a_x h / L``.
+* **Traction** through the rear axle only: the engine map in the gear the shift schedule
+  holds (the lowest gear whose engine speed is below the upshift point), and the rear axle's
+  friction ellipse, which also carries the lateral share.
+* **Braking** on both axles, split by the bias, capped by the peak torques and by each axle's
+  friction ellipse with load transfer; drag helps.
+* **Drag** everywhere; top speed is where the engine force meets drag.
+
+Each axle limit with load transfer is a quadratic in the axle force and is solved in closed
+form, so the profile is differentiable in the vehicle parameters. The cornering limit
+``V_max(kappa)`` is found by bisection and then refined by Newton steps on the same
+condition, which carry its derivative (implicit-function rule).
+
+Closed tracks wrap: the passes start at the slowest point of the cornering limit, which no
+acceleration or braking can change. Open tracks start at ``track.start_speed_mps``.
+
+``model="point_mass"`` gives the seed's variant for comparison: one friction circle of radius
+``mu (m g + downforce) / m`` for cornering, traction and braking alike (no axle balance, no
+brake-torque limit, no rear-only traction), with the same engine map and drag.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from f1_env import powertrain as ptm
+from f1_env.params import VehicleParams
+
+MODELS = ("axle", "point_mass")
+_BISECTION_STEPS = 48
+_NEWTON_STEPS = 3
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class SpeedProfile:
+    """The QSS reference on the track grid. Arrays (N,) over ``s_m``."""
+
+    s_m: jax.Array
+    speed_mps: jax.Array  # reference speed
+    time_s: jax.Array  # reference time at s (0 at s = 0)
+    accel_mps2: jax.Array  # reference longitudinal acceleration dV/dt = V dV/ds
+    limit_mps: jax.Array  # steady cornering limit V_max(kappa(s)) (top speed on straights)
+    lap_time_s: jax.Array
+    closed: bool = dataclasses.field(metadata=dict(static=True))
+
+    def speed_at(self, s_m):
+        return jnp.interp(_fold(self, s_m), self.s_m, self.speed_mps)
+
+    def time_at(self, s_m):
+        """Reference time [s] at progress ``s_m``; on closed tracks it keeps counting laps."""
+        laps = jnp.floor(s_m / self.s_m[-1]) if self.closed else 0.0
+        return laps * self.lap_time_s + jnp.interp(_fold(self, s_m), self.s_m, self.time_s)
+
+
+def _fold(profile, s_m):
+    length = profile.s_m[-1]
+    return jnp.mod(s_m, length) if profile.closed else jnp.clip(s_m, 0.0, length)
+
+
+# ----------------------------------------------------------------------------------------------
+# Envelope
+# ----------------------------------------------------------------------------------------------
+
+
+def _loads(v, params):
+    ch, ae = params.chassis, params.aero
+    wheelbase = ch.cog_to_front_m + ch.cog_to_rear_m
+    weight = ch.mass_kg * ch.gravity_mps2
+    q = 0.5 * ae.air_density_kgpm3 * v * v
+    down = q * ae.downforce_area_m2
+    front = weight * ch.cog_to_rear_m / wheelbase + ae.balance_front * down
+    rear = weight * ch.cog_to_front_m / wheelbase + (1.0 - ae.balance_front) * down
+    return front, rear, q * ae.drag_area_m2, weight + down
+
+
+def traction_force_n(v, params):
+    """Full-throttle force at the road [N] in the gear the shift schedule holds at speed ``v``.
+
+    That is the lowest gear whose engine speed is below the upshift point (the top gear up to
+    the rev limiter). No wheel slip.
+    """
+    pt = params.powertrain
+    ratios = jnp.asarray(pt.gear_ratios)
+    rpm = (v / pt.wheel_radius_m)[..., None] * ratios * ptm.RPM_PER_RADPS
+    gear = jnp.minimum(jnp.sum(rpm >= pt.upshift_rpm, axis=-1), ratios.shape[-1] - 1)
+    return ptm.wheel_force_curve_n(v, gear, pt)
+
+
+def _axle_force_limit(c, a0, k, fy, mu):
+    """Largest F >= 0 with ``(c F)^2 + fy^2 <= mu^2 (a0 + k F)^2`` (inf when unbounded).
+
+    ``c`` is the axle's share of F, ``a0 + k F`` its load (load transfer ``k = +-h/L``).
+    """
+    qa = c * c - mu * mu * k * k
+    qb = -2.0 * mu * mu * a0 * k
+    qc = fy * fy - mu * mu * a0 * a0
+    disc = qb * qb - 4.0 * qa * qc
+    safe_qa = jnp.where(jnp.abs(qa) > 1e-12, qa, 1e-12)
+    root = (-qb + jnp.sqrt(jnp.maximum(disc, 0.0))) / (2.0 * safe_qa)
+    big = jnp.asarray(1e12, root.dtype)
+    limit = jnp.where(qa > 1e-12, root, big)
+    feasible = (qc <= 0.0) | ((disc >= 0.0) & (root >= 0.0) & (qa > 1e-12))
+    return jnp.where(feasible, jnp.maximum(limit, 0.0), 0.0)
+
+
+def accel_limit_mps2(v, kappa, params, model="axle"):
+    """Largest longitudinal acceleration [m/s^2] at speed ``v`` on curvature ``kappa``.
+
+    Negative when the car cannot hold speed (drag above what traction allows, or a lateral
+    demand beyond the grip).
+    """
+    ch, ty = params.chassis, params.tyre
+    m, mu = ch.mass_kg, ty.mu
+    fz_f0, fz_r0, drag, fz_total = _loads(v, params)
+    ay = v * v * jnp.abs(kappa)
+    engine = traction_force_n(v, params)
+    if model == "point_mass":
+        grip = mu * fz_total
+        fx = jnp.sqrt(jnp.maximum(grip * grip - (m * ay) ** 2, 0.0))
+        fx = jnp.where(m * ay <= grip, jnp.minimum(fx, engine), 0.0)
+        return (fx - drag) / m
+    wheelbase = ch.cog_to_front_m + ch.cog_to_rear_m
+    k = ch.cog_height_m / wheelbase
+    fy_f = m * ay * ch.cog_to_rear_m / wheelbase
+    fy_r = m * ay * ch.cog_to_front_m / wheelbase
+    # Rear traction: load fz_r0 + (F - drag) k.
+    rear = _axle_force_limit(1.0, fz_r0 - drag * k, k, fy_r, mu)
+    # The front axle, unloaded by the transfer, must keep its lateral share.
+    front_room = (mu * fz_f0 - fy_f) / jnp.maximum(mu * k, 1e-12)
+    front = jnp.where(fy_f <= mu * fz_f0, drag + front_room, 0.0)
+    fx = jnp.minimum(jnp.minimum(rear, front), engine)
+    lateral_ok = (fy_f <= mu * fz_f0) & (fy_r <= mu * fz_r0 + 1e-9)
+    return jnp.where(lateral_ok, (fx - drag) / m, -drag / m - jnp.abs(fy_r) / m)
+
+
+def decel_limit_mps2(v, kappa, params, model="axle"):
+    """Largest deceleration [m/s^2, positive] at speed ``v`` on curvature ``kappa``."""
+    ch, ty = params.chassis, params.tyre
+    m, mu = ch.mass_kg, ty.mu
+    fz_f0, fz_r0, drag, fz_total = _loads(v, params)
+    ay = v * v * jnp.abs(kappa)
+    if model == "point_mass":
+        grip = mu * fz_total
+        fx = jnp.sqrt(jnp.maximum(grip * grip - (m * ay) ** 2, 0.0))
+        return (fx + drag) / m
+    wheelbase = ch.cog_to_front_m + ch.cog_to_rear_m
+    k = ch.cog_height_m / wheelbase
+    fy_f = m * ay * ch.cog_to_rear_m / wheelbase
+    fy_r = m * ay * ch.cog_to_front_m / wheelbase
+    bias = params.brakes.bias_front
+    # Braking force F at the road moves (F + drag) k of load to the front.
+    front = _axle_force_limit(bias, fz_f0 + drag * k, k, fy_f, mu)
+    rear = _axle_force_limit(1.0 - bias, fz_r0 - drag * k, -k, fy_r, mu)
+    torque = ptm.max_brake_torque_nm(params.brakes) / params.powertrain.wheel_radius_m
+    fb = jnp.minimum(jnp.minimum(front, rear), torque)
+    return (fb + drag) / m
+
+
+def top_speed_mps(params, model="axle"):
+    """Straight-line top speed [m/s]: where the engine force in the scheduled gear meets drag."""
+    return cornering_limit_mps(jnp.zeros(1), params, model, v_hi=200.0)[0]
+
+
+def cornering_limit_mps(kappa, params, model="axle", v_hi=200.0):
+    """Highest steady speed [m/s] on curvature ``kappa`` (array): the largest V at which the car
+    can hold speed, i.e. ``accel_limit_mps2(V, kappa) >= 0``. On a straight: the top speed.
+    """
+    kappa = jnp.asarray(kappa)
+    g = lambda v: accel_limit_mps2(v, kappa, params, model)
+    lo = jnp.zeros_like(kappa)
+    hi = jnp.full_like(kappa, v_hi)
+
+    def bisect(_, bounds):
+        lo, hi = bounds
+        mid = 0.5 * (lo + hi)
+        ok = g(mid) >= 0.0
+        return jnp.where(ok, mid, lo), jnp.where(ok, hi, mid)
+
+    lo, hi = jax.lax.stop_gradient(jax.lax.fori_loop(0, _BISECTION_STEPS, bisect, (lo, hi)))
+    v = lo
+    # Newton steps on g(V) = 0 from the bracketed root: value unchanged to rounding, derivative
+    # with respect to the parameters by the implicit-function rule.
+    for _ in range(_NEWTON_STEPS):
+        val, slope = jax.jvp(g, (v,), (jnp.ones_like(v),))
+        step = jnp.where(jnp.abs(slope) > 1e-6, val / jnp.where(jnp.abs(slope) > 1e-6, slope, 1.0),
+                         0.0)
+        v = jnp.clip(v - step, lo - 1e-3, hi + 1e-3)
+    return v
+
+
+# ----------------------------------------------------------------------------------------------
+# Forward/backward passes
+# ----------------------------------------------------------------------------------------------
+
+
+def _forward(v0, kappa, vmax, ds, accel):
+    """V^2 integrated in s with a midpoint step, capped by the cornering limit."""
+
+    def step(v, xs):
+        k0, k1, cap = xs
+        a1 = accel(v, k0)
+        v_mid = jnp.sqrt(jnp.maximum(v * v + a1 * ds, 0.0))
+        a2 = accel(v_mid, 0.5 * (k0 + k1))
+        v_next = jnp.minimum(jnp.sqrt(jnp.maximum(v * v + 2.0 * a2 * ds, 0.0)), cap)
+        return v_next, v_next
+
+    _, vs = jax.lax.scan(step, v0, (kappa[:-1], kappa[1:], vmax[1:]))
+    return jnp.concatenate([v0[None], vs])
+
+
+def profile_arrays(kappa, ds, params, *, closed, start_speed_mps=None, model="axle"):
+    """Reference speed (N,) on a uniform grid of curvature ``kappa`` (N,) with spacing ``ds``.
+
+    For closed tracks ``kappa[0] == kappa[-1]`` (the same point).
+    """
+    if model not in MODELS:
+        raise ValueError(f"model = {model!r}: must be one of {MODELS}")
+    vmax = cornering_limit_mps(kappa, params, model)
+    acc = lambda v, k: accel_limit_mps2(v, k, params, model)
+    dec = lambda v, k: decel_limit_mps2(v, k, params, model)
+    if closed:
+        n = kappa.shape[0] - 1  # unique points
+        i0 = jnp.argmin(vmax[:n])
+        order = (jnp.arange(n + 1) + i0) % n  # start at the slowest point, wrap once
+        k_r, v_r = kappa[order], vmax[order]
+        fwd = _forward(v_r[0], k_r, v_r, ds, acc)
+        bwd = _forward(v_r[0], k_r[::-1], v_r[::-1], ds, dec)[::-1]
+        v_rolled = jnp.minimum(fwd, bwd)[:n]
+        speed = jnp.zeros(n, v_rolled.dtype).at[order[:n]].set(v_rolled)
+        return jnp.concatenate([speed, speed[:1]]), vmax
+    v0 = jnp.asarray(start_speed_mps, kappa.dtype)
+    fwd = _forward(v0, kappa, vmax.at[0].set(jnp.maximum(vmax[0], v0)), ds, acc)
+    bwd = _forward(vmax[-1], kappa[::-1], vmax[::-1], ds, dec)[::-1]
+    speed = jnp.minimum(fwd, bwd)
+    return speed.at[0].set(jnp.minimum(v0, bwd[0])), vmax
+
+
+def _times(speed, ds):
+    seg = 2.0 * ds / jnp.maximum(speed[1:] + speed[:-1], 1e-6)
+    return jnp.concatenate([jnp.zeros(1, speed.dtype), jnp.cumsum(seg)])
+
+
+def _check(track, params):
+    if not isinstance(params, VehicleParams):
+        raise TypeError(f"params must be a VehicleParams, got {type(params).__name__}")
+    if not track.closed and track.start_speed_mps is None:
+        raise ValueError(f"track {track.name!r} is open and has no start_speed_mps")
+
+
+def speed_profile(track, params=None, *, model="axle", dtype=None) -> SpeedProfile:
+    """The QSS reference of ``params`` (default car) on ``track``.
+
+    Args:
+      track: a :class:`f1_env.track.Track`.
+      params: :class:`f1_env.VehicleParams`; default ``VehicleParams()``.
+      model: ``"axle"`` (this car's limits) or ``"point_mass"`` (the seed's g-g circle).
+      dtype: array dtype (default: JAX's default float).
+    """
+    params = VehicleParams() if params is None else params
+    _check(track, params)
+    dtype = dtype or jnp.asarray(0.0).dtype
+    kappa = jnp.asarray(np.asarray(track.curvature_1pm), dtype)
+    ds = jnp.asarray(track.ds_m, dtype)
+    start = None if track.closed else float(track.start_speed_mps)
+    return _profile(kappa, ds, params, track.closed, start, model)
+
+
+def lap_time(track, params=None, *, model="axle") -> jax.Array:
+    """QSS reference lap time [s]; differentiable in ``params`` (``jax.grad``)."""
+    return speed_profile(track, params, model=model).lap_time_s
+
+
+def _profile_impl(kappa, ds, params, closed, start, model):
+    speed, vmax = profile_arrays(kappa, ds, params, closed=closed, start_speed_mps=start,
+                                 model=model)
+    time = _times(speed, ds)
+    dv2 = jnp.gradient(speed * speed, ds)
+    s = jnp.arange(kappa.shape[0], dtype=kappa.dtype) * ds
+    return SpeedProfile(s_m=s, speed_mps=speed, time_s=time, accel_mps2=0.5 * dv2,
+                        limit_mps=vmax, lap_time_s=time[-1], closed=closed)
+
+
+_profile = jax.jit(_profile_impl, static_argnames=("closed", "model"))

@@ -1,0 +1,900 @@
+"""Offline rendering of recorded laps: a MuJoCo chase-camera view of the car on the track.
+
+This is a leaf module: it only reads a track and a recorded trajectory (poses over time) and draws
+them. MuJoCo is used purely as a renderer here: the model has no dynamics worth the name, poses are
+written into ``mocap``/``qpos`` and only ``mj_forward`` is run. Nothing in physics, track or the
+environment may import this module: software OpenGL manages some tens of frames/s at 640x480
+(see ``shared/RENDERING.md``), so render evaluation videos from saved trajectories, never inside
+training.
+
+Public API
+----------
+``TrackScene(track, width, height, *, inset)``
+    Builds the scene once; ``frame(x_m, y_m, yaw_rad, steer_rad)`` returns one RGB image.
+``trajectory_frames(track, t_s, x_m, y_m, yaw_rad, ...)``
+    Validates a recorded trajectory and returns an iterator of video frames (streams, low memory).
+``render_trajectory(...)``
+    The same frames as a list.
+``write_mp4(path, frames, fps)`` / ``save_png(path, frame)``
+    Atomic writers (temporary file in the same folder, then ``os.replace``).
+
+Headless OpenGL: ``MUJOCO_GL`` selects MuJoCo's GL backend and is read when ``mujoco`` is first
+imported, so it is defaulted to ``egl`` here before the (lazy) import.
+
+Track interface (duck-typed, e.g. ``f1_env.track.Track``): float64 arrays on a uniform grid
+``s_m``, ``x_m``, ``y_m``, ``heading_rad``, ``half_width_left_m``, ``half_width_right_m`` (N,),
+with left = +normal = (-sin h, cos h); ``length_m`` (float), ``closed`` (bool), ``name`` (str).
+For closed tracks the last sample repeats the first.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import secrets
+from dataclasses import dataclass
+from typing import Iterable, Iterator, Mapping
+
+# Must precede the first ``import mujoco`` anywhere in the process to take effect.
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import numpy as np
+from PIL import Image, ImageDraw, ImageFont
+
+__all__ = [
+    "TrackScene",
+    "render_trajectory",
+    "trajectory_frames",
+    "write_mp4",
+    "save_png",
+]
+
+# --- Car geometry [m]. Car frame: x forward, y left, z up, origin at the CG on the ground.
+WHEEL_RADIUS_M = 0.33
+FRONT_AXLE_M = 1.95  # ahead of the CG
+REAR_AXLE_M = 1.30  # behind the CG
+TRACK_WIDTH_M = 1.60  # wheel centre to wheel centre
+FRONT_TYRE_WIDTH_M = 0.35
+REAR_TYRE_WIDTH_M = 0.40
+
+# --- Chase camera [m]
+CAMERA_BACK_M = 12.0
+CAMERA_UP_M = 4.5
+CAMERA_LOOK_AHEAD_M = 10.0
+# Looking at a point slightly above the road keeps more of the road ahead in view.
+CAMERA_LOOK_HEIGHT_M = 0.5
+# First-order lag of the camera's yaw behind the car's [s of sim time]: the car then shows a little
+# of its flank in corners and a spin is visible as a spin, like a broadcast/game chase camera.
+CAMERA_YAW_LAG_S = 0.15
+
+# --- Track dressing [m]
+EDGE_LINE_WIDTH_M = 0.25
+KERB_WIDTH_M = 1.0
+KERB_STRIPE_M = 1.5  # length of one red or white block
+KERB_MIN_CURVATURE_PER_M = 1.0 / 250.0  # corners tighter than 250 m radius get kerbs
+KERB_CURVATURE_SMOOTHING_M = 20.0
+CHEQUER_M = 0.5
+# Heights above the grass. The gaps are sized to the depth-buffer resolution at a few hundred metres
+# with near clip 0.5 m, so distant road does not flicker through the grass (z-fighting).
+ROAD_Z_M = 0.02
+LINE_Z_M = 0.04
+START_Z_M = 0.05
+GROUND_MARGIN_M = 3000.0
+
+# MuJoCo scales the near/far clip planes and fog by the model extent; fixing the extent makes
+# those distances absolute and independent of the track size.
+_EXTENT_M = 10.0
+_NEAR_CLIP_M = 0.5
+_FAR_CLIP_M = 5000.0
+_FOG_START_M = 350.0
+_FOG_END_M = 1500.0
+
+_INSET_COLOUR_TRAIL = (255, 200, 0, 255)
+_INSET_COLOUR_CAR = (230, 20, 20, 255)
+
+
+# --------------------------------------------------------------------------------------------------
+# Track geometry (pure numpy)
+# --------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _Centreline:
+    """Validated copy of the track arrays the renderer needs (all SI)."""
+
+    s_m: np.ndarray
+    x_m: np.ndarray
+    y_m: np.ndarray
+    heading_rad: np.ndarray  # unwrapped
+    half_width_left_m: np.ndarray
+    half_width_right_m: np.ndarray
+    length_m: float
+    closed: bool
+    name: str
+
+    @classmethod
+    def from_track(cls, track) -> "_Centreline":
+        arrays = {}
+        names = ("s_m", "x_m", "y_m", "heading_rad", "half_width_left_m", "half_width_right_m")
+        for name in names:
+            if not hasattr(track, name):
+                raise ValueError(f"track has no attribute {name!r}")
+            a = np.asarray(getattr(track, name), dtype=np.float64)
+            if a.ndim != 1:
+                raise ValueError(f"track.{name} must be 1-D, got shape {a.shape}")
+            if not np.all(np.isfinite(a)):
+                raise ValueError(f"track.{name} contains non-finite values")
+            arrays[name] = a
+        n = arrays["s_m"].shape[0]
+        if n < 2:
+            raise ValueError(f"track.s_m needs at least 2 samples, got {n}")
+        for name, a in arrays.items():
+            if a.shape[0] != n:
+                raise ValueError(f"track.{name} has {a.shape[0]} samples, track.s_m has {n}")
+        if np.any(np.diff(arrays["s_m"]) <= 0.0):
+            raise ValueError("track.s_m must be strictly increasing")
+        for name in ("half_width_left_m", "half_width_right_m"):
+            if np.any(arrays[name] <= 0.0):
+                raise ValueError(f"track.{name} must be positive")
+        length_m = float(getattr(track, "length_m", arrays["s_m"][-1] - arrays["s_m"][0]))
+        return cls(
+            s_m=arrays["s_m"] - arrays["s_m"][0],
+            x_m=arrays["x_m"],
+            y_m=arrays["y_m"],
+            heading_rad=np.unwrap(arrays["heading_rad"]),
+            half_width_left_m=arrays["half_width_left_m"],
+            half_width_right_m=arrays["half_width_right_m"],
+            length_m=length_m,
+            closed=bool(getattr(track, "closed", False)),
+            name=str(getattr(track, "name", "track")),
+        )
+
+    def resample(self, ds_m: float) -> "_Centreline":
+        """Linear resampling at spacing ``ds_m`` (ends kept), for finely striped dressing."""
+        n = max(2, int(math.ceil(self.s_m[-1] / ds_m)) + 1)
+        s = np.linspace(0.0, self.s_m[-1], n)
+        f = lambda a: np.interp(s, self.s_m, a)  # noqa: E731
+        return _Centreline(
+            s, f(self.x_m), f(self.y_m), f(self.heading_rad), f(self.half_width_left_m),
+            f(self.half_width_right_m), self.length_m, self.closed, self.name,
+        )
+
+    def offset_xy(self, lateral_m: np.ndarray) -> np.ndarray:
+        """Points at signed lateral offset from the centreline (+ = left) [m], shape (N, 2)."""
+        nx, ny = -np.sin(self.heading_rad), np.cos(self.heading_rad)
+        return np.stack([self.x_m + lateral_m * nx, self.y_m + lateral_m * ny], axis=1)
+
+    def curvature_per_m(self) -> np.ndarray:
+        """Curvature d(heading)/ds [1/m], smoothed over ``KERB_CURVATURE_SMOOTHING_M``."""
+        h, s = self.heading_rad, self.s_m
+        if self.closed:
+            # Periodic central difference; the repeated last sample is the first one.
+            dh = np.diff(h)
+            ds = np.diff(s)
+            k_seg = dh / ds
+            k = 0.5 * (k_seg + np.roll(k_seg, 1))
+            k = np.append(k, k[0])
+        else:
+            k = np.gradient(h, s)
+        ds_mean = float(np.mean(np.diff(s)))
+        win = int(round(KERB_CURVATURE_SMOOTHING_M / ds_mean))
+        if win >= 2:
+            kernel = np.ones(win) / win
+            mode = "wrap" if self.closed else "edge"
+            padded = np.pad(k, (win, win), mode=mode)
+            k = np.convolve(padded, kernel, mode="same")[win:-win]
+        return k
+
+
+def _band_quads(line: _Centreline, lo_m: np.ndarray, hi_m: np.ndarray) -> np.ndarray:
+    """Quads between lateral offsets lo < hi along consecutive samples, shape (N-1, 4, 2).
+
+    Corners are ordered counter-clockwise seen from above, so the faces point up (MuJoCo culls
+    back faces).
+    """
+    lo = line.offset_xy(lo_m)
+    hi = line.offset_xy(hi_m)
+    return np.stack([lo[:-1], lo[1:], hi[1:], hi[:-1]], axis=1)
+
+
+def _cross_quads(x_m, y_m, heading_rad, along_m, lo_m, hi_m) -> np.ndarray:
+    """One quad in a local frame at a track point: along ``along_m`` = (a0, a1), across (lo, hi)."""
+    t = np.array([math.cos(heading_rad), math.sin(heading_rad)])
+    n = np.array([-t[1], t[0]])
+    c = np.array([x_m, y_m])
+    a0, a1 = along_m
+    return np.stack([c + a0 * t + lo_m * n, c + a1 * t + lo_m * n,
+                     c + a1 * t + hi_m * n, c + a0 * t + hi_m * n])
+
+
+def _mesh_xml(name: str, quads: np.ndarray, z_m: float) -> str:
+    """MJCF ``<mesh>`` of flat quads (Q, 4, 2) at height ``z_m``."""
+    q = np.asarray(quads, dtype=np.float64).reshape(-1, 4, 2)
+    verts = np.concatenate([q.reshape(-1, 2), np.full((q.shape[0] * 4, 1), z_m)], axis=1)
+    base = 4 * np.arange(q.shape[0])[:, None]
+    faces = np.concatenate([base + [0, 1, 2], base + [0, 2, 3]], axis=1).reshape(-1, 3)
+    v = " ".join(f"{c:.3f}" for c in verts.ravel())
+    f = " ".join(str(i) for i in faces.ravel())
+    # A flat mesh has no volume; "shell" inertia lets it compile (it never takes part in physics).
+    return f'<mesh name="{name}" inertia="shell" vertex="{v}" face="{f}"/>'
+
+
+def _kerb_quads(line: _Centreline) -> tuple[np.ndarray, np.ndarray]:
+    """Red and white kerb blocks just outside both edges where the track is curved."""
+    fine = line.resample(min(KERB_STRIPE_M / 3.0, 0.5))
+    curved = np.abs(fine.curvature_per_m()) > KERB_MIN_CURVATURE_PER_M
+    seg_curved = curved[:-1] & curved[1:]
+    stripe = (np.floor(0.5 * (fine.s_m[:-1] + fine.s_m[1:]) / KERB_STRIPE_M).astype(int) % 2) == 0
+    wl, wr = fine.half_width_left_m, fine.half_width_right_m
+    left = _band_quads(fine, wl, wl + KERB_WIDTH_M)
+    right = _band_quads(fine, -wr - KERB_WIDTH_M, -wr)
+    red = np.concatenate([left[seg_curved & stripe], right[seg_curved & stripe]])
+    white = np.concatenate([left[seg_curved & ~stripe], right[seg_curved & ~stripe]])
+    return red, white
+
+
+def _chequer_quads(line: _Centreline, i: int) -> tuple[np.ndarray, np.ndarray]:
+    """Black and white squares of a two-row chequered line across the road at sample ``i``."""
+    wl, wr = line.half_width_left_m[i], line.half_width_right_m[i]
+    n_cols = max(2, int(round((wl + wr) / CHEQUER_M)))
+    edges = np.linspace(-wr, wl, n_cols + 1)
+    black, white = [], []
+    for row, along in enumerate(((-CHEQUER_M, 0.0), (0.0, CHEQUER_M))):
+        for col in range(n_cols):
+            q = _cross_quads(line.x_m[i], line.y_m[i], line.heading_rad[i], along,
+                             edges[col], edges[col + 1])
+            (black if (row + col) % 2 == 0 else white).append(q)
+    return np.array(black), np.array(white)
+
+
+# --------------------------------------------------------------------------------------------------
+# MJCF
+# --------------------------------------------------------------------------------------------------
+
+# Car body, car frame as above. (type, size, pos, euler_deg, material)
+_CAR_GEOMS = [
+    # floor and plank
+    ("box", (1.35, 0.72, 0.015), (-0.15, 0.0, 0.06), (0, 0, 0), "carbon"),
+    # monocoque
+    ("box", (1.10, 0.30, 0.21), (0.35, 0.0, 0.35), (0, 0, 0), "body"),
+    # nose, dropping towards the front wing
+    ("box", (0.78, 0.15, 0.10), (2.05, 0.0, 0.30), (0, 6, 0), "body"),
+    # front wing: main plane, flap, endplates
+    ("box", (0.22, 0.95, 0.02), (2.72, 0.0, 0.10), (0, 0, 0), "carbon"),
+    ("box", (0.12, 0.88, 0.015), (2.60, 0.0, 0.17), (0, -15, 0), "stripe"),
+    ("box", (0.30, 0.02, 0.09), (2.68, 0.95, 0.13), (0, 0, 0), "body"),
+    ("box", (0.30, 0.02, 0.09), (2.68, -0.95, 0.13), (0, 0, 0), "body"),
+    # sidepods with dark inlets
+    ("box", (0.80, 0.22, 0.17), (-0.05, 0.52, 0.30), (0, 0, 0), "body"),
+    ("box", (0.80, 0.22, 0.17), (-0.05, -0.52, 0.30), (0, 0, 0), "body"),
+    ("box", (0.02, 0.17, 0.10), (0.76, 0.54, 0.33), (0, 0, 0), "carbon"),
+    ("box", (0.02, 0.17, 0.10), (0.76, -0.54, 0.33), (0, 0, 0), "carbon"),
+    # engine cover, airbox, shark fin, gearbox, diffuser
+    ("box", (0.75, 0.24, 0.18), (-1.10, 0.0, 0.42), (0, -4, 0), "body"),
+    ("box", (0.28, 0.13, 0.16), (-0.35, 0.0, 0.74), (0, 0, 0), "body"),
+    ("box", (0.02, 0.10, 0.08), (-0.08, 0.0, 0.80), (0, 0, 0), "carbon"),
+    ("box", (0.55, 0.01, 0.13), (-1.15, 0.0, 0.68), (0, 0, 0), "body"),
+    ("box", (0.35, 0.12, 0.12), (-1.95, 0.0, 0.30), (0, 0, 0), "carbon"),
+    ("box", (0.30, 0.52, 0.08), (-1.80, 0.0, 0.15), (0, -12, 0), "carbon"),
+    # cockpit opening, driver's helmet
+    ("box", (0.32, 0.22, 0.02), (0.40, 0.0, 0.56), (0, 0, 0), "carbon"),
+    ("sphere", (0.13,), (0.28, 0.0, 0.68), (0, 0, 0), "helmet"),
+    # rear wing: main plane, flap, endplates, pylon
+    ("box", (0.20, 0.50, 0.025), (-2.35, 0.0, 0.82), (0, 8, 0), "body"),
+    ("box", (0.12, 0.50, 0.02), (-2.32, 0.0, 0.93), (0, -10, 0), "stripe"),
+    ("box", (0.32, 0.02, 0.28), (-2.33, 0.52, 0.74), (0, 0, 0), "carbon"),
+    ("box", (0.32, 0.02, 0.28), (-2.33, -0.52, 0.74), (0, 0, 0), "carbon"),
+    ("box", (0.06, 0.02, 0.22), (-2.20, 0.0, 0.58), (0, 0, 0), "carbon"),
+    # white livery stripe over nose, tub, engine cover and sidepods
+    ("box", (0.78, 0.06, 0.006), (2.04, 0.0, 0.402), (0, 6, 0), "stripe"),
+    ("box", (0.20, 0.07, 0.006), (1.25, 0.0, 0.562), (0, 0, 0), "stripe"),
+    ("box", (0.70, 0.06, 0.006), (-1.10, 0.0, 0.603), (0, -4, 0), "stripe"),
+    ("box", (0.78, 0.04, 0.006), (-0.05, 0.62, 0.472), (0, 0, 0), "stripe"),
+    ("box", (0.78, 0.04, 0.006), (-0.05, -0.62, 0.472), (0, 0, 0), "stripe"),
+]
+
+# Capsules (fromto, radius, material): halo and suspension arms.
+_CAR_CAPSULES = [
+    ((0.85, 0.0, 0.58), (0.62, 0.0, 0.86), 0.03, "carbon"),
+    ((0.62, 0.0, 0.86), (0.15, 0.22, 0.80), 0.03, "carbon"),
+    ((0.62, 0.0, 0.86), (0.15, -0.22, 0.80), 0.03, "carbon"),
+    ((0.15, 0.22, 0.80), (0.05, 0.28, 0.58), 0.03, "carbon"),
+    ((0.15, -0.22, 0.80), (0.05, -0.28, 0.58), 0.03, "carbon"),
+]
+for _side in (1.0, -1.0):
+    for _ax, _x0 in ((FRONT_AXLE_M, 1.55), (-REAR_AXLE_M, -1.05)):
+        _CAR_CAPSULES.append(((_x0, 0.28 * _side, 0.45), (_ax, 0.65 * _side, 0.40), 0.022,
+                              "carbon"))
+        _CAR_CAPSULES.append(((_x0 - 0.25, 0.28 * _side, 0.18), (_ax, 0.65 * _side, 0.26), 0.022,
+                              "carbon"))
+del _side, _ax, _x0
+
+
+def _fmt(v) -> str:
+    return " ".join(f"{c:g}" for c in v)
+
+
+def _wheel_xml(name: str, x_m: float, y_m: float, width_m: float, steered: bool) -> str:
+    # Cylinder axis is local z; euler 90 about x turns it along the car's y (the axle).
+    joint = f'<joint name="steer_{name}" type="hinge" axis="0 0 1"/>' if steered else ""
+    hw = 0.5 * width_m
+    return (
+        f'<body name="wheel_{name}" pos="{x_m:g} {y_m:g} {WHEEL_RADIUS_M:g}">{joint}'
+        f'<geom type="cylinder" size="{WHEEL_RADIUS_M:g} {hw:g}" euler="90 0 0" material="tyre"/>'
+        f'<geom type="cylinder" size="{0.22:g} {hw + 0.004:g}" euler="90 0 0" material="rim"/>'
+        f'<geom type="cylinder" size="{0.07:g} {hw + 0.008:g}" euler="90 0 0" material="body"/>'
+        "</body>"
+    )
+
+
+def _car_xml() -> str:
+    parts = ['<body name="car" mocap="true">']
+    for kind, size, pos, euler, mat in _CAR_GEOMS:
+        parts.append(f'<geom type="{kind}" size="{_fmt(size)}" pos="{_fmt(pos)}" '
+                     f'euler="{_fmt(euler)}" material="{mat}"/>')
+    for a, b, r, mat in _CAR_CAPSULES:
+        parts.append(f'<geom type="capsule" fromto="{_fmt(a)} {_fmt(b)}" size="{r:g}" '
+                     f'material="{mat}"/>')
+    ty = 0.5 * TRACK_WIDTH_M
+    parts.append(_wheel_xml("fl", FRONT_AXLE_M, ty, FRONT_TYRE_WIDTH_M, True))
+    parts.append(_wheel_xml("fr", FRONT_AXLE_M, -ty, FRONT_TYRE_WIDTH_M, True))
+    parts.append(_wheel_xml("rl", -REAR_AXLE_M, ty, REAR_TYRE_WIDTH_M, False))
+    parts.append(_wheel_xml("rr", -REAR_AXLE_M, -ty, REAR_TYRE_WIDTH_M, False))
+    # Blob shadow instead of MuJoCo's shadow map: the map costs 2-3x the frame time in software
+    # GL and shows acne on a scene this large. Two nested translucent sheets give a soft edge.
+    for hx, hy, z, a in ((2.65, 1.08, 0.055, 0.16), (2.35, 0.88, 0.056, 0.22)):
+        parts.append(f'<geom type="ellipsoid" size="{hx:g} {hy:g} 0.0005" pos="0.15 0 {z:g}" '
+                     f'rgba="0 0 0 {a:g}"/>')
+    parts.append("</body>")
+    return "\n".join(parts)
+
+
+def _scene_xml(line: _Centreline, width: int, height: int) -> str:
+    wl, wr = line.half_width_left_m, line.half_width_right_m
+    road = _band_quads(line, -wr, wl)
+    edge_lines = np.concatenate([
+        _band_quads(line, wl - EDGE_LINE_WIDTH_M, wl),
+        _band_quads(line, -wr, -wr + EDGE_LINE_WIDTH_M),
+    ])
+    kerb_red, kerb_white = _kerb_quads(line)
+    chq_black, chq_white = _chequer_quads(line, 0)
+    if not line.closed:
+        b, w = _chequer_quads(line, len(line.s_m) - 1)
+        chq_black, chq_white = np.concatenate([chq_black, b]), np.concatenate([chq_white, w])
+
+    meshes = [("road", road, ROAD_Z_M, "asphalt"), ("edge_lines", edge_lines, LINE_Z_M, "paint"),
+              ("kerb_red", kerb_red, LINE_Z_M, "kerb_red"),
+              ("kerb_white", kerb_white, LINE_Z_M, "paint"),
+              ("start_black", chq_black, START_Z_M, "chequer_black"),
+              ("start_white", chq_white, START_Z_M, "paint")]
+    meshes = [m for m in meshes if len(m[1])]
+
+    pts = np.concatenate([line.offset_xy(wl + KERB_WIDTH_M), line.offset_xy(-wr - KERB_WIDTH_M)])
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    centre = 0.5 * (lo + hi)
+    half = 0.5 * (hi - lo) + GROUND_MARGIN_M
+
+    e = _EXTENT_M
+    asset = "\n".join(_mesh_xml(name, q, z) for name, q, z, _ in meshes)
+    geoms = "\n".join(
+        f'<geom name="{name}" type="mesh" mesh="{name}" material="{mat}"/>'
+        for name, _, _, mat in meshes
+    )
+    return f"""
+<mujoco model="f1lap_scene">
+  <compiler angle="degree"/>
+  <statistic extent="{e:g}" center="0 0 0"/>
+  <visual>
+    <global offwidth="{width}" offheight="{height}" fovy="45"/>
+    <quality offsamples="4"/>
+    <map znear="{_NEAR_CLIP_M / e:g}" zfar="{_FAR_CLIP_M / e:g}" fogstart="{_FOG_START_M / e:g}"
+         fogend="{_FOG_END_M / e:g}" haze="0.25"/>
+    <headlight ambient="0.38 0.38 0.40" diffuse="0.30 0.30 0.30" specular="0.05 0.05 0.05"/>
+    <rgba fog="0.72 0.80 0.88 1" haze="0.80 0.86 0.92 1"/>
+  </visual>
+  <default>
+    <geom contype="0" conaffinity="0" density="100"/>
+  </default>
+  <asset>
+    <texture name="sky" type="skybox" builtin="gradient" rgb1="0.30 0.52 0.82"
+             rgb2="0.85 0.90 0.95" width="512" height="3072"/>
+    <texture name="grass" type="2d" builtin="checker" rgb1="0.24 0.48 0.16" rgb2="0.28 0.54 0.19"
+             mark="random" random="0.08" markrgb="0.20 0.40 0.13" width="512" height="512"/>
+    <!-- one checker repeat per 20 m: 10 m mown squares that make speed visible -->
+    <material name="grass" texture="grass" texrepeat="{half[0] / 10.0:.1f} {half[1] / 10.0:.1f}"
+              specular="0" shininess="0" reflectance="0"/>
+    <material name="asphalt" rgba="0.23 0.23 0.25 1" specular="0.05" shininess="0.1"/>
+    <material name="paint" rgba="0.95 0.95 0.95 1" specular="0.1"/>
+    <material name="kerb_red" rgba="0.85 0.08 0.08 1" specular="0.1"/>
+    <material name="chequer_black" rgba="0.03 0.03 0.03 1"/>
+    <material name="body" rgba="0.80 0.04 0.05 1" specular="0.6" shininess="0.7"/>
+    <material name="stripe" rgba="0.97 0.97 0.97 1" specular="0.5" shininess="0.6"/>
+    <material name="carbon" rgba="0.07 0.07 0.08 1" specular="0.3" shininess="0.4"/>
+    <material name="tyre" rgba="0.04 0.04 0.04 1" specular="0.05" shininess="0.1"/>
+    <material name="rim" rgba="0.55 0.56 0.60 1" specular="0.6" shininess="0.8"/>
+    <material name="helmet" rgba="0.98 0.82 0.10 1" specular="0.6" shininess="0.8"/>
+{asset}
+  </asset>
+  <worldbody>
+    <light name="sun" type="directional" pos="0 0 100" dir="-0.25 -0.2 -1" castshadow="false"
+           diffuse="0.72 0.70 0.66" specular="0.3 0.3 0.3"/>
+    <light name="fill" type="directional" pos="0 0 100" dir="0.3 0.5 -1" castshadow="false"
+           diffuse="0.20 0.20 0.22" specular="0 0 0"/>
+    <geom name="ground" type="plane" size="{half[0]:.1f} {half[1]:.1f} 50"
+          pos="{centre[0]:.3f} {centre[1]:.3f} 0" material="grass"/>
+{geoms}
+{_car_xml()}
+  </worldbody>
+</mujoco>
+"""
+
+
+# --------------------------------------------------------------------------------------------------
+# 2-D overlays (Pillow)
+# --------------------------------------------------------------------------------------------------
+
+
+def _font(size_px: int) -> ImageFont.ImageFont:
+    try:
+        return ImageFont.load_default(size=size_px)
+    except TypeError:  # Pillow < 10.1: fixed-size bitmap font only
+        return ImageFont.load_default()
+
+
+class _Minimap:
+    """Top-down track map for a frame corner; the outline is drawn once, trail and car per frame."""
+
+    def __init__(self, line: _Centreline, frame_w: int, frame_h: int):
+        pad = max(6, frame_w // 80)
+        max_w, max_h = int(0.30 * frame_w), int(0.32 * frame_h)
+        xy = np.stack([line.x_m, line.y_m], axis=1)
+        lo, hi = xy.min(axis=0), xy.max(axis=0)
+        span = np.maximum(hi - lo, 1.0)
+        self.scale_px_per_m = min((max_w - 2 * pad) / span[0], (max_h - 2 * pad) / span[1])
+        self.size = (int(math.ceil(span[0] * self.scale_px_per_m)) + 2 * pad,
+                     int(math.ceil(span[1] * self.scale_px_per_m)) + 2 * pad)
+        self._pad, self._lo, self._hi = pad, lo, hi
+        self.dot_r_px = max(3, frame_w // 128)
+        self.trail_w_px = max(2, frame_w // 200)
+
+        img = Image.new("RGBA", self.size, (0, 0, 0, 0))
+        d = ImageDraw.Draw(img)
+        d.rounded_rectangle([0, 0, self.size[0] - 1, self.size[1] - 1], radius=pad,
+                            fill=(10, 12, 16, 150))
+        pts = self.to_px(xy)
+        road_px = float(np.mean(line.half_width_left_m + line.half_width_right_m))
+        road_px = max(3, int(round(road_px * self.scale_px_per_m)))
+        d.line(pts, fill=(235, 235, 235, 255), width=road_px + 2, joint="curve")
+        d.line(pts, fill=(90, 92, 98, 255), width=road_px, joint="curve")
+        # Start/finish tick across the road.
+        h0 = line.heading_rad[0]
+        n = np.array([-math.sin(h0), math.cos(h0)])
+        tick = np.array([xy[0] + 0.5 * n * (road_px + 6) / self.scale_px_per_m,
+                         xy[0] - 0.5 * n * (road_px + 6) / self.scale_px_per_m])
+        d.line(self.to_px(tick), fill=(255, 255, 255, 255), width=2)
+        self._base = img
+
+    def to_px(self, xy: np.ndarray) -> list[tuple[float, float]]:
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        u = self._pad + (xy[:, 0] - self._lo[0]) * self.scale_px_per_m
+        v = self._pad + (self._hi[1] - xy[:, 1]) * self.scale_px_per_m  # image rows grow downward
+        return list(zip(u.tolist(), v.tolist()))
+
+    def draw(self, trail_xy: np.ndarray | None, car_xy: tuple[float, float]) -> Image.Image:
+        img = self._base.copy()
+        d = ImageDraw.Draw(img)
+        if trail_xy is not None and len(trail_xy) >= 2:
+            # Sub-pixel segments (a 20 Hz trail on a km-sized map) draw as a dotted line in Pillow;
+            # keep one point per pixel.
+            px = np.rint(np.asarray(self.to_px(trail_xy)))
+            keep = np.ones(len(px), dtype=bool)
+            keep[1:] = np.any(px[1:] != px[:-1], axis=1)
+            pts = [tuple(p) for p in px[keep].tolist()]
+            if len(pts) >= 2:
+                d.line(pts, fill=_INSET_COLOUR_TRAIL, width=self.trail_w_px, joint="curve")
+        (u, v), = self.to_px(np.asarray(car_xy))
+        r = self.dot_r_px
+        d.ellipse([u - r, v - r, u + r, v + r], fill=_INSET_COLOUR_CAR,
+                  outline=(255, 255, 255, 255), width=1)
+        return img
+
+
+def _text_box(lines: Mapping[str, str], font, pad: int) -> Image.Image:
+    """Semi-transparent box with 'key  value' rows, keys left- and values right-aligned."""
+    probe = ImageDraw.Draw(Image.new("RGBA", (1, 1)))
+    keys = [str(k) for k in lines]
+    vals = [str(v) for v in lines.values()]
+    kw = max(probe.textlength(k, font=font) for k in keys)
+    vw = max(probe.textlength(v, font=font) for v in vals)
+    asc, desc = font.getmetrics()
+    row_h = asc + desc + pad // 2
+    gap = 2 * pad
+    w = int(math.ceil(kw + gap + vw)) + 2 * pad
+    h = row_h * len(keys) + 2 * pad - pad // 2
+    img = Image.new("RGBA", (w, h), (0, 0, 0, 0))
+    d = ImageDraw.Draw(img)
+    d.rounded_rectangle([0, 0, w - 1, h - 1], radius=pad, fill=(10, 12, 16, 160))
+    for i, (k, v) in enumerate(zip(keys, vals)):
+        y = pad + i * row_h
+        d.text((pad, y), k, font=font, fill=(190, 195, 205, 255))
+        d.text((w - pad - d.textlength(v, font=font), y), v, font=font, fill=(255, 255, 255, 255))
+    return img
+
+
+# --------------------------------------------------------------------------------------------------
+# Scene
+# --------------------------------------------------------------------------------------------------
+
+
+def _import_mujoco():
+    backend = os.environ.get("MUJOCO_GL", "")
+    try:
+        import mujoco
+    except Exception as err:  # the GL backend is loaded at import time
+        raise RuntimeError(_gl_help(backend, err)) from err
+    return mujoco
+
+
+def _gl_help(backend: str, err: BaseException) -> str:
+    return (
+        f"could not start MuJoCo's offscreen OpenGL (MUJOCO_GL={backend!r}): "
+        f"{str(err).rstrip('.')}. "
+        "Headless rendering needs MUJOCO_GL=egl (Mesa's software EGL is enough) set before mujoco "
+        "is first imported; if EGL is unavailable, install OSMesa (apt-get install -y libosmesa6) "
+        "and run with MUJOCO_GL=osmesa in the environment."
+    )
+
+
+def _yaw_quat(yaw_rad: float) -> np.ndarray:
+    return np.array([math.cos(0.5 * yaw_rad), 0.0, 0.0, math.sin(0.5 * yaw_rad)])
+
+
+class TrackScene:
+    """MuJoCo scene of one track with a stylised F1 car, rendered from a chase camera.
+
+    Args:
+        track: track object (see module docstring); read once, the scene keeps no reference.
+        width, height: frame size [px]. For H.264 video keep both even (multiples of 16 ideally).
+        inset: draw a top-down minimap of the track with trail and car in the top-right corner.
+
+    Building is done once (meshes for road, lines, kerbs, start line); each ``frame`` call then
+    sets the car pose and renders. Use as a context manager or call ``close()`` to free the GL
+    context.
+    """
+
+    def __init__(self, track, width: int = 640, height: int = 480, *, inset: bool = True):
+        if int(width) != width or int(height) != height or width < 16 or height < 16:
+            raise ValueError(f"width and height must be integers >= 16, got {width}x{height}")
+        self.width, self.height = int(width), int(height)
+        line = _Centreline.from_track(track)
+        self.track_name = line.name
+
+        mujoco = _import_mujoco()
+        self._mujoco = mujoco
+        self._model = mujoco.MjModel.from_xml_string(_scene_xml(line, self.width, self.height))
+        self._data = mujoco.MjData(self._model)
+        try:
+            self._renderer = mujoco.Renderer(self._model, self.height, self.width)
+        except Exception as err:
+            raise RuntimeError(_gl_help(os.environ.get("MUJOCO_GL", ""), err)) from err
+        self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_FOG] = True
+        self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
+        self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = True
+
+        car_body = mujoco.mj_name2id(self._model, mujoco.mjtObj.mjOBJ_BODY, "car")
+        self._car_mocap = int(self._model.body_mocapid[car_body])
+        self._steer_qpos = [
+            int(self._model.jnt_qposadr[mujoco.mj_name2id(self._model, mujoco.mjtObj.mjOBJ_JOINT,
+                                                           f"steer_{w}")])
+            for w in ("fl", "fr")
+        ]
+        self._camera = mujoco.MjvCamera()
+        self._camera.type = mujoco.mjtCamera.mjCAMERA_FREE
+
+        self._minimap = _Minimap(line, self.width, self.height) if inset else None
+        self._margin_px = max(6, self.width // 80)
+        self._font = _font(max(10, round(self.height / 27)))
+
+    # -- context management -----------------------------------------------------------------------
+    def close(self) -> None:
+        renderer = getattr(self, "_renderer", None)
+        if renderer is not None:
+            renderer.close()
+            self._renderer = None
+
+    def __enter__(self) -> "TrackScene":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # -- drawing ----------------------------------------------------------------------------------
+    def frame(
+        self,
+        x_m: float,
+        y_m: float,
+        yaw_rad: float,
+        steer_rad: float = 0.0,
+        *,
+        trail_xy: np.ndarray | None = None,
+        overlay: Mapping[str, str] | None = None,
+        camera_yaw_rad: float | None = None,
+    ) -> np.ndarray:
+        """Render the car at a pose.
+
+        Args:
+            x_m, y_m: CG position in the world [m].
+            yaw_rad: heading of the car's x axis, counter-clockwise from world x [rad].
+            steer_rad: front-wheel steer angle, + = left [rad].
+            trail_xy: (K, 2) world points [m] of the path so far, drawn on the inset.
+            overlay: text rows {label: value} drawn top-left, e.g. {"speed": "287 km/h"}.
+            camera_yaw_rad: direction the chase camera looks [rad]; defaults to ``yaw_rad``.
+
+        Returns:
+            (height, width, 3) uint8 RGB image.
+        """
+        if self._renderer is None:
+            raise RuntimeError("TrackScene is closed")
+        pose = {"x_m": x_m, "y_m": y_m, "yaw_rad": yaw_rad, "steer_rad": steer_rad}
+        if camera_yaw_rad is not None:
+            pose["camera_yaw_rad"] = camera_yaw_rad
+        for name, v in pose.items():
+            if not np.isfinite(v):
+                raise ValueError(f"{name} must be finite, got {v}")
+        cam_yaw = float(yaw_rad if camera_yaw_rad is None else camera_yaw_rad)
+        mujoco = self._mujoco
+
+        self._data.mocap_pos[self._car_mocap] = (x_m, y_m, 0.0)
+        self._data.mocap_quat[self._car_mocap] = _yaw_quat(yaw_rad)
+        for adr in self._steer_qpos:
+            self._data.qpos[adr] = steer_rad
+        mujoco.mj_forward(self._model, self._data)
+
+        # Camera 12 m behind and 4.5 m above the car, looking at a point 10 m ahead of it.
+        c, s = math.cos(cam_yaw), math.sin(cam_yaw)
+        eye = np.array([x_m - CAMERA_BACK_M * c, y_m - CAMERA_BACK_M * s, CAMERA_UP_M])
+        target = np.array([x_m + CAMERA_LOOK_AHEAD_M * c, y_m + CAMERA_LOOK_AHEAD_M * s,
+                           CAMERA_LOOK_HEIGHT_M])
+        view = target - eye
+        dist = float(np.linalg.norm(view))
+        self._camera.lookat[:] = target
+        self._camera.distance = dist
+        self._camera.azimuth = math.degrees(cam_yaw)
+        self._camera.elevation = math.degrees(math.asin(view[2] / dist))
+
+        self._renderer.update_scene(self._data, camera=self._camera)
+        rgb = self._renderer.render()
+        if self._minimap is None and not overlay:
+            return np.array(rgb, dtype=np.uint8, copy=True)
+
+        img = Image.fromarray(rgb)
+        m = self._margin_px
+        if self._minimap is not None:
+            inset = self._minimap.draw(trail_xy, (x_m, y_m))
+            img.paste(inset, (self.width - inset.size[0] - m, m), inset)
+        if overlay:
+            box = _text_box(overlay, self._font, pad=max(4, self.width // 110))
+            img.paste(box, (m, m), box)
+        return np.asarray(img, dtype=np.uint8).copy()
+
+
+# --------------------------------------------------------------------------------------------------
+# Trajectories
+# --------------------------------------------------------------------------------------------------
+
+
+def _trajectory_array(name: str, a, n: int | None) -> np.ndarray:
+    arr = np.asarray(a, dtype=np.float64)
+    if arr.ndim != 1:
+        raise ValueError(f"{name} must be 1-D, got shape {arr.shape}")
+    if n is not None and arr.shape[0] != n:
+        raise ValueError(f"{name} has {arr.shape[0]} samples but t_s has {n}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} contains non-finite values")
+    return arr
+
+
+def trajectory_frames(
+    track,
+    t_s,
+    x_m,
+    y_m,
+    yaw_rad,
+    steer_rad=None,
+    speed_mps=None,
+    gear=None,
+    *,
+    fps: float = 30.0,
+    time_scale: float = 1.0,
+    width: int = 640,
+    height: int = 480,
+    inset: bool = True,
+    max_frames: int | None = None,
+) -> Iterator[np.ndarray]:
+    """Video frames of a recorded trajectory, as a lazy iterator (arguments checked immediately).
+
+    Args:
+        track: track object (see module docstring).
+        t_s: (T,) sample times [s], strictly increasing; any rate (e.g. 20 Hz).
+        x_m, y_m: (T,) CG position [m].
+        yaw_rad: (T,) heading [rad]; interpolated through its unwrapped angle.
+        steer_rad: (T,) front-wheel steer [rad], optional.
+        speed_mps: (T,) speed [m/s], optional; shown in km/h.
+        gear: (T,) engaged gear, optional; held from the last sample (never interpolated).
+        fps: video frame rate [1/s].
+        time_scale: sim seconds per video second; frame k shows sim time
+            ``t_s[0] + k * time_scale / fps`` (> 1 compresses time).
+        width, height: frame size [px].
+        inset: draw the track minimap with the trail driven so far.
+        max_frames: cap on the number of frames (from the start).
+
+    Yields:
+        (height, width, 3) uint8 RGB frames.
+    """
+    t = _trajectory_array("t_s", t_s, None)
+    n = t.shape[0]
+    if n == 0:
+        raise ValueError("t_s is empty: the trajectory needs at least one sample")
+    if n > 1 and np.any(np.diff(t) <= 0.0):
+        raise ValueError("t_s must be strictly increasing")
+    x = _trajectory_array("x_m", x_m, n)
+    y = _trajectory_array("y_m", y_m, n)
+    yaw = np.unwrap(_trajectory_array("yaw_rad", yaw_rad, n))
+    steer = None if steer_rad is None else _trajectory_array("steer_rad", steer_rad, n)
+    speed = None if speed_mps is None else _trajectory_array("speed_mps", speed_mps, n)
+    gears = None if gear is None else _trajectory_array("gear", gear, n)
+    if not (np.isfinite(fps) and fps > 0):
+        raise ValueError(f"fps must be a positive number, got {fps}")
+    if not (np.isfinite(time_scale) and time_scale > 0):
+        raise ValueError(f"time_scale must be a positive number, got {time_scale}")
+    if max_frames is not None and (int(max_frames) != max_frames or max_frames < 1):
+        raise ValueError(f"max_frames must be a positive integer or None, got {max_frames}")
+
+    dt_sim = time_scale / fps
+    n_frames = int(math.floor((t[-1] - t[0]) / dt_sim + 1e-9)) + 1
+    if max_frames is not None:
+        n_frames = min(n_frames, int(max_frames))
+    t_frames = t[0] + dt_sim * np.arange(n_frames)
+    # Interpolation needs at least two samples; a single sample is a still frame.
+    interp = (lambda a: np.interp(t_frames, t, a)) if n > 1 else (lambda a: np.full(n_frames, a[0]))
+    xf, yf, yawf = interp(x), interp(y), interp(yaw)
+    steerf = interp(steer) if steer is not None else np.zeros(n_frames)
+    speedf = interp(speed) if speed is not None else None
+    last = np.clip(np.searchsorted(t, t_frames, side="right") - 1, 0, n - 1)
+
+    alpha = 1.0 - math.exp(-dt_sim / CAMERA_YAW_LAG_S)
+    cam_yaw = np.empty(n_frames)
+    cam_yaw[0] = yawf[0]
+    for k in range(1, n_frames):
+        cam_yaw[k] = cam_yaw[k - 1] + alpha * (yawf[k] - cam_yaw[k - 1])
+
+    xy = np.stack([x, y], axis=1)
+    _Centreline.from_track(track)  # fail now on a bad track, not at the first frame
+    if int(width) != width or int(height) != height or width < 16 or height < 16:
+        raise ValueError(f"width and height must be integers >= 16, got {width}x{height}")
+
+    def generate() -> Iterator[np.ndarray]:
+        # The GL context is created on the first frame, so an unused iterator holds none.
+        with TrackScene(track, width, height, inset=inset) as scene:
+            for k in range(n_frames):
+                overlay = {"lap time": f"{t_frames[k]:.2f} s"}
+                if speedf is not None:
+                    overlay["speed"] = f"{speedf[k] * 3.6:.0f} km/h"
+                if gears is not None:
+                    overlay["gear"] = str(int(round(gears[last[k]])))
+                trail = np.vstack([xy[: last[k] + 1], [[xf[k], yf[k]]]]) if inset else None
+                yield scene.frame(xf[k], yf[k], yawf[k], steerf[k], trail_xy=trail,
+                                  overlay=overlay, camera_yaw_rad=cam_yaw[k])
+
+    return generate()
+
+
+def render_trajectory(
+    track,
+    t_s,
+    x_m,
+    y_m,
+    yaw_rad,
+    steer_rad=None,
+    speed_mps=None,
+    gear=None,
+    *,
+    fps: float = 30.0,
+    time_scale: float = 1.0,
+    width: int = 640,
+    height: int = 480,
+    inset: bool = True,
+    max_frames: int | None = None,
+) -> list[np.ndarray]:
+    """All frames of ``trajectory_frames`` (same arguments) as a list of (H, W, 3) uint8 arrays.
+
+    A frame at 640x480 is 0.9 MB; for long videos stream ``trajectory_frames`` into ``write_mp4``.
+    """
+    return list(trajectory_frames(
+        track, t_s, x_m, y_m, yaw_rad, steer_rad, speed_mps, gear, fps=fps,
+        time_scale=time_scale, width=width, height=height, inset=inset, max_frames=max_frames,
+    ))
+
+
+# --------------------------------------------------------------------------------------------------
+# Files
+# --------------------------------------------------------------------------------------------------
+
+
+def _check_frame(frame, shape=None) -> np.ndarray:
+    f = np.asarray(frame)
+    if f.ndim != 3 or f.shape[2] != 3 or f.dtype != np.uint8:
+        raise ValueError(f"frames must be (H, W, 3) uint8, got shape {f.shape} dtype {f.dtype}")
+    if shape is not None and f.shape != shape:
+        raise ValueError(f"all frames must have the same shape; got {f.shape} after {shape}")
+    return f
+
+
+def _temp_beside(path: str, suffix: str) -> str:
+    # A fresh name rather than mkstemp: mkstemp's 0600 mode would survive the rename, and the
+    # writers should create the file with the user's normal permissions.
+    folder = os.path.dirname(os.path.abspath(path))
+    return os.path.join(folder, f".{os.path.basename(path)}.{secrets.token_hex(6)}.tmp{suffix}")
+
+
+def write_mp4(path: str | os.PathLike, frames: Iterable[np.ndarray], fps: float = 30.0) -> str:
+    """Write frames to an H.264 MP4 atomically; returns the path.
+
+    Args:
+        path: destination file; written under a temporary name in the same folder, then renamed,
+            so a failure never leaves a half-written video at ``path``.
+        frames: iterable of (H, W, 3) uint8 frames of one size (a list or ``trajectory_frames``).
+        fps: frame rate [1/s].
+    """
+    import imageio.v2 as imageio
+
+    if not (np.isfinite(fps) and fps > 0):
+        raise ValueError(f"fps must be a positive number, got {fps}")
+    path = os.fspath(path)
+    tmp = _temp_beside(path, ".mp4")
+    n = 0
+    try:
+        writer = None
+        shape = None
+        try:
+            for frame in frames:
+                f = _check_frame(frame, shape)
+                shape = f.shape
+                # yuv420p needs even sizes; pad by edge replication instead of letting imageio
+                # rescale. macro_block_size=2 then matches exactly and imageio neither resizes
+                # nor warns.
+                if f.shape[0] % 2 or f.shape[1] % 2:
+                    f = np.pad(f, ((0, f.shape[0] % 2), (0, f.shape[1] % 2), (0, 0)), mode="edge")
+                if writer is None:
+                    writer = imageio.get_writer(tmp, format="FFMPEG", fps=float(fps),
+                                                codec="libx264", pixelformat="yuv420p",
+                                                macro_block_size=2, quality=8,
+                                                ffmpeg_log_level="error")
+                writer.append_data(f)
+                n += 1
+        finally:
+            if writer is not None:
+                writer.close()
+        if n == 0:
+            raise ValueError("frames is empty: nothing to write")
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise
+    return path
+
+
+def save_png(path: str | os.PathLike, frame: np.ndarray) -> str:
+    """Save one (H, W, 3) uint8 frame as PNG, atomically; returns the path."""
+    path = os.fspath(path)
+    f = _check_frame(frame)
+    tmp = _temp_beside(path, ".png")
+    try:
+        Image.fromarray(f).save(tmp, format="PNG")
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise
+    return path

@@ -1,0 +1,593 @@
+"""Race-track geometry: centreline curvature kappa(s), half widths and world coordinates.
+
+A track is described by its centreline curvature ``kappa(s)`` [1/m] as a function of arc length
+``s`` [m] (positive curvature turns left), plus the half widths to the left and right edges [m].
+The world centreline follows from (seed §7)
+
+    psi(s) = psi_0 + int_0^s kappa ds',   X(s) = X_0 + int_0^s cos psi ds',   Y(s) = ... sin psi ...
+
+Every track is stored on a uniform grid ``s_m = linspace(0, L, N)`` with ``N = round(L / ds) + 1``
+(both ends included), so for a closed track index 0 and index N-1 describe the same point.
+
+Three ways to build one:
+
+* :meth:`Track.from_corners` -- the seed's corner table (clothoid in, arc, clothoid out).
+* :meth:`Track.from_curvature` -- curvature samples, linearly interpolated.
+* :meth:`Track.from_csv` -- a TUM racetrack-database CSV (``x_m, y_m, w_tr_right_m, w_tr_left_m``).
+
+For the first two the curvature is piecewise linear in ``s``, so the heading is integrated
+analytically (piecewise quadratic) and the position by 6-point Gauss-Legendre quadrature on every
+interval between grid points and curvature breakpoints: closure errors are those of the track
+itself, not of the integrator. A closed track must close to within 1 cm and 1 mrad, otherwise the
+constructor raises; nothing is closed silently.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = [
+    "CLOSURE_TOL_HEADING_RAD",
+    "CLOSURE_TOL_POSITION_M",
+    "MIN_CSV_POINTS",
+    "Track",
+]
+
+CLOSURE_TOL_POSITION_M = 0.01
+"""Largest gap [m] between the start and end of a closed centreline."""
+CLOSURE_TOL_HEADING_RAD = 1.0e-3
+"""Largest heading gap [rad] between the start and end of a closed centreline (modulo 2*pi)."""
+MIN_CSV_POINTS = 10
+"""Fewest centreline points a CSV track may have."""
+CSV_COLUMNS = ("x_m", "y_m", "w_tr_right_m", "w_tr_left_m")
+
+# Curvature and widths at s = 0 and s = L of a closed track are one point; they may differ by
+# rounding only.
+_SEAM_TOL = 1.0e-6
+_GL_X, _GL_W = np.polynomial.legendre.leggauss(6)
+
+FloatArray = NDArray[np.float64]
+
+
+# --------------------------------------------------------------------------------------------
+# Validation helpers
+# --------------------------------------------------------------------------------------------
+
+
+def _finite_scalar(value: object, field: str, *, positive: bool = False,
+                   non_negative: bool = False) -> float:
+    if np.ndim(value) != 0:
+        raise ValueError(f"{field}: expected a scalar, got shape {np.shape(value)}")
+    try:
+        x = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise ValueError(f"{field}: expected a number, got {value!r}") from None
+    if not math.isfinite(x):
+        raise ValueError(f"{field}: must be finite, got {x!r}")
+    if positive and x <= 0.0:
+        raise ValueError(f"{field}: must be > 0, got {x!r}")
+    if non_negative and x < 0.0:
+        raise ValueError(f"{field}: must be >= 0, got {x!r}")
+    return x
+
+
+def _finite_1d(value: ArrayLike, field: str) -> FloatArray:
+    try:
+        a = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{field}: expected a 1-D array of numbers, got {value!r}") from None
+    if a.ndim != 1:
+        raise ValueError(f"{field}: must be 1-D, got shape {a.shape}")
+    bad = np.flatnonzero(~np.isfinite(a))
+    if bad.size:
+        raise ValueError(f"{field}: must be finite, got {float(a[bad[0]])!r} at index {bad[0]}")
+    return a
+
+
+def _check_bool(value: object, field: str) -> bool:
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{field}: expected True or False, got {value!r}")
+    return bool(value)
+
+
+def _check_name(value: object) -> str:
+    if not isinstance(value, str) or not value:
+        raise ValueError(f"name: expected a non-empty string, got {value!r}")
+    return value
+
+
+def _uniform_grid(length_m: float, ds_m: float) -> FloatArray:
+    """Uniform grid on [0, L], both ends included; ds is adjusted so that N - 1 steps fit L."""
+    ds = _finite_scalar(ds_m, "ds_m", positive=True)
+    if ds > length_m:
+        raise ValueError(f"ds_m: must be <= length_m ({length_m!r} m), got {ds!r}")
+    n = int(round(length_m / ds)) + 1
+    return np.linspace(0.0, length_m, n)
+
+
+def _width_on_grid(value: ArrayLike, field: str, sample_s: FloatArray | None,
+                   grid_s: FloatArray, closed: bool) -> FloatArray:
+    """A half width [m], scalar or one value per sample, as an array on the grid."""
+    if np.ndim(value) == 0:
+        w = _finite_scalar(value, field, positive=True)
+        return np.full(grid_s.shape, w)
+    a = _finite_1d(value, field)
+    n_expected = grid_s.size if sample_s is None else sample_s.size
+    if a.size != n_expected:
+        what = ("grid point, N = round(length_m / ds_m) + 1" if sample_s is None
+                else "sample of s_m")
+        raise ValueError(f"{field}: expected a scalar or {n_expected} values (one per {what}), "
+                         f"got {a.size}")
+    bad = np.flatnonzero(a <= 0.0)
+    if bad.size:
+        raise ValueError(f"{field}: must be > 0, got {float(a[bad[0]])!r} at index {bad[0]}")
+    if closed and abs(a[-1] - a[0]) > _SEAM_TOL:
+        raise ValueError(f"{field}: on a closed track the first and last values are the same "
+                         f"point, but they differ: {float(a[0])!r} and {float(a[-1])!r}")
+    return a.copy() if sample_s is None else np.interp(grid_s, sample_s, a)
+
+
+def _resolve_widths(half_width_m: ArrayLike | None, left: ArrayLike | None,
+                    right: ArrayLike | None, sample_s: FloatArray | None,
+                    grid_s: FloatArray, closed: bool) -> tuple[FloatArray, FloatArray]:
+    if half_width_m is None and (left is None or right is None):
+        raise ValueError("half_width_m: required unless both half_width_left_m and "
+                         "half_width_right_m are given")
+    if left is None:
+        left_grid = _width_on_grid(half_width_m, "half_width_m", sample_s, grid_s, closed)
+    else:
+        left_grid = _width_on_grid(left, "half_width_left_m", sample_s, grid_s, closed)
+    if right is None:
+        right_grid = _width_on_grid(half_width_m, "half_width_m", sample_s, grid_s, closed)
+    else:
+        right_grid = _width_on_grid(right, "half_width_right_m", sample_s, grid_s, closed)
+    return left_grid, right_grid
+
+
+# --------------------------------------------------------------------------------------------
+# Piecewise-linear curvature with exact heading
+# --------------------------------------------------------------------------------------------
+
+
+class _PiecewiseLinearCurvature:
+    """kappa(s) linear on each segment [s0_i, s1_i]; segments are contiguous, jumps allowed.
+
+    The heading psi(s) = int_0^s kappa is piecewise quadratic and evaluated exactly.
+    """
+
+    def __init__(self, s0: FloatArray, s1: FloatArray, k0: FloatArray, k1: FloatArray):
+        self.s0, self.s1, self.k0 = s0, s1, k0
+        length = s1 - s0
+        self.slope = (k1 - k0) / length
+        self.psi0 = np.concatenate([[0.0], np.cumsum(0.5 * (k0 + k1) * length)[:-1]])
+
+    def _locate(self, s: FloatArray) -> tuple[NDArray[np.intp], FloatArray]:
+        i = np.clip(np.searchsorted(self.s0, s, side="right") - 1, 0, self.s0.size - 1)
+        return i, s - self.s0[i]
+
+    def curvature(self, s: FloatArray) -> FloatArray:
+        i, u = self._locate(s)
+        return self.k0[i] + self.slope[i] * u
+
+    def heading(self, s: FloatArray) -> FloatArray:
+        i, u = self._locate(s)
+        return self.psi0[i] + u * (self.k0[i] + 0.5 * self.slope[i] * u)
+
+    def positions(self, grid_s: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """X, Y [m] at the grid points, starting at (0, 0) with heading 0."""
+        nodes = np.unique(np.concatenate([grid_s, self.s0[1:]]))
+        a, b = nodes[:-1], nodes[1:]
+        half = 0.5 * (b - a)
+        # Quadrature points lie strictly inside a sub-interval, hence inside one segment.
+        sq = (0.5 * (a + b))[:, None] + half[:, None] * _GL_X[None, :]
+        psi = self.heading(sq)
+        dx = half * (np.cos(psi) @ _GL_W)
+        dy = half * (np.sin(psi) @ _GL_W)
+        x_nodes = np.concatenate([[0.0], np.cumsum(dx)])
+        y_nodes = np.concatenate([[0.0], np.cumsum(dy)])
+        idx = np.searchsorted(nodes, grid_s)
+        return x_nodes[idx], y_nodes[idx]
+
+
+def _corner_segments(corners: Sequence[Sequence[float]], length_m: float
+                     ) -> _PiecewiseLinearCurvature:
+    """Validate a corner table and turn it into piecewise-linear curvature segments."""
+    try:
+        rows = list(corners)
+    except TypeError:
+        raise ValueError(f"corners: expected a sequence of 5-tuples, got {corners!r}") from None
+    seg: list[tuple[float, float, float, float]] = []
+    s_prev = 0.0
+    for i, row in enumerate(rows):
+        field = f"corners[{i}]"
+        try:
+            values = [float(v) for v in row]
+        except (TypeError, ValueError):
+            raise ValueError(f"{field}: expected 5 numbers (s_enter, s_apex_start, s_apex_end, "
+                             f"s_exit, R_signed), got {row!r}") from None
+        if len(values) != 5:
+            raise ValueError(f"{field}: expected 5 numbers (s_enter, s_apex_start, s_apex_end, "
+                             f"s_exit, R_signed), got {len(values)}: {row!r}")
+        if not all(math.isfinite(v) for v in values):
+            raise ValueError(f"{field}: all values must be finite, got {row!r}")
+        s_e, s_as, s_ae, s_x, radius = values
+        if not (s_e <= s_as <= s_ae <= s_x) or not s_e < s_x:
+            raise ValueError(f"{field}: need s_enter <= s_apex_start <= s_apex_end <= s_exit "
+                             f"and s_enter < s_exit, got {row!r}")
+        if radius == 0.0:
+            raise ValueError(f"{field}: R_signed must be non-zero, got {radius!r}")
+        if s_e < s_prev:
+            what = "0" if i == 0 else f"previous s_exit {s_prev!r}"
+            raise ValueError(f"{field}: s_enter {s_e!r} is before {what} (corners must be "
+                             f"sorted, must not overlap and must lie in [0, length_m])")
+        if s_x > length_m:
+            raise ValueError(f"{field}: s_exit {s_x!r} is beyond length_m {length_m!r}")
+        k = 1.0 / radius
+        if s_e > s_prev:
+            seg.append((s_prev, s_e, 0.0, 0.0))
+        for a, b, ka, kb in ((s_e, s_as, 0.0, k), (s_as, s_ae, k, k), (s_ae, s_x, k, 0.0)):
+            if b > a:
+                seg.append((a, b, ka, kb))
+        s_prev = s_x
+    if length_m > s_prev:
+        seg.append((s_prev, length_m, 0.0, 0.0))
+    s0, s1, k0, k1 = (np.array(c, dtype=np.float64) for c in zip(*seg))
+    return _PiecewiseLinearCurvature(s0, s1, k0, k1)
+
+
+# --------------------------------------------------------------------------------------------
+# Track
+# --------------------------------------------------------------------------------------------
+
+
+class Track:
+    """A race track on a uniform arc-length grid.
+
+    Build one with :meth:`from_corners`, :meth:`from_curvature` or :meth:`from_csv`.
+    All array attributes are read-only ``float64`` arrays of shape ``(N,)`` on the grid ``s_m``.
+
+    Attributes:
+        name: track name.
+        length_m: centreline length L [m].
+        closed: True for a circuit (s wraps modulo L), False for an open sector (s clipped to
+            [0, L]).
+        ds_m: grid spacing [m], ``L / (N - 1)``.
+        s_m: arc length of the grid points [m], 0 ... L.
+        curvature_1pm: centreline curvature [1/m], positive = turning left.
+        half_width_left_m, half_width_right_m: distance from centreline to the left / right
+            edge [m].
+        x_m, y_m: world centreline [m]; (0, 0) at s = 0 for tracks built from curvature.
+        heading_rad: centreline heading [rad], unwrapped (continuous); 0 at s = 0 for tracks built
+            from curvature, so a closed counter-clockwise track ends at +2*pi.
+        start_speed_mps: open tracks: the speed [m/s] at s = 0 at the start. Closed tracks:
+            ``None`` (they start flying at the reference speed).
+    """
+
+    def __init__(self, *, name: str, closed: bool, s_m: FloatArray, curvature_1pm: FloatArray,
+                 half_width_left_m: FloatArray, half_width_right_m: FloatArray,
+                 x_m: FloatArray, y_m: FloatArray, heading_rad: FloatArray,
+                 start_speed_mps: float | None, require_single_turn: bool = True):
+        """Low-level constructor on an already uniform grid; use the ``from_*`` classmethods."""
+        self.name = _check_name(name)
+        self.closed = _check_bool(closed, "closed")
+        arrays = {"s_m": s_m, "curvature_1pm": curvature_1pm,
+                  "half_width_left_m": half_width_left_m,
+                  "half_width_right_m": half_width_right_m,
+                  "x_m": x_m, "y_m": y_m, "heading_rad": heading_rad}
+        checked = {k: _finite_1d(v, k) for k, v in arrays.items()}
+        n = checked["s_m"].size
+        for k, v in checked.items():
+            if v.size != n:
+                raise ValueError(f"{k}: expected {n} values (one per grid point), got {v.size}")
+            v.flags.writeable = False
+            setattr(self, k, v)
+        if n < 2:
+            raise ValueError(f"s_m: need at least 2 grid points, got {n}")
+        self.length_m = float(self.s_m[-1])
+        self.ds_m = self.length_m / (n - 1)
+        if self.s_m[0] != 0.0 or self.length_m <= 0.0:
+            raise ValueError(f"s_m: must run from 0 to a positive length, got "
+                             f"[{float(self.s_m[0])!r}, {self.length_m!r}]")
+        if np.max(np.abs(np.diff(self.s_m) - self.ds_m)) > 1e-9 * max(1.0, self.length_m):
+            raise ValueError("s_m: must be a uniform grid")
+        for k in ("half_width_left_m", "half_width_right_m"):
+            w = getattr(self, k)
+            bad = np.flatnonzero(w <= 0.0)
+            if bad.size:
+                raise ValueError(f"{k}: must be > 0, got {float(w[bad[0]])!r} at index {bad[0]}")
+
+        if self.closed:
+            if start_speed_mps is not None:
+                raise ValueError(f"start_speed_mps: closed tracks start flying at the reference "
+                                 f"speed; pass None, got {start_speed_mps!r}")
+            self.start_speed_mps = None
+            self._check_seam()
+            self._check_closure(require_single_turn)
+        else:
+            if start_speed_mps is None:
+                raise ValueError("start_speed_mps: required for an open track (the speed at "
+                                 "s = 0 at the start)")
+            self.start_speed_mps = _finite_scalar(start_speed_mps, "start_speed_mps",
+                                                  non_negative=True)
+
+    # ---- constructors ----------------------------------------------------------------------
+
+    @classmethod
+    def from_corners(cls, corners: Sequence[Sequence[float]], length_m: float,
+                     half_width_m: ArrayLike | None, closed: bool, *, name: str = "custom",
+                     start_speed_mps: float | None = None, ds_m: float = 1.0,
+                     half_width_left_m: ArrayLike | None = None,
+                     half_width_right_m: ArrayLike | None = None) -> Track:
+        """Track from a corner table (seed §7).
+
+        Args:
+            corners: rows ``(s_enter, s_apex_start, s_apex_end, s_exit, R_signed)`` [m]. The
+                curvature ramps linearly 0 -> 1/R over [s_enter, s_apex_start], holds 1/R over
+                [s_apex_start, s_apex_end] and ramps back to 0 over [s_apex_end, s_exit];
+                R > 0 is a left-hander. Rows sorted, not overlapping, inside [0, length_m];
+                between corners the track is straight.
+            length_m: track length L [m], > 0.
+            half_width_m: half width [m] of both sides: a scalar or an array of shape (N,) on the
+                grid, N = round(L / ds_m) + 1. May be None if both per-side widths are given.
+            closed: True for a circuit; it must close to 1 cm / 1 mrad and turn once (±2*pi).
+            name: track name.
+            start_speed_mps: speed at s = 0 [m/s]; required for open tracks, None for closed.
+            ds_m: requested grid spacing [m]; adjusted so that N - 1 steps fit L exactly.
+            half_width_left_m, half_width_right_m: per-side half widths [m] overriding
+                half_width_m (scalar or shape (N,)).
+        """
+        length = _finite_scalar(length_m, "length_m", positive=True)
+        curv = _corner_segments(corners, length)
+        return cls._from_piecewise(curv, length, half_width_m, half_width_left_m,
+                                   half_width_right_m, None, closed, name, start_speed_mps, ds_m)
+
+    @classmethod
+    def from_curvature(cls, s_m: ArrayLike, curvature_1pm: ArrayLike,
+                       half_width_m: ArrayLike | None, closed: bool, *, name: str = "custom",
+                       start_speed_mps: float | None = None, ds_m: float = 1.0,
+                       half_width_left_m: ArrayLike | None = None,
+                       half_width_right_m: ArrayLike | None = None) -> Track:
+        """Track from curvature samples, linearly interpolated between them.
+
+        Args:
+            s_m: arc length of the samples [m], shape (M,), strictly increasing from 0; the track
+                length is ``s_m[-1]``.
+            curvature_1pm: curvature at the samples [1/m], shape (M,), positive = left. For a
+                closed track the first and last sample are the same point and must agree.
+            half_width_m: half width [m] of both sides: a scalar or shape (M,) (one per sample).
+                May be None if both per-side widths are given.
+            closed: True for a circuit; it must close to 1 cm / 1 mrad and turn once (±2*pi).
+            name, start_speed_mps, ds_m, half_width_left_m, half_width_right_m: as in
+                :meth:`from_corners` (per-side widths: scalar or shape (M,)).
+        """
+        s = _finite_1d(s_m, "s_m")
+        k = _finite_1d(curvature_1pm, "curvature_1pm")
+        if k.size != s.size:
+            raise ValueError(f"curvature_1pm: expected {s.size} values (one per s_m sample), "
+                             f"got {k.size}")
+        if s.size < 2:
+            raise ValueError(f"s_m: need at least 2 samples, got {s.size}")
+        if s[0] != 0.0:
+            raise ValueError(f"s_m: must start at 0, got {float(s[0])!r}")
+        step = np.diff(s)
+        bad = np.flatnonzero(step <= 0.0)
+        if bad.size:
+            raise ValueError(f"s_m: must be strictly increasing, got {float(s[bad[0]])!r} then "
+                             f"{float(s[bad[0] + 1])!r} at index {bad[0] + 1}")
+        curv = _PiecewiseLinearCurvature(s[:-1], s[1:], k[:-1], k[1:])
+        return cls._from_piecewise(curv, float(s[-1]), half_width_m, half_width_left_m,
+                                   half_width_right_m, s, closed, name, start_speed_mps, ds_m)
+
+    @classmethod
+    def _from_piecewise(cls, curv: _PiecewiseLinearCurvature, length_m: float,
+                        half_width_m: ArrayLike | None, left: ArrayLike | None,
+                        right: ArrayLike | None, sample_s: FloatArray | None, closed: bool,
+                        name: str, start_speed_mps: float | None, ds_m: float) -> Track:
+        grid = _uniform_grid(length_m, ds_m)
+        closed = _check_bool(closed, "closed")
+        w_left, w_right = _resolve_widths(half_width_m, left, right, sample_s, grid, closed)
+        x, y = curv.positions(grid)
+        return cls(name=name, closed=closed, s_m=grid, curvature_1pm=curv.curvature(grid),
+                   half_width_left_m=w_left, half_width_right_m=w_right, x_m=x, y_m=y,
+                   heading_rad=curv.heading(grid), start_speed_mps=start_speed_mps)
+
+    @classmethod
+    def from_csv(cls, path: str | Path, *, name: str | None = None, ds_m: float = 1.0) -> Track:
+        """Closed track from a TUM racetrack-database CSV.
+
+        The file has a header line (optionally starting with ``#``) naming the columns
+        ``x_m, y_m, w_tr_right_m, w_tr_left_m`` (extra columns are ignored), then one centreline
+        point per line in driving order. The loop is closed implicitly: the last point does not
+        repeat the first (a repeated closing point is accepted and dropped).
+
+        A periodic cubic spline of x, y against cumulative chord length is resampled uniformly
+        in arc length; curvature and heading come from its derivatives, the world centreline is
+        the spline itself, and the widths are interpolated linearly and periodically in s.
+
+        Args:
+            path: CSV file.
+            name: track name; default: the file stem.
+            ds_m: requested grid spacing [m].
+        """
+        from scipy.interpolate import CubicSpline
+
+        path = Path(path)
+        lines = [ln for ln in path.read_text().splitlines() if ln.strip()]
+        if not lines:
+            raise ValueError(f"{path}: empty file")
+        columns = [c.strip() for c in lines[0].lstrip("#").split(",")]
+        for col in CSV_COLUMNS:
+            if col not in columns:
+                raise ValueError(f"{path}: missing column {col!r} in header {lines[0]!r} "
+                                 f"(need {', '.join(CSV_COLUMNS)})")
+        rows = [ln for ln in lines[1:] if not ln.lstrip().startswith("#")]
+        try:
+            data = np.loadtxt(rows, delimiter=",", ndmin=2, dtype=np.float64)
+        except ValueError as err:
+            raise ValueError(f"{path}: unreadable data: {err}") from None
+        if data.size and data.shape[1] != len(columns):
+            raise ValueError(f"{path}: header has {len(columns)} columns, data has "
+                             f"{data.shape[1]}")
+        col = {c: data[:, columns.index(c)] if data.size else np.empty(0) for c in CSV_COLUMNS}
+        for c, v in col.items():
+            bad = np.flatnonzero(~np.isfinite(v))
+            if bad.size:
+                raise ValueError(f"{path}: column {c!r} must be finite, got {float(v[bad[0]])!r} in "
+                                 f"data row {bad[0]}")
+        xy = np.stack([col["x_m"], col["y_m"]], axis=1)
+        widths = np.stack([col["w_tr_left_m"], col["w_tr_right_m"]], axis=1)
+        if len(xy) >= 2 and np.array_equal(xy[0], xy[-1]):
+            xy, widths = xy[:-1], widths[:-1]
+        if len(xy) < MIN_CSV_POINTS:
+            raise ValueError(f"{path}: x_m, y_m: need at least {MIN_CSV_POINTS} distinct "
+                             f"centreline points, got {len(xy)}")
+        for c, i in (("w_tr_left_m", 0), ("w_tr_right_m", 1)):
+            bad = np.flatnonzero(widths[:, i] <= 0.0)
+            if bad.size:
+                raise ValueError(f"{path}: column {c!r} must be > 0, got "
+                                 f"{float(widths[bad[0], i])!r} in data row {bad[0]}")
+
+        loop = np.vstack([xy, xy[:1]])
+        chord = np.hypot(*np.diff(loop, axis=0).T)
+        bad = np.flatnonzero(chord <= 0.0)
+        if bad.size:
+            raise ValueError(f"{path}: x_m, y_m: data rows {bad[0]} and "
+                             f"{(bad[0] + 1) % len(xy)} are the same point")
+        t_knots = np.concatenate([[0.0], np.cumsum(chord)])
+        spline = CubicSpline(t_knots, loop, axis=0, bc_type="periodic")
+        d1, d2 = spline.derivative(1), spline.derivative(2)
+
+        # Arc length S(t) by Gauss-Legendre on 8 sub-intervals per knot interval.
+        sub = 8
+        t_fine = np.interp(np.arange(sub * (len(t_knots) - 1) + 1) / sub,
+                           np.arange(len(t_knots)), t_knots)
+        a, b = t_fine[:-1], t_fine[1:]
+        half = 0.5 * (b - a)
+        tq = (0.5 * (a + b))[:, None] + half[:, None] * _GL_X[None, :]
+        speed = np.hypot(*np.moveaxis(d1(tq), -1, 0))
+        s_fine = np.concatenate([[0.0], np.cumsum(half * (speed @ _GL_W))])
+        length = float(s_fine[-1])
+        grid = _uniform_grid(length, ds_m)
+        t_of_s = CubicSpline(s_fine, t_fine)
+        t = np.clip(t_of_s(grid), 0.0, t_knots[-1])
+        t[0], t[-1] = 0.0, t_knots[-1]
+
+        pos, v, acc = spline(t), d1(t), d2(t)
+        curvature = (v[:, 0] * acc[:, 1] - v[:, 1] * acc[:, 0]) / np.hypot(v[:, 0], v[:, 1]) ** 3
+        heading = np.unwrap(np.arctan2(v[:, 1], v[:, 0]))
+        s_knots = s_fine[::sub]
+        w_loop = np.vstack([widths, widths[:1]])
+        w_left = np.interp(grid, s_knots, w_loop[:, 0])
+        w_right = np.interp(grid, s_knots, w_loop[:, 1])
+        return cls(name=path.stem if name is None else name, closed=True, s_m=grid,
+                   curvature_1pm=curvature, half_width_left_m=w_left,
+                   half_width_right_m=w_right, x_m=pos[:, 0], y_m=pos[:, 1],
+                   heading_rad=heading, start_speed_mps=None, require_single_turn=False)
+
+    # ---- checks ----------------------------------------------------------------------------
+
+    def closure_error(self) -> tuple[float, float]:
+        """(position gap [m], heading gap [rad]) between s = L and s = 0.
+
+        The heading gap is measured to the nearest multiple of 2*pi. Meaningful for closed
+        tracks; for open tracks it describes how far the sector is from closing.
+        """
+        gap = math.hypot(self.x_m[-1] - self.x_m[0], self.y_m[-1] - self.y_m[0])
+        turn = float(self.heading_rad[-1] - self.heading_rad[0])
+        return gap, abs(turn - 2.0 * math.pi * round(turn / (2.0 * math.pi)))
+
+    def _check_closure(self, require_single_turn: bool) -> None:
+        gap, heading_gap = self.closure_error()
+        turn = float(self.heading_rad[-1] - self.heading_rad[0])
+        if (gap >= CLOSURE_TOL_POSITION_M or heading_gap >= CLOSURE_TOL_HEADING_RAD
+                or (require_single_turn and abs(round(turn / (2.0 * math.pi))) != 1)):
+            raise ValueError(
+                f"closed: track {self.name!r} does not close: position gap {gap:.6g} m, heading "
+                f"gap {1e3 * heading_gap:.6g} mrad, total heading change {turn:.6g} rad "
+                f"(limits {CLOSURE_TOL_POSITION_M} m, {1e3 * CLOSURE_TOL_HEADING_RAD:g} mrad"
+                + (", total heading change ±2*pi)" if require_single_turn else ")"))
+
+    def _check_seam(self) -> None:
+        for k in ("curvature_1pm", "half_width_left_m", "half_width_right_m"):
+            a = getattr(self, k)
+            if abs(a[-1] - a[0]) > _SEAM_TOL:
+                raise ValueError(f"{k}: on a closed track s = 0 and s = L are the same point, "
+                                 f"but the values differ: {float(a[0])!r} and {float(a[-1])!r}")
+
+    # ---- queries ---------------------------------------------------------------------------
+
+    def _wrap(self, s: ArrayLike) -> FloatArray:
+        s = np.asarray(s, dtype=np.float64)
+        if not np.all(np.isfinite(s)):
+            raise ValueError(f"s: must be finite, got {s!r}")
+        if self.closed:
+            return np.mod(s, self.length_m)
+        return np.clip(s, 0.0, self.length_m)
+
+    def curvature(self, s: ArrayLike) -> FloatArray | float:
+        """Centreline curvature [1/m] at arc length s [m] (scalar or array), linear in s."""
+        s = self._wrap(s)
+        return _like(np.interp(s, self.s_m, self.curvature_1pm), s)
+
+    def half_widths(self, s: ArrayLike) -> tuple[FloatArray | float, FloatArray | float]:
+        """(left, right) half widths [m] at arc length s [m]."""
+        s = self._wrap(s)
+        return (_like(np.interp(s, self.s_m, self.half_width_left_m), s),
+                _like(np.interp(s, self.s_m, self.half_width_right_m), s))
+
+    def centerline(self, s: ArrayLike) -> tuple[FloatArray | float, ...]:
+        """(x [m], y [m], heading [rad]) of the centreline at arc length s [m].
+
+        Cubic Hermite interpolation between grid points with the exact derivatives
+        (dx/ds = cos psi, dy/ds = sin psi, dpsi/ds = kappa), so the result is continuous and
+        exact for a quadratic heading. For a closed track s wraps into [0, L), and the heading
+        is that of the first lap.
+        """
+        s = self._wrap(s)
+        i = np.clip(np.floor(s / self.ds_m).astype(np.intp), 0, self.s_m.size - 2)
+        h = self.ds_m
+        t = (s - self.s_m[i]) / h
+        t2, t3 = t * t, t * t * t
+        h00, h10 = 2 * t3 - 3 * t2 + 1, t3 - 2 * t2 + t
+        h01, h11 = -2 * t3 + 3 * t2, t3 - t2
+        psi0, psi1 = self.heading_rad[i], self.heading_rad[i + 1]
+
+        def hermite(p0, p1, m0, m1):
+            return h00 * p0 + h10 * h * m0 + h01 * p1 + h11 * h * m1
+
+        x = hermite(self.x_m[i], self.x_m[i + 1], np.cos(psi0), np.cos(psi1))
+        y = hermite(self.y_m[i], self.y_m[i + 1], np.sin(psi0), np.sin(psi1))
+        psi = hermite(psi0, psi1, self.curvature_1pm[i], self.curvature_1pm[i + 1])
+        return _like(x, s), _like(y, s), _like(psi, s)
+
+    def to_world(self, s: ArrayLike, n: ArrayLike, heading_error: ArrayLike
+                 ) -> tuple[FloatArray | float, ...]:
+        """World pose (X [m], Y [m], yaw [rad]) of a Frenet pose.
+
+        Args:
+            s: arc length [m].
+            n: lateral offset from the centreline [m], positive to the left.
+            heading_error: vehicle yaw minus centreline heading [rad].
+        """
+        x, y, psi = self.centerline(s)
+        n = np.asarray(n, dtype=np.float64)
+        heading_error = np.asarray(heading_error, dtype=np.float64)
+        X = x - n * np.sin(psi)
+        Y = y + n * np.cos(psi)
+        yaw = psi + heading_error
+        return _like(X, X), _like(Y, Y), _like(yaw, yaw)
+
+    def __repr__(self) -> str:
+        kind = "closed" if self.closed else f"open, start {self.start_speed_mps:g} m/s"
+        return (f"Track({self.name!r}, {self.length_m:.1f} m, {kind}, "
+                f"{self.s_m.size} points, ds={self.ds_m:.4g} m)")
+
+
+def _like(values: FloatArray, ref: ArrayLike) -> FloatArray | float:
+    """A Python float for 0-d input, the array otherwise."""
+    return float(values) if np.ndim(ref) == 0 else np.asarray(values)

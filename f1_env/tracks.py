@@ -1,0 +1,153 @@
+"""Built-in tracks, by name.
+
+Corner rows are ``(s_enter, s_apex_start, s_apex_end, s_exit, R_signed)`` [m] as in the seed's
+§7 table (clothoid in, constant-radius arc, clothoid out; R > 0 is a left-hander); everything
+between corners is straight. All tracks are 12 m wide (half width 6 m each side).
+
+``seed_sector`` -- the seed's sector, open, 3 100 m, standing start at s = 0 with 60 m/s:
+
+    ====  ===========  ===============  =====
+    row   s [m]        R [m]            kind
+    ====  ===========  ===============  =====
+    C1    350-600      +150             fast left
+    C2a   800-950      +40              chicane in (left)
+    C2b   980-1080     -40              chicane out (right)
+    C3    1300-1500    -25              hairpin (right)
+    C4    1900-2300    +200             sweeper (left; the seed's text calls it a right,
+                                        its table -- used here -- has +200)
+    ====  ===========  ===============  =====
+
+``gp_circuit`` -- synthetic grand-prix circuit, closed, counter-clockwise, 5 182.06 m. Start line
+on the main straight 410 m after the last corner; the main straight is 1 310 m long (410 m before
+the line, 900 m after it), enough to reach the car's ~99 m/s top speed.
+
+    ====  ==============  ========  ======  ==========================================
+    turn  s [m]           R [m]     turn    kind
+    ====  ==============  ========  ======  ==========================================
+    T1    900-1035        +60       +91 deg medium left at the end of the main straight
+    T2    1255-1300       -40       -36 deg chicane, right
+    T3    1330-1375       +40       +36 deg chicane, left (30 m after T2)
+    T4    1695-2145       +250      +89 deg fast sweeper, left
+    T5    2645-2750       +300      +12 deg fast kink, left (back straight)
+    T6    2830-2935       -300      -12 deg fast kink, right
+    T7    3485-3578       +20       +181 deg hairpin, left (after a 550 m straight)
+    T8    3688-3838       -70       -90 deg medium right
+    T9    3898-4138       -350      -29 deg fast sweeper, right (esses)
+    T10   4168-4408       +350      +29 deg fast sweeper, left (esses)
+    T11   4581.6-4771.6   +89.67    +89 deg medium left onto the main straight
+    ====  ==============  ========  ======  ==========================================
+
+``short_circuit`` -- synthetic technical circuit, closed, clockwise, 2 458.99 m; slow and medium
+corners only, longest straight 440 m (main straight 355 m: 105 m before the line, 250 after it).
+
+    ====  ==============  ========  ======  ==========================================
+    turn  s [m]           R [m]     turn    kind
+    ====  ==============  ========  ======  ==========================================
+    T1    250-330         -35       -90 deg slow right
+    T2    480-540         +50       +46 deg medium left
+    T3    620-680         -50       -46 deg medium right
+    T4    830-940         -60       -76 deg medium right
+    T5    1140-1220       -18       -175 deg hairpin, right
+    T6    1340-1430       +25       +149 deg slow left (hairpin-like)
+    T7    1870-1970       -45       -89 deg medium right (after the 440 m back straight)
+    T8    2253.7-2353.7   -51.20    -78 deg medium right onto the main straight
+    ====  ==============  ========  ======  ==========================================
+
+How the closed tables were made: all rows but the last were chosen with round numbers. Then
+three numbers were solved (``scipy.optimize.fsolve``, from the analytic heading sum and the
+2x2 linear system that the two straight lengths give) so that the centreline turns by exactly
++-2*pi and ends at its start: the last corner's radius, the length of the straight before the
+last corner (which moves the last corner, hence its non-round positions) and the final straight
+(hence the non-round length). The solved values are hard-coded below at full float precision;
+nothing is solved at import. Closure achieved (1 m grid): below 1e-12 m and 1e-15 rad.
+"""
+
+from __future__ import annotations
+
+import functools
+
+from f1_env.track import Track
+
+__all__ = ["GP_CIRCUIT_CORNERS", "SEED_SECTOR_CORNERS", "SHORT_CIRCUIT_CORNERS", "get", "names"]
+
+HALF_WIDTH_M = 6.0
+"""Half width [m] of every built-in track (12 m wide)."""
+
+SEED_SECTOR_CORNERS = (
+    # (s_enter, s_apex_start, s_apex_end, s_exit, R_signed) [m]
+    (350.0, 430.0, 520.0, 600.0, +150.0),     # C1 fast left
+    (800.0, 840.0, 900.0, 950.0, +40.0),      # C2a chicane in
+    (980.0, 1010.0, 1040.0, 1080.0, -40.0),   # C2b chicane out
+    (1300.0, 1360.0, 1440.0, 1500.0, -25.0),  # C3 hairpin (right)
+    (1900.0, 1990.0, 2200.0, 2300.0, +200.0),  # C4 sweeper (left)
+)
+SEED_SECTOR_LENGTH_M = 3100.0
+SEED_SECTOR_START_SPEED_MPS = 60.0
+
+GP_CIRCUIT_CORNERS = (
+    (900.0, 940.0, 995.0, 1035.0, 60.0),        # T1 medium left
+    (1255.0, 1275.0, 1280.0, 1300.0, -40.0),    # T2 chicane right
+    (1330.0, 1350.0, 1355.0, 1375.0, 40.0),     # T3 chicane left
+    (1695.0, 1755.0, 2085.0, 2145.0, 250.0),    # T4 fast sweeper left
+    (2645.0, 2685.0, 2710.0, 2750.0, 300.0),    # T5 kink left
+    (2830.0, 2870.0, 2895.0, 2935.0, -300.0),   # T6 kink right
+    (3485.0, 3515.0, 3548.0, 3578.0, 20.0),     # T7 hairpin left
+    (3688.0, 3728.0, 3798.0, 3838.0, -70.0),    # T8 medium right
+    (3898.0, 3958.0, 4078.0, 4138.0, -350.0),   # T9 sweeper right
+    (4168.0, 4228.0, 4348.0, 4408.0, 350.0),    # T10 sweeper left
+    (4581.611239439376, 4631.611239439376, 4721.611239439376, 4771.611239439376,
+     89.66998303008798),                         # T11 medium left (solved)
+)
+GP_CIRCUIT_LENGTH_M = 5182.064166370379  # solved
+
+SHORT_CIRCUIT_CORNERS = (
+    (250.0, 275.0, 305.0, 330.0, -35.0),        # T1 slow right
+    (480.0, 500.0, 520.0, 540.0, 50.0),         # T2 medium left
+    (620.0, 640.0, 660.0, 680.0, -50.0),        # T3 medium right
+    (830.0, 860.0, 910.0, 940.0, -60.0),        # T4 medium right
+    (1140.0, 1165.0, 1195.0, 1220.0, -18.0),    # T5 hairpin right
+    (1340.0, 1365.0, 1405.0, 1430.0, 25.0),     # T6 slow left
+    (1870.0, 1900.0, 1940.0, 1970.0, -45.0),    # T7 medium right
+    (2253.7200880005385, 2283.7200880005385, 2323.7200880005385, 2353.7200880005385,
+     -51.19532709905629),                        # T8 medium right (solved)
+)
+SHORT_CIRCUIT_LENGTH_M = 2458.9870357103428  # solved
+
+
+def _seed_sector() -> Track:
+    return Track.from_corners(SEED_SECTOR_CORNERS, SEED_SECTOR_LENGTH_M, HALF_WIDTH_M, False,
+                              name="seed_sector", start_speed_mps=SEED_SECTOR_START_SPEED_MPS)
+
+
+def _gp_circuit() -> Track:
+    return Track.from_corners(GP_CIRCUIT_CORNERS, GP_CIRCUIT_LENGTH_M, HALF_WIDTH_M, True,
+                              name="gp_circuit")
+
+
+def _short_circuit() -> Track:
+    return Track.from_corners(SHORT_CIRCUIT_CORNERS, SHORT_CIRCUIT_LENGTH_M, HALF_WIDTH_M, True,
+                              name="short_circuit")
+
+
+_BUILDERS = {
+    "seed_sector": _seed_sector,
+    "gp_circuit": _gp_circuit,
+    "short_circuit": _short_circuit,
+}
+
+
+def names() -> list[str]:
+    """Names of the built-in tracks."""
+    return list(_BUILDERS)
+
+
+def get(name: str) -> Track:
+    """The built-in track ``name`` (built once, then cached; its arrays are read-only)."""
+    if not isinstance(name, str) or name not in _BUILDERS:
+        raise ValueError(f"name: unknown track {name!r}; known: {', '.join(_BUILDERS)}")
+    return _build(name)
+
+
+@functools.cache
+def _build(name: str) -> Track:
+    return _BUILDERS[name]()

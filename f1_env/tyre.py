@@ -1,0 +1,53 @@
+"""Tyre forces: Pacejka magic formula, eq. (5), and the per-axle friction ellipse, eq. (6)."""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+
+def magic_formula(slip, fz_n, mu, b, c, e):
+    """Eq. (5): ``F = D sin(C atan(B s - E (B s - atan(B s))))`` with ``D = mu * Fz``.
+
+    Args:
+      slip: slip ratio [-] (longitudinal) or slip angle [rad] (lateral).
+      fz_n: normal load [N], >= 0.
+      mu, b, c, e: peak friction and the stiffness, shape and curvature factors.
+    Returns:
+      Force [N], with the sign of ``slip``.
+    """
+    bs = b * slip
+    return mu * fz_n * jnp.sin(c * jnp.arctan(bs - e * (bs - jnp.arctan(bs))))
+
+
+def peak_slip(b, c, e):
+    """Slip at which eq. (5) peaks, where ``C atan(phi) = pi/2`` (closed form for E = 0).
+
+    For E != 0 the peak solves ``x - E (x - atan x) = tan(pi / (2 C))`` for ``x = B s``; a few
+    Newton steps from the E = 0 value converge.
+    """
+    target = jnp.tan(jnp.pi / (2.0 * c))
+    x = target
+    for _ in range(20):
+        g = x - e * (x - jnp.arctan(x)) - target
+        dg = 1.0 - e * (1.0 - 1.0 / (1.0 + x * x))
+        x = x - g / dg
+    return x / b
+
+
+def friction_ellipse(fx_n, fy_n, fz_n, mu):
+    """Eq. (6), per axle: scale an (Fx, Fy) pair onto the ellipse when it lies outside.
+
+    Both semi-axes are ``mu * Fz`` (the peak of eq. (5) in either direction), so the cap keeps
+    ``hypot(Fx, Fy) <= mu * Fz``. Inside it the pair passes through unchanged.
+    """
+    limit = mu * fz_n
+    demand = jnp.sqrt(fx_n * fx_n + fy_n * fy_n + 1e-12)
+    scale = jnp.minimum(1.0, limit / demand)
+    return fx_n * scale, fy_n * scale
+
+
+
+def linear_tyre(slip, fz_n, mu, b, c, e):
+    """The slope of eq. (5) at zero slip, ``B C D``, times the slip: the unsaturated tyre."""
+    del e
+    return b * c * mu * fz_n * slip
