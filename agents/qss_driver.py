@@ -10,7 +10,8 @@ racing driver knows of their car.
   brake force). Throttle is eased when the rear slip ratio passes the tyre's peak.
 * **Steering**: feed-forward of the centreline curvature a short time ahead through the
   kinematic steer angle ``atan(L kappa)``, with pure-pursuit feedback on the lateral offset and
-  heading error, and yaw-rate feedback against the curvature being driven.
+  heading error, and yaw-rate feedback on the curvature being driven (``r / v``), whose gain
+  in steer angle falls with speed as the car's yaw response grows.
 """
 
 from __future__ import annotations
@@ -36,14 +37,21 @@ class DriverGains:
     """Tuning of the QSS driver (SI units)."""
 
     speed_gain_1ps: float = 2.0  # acceleration per m/s of speed error
-    accel_preview_s: float = 0.10  # where the reference acceleration is read, ahead in time
-    speed_preview_s: float = 0.05  # where the reference speed is read
+    accel_preview_s: float = 0.01  # where the reference acceleration is read, ahead in time
+    speed_preview_s: float = 0.0  # where the reference speed is read
     steer_preview_s: float = 0.12  # where the curvature feed-forward is read
     pursuit_time_s: float = 0.9  # pure-pursuit look-ahead distance / speed
     pursuit_min_m: float = 8.0
     pursuit_max_m: float = 60.0
-    yaw_gain_s: float = 0.15  # steer [rad] per rad/s of yaw-rate error
-    slip_band: float = 0.05  # throttle fades to zero this far past the peak slip ratio
+    yaw_gain: float = 3.0  # extra curvature command per unit of curvature error (kappa - r/v)
+    yaw_gain_s: float = 0.0  # steer [rad] per rad/s of yaw-rate error
+    slip_start: float = 1.0  # throttle fades from this fraction of the peak slip ratio ...
+    slip_end: float = 1.5  # ... to zero at this fraction
+    rear_slip_start: float = 0.8  # throttle fades from this fraction of the peak slip angle ...
+    rear_slip_end: float = 1.1  # ... to zero at this fraction (rear axle sliding)
+    countersteer_gain: float = 2.0  # steer [rad] per rad of rear slip angle past rear_slip_start
+    grip_use_accel: float = 1.0  # fraction of the car's traction limit ever demanded
+    grip_use_brake: float = 1.5  # fraction of the car's braking limit ever demanded
 
 
 class QSSDriver:
@@ -71,6 +79,7 @@ class QSSDriver:
         n = o[_IDX["n"]] * 6.0
         xi = o[_IDX["heading_error"]] * (jnp.pi / 4)
         r = o[_IDX["yaw_rate"]] * core.YAW_RATE_SCALE_RADPS
+        vy = o[_IDX["vy"]] * core.LATERAL_SPEED_SCALE_MPS
         slip = o[_IDX["slip_ratio_rear"]] * core.SLIP_SCALE
         curv_d = jnp.asarray(core.CURVATURE_PREVIEW_M, obs.dtype)
         ref_d = jnp.asarray(core.SPEED_PREVIEW_M, obs.dtype)
@@ -79,19 +88,32 @@ class QSSDriver:
 
         # --- speed
         d_a = v * g.accel_preview_s
-        h = 5.0
+        h = 2.0
         v_lo = jnp.interp(d_a, ref_d, ref)
         v_hi = jnp.interp(d_a + h, ref_d, ref)
         a_ff = (v_hi * v_hi - v_lo * v_lo) / (2.0 * h)
         v_tgt = jnp.interp(v * g.speed_preview_s, ref_d, ref)
         a_cmd = a_ff + g.speed_gain_1ps * (v_tgt - vx)
-        drag = 0.5 * p.aero.air_density_kgpm3 * p.aero.drag_area_m2 * vx * jnp.abs(vx)
-        force = ch.mass_kg * a_cmd + drag
-        traction = jnp.maximum(qss.traction_force_n(jnp.maximum(vx, 0.5), p), 1.0)
+        # Never ask for more than the car can give here (the envelope the reference is built on).
+        kappa_now = curv[0]
+        a_cmd = jnp.clip(a_cmd, -g.grip_use_brake * qss.decel_limit_mps2(v, kappa_now, p),
+                         g.grip_use_accel * jnp.maximum(qss.accel_limit_mps2(v, kappa_now, p), 0.0))
+        force = ch.mass_kg * a_cmd + qss.cornering_resistance_n(vx, kappa_now, p)
+        v_pos = jnp.maximum(vx, 0.5)
+        traction = qss.traction_with_slip_n(v_pos, qss.traction_force_n(v_pos, p), p)
+        traction = jnp.maximum(traction, 1.0)
         brake_full = ptm.max_brake_torque_nm(p.brakes) / pt.wheel_radius_m
         throttle = jnp.clip(force / traction, 0.0, 1.0)
         kappa_peak = peak_slip(p.tyre.b_long, p.tyre.c_long, p.tyre.e_long)
-        throttle = throttle * jnp.clip(1.0 - (slip - kappa_peak) / g.slip_band, 0.0, 1.0)
+        fade = (slip - g.slip_start * kappa_peak) / ((g.slip_end - g.slip_start) * kappa_peak)
+        throttle = throttle * jnp.clip(1.0 - fade, 0.0, 1.0)
+        # Rear axle near its lateral peak: lift, or the drive force pushes it into a slide.
+        alpha_r_signed = jnp.arctan((ch.cog_to_rear_m * r - vy) / v)
+        alpha_r = jnp.abs(alpha_r_signed)
+        alpha_peak = peak_slip(p.tyre.b_lat, p.tyre.c_lat, p.tyre.e_lat)
+        slide = (alpha_r - g.rear_slip_start * alpha_peak) / (
+            (g.rear_slip_end - g.rear_slip_start) * alpha_peak)
+        throttle = throttle * jnp.clip(1.0 - slide, 0.0, 1.0)
         brake = jnp.clip(-force / brake_full, 0.0, 1.0)
 
         # --- steering
@@ -99,7 +121,11 @@ class QSSDriver:
         ld = jnp.clip(v * g.pursuit_time_s, g.pursuit_min_m, g.pursuit_max_m)
         kappa_cmd = kappa_ff - 2.0 * (n + ld * jnp.sin(xi)) / (ld * ld)
         wheelbase = ch.cog_to_front_m + ch.cog_to_rear_m
-        steer = jnp.arctan(wheelbase * kappa_cmd) + g.yaw_gain_s * (v * kappa_cmd - r)
+        kappa_yaw = kappa_cmd + g.yaw_gain * (kappa_cmd - r / v)
+        steer = jnp.arctan(wheelbase * kappa_yaw) + g.yaw_gain_s * (v * kappa_cmd - r)
+        # Counter-steer when the rear axle slides: take front grip away to stop the rotation.
+        excess = jnp.maximum(alpha_r - g.rear_slip_start * alpha_peak, 0.0)
+        steer = steer - g.countersteer_gain * jnp.sign(alpha_r_signed) * excess
         steer_norm = steer / p.steering.max_angle_rad
         return jnp.clip(jnp.stack([steer_norm, 2.0 * throttle - 1.0, 2.0 * brake - 1.0]),
                         -1.0, 1.0).astype(obs.dtype)

@@ -21,7 +21,7 @@ from f1_env.params import VehicleParams
 from f1_env.trackdata import TrackData
 
 CURVATURE_PREVIEW_M = (0.0, 10.0, 20.0, 35.0, 50.0, 75.0, 100.0, 150.0, 200.0, 250.0, 300.0)
-SPEED_PREVIEW_M = (0.0, 5.0, 10.0, 25.0, 50.0, 100.0, 200.0, 300.0)
+SPEED_PREVIEW_M = (0.0, 2.0, 5.0, 10.0, 25.0, 50.0, 100.0, 200.0, 300.0)
 NUM_SECTORS = 3
 
 # Termination reasons (info["reason"]).
@@ -85,7 +85,7 @@ class EnvState:
 
 
 def make_params(track, vehicle: VehicleParams | None = None, *, laps=1, start_speed_mps=None,
-                control_hz=20.0, physics_hz=100.0, reward="qss_delta", randomize_start=False,
+                control_hz=50.0, physics_hz=200.0, reward="qss_delta", randomize_start=False,
                 max_lap_time_factor=2.0, off_track_margin_m=1.0, crash_penalty_s=10.0,
                 start_noise=(0.5, 0.02, 0.03), profile=None, dtype=None) -> EnvParams:
     """Build :class:`EnvParams` for ``track`` (a :class:`f1_env.track.Track`).
@@ -161,7 +161,7 @@ def observation(state: EnvState, params: EnvParams):
         (right + v.n_m) / 6.0,
     ])
     tail = jnp.stack([
-        jnp.clip(v.slip_ratio_rear / SLIP_SCALE, -5.0, 5.0),
+        jnp.clip(out["slip_ratio_rear"] / SLIP_SCALE, -5.0, 5.0),
         2.0 * v.gear.astype(s.dtype) / (n_gears - 1) - 1.0,
         2.0 * out["engine_rpm"] / RPM_SCALE - 1.0,
         v.steer_rad / vp.steering.max_angle_rad,
@@ -264,7 +264,8 @@ def step(key, state: EnvState, action, params: EnvParams):
     info = dict(parts)
     info.update(reason=reason, time_s=t1, s_m=s_end, speed_mps=out["speed_mps"],
                 ax_mps2=out["ax_mps2"], ay_mps2=out["ay_mps2"], engine_rpm=out["engine_rpm"],
-                gear=veh.gear + 1, steer_rad=veh.steer_rad, throttle=throttle, brake=brake)
+                gear=veh.gear + 1, steer_rad=veh.steer_rad, throttle=throttle, brake=brake,
+                slip_ratio_rear=out["slip_ratio_rear"])
     return observation(new, params), new, reward, terminated, truncated, info
 
 

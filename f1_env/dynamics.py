@@ -10,9 +10,8 @@ load transfer (SEED_NOTES 9). Forces follow the seed's eqs. (1)-(6):
 * axle loads from weight, aero and longitudinal load transfer, eq. (4) + ``m a_x h / L``;
 * magic-formula tyres, eq. (5), capped per axle by the friction ellipse, eq. (6);
 * front brake force applied at the front contact patch, rear brake and drive torques on the
-  rear wheel, whose spin dynamics ``I_w dw/dt = T_drive - T_brake - F_xr r_w`` close the loop;
-  the rear slip ratio follows eq. (2) through a first-order relaxation length (transient slip),
-  which keeps it finite at standstill.
+  rear wheel, whose spin dynamics ``I dw/dt = T_drive - T_brake - F_xr r_w`` close the loop
+  (``I`` = wheel inertia + engine inertia x gear ratio^2, the engine being clutched in).
 
 The wheel-spin mode is stiff at low speed (its rate grows like ``C_kappa r_w^2 / (I_w v_x)``) and
 so is the lateral mode, so the continuous state is integrated with the L-stable, second-order
@@ -39,7 +38,7 @@ OMEGA_BRAKE_RADPS = 1.0
 MIN_AXLE_LOAD_N = 50.0
 
 STATE_FIELDS = ("s_m", "n_m", "heading_error_rad", "vx_mps", "vy_mps", "yaw_rate_radps",
-                "omega_rear_radps", "slip_ratio_rear", "ax_lag_mps2")
+                "omega_rear_radps", "ax_lag_mps2")
 NUM_CONTINUOUS = len(STATE_FIELDS)
 
 
@@ -55,7 +54,6 @@ class VehicleState:
     vy_mps: jax.Array  # body lateral velocity [m/s], left positive
     yaw_rate_radps: jax.Array  # [rad/s], counter-clockwise positive
     omega_rear_radps: jax.Array  # rear-axle wheel speed [rad/s]
-    slip_ratio_rear: jax.Array  # rear slip ratio [-], relaxes towards eq. (2)
     ax_lag_mps2: jax.Array  # lagged longitudinal acceleration for the load transfer [m/s^2]
     steer_rad: jax.Array  # road-wheel steer angle (after the rate limit) [rad]
     gear: jax.Array  # int32, 0 = 1st gear
@@ -81,8 +79,7 @@ def initial_state(speed_mps, params, *, s_m=0.0, n_m=0.0, heading_error_rad=0.0,
     gear = jnp.minimum(jnp.sum(rpm >= pt.upshift_rpm), pt.gear_ratios.shape[-1] - 1)
     return VehicleState(
         s_m=f(s_m), n_m=f(n_m), heading_error_rad=f(heading_error_rad), vx_mps=f(speed_mps),
-        vy_mps=f(0.0), yaw_rate_radps=f(0.0), omega_rear_radps=omega, slip_ratio_rear=f(0.0),
-        ax_lag_mps2=f(0.0),
+        vy_mps=f(0.0), yaw_rate_radps=f(0.0), omega_rear_radps=omega, ax_lag_mps2=f(0.0),
         steer_rad=f(0.0), gear=gear.astype(jnp.int32), shift_timer_s=f(0.0))
 
 
@@ -111,7 +108,7 @@ def forces(x, steer_rad, throttle, brake, gear, in_shift, params, kappa_1pm, *,
     ``unsaturated=True`` swaps eqs. (5)-(6) for linear tyres (the integrator's step matrix).
     """
     tyre = linear_tyre if unsaturated else magic_formula
-    _, n, xi, vx, vy, r, omega, kappa_r, ax_lag = (x[i] for i in range(NUM_CONTINUOUS))
+    _, n, xi, vx, vy, r, omega, ax_lag = (x[i] for i in range(NUM_CONTINUOUS))
     ch, ty, pt = params.chassis, params.tyre, params.powertrain
     a, b = ch.cog_to_front_m, ch.cog_to_rear_m
 
@@ -122,6 +119,7 @@ def forces(x, steer_rad, throttle, brake, gear, in_shift, params, kappa_1pm, *,
     vx_den = jnp.sqrt(vx * vx + V_LOW_MPS * V_LOW_MPS)
     alpha_f = steer_rad - jnp.arctan((vy + a * r) / vx_den)  # eq. (1)
     alpha_r = -jnp.arctan((vy - b * r) / vx_den)
+    kappa_r = (omega * pt.wheel_radius_m - vx) / vx_den  # eq. (2)
 
     t_brake_f, t_brake_r = ptm.brake_torques_nm(brake, params.brakes)
     fx_f_raw = -t_brake_f / pt.wheel_radius_m * jnp.tanh(vx / V_BRAKE_MPS)
@@ -152,7 +150,7 @@ def forces(x, steer_rad, throttle, brake, gear, in_shift, params, kappa_1pm, *,
 def derivatives(x, steer_rad, throttle, brake, gear, in_shift, params, td, *,
                 unsaturated=False):
     """Time derivative of the continuous state (eq. (3), wheel spin, Frenet kinematics)."""
-    s, n, xi, vx, vy, r, omega, kappa_r, ax_lag = (x[i] for i in range(NUM_CONTINUOUS))
+    s, n, xi, vx, vy, r, omega, ax_lag = (x[i] for i in range(NUM_CONTINUOUS))
     kappa = trackdata.curvature(td, s)
     f = forces(x, steer_rad, throttle, brake, gear, in_shift, params, kappa,
                unsaturated=unsaturated)
@@ -162,20 +160,16 @@ def derivatives(x, steer_rad, throttle, brake, gear, in_shift, params, td, *,
     dvy = f["ay_mps2"] - vx * r
     dr = f["mz_nm"] / ch.yaw_inertia_kgm2
     brake_r = f["brake_torque_rear_nm"] * jnp.tanh(omega / OMEGA_BRAKE_RADPS)
-    domega = (f["drive_torque_nm"] - brake_r - f["fx_rear_n"] * pt.wheel_radius_m) / (
-        pt.rear_wheel_inertia_kgm2)
-    # Transient slip (Pacejka 2002, sec. 7.2): the slip ratio relaxes towards eq. (2) over the
-    # relaxation length. Its steady state is eq. (2); it stays finite at standstill, and the
-    # stiff part of the wheel loop becomes linear, which the Rosenbrock step handles exactly.
-    slip_speed = omega * pt.wheel_radius_m - vx
-    dkappa = (slip_speed - jnp.abs(vx) * kappa_r) / params.tyre.relaxation_length_m
+    ratio = jnp.asarray(pt.gear_ratios)[gear]
+    inertia = pt.rear_wheel_inertia_kgm2 + pt.engine_inertia_kgm2 * ratio * ratio
+    domega = (f["drive_torque_nm"] - brake_r - f["fx_rear_n"] * pt.wheel_radius_m) / inertia
     dax = (f["ax_mps2"] - ax_lag) / ch.load_transfer_lag_s
 
     # Curvilinear kinematics: progress, offset and heading error relative to the centreline.
     ds = (vx * jnp.cos(xi) - vy * jnp.sin(xi)) / jnp.maximum(1.0 - n * kappa, 0.05)
     dn = vx * jnp.sin(xi) + vy * jnp.cos(xi)
     dxi = r - kappa * ds
-    return jnp.stack([ds, dn, dxi, dvx, dvy, dr, domega, dkappa, dax])
+    return jnp.stack([ds, dn, dxi, dvx, dvy, dr, domega, dax])
 
 
 _GAMMA = 1.0 + 1.0 / jnp.sqrt(2.0)

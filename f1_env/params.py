@@ -136,12 +136,11 @@ class Tyre:
     b_lat: float = 16.64
     c_lat: float = 1.45
     e_lat: float = 0.0
-    relaxation_length_m: float = 0.25  # longitudinal transient-slip relaxation length
 
     def __post_init__(self):
         if _skip(self):
             return
-        _positive("Tyre", self, "mu", "b_long", "c_long", "b_lat", "c_lat", "relaxation_length_m")
+        _positive("Tyre", self, "mu", "b_long", "c_long", "b_lat", "c_lat")
         for n in ("c_long", "c_lat"):
             _check("Tyre", n, getattr(self, n), lambda a: a < 2, "< 2 (a peaked curve)")
         for n in ("e_long", "e_lat"):
@@ -180,7 +179,8 @@ class Powertrain:
     idle_rpm: float = 3500.0
     efficiency: float = 0.93  # engine -> rear axle
     wheel_radius_m: float = 0.33
-    rear_wheel_inertia_kgm2: float = 1.2  # rear axle: both wheels + driveline
+    rear_wheel_inertia_kgm2: float = 1.2  # rear axle: both wheels
+    engine_inertia_kgm2: float = 0.02  # crank, clutch and MGU-K; seen at the wheels x ratio^2
 
     def __post_init__(self):
         if _skip(self):
@@ -202,6 +202,8 @@ class Powertrain:
                "positive and strictly decreasing (1st gear first)")
         _positive("Powertrain", self, "upshift_rpm", "downshift_rpm", "rev_limit_rpm",
                   "rev_limit_band_rpm", "idle_rpm", "wheel_radius_m", "rear_wheel_inertia_kgm2")
+        _check("Powertrain", "engine_inertia_kgm2", self.engine_inertia_kgm2, lambda a: a >= 0,
+               ">= 0")
         _check("Powertrain", "shift_time_s", self.shift_time_s, lambda a: a >= 0, ">= 0")
         _check("Powertrain", "efficiency", self.efficiency, lambda a: (a > 0) & (a <= 1),
                "in (0, 1]")

@@ -13,6 +13,9 @@ ch. 4) over a g-g-V envelope derived from the vehicle model rather than a point-
 * **Braking** on both axles, split by the bias, capped by the peak torques and by each axle's
   friction ellipse with load transfer; drag helps.
 * **Drag** everywhere; top speed is where the engine force meets drag.
+* **Steady-state bicycle corrections**: the body slip and steer angle of a cornering bicycle
+  (slip angles from inverting eq. (5)) cost a longitudinal force that the rear axle must also
+  deliver, and the traction force is read at the engine speed of the slipping rear wheel.
 
 Each axle limit with load transfer is a quadratic in the axle force and is solved in closed
 form, so the profile is differentiable in the vehicle parameters. The cornering limit
@@ -116,6 +119,64 @@ def _axle_force_limit(c, a0, k, fy, mu):
     return jnp.where(feasible, jnp.maximum(limit, 0.0), 0.0)
 
 
+def _slip_for_utilisation(u, b, c, e):
+    """Slip at which eq. (5) delivers the fraction ``u`` in [0, 1] of its peak (rising side)."""
+    u = jnp.clip(u, 0.0, 1.0)
+    target = jnp.tan(jnp.arcsin(u) / c)
+    x = target
+    for _ in range(6):  # Newton on x - E (x - atan x) = target; exact in one step for E = 0
+        g = x - e * (x - jnp.arctan(x)) - target
+        x = x - g / (1.0 - e * x * x / (1.0 + x * x))
+    return x / b
+
+
+def _cornering_terms(v, kappa, params):
+    """Per-axle lateral forces of steady cornering and the longitudinal force it costs.
+
+    A cornering bicycle runs at a body slip angle ``beta ~ b kappa - alpha_r`` and steers its
+    front wheels by ``delta ~ L kappa + alpha_f - alpha_r``. Holding speed then needs, beyond
+    drag, ``m a_y (tan(alpha_r) - b kappa)`` (the centripetal acceleration has a body-x
+    component) plus ``F_yf sin(delta)`` (the steered front force points backwards). Slip angles
+    come from inverting eq. (5) at each axle's lateral utilisation.
+    """
+    ch, ty = params.chassis, params.tyre
+    m, mu = ch.mass_kg, ty.mu
+    wheelbase = ch.cog_to_front_m + ch.cog_to_rear_m
+    fz_f0, fz_r0, drag, _ = _loads(v, params)
+    k_abs = jnp.abs(kappa)
+    ay = v * v * k_abs
+    fy_f = m * ay * ch.cog_to_rear_m / wheelbase
+    fy_r = m * ay * ch.cog_to_front_m / wheelbase
+    alpha_f = _slip_for_utilisation(fy_f / (mu * fz_f0), ty.b_lat, ty.c_lat, ty.e_lat)
+    alpha_r = _slip_for_utilisation(fy_r / (mu * fz_r0), ty.b_lat, ty.c_lat, ty.e_lat)
+    delta = wheelbase * k_abs + alpha_f - alpha_r
+    crab = m * ay * (jnp.tan(alpha_r) - ch.cog_to_rear_m * k_abs) + fy_f * jnp.sin(delta)
+    return fz_f0, fz_r0, drag, fy_f, fy_r, crab
+
+
+def cornering_resistance_n(v, kappa, params):
+    """Longitudinal force [N] that holding speed ``v`` on ``kappa`` costs: drag plus the body-slip
+    and steer-angle terms of a cornering bicycle (see :func:`_cornering_terms`)."""
+    _, _, drag, _, _, crab = _cornering_terms(v, kappa, params)
+    return drag + crab
+
+
+def traction_with_slip_n(v, force, params):
+    """Full-throttle force at the road [N] at speed ``v`` when the rear axle delivers about
+    ``force``: the engine runs at the speed of the slipping wheel (quasi-static, no load
+    transfer)."""
+    _, fz_r0, _, _ = _loads(v, params)
+    return _traction_with_slip(v, force, fz_r0, params)
+
+
+def _traction_with_slip(v, force, fz_r, params):
+    """Engine force at the road when delivering ``force``: the wheel turns faster than the road
+    by the slip ratio the tyre needs, and the engine runs at that speed."""
+    ty = params.tyre
+    slip = _slip_for_utilisation(force / (ty.mu * fz_r), ty.b_long, ty.c_long, ty.e_long)
+    return traction_force_n(v * (1.0 + slip), params) / (1.0 + slip)
+
+
 def accel_limit_mps2(v, kappa, params, model="axle"):
     """Largest longitudinal acceleration [m/s^2] at speed ``v`` on curvature ``kappa``.
 
@@ -124,49 +185,52 @@ def accel_limit_mps2(v, kappa, params, model="axle"):
     """
     ch, ty = params.chassis, params.tyre
     m, mu = ch.mass_kg, ty.mu
-    fz_f0, fz_r0, drag, fz_total = _loads(v, params)
-    ay = v * v * jnp.abs(kappa)
-    engine = traction_force_n(v, params)
     if model == "point_mass":
+        _, _, drag, fz_total = _loads(v, params)
+        ay = v * v * jnp.abs(kappa)
+        engine = traction_force_n(v, params)
         grip = mu * fz_total
         fx = jnp.sqrt(jnp.maximum(grip * grip - (m * ay) ** 2, 0.0))
         fx = jnp.where(m * ay <= grip, jnp.minimum(fx, engine), 0.0)
         return (fx - drag) / m
+    fz_f0, fz_r0, drag, fy_f, fy_r, crab = _cornering_terms(v, kappa, params)
+    resist = drag + crab
     wheelbase = ch.cog_to_front_m + ch.cog_to_rear_m
     k = ch.cog_height_m / wheelbase
-    fy_f = m * ay * ch.cog_to_rear_m / wheelbase
-    fy_r = m * ay * ch.cog_to_front_m / wheelbase
-    # Rear traction: load fz_r0 + (F - drag) k.
-    rear = _axle_force_limit(1.0, fz_r0 - drag * k, k, fy_r, mu)
+    # Rear traction: its load is fz_r0 + (F - resist) k.
+    rear = _axle_force_limit(1.0, fz_r0 - resist * k, k, fy_r, mu)
     # The front axle, unloaded by the transfer, must keep its lateral share.
     front_room = (mu * fz_f0 - fy_f) / jnp.maximum(mu * k, 1e-12)
-    front = jnp.where(fy_f <= mu * fz_f0, drag + front_room, 0.0)
-    fx = jnp.minimum(jnp.minimum(rear, front), engine)
-    lateral_ok = (fy_f <= mu * fz_f0) & (fy_r <= mu * fz_r0 + 1e-9)
-    return jnp.where(lateral_ok, (fx - drag) / m, -drag / m - jnp.abs(fy_r) / m)
+    front = jnp.where(fy_f <= mu * fz_f0, resist + front_room, 0.0)
+    grip = jnp.minimum(rear, front)
+    engine = traction_force_n(v, params)
+    fx = jnp.minimum(grip, engine)
+    fx = jnp.minimum(grip, _traction_with_slip(v, fx, fz_r0 + (fx - resist) * k, params))
+    lateral_ok = (fy_f <= mu * fz_f0) & (fy_r <= mu * fz_r0)
+    return jnp.where(lateral_ok, (fx - resist) / m, -(resist + fy_r) / m)
 
 
 def decel_limit_mps2(v, kappa, params, model="axle"):
     """Largest deceleration [m/s^2, positive] at speed ``v`` on curvature ``kappa``."""
     ch, ty = params.chassis, params.tyre
     m, mu = ch.mass_kg, ty.mu
-    fz_f0, fz_r0, drag, fz_total = _loads(v, params)
-    ay = v * v * jnp.abs(kappa)
     if model == "point_mass":
+        _, _, drag, fz_total = _loads(v, params)
+        ay = v * v * jnp.abs(kappa)
         grip = mu * fz_total
         fx = jnp.sqrt(jnp.maximum(grip * grip - (m * ay) ** 2, 0.0))
         return (fx + drag) / m
+    fz_f0, fz_r0, drag, fy_f, fy_r, crab = _cornering_terms(v, kappa, params)
+    resist = drag + crab
     wheelbase = ch.cog_to_front_m + ch.cog_to_rear_m
     k = ch.cog_height_m / wheelbase
-    fy_f = m * ay * ch.cog_to_rear_m / wheelbase
-    fy_r = m * ay * ch.cog_to_front_m / wheelbase
     bias = params.brakes.bias_front
-    # Braking force F at the road moves (F + drag) k of load to the front.
-    front = _axle_force_limit(bias, fz_f0 + drag * k, k, fy_f, mu)
-    rear = _axle_force_limit(1.0 - bias, fz_r0 - drag * k, -k, fy_r, mu)
+    # Braking force F at the road moves (F + resist) k of load to the front.
+    front = _axle_force_limit(bias, fz_f0 + resist * k, k, fy_f, mu)
+    rear = _axle_force_limit(1.0 - bias, fz_r0 - resist * k, -k, fy_r, mu)
     torque = ptm.max_brake_torque_nm(params.brakes) / params.powertrain.wheel_radius_m
     fb = jnp.minimum(jnp.minimum(front, rear), torque)
-    return (fb + drag) / m
+    return (fb + resist) / m
 
 
 def top_speed_mps(params, model="axle"):

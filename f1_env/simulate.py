@@ -84,8 +84,8 @@ def _rollout_jax(policy, params: core.EnvParams, max_steps: int):
     return jax.jit(run)
 
 
-def simulate_lap(track, driver, params=None, *, laps: int = 1, control_hz: float = 20.0,
-                 physics_hz: float = 100.0, max_lap_time_factor: float = 2.0,
+def simulate_lap(track, driver, params=None, *, laps: int = 1, control_hz: float = 50.0,
+                 physics_hz: float = 200.0, max_lap_time_factor: float = 2.0,
                  start_speed_mps: float | None = None, env_params: core.EnvParams | None = None,
                  seed: int = 0) -> Trajectory:
     """Drive ``driver`` around ``track`` from the standard start and record the run.
@@ -157,5 +157,5 @@ def _trajectory(track, params, start, final, states, infos, rewards) -> Trajecto
         steer_rad=first(veh.steer_rad, 0.0), throttle=first(infos["throttle"], 0.0),
         brake=first(infos["brake"], 0.0), gear=first(infos["gear"], int(v0.gear) + 1),
         engine_rpm=first(infos["engine_rpm"], infos["engine_rpm"][0] if len(s) > 1 else 0.0),
-        slip_ratio_rear=first(veh.slip_ratio_rear, 0.0), reward=np.asarray(rewards, float),
+        slip_ratio_rear=first(infos["slip_ratio_rear"], 0.0), reward=np.asarray(rewards, float),
         x_m=np.asarray(x, float), y_m=np.asarray(y, float), yaw_rad=np.asarray(yaw, float))
