@@ -35,6 +35,7 @@ YAW_RATE_SCALE_RADPS = 2.0
 CURVATURE_SCALE_1PM = 1.0 / 25.0  # a 25 m radius reads 1
 SLIP_SCALE = 0.2
 RPM_SCALE = 15000.0
+OBS_BOUND = 10.0  # observations are clipped to [-OBS_BOUND, OBS_BOUND] (a spinning car)
 
 
 def _obs_layout():
@@ -166,8 +167,9 @@ def observation(state: EnvState, params: EnvParams):
         2.0 * out["engine_rpm"] / RPM_SCALE - 1.0,
         v.steer_rad / vp.steering.max_angle_rad,
     ])
-    return jnp.concatenate([scalars, curv / CURVATURE_SCALE_1PM, tail, state.prev_action,
-                            ref / SPEED_SCALE_MPS]).astype(s.dtype)
+    obs = jnp.concatenate([scalars, curv / CURVATURE_SCALE_1PM, tail, state.prev_action,
+                           ref / SPEED_SCALE_MPS])
+    return jnp.clip(obs, -OBS_BOUND, OBS_BOUND).astype(s.dtype)
 
 
 def action_to_controls(action, params: EnvParams):

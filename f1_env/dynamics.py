@@ -15,8 +15,9 @@ load transfer (SEED_NOTES 9). Forces follow the seed's eqs. (1)-(6):
 
 The wheel-spin mode is stiff at low speed (its rate grows like ``C_kappa r_w^2 / (I_w v_x)``) and
 so is the lateral mode, so the continuous state is integrated with the L-stable, second-order
-Rosenbrock method ROS2 (Verwer et al. 1999), which is second order for any Jacobian
-approximation and stays stable from standstill to top speed with substeps of ~10 ms.
+Rosenbrock method ROS2 (Verwer et al. 1999). ROS2 is second order for any step matrix, so it
+uses an analytic block Jacobian of the car on linear tyres (:func:`step_matrix_blocks`): cheap,
+and stable from standstill to top speed with substeps of 5 ms.
 """
 
 from __future__ import annotations
@@ -175,17 +176,105 @@ def derivatives(x, steer_rad, throttle, brake, gear, in_shift, params, td, *,
 _GAMMA = 1.0 + 1.0 / jnp.sqrt(2.0)
 
 
-def ros2_step(fun, x, h, jac_fun=None):
-    """One step of ROS2 (L-stable, order 2 for any Jacobian) for autonomous ``x' = fun(x)``.
+_LONG = (3, 6, 7)  # vx, omega, ax_lag: the wheel-spin and load-transfer loop
+_LAT = (4, 5)  # vy, yaw rate: the tyre-slip loop of the chassis
 
-    ``jac_fun`` is the function whose Jacobian builds the step matrix (default ``fun``).
+
+def step_matrix_blocks(x, steer_rad, brake, gear, params):
+    """Jacobian blocks of the car on linear (unsaturated) tyres: (3x3 over vx, omega, a_x;
+    2x2 over vy, r). Analytic; the weak couplings between the blocks are left out.
+
+    These carry the stiff modes (wheel spin, tyre slip at low speed, load-transfer lag) at
+    every state, also past the tyre peak and on the friction ellipse, where the exact
+    Jacobian loses them while a substep can still swing back into them.
     """
-    jac = jax.jacfwd(jac_fun or fun)(x)
-    w = jnp.eye(x.shape[0], dtype=x.dtype) - _GAMMA * h * jac
-    lu = jax.scipy.linalg.lu_factor(w)
-    f0 = fun(x)
-    k1 = jax.scipy.linalg.lu_solve(lu, f0)
-    k2 = jax.scipy.linalg.lu_solve(lu, fun(x + h * k1) - 2.0 * k1)
+    _, _, _, vx, vy, r, omega, ax_lag = (x[i] for i in range(NUM_CONTINUOUS))
+    ch, ty, pt, ae = params.chassis, params.tyre, params.powertrain, params.aero
+    m, a, b = ch.mass_kg, ch.cog_to_front_m, ch.cog_to_rear_m
+    wheelbase = a + b
+    rw = pt.wheel_radius_m
+    fz_f, fz_r = axle_loads_n(vx, ax_lag, params)
+    fz_f = jnp.maximum(fz_f, MIN_AXLE_LOAD_N)
+    fz_r = jnp.maximum(fz_r, MIN_AXLE_LOAD_N)
+    vxd = jnp.sqrt(vx * vx + V_LOW_MPS * V_LOW_MPS)
+
+    # Longitudinal: F_xr = C_x kappa with kappa = (omega r_w - vx) / vxd.
+    slope_x = ty.b_long * ty.c_long * ty.mu
+    cx = slope_x * fz_r
+    kappa = (omega * rw - vx) / vxd
+    dk_dw = rw / vxd
+    dk_dvx = -(1.0 + kappa * vx / vxd) / vxd
+    dfz_r_dvx = (1.0 - ae.balance_front) * ae.air_density_kgpm3 * ae.downforce_area_m2 * vx
+    dfx_dw = cx * dk_dw
+    dfx_dvx = cx * dk_dvx + slope_x * kappa * dfz_r_dvx
+    dfx_dax = slope_x * kappa * m * ch.cog_height_m / wheelbase
+    t_brake_f, t_brake_r = ptm.brake_torques_nm(brake, params.brakes)
+    sech2 = lambda z: 1.0 - jnp.tanh(z) ** 2
+    dfxf_dvx = -t_brake_f / rw * sech2(vx / V_BRAKE_MPS) / V_BRAKE_MPS * jnp.cos(steer_rad)
+    ddrag_dvx = ae.air_density_kgpm3 * ae.drag_area_m2 * jnp.abs(vx)
+    ratio = jnp.asarray(pt.gear_ratios)[gear]
+    inertia = pt.rear_wheel_inertia_kgm2 + pt.engine_inertia_kgm2 * ratio * ratio
+    _, dt_dw = jax.jvp(lambda w: ptm.drive_torque_nm(w, gear, 1.0, 0.0, pt), (omega,),
+                       (jnp.ones_like(omega),))
+    dbrake_dw = t_brake_r * sech2(omega / OMEGA_BRAKE_RADPS) / OMEGA_BRAKE_RADPS
+    tau = ch.load_transfer_lag_s
+    row_vx = jnp.stack([(dfxf_dvx + dfx_dvx - ddrag_dvx) / m, dfx_dw / m, dfx_dax / m])
+    row_w = jnp.stack([-rw * dfx_dvx, jnp.minimum(dt_dw, 0.0)
+                       - dbrake_dw - rw * dfx_dw, -rw * dfx_dax]) / inertia
+    row_ax = row_vx / tau - jnp.stack([0.0, 0.0, 1.0 / tau]).astype(row_vx.dtype)
+    long = jnp.stack([row_vx, row_w, row_ax])
+
+    # Lateral: F_y = C alpha, eq. (1) linearised in vy and r.
+    slope_y = ty.b_lat * ty.c_lat * ty.mu
+    cf = slope_y * fz_f * jnp.cos(steer_rad)
+    cr = slope_y * fz_r
+    uf = (vy + a * r) / vxd
+    ur = (vy - b * r) / vxd
+    gf = 1.0 / (1.0 + uf * uf) / vxd
+    gr = 1.0 / (1.0 + ur * ur) / vxd
+    lat = jnp.stack([
+        jnp.stack([-(cf * gf + cr * gr) / m, (-cf * a * gf + cr * b * gr) / m - vx]),
+        jnp.stack([(-a * cf * gf + b * cr * gr) / ch.yaw_inertia_kgm2,
+                   (-a * a * cf * gf - b * b * cr * gr) / ch.yaw_inertia_kgm2]),
+    ])
+    return long, lat
+
+
+def _inv3(w):
+    c00 = w[1, 1] * w[2, 2] - w[1, 2] * w[2, 1]
+    c01 = w[1, 2] * w[2, 0] - w[1, 0] * w[2, 2]
+    c02 = w[1, 0] * w[2, 1] - w[1, 1] * w[2, 0]
+    det = w[0, 0] * c00 + w[0, 1] * c01 + w[0, 2] * c02
+    adj = jnp.stack([
+        jnp.stack([c00, w[0, 2] * w[2, 1] - w[0, 1] * w[2, 2], w[0, 1] * w[1, 2] - w[0, 2] * w[1, 1]]),
+        jnp.stack([c01, w[0, 0] * w[2, 2] - w[0, 2] * w[2, 0], w[0, 2] * w[1, 0] - w[0, 0] * w[1, 2]]),
+        jnp.stack([c02, w[0, 1] * w[2, 0] - w[0, 0] * w[2, 1], w[0, 0] * w[1, 1] - w[0, 1] * w[1, 0]]),
+    ])
+    return adj / det
+
+
+def _inv2(w):
+    det = w[0, 0] * w[1, 1] - w[0, 1] * w[1, 0]
+    return jnp.stack([jnp.stack([w[1, 1], -w[0, 1]]), jnp.stack([-w[1, 0], w[0, 0]])]) / det
+
+
+def ros2_step(fun, x, h, blocks):
+    """One step of ROS2 (Verwer et al. 1999: L-stable, order 2 for any step matrix) for the
+    autonomous ``x' = fun(x)``, with the block step matrix ``W = I - gamma h J`` of
+    :func:`step_matrix_blocks` (identity on the other states, which are integrated
+    explicitly)."""
+    long, lat = blocks
+    wl = _inv3(jnp.eye(3, dtype=x.dtype) - _GAMMA * h * long)
+    wy = _inv2(jnp.eye(2, dtype=x.dtype) - _GAMMA * h * lat)
+
+    def solve(rhs):
+        lo = wl @ jnp.stack([rhs[i] for i in _LONG])
+        la = wy @ jnp.stack([rhs[i] for i in _LAT])
+        # state order: s, n, xi, vx, vy, r, omega, ax_lag
+        return jnp.stack([rhs[0], rhs[1], rhs[2], lo[0], la[0], la[1], lo[1], lo[2]])
+
+    k1 = solve(fun(x))
+    k2 = solve(fun(x + h * k1) - 2.0 * k1)
     return x + h * (1.5 * k1 + 0.5 * k2)
 
 
@@ -197,13 +286,9 @@ def substep(state: VehicleState, steer_cmd_rad, throttle, brake, params, td, dt_
     steer = state.steer_rad + jnp.clip(steer_cmd - state.steer_rad, -max_move, max_move)
     in_shift = (state.shift_timer_s > 0.0).astype(state.vx_mps.dtype)
 
-    args = (steer, throttle, brake, state.gear, in_shift, params, td)
-    fun = lambda x: derivatives(x, *args)
-    # The step matrix is the Jacobian of the car on unsaturated (linear) tyres. It carries the
-    # stiffness of the tyre loops everywhere, also past the peak and on the friction ellipse,
-    # where the true Jacobian loses it while a 10 ms step can still swing back into it.
-    jac_fun = lambda x: derivatives(x, *args, unsaturated=True)
-    x = ros2_step(fun, state.vector(), dt_s, jac_fun)
+    fun = lambda x: derivatives(x, steer, throttle, brake, state.gear, in_shift, params, td)
+    x0 = state.vector()
+    x = ros2_step(fun, x0, dt_s, step_matrix_blocks(x0, steer, brake, state.gear, params))
     gear, timer = ptm.gearbox_update(state.gear, state.shift_timer_s, x[3], dt_s,
                                      params.powertrain)
     return dataclasses.replace(state.with_vector(x), steer_rad=steer, gear=gear,

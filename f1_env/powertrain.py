@@ -42,7 +42,7 @@ def pchip(xq, x, y):
     x, y = jnp.asarray(x), jnp.asarray(y)
     d = _pchip_slopes(x, y)
     xq = jnp.clip(xq, x[0], x[-1])
-    i = jnp.clip(jnp.searchsorted(x, xq, side="right") - 1, 0, x.shape[0] - 2)
+    i = jnp.clip(jnp.sum(xq[..., None] >= x, axis=-1) - 1, 0, x.shape[0] - 2)
     h = x[i + 1] - x[i]
     t = (xq - x[i]) / h
     t2, t3 = t * t, t * t * t

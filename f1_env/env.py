@@ -1,0 +1,427 @@
+"""Gymnasium adapters over the functional core: ``F1Lap-v0`` and its batched version."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import gymnasium as gym
+import jax
+import jax.flatten_util
+import jax.numpy as jnp
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, VectorEnv
+
+from f1_env import core, tracks
+from f1_env.params import VehicleParams
+from f1_env.simulate import lap_results
+from f1_env.track import Track
+
+# Scalars returned by the jitted step in one array (one device-to-host copy per step).
+_PACK = ("reward", "terminated", "truncated", "reason", "time_s", "s_m", "speed_mps", "ax_mps2",
+         "ay_mps2", "engine_rpm", "gear", "steer_rad", "throttle", "brake", "slip_ratio_rear")
+
+
+def _resolve_track(track) -> Track:
+    if isinstance(track, Track):
+        return track
+    if isinstance(track, str):
+        return tracks.get(track)
+    raise ValueError(f"track = {track!r}: pass a built-in name ({', '.join(tracks.names())}) "
+                     f"or an f1_env.Track")
+
+
+def _check_action(action, batch: int | None = None) -> np.ndarray:
+    try:
+        a = np.asarray(action, dtype=np.float32)
+    except (TypeError, ValueError):
+        raise ValueError(f"action must be numeric with shape (3,), got {action!r}") from None
+    if np.asarray(action).dtype.kind not in "fiub":
+        raise ValueError(f"action must be a float array, got dtype {np.asarray(action).dtype}")
+    shape = (3,) if batch is None else (batch, 3)
+    if a.shape != shape:
+        raise ValueError(f"action must have shape {shape} (steer, throttle, brake), got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"action must be finite, got {np.asarray(action).tolist()}")
+    return a
+
+
+def _env_kwargs(track, laps, start_speed_mps, control_hz, physics_hz, reward, randomize_start,
+                max_lap_time_factor, params):
+    track = _resolve_track(track)
+    params = VehicleParams() if params is None else params
+    if not isinstance(params, VehicleParams):
+        raise ValueError(f"params must be an f1_env.VehicleParams, got {type(params).__name__}")
+    env_params = core.make_params(track, params, laps=laps, start_speed_mps=start_speed_mps,
+                                  control_hz=control_hz, physics_hz=physics_hz, reward=reward,
+                                  randomize_start=randomize_start,
+                                  max_lap_time_factor=max_lap_time_factor)
+    return track, params, env_params
+
+
+class _Flat:
+    """One float array <-> EnvState. Every jitted call takes and returns one buffer: with
+    XLA on the CPU each extra buffer costs about as much as the physics of a step."""
+
+    def __init__(self, env_params):
+        _, state = core.reset(jax.random.PRNGKey(0), env_params)
+        flat, self._unravel = jax.flatten_util.ravel_pytree(state)
+        self.size = flat.shape[0]
+
+    def pack(self, state):
+        return jax.flatten_util.ravel_pytree(state)[0]
+
+    def unpack(self, flat):
+        return self._unravel(flat)
+
+
+def _packed_step(env_params, flat: _Flat):
+    """(state vector, action) -> one vector [obs | state | _PACK scalars | reward parts]."""
+
+    def fn(state_vec, action):
+        state = flat.unpack(state_vec)
+        obs, state, reward, term, trunc, info = core.step(None, state, action, env_params)
+        vals = dict(info, reward=reward, terminated=term, truncated=trunc)
+        pack = jnp.stack([jnp.asarray(vals[k], obs.dtype) for k in _PACK])
+        parts = jnp.stack([info[k] for k in sorted(info) if k.startswith("reward_")])
+        return jnp.concatenate([obs, flat.pack(state).astype(obs.dtype), pack,
+                                parts.astype(obs.dtype)])
+
+    return fn
+
+
+def _packed_reset(env_params, flat: _Flat):
+    def fn(key):
+        obs, state = core.reset(key, env_params)
+        return jnp.concatenate([obs, flat.pack(state).astype(obs.dtype)])
+
+    return fn
+
+
+def _episode_info(state, env_params) -> dict[str, Any]:
+    laps_t, sectors = lap_results(np.asarray(state.split_times_s), env_params.laps)
+    reason = core.REASONS[int(state.reason)]
+    completed = reason == "lap_completed"
+    info = {"lap_completed": completed, "lap_time_s": laps_t[0] if completed else None,
+            "lap_times_s": laps_t if completed else laps_t[:len(laps_t)],
+            "sector_times_s": sectors, "qss_lap_time_s": float(env_params.ref_lap_time_s)}
+    if reason == "non_finite":
+        info["error"] = ("the physics state became non-finite (NaN/inf); the episode was ended "
+                         "and the last finite state kept")
+    return info
+
+
+class F1LapEnv(gym.Env):
+    """F1Lap-v0: drive a 2022-era Formula 1 car around a track against the QSS reference.
+
+    A dynamic bicycle model (Pacejka tyres with a friction ellipse, aero downforce and drag,
+    engine map with a 7-speed gearbox, brakes with bias) in track coordinates. Physics is pure
+    JAX (:mod:`f1_env.core`); this class owns the key and the state and calls one jitted step.
+
+    ## Action Space
+    ``Box(-1, 1, (3,), float32)``; values outside [-1, 1] are clipped.
+
+    | index | action   | mapping                                   | unit |
+    |-------|----------|-------------------------------------------|------|
+    | 0     | steer    | ``a * 20 deg`` road-wheel angle command, reached at <= 120 deg/s | rad |
+    | 1     | throttle | ``(a + 1) / 2`` in [0, 1]                 | -    |
+    | 2     | brake    | ``(a + 1) / 2`` in [0, 1]; 1 = 10.3 kN m total, split 58/42 F/R | - |
+
+    ## Observation Space
+    ``Box(-10, 10, (37,), float32)``, physical value / scale (clipped at +-10):
+
+    | index | observation | scale |
+    |-------|-------------|-------|
+    | 0 | body longitudinal velocity vx [m/s] | 100 |
+    | 1 | body lateral velocity vy [m/s] | 10 |
+    | 2 | yaw rate [rad/s] | 2 |
+    | 3 | lateral offset n from the centreline [m], left + | 6 |
+    | 4 | heading error to the centreline [rad] | pi/4 |
+    | 5, 6 | distance to the left / right track edge [m] | 6 |
+    | 7-17 | centreline curvature at 0, 10, 20, 35, 50, 75, 100, 150, 200, 250, 300 m ahead [1/m] | 1/25 |
+    | 18 | rear slip ratio [-] | 0.2 |
+    | 19 | gear (1st..7th -> -1..1) | - |
+    | 20 | engine speed [rpm] | 2/15000, offset -1 |
+    | 21 | road-wheel steer angle [rad] | 20 deg |
+    | 22-24 | previous action (steer, throttle, brake) | 1 |
+    | 25-33 | QSS reference speed at 0, 2, 5, 10, 25, 50, 100, 200, 300 m ahead [m/s] | 100 |
+
+    ## Rewards
+    ``reward="qss_delta"`` (default): per step ``t_ref(s_new) - t_ref(s_old) - dt``, the time
+    gained on the QSS reference, where ``t_ref(s)`` is the reference time at progress ``s``
+    and the finish is interpolated within the step; over a completed lap the return is exactly
+    the QSS reference lap time minus the lap time. ``reward="progress"``: metres gained / 100.
+    Termination off track, spun or non-finite adds ``-10`` (``crash_penalty_s``). The parts are
+    in ``info`` (``reward_ref_time``, ``reward_time``, ``reward_crash`` / ``reward_progress``)
+    and sum to the reward.
+
+    ## Starting State
+    At s = 0 on the centreline, heading along it, wheels rolling, in the gear the shift schedule
+    holds. Open tracks start at the track's standing speed (``seed_sector``: 60 m/s); closed
+    tracks start flying at the QSS reference speed. ``randomize_start=True`` draws a uniform
+    lateral offset within +-0.5 m, heading error within +-0.02 rad and a speed up to 3 % lower,
+    from the key seeded by ``reset(seed=...)``.
+
+    ## Episode End
+    Terminated when the lap(s) are completed (``info["reason"] == "lap_completed"``), when the
+    car's centre is more than 1 m beyond a track edge (``"off_track"``), when it has spun
+    (heading error beyond 90 deg or going backwards, ``"spun"``), or when the physics became
+    non-finite (``"non_finite"``, with ``info["error"]``). Truncated at
+    ``max_lap_time_factor`` x the QSS lap time x laps (``"time_limit"``). At the end ``info``
+    holds ``lap_completed``, ``lap_time_s`` (None unless completed), ``lap_times_s``,
+    ``sector_times_s`` (three equal-length sectors per lap) and ``qss_lap_time_s``.
+
+    ## Arguments
+    ``gymnasium.make("F1Lap-v0", track="seed_sector", laps=1, start_speed_mps=None,
+    control_hz=50.0, physics_hz=200.0, reward="qss_delta", randomize_start=False,
+    max_lap_time_factor=2.0, params=None, render_mode=None)``
+
+    * ``track``: a built-in name (``f1_env.tracks.names()``) or an :class:`f1_env.Track`.
+    * ``laps``: laps per episode (closed tracks only).
+    * ``start_speed_mps``: override the start speed [m/s].
+    * ``control_hz``, ``physics_hz``: action rate and physics substep rate [Hz].
+    * ``params``: an :class:`f1_env.VehicleParams` (default: the 2022-era car).
+    * ``render_mode``: ``"rgb_array"`` (MuJoCo chase camera, 640x480) or None.
+
+    ## Version History
+    * v0: initial version.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
+
+    def __init__(self, track="seed_sector", laps=1, start_speed_mps=None, control_hz=50.0,
+                 physics_hz=200.0, reward="qss_delta", randomize_start=False,
+                 max_lap_time_factor=2.0, params=None, render_mode=None):
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode = {render_mode!r}: must be 'rgb_array' or None")
+        self.track, self.params, self.env_params = _env_kwargs(
+            track, laps, start_speed_mps, control_hz, physics_hz, reward, randomize_start,
+            max_lap_time_factor, params)
+        self.render_mode = render_mode
+        self.action_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
+        self.observation_space = spaces.Box(-core.OBS_BOUND, core.OBS_BOUND, (core.OBS_SIZE,),
+                                            np.float32)
+        self._reward_names = sorted(k for k in self._info_keys() if k.startswith("reward_"))
+        self._qss_lap = float(self.env_params.ref_lap_time_s)
+        self._build()
+        self._state = None
+        self._done = False
+        self._scene = None
+        self._trail: list[tuple[float, float]] = []
+
+    def _info_keys(self):
+        _, state = jax.eval_shape(core.reset, jax.random.PRNGKey(0), self.env_params)
+        out = jax.eval_shape(core.step, None, state, jnp.zeros(3), self.env_params)
+        return out[5].keys()
+
+    def _build(self):
+        ep = self.env_params
+        self._flat = _Flat(ep)
+        self._reset_fn = jax.jit(_packed_reset(ep, self._flat))
+        self._step_fn = jax.jit(_packed_step(ep, self._flat))
+
+    @property
+    def state(self) -> core.EnvState | None:
+        """The functional-core state of the running episode (None before reset)."""
+        return None if self._state is None else self._flat.unpack(jnp.asarray(self._state))
+
+    # Pickling and deepcopy: drop the compiled functions and the renderer, rebuild them.
+    def __getstate__(self):
+        d = dict(self.__dict__)
+        for k in ("_reset_fn", "_step_fn", "_scene", "_flat"):
+            d.pop(k, None)
+        return d
+
+    def __setstate__(self, d):
+        self.__dict__.update(d)
+        self._scene = None
+        self._build()
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        key = jax.random.PRNGKey(int(self.np_random.integers(2**31 - 1)))
+        out = np.asarray(self._reset_fn(key))
+        self._state = out[core.OBS_SIZE:]
+        self._done = False
+        self._trail = []
+        return out[:core.OBS_SIZE].astype(np.float32), {"qss_lap_time_s": self._qss_lap}
+
+    def step(self, action):
+        if self._state is None:
+            raise gym.error.ResetNeeded("call reset() before step()")
+        if self._done:
+            raise gym.error.ResetNeeded("the episode has ended; call reset() before step()")
+        a = _check_action(action)
+        out = np.asarray(self._step_fn(self._state, a))
+        n_obs, n_state = core.OBS_SIZE, self._flat.size
+        obs = out[:n_obs]
+        self._state = out[n_obs:n_obs + n_state]
+        pack = out[n_obs + n_state:n_obs + n_state + len(_PACK)].astype(np.float64)
+        parts = out[n_obs + n_state + len(_PACK):]
+        vals = dict(zip(_PACK, pack.tolist()))
+        terminated, truncated = bool(vals["terminated"]), bool(vals["truncated"])
+        info = {k: v for k, v in vals.items() if k not in ("reward", "terminated", "truncated")}
+        info["gear"] = int(info["gear"])
+        info["reason"] = core.REASONS[int(info["reason"])]
+        info.update(zip(self._reward_names, np.asarray(parts, dtype=np.float64).tolist()))
+        if terminated or truncated:
+            self._done = True
+            info.update(_episode_info(self.state, self.env_params))
+        return obs.astype(np.float32), vals["reward"], terminated, truncated, info
+
+    def world_pose(self):
+        """(x, y, yaw, steer) of the car in world coordinates [m, m, rad, rad]."""
+        v = jax.device_get(self.state.vehicle)
+        x, y, yaw = self.track.to_world(float(max(v.s_m, 0.0)), float(v.n_m),
+                                        float(v.heading_error_rad))
+        return x, y, yaw, float(v.steer_rad)
+
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render() called with render_mode=None; pass render_mode='rgb_array'")
+            return None
+        if self._state is None:
+            raise gym.error.ResetNeeded("call reset() before render()")
+        from f1_env.render import TrackScene
+
+        if self._scene is None:
+            self._scene = TrackScene(self.track)
+        x, y, yaw, steer = self.world_pose()
+        self._trail.append((x, y))
+        state = jax.device_get(self.state)
+        v = state.vehicle
+        overlay = {"time": f"{float(state.time_s):6.2f} s",
+                   "speed": f"{3.6 * float(np.hypot(v.vx_mps, v.vy_mps)):5.0f} km/h",
+                   "gear": f"{int(v.gear) + 1}"}
+        return self._scene.frame(x, y, yaw, steer, trail_xy=np.asarray(self._trail),
+                                 overlay=overlay)
+
+    def close(self):
+        if self._scene is not None:
+            self._scene.close()
+            self._scene = None
+
+
+class F1LapVectorEnv(VectorEnv):
+    """``num_envs`` F1Lap-v0 environments stepped by one ``vmap``-ed, jitted step.
+
+    Autoreset is same-step (``AutoresetMode.SAME_STEP``): an episode that ends returns the first
+    observation of the next one, with the last observation in ``info["final_obs"]`` and the end
+    info in ``info["final_info"]`` (masks ``info["_final_obs"]``, ``info["_final_info"]``).
+    Sub-environment ``i`` seeded with ``seed + i`` behaves exactly like a single ``F1Lap-v0``
+    seeded with ``seed + i`` that is reset whenever its episode ends.
+    """
+
+    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
+
+    def __init__(self, num_envs: int, track="seed_sector", laps=1, start_speed_mps=None,
+                 control_hz=50.0, physics_hz=200.0, reward="qss_delta", randomize_start=False,
+                 max_lap_time_factor=2.0, params=None, render_mode=None):
+        if not (isinstance(num_envs, (int, np.integer)) and num_envs >= 1):
+            raise ValueError(f"num_envs = {num_envs!r}: must be an integer >= 1")
+        if render_mode is not None:
+            raise ValueError("the batched F1Lap-v0 does not render; use a single env")
+        self.num_envs = int(num_envs)
+        self.track, self.params, self.env_params = _env_kwargs(
+            track, laps, start_speed_mps, control_hz, physics_hz, reward, randomize_start,
+            max_lap_time_factor, params)
+        self.single_action_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
+        self.single_observation_space = spaces.Box(-core.OBS_BOUND, core.OBS_BOUND,
+                                                   (core.OBS_SIZE,), np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, (self.num_envs, 3), np.float32)
+        self.observation_space = spaces.Box(-core.OBS_BOUND, core.OBS_BOUND,
+                                            (self.num_envs, core.OBS_SIZE), np.float32)
+        self.render_mode = None
+        self._build()
+        self._state = None
+        self._rngs = None
+
+    def _build(self):
+        ep = self.env_params
+        self._flat = flat = _Flat(ep)
+        step_one = _packed_step(ep, flat)
+        reset_one = _packed_reset(ep, flat)
+        n_obs, n_state = core.OBS_SIZE, flat.size
+        n_pack = len(_PACK)
+
+        def reset_b(keys):
+            out = jax.vmap(reset_one)(keys)
+            return out[:, n_obs:], out[:, :n_obs]
+
+        def step_b(state, action, next_keys):
+            out = jax.vmap(step_one)(state, action)
+            obs, new = out[:, :n_obs], out[:, n_obs:n_obs + n_state]
+            pack = out[:, n_obs + n_state:]
+            done = (pack[:, 1] + pack[:, 2]) > 0.5
+            fresh, obs0 = reset_b(next_keys)
+            state2 = jnp.where(done[:, None], fresh, new)
+            obs2 = jnp.where(done[:, None], obs0, obs)
+            splits = jax.vmap(lambda v: flat.unpack(v).split_times_s)(new)
+            return state2, jnp.concatenate([obs2, obs, pack, splits.astype(obs.dtype)], axis=1)
+
+        self._n_pack = n_pack
+        self._reset_b = jax.jit(reset_b)
+        self._step_b = jax.jit(step_b)
+
+    def _draw_keys(self, idx):
+        return np.stack([np.asarray(jax.random.PRNGKey(int(self._rngs[i].integers(2**31 - 1))))
+                         for i in idx])
+
+    def reset(self, *, seed=None, options=None):
+        if seed is None:
+            seeds = [None] * self.num_envs
+        elif isinstance(seed, (int, np.integer)):
+            seeds = [int(seed) + i for i in range(self.num_envs)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != self.num_envs:
+                raise ValueError(f"seed: expected {self.num_envs} seeds, got {len(seeds)}")
+        self._rngs = [gym.utils.seeding.np_random(s)[0] for s in seeds]
+        keys = self._draw_keys(range(self.num_envs))
+        self._state, obs = self._reset_b(jnp.asarray(keys))
+        self._next_keys = self._draw_keys(range(self.num_envs))
+        return np.asarray(obs, dtype=np.float32), {}
+
+    def step(self, actions):
+        if self._state is None:
+            raise gym.error.ResetNeeded("call reset() before step()")
+        a = _check_action(actions, self.num_envs)
+        self._state, out = self._step_b(self._state, a, jnp.asarray(self._next_keys))
+        out = np.asarray(out)
+        n_obs = core.OBS_SIZE
+        obs = out[:, :n_obs]
+        final_obs = out[:, n_obs:2 * n_obs]
+        pack = out[:, 2 * n_obs:2 * n_obs + len(_PACK)].astype(np.float64)
+        splits = out[:, 2 * n_obs + self._n_pack + len(self._reward_names()):]
+        rewards = pack[:, 0].copy()
+        terminated = pack[:, 1] > 0.5
+        truncated = pack[:, 2] > 0.5
+        reasons = pack[:, 3].astype(np.int64)
+        done = terminated | truncated
+        infos: dict[str, Any] = {"reason": reasons}
+        if done.any():
+            idx = np.flatnonzero(done)
+            self._next_keys[idx] = self._draw_keys(idx)
+            final_info = np.full(self.num_envs, None, dtype=object)
+            for i in idx:
+                st = core.EnvState(vehicle=None, time_s=None, steps=None, prev_action=None,
+                                   split_times_s=splits[i], done=True, reason=int(reasons[i]))
+                final_info[i] = _episode_info(st, self.env_params)
+            infos.update(final_obs=final_obs.astype(np.float32), _final_obs=done,
+                         final_info=final_info, _final_info=done)
+        return obs.astype(np.float32), rewards, terminated, truncated, infos
+
+    def _reward_names(self):
+        return ["reward_crash", "reward_ref_time", "reward_time"] if (
+            self.env_params.reward == "qss_delta") else ["reward_crash", "reward_progress"]
+
+    def close_extras(self, **kwargs):
+        self._state = None
+
+
+def register_envs():
+    """Register ``F1Lap-v0`` with Gymnasium (idempotent)."""
+    if "F1Lap-v0" not in gym.registry:
+        gym.register(id="F1Lap-v0", entry_point="f1_env.env:F1LapEnv",
+                     vector_entry_point="f1_env.env:F1LapVectorEnv")
