@@ -65,7 +65,7 @@ class EnvParams:
     control_dt_s: jax.Array
     max_time_s: jax.Array  # truncation
     off_track_margin_m: jax.Array  # centre beyond an edge by more than this ends the episode
-    crash_penalty_s: jax.Array  # reward on termination off track / spun / non-finite
+    crash_penalty_s: jax.Array  # extra penalty on termination off track / spun / non-finite
     start_noise: jax.Array  # (3,) half-ranges of (n [m], heading error [rad], speed fraction)
     num_substeps: int = dataclasses.field(metadata=dict(static=True))
     laps: int = dataclasses.field(metadata=dict(static=True))
@@ -87,7 +87,7 @@ class EnvState:
 
 def make_params(track, vehicle: VehicleParams | None = None, *, laps=1, start_speed_mps=None,
                 control_hz=50.0, physics_hz=200.0, reward="qss_delta", randomize_start=False,
-                max_lap_time_factor=2.0, off_track_margin_m=1.0, crash_penalty_s=10.0,
+                max_lap_time_factor=2.0, off_track_margin_m=1.0, crash_penalty_s=5.0,
                 start_noise=(0.5, 0.02, 0.03), profile=None, dtype=None) -> EnvParams:
     """Build :class:`EnvParams` for ``track`` (a :class:`f1_env.track.Track`).
 
@@ -148,9 +148,10 @@ def observation(state: EnvState, params: EnvParams):
     vp = params.vehicle
     s = v.s_m
     left, right = trackdata.half_widths(td, s)
-    curv = jnp.stack([trackdata.curvature(td, s + d) for d in CURVATURE_PREVIEW_M])
-    ref = jnp.stack([trackdata.sample(td, params.ref_speed_mps, s + d) for d in SPEED_PREVIEW_M])
-    out = dynamics.outputs(v, 0.0, 0.0, vp, td)
+    curv = trackdata.curvature(td, s + jnp.asarray(CURVATURE_PREVIEW_M, s.dtype))
+    ref = trackdata.sample(td, params.ref_speed_mps, s + jnp.asarray(SPEED_PREVIEW_M, s.dtype))
+    slip = dynamics.slip_ratio_rear(v, vp)
+    rpm = dynamics.engine_speed_rpm(v, vp)
     n_gears = vp.powertrain.gear_ratios.shape[-1]
     scalars = jnp.stack([
         v.vx_mps / SPEED_SCALE_MPS,
@@ -162,9 +163,9 @@ def observation(state: EnvState, params: EnvParams):
         (right + v.n_m) / 6.0,
     ])
     tail = jnp.stack([
-        jnp.clip(out["slip_ratio_rear"] / SLIP_SCALE, -5.0, 5.0),
+        jnp.clip(slip / SLIP_SCALE, -5.0, 5.0),
         2.0 * v.gear.astype(s.dtype) / (n_gears - 1) - 1.0,
-        2.0 * out["engine_rpm"] / RPM_SCALE - 1.0,
+        2.0 * rpm / RPM_SCALE - 1.0,
         v.steer_rad / vp.steering.max_angle_rad,
     ])
     obs = jnp.concatenate([scalars, curv / CURVATURE_SCALE_1PM, tail, state.prev_action,
@@ -250,12 +251,16 @@ def step(key, state: EnvState, action, params: EnvParams):
     reason = jnp.where(truncated, TIME_LIMIT, reason)
 
     crash = (reason == OFF_TRACK) | (reason == SPUN) | (reason == NON_FINITE)
-    penalty = jnp.where(crash, -params.crash_penalty_s, 0.0)
     if params.reward == "qss_delta":
+        # A crash forfeits the reference time still to go, so that ending early never scores
+        # better than finishing slowly, and a crash further round still scores better.
+        to_go = ref_time(params, finish) - ref_time(params, s_end)
+        penalty = jnp.where(crash, -(to_go + params.crash_penalty_s), 0.0)
         gained = ref_time(params, s_end) - ref_time(params, s0)
         spent = -(t1 - t0)
         parts = {"reward_ref_time": gained, "reward_time": spent, "reward_crash": penalty}
     else:
+        penalty = jnp.where(crash, -params.crash_penalty_s, 0.0)
         parts = {"reward_progress": (s_end - s0) / 100.0, "reward_crash": penalty}
     reward = sum(parts.values())
 

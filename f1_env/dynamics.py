@@ -305,15 +305,26 @@ def advance(state: VehicleState, steer_cmd_rad, throttle, brake, params, td, dt_
     return state
 
 
+def slip_ratio_rear(state: VehicleState, params):
+    """Rear slip ratio, eq. (2) (with the low-speed regularisation of :func:`forces`)."""
+    vx = state.vx_mps
+    return (state.omega_rear_radps * params.powertrain.wheel_radius_m - vx) / jnp.sqrt(
+        vx * vx + V_LOW_MPS * V_LOW_MPS)
+
+
+def engine_speed_rpm(state: VehicleState, params):
+    """Engine speed [rpm]: the rear wheel's through the gear, or idle while the clutch slips."""
+    pt = params.powertrain
+    return jnp.maximum(ptm.engine_rpm(state.omega_rear_radps, state.gear, pt), pt.idle_rpm)
+
+
 def outputs(state: VehicleState, throttle, brake, params, td):
     """Telemetry at ``state`` for the given pedals: forces, accelerations, rpm, slip."""
     in_shift = (state.shift_timer_s > 0.0).astype(state.vx_mps.dtype)
     kappa = trackdata.curvature(td, state.s_m)
     f = forces(state.vector(), state.steer_rad, throttle, brake, state.gear, in_shift, params,
                kappa)
-    pt = params.powertrain
-    rpm = jnp.maximum(ptm.engine_rpm(state.omega_rear_radps, state.gear, pt), pt.idle_rpm)
-    f["engine_rpm"] = rpm
+    f["engine_rpm"] = engine_speed_rpm(state, params)
     f["curvature_1pm"] = kappa
     f["speed_mps"] = jnp.hypot(state.vx_mps, state.vy_mps)
     return f

@@ -152,9 +152,12 @@ class F1LapEnv(gym.Env):
     gained on the QSS reference, where ``t_ref(s)`` is the reference time at progress ``s``
     and the finish is interpolated within the step; over a completed lap the return is exactly
     the QSS reference lap time minus the lap time. ``reward="progress"``: metres gained / 100.
-    Termination off track, spun or non-finite adds ``-10`` (``crash_penalty_s``). The parts are
-    in ``info`` (``reward_ref_time``, ``reward_time``, ``reward_crash`` / ``reward_progress``)
-    and sum to the reward.
+    Termination off track, spun or non-finite adds a penalty (``reward_crash``): under
+    ``"qss_delta"`` minus the reference time still to go to the finish minus 5 s, so that
+    crashing never scores better than finishing slowly and crashing later scores better than
+    crashing early; under ``"progress"`` minus 5. The parts are in ``info``
+    (``reward_ref_time``, ``reward_time``, ``reward_crash`` / ``reward_progress``) and sum to
+    the reward.
 
     ## Starting State
     At s = 0 on the centreline, heading along it, wheels rolling, in the gear the shift schedule

@@ -1,0 +1,82 @@
+"""Loading drivers by name: ``qss``, the shipped ``ppo`` / ``sac`` drivers, or a model file."""
+
+from __future__ import annotations
+
+import json
+import zipfile
+from pathlib import Path
+
+from agents.qss_driver import QSSDriver
+
+PRETRAINED_DIR = Path(__file__).resolve().parent / "pretrained"
+ALGOS = ("ppo", "sac")
+
+
+class DriverLoadError(ValueError):
+    """A driver could not be loaded (missing, corrupt or unknown)."""
+
+
+def pretrained_path(algo: str, track: str = "seed_sector") -> Path:
+    return PRETRAINED_DIR / f"{algo}_{track}.zip"
+
+
+def _algo_of(path: Path) -> str:
+    """The SB3 algorithm a saved model was trained with, from its ``data`` entry."""
+    try:
+        with zipfile.ZipFile(path) as zf:
+            data = json.loads(zf.read("data"))
+    except (zipfile.BadZipFile, KeyError, json.JSONDecodeError, OSError) as exc:
+        raise DriverLoadError(f"{path}: not a stable-baselines3 model file ({exc})") from None
+    policy = str(data.get("policy_class", {}).get(":serialized:", "")) + json.dumps(
+        data.get("policy_class", ""))
+    if "sac" in policy.lower() or "ent_coef" in data:
+        return "sac"
+    return "ppo"
+
+
+class LearnedDriver:
+    """A stable-baselines3 model behind the same ``predict`` protocol as :class:`QSSDriver`."""
+
+    def __init__(self, model, name: str, path: Path):
+        self.model, self.name, self.path = model, name, path
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        return self.model.predict(observation, state=state, episode_start=episode_start,
+                                  deterministic=deterministic)
+
+
+def load_model(path, algo: str | None = None):
+    """Load an SB3 model file (PPO or SAC) on the CPU."""
+    path = Path(path)
+    if not path.is_file():
+        raise DriverLoadError(f"model file not found: {path}")
+    algo = algo or _algo_of(path)
+    import torch
+
+    torch.set_num_threads(1)
+    from stable_baselines3 import PPO, SAC
+
+    cls = {"ppo": PPO, "sac": SAC}[algo]
+    try:
+        return cls.load(path, device="cpu")
+    except Exception as exc:  # SB3 raises many types for corrupt files
+        raise DriverLoadError(f"{path}: could not load as {algo.upper()} ({exc})") from None
+
+
+def load_driver(spec: str, track, params=None):
+    """``"qss"`` -> :class:`QSSDriver`; ``"ppo"``/``"sac"`` -> the shipped driver for
+    seed_sector; anything else is read as a model file path."""
+    if spec == "qss":
+        driver = QSSDriver(track, params)
+        driver.name = "qss"
+        return driver
+    if spec in ALGOS:
+        path = pretrained_path(spec)
+        if not path.is_file():
+            raise DriverLoadError(f"no shipped {spec.upper()} driver at {path}; train one with "
+                                  f"'python train.py --algo {spec}'")
+        return LearnedDriver(load_model(path, spec), spec, path)
+    path = Path(spec)
+    if path.suffix != ".zip" and not path.exists():
+        raise DriverLoadError(f"unknown driver {spec!r}: use qss, ppo, sac or a model .zip path")
+    return LearnedDriver(load_model(path), path.stem, path)
