@@ -99,13 +99,14 @@ def _packed_reset(env_params, flat: _Flat):
     return fn
 
 
-def _episode_info(state, env_params) -> dict[str, Any]:
-    laps_t, sectors = lap_results(np.asarray(state.split_times_s), env_params.laps)
-    reason = core.REASONS[int(state.reason)]
+def _episode_info(split_times_s, reason_code, env_params) -> dict[str, Any]:
+    """End-of-episode info from the sector split times and the termination reason."""
+    laps_t, sectors = lap_results(np.asarray(split_times_s), env_params.laps)
+    reason = core.REASONS[int(reason_code)]
     completed = reason == "lap_completed"
     info = {"lap_completed": completed, "lap_time_s": laps_t[0] if completed else None,
-            "lap_times_s": laps_t if completed else laps_t[:len(laps_t)],
-            "sector_times_s": sectors, "qss_lap_time_s": float(env_params.ref_lap_time_s)}
+            "lap_times_s": laps_t, "sector_times_s": sectors,
+            "qss_lap_time_s": float(env_params.ref_lap_time_s)}
     if reason == "non_finite":
         info["error"] = ("the physics state became non-finite (NaN/inf); the episode was ended "
                          "and the last finite state kept")
@@ -270,7 +271,8 @@ class F1LapEnv(gym.Env):
         info.update(zip(self._reward_names, np.asarray(parts, dtype=np.float64).tolist()))
         if terminated or truncated:
             self._done = True
-            info.update(_episode_info(self.state, self.env_params))
+            state = self.state
+            info.update(_episode_info(state.split_times_s, state.reason, self.env_params))
         return obs.astype(np.float32), vals["reward"], terminated, truncated, info
 
     def world_pose(self):
@@ -408,9 +410,7 @@ class F1LapVectorEnv(VectorEnv):
             self._next_keys[idx] = self._draw_keys(idx)
             final_info = np.full(self.num_envs, None, dtype=object)
             for i in idx:
-                st = core.EnvState(vehicle=None, time_s=None, steps=None, prev_action=None,
-                                   split_times_s=splits[i], done=True, reason=int(reasons[i]))
-                final_info[i] = _episode_info(st, self.env_params)
+                final_info[i] = _episode_info(splits[i], reasons[i], self.env_params)
             infos.update(final_obs=final_obs.astype(np.float32), _final_obs=done,
                          final_info=final_info, _final_info=done)
         return obs.astype(np.float32), rewards, terminated, truncated, infos

@@ -898,3 +898,18 @@ def save_png(path: str | os.PathLike, frame: np.ndarray) -> str:
             os.remove(tmp)
         raise
     return path
+
+
+def write_lap_video(path: str | os.PathLike, track, trajectory, *, fps: float = 30.0,
+                    time_scale: float = 1.0, width: int = 640, height: int = 480,
+                    inset: bool = True, max_frames: int | None = None) -> str:
+    """Render a recorded :class:`f1_env.simulate.Trajectory` on ``track`` to an MP4 at ``path``.
+
+    ``time_scale > 1`` compresses time (2.0: a 50 s lap plays in 25 s). Returns the path.
+    """
+    tj = trajectory
+    frames = trajectory_frames(track, tj.time_s, tj.x_m, tj.y_m, tj.yaw_rad,
+                               steer_rad=tj.steer_rad, speed_mps=tj.speed_mps, gear=tj.gear,
+                               fps=fps, time_scale=time_scale, width=width, height=height,
+                               inset=inset, max_frames=max_frames)
+    return write_mp4(path, frames, fps=fps)

@@ -46,7 +46,6 @@ def friction_ellipse(fx_n, fy_n, fz_n, mu):
     return fx_n * scale, fy_n * scale
 
 
-
 def linear_tyre(slip, fz_n, mu, b, c, e):
     """The slope of eq. (5) at zero slip, ``B C D``, times the slip: the unsaturated tyre."""
     del e

@@ -124,7 +124,7 @@ def coast_down(params=None, speed_mps=50.0):
                                     start_speed_mps=speed_mps)
     td = TrackData.from_track(straight)
     state = dynamics.initial_state(speed_mps, params)
-    out = dynamics.outputs(state, 0.0, 0.0, params, td)
+    out = jax.jit(dynamics.outputs)(state, 0.0, 0.0, params, td)
     c = _car(params)
     return dict(speed_mps=float(speed_mps), ax_mps2=_f(out["ax_mps2"]),
                 ay_mps2=_f(out["ay_mps2"]), drag_prediction_mps2=-0.5 * c["rho"] * c["cda"]
@@ -527,7 +527,8 @@ def constant_radius_limit(radius_m, params=None, **kwargs):
 # ----------------------------------------------------------------------------------------------
 
 
-def _straight(length_m=6000.0, start_speed_mps=0.0):
+def straight_track(length_m=6000.0, start_speed_mps=0.0) -> Track:
+    """An open straight of ``length_m`` [m], half width 6 m, starting at ``start_speed_mps``."""
     return Track.from_curvature([0.0, length_m], [0.0, 0.0], 6.0, False, name="straight",
                                 start_speed_mps=start_speed_mps)
 
@@ -598,7 +599,7 @@ def top_speed_run(params=None, *, start_speed_mps=60.0, duration_s=60.0, control
     changed over the last 5 s, and the predictions.
     """
     params = _default(params)
-    td = TrackData.from_track(_straight(6000.0, start_speed_mps))
+    td = TrackData.from_track(straight_track(6000.0, start_speed_mps))
     dt = 1.0 / control_hz
     n_sub = max(1, int(math.ceil(physics_hz / control_hz - 1e-9)))
     rec = jax.device_get(_straight_run_jit(params, td, float(start_speed_mps), _full_throttle,
@@ -635,7 +636,7 @@ def standing_start(params=None, *, duration_s=8.0, control_hz=1000.0, physics_hz
     Also the largest engine speed seen [rpm] and the gears used.
     """
     params = _default(params)
-    td = TrackData.from_track(_straight(1000.0, 0.0))
+    td = TrackData.from_track(straight_track(1000.0, 0.0))
     dt = 1.0 / control_hz
     n_sub = max(1, int(math.ceil(physics_hz / control_hz - 1e-9)))
     n = int(duration_s * control_hz)
@@ -690,12 +691,12 @@ def qss_driver_lap(track_name, params=None, *, physics_hz=200.0, control_hz=50.0
 
 def convergence(track_name, physics_hz=(200.0, 400.0), params=None):
     """Integrator convergence: QSS-driver lap times [s] at two physics rates (same 50 Hz
-    control) and their relative difference."""
+    control) and their relative difference (``laps``: the two :func:`qss_driver_lap` dicts)."""
     laps = [qss_driver_lap(track_name, params, physics_hz=hz) for hz in physics_hz]
     t0, t1 = laps[0]["lap_time_s"], laps[1]["lap_time_s"]
     rel = None if t0 is None or t1 is None else abs(t1 - t0) / t0
     return dict(track=track_name, physics_hz=[float(h) for h in physics_hz],
-                lap_times_s=[t0, t1], relative_difference=rel)
+                lap_times_s=[t0, t1], relative_difference=rel, laps=laps)
 
 
 _FLOAT64_CHILD = """

@@ -1,0 +1,429 @@
+"""Pieces of the training pipeline (``train.py``): hyperparameters, reward scaling, evaluation,
+checkpoints and atomic file writes.
+
+Hyperparameters live in a YAML file keyed by algorithm, then env id (rl-baselines3-zoo style)::
+
+    ppo:
+      F1Lap-v0:
+        n_envs: 8               # batched envs (one vmap-ed JAX step)
+        n_timesteps: 6000000    # default budget [env steps]
+        initial_action: [0.0, 0.0, -1.0]  # untrained policy's mean (steer, throttle, brake)
+        reward_scale: 10.0      # training reward = env reward x reward_scale
+        env_kwargs: {randomize_start: true}
+        policy: MlpPolicy
+        learning_rate: 3.0e-4   # or "lin_3.0e-4": linear decay to 0
+        policy_kwargs: {net_arch: {pi: [256, 256], vf: [256, 256]}, activation_fn: tanh}
+        ...                     # any other keyword of the SB3 algorithm
+
+Reward scaling is applied by :class:`ScaleReward` during training only; the saved model acts on
+the env's raw observations (no observation normalisation), so it drives any ``F1Lap-v0``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import inspect
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import yaml
+from stable_baselines3 import PPO, SAC
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
+
+ENV_ID = "F1Lap-v0"
+ALGOS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC}
+
+# Keys of an algorithm's YAML entry that configure the run, not the SB3 constructor.
+RUN_KEYS = ("n_envs", "n_timesteps", "reward_scale", "env_kwargs", "initial_action")
+# SB3 constructor arguments that train.py sets itself.
+_RESERVED = ("self", "env", "seed", "device", "verbose", "tensorboard_log", "_init_setup_model")
+# Env keywords a config may set (the track comes from the command line).
+ENV_KWARGS = ("laps", "start_speed_mps", "control_hz", "physics_hz", "reward",
+              "randomize_start", "max_lap_time_factor")
+ACTIVATIONS = ("tanh", "relu", "elu", "leaky_relu", "gelu", "silu")
+
+
+class ConfigError(ValueError):
+    """The hyperparameter file is missing, malformed or has unknown keys."""
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    """One algorithm's resolved entry of the hyperparameter file."""
+
+    algo: str
+    env_id: str
+    n_envs: int  # batched envs
+    n_timesteps: int  # default training budget [env steps]
+    reward_scale: float  # training reward = env reward x reward_scale
+    env_kwargs: dict[str, Any]  # keywords of F1LapEnv / F1LapSB3VecEnv (not the track)
+    initial_action: tuple[float, float, float] | None  # untrained policy's mean action
+    model_kwargs: dict[str, Any]  # keywords of the SB3 algorithm, as written in the file
+
+    def sb3_kwargs(self) -> dict[str, Any]:
+        """``model_kwargs`` with strings resolved to objects (schedules, activations)."""
+        import torch.nn as nn
+
+        kwargs = dict(self.model_kwargs)
+        lr = kwargs.get("learning_rate")
+        if isinstance(lr, str):
+            kwargs["learning_rate"] = linear_schedule(float(lr.removeprefix("lin_")))
+        pk = dict(kwargs.get("policy_kwargs") or {})
+        if isinstance(pk.get("activation_fn"), str):
+            pk["activation_fn"] = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU,
+                                   "leaky_relu": nn.LeakyReLU, "gelu": nn.GELU,
+                                   "silu": nn.SiLU}[pk["activation_fn"]]
+        if pk:
+            kwargs["policy_kwargs"] = pk
+        return kwargs
+
+
+def linear_schedule(initial: float) -> Callable[[float], float]:
+    """Learning rate falling linearly from ``initial`` to 0 over the run (held at 0 past the
+    end, where PPO's last rollout can overshoot the budget)."""
+
+    def schedule(progress_remaining: float) -> float:
+        return max(progress_remaining, 0.0) * initial
+
+    return schedule
+
+
+def _allowed_model_keys(algo: str) -> set[str]:
+    params = inspect.signature(ALGOS[algo].__init__).parameters
+    return {k for k in params if k not in _RESERVED}
+
+
+def _allowed_policy_keys(algo: str) -> set[str]:
+    policy = ALGOS[algo].policy_aliases["MlpPolicy"]
+    return {k for k in inspect.signature(policy.__init__).parameters
+            if k not in ("self", "observation_space", "action_space", "lr_schedule")}
+
+
+def load_hyperparams(path: Path, algo: str, env_id: str = ENV_ID) -> TrainConfig:
+    """Read ``path`` and return ``algo``'s entry for ``env_id``, checking every key."""
+    try:
+        text = Path(path).read_text()
+    except OSError as exc:
+        raise ConfigError(f"cannot read hyperparameter file {path}: {exc.strerror}") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        where = getattr(exc, "problem_mark", None)
+        at = f" (line {where.line + 1})" if where is not None else ""
+        raise ConfigError(f"{path}: not valid YAML{at}") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a mapping of algorithm -> env id -> settings")
+    unknown = sorted(set(map(str, data)) - set(ALGOS))
+    if unknown:
+        raise ConfigError(f"{path}: unknown algorithm key(s) {', '.join(unknown)}; "
+                          f"known: {', '.join(ALGOS)}")
+    if not isinstance(data.get(algo), dict) or env_id not in data[algo]:
+        raise ConfigError(f"{path}: no entry for {algo} / {env_id}")
+    entry = data[algo][env_id]
+    if not isinstance(entry, dict):
+        raise ConfigError(f"{path}: {algo} / {env_id} must be a mapping of settings")
+    where = f"{path}: {algo} / {env_id}"
+
+    allowed = _allowed_model_keys(algo) | set(RUN_KEYS)
+    unknown = sorted(set(map(str, entry)) - allowed)
+    if unknown:
+        raise ConfigError(f"{where}: unknown key(s) {', '.join(unknown)}")
+    env_kwargs = entry.get("env_kwargs") or {}
+    if not isinstance(env_kwargs, dict):
+        raise ConfigError(f"{where}: env_kwargs must be a mapping")
+    unknown = sorted(set(map(str, env_kwargs)) - set(ENV_KWARGS))
+    if unknown:
+        raise ConfigError(f"{where}: unknown env_kwargs key(s) {', '.join(unknown)}; "
+                          f"known: {', '.join(ENV_KWARGS)}")
+    model_kwargs = {k: v for k, v in entry.items() if k not in RUN_KEYS}
+    pk = model_kwargs.get("policy_kwargs") or {}
+    if not isinstance(pk, dict):
+        raise ConfigError(f"{where}: policy_kwargs must be a mapping")
+    unknown = sorted(set(map(str, pk)) - _allowed_policy_keys(algo))
+    if unknown:
+        raise ConfigError(f"{where}: unknown policy_kwargs key(s) {', '.join(unknown)}")
+    if "activation_fn" in pk and pk["activation_fn"] not in ACTIVATIONS:
+        raise ConfigError(f"{where}: activation_fn {pk['activation_fn']!r}; "
+                          f"known: {', '.join(ACTIVATIONS)}")
+    lr = model_kwargs.get("learning_rate", 3e-4)
+    if isinstance(lr, str):
+        try:
+            lr = float(lr.removeprefix("lin_")) if lr.startswith("lin_") else None
+        except ValueError:
+            lr = None
+    if not (isinstance(lr, (int, float)) and not isinstance(lr, bool) and 0 < lr < 1):
+        raise ConfigError(f"{where}: learning_rate must be a number in (0, 1) or 'lin_<number>'")
+
+    def positive(key, default, kind):
+        value = entry.get(key, default)
+        if isinstance(value, bool) or not isinstance(value, kind) or not value > 0 or (
+                isinstance(value, float) and not math.isfinite(value)):
+            raise ConfigError(f"{where}: {key} must be a positive {kind.__name__}, "
+                              f"got {value!r}")
+        return value
+
+    initial_action = entry.get("initial_action")
+    if initial_action is not None:
+        if not (isinstance(initial_action, list) and len(initial_action) == 3 and all(
+                isinstance(a, (int, float)) and not isinstance(a, bool) and -1 <= a <= 1
+                for a in initial_action)):
+            raise ConfigError(f"{where}: initial_action must be 3 numbers in [-1, 1] "
+                              f"(steer, throttle, brake)")
+        initial_action = tuple(float(a) for a in initial_action)
+
+    return TrainConfig(algo=algo, env_id=env_id, n_envs=positive("n_envs", 8, int),
+                       n_timesteps=positive("n_timesteps", 1_000_000, int),
+                       reward_scale=float(positive("reward_scale", 1.0, (int, float))),
+                       env_kwargs=dict(env_kwargs), initial_action=initial_action,
+                       model_kwargs=model_kwargs)
+
+
+def set_initial_action(model: BaseAlgorithm, action) -> None:
+    """Make the untrained policy's mean action ``action`` (steer, throttle, brake in [-1, 1])
+    through the bias of its output layer.
+
+    The env maps a pedal action ``a`` to ``(a + 1) / 2``, so a fresh policy (mean 0) holds half
+    brake and stops the car; starting from a released brake lets early episodes cover the
+    track instead. PPO's Gaussian mean is used as is (the env clips it); SAC's mean passes
+    through ``tanh``, so its bias is ``atanh`` of the action (kept inside +-0.95).
+    """
+    import torch as th
+
+    target = th.as_tensor(action, dtype=th.float32)
+    with th.no_grad():
+        if isinstance(model, SAC):
+            model.actor.mu.bias.copy_(th.atanh(target.clamp(-0.95, 0.95)))
+        else:
+            model.policy.action_net.bias.copy_(target)
+
+
+class ScaleReward(VecEnvWrapper):
+    """Multiply the rewards by ``scale`` (training only).
+
+    The ``episode`` entries of ``infos`` keep the env's raw return (seconds gained on the
+    reference), so the logged ``ep_rew_mean`` reads in the env's own units.
+    """
+
+    def __init__(self, venv: VecEnv, scale: float):
+        super().__init__(venv)
+        self.scale = float(scale)
+
+    def reset(self):
+        return self.venv.reset()
+
+    def step_wait(self):
+        obs, rewards, dones, infos = self.venv.step_wait()
+        return obs, rewards * np.float32(self.scale), dones, infos
+
+
+# -- evaluation -----------------------------------------------------------------------------
+
+@dataclasses.dataclass(frozen=True)
+class LapEvaluation:
+    """Result of ``n`` deterministic episodes (SI units; lap times over completed laps only)."""
+
+    timesteps: int  # training steps when evaluated
+    episodes: int
+    completion_rate: float  # fraction of episodes that completed the lap [-]
+    mean_lap_time_s: float | None  # None when no lap was completed
+    best_lap_time_s: float | None
+    mean_return: float  # env reward (unscaled): seconds gained on the reference [s]
+    mean_progress: float  # distance reached / track length [-]
+    reasons: dict[str, int]  # how the episodes ended
+
+    def score(self) -> tuple[float, float, float]:
+        """Order of merit: completion rate, then lap time, then return."""
+        lap = -self.mean_lap_time_s if self.mean_lap_time_s is not None else -math.inf
+        return (self.completion_rate, lap, self.mean_return)
+
+    def summary(self) -> str:
+        lap = "-" if self.mean_lap_time_s is None else f"{self.mean_lap_time_s:.3f} s"
+        best = "-" if self.best_lap_time_s is None else f"{self.best_lap_time_s:.3f} s"
+        ends = ", ".join(f"{k} {v}" for k, v in sorted(self.reasons.items()))
+        return (f"eval @ {self.timesteps} steps: completed {self.completion_rate:.0%} of "
+                f"{self.episodes}, mean lap {lap}, best {best}, return {self.mean_return:+.3f}, "
+                f"progress {self.mean_progress:.0%} ({ends})")
+
+
+def evaluate_laps(model, env, episodes: int, seed: int, timesteps: int = 0) -> LapEvaluation:
+    """Run ``episodes`` deterministic episodes of ``model`` on the single env ``env``;
+    episode ``j`` starts from ``env.reset(seed=seed + j)``, so every call sees the same starts."""
+    lap_times, returns, progress, reasons = [], [], [], {}
+    length_m = float(env.unwrapped.track.length_m)
+    for j in range(episodes):
+        obs, _ = env.reset(seed=seed + j)
+        total, done, info = 0.0, False, {}
+        while not done:
+            action, _ = model.predict(obs, deterministic=True)
+            obs, reward, terminated, truncated, info = env.step(action)
+            total += float(reward)
+            done = terminated or truncated
+        returns.append(total)
+        progress.append(min(float(info["s_m"]) / length_m, 1.0))
+        reasons[info["reason"]] = reasons.get(info["reason"], 0) + 1
+        if info["lap_completed"]:
+            lap_times.append(float(info["lap_time_s"]))
+    return LapEvaluation(
+        timesteps=int(timesteps), episodes=episodes,
+        completion_rate=len(lap_times) / episodes,
+        mean_lap_time_s=float(np.mean(lap_times)) if lap_times else None,
+        best_lap_time_s=float(np.min(lap_times)) if lap_times else None,
+        mean_return=float(np.mean(returns)), mean_progress=float(np.mean(progress)),
+        reasons=reasons)
+
+
+class LapEvalCallback(BaseCallback):
+    """Every ``eval_freq`` env steps, evaluate on ``eval_env`` (see :func:`evaluate_laps`),
+    log ``eval/*`` to TensorBoard, print a line, and save the best model so far (by
+    :meth:`LapEvaluation.score`) to ``best_path``. ``on_eval(evaluation, is_best)`` is called
+    after each evaluation. ``best`` carries the best result of an earlier run when resuming."""
+
+    def __init__(self, eval_env, eval_freq: int, episodes: int, seed: int, best_path: Path,
+                 on_eval: Callable[[LapEvaluation, bool], None] | None = None,
+                 best: LapEvaluation | None = None, verbose: int = 1):
+        super().__init__(verbose)
+        self.eval_env, self.eval_freq, self.episodes, self.seed = eval_env, eval_freq, episodes, seed
+        self.best_path, self.on_eval = Path(best_path), on_eval
+        self.best, self.last = best, None
+        self._next = None
+
+    def _on_training_start(self) -> None:
+        self._next = (self.num_timesteps // self.eval_freq + 1) * self.eval_freq
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps >= self._next:
+            self._next = (self.num_timesteps // self.eval_freq + 1) * self.eval_freq
+            self.evaluate()
+        return True
+
+    def evaluate(self) -> LapEvaluation:
+        ev = evaluate_laps(self.model, self.eval_env, self.episodes, self.seed, self.num_timesteps)
+        is_best = self.best is None or ev.score() > self.best.score()
+        if is_best:
+            self.best = ev
+            save_model(self.model, self.best_path)
+        self.last = ev
+        self.logger.record("eval/lap_completion_rate", ev.completion_rate)
+        if ev.mean_lap_time_s is not None:
+            self.logger.record("eval/mean_lap_time_s", ev.mean_lap_time_s)
+            self.logger.record("eval/best_lap_time_s", ev.best_lap_time_s)
+        self.logger.record("eval/mean_return", ev.mean_return)
+        self.logger.record("eval/mean_progress", ev.mean_progress)
+        self.logger.dump(self.num_timesteps)
+        if self.verbose:
+            print(ev.summary() + ("  [new best]" if is_best else ""), flush=True)
+        if self.on_eval is not None:
+            self.on_eval(ev, is_best)
+        return ev
+
+
+class LapStatsCallback(BaseCallback):
+    """Log the training episodes' lap completion rate and lap time (last ``window`` episodes)
+    as ``rollout/lap_completion_rate`` and ``rollout/lap_time_s``."""
+
+    def __init__(self, window: int = 100):
+        super().__init__()
+        self.window = window
+        self._completed: list[bool] = []
+        self._times: list[float] = []
+
+    def _on_step(self) -> bool:
+        for done, info in zip(self.locals["dones"], self.locals["infos"]):
+            if done and "lap_completed" in info:
+                self._completed = (self._completed + [bool(info["lap_completed"])])[-self.window:]
+                if info["lap_completed"]:
+                    self._times = (self._times + [float(info["lap_time_s"])])[-self.window:]
+        if self._completed:
+            self.logger.record("rollout/lap_completion_rate", float(np.mean(self._completed)))
+        if self._times:
+            self.logger.record("rollout/lap_time_s", float(np.mean(self._times)))
+        return True
+
+
+class PeriodicCheckpoint(BaseCallback):
+    """Every ``save_freq`` env steps save ``{directory}/{prefix}_{steps}_steps.zip``; for an
+    off-policy algorithm also its replay buffer as ``..._steps_replay_buffer.pkl``, keeping
+    only the newest buffer (each is large)."""
+
+    def __init__(self, save_freq: int, directory: Path, prefix: str, verbose: int = 0):
+        super().__init__(verbose)
+        self.save_freq, self.directory, self.prefix = save_freq, Path(directory), prefix
+        self._next = None
+        self._buffer: Path | None = None
+
+    def _on_training_start(self) -> None:
+        self._next = (self.num_timesteps // self.save_freq + 1) * self.save_freq
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps >= self._next:
+            self._next = (self.num_timesteps // self.save_freq + 1) * self.save_freq
+            self.save()
+        return True
+
+    def save(self) -> Path:
+        path = self.directory / f"{self.prefix}_{self.num_timesteps}_steps.zip"
+        save_model(self.model, path)
+        if isinstance(self.model, OffPolicyAlgorithm):
+            buffer = replay_buffer_path(path)
+            save_replay_buffer(self.model, buffer)
+            if self._buffer is not None and self._buffer != buffer:
+                self._buffer.unlink(missing_ok=True)
+            self._buffer = buffer
+        if self.verbose:
+            print(f"checkpoint: {path}", flush=True)
+        return path
+
+
+def replay_buffer_path(checkpoint: Path) -> Path:
+    """Where the replay buffer saved with ``checkpoint`` lives."""
+    checkpoint = Path(checkpoint)
+    return checkpoint.with_name(checkpoint.stem + "_replay_buffer.pkl")
+
+
+# -- atomic writes --------------------------------------------------------------------------
+
+def _temp_beside(path: Path, suffix: str) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=suffix, dir=path.parent)
+    os.close(fd)
+    return Path(tmp)
+
+
+def save_model(model: BaseAlgorithm, path: Path) -> None:
+    """``model.save`` to a temporary file beside ``path``, then rename it into place."""
+    path = Path(path)
+    tmp = _temp_beside(path, ".zip")
+    try:
+        model.save(tmp)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def save_replay_buffer(model: OffPolicyAlgorithm, path: Path) -> None:
+    path = Path(path)
+    tmp = _temp_beside(path, ".pkl")
+    try:
+        model.save_replay_buffer(tmp)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def write_json(obj: Any, path: Path) -> None:
+    """Write ``obj`` as JSON to a temporary file beside ``path``, then rename it into place."""
+    path = Path(path)
+    tmp = _temp_beside(path, ".json")
+    try:
+        tmp.write_text(json.dumps(obj, indent=2, default=str) + "\n")
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)

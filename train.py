@@ -1,0 +1,319 @@
+"""Train a PPO or SAC driver on F1Lap-v0.
+
+    python train.py --algo ppo --track seed_sector --timesteps 6000000 --seed 0 \\
+        --out runs/ppo_seed_sector_seed0 --config agents/hyperparams.yaml
+
+Hyperparameters come from ``--config`` (keyed by algorithm, then env id; see
+:mod:`agents.training`). The run writes into ``--out``:
+
+* ``tb/``                  TensorBoard logs (``tensorboard --logdir DIR/tb``)
+* ``checkpoints/``         a model every ``--checkpoint-freq`` steps (SAC: and its replay buffer)
+* ``best_model.zip``       best evaluation so far (lap completion rate, then lap time)
+* ``final_model.zip``      the model at the end of the run
+* ``run.json``             arguments, hyperparameters, versions, timing, last and best evaluation
+
+``--resume CHECKPOINT.zip`` continues a run from a checkpoint up to ``--timesteps`` in total.
+Bad input (unknown algorithm or track, bad config, unwritable ``--out``, unreadable checkpoint)
+exits with code 2 and a one-line message, before anything is written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import datetime
+import os
+import platform
+import random
+import sys
+import time
+import typing
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parent
+
+
+@dataclasses.dataclass
+class Args:
+    """Command-line arguments of ``train.py``."""
+
+    algo: str = dataclasses.field(metadata={
+        "help": "algorithm: ppo or sac", "choices": ("ppo", "sac")})
+    track: str = dataclasses.field(default="seed_sector", metadata={
+        "help": "built-in track name (f1_env.tracks.names())"})
+    timesteps: int | None = dataclasses.field(default=None, metadata={
+        "help": "total training budget [env steps], counting a resumed checkpoint's steps "
+                "(default: the config's n_timesteps)"})
+    n_envs: int | None = dataclasses.field(default=None, metadata={
+        "help": "number of batched training envs (default: the config's n_envs)"})
+    seed: int = dataclasses.field(default=0, metadata={
+        "help": "seed of python, numpy, torch and the training envs (env i gets seed + i)"})
+    out: Path | None = dataclasses.field(default=None, metadata={
+        "help": "output directory (default: runs/{algo}_{track}_seed{seed})"})
+    config: Path = dataclasses.field(default=ROOT / "agents" / "hyperparams.yaml", metadata={
+        "help": "hyperparameter YAML, keyed by algorithm then env id"})
+    resume: Path | None = dataclasses.field(default=None, metadata={
+        "help": "checkpoint .zip to continue from (SAC: its replay buffer is loaded if saved "
+                "beside it)"})
+    eval_freq: int = dataclasses.field(default=50_000, metadata={
+        "help": "evaluate every this many env steps (0: only at the end)"})
+    eval_episodes: int = dataclasses.field(default=10, metadata={
+        "help": "deterministic episodes per evaluation"})
+    eval_seed: int = dataclasses.field(default=1_000_000, metadata={
+        "help": "episode j of every evaluation starts from reset(seed=eval_seed + j); "
+                "independent of --seed so that runs with different seeds are compared on "
+                "the same starts"})
+    checkpoint_freq: int = dataclasses.field(default=500_000, metadata={
+        "help": "save a checkpoint every this many env steps (0: none)"})
+    progress_bar: bool = dataclasses.field(default=True, metadata={
+        "help": "show a progress bar (tqdm + rich)"})
+    verbose: int = dataclasses.field(default=1, metadata={
+        "help": "SB3 verbosity: 0 quiet, 1 training tables"})
+
+
+class UsageError(Exception):
+    """Bad command-line input; reported in one line with exit code 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):
+        raise UsageError(message)
+
+
+def parse_args(argv: list[str] | None = None) -> Args:
+    """Build the parser from :class:`Args` (flag ``--x-y`` for field ``x_y``) and parse."""
+    parser = _Parser(prog="train.py", description=__doc__.split("\n")[0])
+    hints = typing.get_type_hints(Args)
+    for f in dataclasses.fields(Args):
+        flag = "--" + f.name.replace("_", "-")
+        kind = hints[f.name]
+        base = next((t for t in typing.get_args(kind) if t is not type(None)), kind)
+        kw: dict[str, Any] = {"help": f.metadata["help"]}
+        if f.default is dataclasses.MISSING:
+            kw["required"] = True
+        else:
+            kw["default"] = f.default
+        if base is bool:
+            kw["action"] = argparse.BooleanOptionalAction
+        else:
+            kw["type"] = base
+            kw["metavar"] = f.name.upper()
+        if "choices" in f.metadata:
+            kw["choices"] = f.metadata["choices"]
+            kw.pop("metavar", None)
+        parser.add_argument(flag, **kw)
+    return Args(**vars(parser.parse_args(argv)))
+
+
+def _check_args(args: Args) -> None:
+    from f1_env import tracks
+
+    if args.track not in tracks.names():
+        raise UsageError(f"unknown track {args.track!r}; known: {', '.join(tracks.names())}")
+    for name, low in (("timesteps", 1), ("n_envs", 1), ("eval_freq", 0), ("eval_episodes", 1),
+                      ("checkpoint_freq", 0)):
+        value = getattr(args, name)
+        if value is not None and value < low:
+            raise UsageError(f"--{name.replace('_', '-')} must be >= {low}, got {value}")
+    if args.resume is not None and not args.resume.is_file():
+        raise UsageError(f"resume checkpoint not found: {args.resume}")
+
+
+def _check_writable(out: Path) -> None:
+    """``out`` is, or can be created as, a writable directory (checked without writing)."""
+    if out.exists():
+        if not out.is_dir():
+            raise UsageError(f"--out {out} exists and is not a directory")
+        probe = out
+    else:
+        probe = out.parent
+        while not probe.exists():
+            probe = probe.parent
+        if not probe.is_dir():
+            raise UsageError(f"--out {out}: {probe} is not a directory")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise UsageError(f"--out {out}: {probe} is not writable")
+
+
+def _versions() -> dict[str, str]:
+    import gymnasium
+    import jax
+    import numpy
+    import stable_baselines3
+    import torch
+
+    import f1_env
+
+    return {"python": platform.python_version(), "f1lap": f1_env.__version__,
+            "numpy": numpy.__version__, "jax": jax.__version__, "torch": torch.__version__,
+            "stable_baselines3": stable_baselines3.__version__,
+            "gymnasium": gymnasium.__version__, "platform": platform.platform()}
+
+
+def _load_checkpoint(cls, path: Path, venv, tb_dir: Path, verbose: int):
+    try:
+        return cls.load(path, env=venv, device="cpu", tensorboard_log=str(tb_dir),
+                        verbose=verbose)
+    except Exception as exc:  # SB3 raises many types for a corrupt or foreign file
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise UsageError(f"cannot resume from {path}: not a {cls.__name__} checkpoint for "
+                         f"this env ({first})") from None
+
+
+def _previous_best(out: Path):
+    """Best evaluation recorded by an earlier run in ``out`` (to keep best_model.zip honest)."""
+    import json
+
+    from agents.training import LapEvaluation
+
+    try:
+        best = json.loads((out / "run.json").read_text()).get("best_evaluation")
+        return LapEvaluation(**best) if best else None
+    except (OSError, ValueError, TypeError):
+        return None
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    _check_args(args)
+    out = args.out or ROOT / "runs" / f"{args.algo}_{args.track}_seed{args.seed}"
+    _check_writable(out)
+
+    import numpy as np
+    import torch
+
+    torch.set_num_threads(1)
+    from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+
+    from agents import training
+    from f1_env.env import F1LapEnv
+    from f1_env.sb3 import F1LapSB3VecEnv
+
+    try:
+        cfg = training.load_hyperparams(args.config, args.algo)
+    except training.ConfigError as exc:
+        raise UsageError(str(exc)) from None
+    n_envs = args.n_envs or cfg.n_envs
+    total = args.timesteps or cfg.n_timesteps
+    run_name = f"{args.algo}_{args.track}_seed{args.seed}"
+
+    # --- Seeding: every source of randomness, in one place --------------------------------
+    random.seed(args.seed)
+    np.random.seed(args.seed)
+    torch.manual_seed(args.seed)
+    train_env_seed = args.seed  # training env i: seed + i (its resets continue that stream)
+    eval_env_seed = args.eval_seed  # evaluation episode j: eval_seed + j, every evaluation
+    model_seed = args.seed  # SB3: torch, action-space sampling (SAC warm-up)
+    # ---------------------------------------------------------------------------------------
+
+    try:
+        venv = F1LapSB3VecEnv(n_envs, seed=train_env_seed, track=args.track, **cfg.env_kwargs)
+        eval_env = F1LapEnv(args.track, **{**cfg.env_kwargs, "randomize_start": True})
+    except (TypeError, ValueError) as exc:
+        raise UsageError(f"{args.config}: bad env_kwargs ({exc})") from None
+    train_env = training.ScaleReward(venv, cfg.reward_scale)
+    cls = training.ALGOS[args.algo]
+    tb_dir = out / "tb"
+    if args.resume is not None:
+        model = _load_checkpoint(cls, args.resume, train_env, tb_dir, args.verbose)
+        model.set_random_seed(model_seed)
+        if model.num_timesteps >= total:
+            raise UsageError(f"{args.resume} already has {model.num_timesteps} steps; "
+                             f"--timesteps {total} leaves nothing to train")
+        if isinstance(model, OffPolicyAlgorithm):
+            buffer = training.replay_buffer_path(args.resume)
+            if buffer.is_file():
+                try:
+                    model.load_replay_buffer(buffer)
+                except Exception as exc:
+                    raise UsageError(f"cannot load replay buffer {buffer} ({exc})") from None
+                if model.replay_buffer.n_envs != n_envs:
+                    raise UsageError(f"replay buffer {buffer} was filled by "
+                                     f"{model.replay_buffer.n_envs} envs; use --n-envs "
+                                     f"{model.replay_buffer.n_envs}")
+            else:  # an empty buffer: warm it up again before training
+                model.learning_starts = model.num_timesteps + model.learning_starts
+    else:
+        try:
+            model = cls(env=train_env, seed=model_seed, device="cpu", verbose=args.verbose,
+                        tensorboard_log=str(tb_dir), **cfg.sb3_kwargs())
+        except (TypeError, ValueError, AssertionError, KeyError) as exc:
+            raise UsageError(f"{args.config}: bad {args.algo} hyperparameters ({exc})") from None
+        if cfg.initial_action is not None:
+            training.set_initial_action(model, cfg.initial_action)
+
+    # --- Everything checked: from here on the run writes into --out ------------------------
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(f"--out {out}: cannot create ({exc.strerror})") from None
+    best = _previous_best(out) if args.resume is not None else None
+    started = time.time()
+    record: dict[str, Any] = {
+        "run_name": run_name, "status": "running", "env_id": training.ENV_ID,
+        "args": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
+        "out": str(out), "seed": args.seed, "n_envs": n_envs, "total_timesteps": total,
+        "hyperparams": {"reward_scale": cfg.reward_scale, "env_kwargs": cfg.env_kwargs,
+                        "initial_action": cfg.initial_action, **cfg.model_kwargs},
+        "qss_lap_time_s": float(eval_env.env_params.ref_lap_time_s),
+        "resumed_from": None if args.resume is None else str(args.resume),
+        "initial_timesteps": int(model.num_timesteps), "versions": _versions(),
+        "started": datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
+        "wall_time_s": 0.0, "timesteps": int(model.num_timesteps),
+        "last_evaluation": None,
+        "best_evaluation": None if best is None else dataclasses.asdict(best),
+    }
+
+    def write_record(status: str | None = None) -> None:
+        if status is not None:
+            record["status"] = status
+        record["wall_time_s"] = round(time.time() - started, 1)
+        record["timesteps"] = int(model.num_timesteps)
+        record["steps_per_s"] = round((model.num_timesteps - record["initial_timesteps"])
+                                      / max(record["wall_time_s"], 1e-9), 1)
+        training.write_json(record, out / "run.json")
+
+    def on_eval(ev, is_best: bool) -> None:
+        record["last_evaluation"] = dataclasses.asdict(ev)
+        if is_best:
+            record["best_evaluation"] = dataclasses.asdict(ev)
+        write_record()
+
+    evaluator = training.LapEvalCallback(
+        eval_env, args.eval_freq or sys.maxsize, args.eval_episodes, eval_env_seed,
+        out / "best_model.zip", on_eval=on_eval, best=best, verbose=args.verbose)
+    callbacks = [training.LapStatsCallback(), evaluator]
+    if args.checkpoint_freq:
+        checkpoints = training.PeriodicCheckpoint(args.checkpoint_freq, out / "checkpoints",
+                                                  run_name, verbose=args.verbose)
+        callbacks.append(checkpoints)
+    write_record()
+    print(f"{run_name}: {total - model.num_timesteps} steps on {n_envs} envs -> {out}",
+          flush=True)
+    try:
+        model.learn(total_timesteps=total - model.num_timesteps, callback=callbacks,
+                    tb_log_name=run_name, reset_num_timesteps=args.resume is None,
+                    progress_bar=args.progress_bar)
+    except KeyboardInterrupt:
+        path = training.PeriodicCheckpoint(1, out / "checkpoints", run_name)
+        path.init_callback(model)
+        print(f"interrupted; saved {path.save()}", file=sys.stderr, flush=True)
+        write_record("interrupted")
+        return 130
+    evaluator.evaluate()
+    training.save_model(model, out / "final_model.zip")
+    write_record("finished")
+    print(f"done in {record['wall_time_s']:.0f} s ({record['steps_per_s']:.0f} steps/s): "
+          f"{out / 'final_model.zip'}", flush=True)
+    venv.close()
+    eval_env.close()
+    return 0
+
+
+if __name__ == "__main__":
+    try:
+        sys.exit(main())
+    except UsageError as exc:
+        print(f"train.py: error: {exc}", file=sys.stderr)
+        sys.exit(2)
