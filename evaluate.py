@@ -2,7 +2,7 @@
 
 Usage::
 
-    python evaluate.py                                   # QSS + shipped PPO on seed_sector -> results/
+    python evaluate.py              # QSS + shipped PPO on seed_sector -> results/
     python evaluate.py --policy sac --policy runs/x.zip --track gp_circuit --episodes 3
     python evaluate.py --no-video --out /tmp/eval
 
@@ -23,7 +23,8 @@ Output (in ``--out``, default ``results/``; one subfolder per track when there a
   compressed by ``--time-scale`` (sim seconds per video second). ``--no-video`` skips it.
 
 Everything is written to a temporary folder beside ``--out`` and moved into place file by file
-(``os.replace``) only once all of it is done, so a failed run leaves ``--out`` as it was. Bad
+(``os.replace``) only once all of it is done, so a failed run leaves ``--out`` as it was (files
+of earlier runs that this run does not write again are left alone). Bad
 input (unknown policy or track, missing or corrupt model, unwritable ``--out``, bad numbers)
 prints one line on stderr and exits with status 2.
 
@@ -81,7 +82,7 @@ from pathlib import Path
 import numpy as np
 
 from agents.learned import DriverLoadError, load_driver, pretrained_path
-from f1_env import core, qss, tracks
+from f1_env import core, tracks
 from f1_env.params import VehicleParams
 from f1_env.simulate import Trajectory, simulate_lap
 
@@ -220,17 +221,16 @@ def resolve_policies(specs: tuple[str, ...]) -> tuple[list[str], str | None]:
 def load_learned(specs: list[str], track) -> dict[str, object]:
     """Load every non-QSS driver once (they do not depend on the track)."""
     out = {}
-    if any(s != BASELINE for s in specs):
-        import torch
-
-        torch.set_num_threads(1)
     for spec in specs:
         if spec == BASELINE:
             continue
         try:
-            driver = load_driver(spec, track)
+            driver = load_driver(spec, track)  # imports torch only for a model file that exists
         except DriverLoadError as exc:
             raise UsageError(f"policy {spec!r}: {exc}") from None
+        import torch
+
+        torch.set_num_threads(1)  # many small forward passes; threads only contend
         _check_spaces(driver, spec)
         out[spec] = driver
     return out
@@ -358,6 +358,12 @@ def _gap(s, pct):
     return "-" if s is None else f"{s:+.3f} s ({pct:+.2f} %)"
 
 
+def unfinished(d: dict) -> str:
+    """How the episodes that did not finish ended, e.g. ``"off track x2"`` (or ``""``)."""
+    reasons = [e["reason"] for e in d["per_episode"] if not e["completed"]]
+    return ", ".join(f"{r.replace('_', ' ')} x{reasons.count(r)}" for r in dict.fromkeys(reasons))
+
+
 def report_markdown(m: dict) -> str:
     ref = m["qss_reference"]
     kmh = 3.6
@@ -378,8 +384,8 @@ def report_markdown(m: dict) -> str:
         "## Lap times",
         "",
         "| Driver | Completed | Lap time mean [s] | Best [s] | Gap to QSS driver | "
-        "Gap to QSS reference | S1 / S2 / S3 mean [s] |",
-        "|---|---:|---:|---:|---:|---:|---:|",
+        "Gap to QSS reference | S1 / S2 / S3 mean [s] | Unfinished |",
+        "|---|---:|---:|---:|---:|---:|---:|---|",
     ]
     for name, d in m["drivers"].items():
         sectors = ("-" if d["sector_times_mean_s"] is None
@@ -389,7 +395,8 @@ def report_markdown(m: dict) -> str:
             f"| {name} | {done}/{d['episodes']} ({100 * d['completion_rate']:.0f} %) | "
             f"{_f(d['lap_time_mean_s'])} | {_f(d['lap_time_best_s'])} | "
             f"{_gap(d['gap_to_qss_driver_s'], d['gap_to_qss_driver_pct'])} | "
-            f"{_gap(d['gap_to_qss_reference_s'], d['gap_to_qss_reference_pct'])} | {sectors} |")
+            f"{_gap(d['gap_to_qss_reference_s'], d['gap_to_qss_reference_pct'])} | {sectors} | "
+            f"{unfinished(d) or '-'} |")
     lines += [
         "",
         "## Driving",
@@ -433,7 +440,7 @@ def print_summary(m: dict) -> None:
     ref = m["qss_reference"]["lap_time_s"]
     print(f"\n{m['track']}: QSS reference lap {ref:.3f} s, {m['episodes']} episode(s) per driver")
     header = f"{'driver':<16} {'lap time [s]':>12} {'best [s]':>9} {'gap to qss':>20} " \
-             f"{'completed':>10}"
+             f"{'completed':>10}  unfinished"
     print(header)
     print("-" * len(header))
     for name, d in m["drivers"].items():
@@ -441,7 +448,7 @@ def print_summary(m: dict) -> None:
             f"{d['gap_to_qss_driver_s']:+.3f} s ({d['gap_to_qss_driver_pct']:+.2f} %)"
         done = f"{round(d['completion_rate'] * d['episodes'])}/{d['episodes']}"
         print(f"{name:<16} {_f(d['lap_time_mean_s']):>12} {_f(d['lap_time_best_s']):>9} "
-              f"{gap:>20} {done:>10}")
+              f"{gap:>20} {done:>10}  {unfinished(d) or '-'}")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -464,6 +471,11 @@ def make_staging(out: Path) -> Path:
     if out.is_dir() and not os.access(out, os.W_OK | os.X_OK):
         raise UsageError(f"--out {out}: folder is not writable")
     parent = out.absolute().parent
+    for folder in (parent, *parent.parents):
+        if folder.exists():
+            if not folder.is_dir():
+                raise UsageError(f"--out {out}: {folder} is a file, not a folder")
+            break
     try:
         parent.mkdir(parents=True, exist_ok=True)
         return Path(tempfile.mkdtemp(prefix=f".{out.name or 'out'}.tmp-", dir=parent))
@@ -603,10 +615,11 @@ def evaluate_track(track, specs, learned, args: EvalArgs, folder: Path,
 
 def run(args: EvalArgs) -> int:
     t_start = time.perf_counter()
-    try:
-        track_objs = [tracks.get(name) for name in dict.fromkeys(args.tracks)]
-    except ValueError as exc:
-        raise UsageError(f"--track: {exc}") from None
+    for name in args.tracks:
+        if name not in tracks.names():
+            raise UsageError(f"--track {name!r}: unknown track; known: "
+                             f"{', '.join(tracks.names())}")
+    track_objs = [tracks.get(name) for name in dict.fromkeys(args.tracks)]
     specs, note = resolve_policies(args.policies)
     staging = make_staging(args.out)
     try:

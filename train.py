@@ -12,7 +12,10 @@ Hyperparameters come from ``--config`` (keyed by algorithm, then env id; see
 * ``final_model.zip``      the model at the end of the run
 * ``run.json``             arguments, hyperparameters, versions, timing, last and best evaluation
 
-``--resume CHECKPOINT.zip`` continues a run from a checkpoint up to ``--timesteps`` in total.
+``--resume CHECKPOINT.zip`` continues a run from a checkpoint up to ``--timesteps`` in total,
+with the checkpoint's hyperparameters (the config still gives the env settings and reward
+scale); TensorBoard continues the same run and ``best_model.zip`` is only replaced by a better
+evaluation than the one recorded in ``--out/run.json``.
 Bad input (unknown algorithm or track, bad config, unwritable ``--out``, unreadable checkpoint)
 exits with code 2 and a one-line message, before anything is written.
 """
@@ -301,7 +304,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"interrupted; saved {path.save()}", file=sys.stderr, flush=True)
         write_record("interrupted")
         return 130
-    evaluator.evaluate()
+    if evaluator.last is None or evaluator.last.timesteps != model.num_timesteps:
+        evaluator.evaluate()
     training.save_model(model, out / "final_model.zip")
     write_record("finished")
     print(f"done in {record['wall_time_s']:.0f} s ({record['steps_per_s']:.0f} steps/s): "

@@ -1,15 +1,25 @@
 # Hyperparameters of train.py, keyed by algorithm then env id (rl-baselines3-zoo layout).
-# Run keys: n_envs, n_timesteps, reward_scale, env_kwargs; every other key is a keyword of
-# the stable-baselines3 algorithm. learning_rate "lin_X" decays linearly from X to 0.
 #
-# The env's "qss_delta" reward is the time gained on the QSS reference per 20 ms step (~1e-3 s);
-# reward_scale multiplies it during training only. A lap is ~2500 steps, hence gamma near 1.
+# Run keys: n_envs (batched envs, one vmap-ed JAX step), n_timesteps (default budget [env
+# steps]), reward_scale (training reward = env reward x scale; the saved model is unaffected),
+# env_kwargs (F1LapEnv keywords other than the track), initial_action (the untrained policy's
+# mean steer/throttle/brake in [-1, 1]). Every other key is a keyword of the stable-baselines3
+# algorithm; learning_rate "lin_X" decays linearly from X to 0 over the run.
+#
+# Reward "qss_delta": time gained on the QSS reference per 20 ms step (~1e-3 s); a crash costs
+# the reference time still to go + 5 s (up to ~55 s). A lap is ~2500 steps, hence gamma near 1.
+# initial_action releases the brake: the env maps a pedal action a to (a + 1) / 2, so a fresh
+# policy (mean 0) would hold half brake and stop the car before it learns anything.
 
 ppo:
   F1Lap-v0:
     n_envs: 8
-    n_timesteps: 6000000
-    reward_scale: 10.0
+    n_timesteps: 3600000     # ~50 min at ~1200 steps/s (1 torch thread, sharing 2 busy cores)
+    # PPO normalises advantages, so the scale only sets the value targets: the global gradient
+    # clip (max_grad_norm) is shared by policy and value nets, and targets of hundreds (scale
+    # 10, crashes ~-550) let the value gradient swamp the policy update. Raw seconds train best.
+    reward_scale: 1.0
+    initial_action: [0.0, 0.0, -1.0]
     env_kwargs:
       randomize_start: true
     policy: MlpPolicy
@@ -17,14 +27,14 @@ ppo:
     n_steps: 1024            # per env: 8192 steps per update
     batch_size: 512
     n_epochs: 10
-    gamma: 0.999
+    gamma: 0.999             # horizon ~1000 steps (20 s)
     gae_lambda: 0.95
     clip_range: 0.2
     ent_coef: 0.0
     vf_coef: 0.5
     max_grad_norm: 0.5
     policy_kwargs:
-      log_std_init: -1.0     # std 0.37: random steering at std 1 leaves the track at once
+      log_std_init: -1.0     # std 0.37: at std 1 random steering leaves the track at once
       ortho_init: true
       activation_fn: tanh
       net_arch:
@@ -34,19 +44,25 @@ ppo:
 sac:
   F1Lap-v0:
     n_envs: 8
-    n_timesteps: 300000
+    n_timesteps: 350000      # ~50 min at ~115 steps/s (1 torch thread, sharing 2 busy cores)
+    # Brings per-step rewards (~1e-3..2e-2 s) nearer the entropy bonus; Q targets stay
+    # within ~-550.
     reward_scale: 10.0
+    initial_action: [0.0, 0.0, -0.9]
     env_kwargs:
       randomize_start: true
     policy: MlpPolicy
     learning_rate: 3.0e-4
-    buffer_size: 300000
-    learning_starts: 10000
+    buffer_size: 1000000
+    learning_starts: 10000   # uniform random actions first
     batch_size: 256
     tau: 0.005
-    gamma: 0.995
-    train_freq: 8            # env-batch steps between updates: 64 transitions with 8 envs
-    gradient_steps: 16       # 1 gradient step per 4 transitions
+    gamma: 0.995             # horizon ~200 steps (4 s): about a braking zone and a corner
+    # One gradient step per 4 transitions: train_freq counts env-batch steps (8 envs -> 64
+    # transitions per update round). A gradient step costs ~8 ms on one core, so one step per
+    # transition would cap the run at ~100 steps/s.
+    train_freq: 8
+    gradient_steps: 16
     ent_coef: auto
     policy_kwargs:
       net_arch: [256, 256]

@@ -27,11 +27,13 @@ def _algo_of(path: Path) -> str:
             data = json.loads(zf.read("data"))
     except (zipfile.BadZipFile, KeyError, json.JSONDecodeError, OSError) as exc:
         raise DriverLoadError(f"{path}: not a stable-baselines3 model file ({exc})") from None
-    policy = str(data.get("policy_class", {}).get(":serialized:", "")) + json.dumps(
-        data.get("policy_class", ""))
-    if "sac" in policy.lower() or "ent_coef" in data:
+    policy = data.get("policy_class", {})
+    module = policy.get("__module__", "") if isinstance(policy, dict) else ""
+    if ".sac." in module:
         return "sac"
-    return "ppo"
+    if ".ppo." in module or module.endswith("common.policies"):  # PPO's ActorCriticPolicy
+        return "ppo"
+    raise DriverLoadError(f"{path}: a {module or 'unknown'} model; only PPO and SAC are supported")
 
 
 class LearnedDriver:

@@ -26,7 +26,6 @@ import inspect
 import json
 import math
 import os
-import tempfile
 from pathlib import Path
 from typing import Any, Callable
 
@@ -391,10 +390,10 @@ def replay_buffer_path(checkpoint: Path) -> Path:
 # -- atomic writes --------------------------------------------------------------------------
 
 def _temp_beside(path: Path, suffix: str) -> Path:
+    """A hidden temporary name beside ``path``, ending in ``suffix`` (SB3 appends a missing
+    ``.zip`` / ``.pkl``), unique to this process."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=suffix, dir=path.parent)
-    os.close(fd)
-    return Path(tmp)
+    return path.with_name(f".{path.stem}.{os.getpid()}.tmp{suffix}")
 
 
 def save_model(model: BaseAlgorithm, path: Path) -> None:

@@ -84,8 +84,9 @@ def main():
          f"{r['max_abs_offset_m']:.2f}", f"{r['fail_reason']} at {r['fail_time_s']:.1f} s"]
         for r in circles])
     print("\nmeasured: highest 2 s mean speed (scaled to radius R) while |n| <= 0.5 m, the rear "
-          "below its peak slip angle and the speed on the 0.1 m/s^2 ramp. trim: steady "
-          "bicycle with the body-x load transfer the dynamics has; trim static: without it.")
+          "below its peak slip angle\nand the speed (1 s mean) within 0.15 m/s of the 0.1 m/s^2 "
+          "ramp. trim: steady bicycle with the body-x load\ntransfer the dynamics has; trim "
+          "static: without it (as qss.cornering_limit_mps).")
 
     _rule("Top speed (SEED_NOTES 3)")
     ts = validation.top_speed_run()

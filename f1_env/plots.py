@@ -32,6 +32,7 @@ from typing import Mapping, Sequence
 import matplotlib
 import numpy as np
 from matplotlib.collections import LineCollection
+from matplotlib.lines import Line2D
 from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
@@ -463,14 +464,17 @@ def racing_line(path, track, runs: Mapping, *, zooms: int = 3,
                 ax.set_ylim(box[2], box[3])
                 ax.set_title(f"{j + 1}: s = {a:.0f}-{b:.0f} m, min radius {radius:.0f} m",
                              fontsize=9.5, fontweight="normal")
-                if j == 0 and len(runs) > 1:
-                    ax.legend(loc="best")
+            if len(runs) > 1:
+                handles = [Line2D([], [], color=colours[n], lw=2)
+                           for n in runs]
+                fig.legend(handles, list(runs), loc="outside lower center", ncol=len(runs))
         fig.suptitle(title or f"Racing line - {track.name}", fontweight="bold")
         return _save(fig, path)
 
 
-def _window_box(track, s_start: float, s_end: float, margin_m: float = 30.0):
-    """(x0, x1, y0, y1) [m] around the stretch [s_start, s_end], with a margin."""
+def _window_box(track, s_start: float, s_end: float):
+    """(x0, x1, y0, y1) [m] around the stretch [s_start, s_end], with a margin of road."""
+    margin_m = float(np.clip(0.75 * (s_end - s_start), 40.0, 80.0))
     s = np.linspace(max(0.0, s_start - margin_m), min(track.length_m, s_end + margin_m), 200)
     hw = float(max(np.max(track.half_width_left_m), np.max(track.half_width_right_m)))
     x, y, _ = track.to_world(s, np.zeros_like(s), np.zeros_like(s))

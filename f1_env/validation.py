@@ -269,7 +269,8 @@ def _trimmed_bicycle(radius_m, c, *, body_x_transfer=True):
             vx, vy = v * math.cos(beta), v * math.sin(beta)
             ax = -vy * r if body_x_transfer else 0.0
             fz_f = m * c["g"] * b / wheelbase + c["beta_f"] * q * vx * vx - m * ax * h / wheelbase
-            fz_r = m * c["g"] * a / wheelbase + (1 - c["beta_f"]) * q * vx * vx + m * ax * h / wheelbase
+            fz_r = (m * c["g"] * a / wheelbase + (1 - c["beta_f"]) * q * vx * vx
+                    + m * ax * h / wheelbase)
             fy_r = m * vx * r * a / wheelbase
             fy_f = m * vx * r * b / wheelbase / math.cos(delta)
             alpha_r = _np_slip_for(fy_r / (mu * fz_r), c["by"], c["cy"], c["ey"], peak)
@@ -370,11 +371,13 @@ def _circle_run(td, radius, v0, v_end, ramp, params, gains, n_steps, dt_ctrl, n_
         kappa_yaw = kappa_cmd + gains.yaw_gain * (kappa_cmd - r / v)
         alpha_r = jnp.arctan((b * r - vy) / v)
         excess = jnp.maximum(jnp.abs(alpha_r) - gains.rear_slip_start * peak, 0.0)
-        steer = jnp.arctan(wheelbase * kappa_yaw) - gains.countersteer_gain * jnp.sign(alpha_r) * excess
+        steer = (jnp.arctan(wheelbase * kappa_yaw)
+                 - gains.countersteer_gain * jnp.sign(alpha_r) * excess)
 
         drag = 0.5 * ae.air_density_kgpm3 * ae.drag_area_m2 * v * v
         full = ptm.drive_torque_nm(st.omega_rear_radps, st.gear, 1.0, 0.0, pt) / pt.wheel_radius_m
-        force = ch.mass_kg * (ramp * (v_tgt < v_end) + gains.speed_gain_1ps * (v_tgt - st.vx_mps)) + drag + int_v
+        accel = ramp * (v_tgt < v_end) + gains.speed_gain_1ps * (v_tgt - st.vx_mps)
+        force = ch.mass_kg * accel + drag + int_v
         throttle = jnp.clip(force / jnp.maximum(full, 1.0), 0.0, 1.0)
         guard = jnp.clip(1.0 - (jnp.abs(alpha_r) - gains.rear_slip_start * peak)
                          / ((gains.rear_slip_end - gains.rear_slip_start) * peak), 0.0, 1.0)
@@ -382,11 +385,11 @@ def _circle_run(td, radius, v0, v_end, ramp, params, gains, n_steps, dt_ctrl, n_
 
         st2 = dynamics.advance(st, steer, throttle, 0.0, params, td, dt_ctrl / n_sub, n_sub)
         int_n2 = int_n + n * dt_ctrl
-        int_v2 = jnp.clip(int_v + ch.mass_kg * gains.speed_integral_1ps2 * (v_tgt - st.vx_mps) * dt_ctrl,
-                          -gains.speed_integral_max_n, gains.speed_integral_max_n)
-        alpha_r2 = jnp.arctan((b * st2.yaw_rate_radps - st2.vy_mps) / jnp.maximum(st2.vx_mps, 1.0))
-        alpha_f2 = st2.steer_rad - jnp.arctan((st2.vy_mps + a * st2.yaw_rate_radps)
-                                              / jnp.maximum(st2.vx_mps, 1.0))
+        int_v2 = int_v + ch.mass_kg * gains.speed_integral_1ps2 * (v_tgt - st.vx_mps) * dt_ctrl
+        int_v2 = jnp.clip(int_v2, -gains.speed_integral_max_n, gains.speed_integral_max_n)
+        vx2 = jnp.maximum(st2.vx_mps, 1.0)
+        alpha_r2 = jnp.arctan((b * st2.yaw_rate_radps - st2.vy_mps) / vx2)
+        alpha_f2 = st2.steer_rad - jnp.arctan((st2.vy_mps + a * st2.yaw_rate_radps) / vx2)
         rec = dict(time_s=t + dt_ctrl, target_mps=v_tgt,
                    speed_mps=jnp.hypot(st2.vx_mps, st2.vy_mps), n_m=st2.n_m,
                    heading_error_rad=st2.heading_error_rad, alpha_rear_rad=alpha_r2,
@@ -428,10 +431,13 @@ def _limit_from_run(rec, radius, peak_rad, *, n_tol_m, tracking_tol_mps, settle_
     n = rec["n_m"]
     # Speed on the path scaled to radius R: same lateral acceleration as v^2 / (R - n).
     v_r = rec["speed_mps"] * np.sqrt(radius / np.maximum(radius - n, 1.0))
+    # The speed lag, averaged over 1 s so that a 50 ms torque interrupt does not count.
+    k_lag = max(int(round(1.0 / dt)), 1)
+    lag = np.convolve(rec["target_mps"] - rec["speed_mps"], np.ones(k_lag) / k_lag)[:t.size]
     checks = {
         "offset": np.abs(n) > n_tol_m,
         "rear_sliding": np.abs(rec["alpha_rear_rad"]) > peak_rad,
-        "speed_lost": rec["target_mps"] - rec["speed_mps"] > tracking_tol_mps,
+        "speed_lost": lag > tracking_tol_mps,
         "heading": np.abs(rec["heading_error_rad"]) > 0.3,
     }
     settle = t <= settle_s
@@ -462,8 +468,8 @@ def _limit_from_run(rec, radius, peak_rad, *, n_tol_m, tracking_tol_mps, settle_
 
 
 def constant_radius_limits(radii_m, params=None, *, ramp_mps2=0.1, start_fraction=0.85,
-                           end_fraction=1.05, n_tol_m=0.5, tracking_tol_mps=0.3,
-                           window_s=2.0, settle_s=5.0, control_hz=50.0, physics_hz=200.0,
+                           end_fraction=1.05, n_tol_m=0.5, tracking_tol_mps=0.15,
+                           window_s=2.0, settle_s=12.0, control_hz=50.0, physics_hz=200.0,
                            gains: CircleDriverGains | None = None):
     """SEED_NOTES 6, the constant-radius test, for several radii at once (one compile).
 
@@ -473,13 +479,15 @@ def constant_radius_limits(radii_m, params=None, *, ramp_mps2=0.1, start_fractio
     target speed by ``ramp_mps2`` per second up to ``end_fraction`` x that prediction.
 
     The car holds the radius while ``|n| <= n_tol_m``, the rear slip angle stays below the
-    tyre's peak (not sliding), the heading error stays below 0.3 rad and the speed keeps
-    within ``tracking_tol_mps`` of the target (once it cannot, the car is at its limit: what
-    follows is a limit cycle of slides and recoveries, not a steady state). The measured limit
-    is the highest ``window_s`` moving average, before the first violation after ``settle_s``,
-    of the speed scaled to radius R (``v sqrt(R / (R - n))``, the same lateral acceleration).
-    The slow ramp keeps the run quasi-static: at 0.1 m/s^2 the measurement agrees with the
-    steady-state trim to ~0.1 %, at 0.2 m/s^2 it overshoots it by up to ~1 % at 150 m.
+    tyre's peak (not sliding), the heading error stays below 0.3 rad and the speed, averaged
+    over 1 s (so that a 50 ms torque interrupt does not count), keeps within
+    ``tracking_tol_mps`` of the target: once it cannot, the car is at its limit, and what
+    follows is a limit cycle of slides and recoveries, not a steady state. The measured limit
+    is the highest ``window_s`` moving average, before the first violation after ``settle_s``
+    (the start, in a trim without body slip, settles in ~10 s), of the speed scaled to radius
+    R (``v sqrt(R / (R - n))``, the same lateral acceleration). The ramp keeps the run
+    quasi-static: the measurement moves by ~0.1 % between ramps of 0.05 and 0.2 m/s^2 and
+    lies within 0.2 % of the steady-state trim of :func:`cornering_predictions`.
 
     Returns one dict per radius: the predictions of :func:`cornering_predictions`, the
     measured limit and where the run failed, and the trim seen at the limit (body slip,

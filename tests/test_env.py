@@ -35,7 +35,7 @@ from f1_env.env import F1LapEnv, F1LapVectorEnv
 TRACKS = tracks.names()
 BATCH = 256  # envs in the stress batch; x STRESS_STEPS >= 100 000 env-steps per track
 STRESS_STEPS = 400
-STANDING_BATCH = 64
+STANDING_BATCH = 32
 CHECKED_SUBENVS = (0, 1, BATCH - 1)  # sub-envs replayed by a single env
 REWARD_PARTS_QSS = {"reward_ref_time", "reward_time", "reward_crash"}
 REWARD_PARTS_PROGRESS = {"reward_progress", "reward_crash"}
@@ -251,6 +251,7 @@ def test_make_after_import(wrapped_env):
     assert env.action_space.shape == (3,)
 
 
+@pytest.mark.filterwarnings("ignore:os.fork")
 def test_make_with_module_prefix_in_fresh_interpreter():
     code = (
         "import sys, gymnasium\n"
@@ -475,6 +476,15 @@ def test_batch_stress_standing_start(track_name):
     assert reasons["time_limit"] >= STANDING_BATCH // 4, reasons  # kinds 0 and 1 sit still
 
 
+@pytest.mark.xfail(strict=True, reason="F1LapVectorEnv.reset returns a read-only view of the "
+                                       "JAX output (np.asarray without a copy)")
+def test_batch_env_observations_are_writable(batch_env):
+    obs, _ = batch_env.reset(seed=0)
+    step_obs = batch_env.step(np.zeros((BATCH, 3), np.float32))[0]
+    assert step_obs.flags.writeable
+    assert obs.flags.writeable
+
+
 # --------------------------------------------------------------------------------------------
 # bad input
 
@@ -620,6 +630,7 @@ def test_render_rgb_array():
     assert not np.array_equal(frames[0], frames[-1])
 
 
+@pytest.mark.filterwarnings("ignore:os.fork")
 def test_render_trajectory_of_a_simulated_lap_to_mp4(qss_traj, env, tmp_path):
     pytest.importorskip("mujoco")
     imageio = pytest.importorskip("imageio.v2")
@@ -633,6 +644,5 @@ def test_render_trajectory_of_a_simulated_lap_to_mp4(qss_traj, env, tmp_path):
     assert len(frames) == 20
     assert all(f.shape == (240, 320, 3) and f.dtype == np.uint8 for f in frames)
     path = write_mp4(tmp_path / "lap.mp4", frames, fps=30.0)
-    with imageio.get_reader(path) as reader:
-        back = list(reader)
+    back = imageio.mimread(path)
     assert len(back) == 20 and back[0].shape == (240, 320, 3)

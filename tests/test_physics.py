@@ -320,7 +320,7 @@ def test_full_pedal_brake_torque(params):
 def test_both_axles_brake_in_the_dynamics(params):
     td = TrackData.from_track(validation.straight_track(2000.0, 60.0))
     st = dynamics.initial_state(60.0, params)
-    out = dynamics.outputs(st, 0.0, 1.0, params, td)
+    out = jax.jit(dynamics.outputs)(st, 0.0, 1.0, params, td)
     assert float(out["fx_front_n"]) < -1000.0  # the seed applied none at the front
 
 
@@ -504,7 +504,8 @@ def test_standing_start(launch):
     # load transfer m a h / L) bounds the acceleration below 100 km/h (~1.45 g), drag aside.
     m, g, h, wb = SEED["mass_kg"], SEED["g"], SEED["cog_height_m"], 3.25
     v100 = 100.0 / 3.6
-    rear_load = m * g * SEED["cog_to_front_m"] / wb + 0.55 * 0.5 * SEED["rho"] * SEED["cla"] * v100 ** 2
+    downforce = 0.5 * SEED["rho"] * SEED["cla"] * v100 ** 2
+    rear_load = m * g * SEED["cog_to_front_m"] / wb + (1 - SEED["balance_front"]) * downforce
     a_max = SEED["mu"] * rear_load / (m * (1.0 - SEED["mu"] * h / wb))
     assert tc["t_100_s"] > v100 / a_max
 
@@ -599,11 +600,11 @@ def test_grad_of_a_substep_wrt_every_parameter(params):
                              steer_rad=jnp.asarray(0.06), ax_lag_mps2=jnp.asarray(-3.0),
                              omega_rear_radps=jnp.asarray(40.0 * 1.03 / 0.33))
 
-    def vx_after(p):
+    def after_one_substep(p):
         out = dynamics.substep(st, 0.07, 0.6, 0.2, p, td, 0.005)
         return out.vx_mps + out.vy_mps + out.yaw_rate_radps + 0.01 * out.omega_rear_radps
 
-    grads = jax.jit(jax.grad(vx_after))(p32)
+    grads = jax.jit(jax.grad(after_one_substep))(p32)
     flat = jax.tree_util.tree_flatten_with_path(grads)[0]
     assert len(flat) == len(jax.tree_util.tree_leaves(params))
     for path, g in flat:

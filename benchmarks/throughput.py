@@ -1,0 +1,234 @@
+"""Throughput of F1Lap-v0 on this machine, against Gymnasium's own environments.
+
+    python benchmarks/throughput.py            # about 2-3 minutes
+    python benchmarks/throughput.py --quick    # about 1 minute
+
+Prints one table:
+
+* single-env ``env.step`` steps/s (random actions, reset when an episode ends) for F1Lap-v0,
+  ``Pendulum-v1`` and ``HalfCheetah-v5``, all made with ``gymnasium.make`` and stepped by the
+  same loop; target: F1Lap-v0 at least as fast as HalfCheetah-v5;
+* batched F1Lap-v0 env-steps/s (``gymnasium.make_vec(..., vectorization_mode=
+  "vector_entry_point")``, random actions, same-step autoreset) at N = 64, 1024, 8192, the
+  warm-up steps (the first compiles) excluded; target: >= 300 000 at N = 8192;
+* the functional core alone at N = 8192 (``jit(vmap(core.step))`` inside one ``lax.scan``,
+  no Python per step): the ceiling the adapters can reach;
+* stable-baselines3 PPO training throughput (torch on 1 thread, 8 envs, ``n_steps=256``)
+  with :class:`f1_env.sb3.F1LapSB3VecEnv` against ``DummyVecEnv`` of 8 single F1Lap-v0 envs,
+  after a warm-up ``learn``.
+
+A benchmark, not a test: it asserts nothing. Numbers depend on the load of the machine, so the
+load average is printed with them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import platform
+import time
+import warnings
+
+import gymnasium as gym
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import f1_env  # noqa: F401  (registers F1Lap-v0)
+from f1_env import core
+
+SINGLE_TARGET_ENV = "HalfCheetah-v5"
+BATCH_SIZES = (64, 1024, 8192)
+BATCH_TARGET = (8192, 300_000.0)  # (N, env-steps/s)
+WARMUP_S = 0.3  # single env: stepping before the clock starts
+BATCH_WARMUP_STEPS = 60  # batched: steps before the clock starts (the first compiles)
+
+
+@dataclasses.dataclass(frozen=True)
+class Budget:
+    """How long each measurement runs."""
+
+    single_s: float  # wall time of stepping per single env
+    batch_s: float  # wall time of stepping per batch size
+    core_steps: int  # scan length of the functional-core run
+    ppo_warmup_steps: int  # timesteps of the warm-up learn (compiles, allocates)
+    ppo_steps: int  # timesteps of the timed learn
+
+
+FULL = Budget(single_s=3.0, batch_s=3.0, core_steps=200, ppo_warmup_steps=2048,
+              ppo_steps=10_240)
+QUICK = Budget(single_s=1.0, batch_s=1.0, core_steps=50, ppo_warmup_steps=2048,
+               ppo_steps=4096)
+
+
+def single_env_rate(env_id: str, seconds: float, seed: int = 0) -> float:
+    """env.step calls per second of one ``gymnasium.make(env_id)`` env, random actions."""
+    env = gym.make(env_id)
+    env.action_space.seed(seed)
+    actions = [env.action_space.sample() for _ in range(4096)]
+    env.reset(seed=seed)
+    t0 = time.perf_counter()
+    while time.perf_counter() - t0 < WARMUP_S:  # the first F1Lap step compiles
+        _, _, term, trunc, _ = env.step(actions[0])
+        if term or trunc:
+            env.reset()
+    env.reset(seed=seed)
+    steps, t0 = 0, time.perf_counter()
+    while True:
+        _, _, term, trunc, _ = env.step(actions[steps % len(actions)])
+        steps += 1
+        if term or trunc:
+            env.reset()
+        if steps % 64 == 0 and time.perf_counter() - t0 >= seconds:
+            break
+    rate = steps / (time.perf_counter() - t0)
+    env.close()
+    return rate
+
+
+def batched_rate(num_envs: int, seconds: float, seed: int = 0) -> tuple[float, float]:
+    """(env-steps/s, episodes ended per step) of the batched F1Lap-v0, random actions."""
+    venv = gym.make_vec("F1Lap-v0", num_envs=num_envs, vectorization_mode="vector_entry_point")
+    actions = np.random.default_rng(seed).uniform(-1, 1, (16, num_envs, 3)).astype(np.float32)
+    venv.reset(seed=seed)
+    # Warm-up: the first step compiles; random-action episodes start ending after some 30
+    # steps, so time the steady state, resets included.
+    for k in range(BATCH_WARMUP_STEPS):
+        venv.step(actions[k % len(actions)])
+    steps, ended, t0 = 0, 0, time.perf_counter()
+    while True:
+        _, _, term, trunc, _ = venv.step(actions[steps % len(actions)])
+        ended += int(np.count_nonzero(term | trunc))
+        steps += 1
+        if time.perf_counter() - t0 >= seconds:
+            break
+    rate = steps * num_envs / (time.perf_counter() - t0)
+    venv.close()
+    return rate, ended / steps
+
+
+def core_rate(num_envs: int, steps: int, seed: int = 0) -> float:
+    """env-steps/s of ``vmap(core.step)`` in one jitted ``lax.scan`` (no autoreset, no Python
+    per step; ended episodes keep stepping from their last state)."""
+    params = core.make_params(f1_env.tracks.get("seed_sector"))
+    keys = jax.random.split(jax.random.PRNGKey(seed), num_envs)
+
+    @jax.jit
+    def run(keys, actions):
+        _, state = jax.vmap(core.reset, in_axes=(0, None))(keys, params)
+
+        def body(state, a):
+            obs, state, reward, *_ = jax.vmap(core.step, in_axes=(None, 0, 0, None))(
+                None, state, a, params)
+            return state, reward.sum() + obs[:, 0].sum()
+
+        return jax.lax.scan(body, state, actions)[1].sum()
+
+    actions = jax.random.uniform(jax.random.PRNGKey(seed + 1), (steps, num_envs, 3),
+                                 minval=-1.0, maxval=1.0)
+    run(keys, actions).block_until_ready()  # compile
+    t0 = time.perf_counter()
+    run(keys, actions).block_until_ready()
+    return steps * num_envs / (time.perf_counter() - t0)
+
+
+def ppo_rate(make_venv, warmup_steps: int, steps: int) -> float:
+    """PPO training timesteps/s (rollouts and updates) after a warm-up learn."""
+    import torch
+    from stable_baselines3 import PPO
+
+    torch.set_num_threads(1)
+    venv = make_venv()
+    model = PPO("MlpPolicy", venv, n_steps=256, seed=0, device="cpu", verbose=0)
+    model.learn(warmup_steps)
+    start, t0 = model.num_timesteps, time.perf_counter()
+    model.learn(steps, reset_num_timesteps=False)
+    rate = (model.num_timesteps - start) / (time.perf_counter() - t0)
+    venv.close()
+    return rate
+
+
+def sb3_batched_venv():
+    from f1_env.sb3 import F1LapSB3VecEnv
+
+    return F1LapSB3VecEnv(num_envs=8, seed=0)
+
+
+def sb3_dummy_venv():
+    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    return DummyVecEnv([lambda: Monitor(gym.make("F1Lap-v0")) for _ in range(8)])
+
+
+def machine() -> str:
+    import stable_baselines3
+    import torch
+
+    load = "/".join(f"{x:.1f}" for x in os.getloadavg())
+    return (f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, load avg "
+            f"{load} | python {platform.python_version()}, jax {jax.__version__} "
+            f"({jax.default_backend()}), gymnasium {gym.__version__}, sb3 "
+            f"{stable_baselines3.__version__}, torch {torch.__version__} (1 thread for PPO)")
+
+
+def fmt(x: float) -> str:
+    return f"{x:,.0f}".replace(",", " ") if x >= 100 else f"{x:.2f}"
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--quick", action="store_true", help="shorter measurements (~1 min)")
+    args = ap.parse_args(argv)
+    budget = QUICK if args.quick else FULL
+    warnings.filterwarnings("ignore", message=".*NumPy array is not writable.*")
+    t_start = time.perf_counter()
+    print(machine(), flush=True)
+
+    rows: list[tuple[str, str, str, str]] = []  # (measure, value, target, status)
+
+    single = {}
+    for env_id in ("F1Lap-v0", "Pendulum-v1", SINGLE_TARGET_ENV):
+        single[env_id] = single_env_rate(env_id, budget.single_s)
+        rows.append((f"single env  {env_id}  env.step/s", fmt(single[env_id]), "", ""))
+        print(f"  {rows[-1][0]}: {rows[-1][1]}", flush=True)
+    ratio = single["F1Lap-v0"] / single[SINGLE_TARGET_ENV]
+    rows.append((f"single env  F1Lap-v0 / {SINGLE_TARGET_ENV}", f"{ratio:.2f}", ">= 1",
+                 "ok" if ratio >= 1 else "MISS"))
+
+    for n in BATCH_SIZES:
+        rate, ended = batched_rate(n, budget.batch_s)
+        target = f">= {fmt(BATCH_TARGET[1])}" if n == BATCH_TARGET[0] else ""
+        status = ("ok" if rate >= BATCH_TARGET[1] else "MISS") if target else ""
+        rows.append((f"batched F1Lap-v0  N={n}  env-steps/s ({ended:.1f} resets/step)",
+                     fmt(rate), target, status))
+        print(f"  {rows[-1][0]}: {rows[-1][1]}", flush=True)
+
+    n = BATCH_TARGET[0]
+    rate = core_rate(n, budget.core_steps)
+    rows.append((f"core only  jit(vmap(step)) in lax.scan  N={n}", fmt(rate), "", ""))
+    print(f"  {rows[-1][0]}: {rows[-1][1]}", flush=True)
+
+    ppo = {}
+    for name, make in (("F1LapSB3VecEnv(8)", sb3_batched_venv),
+                       ("DummyVecEnv(8 x F1Lap-v0)", sb3_dummy_venv)):
+        ppo[name] = ppo_rate(make, budget.ppo_warmup_steps, budget.ppo_steps)
+        rows.append((f"PPO n_steps=256  {name}  timesteps/s", fmt(ppo[name]), "", ""))
+        print(f"  {rows[-1][0]}: {rows[-1][1]}", flush=True)
+    a, b = ppo.values()
+    rows.append(("PPO  F1LapSB3VecEnv / DummyVecEnv", f"{a / b:.2f}", "", ""))
+
+    w = [max(len(r[i]) for r in rows + [("measure", "value", "target", "status")])
+         for i in range(4)]
+    print()
+    print(f"{'measure':<{w[0]}}  {'value':>{w[1]}}  {'target':<{w[2]}}  status")
+    print("-" * (sum(w) + 12))
+    for m, v, t, s in rows:
+        print(f"{m:<{w[0]}}  {v:>{w[1]}}  {t:<{w[2]}}  {s}")
+    load = "/".join(f"{x:.1f}" for x in os.getloadavg())
+    print(f"\n{time.perf_counter() - t_start:.0f} s; load avg at the end {load}")
+
+
+if __name__ == "__main__":
+    main()
