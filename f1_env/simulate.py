@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import Any
 
 import jax
@@ -63,25 +64,24 @@ def lap_results(split_times_s, laps: int):
     return [float(t) for t in lap_times], [float(t) for t in sectors]
 
 
-def _rollout_jax(policy, params: core.EnvParams, max_steps: int):
-    def run(key):
-        obs, state = core.reset(key, params)
+@functools.partial(jax.jit, static_argnums=(0, 3))
+def _rollout_jax(policy, params: core.EnvParams, key, max_steps: int):
+    """The whole run as one ``lax.scan``; compiled once per (policy, track layout, length)."""
+    obs, state = core.reset(key, params)
 
-        def body(carry, _):
-            obs, state = carry
-            action = policy(obs)
-            obs2, state2, reward, term, trunc, info = core.step(key, state, action, params)
-            keep = state.done
-            state2 = jax.tree_util.tree_map(lambda a, b: jnp.where(keep, a, b), state, state2)
-            obs2 = jnp.where(keep, obs, obs2)
-            reward = jnp.where(keep, 0.0, reward)
-            rec = dict(state=state2, reward=reward, info=info, action=action, valid=~keep)
-            return (obs2, state2), rec
+    def body(carry, _):
+        obs, state = carry
+        action = policy(obs)
+        obs2, state2, reward, term, trunc, info = core.step(key, state, action, params)
+        keep = state.done
+        state2 = jax.tree_util.tree_map(lambda a, b: jnp.where(keep, a, b), state, state2)
+        obs2 = jnp.where(keep, obs, obs2)
+        reward = jnp.where(keep, 0.0, reward)
+        rec = dict(state=state2, reward=reward, info=info, action=action, valid=~keep)
+        return (obs2, state2), rec
 
-        (_, final), recs = jax.lax.scan(body, (obs, state), None, length=max_steps)
-        return state, final, recs
-
-    return jax.jit(run)
+    (_, final), recs = jax.lax.scan(body, (obs, state), None, length=max_steps)
+    return state, final, recs
 
 
 def simulate_lap(track, driver, params=None, *, laps: int = 1, control_hz: float = 50.0,
@@ -104,7 +104,7 @@ def simulate_lap(track, driver, params=None, *, laps: int = 1, control_hz: float
     max_steps = int(np.ceil(float(env_params.max_time_s) / float(env_params.control_dt_s))) + 1
     key = jax.random.PRNGKey(seed)
     if hasattr(driver, "jax_policy"):
-        start, final, recs = _rollout_jax(driver.jax_policy, env_params, max_steps)(key)
+        start, final, recs = _rollout_jax(driver.jax_policy, env_params, key, max_steps)
         recs = jax.device_get(recs)
         valid = np.asarray(recs["valid"])
         n = int(valid.sum())
