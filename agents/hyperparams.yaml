@@ -44,9 +44,9 @@ ppo:
 sac:
   F1Lap-v0:
     n_envs: 8
-    n_timesteps: 350000      # ~50 min at ~115 steps/s (1 torch thread, sharing 2 busy cores)
+    n_timesteps: 320000      # ~50 min at ~105 steps/s (1 torch thread, sharing 2 busy cores)
     # Brings per-step rewards (~1e-3..2e-2 s) nearer the entropy bonus; Q targets stay
-    # within ~-550.
+    # within ~-550 (a crash at the start).
     reward_scale: 10.0
     initial_action: [0.0, 0.0, -0.9]
     env_kwargs:
@@ -54,10 +54,13 @@ sac:
     policy: MlpPolicy
     learning_rate: 3.0e-4
     buffer_size: 1000000
-    learning_starts: 10000   # uniform random actions first
+    learning_starts: 2000    # uniform random actions first (they average half brake)
     batch_size: 256
     tau: 0.005
-    gamma: 0.995             # horizon ~200 steps (4 s): about a braking zone and a corner
+    # Creeping to the time limit costs ~0.02 s per step, 0.02 / (1 - gamma) discounted, against
+    # up to ~55 s for a crash. At gamma 0.995 creeping is worth only -4 s and SAC settled into
+    # it within 50k steps; at 0.999 it is worth -20 s, well below a moderate pace (~-5 s).
+    gamma: 0.999
     # One gradient step per 4 transitions: train_freq counts env-batch steps (8 envs -> 64
     # transitions per update round). A gradient step costs ~8 ms on one core, so one step per
     # transition would cap the run at ~100 steps/s.

@@ -1,7 +1,7 @@
 """Throughput of F1Lap-v0 on this machine, against Gymnasium's own environments.
 
-    python benchmarks/throughput.py            # about 2-3 minutes
-    python benchmarks/throughput.py --quick    # about 1 minute
+    python benchmarks/throughput.py            # about 2.5 minutes on 2 idle cores
+    python benchmarks/throughput.py --quick    # about 1.5 minutes (mostly JAX compiles)
 
 Prints one table:
 
@@ -32,7 +32,6 @@ import warnings
 
 import gymnasium as gym
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 import f1_env  # noqa: F401  (registers F1Lap-v0)
@@ -41,7 +40,7 @@ from f1_env import core
 SINGLE_TARGET_ENV = "HalfCheetah-v5"
 BATCH_SIZES = (64, 1024, 8192)
 BATCH_TARGET = (8192, 300_000.0)  # (N, env-steps/s)
-WARMUP_S = 0.3  # single env: stepping before the clock starts
+WARMUP_S = 0.5  # single env: stepping before the clock starts (and >= 2 episode ends)
 BATCH_WARMUP_STEPS = 60  # batched: steps before the clock starts (the first compiles)
 
 
@@ -67,11 +66,15 @@ def single_env_rate(env_id: str, seconds: float, seed: int = 0) -> float:
     env = gym.make(env_id)
     env.action_space.seed(seed)
     actions = [env.action_space.sample() for _ in range(4096)]
+    # Warm-up: the first F1Lap step compiles, and the first episode end compiles the eager
+    # ops that read the final state; run past both before the clock starts.
     env.reset(seed=seed)
-    t0 = time.perf_counter()
-    while time.perf_counter() - t0 < WARMUP_S:  # the first F1Lap step compiles
-        _, _, term, trunc, _ = env.step(actions[0])
+    ends, k, t0 = 0, 0, time.perf_counter()
+    while (ends < 2 or time.perf_counter() - t0 < WARMUP_S) and time.perf_counter() - t0 < 30:
+        _, _, term, trunc, _ = env.step(actions[k % len(actions)])
+        k += 1
         if term or trunc:
+            ends += 1
             env.reset()
     env.reset(seed=seed)
     steps, t0 = 0, time.perf_counter()
@@ -179,7 +182,7 @@ def fmt(x: float) -> str:
 
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--quick", action="store_true", help="shorter measurements (~1 min)")
+    ap.add_argument("--quick", action="store_true", help="shorter measurements (the compiles stay)")
     args = ap.parse_args(argv)
     budget = QUICK if args.quick else FULL
     warnings.filterwarnings("ignore", message=".*NumPy array is not writable.*")

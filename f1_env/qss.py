@@ -150,15 +150,16 @@ def _cornering_terms(v, kappa, params):
     alpha_f = _slip_for_utilisation(fy_f / (mu * fz_f0), ty.b_lat, ty.c_lat, ty.e_lat)
     alpha_r = _slip_for_utilisation(fy_r / (mu * fz_r0), ty.b_lat, ty.c_lat, ty.e_lat)
     delta = wheelbase * k_abs + alpha_f - alpha_r
-    crab = m * ay * (jnp.tan(alpha_r) - ch.cog_to_rear_m * k_abs) + fy_f * jnp.sin(delta)
-    return fz_f0, fz_r0, drag, fy_f, fy_r, crab
+    crab_body = m * ay * (jnp.tan(alpha_r) - ch.cog_to_rear_m * k_abs)
+    crab_steer = fy_f * jnp.sin(delta)
+    return fz_f0, fz_r0, drag, fy_f, fy_r, crab_body, crab_steer
 
 
 def cornering_resistance_n(v, kappa, params):
     """Longitudinal force [N] that holding speed ``v`` on ``kappa`` costs: drag plus the body-slip
     and steer-angle terms of a cornering bicycle (see :func:`_cornering_terms`)."""
-    _, _, drag, _, _, crab = _cornering_terms(v, kappa, params)
-    return drag + crab
+    _, _, drag, _, _, crab_body, crab_steer = _cornering_terms(v, kappa, params)
+    return drag + crab_body + crab_steer
 
 
 def traction_with_slip_n(v, force, params):
@@ -171,10 +172,11 @@ def traction_with_slip_n(v, force, params):
 
 def _traction_with_slip(v, force, fz_r, params):
     """Engine force at the road when delivering ``force``: the wheel turns faster than the road
-    by the slip ratio the tyre needs, and the engine runs at that speed."""
+    by the slip ratio the tyre needs, and the engine runs at that speed. At a steady wheel
+    speed the road force is the wheel torque / radius; the slip power is lost in the tyre."""
     ty = params.tyre
     slip = _slip_for_utilisation(force / (ty.mu * fz_r), ty.b_long, ty.c_long, ty.e_long)
-    return traction_force_n(v * (1.0 + slip), params) / (1.0 + slip)
+    return traction_force_n(v * (1.0 + slip), params)
 
 
 def accel_limit_mps2(v, kappa, params, model="axle"):
@@ -193,19 +195,22 @@ def accel_limit_mps2(v, kappa, params, model="axle"):
         fx = jnp.sqrt(jnp.maximum(grip * grip - (m * ay) ** 2, 0.0))
         fx = jnp.where(m * ay <= grip, jnp.minimum(fx, engine), 0.0)
         return (fx - drag) / m
-    fz_f0, fz_r0, drag, fy_f, fy_r, crab = _cornering_terms(v, kappa, params)
-    resist = drag + crab
+    fz_f0, fz_r0, drag, fy_f, fy_r, crab_body, crab_steer = _cornering_terms(v, kappa, params)
+    resist = drag + crab_body + crab_steer
+    # The load transfer follows the body-x acceleration, (F - drag - crab_steer) / m: with the
+    # car at a body slip angle it exceeds the acceleration along the path by crab_body / m.
+    body = drag + crab_steer
     wheelbase = ch.cog_to_front_m + ch.cog_to_rear_m
     k = ch.cog_height_m / wheelbase
-    # Rear traction: its load is fz_r0 + (F - resist) k.
-    rear = _axle_force_limit(1.0, fz_r0 - resist * k, k, fy_r, mu)
+    # Rear traction: its load is fz_r0 + (F - body) k.
+    rear = _axle_force_limit(1.0, fz_r0 - body * k, k, fy_r, mu)
     # The front axle, unloaded by the transfer, must keep its lateral share.
     front_room = (mu * fz_f0 - fy_f) / jnp.maximum(mu * k, 1e-12)
-    front = jnp.where(fy_f <= mu * fz_f0, resist + front_room, 0.0)
+    front = jnp.where(fy_f <= mu * fz_f0, body + front_room, 0.0)
     grip = jnp.minimum(rear, front)
     engine = traction_force_n(v, params)
     fx = jnp.minimum(grip, engine)
-    fx = jnp.minimum(grip, _traction_with_slip(v, fx, fz_r0 + (fx - resist) * k, params))
+    fx = jnp.minimum(grip, _traction_with_slip(v, fx, fz_r0 + (fx - body) * k, params))
     lateral_ok = (fy_f <= mu * fz_f0) & (fy_r <= mu * fz_r0)
     return jnp.where(lateral_ok, (fx - resist) / m, -(resist + fy_r) / m)
 
@@ -220,14 +225,15 @@ def decel_limit_mps2(v, kappa, params, model="axle"):
         grip = mu * fz_total
         fx = jnp.sqrt(jnp.maximum(grip * grip - (m * ay) ** 2, 0.0))
         return (fx + drag) / m
-    fz_f0, fz_r0, drag, fy_f, fy_r, crab = _cornering_terms(v, kappa, params)
-    resist = drag + crab
+    fz_f0, fz_r0, drag, fy_f, fy_r, crab_body, crab_steer = _cornering_terms(v, kappa, params)
+    resist = drag + crab_body + crab_steer
+    body = drag + crab_steer  # sets the load transfer, as in accel_limit_mps2
     wheelbase = ch.cog_to_front_m + ch.cog_to_rear_m
     k = ch.cog_height_m / wheelbase
     bias = params.brakes.bias_front
-    # Braking force F at the road moves (F + resist) k of load to the front.
-    front = _axle_force_limit(bias, fz_f0 + resist * k, k, fy_f, mu)
-    rear = _axle_force_limit(1.0 - bias, fz_r0 - resist * k, -k, fy_r, mu)
+    # Braking force F at the road moves (F + body) k of load to the front.
+    front = _axle_force_limit(bias, fz_f0 + body * k, k, fy_f, mu)
+    rear = _axle_force_limit(1.0 - bias, fz_r0 - body * k, -k, fy_r, mu)
     torque = ptm.max_brake_torque_nm(params.brakes) / params.powertrain.wheel_radius_m
     fb = jnp.minimum(jnp.minimum(front, rear), torque)
     return (fb + resist) / m
