@@ -130,7 +130,7 @@ class F1LapEnv(gym.Env):
     | 2     | brake    | ``(a + 1) / 2`` in [0, 1]; 1 = 10.3 kN m total, split 58/42 F/R | - |
 
     ## Observation Space
-    ``Box(-10, 10, (37,), float32)``, physical value / scale (clipped at +-10):
+    ``Box(-10, 10, (34,), float32)``, physical value / scale (clipped at +-10):
 
     | index | observation | scale |
     |-------|-------------|-------|

@@ -390,6 +390,22 @@ def test_crash_ends_the_episode_with_the_penalty_and_needs_reset(env):
     env.step(np.zeros(3, np.float32))
 
 
+def test_time_limit_truncates_a_car_at_rest():
+    env = F1LapEnv(start_speed_mps=0.0, control_hz=10.0, max_lap_time_factor=1.0)
+    env.reset(seed=0)
+    limit_s = float(env.env_params.max_time_s)
+    for k in range(int(limit_s * 10.0) + 5):
+        obs, r, term, trunc, info = env.step(np.array([0.0, -1.0, -1.0], np.float32))
+        if term or trunc:
+            break
+    assert trunc and not term and info["reason"] == "time_limit"
+    assert info["time_s"] == pytest.approx(limit_s, abs=0.1 + 1e-4)
+    assert info["s_m"] < 1.0 and np.all(np.isfinite(obs))
+    assert info["lap_completed"] is False and info["lap_time_s"] is None
+    assert info["lap_times_s"] == [] and info["sector_times_s"] == []
+    assert reward_parts(info)["reward_crash"] == 0.0
+
+
 def test_progress_reward_parts_and_sum():
     env = F1LapEnv(track="short_circuit", reward="progress")
     obs, _ = env.reset(seed=0)

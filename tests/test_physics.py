@@ -440,8 +440,10 @@ def test_constant_radius_formulas_match_seed_notes(circle_results):
     assert r100["point_mass_mps"] == pytest.approx(54.5, abs=0.05)
     assert r100["axle_drag_mps"] == pytest.approx(52.4, abs=0.05)
     assert r100["trimmed_bicycle_static_mps"] == pytest.approx(51.6, abs=0.15)
-    # The package's QSS limit has the same steady-state terms as the static trim.
-    assert r100["qss_mps"] == pytest.approx(r100["trimmed_bicycle_static_mps"], rel=3e-3)
+    # The package's QSS limit has the same steady-state terms as the trimmed bicycle with the
+    # body-x load transfer (an independent NumPy trim).
+    for r in circle_results.values():
+        assert r["qss_mps"] == pytest.approx(r["trimmed_bicycle_mps"], rel=3e-3)
 
 
 @pytest.mark.parametrize("radius", [50, 100, 150])
