@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 
 import jax
 import jax.numpy as jnp
@@ -103,11 +104,16 @@ def make_params(track, vehicle: VehicleParams | None = None, *, laps=1, start_sp
         raise ValueError(f"laps = {laps}: track {track.name!r} is open, so only 1 lap")
     for name, value in (("control_hz", control_hz), ("physics_hz", physics_hz),
                         ("max_lap_time_factor", max_lap_time_factor)):
-        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+        if not (isinstance(value, numbers.Real) and not isinstance(value, bool)
+                and math.isfinite(value) and value > 0):
             raise ValueError(f"{name} = {value!r}: must be a positive number")
     if max_lap_time_factor < 1.0:
         raise ValueError(f"max_lap_time_factor = {max_lap_time_factor!r}: must be >= 1")
-    num_substeps = max(1, int(math.ceil(physics_hz / control_hz - 1e-9)))
+    ratio = physics_hz / control_hz
+    num_substeps = int(round(ratio))
+    if num_substeps < 1 or abs(ratio - num_substeps) > 1e-6 * ratio:
+        raise ValueError(f"physics_hz = {physics_hz!r}: must be a whole multiple of "
+                         f"control_hz = {control_hz!r}")
     dtype = dtype or jnp.asarray(0.0).dtype
     f = lambda x: jnp.asarray(x, dtype)
     profile = profile or qss.speed_profile(track, vehicle, dtype=dtype)

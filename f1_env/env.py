@@ -47,6 +47,12 @@ def _check_action(action, batch: int | None = None) -> np.ndarray:
     return a
 
 
+def _key_data(rng) -> np.ndarray:
+    """The raw data of ``jax.random.PRNGKey(seed)`` for a seed drawn from ``rng`` (numpy only:
+    building keys eagerly with JAX costs ~0.1 ms each, many per batched step)."""
+    return np.array([0, int(rng.integers(2**31 - 1))], dtype=np.uint32)
+
+
 def _env_kwargs(track, laps, start_speed_mps, control_hz, physics_hz, reward, randomize_start,
                 max_lap_time_factor, params):
     track = _resolve_track(track)
@@ -154,9 +160,10 @@ class F1LapEnv(gym.Env):
     and the finish is interpolated within the step; over a completed lap the return is exactly
     the QSS reference lap time minus the lap time. ``reward="progress"``: metres gained / 100.
     Termination off track, spun or non-finite adds a penalty (``reward_crash``): under
-    ``"qss_delta"`` minus the reference time still to go to the finish minus 5 s, so that
-    crashing never scores better than finishing slowly and crashing later scores better than
-    crashing early; under ``"progress"`` minus 5. The parts are in ``info``
+    ``"qss_delta"`` minus the reference time still to go to the finish minus 5 s, so that a
+    crash late in the lap scores better than an early one (for a car faster than half the
+    reference pace) and a crash scores worse than finishing up to twice the forfeited
+    reference time (+5 s) later; under ``"progress"`` minus 5. The parts are in ``info``
     (``reward_ref_time``, ``reward_time``, ``reward_crash`` / ``reward_progress``) and sum to
     the reward.
 
@@ -184,7 +191,8 @@ class F1LapEnv(gym.Env):
     * ``track``: a built-in name (``f1_env.tracks.names()``) or an :class:`f1_env.Track`.
     * ``laps``: laps per episode (closed tracks only).
     * ``start_speed_mps``: override the start speed [m/s].
-    * ``control_hz``, ``physics_hz``: action rate and physics substep rate [Hz].
+    * ``control_hz``, ``physics_hz``: action rate and physics substep rate [Hz]; ``physics_hz``
+      must be a whole multiple of ``control_hz``.
     * ``params``: an :class:`f1_env.VehicleParams` (default: the 2022-era car).
     * ``render_mode``: ``"rgb_array"`` (MuJoCo chase camera, 640x480) or None.
 
@@ -244,8 +252,7 @@ class F1LapEnv(gym.Env):
 
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
-        key = jax.random.PRNGKey(int(self.np_random.integers(2**31 - 1)))
-        out = np.asarray(self._reset_fn(key))
+        out = np.asarray(self._reset_fn(_key_data(self.np_random)))
         self._state = out[core.OBS_SIZE:]
         self._done = False
         self._trail = []
@@ -312,10 +319,13 @@ class F1LapVectorEnv(VectorEnv):
     """``num_envs`` F1Lap-v0 environments stepped by one ``vmap``-ed, jitted step.
 
     Autoreset is same-step (``AutoresetMode.SAME_STEP``): an episode that ends returns the first
-    observation of the next one, with the last observation in ``info["final_obs"]`` and the end
-    info in ``info["final_info"]`` (masks ``info["_final_obs"]``, ``info["_final_info"]``).
-    Sub-environment ``i`` seeded with ``seed + i`` behaves exactly like a single ``F1Lap-v0``
-    seeded with ``seed + i`` that is reset whenever its episode ends.
+    observation of the next one. On a step where some episode ended, ``info["final_obs"]`` is
+    an ``(N, 34)`` array of last observations and ``info["final_info"]`` an object array of
+    end-of-episode dicts (``None`` elsewhere), both valid where the masks
+    ``info["_final_obs"]`` / ``info["_final_info"]`` are True; ``info["reason"]`` holds every
+    env's reason code (``f1_env.core.REASONS``). Sub-environment ``i`` seeded with ``seed + i``
+    steps like a single ``F1Lap-v0`` seeded with ``seed + i`` that is reset whenever its
+    episode ends (to float32 rounding).
     """
 
     metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
@@ -370,8 +380,7 @@ class F1LapVectorEnv(VectorEnv):
         self._step_b = jax.jit(step_b)
 
     def _draw_keys(self, idx):
-        return np.stack([np.asarray(jax.random.PRNGKey(int(self._rngs[i].integers(2**31 - 1))))
-                         for i in idx])
+        return np.stack([_key_data(self._rngs[i]) for i in idx])
 
     def reset(self, *, seed=None, options=None):
         if seed is None:
@@ -386,7 +395,7 @@ class F1LapVectorEnv(VectorEnv):
         keys = self._draw_keys(range(self.num_envs))
         self._state, obs = self._reset_b(jnp.asarray(keys))
         self._next_keys = self._draw_keys(range(self.num_envs))
-        return np.asarray(obs, dtype=np.float32), {}
+        return np.array(obs, dtype=np.float32), {}
 
     def step(self, actions):
         if self._state is None:
@@ -413,7 +422,7 @@ class F1LapVectorEnv(VectorEnv):
                 final_info[i] = _episode_info(splits[i], reasons[i], self.env_params)
             infos.update(final_obs=final_obs.astype(np.float32), _final_obs=done,
                          final_info=final_info, _final_info=done)
-        return obs.astype(np.float32), rewards, terminated, truncated, infos
+        return np.array(obs, dtype=np.float32), rewards, terminated, truncated, infos
 
     def _reward_names(self):
         return ["reward_crash", "reward_ref_time", "reward_time"] if (

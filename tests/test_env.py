@@ -275,8 +275,6 @@ def test_docstring_observation_table_covers_the_observation():
     assert last == core.OBS_SIZE - 1
 
 
-@pytest.mark.xfail(strict=True, reason="F1LapEnv docstring gives Box(-10, 10, (37,)) but "
-                                       "the observation has 34 entries (core.OBS_SIZE)")
 def test_docstring_observation_space_shape():
     assert f"({core.OBS_SIZE},)" in F1LapEnv.__doc__.split("## Observation Space")[1][:80]
 
@@ -492,8 +490,6 @@ def test_batch_stress_standing_start(track_name):
     assert reasons["time_limit"] >= STANDING_BATCH // 4, reasons  # kinds 0 and 1 sit still
 
 
-@pytest.mark.xfail(strict=True, reason="F1LapVectorEnv.reset returns a read-only view of the "
-                                       "JAX output (np.asarray without a copy)")
 def test_batch_env_observations_are_writable(batch_env):
     obs, _ = batch_env.reset(seed=0)
     step_obs = batch_env.step(np.zeros((BATCH, 3), np.float32))[0]
