@@ -1,0 +1,26 @@
+"""The shipped drivers load and reproduce the result recorded beside them (deterministic env)."""
+
+import json
+
+import pytest
+
+from agents.learned import ALGOS, load_driver, pretrained_path
+from f1_env import tracks
+from f1_env.simulate import simulate_lap
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+def test_shipped_driver_reproduces_its_recorded_run(algo):
+    path = pretrained_path(algo)
+    meta = json.loads(path.with_suffix(".json").read_text())
+    track = tracks.get("seed_sector")
+    driver = load_driver(algo, track)
+    run = simulate_lap(track, driver)
+    rec = meta["evaluation"]
+    assert run.reason == rec["reason"]
+    assert run.completed == rec["completed"]
+    if rec["completed"]:
+        assert run.lap_time_s == pytest.approx(rec["lap_time_s"], abs=0.1)
+    else:
+        assert run.s_m[-1] == pytest.approx(rec["distance_m"], abs=1.0)
+        assert run.time_s[-1] == pytest.approx(rec["time_s"], abs=0.1)
