@@ -119,7 +119,8 @@ def make_params(track, vehicle: VehicleParams | None = None, *, laps=1, start_sp
     profile = profile or qss.speed_profile(track, vehicle, dtype=dtype)
     if start_speed_mps is None:
         start_speed_mps = float(profile.speed_mps[0]) if track.closed else track.start_speed_mps
-    if not (math.isfinite(start_speed_mps) and 0.0 <= start_speed_mps <= 120.0):
+    if not (isinstance(start_speed_mps, numbers.Real) and math.isfinite(start_speed_mps)
+            and 0.0 <= start_speed_mps <= 120.0):
         raise ValueError(f"start_speed_mps = {start_speed_mps!r}: must be in [0, 120] m/s")
     ref_lap = float(profile.lap_time_s)
     return EnvParams(
