@@ -37,6 +37,8 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
+from f1_env.atomic import replacing
+
 ENV_ID = "F1Lap-v0"
 ALGOS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC}
 
@@ -389,40 +391,18 @@ def replay_buffer_path(checkpoint: Path) -> Path:
 
 # -- atomic writes --------------------------------------------------------------------------
 
-def _temp_beside(path: Path, suffix: str) -> Path:
-    """A hidden temporary name beside ``path``, ending in ``suffix`` (SB3 appends a missing
-    ``.zip`` / ``.pkl``), unique to this process."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    return path.with_name(f".{path.stem}.{os.getpid()}.tmp{suffix}")
-
-
 def save_model(model: BaseAlgorithm, path: Path) -> None:
     """``model.save`` to a temporary file beside ``path``, then rename it into place."""
-    path = Path(path)
-    tmp = _temp_beside(path, ".zip")
-    try:
+    with replacing(path, ".zip") as tmp:
         model.save(tmp)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 def save_replay_buffer(model: OffPolicyAlgorithm, path: Path) -> None:
-    path = Path(path)
-    tmp = _temp_beside(path, ".pkl")
-    try:
+    with replacing(path, ".pkl") as tmp:
         model.save_replay_buffer(tmp)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 def write_json(obj: Any, path: Path) -> None:
     """Write ``obj`` as JSON to a temporary file beside ``path``, then rename it into place."""
-    path = Path(path)
-    tmp = _temp_beside(path, ".json")
-    try:
+    with replacing(path, ".json") as tmp:
         tmp.write_text(json.dumps(obj, indent=2, default=str) + "\n")
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)

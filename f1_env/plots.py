@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import contextlib
 import os
-import secrets
 from typing import Mapping, Sequence
 
 import matplotlib
@@ -36,6 +35,8 @@ from matplotlib.lines import Line2D
 from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
+
+from f1_env.atomic import replacing
 
 __all__ = [
     "REFERENCE_COLOUR",
@@ -108,17 +109,9 @@ def _figure(**kw):
 
 def _save(fig: Figure, path) -> str:
     """Write ``fig`` to ``path`` as PNG, atomically."""
-    path = os.fspath(path)
-    folder, name = os.path.split(path)
-    tmp = os.path.join(folder, f".{name}.{secrets.token_hex(4)}.tmp.png")
-    try:
+    with replacing(path, ".png") as tmp:
         fig.savefig(tmp, dpi=DPI, format="png")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
-    return path
+    return os.fspath(path)
 
 
 def _progress(traj) -> np.ndarray:

@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import math
 import os
-import secrets
 from dataclasses import dataclass
 from typing import Iterable, Iterator, Mapping
 
@@ -40,6 +39,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
+
+from f1_env.atomic import replacing
 
 __all__ = [
     "TrackScene",
@@ -830,13 +831,6 @@ def _check_frame(frame, shape=None) -> np.ndarray:
     return f
 
 
-def _temp_beside(path: str, suffix: str) -> str:
-    # A fresh name rather than mkstemp: mkstemp's 0600 mode would survive the rename, and the
-    # writers should create the file with the user's normal permissions.
-    folder = os.path.dirname(os.path.abspath(path))
-    return os.path.join(folder, f".{os.path.basename(path)}.{secrets.token_hex(6)}.tmp{suffix}")
-
-
 def write_mp4(path: str | os.PathLike, frames: Iterable[np.ndarray], fps: float = 30.0) -> str:
     """Write frames to an H.264 MP4 atomically; returns the path.
 
@@ -851,9 +845,8 @@ def write_mp4(path: str | os.PathLike, frames: Iterable[np.ndarray], fps: float 
     if not (np.isfinite(fps) and fps > 0):
         raise ValueError(f"fps must be a positive number, got {fps}")
     path = os.fspath(path)
-    tmp = _temp_beside(path, ".mp4")
     n = 0
-    try:
+    with replacing(path, ".mp4") as tmp:
         writer = None
         shape = None
         try:
@@ -866,7 +859,7 @@ def write_mp4(path: str | os.PathLike, frames: Iterable[np.ndarray], fps: float 
                 if f.shape[0] % 2 or f.shape[1] % 2:
                     f = np.pad(f, ((0, f.shape[0] % 2), (0, f.shape[1] % 2), (0, 0)), mode="edge")
                 if writer is None:
-                    writer = imageio.get_writer(tmp, format="FFMPEG", fps=float(fps),
+                    writer = imageio.get_writer(str(tmp), format="FFMPEG", fps=float(fps),
                                                 codec="libx264", pixelformat="yuv420p",
                                                 macro_block_size=2, quality=8,
                                                 ffmpeg_log_level="error")
@@ -877,11 +870,6 @@ def write_mp4(path: str | os.PathLike, frames: Iterable[np.ndarray], fps: float 
                 writer.close()
         if n == 0:
             raise ValueError("frames is empty: nothing to write")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
     return path
 
 
@@ -889,14 +877,8 @@ def save_png(path: str | os.PathLike, frame: np.ndarray) -> str:
     """Save one (H, W, 3) uint8 frame as PNG, atomically; returns the path."""
     path = os.fspath(path)
     f = _check_frame(frame)
-    tmp = _temp_beside(path, ".png")
-    try:
+    with replacing(path, ".png") as tmp:
         Image.fromarray(f).save(tmp, format="PNG")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
     return path
 
 
