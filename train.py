@@ -54,8 +54,14 @@ class Args:
         "help": "seed of python, numpy, torch and the training envs (env i gets seed + i)"})
     out: Path | None = dataclasses.field(default=None, metadata={
         "help": "output directory (default: runs/{algo}_{track}_seed{seed})"})
-    config: Path = dataclasses.field(default=ROOT / "agents" / "hyperparams.yaml", metadata={
-        "help": "hyperparameter YAML, keyed by algorithm then env id"})
+    config: Path | None = dataclasses.field(default=None, metadata={
+        "help": "hyperparameter YAML, keyed by algorithm then env id (default: "
+                "agents/hyperparams.yaml, or agents/finetune.yaml with --warm-start qss)"})
+    warm_start: str = dataclasses.field(default="none", metadata={
+        "help": "qss: before RL, fit the policy to the QSS driver by DAgger (agents.imitation);"
+                " none: RL from a fresh policy", "choices": ("none", "qss")})
+    dagger_rounds: int = dataclasses.field(default=6, metadata={
+        "help": "DAgger rounds of the QSS warm start (round 0 is plain cloning)"})
     resume: Path | None = dataclasses.field(default=None, metadata={
         "help": "checkpoint .zip to continue from (SAC: its replay buffer is loaded if saved "
                 "beside it)"})
@@ -114,8 +120,12 @@ def _check_args(args: Args) -> None:
 
     if args.track not in tracks.names():
         raise UsageError(f"unknown track {args.track!r}; known: {', '.join(tracks.names())}")
-    for name, low in (("timesteps", 1), ("n_envs", 1), ("eval_freq", 0), ("eval_episodes", 1),
-                      ("checkpoint_freq", 0)):
+    if args.warm_start != "none" and args.resume is not None:
+        raise UsageError("--warm-start and --resume exclude each other (a checkpoint is "
+                         "already trained)")
+    for name, low in (("timesteps", 0 if args.warm_start != "none" else 1), ("n_envs", 1),
+                      ("eval_freq", 0), ("eval_episodes", 1), ("checkpoint_freq", 0),
+                      ("dagger_rounds", 1)):
         value = getattr(args, name)
         if value is not None and value < low:
             raise UsageError(f"--{name.replace('_', '-')} must be >= {low}, got {value}")
@@ -177,8 +187,31 @@ def _previous_best(out: Path):
         return None
 
 
+def _warm_start_qss(model, args: Args) -> dict[str, Any]:
+    """Fit the fresh policy to the QSS driver by DAgger; returns the record for run.json."""
+    from agents import imitation
+    from agents.qss_driver import QSSDriver
+    from f1_env import tracks
+
+    started = time.time()
+    track = tracks.get(args.track)
+
+    def log(rec):
+        lap = "-" if rec["mean_lap_time_s"] is None else f"{rec['mean_lap_time_s']:.3f} s"
+        print(f"DAgger round {rec['round']}: {rec['samples']} samples, mse {rec['mse']:.2e}, "
+              f"completed {rec['completion_rate']:.0%}, mean lap {lap}", flush=True)
+
+    history = imitation.dagger(model, track, QSSDriver(track), iterations=args.dagger_rounds,
+                               seed=args.seed, log=log if args.verbose else None)
+    return {"method": "dagger", "expert": "qss", "rounds": history,
+            "wall_time_s": round(time.time() - started, 1)}
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
+    if args.config is None:
+        name = "finetune.yaml" if args.warm_start == "qss" else "hyperparams.yaml"
+        args.config = ROOT / "agents" / name
     _check_args(args)
     out = args.out or ROOT / "runs" / f"{args.algo}_{args.track}_seed{args.seed}"
     _check_writable(out)
@@ -198,7 +231,7 @@ def main(argv: list[str] | None = None) -> int:
     except training.ConfigError as exc:
         raise UsageError(str(exc)) from None
     n_envs = args.n_envs or cfg.n_envs
-    total = args.timesteps or cfg.n_timesteps
+    total = cfg.n_timesteps if args.timesteps is None else args.timesteps
     run_name = f"{args.algo}_{args.track}_seed{args.seed}"
 
     # --- Seeding: every source of randomness, in one place --------------------------------
@@ -245,6 +278,9 @@ def main(argv: list[str] | None = None) -> int:
             raise UsageError(f"{args.config}: bad {args.algo} hyperparameters ({exc})") from None
         if cfg.initial_action is not None:
             training.set_initial_action(model, cfg.initial_action)
+    warm_start = None
+    if args.warm_start == "qss":
+        warm_start = _warm_start_qss(model, args)
 
     # --- Everything checked: from here on the run writes into --out ------------------------
     try:
@@ -263,6 +299,7 @@ def main(argv: list[str] | None = None) -> int:
         "resumed_from": None if args.resume is None else str(args.resume),
         "initial_timesteps": int(model.num_timesteps), "versions": _versions(),
         "started": datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
+        "warm_start": warm_start,
         "wall_time_s": 0.0, "timesteps": int(model.num_timesteps),
         "last_evaluation": None,
         "best_evaluation": None if best is None else dataclasses.asdict(best),
@@ -285,8 +322,11 @@ def main(argv: list[str] | None = None) -> int:
 
     evaluator = training.LapEvalCallback(
         eval_env, args.eval_freq or sys.maxsize, args.eval_episodes, eval_env_seed,
-        out / "best_model.zip", on_eval=on_eval, best=best, verbose=args.verbose)
+        out / "best_model.zip", on_eval=on_eval, best=best, verbose=args.verbose,
+        at_start=warm_start is not None)
     callbacks = [training.LapStatsCallback(), evaluator]
+    if cfg.critic_warmup_steps and args.resume is None:
+        callbacks.append(training.CriticWarmup(cfg.critic_warmup_steps, verbose=args.verbose))
     if args.checkpoint_freq:
         checkpoints = training.PeriodicCheckpoint(args.checkpoint_freq, out / "checkpoints",
                                                   run_name, verbose=args.verbose)
@@ -294,10 +334,17 @@ def main(argv: list[str] | None = None) -> int:
     write_record()
     print(f"{run_name}: {total - model.num_timesteps} steps on {n_envs} envs -> {out}",
           flush=True)
+    if total == 0:  # the warm start alone
+        from stable_baselines3.common.logger import configure
+
+        model.set_logger(configure(str(tb_dir / run_name), ["tensorboard"]))
+        evaluator.init_callback(model)
+        evaluator.evaluate()
     try:
-        model.learn(total_timesteps=total - model.num_timesteps, callback=callbacks,
-                    tb_log_name=run_name, reset_num_timesteps=args.resume is None,
-                    progress_bar=args.progress_bar)
+        if total > 0:
+            model.learn(total_timesteps=total - model.num_timesteps, callback=callbacks,
+                        tb_log_name=run_name, reset_num_timesteps=args.resume is None,
+                        progress_bar=args.progress_bar)
     except KeyboardInterrupt:
         path = training.PeriodicCheckpoint(1, out / "checkpoints", run_name)
         path.init_callback(model)

@@ -9,6 +9,7 @@ Hyperparameters live in a YAML file keyed by algorithm, then env id (rl-baseline
         n_timesteps: 6000000    # default budget [env steps]
         initial_action: [0.0, 0.0, -1.0]  # untrained policy's mean (steer, throttle, brake)
         reward_scale: 10.0      # training reward = env reward x reward_scale
+        critic_warmup_steps: 0  # first env steps with the actor frozen (for warm starts)
         env_kwargs: {randomize_start: true}
         policy: MlpPolicy
         learning_rate: 3.0e-4   # or "lin_3.0e-4": linear decay to 0
@@ -43,7 +44,8 @@ ENV_ID = "F1Lap-v0"
 ALGOS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC}
 
 # Keys of an algorithm's YAML entry that configure the run, not the SB3 constructor.
-RUN_KEYS = ("n_envs", "n_timesteps", "reward_scale", "env_kwargs", "initial_action")
+RUN_KEYS = ("n_envs", "n_timesteps", "reward_scale", "env_kwargs", "initial_action",
+            "critic_warmup_steps")
 # SB3 constructor arguments that train.py sets itself.
 _RESERVED = ("self", "env", "seed", "device", "verbose", "tensorboard_log", "_init_setup_model")
 # Env keywords a config may set (the track comes from the command line).
@@ -67,6 +69,7 @@ class TrainConfig:
     reward_scale: float  # training reward = env reward x reward_scale
     env_kwargs: dict[str, Any]  # keywords of F1LapEnv / F1LapSB3VecEnv (not the track)
     initial_action: tuple[float, float, float] | None  # untrained policy's mean action
+    critic_warmup_steps: int  # first env steps with the actor frozen (value/critics learn)
     model_kwargs: dict[str, Any]  # keywords of the SB3 algorithm, as written in the file
 
     def sb3_kwargs(self) -> dict[str, Any]:
@@ -184,7 +187,15 @@ def load_hyperparams(path: Path, algo: str, env_id: str = ENV_ID) -> TrainConfig
                        n_timesteps=positive("n_timesteps", 1_000_000, int),
                        reward_scale=float(positive("reward_scale", 1.0, (int, float))),
                        env_kwargs=dict(env_kwargs), initial_action=initial_action,
+                       critic_warmup_steps=_non_negative_int(entry, "critic_warmup_steps", where),
                        model_kwargs=model_kwargs)
+
+
+def _non_negative_int(entry, key, where) -> int:
+    value = entry.get(key, 0)
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+        raise ConfigError(f"{where}: {key} must be a non-negative int, got {value!r}")
+    return value
 
 
 def set_initial_action(model: BaseAlgorithm, action) -> None:
@@ -285,19 +296,24 @@ class LapEvalCallback(BaseCallback):
     """Every ``eval_freq`` env steps, evaluate on ``eval_env`` (see :func:`evaluate_laps`),
     log ``eval/*`` to TensorBoard, print a line, and save the best model so far (by
     :meth:`LapEvaluation.score`) to ``best_path``. ``on_eval(evaluation, is_best)`` is called
-    after each evaluation. ``best`` carries the best result of an earlier run when resuming."""
+    after each evaluation. ``best`` carries the best result of an earlier run when resuming;
+    ``at_start`` also evaluates when training starts (a warm-started policy is a candidate)."""
 
     def __init__(self, eval_env, eval_freq: int, episodes: int, seed: int, best_path: Path,
                  on_eval: Callable[[LapEvaluation, bool], None] | None = None,
-                 best: LapEvaluation | None = None, verbose: int = 1):
+                 best: LapEvaluation | None = None, verbose: int = 1,
+                 at_start: bool = False):
         super().__init__(verbose)
         self.eval_env, self.eval_freq, self.episodes, self.seed = eval_env, eval_freq, episodes, seed
+        self.at_start = at_start
         self.best_path, self.on_eval = Path(best_path), on_eval
         self.best, self.last = best, None
         self._next = None
 
     def _on_training_start(self) -> None:
         self._next = (self.num_timesteps // self.eval_freq + 1) * self.eval_freq
+        if self.at_start:
+            self.evaluate()
 
     def _on_step(self) -> bool:
         if self.num_timesteps >= self._next:
@@ -324,6 +340,46 @@ class LapEvalCallback(BaseCallback):
         if self.on_eval is not None:
             self.on_eval(ev, is_best)
         return ev
+
+
+def actor_parameters(model: BaseAlgorithm) -> list:
+    """The parameters of the policy's action distribution (not the value function/critics)."""
+    if isinstance(model, SAC):
+        return list(model.actor.parameters())
+    return [p for n, p in model.policy.named_parameters()
+            if not n.startswith(("value_net", "mlp_extractor.value_net", "vf_features"))]
+
+
+class CriticWarmup(BaseCallback):
+    """Hold the actor fixed for the first ``steps`` env steps of training, so the value
+    function (PPO) or the critics (SAC) learn the warm-started policy's returns before their
+    estimates move it; random value estimates would otherwise undo the warm start."""
+
+    def __init__(self, steps: int, verbose: int = 0):
+        super().__init__(verbose)
+        self.steps, self._until, self._frozen = steps, 0, False
+
+    def _set(self, trainable: bool) -> None:
+        for p in actor_parameters(self.model):
+            p.requires_grad_(trainable)
+        self._frozen = not trainable
+
+    def _on_training_start(self) -> None:
+        self._until = self.num_timesteps + self.steps
+        if self.steps > 0:
+            self._set(False)
+
+    def _on_step(self) -> bool:
+        if self._frozen and self.num_timesteps >= self._until:
+            self._set(True)
+            if self.verbose:
+                print(f"critic warm-up done at {self.num_timesteps} steps; actor training",
+                      flush=True)
+        return True
+
+    def _on_training_end(self) -> None:
+        if self._frozen:
+            self._set(True)
 
 
 class LapStatsCallback(BaseCallback):
