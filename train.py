@@ -12,6 +12,16 @@ Hyperparameters come from ``--config`` (keyed by algorithm, then env id; see
 * ``final_model.zip``      the model at the end of the run
 * ``run.json``             arguments, hyperparameters, versions, timing, last and best evaluation
 
+``--warm-start qss`` starts RL from a fit of the QSS driver instead of a fresh policy: DAgger
+(:func:`agents.imitation.dagger`) with ``--dagger-rounds`` rounds, then RL with the
+fine-tuning hyperparameters of ``agents/finetune.yaml`` (the default ``--config`` then), which
+first train the value function / critics with the actor held (``critic_warmup_steps``). The
+warm-started policy is evaluated before RL and competes for ``best_model.zip``;
+``--timesteps 0`` stops after the warm start. The shipped drivers are made this way::
+
+    python train.py --algo ppo --warm-start qss --out runs/ppo_ft
+    python train.py --algo sac --warm-start qss --out runs/sac_ft --eval-freq 10000
+
 ``--resume CHECKPOINT.zip`` continues a run from a checkpoint up to ``--timesteps`` in total,
 with the checkpoint's hyperparameters (the config still gives the env settings and reward
 scale); TensorBoard continues the same run and ``best_model.zip`` is only replaced by a better
@@ -62,6 +72,8 @@ class Args:
                 " none: RL from a fresh policy", "choices": ("none", "qss")})
     dagger_rounds: int = dataclasses.field(default=6, metadata={
         "help": "DAgger rounds of the QSS warm start (round 0 is plain cloning)"})
+    dagger_episodes: int = dataclasses.field(default=32, metadata={
+        "help": "randomized-start episodes recorded per DAgger round"})
     resume: Path | None = dataclasses.field(default=None, metadata={
         "help": "checkpoint .zip to continue from (SAC: its replay buffer is loaded if saved "
                 "beside it)"})
@@ -125,7 +137,7 @@ def _check_args(args: Args) -> None:
                          "already trained)")
     for name, low in (("timesteps", 0 if args.warm_start != "none" else 1), ("n_envs", 1),
                       ("eval_freq", 0), ("eval_episodes", 1), ("checkpoint_freq", 0),
-                      ("dagger_rounds", 1)):
+                      ("dagger_rounds", 1), ("dagger_episodes", 1)):
         value = getattr(args, name)
         if value is not None and value < low:
             raise UsageError(f"--{name.replace('_', '-')} must be >= {low}, got {value}")
@@ -202,7 +214,8 @@ def _warm_start_qss(model, args: Args) -> dict[str, Any]:
               f"completed {rec['completion_rate']:.0%}, mean lap {lap}", flush=True)
 
     history = imitation.dagger(model, track, QSSDriver(track), iterations=args.dagger_rounds,
-                               seed=args.seed, log=log if args.verbose else None)
+                               episodes=args.dagger_episodes, seed=args.seed,
+                               log=log if args.verbose else None)
     return {"method": "dagger", "expert": "qss", "rounds": history,
             "wall_time_s": round(time.time() - started, 1)}
 

@@ -1,0 +1,186 @@
+"""``train.py`` end to end on tiny budgets, the QSS warm start, and bad input.
+
+The scripts run as subprocesses, as a user runs them. The imitation pieces are also checked
+in-process: the JAX copy of a policy network must act exactly like the torch network, and a fit
+to the QSS driver must bring the policy's actions to the driver's.
+"""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def run_script(name, *args, timeout=600):
+    env = dict(os.environ)
+    env.setdefault("MUJOCO_GL", "egl")
+    return subprocess.run([sys.executable, str(ROOT / name), *map(str, args)], cwd=ROOT,
+                          env=env, capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def ppo_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("train") / "ppo"
+    proc = run_script("train.py", "--algo", "ppo", "--track", "short_circuit",
+                      "--timesteps", 2048, "--n-envs", 2, "--eval-freq", 0,
+                      "--eval-episodes", 1, "--checkpoint-freq", 1024, "--out", out,
+                      "--no-progress-bar", "--verbose", 0)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return out
+
+
+def test_ppo_run_writes_model_record_and_logs(ppo_run):
+    for name in ("final_model.zip", "best_model.zip", "run.json"):
+        assert (ppo_run / name).stat().st_size > 0, name
+    assert list((ppo_run / "checkpoints").glob("*_steps.zip"))
+    assert any((ppo_run / "tb").rglob("events.out.tfevents.*"))
+    rec = json.loads((ppo_run / "run.json").read_text())
+    assert rec["status"] == "finished"
+    assert rec["timesteps"] >= 2048 and rec["seed"] == 0 and rec["n_envs"] == 2
+    assert rec["hyperparams"]["gamma"] == 0.999  # from agents/hyperparams.yaml
+    assert rec["last_evaluation"]["episodes"] == 1
+    assert not list(ppo_run.rglob("*.tmp*"))  # every file was moved into place
+
+
+def test_trained_model_loads_in_evaluate(ppo_run, tmp_path):
+    out = tmp_path / "eval"
+    proc = run_script("evaluate.py", "--policy", ppo_run / "final_model.zip",
+                      "--track", "short_circuit", "--episodes", 1, "--no-video", "--out", out,
+                      timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    metrics = json.loads((out / "metrics.json").read_text())
+    driver = metrics["drivers"]["final_model"]
+    assert driver["episodes"] == 1 and 0.0 <= driver["completion_rate"] <= 1.0
+
+
+def test_resume_continues_from_a_checkpoint(ppo_run, tmp_path):
+    ckpt = sorted((ppo_run / "checkpoints").glob("*_steps.zip"))[0]
+    out = tmp_path / "resumed"
+    proc = run_script("train.py", "--algo", "ppo", "--track", "short_circuit",
+                      "--timesteps", 4096, "--n-envs", 2, "--eval-freq", 0,
+                      "--eval-episodes", 1, "--checkpoint-freq", 0, "--out", out,
+                      "--resume", ckpt, "--no-progress-bar", "--verbose", 0)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    rec = json.loads((out / "run.json").read_text())
+    assert rec["initial_timesteps"] >= 1024 and rec["timesteps"] >= 4096
+
+
+def test_qss_warm_start_alone(tmp_path):
+    out = tmp_path / "warm"
+    proc = run_script("train.py", "--algo", "ppo", "--warm-start", "qss", "--timesteps", 0,
+                      "--dagger-rounds", 2, "--dagger-episodes", 4, "--n-envs", 2,
+                      "--eval-episodes", 1, "--out", out, "--no-progress-bar", "--verbose", 0)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    rec = json.loads((out / "run.json").read_text())
+    assert rec["args"]["config"].endswith("finetune.yaml")
+    rounds = rec["warm_start"]["rounds"]
+    assert [r["round"] for r in rounds] == [0, 1]
+    assert rounds[1]["samples"] > rounds[0]["samples"]  # round 1 added the learner's states
+    assert rec["best_evaluation"]["timesteps"] == 0  # the warm-started policy was evaluated
+    assert (out / "final_model.zip").is_file() and (out / "best_model.zip").is_file()
+
+
+# --- imitation, in-process ---------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def demos():
+    from agents.imitation import qss_demonstrations
+    from agents.qss_driver import QSSDriver
+    from f1_env import tracks
+
+    track = tracks.get("seed_sector")
+    driver = QSSDriver(track)
+    obs, act, reason, time_s = qss_demonstrations(track, driver, episodes=4, seed=3)
+    return track, driver, obs, act, reason, time_s
+
+
+def _model(algo):
+    import torch
+    from stable_baselines3 import PPO, SAC
+
+    from f1_env.env import F1LapEnv
+
+    torch.set_num_threads(1)
+    env = F1LapEnv("seed_sector")
+    if algo == "sac":
+        return SAC("MlpPolicy", env, device="cpu", seed=0, learning_starts=0)
+    return PPO("MlpPolicy", env, device="cpu", seed=0, n_steps=64, batch_size=64,
+               policy_kwargs=dict(activation_fn=torch.nn.Tanh))
+
+
+def test_demonstrations_are_the_qss_drivers_laps(demos):
+    from f1_env import core
+
+    _, driver, obs, act, reason, time_s = demos
+    assert np.all(reason == core.REASONS.index("lap_completed"))
+    assert np.all((time_s > 45.0) & (time_s < 60.0))
+    assert obs.shape[1] == core.OBS_SIZE and act.shape == (obs.shape[0], 3)
+    # Labels are the driver's own actions at the recorded observations.
+    idx = np.random.default_rng(0).choice(obs.shape[0], 64, replace=False)
+    np.testing.assert_allclose(driver.predict(obs[idx])[0], act[idx], atol=1e-5)
+
+
+@pytest.mark.parametrize("algo", ["ppo", "sac"])
+def test_jax_actor_matches_the_torch_policy(algo, demos):
+    import jax.numpy as jnp
+
+    from agents.imitation import actor_apply, actor_weights
+
+    model = _model(algo)
+    obs = demos[2][:256]
+    layers, structure = actor_weights(model)
+    ours = np.asarray(actor_apply(layers, structure, jnp.asarray(obs)))
+    theirs, _ = model.predict(obs, deterministic=True)
+    np.testing.assert_allclose(ours, np.clip(theirs, -1, 1), atol=2e-5)
+
+
+@pytest.mark.parametrize("algo", ["ppo", "sac"])
+def test_fit_brings_the_policy_to_the_driver(algo, demos):
+    from agents.imitation import fit_policy
+
+    _, _, obs, act, _, _ = demos
+    model = _model(algo)
+    held_out = slice(0, 2000)
+    before = np.mean((model.predict(obs[held_out], deterministic=True)[0] - act[held_out]) ** 2)
+    fit_policy(model, obs[2000:], act[2000:], epochs=8)
+    after = np.mean((model.predict(obs[held_out], deterministic=True)[0] - act[held_out]) ** 2)
+    assert after < 0.1 * before and after < 0.02, (before, after)
+
+
+# --- bad input ---------------------------------------------------------------------------
+
+@pytest.mark.parametrize("case, args, message", [
+    ("unknown algorithm", ["--algo", "dqn"], "invalid choice"),
+    ("unknown track", ["--algo", "ppo", "--track", "monza"], "unknown track"),
+    ("unknown yaml key", ["--algo", "ppo", "--config", "{bad_yaml}"], "unknown key(s) n_epoch"),
+    ("broken yaml", ["--algo", "ppo", "--config", "{broken_yaml}"], "not valid YAML"),
+    ("missing config", ["--algo", "ppo", "--config", "{tmp}/none.yaml"], "cannot read"),
+    ("corrupt checkpoint", ["--algo", "ppo", "--resume", "{corrupt}"], "cannot resume"),
+    ("unwritable out", ["--algo", "ppo", "--out", "{tmp}/a_file/out"], "--out"),
+    ("warm start and resume", ["--algo", "ppo", "--warm-start", "qss", "--resume", "{corrupt}"],
+     "exclude each other"),
+    ("zero timesteps", ["--algo", "sac", "--timesteps", "0"], "--timesteps must be >= 1"),
+])
+def test_bad_input_exits_2_with_one_line(tmp_path, case, args, message):
+    (tmp_path / "a_file").write_text("a file, not a folder")
+    (tmp_path / "bad.yaml").write_text("ppo:\n  F1Lap-v0:\n    n_epoch: 3\n")
+    (tmp_path / "broken.yaml").write_text("ppo: [unclosed\n")
+    (tmp_path / "broken.zip").write_bytes(b"this is not a zip archive")
+    args = [a.format(tmp=tmp_path, bad_yaml=tmp_path / "bad.yaml",
+                     broken_yaml=tmp_path / "broken.yaml", corrupt=tmp_path / "broken.zip")
+            for a in args]
+    if "--out" not in args:
+        args += ["--out", str(tmp_path / "out")]
+    before = sorted(p.name for p in tmp_path.iterdir())
+    proc = run_script("train.py", *args, timeout=300)
+    assert proc.returncode == 2, (case, proc.stdout, proc.stderr)
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in proc.stderr, (case, proc.stderr)
+    assert lines[0].startswith("train.py: error:") and message in lines[0], (case, lines)
+    assert sorted(p.name for p in tmp_path.iterdir()) == before  # nothing written
