@@ -10,18 +10,21 @@ ppo:
     n_envs: 8
     n_timesteps: 1000000     # ~7 min at ~2400 steps/s (1 torch thread)
     reward_scale: 1.0
-    critic_warmup_steps: 196608   # 24 updates of 8192 steps
+    critic_warmup_steps: 196608   # 12 updates
     env_kwargs:
       randomize_start: true
     policy: MlpPolicy
-    learning_rate: 1.0e-4
-    n_steps: 1024            # per env: 8192 steps per update
-    batch_size: 1024
-    n_epochs: 10
+    # Adam moves every weight by ~lr per step; at std 0.03 a policy change of 0.01 in the
+    # action is already a KL of ~0.05, so the steps must be small: 1e-4 left the first
+    # updates at KL 0.2 and slowly undid the warm start.
+    learning_rate: 1.0e-5
+    n_steps: 2048            # per env: 16384 steps per update
+    batch_size: 2048
+    n_epochs: 5
     gamma: 0.999
     gae_lambda: 0.95
     clip_range: 0.1
-    target_kl: 0.02
+    target_kl: 0.01
     ent_coef: 0.0
     vf_coef: 0.5
     max_grad_norm: 0.5
@@ -38,16 +41,16 @@ sac:
     n_envs: 8
     n_timesteps: 100000      # ~15 min at ~110 steps/s (1 torch thread)
     reward_scale: 10.0
-    critic_warmup_steps: 30000
+    critic_warmup_steps: 60000
     env_kwargs:
       randomize_start: true
     policy: MlpPolicy
-    learning_rate: 1.0e-4
+    learning_rate: 3.0e-5
     buffer_size: 300000
     learning_starts: 256     # uniform random actions for the first 32 steps of each env
     batch_size: 256
     tau: 0.005
-    gamma: 0.995             # 4 s horizon: enough to see a crash coming
+    gamma: 0.99              # 2 s horizon: enough to see a crash coming, short enough to learn fast
     train_freq: 8
     gradient_steps: 16
     # Fixed and small: the warm-started actor's log std is ~-3 (see imitation.fit_policy);
