@@ -145,6 +145,10 @@ def forces(x, steer_rad, throttle, brake, gear, in_shift, params, kappa_1pm, *,
         slip_ratio_rear=kappa_r, fx_front_n=fx_f, fy_front_n=fy_f, fx_rear_n=fx_r,
         fy_rear_n=fy_r, drag_n=drag, drive_torque_nm=t_drive, brake_torque_rear_nm=t_brake_r,
         ax_mps2=fx_body / ch.mass_kg, ay_mps2=fy_body / ch.mass_kg, mz_nm=mz,
+        # Before the friction ellipse: the demand that eq. (6) caps (the minimum-time lap keeps
+        # it within the ellipse, f1_env.optimal).
+        fx_front_raw_n=fx_f_raw, fy_front_raw_n=fy_f_raw, fx_rear_raw_n=fx_r_raw,
+        fy_rear_raw_n=fy_r_raw,
     )
 
 
