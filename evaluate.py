@@ -5,6 +5,7 @@ Usage::
     python evaluate.py              # QSS + shipped PPO on seed_sector -> results/
     python evaluate.py --policy sac --policy runs/x.zip --track gp_circuit --episodes 3
     python evaluate.py --no-video --out /tmp/eval
+    python evaluate.py --no-optimal            # skip the minimum-time (OCP) lap
 
 Every driver (``--policy``: ``qss``, ``ppo``, ``sac`` -- the shipped drivers in
 ``agents/pretrained/`` -- or a stable-baselines3 model ``.zip``) drives ``--episodes`` laps of
@@ -13,6 +14,13 @@ every ``--track`` with its deterministic policy: episode 0 from the standard sta
 index), the same starts for every driver. The QSS driver is always evaluated too: it is the
 baseline of the gaps and of the time-delta plot. With no ``--policy`` the drivers are ``qss``
 and the shipped ``ppo`` (``qss`` alone, with a note, while no PPO driver is shipped).
+
+The **optimal** row is the minimum-time lap of the same car from the same start
+(:func:`f1_env.optimal.min_time_lap`, mesh ``--optimal-ds`` metres): the bound no driver can
+beat; every driver gets its gap to it. OCP results are cached on disk
+(:func:`f1_env.optimal.cache_dir`, ``$F1LAP_CACHE_DIR`` overrides), so only the first run per
+track and car pays for the solve (about a minute on seed_sector). A failed or unconverged solve
+is reported (status in ``metrics.json`` and ``report.md``) and the evaluation goes on without it.
 
 Output (in ``--out``, default ``results/``; one subfolder per track when there are several):
 
@@ -36,6 +44,11 @@ Top level:
     ``qss_reference``: ``{lap_time_s, sector_times_s (3), top_speed_mps, min_speed_mps}`` of the
     QSS speed profile (the reference the environment's reward is built on),
     ``plots``: ``{gg, speed, racing_line, controls, gear_rpm, time_delta}`` -> file name,
+    ``optimal``: the minimum-time lap, ``null`` with ``--no-optimal``, else ``{converged,
+    status, lap_time_s, sector_times_s (3), top_speed_mps, min_speed_mps, gap_to_qss_reference_s,
+    gap_to_qss_reference_pct, model, ds_m, num_intervals, iterations, solve_time_s}`` (times
+    ``null`` unless ``converged``; ``solve_time_s`` is that of the solve that made the cached
+    result),
     ``drivers``: driver name -> the entry below, in evaluation order.
 Per driver (summary over its episodes; ``null`` where no lap was completed):
     ``policy`` (the ``--policy`` value), ``episodes``,
@@ -44,7 +57,8 @@ Per driver (summary over its episodes; ``null`` where no lap was completed):
     ``sector_times_mean_s``, ``sector_times_best_s`` (3 each; completed laps),
     ``gap_to_qss_driver_s``, ``gap_to_qss_driver_pct`` (mean lap time minus the QSS driver's,
     and as % of the QSS driver's), ``gap_to_qss_reference_s``, ``gap_to_qss_reference_pct``
-    (mean lap time minus the reference lap time, and as % of it),
+    (mean lap time minus the reference lap time, and as % of it), ``gap_to_optimal_s``,
+    ``gap_to_optimal_pct`` (mean lap time minus the optimal lap, and as % of it),
     ``top_speed_mps`` (max over episodes), ``min_speed_mps`` (min over episodes),
     ``time_off_track_s`` (mean per episode: time with the car's centre beyond an edge,
     ``n > half_width_left`` or ``n < -half_width_right``),
@@ -89,6 +103,7 @@ from f1_env.simulate import Trajectory, simulate_lap
 DEFAULT_OUT = Path("results")
 DEFAULT_TRACK = "seed_sector"
 BASELINE = "qss"
+OPTIMAL = "optimal (OCP)"  # the minimum-time lap in the plots (no driver name has spaces)
 FULL_PEDAL = 0.99  # a pedal at or above this counts as on its upper rail
 STEER_SATURATED = 0.99  # |steer| at or above this fraction of the lock counts as saturated
 STEER_DEADBAND = 0.01  # steer within this fraction of the lock around zero has no sign
@@ -118,6 +133,8 @@ class EvalArgs:
     video_fps: float  # video frame rate [1/s]
     max_video_s: float | None  # cap on the video length [s of video]; None = whole lap
     video_size: tuple[int, int]  # (width, height) [px]
+    optimal: bool = True  # solve (or read from the cache) the minimum-time lap
+    optimal_ds_m: float = 5.0  # its mesh spacing [m]
 
 
 class _Parser(argparse.ArgumentParser):
@@ -167,10 +184,18 @@ def parse_args(argv=None) -> EvalArgs:
                    help="cap on the video length in seconds of video (default: whole lap)")
     p.add_argument("--video-size", type=_size, default=(640, 480), metavar="WxH",
                    help="video frame size in pixels (default: 640x480)")
+    p.add_argument("--optimal", action=argparse.BooleanOptionalAction, default=True,
+                   help="add the minimum-time (OCP) lap and every driver's gap to it (default: "
+                        "yes; cached after the first solve)")
+    p.add_argument("--optimal-ds", type=_positive(float), default=5.0, metavar="M",
+                   help="mesh spacing of the OCP in metres (default: 5)")
     a = p.parse_args(argv)
+    if not 0.5 <= a.optimal_ds <= 50.0:
+        raise UsageError(f"argument --optimal-ds: must be in [0.5, 50] m, got {a.optimal_ds!r}")
     return EvalArgs(policies=tuple(a.policy), tracks=tuple(a.track) or (DEFAULT_TRACK,),
                     episodes=a.episodes, out=a.out, video=a.video, time_scale=a.time_scale,
-                    video_fps=a.video_fps, max_video_s=a.max_video_s, video_size=a.video_size)
+                    video_fps=a.video_fps, max_video_s=a.max_video_s, video_size=a.video_size,
+                    optimal=a.optimal, optimal_ds_m=a.optimal_ds)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -311,6 +336,8 @@ def driver_summary(spec: str, episodes: list[dict]) -> dict:
         "gap_to_qss_driver_pct": None,
         "gap_to_qss_reference_s": None,
         "gap_to_qss_reference_pct": None,
+        "gap_to_optimal_s": None,
+        "gap_to_optimal_pct": None,
         "top_speed_mps": max(e["top_speed_mps"] for e in episodes),
         "min_speed_mps": min(e["min_speed_mps"] for e in episodes),
         "time_off_track_s": mean("time_off_track_s"),
@@ -324,17 +351,83 @@ def driver_summary(spec: str, episodes: list[dict]) -> dict:
     }
 
 
-def add_gaps(drivers: dict[str, dict], baseline: str, ref_lap_s: float) -> None:
+def add_gaps(drivers: dict[str, dict], baseline: str, ref_lap_s: float,
+             optimal_lap_s: float | None = None) -> None:
     base = drivers[baseline]["lap_time_mean_s"]
     for d in drivers.values():
         lap = d["lap_time_mean_s"]
         if lap is None:
             continue
+        if optimal_lap_s is not None:
+            d["gap_to_optimal_s"] = lap - optimal_lap_s
+            d["gap_to_optimal_pct"] = 100.0 * (lap - optimal_lap_s) / optimal_lap_s
         d["gap_to_qss_reference_s"] = lap - ref_lap_s
         d["gap_to_qss_reference_pct"] = 100.0 * (lap - ref_lap_s) / ref_lap_s
         if base is not None:
             d["gap_to_qss_driver_s"] = lap - base
             d["gap_to_qss_driver_pct"] = 100.0 * (lap - base) / base
+
+
+def optimal_metrics(lap, ref_lap_s: float) -> dict:
+    """The ``optimal`` entry of metrics.json for an :class:`f1_env.optimal.OptimalLap`."""
+    ok = lap.converged and lap.lap_time_s is not None
+    speed = np.asarray(lap.speed_mps, float)
+    gap = lap.lap_time_s - ref_lap_s if ok else None
+    return {"converged": bool(ok), "status": lap.status,
+            "lap_time_s": float(lap.lap_time_s) if ok else None,
+            "sector_times_s": lap.sector_times_s(core.NUM_SECTORS) if ok else None,
+            "top_speed_mps": float(speed.max()) if ok else None,
+            "min_speed_mps": float(speed.min()) if ok else None,
+            "gap_to_qss_reference_s": gap,
+            "gap_to_qss_reference_pct": None if gap is None else 100.0 * gap / ref_lap_s,
+            "model": lap.model, "ds_m": float(lap.options["ds_m"]),
+            "num_intervals": int(lap.num_intervals), "iterations": int(lap.iterations),
+            "solve_time_s": float(lap.solve_time_s)}
+
+
+def optimal_failure(status: str, ds_m: float) -> dict:
+    """The ``optimal`` entry when the OCP could not even be set up (bad input, solver error)."""
+    return {"converged": False, "status": status, "lap_time_s": None, "sector_times_s": None,
+            "top_speed_mps": None, "min_speed_mps": None, "gap_to_qss_reference_s": None,
+            "gap_to_qss_reference_pct": None, "model": "axle", "ds_m": float(ds_m),
+            "num_intervals": None, "iterations": None, "solve_time_s": None}
+
+
+def optimal_trajectory(lap, track) -> Trajectory:
+    """An :class:`f1_env.optimal.OptimalLap` as a recorded run, for the distance plots."""
+    s = np.asarray(lap.s_m, float)
+    x, y, yaw = track.to_world(s, lap.n_m, lap.heading_error_rad)
+    zeros = np.zeros_like(s)
+    sectors = lap.sector_times_s(core.NUM_SECTORS)
+    return Trajectory(
+        track_name=track.name, completed=True, lap_time_s=float(lap.lap_time_s),
+        lap_times_s=[float(lap.lap_time_s)], sector_times_s=sectors,
+        qss_lap_time_s=float(lap.qss_lap_time_s), reason="lap_completed",
+        time_s=np.asarray(lap.time_s, float), s_m=s, n_m=np.asarray(lap.n_m, float),
+        heading_error_rad=np.asarray(lap.heading_error_rad, float),
+        speed_mps=np.asarray(lap.speed_mps, float), vx_mps=np.asarray(lap.vx_mps, float),
+        vy_mps=np.asarray(lap.vy_mps, float), yaw_rate_radps=np.asarray(lap.yaw_rate_radps, float),
+        ax_mps2=zeros, ay_mps2=zeros, steer_rad=np.asarray(lap.steer_rad, float),
+        throttle=np.asarray(lap.throttle, float), brake=np.asarray(lap.brake, float),
+        gear=np.asarray(lap.gear), engine_rpm=zeros, slip_ratio_rear=zeros, reward=zeros[1:],
+        x_m=np.asarray(x, float), y_m=np.asarray(y, float), yaw_rad=np.asarray(yaw, float))
+
+
+def solve_optimal(track, vehicle: VehicleParams, ds_m: float):
+    """(OptimalLap or None, status line): the OCP lap, from the cache when it is there."""
+    from f1_env import optimal
+
+    t0 = time.perf_counter()
+    try:
+        lap = optimal.min_time_lap(track, vehicle, ds_m=ds_m)
+    except (ValueError, RuntimeError) as exc:  # infeasible setup or a solver error: go on
+        return None, f"error: {exc}".splitlines()[0]
+    took = time.perf_counter() - t0
+    if lap.converged:
+        _log(f"[{track.name}] optimal: {lap.lap_time_s:.3f} s ({lap.status}, {took:.1f} s)")
+    else:
+        _log(f"[{track.name}] optimal: NOT CONVERGED ({lap.status}); no optimal row")
+    return lap, lap.status
 
 
 def reference_metrics(track, profile) -> dict:
@@ -384,9 +477,15 @@ def report_markdown(m: dict) -> str:
         "## Lap times",
         "",
         "| Driver | Completed | Lap time mean [s] | Best [s] | Gap to QSS driver | "
-        "Gap to QSS reference | S1 / S2 / S3 mean [s] | Unfinished |",
-        "|---|---:|---:|---:|---:|---:|---:|---|",
+        "Gap to QSS reference | Gap to optimum | S1 / S2 / S3 mean [s] | Unfinished |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---|",
     ]
+    opt = m.get("optimal")
+    if opt is not None and opt["converged"]:
+        lines.append(
+            f"| **optimal** (OCP) | - | {opt['lap_time_s']:.3f} | {opt['lap_time_s']:.3f} | - | "
+            f"{_gap(opt['gap_to_qss_reference_s'], opt['gap_to_qss_reference_pct'])} | - | "
+            + " / ".join(f"{x:.3f}" for x in opt["sector_times_s"]) + " | - |")
     for name, d in m["drivers"].items():
         sectors = ("-" if d["sector_times_mean_s"] is None
                    else " / ".join(f"{x:.3f}" for x in d["sector_times_mean_s"]))
@@ -395,7 +494,8 @@ def report_markdown(m: dict) -> str:
             f"| {name} | {done}/{d['episodes']} ({100 * d['completion_rate']:.0f} %) | "
             f"{_f(d['lap_time_mean_s'])} | {_f(d['lap_time_best_s'])} | "
             f"{_gap(d['gap_to_qss_driver_s'], d['gap_to_qss_driver_pct'])} | "
-            f"{_gap(d['gap_to_qss_reference_s'], d['gap_to_qss_reference_pct'])} | {sectors} | "
+            f"{_gap(d['gap_to_qss_reference_s'], d['gap_to_qss_reference_pct'])} | "
+            f"{_gap(d['gap_to_optimal_s'], d['gap_to_optimal_pct'])} | {sectors} | "
             f"{unfinished(d) or '-'} |")
     lines += [
         "",
@@ -420,6 +520,17 @@ def report_markdown(m: dict) -> str:
         "beyond a track edge. Means over episodes; gaps compare mean lap times.",
         "",
     ]
+    if opt is not None:
+        if opt["converged"]:
+            lines += [
+                f"Optimal: the minimum-time lap of the same car from the same start "
+                f"(`f1_env.optimal`, direct collocation on the environment's vehicle equations, "
+                f"{opt['num_intervals']} intervals of {opt['ds_m']:g} m, IPOPT: {opt['status']}, "
+                f"{opt['iterations']} iterations, {opt['solve_time_s']:.0f} s). It uses the whole "
+                f"width of the track; no driver can beat it.", ""]
+        else:
+            lines += [f"**Optimal lap not available**: the minimum-time problem did not solve "
+                      f"({opt['status']}); no gaps to the optimum.", ""]
     videos = [(n, d["video"]) for n, d in m["drivers"].items() if d["video"]]
     if videos:
         lines += ["## Videos (first episode)", ""]
@@ -449,6 +560,17 @@ def print_summary(m: dict) -> None:
         done = f"{round(d['completion_rate'] * d['episodes'])}/{d['episodes']}"
         print(f"{name:<16} {_f(d['lap_time_mean_s']):>12} {_f(d['lap_time_best_s']):>9} "
               f"{gap:>20} {done:>10}  {unfinished(d) or '-'}")
+    opt = m.get("optimal")
+    if opt is not None:
+        if opt["converged"]:
+            print(f"{'optimal (OCP)':<16} {opt['lap_time_s']:>12.3f} {opt['lap_time_s']:>9.3f} "
+                  f"{'-':>20} {'-':>10}  -")
+            for name, d in m["drivers"].items():
+                if d["gap_to_optimal_s"] is not None:
+                    print(f"  {name}: {d['gap_to_optimal_s']:+.3f} s "
+                          f"({d['gap_to_optimal_pct']:+.2f} %) to the optimum")
+        else:
+            print(f"{'optimal (OCP)':<16} not available: {opt['status']}")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -578,15 +700,25 @@ def evaluate_track(track, specs, learned, args: EvalArgs, folder: Path,
         summaries[name] = driver_summary(spec, eps)
         runs[name] = trajs[0]
     ref = reference_metrics(track, profile)
-    add_gaps(summaries, names[BASELINE], ref["lap_time_s"])
+    opt_lap, opt = None, None
+    if args.optimal:
+        opt_lap, status = solve_optimal(track, vehicle, args.optimal_ds_m)
+        opt = (optimal_metrics(opt_lap, ref["lap_time_s"]) if opt_lap is not None
+               else optimal_failure(status, args.optimal_ds_m))
+    optimal_s = opt["lap_time_s"] if opt is not None else None
+    add_gaps(summaries, names[BASELINE], ref["lap_time_s"], optimal_s)
+    # The distance plots show the optimal lap beside the drivers.
+    with_optimal = dict(runs)
+    if optimal_s is not None:
+        with_optimal[OPTIMAL] = optimal_trajectory(opt_lap, track)
 
     t0 = time.perf_counter()
-    colours = plots.driver_colours(list(runs))
+    colours = plots.driver_colours(list(with_optimal))
     p = {k: folder / v for k, v in PLOT_FILES.items()}
     plots.gg_diagram(p["gg"], runs, vehicle, colours=colours,
                      title=f"g-g diagram - {track.name}")
-    plots.speed_vs_distance(p["speed"], track, runs, profile, colours=colours)
-    plots.racing_line(p["racing_line"], track, runs, colours=colours)
+    plots.speed_vs_distance(p["speed"], track, with_optimal, profile, colours=colours)
+    plots.racing_line(p["racing_line"], track, with_optimal, colours=colours)
     plots.controls_vs_distance(p["controls"], track, runs, max_steer_rad=max_steer,
                                colours=colours)
     plots.gear_rpm_vs_distance(p["gear_rpm"], track, runs, colours=colours)
@@ -606,7 +738,8 @@ def evaluate_track(track, specs, learned, args: EvalArgs, folder: Path,
         "track": track.name, "track_length_m": float(track.length_m),
         "closed": bool(track.closed), "episodes": args.episodes,
         "control_hz": round(1.0 / float(standard.control_dt_s), 6), "baseline_driver":
-        names[BASELINE], "qss_reference": ref, "plots": dict(PLOT_FILES), "drivers": summaries,
+        names[BASELINE], "qss_reference": ref, "plots": dict(PLOT_FILES), "optimal": opt,
+        "drivers": summaries,
     }
     _write_text(folder / "metrics.json", json.dumps(metrics, indent=2) + "\n")
     _write_text(folder / "report.md", report_markdown(metrics))

@@ -77,7 +77,7 @@ __all__ = ["MODELS", "OptimalLap", "cache_dir", "min_time_lap", "resimulate",
 
 MODELS = ("axle", "point_mass")
 CACHE_VERSION = 1
-REG_WEIGHT = float(os.environ.get("F1LAP_OCP_REG", "1e-4"))  # bump when the formulation changes: old cache entries are then ignored
+REG_WEIGHT = 1e-4  # [s/m] control-rate regularisation (see _regulariser)  # bump when the formulation changes: old cache entries are then ignored
 
 # Radau IIA, 2 stages (Butcher tableau).
 RADAU_A = np.array([[5.0 / 12.0, -1.0 / 12.0], [3.0 / 4.0, 1.0 / 4.0]])
@@ -247,7 +247,8 @@ class _Layout:
         return u, ys
 
 
-_BICYCLE_SCALE = [float(x) for x in os.environ.get("F1LAP_OCP_SCALE", "5,0.2,50,2,1,150,20,0.1,1,1").split(",")]
+# Typical magnitude of each bicycle state (the NLP's variables are divided by it).
+_BICYCLE_SCALE = (5.0, 0.2, 50.0, 2.0, 1.0, 150.0, 20.0, 0.1, 1.0, 1.0)
 _BATCH = 256  # collocation points per kernel call: one compiled shape for every mesh and track
 
 
