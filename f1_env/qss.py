@@ -25,6 +25,28 @@ condition, which carry its derivative (implicit-function rule).
 Closed tracks wrap: the passes start at the slowest point of the cornering limit, which no
 acceleration or braking can change. Open tracks start at ``track.start_speed_mps``.
 
+Gradients. :func:`lap_time` is differentiable (``jax.grad``) in every float field of the
+parameters; :mod:`f1_env.sensitivity` checks it against central differences. Where the
+construction is not smooth:
+
+* **Minima** (forward against backward pass, the cornering-limit cap, grip against engine,
+  front against rear axle, the brake-torque cap) take the derivative of the smaller branch,
+  a sub-gradient at ties; the lap time is continuous across a switch of branch.
+* **Clips** -- ``sqrt(max(x, 0))`` and the inverse tyre curve at full utilisation -- take the
+  derivative of the flat side of the clip (0) where clipped, instead of ``0 * inf``.
+* **Cornering limit**: bisection carries no derivative; ``dV/dp = -(dg/dp) / (dg/dV)`` by the
+  implicit-function rule at the root of ``g = accel_limit_mps2``.
+* **Gear changes**: the shift schedule's force steps down at each upshift, so with the hard
+  step the lap time on the s-grid jumps whenever a grid speed crosses an upshift speed: a
+  sawtooth in any parameter that moves speeds or shift points (drag, efficiency, ratios...).
+  Its slope is not the lap time's trend (8 % off for the drag area on ``seed_sector``).
+  :func:`lap_time` therefore spreads the step over :data:`GEAR_BLEND_RPM` (100 rpm, 0.7 % of
+  the upshift speed; see :func:`traction_force_n`), which makes it smooth and moves it by
+  under 2 ms. :func:`speed_profile` (the environment's reference) keeps the hard step.
+* **No derivative** where the QSS does not use a field (yaw inertia, load-transfer lag,
+  steering, downshift point, shift time, wheel and engine inertia), nor where a limit is not
+  reached on the lap (rev limiter, idle speed, map points below the speeds driven).
+
 ``model="point_mass"`` gives the seed's variant for comparison: one friction circle of radius
 ``mu (m g + downforce) / m`` for cornering, traction and braking alike (no axle balance, no
 brake-torque limit, no rear-only traction), with the same engine map and drag.
@@ -44,6 +66,7 @@ from f1_env.params import VehicleParams
 MODELS = ("axle", "point_mass")
 _BISECTION_STEPS = 48
 _NEWTON_STEPS = 3
+GEAR_BLEND_RPM = 100.0  # upshift band [rpm] of the differentiable lap time (lap_time)
 
 
 @jax.tree_util.register_dataclass
@@ -89,17 +112,40 @@ def _loads(v, params):
     return front, rear, q * ae.drag_area_m2, weight + down
 
 
-def traction_force_n(v, params):
+def _smoothstep(x):
+    """0 for ``x <= -1/2``, 1 for ``x >= 1/2``, the C1 cubic ``3 t^2 - 2 t^3`` in between."""
+    t = jnp.clip(x + 0.5, 0.0, 1.0)
+    return t * t * (3.0 - 2.0 * t)
+
+
+def traction_force_n(v, params, blend_rpm=0.0):
     """Full-throttle force at the road [N] in the gear the shift schedule holds at speed ``v``.
 
     That is the lowest gear whose engine speed is below the upshift point (the top gear up to
     the rev limiter). No wheel slip.
+
+    The force drops where the schedule shifts up (13 800 rpm is past the point where the next
+    gear pulls harder). So that the lap time stays a smooth function of the parameters, the
+    step can be spread over ``blend_rpm`` of engine speed centred on the upshift point: gear
+    ``g``'s share falls from 1 to 0 by a C1 smoothstep as its engine speed passes
+    ``upshift_rpm +- blend_rpm / 2``. Outside these bands the force is exactly the scheduled
+    gear's. ``blend_rpm=0`` (default; a Python number) is the hard step of the reference.
     """
     pt = params.powertrain
     ratios = jnp.asarray(pt.gear_ratios)
+    n = ratios.shape[-1]
     rpm = (v / pt.wheel_radius_m)[..., None] * ratios * ptm.RPM_PER_RADPS
-    gear = jnp.minimum(jnp.sum(rpm >= pt.upshift_rpm, axis=-1), ratios.shape[-1] - 1)
-    return ptm.wheel_force_curve_n(v, gear, pt)
+    if blend_rpm == 0:
+        gear = jnp.minimum(jnp.sum(rpm >= pt.upshift_rpm, axis=-1), n - 1)
+        return ptm.wheel_force_curve_n(v, gear, pt)
+    # Gears fully past the band are left behind; the next one (gear g) may be inside its band,
+    # sharing the force with g + 1. Adjacent gears are far more than a band apart in rpm.
+    g = jnp.minimum(jnp.sum(rpm >= pt.upshift_rpm + 0.5 * blend_rpm, axis=-1), n - 1)
+    rpm_g = jnp.take_along_axis(rpm, g[..., None], axis=-1)[..., 0]
+    past = jnp.where(g < n - 1, _smoothstep((rpm_g - pt.upshift_rpm) / blend_rpm), 0.0)
+    f_g = ptm.wheel_force_curve_n(v, g, pt)
+    f_next = ptm.wheel_force_curve_n(v, jnp.minimum(g + 1, n - 1), pt)
+    return f_g + past * (f_next - f_g)
 
 
 def _axle_force_limit(c, a0, k, fy, mu):
@@ -112,22 +158,71 @@ def _axle_force_limit(c, a0, k, fy, mu):
     qc = fy * fy - mu * mu * a0 * a0
     disc = qb * qb - 4.0 * qa * qc
     safe_qa = jnp.where(jnp.abs(qa) > 1e-12, qa, 1e-12)
-    root = (-qb + jnp.sqrt(jnp.maximum(disc, 0.0))) / (2.0 * safe_qa)
+    root = (-qb + _sqrt_pos(disc)) / (2.0 * safe_qa)
     big = jnp.asarray(1e12, root.dtype)
     limit = jnp.where(qa > 1e-12, root, big)
     feasible = (qc <= 0.0) | ((disc >= 0.0) & (root >= 0.0) & (qa > 1e-12))
     return jnp.where(feasible, jnp.maximum(limit, 0.0), 0.0)
 
 
-def _slip_for_utilisation(u, b, c, e):
-    """Slip at which eq. (5) delivers the fraction ``u`` in [0, 1] of its peak (rising side)."""
-    u = jnp.clip(u, 0.0, 1.0)
-    target = jnp.tan(jnp.arcsin(u) / c)
+@jax.custom_jvp
+def _sqrt_pos(x):
+    """``sqrt(max(x, 0))`` whose derivative is 0 where ``x <= 0`` (the flat side of the clip).
+
+    The plain form's derivative there is ``0 * inf``, a NaN that would reach every parameter
+    through the unselected branch of a ``jnp.where``. The value is the plain form's.
+    """
+    return jnp.sqrt(jnp.maximum(x, 0.0))
+
+
+@_sqrt_pos.defjvp
+def _sqrt_pos_jvp(primals, tangents):
+    (x,), (dx,) = primals, tangents
+    y = _sqrt_pos(x)
+    pos = x > 0.0
+    return y, jnp.where(pos, 0.5 * dx / jnp.where(pos, y, 1.0), 0.0)
+
+
+@jax.custom_jvp
+def _arcsin_clipped(u):
+    """``arcsin(clip(u, 0, 1))`` with the one-sided derivative of the clip at the ends.
+
+    At full utilisation (``u >= 1``) the derivative is 0 (the clipped, flat side) instead of
+    the infinite slope of ``arcsin`` at 1: the inverse tyre curve is vertical at its peak.
+    """
+    return jnp.arcsin(jnp.clip(u, 0.0, 1.0))
+
+
+@_arcsin_clipped.defjvp
+def _arcsin_clipped_jvp(primals, tangents):
+    (u,), (du,) = primals, tangents
+    inside = (u >= 0.0) & (u < 1.0)
+    safe = jnp.where(inside, u, 0.0)
+    return _arcsin_clipped(u), jnp.where(inside, du / jnp.sqrt(1.0 - safe * safe), 0.0)
+
+
+@jax.custom_jvp
+def _solve_curvature(target, e):
+    """``x`` with ``x - E (x - atan x) = target`` (eq. 5's inner argument, ``x = B s``)."""
     x = target
-    for _ in range(6):  # Newton on x - E (x - atan x) = target; exact in one step for E = 0
+    for _ in range(6):  # Newton; exact in one step for E = 0
         g = x - e * (x - jnp.arctan(x)) - target
         x = x - g / (1.0 - e * x * x / (1.0 + x * x))
-    return x / b
+    return x
+
+
+@_solve_curvature.defjvp
+def _solve_curvature_jvp(primals, tangents):
+    # Implicit-function rule on the solved equation rather than through the iterations.
+    (target, e), (d_target, d_e) = primals, tangents
+    x = _solve_curvature(target, e)
+    return x, (d_target + d_e * (x - jnp.arctan(x))) / (1.0 - e * x * x / (1.0 + x * x))
+
+
+def _slip_for_utilisation(u, b, c, e):
+    """Slip at which eq. (5) delivers the fraction ``u`` in [0, 1] of its peak (rising side)."""
+    target = jnp.tan(_arcsin_clipped(u) / c)
+    return _solve_curvature(target, e) / b
 
 
 def _cornering_terms(v, kappa, params):
@@ -162,37 +257,37 @@ def cornering_resistance_n(v, kappa, params):
     return drag + crab_body + crab_steer
 
 
-def traction_with_slip_n(v, force, params):
+def traction_with_slip_n(v, force, params, gear_blend_rpm=0.0):
     """Full-throttle force at the road [N] at speed ``v`` when the rear axle delivers about
     ``force``: the engine runs at the speed of the slipping wheel (quasi-static, no load
     transfer)."""
     _, fz_r0, _, _ = _loads(v, params)
-    return _traction_with_slip(v, force, fz_r0, params)
+    return _traction_with_slip(v, force, fz_r0, params, gear_blend_rpm)
 
 
-def _traction_with_slip(v, force, fz_r, params):
+def _traction_with_slip(v, force, fz_r, params, blend_rpm):
     """Engine force at the road when delivering ``force``: the wheel turns faster than the road
     by the slip ratio the tyre needs, and the engine runs at that speed. At a steady wheel
     speed the road force is the wheel torque / radius; the slip power is lost in the tyre."""
     ty = params.tyre
     slip = _slip_for_utilisation(force / (ty.mu * fz_r), ty.b_long, ty.c_long, ty.e_long)
-    return traction_force_n(v * (1.0 + slip), params)
+    return traction_force_n(v * (1.0 + slip), params, blend_rpm)
 
 
-def accel_limit_mps2(v, kappa, params, model="axle"):
+def accel_limit_mps2(v, kappa, params, model="axle", gear_blend_rpm=0.0):
     """Largest longitudinal acceleration [m/s^2] at speed ``v`` on curvature ``kappa``.
 
     Negative when the car cannot hold speed (drag above what traction allows, or a lateral
-    demand beyond the grip).
+    demand beyond the grip). ``gear_blend_rpm``: see :func:`traction_force_n`.
     """
     ch, ty = params.chassis, params.tyre
     m, mu = ch.mass_kg, ty.mu
     if model == "point_mass":
         _, _, drag, fz_total = _loads(v, params)
         ay = v * v * jnp.abs(kappa)
-        engine = traction_force_n(v, params)
+        engine = traction_force_n(v, params, gear_blend_rpm)
         grip = mu * fz_total
-        fx = jnp.sqrt(jnp.maximum(grip * grip - (m * ay) ** 2, 0.0))
+        fx = _sqrt_pos(grip * grip - (m * ay) ** 2)
         fx = jnp.where(m * ay <= grip, jnp.minimum(fx, engine), 0.0)
         return (fx - drag) / m
     fz_f0, fz_r0, drag, fy_f, fy_r, crab_body, crab_steer = _cornering_terms(v, kappa, params)
@@ -208,9 +303,10 @@ def accel_limit_mps2(v, kappa, params, model="axle"):
     front_room = (mu * fz_f0 - fy_f) / jnp.maximum(mu * k, 1e-12)
     front = jnp.where(fy_f <= mu * fz_f0, body + front_room, 0.0)
     grip = jnp.minimum(rear, front)
-    engine = traction_force_n(v, params)
+    engine = traction_force_n(v, params, gear_blend_rpm)
     fx = jnp.minimum(grip, engine)
-    fx = jnp.minimum(grip, _traction_with_slip(v, fx, fz_r0 + (fx - body) * k, params))
+    fx = jnp.minimum(grip, _traction_with_slip(v, fx, fz_r0 + (fx - body) * k, params,
+                                               gear_blend_rpm))
     lateral_ok = (fy_f <= mu * fz_f0) & (fy_r <= mu * fz_r0)
     return jnp.where(lateral_ok, (fx - resist) / m, -(resist + fy_r) / m)
 
@@ -223,7 +319,7 @@ def decel_limit_mps2(v, kappa, params, model="axle"):
         _, _, drag, fz_total = _loads(v, params)
         ay = v * v * jnp.abs(kappa)
         grip = mu * fz_total
-        fx = jnp.sqrt(jnp.maximum(grip * grip - (m * ay) ** 2, 0.0))
+        fx = _sqrt_pos(grip * grip - (m * ay) ** 2)
         return (fx + drag) / m
     fz_f0, fz_r0, drag, fy_f, fy_r, crab_body, crab_steer = _cornering_terms(v, kappa, params)
     resist = drag + crab_body + crab_steer
@@ -239,17 +335,18 @@ def decel_limit_mps2(v, kappa, params, model="axle"):
     return (fb + resist) / m
 
 
-def top_speed_mps(params, model="axle"):
+def top_speed_mps(params, model="axle", gear_blend_rpm=0.0):
     """Straight-line top speed [m/s]: where the engine force in the scheduled gear meets drag."""
-    return cornering_limit_mps(jnp.zeros(1), params, model, v_hi=200.0)[0]
+    return cornering_limit_mps(jnp.zeros(1), params, model, v_hi=200.0,
+                               gear_blend_rpm=gear_blend_rpm)[0]
 
 
-def cornering_limit_mps(kappa, params, model="axle", v_hi=200.0):
+def cornering_limit_mps(kappa, params, model="axle", v_hi=200.0, gear_blend_rpm=0.0):
     """Highest steady speed [m/s] on curvature ``kappa`` (array): the largest V at which the car
     can hold speed, i.e. ``accel_limit_mps2(V, kappa) >= 0``. On a straight: the top speed.
     """
     kappa = jnp.asarray(kappa)
-    g = lambda v: accel_limit_mps2(v, kappa, params, model)
+    g = lambda v: accel_limit_mps2(v, kappa, params, model, gear_blend_rpm)
     lo = jnp.zeros_like(kappa)
     hi = jnp.full_like(kappa, v_hi)
 
@@ -261,19 +358,47 @@ def cornering_limit_mps(kappa, params, model="axle", v_hi=200.0):
 
     lo, hi = jax.lax.stop_gradient(jax.lax.fori_loop(0, _BISECTION_STEPS, bisect, (lo, hi)))
     v = lo
-    # Newton steps on g(V) = 0 from the bracketed root: value unchanged to rounding, derivative
-    # with respect to the parameters by the implicit-function rule.
+    # Newton steps on g(V) = 0 from the bracketed root (value unchanged to rounding), with the
+    # parameters held constant; then the derivative by the implicit-function rule,
+    # dV/dp = -(dg/dp) / (dg/dV), through a term that is exactly zero in value.
+    fixed = jax.lax.stop_gradient(params)
+    g_fixed = lambda v: accel_limit_mps2(v, kappa, fixed, model, gear_blend_rpm)
+    slope = jnp.ones_like(v)
     for _ in range(_NEWTON_STEPS):
-        val, slope = jax.jvp(g, (v,), (jnp.ones_like(v),))
+        val, slope = jax.jvp(g_fixed, (v,), (jnp.ones_like(v),))
         step = jnp.where(jnp.abs(slope) > 1e-6, val / jnp.where(jnp.abs(slope) > 1e-6, slope, 1.0),
                          0.0)
         v = jnp.clip(v - step, lo - 1e-3, hi + 1e-3)
-    return v
+    live = g(v)
+    ok = jnp.abs(slope) > 1e-6
+    return v - jnp.where(ok, (live - jax.lax.stop_gradient(live)) / jnp.where(ok, slope, 1.0), 0.0)
 
 
 # ----------------------------------------------------------------------------------------------
 # Forward/backward passes
 # ----------------------------------------------------------------------------------------------
+
+
+_ON_LIMIT_REL = 1e-4  # a pass speed this close (relative) below the cap counts as on it
+
+
+@jax.custom_jvp
+def _cap(v, cap):
+    """``min(v, cap)``; for the derivative a speed within ``_ON_LIMIT_REL`` of the cap is on it.
+
+    In a long corner at the cornering limit the explicit pass step overshoots the limit
+    (``dA/dV`` is steep there) and hovers a few um/s below it; the derivative of that hovering
+    grows step by step although the speeds stay pinned to the limit. Their derivative is the
+    limit's.
+    """
+    return jnp.minimum(v, cap)
+
+
+@_cap.defjvp
+def _cap_jvp(primals, tangents):
+    (v, cap), (dv, dcap) = primals, tangents
+    on_limit = v >= cap * (1.0 - _ON_LIMIT_REL)
+    return _cap(v, cap), jnp.where(on_limit, dcap, dv)
 
 
 def _forward(v0, kappa, vmax, ds, accel):
@@ -282,24 +407,26 @@ def _forward(v0, kappa, vmax, ds, accel):
     def step(v, xs):
         k0, k1, cap = xs
         a1 = accel(v, k0)
-        v_mid = jnp.sqrt(jnp.maximum(v * v + a1 * ds, 0.0))
+        v_mid = _sqrt_pos(v * v + a1 * ds)
         a2 = accel(v_mid, 0.5 * (k0 + k1))
-        v_next = jnp.minimum(jnp.sqrt(jnp.maximum(v * v + 2.0 * a2 * ds, 0.0)), cap)
+        v_next = _cap(_sqrt_pos(v * v + 2.0 * a2 * ds), cap)
         return v_next, v_next
 
     _, vs = jax.lax.scan(step, v0, (kappa[:-1], kappa[1:], vmax[1:]))
     return jnp.concatenate([v0[None], vs])
 
 
-def profile_arrays(kappa, ds, params, *, closed, start_speed_mps=None, model="axle"):
+def profile_arrays(kappa, ds, params, *, closed, start_speed_mps=None, model="axle",
+                   gear_blend_rpm=0.0):
     """Reference speed (N,) on a uniform grid of curvature ``kappa`` (N,) with spacing ``ds``.
 
-    For closed tracks ``kappa[0] == kappa[-1]`` (the same point).
+    For closed tracks ``kappa[0] == kappa[-1]`` (the same point). ``gear_blend_rpm``: see
+    :func:`traction_force_n`.
     """
     if model not in MODELS:
         raise ValueError(f"model = {model!r}: must be one of {MODELS}")
-    vmax = cornering_limit_mps(kappa, params, model)
-    acc = lambda v, k: accel_limit_mps2(v, k, params, model)
+    vmax = cornering_limit_mps(kappa, params, model, gear_blend_rpm=gear_blend_rpm)
+    acc = lambda v, k: accel_limit_mps2(v, k, params, model, gear_blend_rpm)
     dec = lambda v, k: decel_limit_mps2(v, k, params, model)
     if closed:
         n = kappa.shape[0] - 1  # unique points
@@ -330,7 +457,8 @@ def _check(track, params):
         raise ValueError(f"track {track.name!r} is open and has no start_speed_mps")
 
 
-def speed_profile(track, params=None, *, model="axle", dtype=None) -> SpeedProfile:
+def speed_profile(track, params=None, *, model="axle", dtype=None,
+                  gear_blend_rpm=0.0) -> SpeedProfile:
     """The QSS reference of ``params`` (default car) on ``track``.
 
     Args:
@@ -338,6 +466,8 @@ def speed_profile(track, params=None, *, model="axle", dtype=None) -> SpeedProfi
       params: :class:`f1_env.VehicleParams`; default ``VehicleParams()``.
       model: ``"axle"`` (this car's limits) or ``"point_mass"`` (the seed's g-g circle).
       dtype: array dtype (default: JAX's default float).
+      gear_blend_rpm: upshift band [rpm] (see :func:`traction_force_n`); 0, the default, is
+        the reference the environment and the drivers use.
     """
     params = VehicleParams() if params is None else params
     _check(track, params)
@@ -345,17 +475,46 @@ def speed_profile(track, params=None, *, model="axle", dtype=None) -> SpeedProfi
     kappa = jnp.asarray(np.asarray(track.curvature_1pm), dtype)
     ds = jnp.asarray(track.ds_m, dtype)
     start = None if track.closed else float(track.start_speed_mps)
-    return _profile(kappa, ds, params, track.closed, start, model)
+    return _profile(kappa, ds, params, track.closed, start, model, float(gear_blend_rpm))
 
 
-def lap_time(track, params=None, *, model="axle") -> jax.Array:
-    """QSS reference lap time [s]; differentiable in ``params`` (``jax.grad``)."""
-    return speed_profile(track, params, model=model).lap_time_s
+def lap_time(track, params=None, *, model="axle", gear_blend_rpm=GEAR_BLEND_RPM) -> jax.Array:
+    """QSS lap time [s], differentiable in every float field of ``params`` (``jax.grad``).
+
+    The profile of :func:`speed_profile` with the upshift spread over ``gear_blend_rpm``
+    (default :data:`GEAR_BLEND_RPM`, see "Gradients" in the module docstring), which keeps the
+    lap time a smooth function of the parameters; it lies within 2 ms of the reference lap
+    time on the built-in tracks. ``gear_blend_rpm=0`` gives the reference's value exactly.
+    """
+    return speed_profile(track, params, model=model, gear_blend_rpm=gear_blend_rpm).lap_time_s
 
 
-def _profile_impl(kappa, ds, params, closed, start, model):
+def lap_time_and_grad(track, params=None, *, model="axle", gear_blend_rpm=GEAR_BLEND_RPM):
+    """``(lap_time(track, params), its gradient)``: the gradient is a :class:`VehicleParams` of
+    ``dT/dp`` [s per unit]. Compiled once per track grid size and options, so repeated calls
+    (a sensitivity table, an optimiser loop) reuse the compiled backward pass."""
+    params = VehicleParams() if params is None else params
+    _check(track, params)
+    dtype = jnp.asarray(jax.tree_util.tree_leaves(params)[0]).dtype
+    if not jnp.issubdtype(dtype, jnp.floating):
+        dtype = jnp.asarray(0.0).dtype
+    kappa = jnp.asarray(np.asarray(track.curvature_1pm), dtype)
+    ds = jnp.asarray(track.ds_m, dtype)
+    start = None if track.closed else float(track.start_speed_mps)
+    return _lap_time_and_grad(kappa, ds, params, track.closed, start, model, float(gear_blend_rpm))
+
+
+def _lap_time_impl(kappa, ds, params, closed, start, model, gear_blend_rpm):
+    return _profile_impl(kappa, ds, params, closed, start, model, gear_blend_rpm).lap_time_s
+
+
+_lap_time_and_grad = jax.jit(jax.value_and_grad(_lap_time_impl, argnums=2),
+                             static_argnames=("closed", "start", "model", "gear_blend_rpm"))
+
+
+def _profile_impl(kappa, ds, params, closed, start, model, gear_blend_rpm=0.0):
     speed, vmax = profile_arrays(kappa, ds, params, closed=closed, start_speed_mps=start,
-                                 model=model)
+                                 model=model, gear_blend_rpm=gear_blend_rpm)
     time = _times(speed, ds)
     dv2 = jnp.gradient(speed * speed, ds)
     s = jnp.arange(kappa.shape[0], dtype=kappa.dtype) * ds
@@ -363,4 +522,4 @@ def _profile_impl(kappa, ds, params, closed, start, model):
                         limit_mps=vmax, lap_time_s=time[-1], closed=closed)
 
 
-_profile = jax.jit(_profile_impl, static_argnames=("closed", "model"))
+_profile = jax.jit(_profile_impl, static_argnames=("closed", "model", "gear_blend_rpm"))
