@@ -91,33 +91,40 @@ def with_values(params: VehicleParams, values: dict[str, float]) -> VehicleParam
 
 
 def central_differences(fn: Callable[[VehicleParams], jax.Array], params: VehicleParams,
-                        names=None, rel_step: float = 1e-4, abs_step: float = 1e-6
-                        ) -> dict[str, float]:
-    """Central finite differences ``(fn(p + h) - fn(p - h)) / 2h`` for each named element.
+                        names=None, rel_steps=(1e-4,), abs_step: float = 1e-6
+                        ) -> dict[str, list[float]]:
+    """Central finite differences ``(fn(p + h) - fn(p - h)) / 2h`` for each named element, one
+    per relative step: ``{name: [fd at rel_steps[0], ...]}``.
 
-    ``h = rel_step * |p| + abs_step`` where ``p`` is zero. All ``2 n`` perturbed parameter sets go
-    through one ``jax.vmap(fn)`` call, so ``fn`` is compiled once. Use float64 parameters (and
-    ``jax_enable_x64``): lap times of ~50 s leave float32 only ~1e-5 s of resolution.
+    ``h = rel_step * |p|``, or ``abs_step`` where ``p`` is zero. All ``2 n`` perturbed parameter
+    sets of all steps go through one ``jax.vmap(fn)`` call, so ``fn`` is compiled once. Use
+    float64 parameters (and ``jax_enable_x64``): lap times of ~50 s leave float32 only ~1e-5 s
+    of resolution.
     """
     elements = [e for e in _elements(params) if names is None or e[0] in set(names)]
     leaves, treedef = jax.tree_util.tree_flatten(params)
     keys = list(params.flat())  # leaf order == field order
     base = [np.asarray(x, dtype=float) for x in leaves]
+    rows = []  # (leaf, flat index, value)
     steps = []
-    batch = [np.repeat(b[None], 2 * len(elements), axis=0) for b in base]
-    for j, (_, key, i) in enumerate(elements):
-        leaf = keys.index(key)
-        x0 = float(base[leaf].reshape(-1)[0 if i is None else i])
-        h = rel_step * abs(x0) if x0 != 0.0 else abs_step
-        steps.append(h)
-        for sign, row in ((1.0, 2 * j), (-1.0, 2 * j + 1)):
-            flat = batch[leaf][row].reshape(-1)
-            flat[0 if i is None else i] = x0 + sign * h
-            batch[leaf][row] = flat.reshape(base[leaf].shape)
+    for rel in rel_steps:
+        for _, key, i in elements:
+            leaf = keys.index(key)
+            x0 = float(base[leaf].reshape(-1)[0 if i is None else i])
+            h = rel * abs(x0) if x0 != 0.0 else abs_step
+            steps.append(h)
+            rows += [(leaf, 0 if i is None else i, x0 + h), (leaf, 0 if i is None else i, x0 - h)]
+    batch = [np.repeat(b[None], len(rows), axis=0) for b in base]
+    for r, (leaf, i, v) in enumerate(rows):
+        flat = batch[leaf][r].reshape(-1)
+        flat[i] = v
+        batch[leaf][r] = flat.reshape(base[leaf].shape)
     dtype = jnp.asarray(leaves[0]).dtype
     stacked = jax.tree_util.tree_unflatten(treedef, [jnp.asarray(b, dtype) for b in batch])
     values = np.asarray(jax.jit(jax.vmap(fn))(stacked), dtype=float)
-    return {name: float((values[2 * j] - values[2 * j + 1]) / (2.0 * steps[j]))
+    fd = (values[0::2] - values[1::2]) / (2.0 * np.asarray(steps))
+    n = len(elements)
+    return {name: [float(fd[k * n + j]) for k in range(len(rel_steps))]
             for j, (name, _, _) in enumerate(elements)}
 
 
