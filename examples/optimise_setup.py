@@ -54,10 +54,10 @@ class Bound:
 
 
 # The bounds keep the car where the closed-loop QSS driver (tuned on the default car) holds
-# the QSS reference: with less than 42 % front aero, or 20 % less downforce, it loses more in
+# the QSS reference: with 42 % front aero or less, or 20 % less downforce, it loses more in
 # closed loop than the setup gains in QSS (front-limited entries it does not drive to the limit).
 BOUNDS = (Bound("brakes.bias_front", 0.54, 0.64, "front share"),
-          Bound("aero.balance_front", 0.42, 0.48, "front share"),
+          Bound("aero.balance_front", 0.43, 0.48, "front share"),
           Bound("wing_level", -0.10, 0.10, "x C_L A_0"))
 
 
