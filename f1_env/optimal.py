@@ -43,8 +43,8 @@ so the Hessian is block diagonal in the intervals' own variables).
 ``model="point_mass"`` is the comparison variant (the counterpart of ``qss`` ``point_mass``):
 state ``(n, chi, v)`` with ``chi`` the heading error of the velocity, controls the tyre
 acceleration ``(a_t, a_n)`` along and normal to the path, within one friction circle of radius
-``mu (m g + downforce) / m`` and with ``m a_t`` at most the engine force in the scheduled gear
-(:func:`f1_env.qss.traction_force_n`); drag as in the bicycle.
+``mu (m g + downforce) / m`` and with ``m a_t`` at most the engine force in the best gear
+(:func:`engine_envelope_n`; no shift interrupts); drag as in the bicycle.
 
 Results are cached on disk (:func:`cache_dir`), keyed by a hash of the track arrays, the
 parameters, the model and the mesh options.
@@ -76,7 +76,7 @@ __all__ = ["MODELS", "OptimalLap", "cache_dir", "min_time_lap", "resimulate",
            "spatial_derivatives", "time_derivatives"]
 
 MODELS = ("axle", "point_mass")
-CACHE_VERSION = 1
+CACHE_VERSION = {"axle": 1, "point_mass": 2}  # bump when a formulation changes
 REG_WEIGHT = 1e-4  # [s/m] control-rate regularisation (see _regulariser)  # bump when the formulation changes: old cache entries are then ignored
 
 # Radau IIA, 2 stages (Butcher tableau).
@@ -86,7 +86,7 @@ RADAU_C = np.array([1.0 / 3.0, 1.0])
 NUM_STAGES = 2
 
 PHYSICS_HZ = 200.0
-ELLIPSE_MARGIN = 1e-4  # the OCP's tyres use at most (1 - this) of the friction ellipse
+GRIP_MARGIN = 1e-4  # default: the OCP's tyres use at most (1 - this) of the friction ellipse
 PEDAL_RATE_MAX_1PS = 50.0  # throttle and brake: full travel in 20 ms (one control step at 50 Hz)  # rate of the gear-schedule simulation (the environment's physics rate)
 
 BICYCLE_STATES = ("n_m", "heading_error_rad", "vx_mps", "vy_mps", "yaw_rate_radps",
@@ -133,6 +133,18 @@ def _point_mass_spatial(y, u, s_m, params: VehicleParams, td: TrackData):
     return jnp.stack([dn, dchi, dv]) / s_dot, s_dot
 
 
+def engine_envelope_n(v_mps, params: VehicleParams, smoothing_n: float = 100.0):
+    """Full-throttle force at the road [N] in the best gear at ``v_mps``: a smooth maximum
+    (log-sum-exp, ``smoothing_n`` wide) over the gears of
+    :func:`f1_env.powertrain.wheel_force_curve_n`. The point mass's engine limit: the scheduled
+    gear's force (:func:`f1_env.qss.traction_force_n`) jumps at every shift point, which an
+    interior-point method cannot step across."""
+    pt = params.powertrain
+    gears = jnp.arange(pt.gear_ratios.shape[-1])
+    forces = jax.vmap(lambda g: ptm.wheel_force_curve_n(v_mps, g, pt))(gears)
+    return smoothing_n * jax.scipy.special.logsumexp(forces / smoothing_n)
+
+
 def _point_mass_path(y, u, params: VehicleParams):
     """Path constraints of the point mass (<= 0): friction circle and engine force."""
     v = y[2]
@@ -140,7 +152,7 @@ def _point_mass_path(y, u, params: VehicleParams):
     fz_f, fz_r = dynamics.axle_loads_n(v, 0.0, params)
     grip = params.tyre.mu * (fz_f + fz_r) / m
     circle = (u[0] * u[0] + u[1] * u[1]) / (grip * grip) - 1.0
-    engine = (m * u[0] - qss.traction_force_n(v, params)) / (m * 10.0)
+    engine = (m * u[0] - engine_envelope_n(v, params)) / (m * 10.0)
     return jnp.stack([circle, engine])
 
 
@@ -264,13 +276,13 @@ def ellipse_utilisation(y, s_m, gear, in_shift, params: VehicleParams, td: Track
     return jnp.stack([front, rear])
 
 
-def _point_outputs(model, y, u, s, gear, shift, params, td):
+def _point_outputs(model, y, u, s, gear, shift, margin, params, td):
     """Per collocation point: ``[dy/ds (ny), 1/s_dot, path constraints (nc)]``."""
     if model == "axle":
         f, s_dot = spatial_derivatives(y, u, s, gear, shift, params, td)
         # Inside the ellipse by a hair: eq. (6)'s cap, min(1, limit / demand), has its kink on
         # the ellipse, and the interior-point iterates must not straddle it.
-        demand = ellipse_utilisation(y, s, gear, shift, params, td) - (1.0 - ELLIPSE_MARGIN) ** 2
+        demand = ellipse_utilisation(y, s, gear, shift, params, td) - (1.0 - margin) ** 2
         return jnp.concatenate([f, (1.0 / s_dot)[None], demand])
     f, s_dot = _point_mass_spatial(y, u, s, params, td)
     return jnp.concatenate([f, (1.0 / s_dot)[None], _point_mass_path(y, u, params)])
@@ -280,7 +292,8 @@ def _make_kernels(model):
     ny = len(BICYCLE_STATES) if model == "axle" else len(POINT_MASS_STATES)
 
     def out(v, d, params, td):
-        return _point_outputs(model, v[:ny], v[ny:], d["s"], d["gear"], d["shift"], params, td)
+        return _point_outputs(model, v[:ny], v[ny:], d["s"], d["gear"], d["shift"], d["margin"],
+                              params, td)
 
     batched = lambda fn: jax.jit(jax.vmap(fn, in_axes=(0, 0, None, None)))
     value = batched(out)
@@ -310,7 +323,7 @@ class _Problem:
     """
 
     def __init__(self, model, layout: _Layout, y_scale, u_scale, params, td, s_nodes, h,
-                 schedule, reg):
+                 schedule, reg, grip_margin=GRIP_MARGIN):
         self.model, self.layout = model, layout
         self.ys, self.us = np.asarray(y_scale, float), np.asarray(u_scale, float)
         self.params, self.td, self.reg = params, td, reg
@@ -323,7 +336,8 @@ class _Problem:
         pad = (-n_pts) % _BATCH
         self.n_pts, self.pad = n_pts, pad
         padded = lambda a: np.concatenate([a, np.repeat(a[-1:], pad, axis=0)])
-        self.pts = dict(s=padded(s_pts), gear=padded(gear), shift=padded(shift))
+        self.pts = dict(s=padded(s_pts), gear=padded(gear), shift=padded(shift),
+                        margin=np.full(n_pts + pad, float(grip_margin)))
         self.kernels = _kernels(model)
         self.sc_v = np.concatenate([self.ys, self.us])  # scale of a point's (y, u)
         self.no = ly.ny + 1 + ly.nc
@@ -708,9 +722,9 @@ def _pack(layout, x0, u, ys):
 
 
 def min_time_lap(track: Track, params: VehicleParams | None = None, *, model: str = "axle",
-                 ds_m: float = 5.0, edge_margin_m: float = 1.0,
+                 ds_m: float = 5.0, edge_margin_m: float = 1.0, grip_margin: float = GRIP_MARGIN,
                  start_speed_mps: float | None = None, max_iter: int = 500,
-                 gear_iterations: int = 3, tol: float = 1e-8, max_cpu_time_s: float = 600.0,
+                 gear_iterations: int = 5, tol: float = 1e-8, max_cpu_time_s: float = 600.0,
                  cache: bool | str | os.PathLike = True, verbose: bool = False,
                  ipopt_options: dict | None = None) -> OptimalLap:
     """Minimum-time lap of ``params`` (default car) on ``track`` from the environment's start.
@@ -721,10 +735,14 @@ def min_time_lap(track: Track, params: VehicleParams | None = None, *, model: st
       model: ``"axle"`` (the environment's bicycle) or ``"point_mass"`` (g-g circle).
       ds_m: mesh spacing [m] (the number of intervals is ``ceil(L / ds_m)``).
       edge_margin_m: the car's centre keeps this far inside both edges [m] (half its width).
+      grip_margin: the tyres use at most ``1 - grip_margin`` of each axle's friction ellipse (the
+        cap of eq. (6) has a kink on the ellipse; a larger margin gives a lap whose controls
+        replay open-loop more robustly, at a small cost in time).
       start_speed_mps: start speed [m/s]; default the environment's (track start speed for an
         open track, the QSS reference speed at s = 0 for a closed one).
       max_iter, tol, max_cpu_time_s: IPOPT limits (per solve).
-      gear_iterations: most solves with an updated gear schedule (axle model).
+      gear_iterations: most solves with an updated gear schedule (axle model); whether the last
+        one reproduced its own schedule is ``options["gear_schedule_consistent"]``.
       cache: ``True`` (the default folder, :func:`cache_dir`), ``False`` (no cache) or a folder.
       verbose: print IPOPT's iteration log.
       ipopt_options: extra IPOPT options (override the defaults; not part of the cache key).
@@ -736,7 +754,10 @@ def min_time_lap(track: Track, params: VehicleParams | None = None, *, model: st
     """
     params = VehicleParams() if params is None else params
     _check_inputs(track, params, model, ds_m, edge_margin_m, start_speed_mps)
+    if not (isinstance(grip_margin, (int, float)) and 0.0 < grip_margin < 0.5):
+        raise ValueError(f"grip_margin = {grip_margin!r}: must be in (0, 0.5)")
     options = dict(model=model, ds_m=float(ds_m), edge_margin_m=float(edge_margin_m),
+                   grip_margin=float(grip_margin),
                    start_speed_mps=None if start_speed_mps is None else float(start_speed_mps),
                    max_iter=int(max_iter), gear_iterations=int(gear_iterations), tol=float(tol))
     folder = None if cache is False else (cache_dir() if cache is True else Path(cache))
@@ -805,18 +826,21 @@ def _solve(track, params, options, max_cpu_time_s, verbose, extra_ipopt):
     reg = _regulariser(model, max_rate)
 
     total_time, total_iter, lam = 0.0, 0, None
-    schedule = None
-    status, converged = "not_started", False
-    rounds = options["gear_iterations"] if model == "axle" else 1
-    for _ in range(max(rounds, 1)):
+    schedule, best = None, None
+    status, consistent = "not_started", model != "axle"
+    rounds = max(options["gear_iterations"], 1) if model == "axle" else 1
+    for k in range(rounds + 1):
         new_schedule = (_schedule(s_nodes, t_nodes, speed_nodes, gear0, p64) if model == "axle"
                         else (np.zeros((n_int, NUM_STAGES), np.int32), np.zeros(n_int)))
         if schedule is not None and np.array_equal(new_schedule[0], schedule[0]) and np.allclose(
                 new_schedule[1], schedule[1], atol=1e-3):
+            consistent = True  # the solution implies the schedule it was solved with
+            break
+        if k == rounds:
             break
         schedule = new_schedule
         prob = _Problem(model, layout, b["y_scale"], b["u_scale"], p64, td, s_nodes, h, schedule,
-                        reg)
+                        reg, options["grip_margin"])
         z_s, lam, stats, elapsed = _solve_nlp(prob, z / scale, lo / scale, hi / scale, lbg, ubg,
                                               ipopt, lam)
         total_time += elapsed
@@ -824,15 +848,32 @@ def _solve(track, params, options, max_cpu_time_s, verbose, extra_ipopt):
         status = str(stats.get("return_status", "unknown"))
         converged = bool(stats.get("success", False)) and status in (
             "Solve_Succeeded", "Solved_To_Acceptable_Level")
-        z = z_s * scale
         if not converged:
-            break
+            # A schedule made from a slower lap can hold a gear into the rev limiter, whose
+            # kink stalls IPOPT near the solution. The iterate is still a good guess of the
+            # speeds: try again with the schedule it implies (while rounds are left).
+            finite = np.all(np.isfinite(z_s))
+            if best is None or not best[3]:
+                best = (z_s * scale, prob, schedule, False, status)
+            else:  # keep the last solved schedule's lap; say why it stopped there
+                best = best[:4] + (f"{best[4]} (the next gear schedule: {status})",)
+                break
+            if model != "axle" or not finite:
+                break
+            z = z_s * scale
+        else:
+            z = z_s * scale
+            best = (z, prob, schedule, True, status)
+            if model != "axle":
+                break
         dt = prob.interval_times(z_s)
         t_nodes = np.concatenate([[0.0], np.cumsum(dt)])
         u, ys = layout.stage_states(z)
         speed_nodes = np.concatenate([[b["x0"][2]], ys[:, -1, 2]])
+    z, prob, schedule, converged, status = best
     return _result(track, model, layout, z, prob, s_nodes, gear0, schedule, converged, status,
-                   qss_lap, total_iter, total_time, options)
+                   qss_lap, total_iter, total_time, dict(options, gear_schedule_consistent=bool(
+                       consistent and converged)))
 
 
 def _regulariser(model, max_rate):
@@ -891,15 +932,21 @@ def _scale_vector(prob, layout):
 
 def resimulate(lap: OptimalLap, track: Track, params: VehicleParams | None = None, *,
                until_s_m: float | None = None, physics_hz: float = PHYSICS_HZ):
-    """Drive the OCP's controls open-loop through the environment's physics.
+    """Drive the OCP's controls open-loop through the environment's physics (float64).
 
     Steer, throttle and brake are interpolated in time from the OCP (steer at the end of each
     substep, where :func:`f1_env.dynamics.substep`'s rate-limited actuator reaches it; pedals at
-    the substep's midpoint); the gearbox is the environment's own. Runs in float64 from the
-    environment's start state until ``until_s_m`` (default: the end) or the OCP's time runs out.
+    the substep's midpoint); the gearbox is the environment's own. From the environment's start
+    state until ``until_s_m`` (default: the end) or the OCP's time runs out.
+
+    At the limit the car is laterally unstable: the open-loop replay follows the OCP's line
+    closely through the first corners and then drifts off it, however exact the controls (the
+    environment's own physics at 200 Hz and at 1 kHz drift apart in the same way). Compare times
+    where ``line_error_m`` is still small.
 
     Returns a dict: ``time_s`` [s] at which the car reached ``until_s_m`` (``None`` if it did not),
-    and arrays ``t, s_m, n_m, speed_mps`` of the run.
+    and arrays ``t, s_m, n_m, speed_mps`` of the run and ``line_error_m`` (``n`` minus the
+    OCP's ``n`` at the same ``s``).
     """
     if lap.model != "axle":
         raise ValueError("resimulate: only the axle model drives the environment's physics")
@@ -934,8 +981,10 @@ def resimulate(lap: OptimalLap, track: Track, params: VehicleParams | None = Non
     if hit.size:
         i = int(hit[0])
         time_at = float(tt[i - 1] + (target - s[i - 1]) / (s[i] - s[i - 1]) * dt)
-    return dict(time_s=time_at, t=tt, s_m=s, n_m=np.concatenate([[0.0], rec[:, 1]]),
-                speed_mps=np.concatenate([[v0], rec[:, 2]]))
+    n = np.concatenate([[0.0], rec[:, 1]])
+    return dict(time_s=time_at, t=tt, s_m=s, n_m=n,
+                speed_mps=np.concatenate([[v0], rec[:, 2]]),
+                line_error_m=n - np.interp(s, lap.s_m, lap.n_m))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -952,7 +1001,7 @@ def cache_dir() -> Path:
 
 def _cache_key(track, params, options) -> str:
     h = hashlib.sha256()
-    h.update(json.dumps({"version": CACHE_VERSION, "closed": bool(track.closed),
+    h.update(json.dumps({"version": CACHE_VERSION[options.get("model", "axle")], "closed": bool(track.closed),
                          "start": getattr(track, "start_speed_mps", None),
                          "options": options}, sort_keys=True, default=str).encode())
     for arr in (track.curvature_1pm, track.half_width_left_m, track.half_width_right_m):

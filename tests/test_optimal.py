@@ -1,0 +1,209 @@
+"""The minimum-time lap (f1_env.optimal): its dynamics are the environment's, it beats the QSS
+reference, it is mesh-converged, its controls drive the environment's physics to the same time,
+and bad input fails clearly.
+
+The OCPs here use coarse meshes and short tracks so that the module runs in about a minute; the
+full-resolution numbers (5 m mesh, every track, mesh halving, open-loop replay) are printed by
+``benchmarks/optimal_lap.py``. Each solve is cached in a temporary folder for the module.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from f1_env import dynamics, optimal, qss, tracks
+from f1_env.params import VehicleParams
+from f1_env.track import Track
+from f1_env.trackdata import TrackData
+
+COARSE_DS_M = 10.0
+LAP_DS_M = 20.0  # whole laps in the test suite: a coarse mesh, two gear schedules
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    return tmp_path_factory.mktemp("ocp_cache")
+
+
+def first_part_of_seed_sector(length_m: float) -> Track:
+    """The seed sector up to ``length_m`` (its corners that end before), same start."""
+    corners = [c for c in tracks.SEED_SECTOR_CORNERS if c[3] <= length_m]
+    return Track.from_corners(corners, length_m, tracks.HALF_WIDTH_M, False,
+                              name=f"seed_sector_{length_m:.0f}m",
+                              start_speed_mps=tracks.SEED_SECTOR_START_SPEED_MPS)
+
+
+@pytest.fixture(scope="module")
+def chicane():
+    """Straight, the fast C1, the C2 chicane: 1 100 m (the first sector and a bit)."""
+    return first_part_of_seed_sector(1100.0)
+
+
+@pytest.fixture(scope="module")
+def chicane_laps(chicane, cache):
+    return {ds: optimal.min_time_lap(chicane, ds_m=ds, cache=cache) for ds in (10.0, 5.0)}
+
+
+# ----------------------------------------------------------------------------------------------
+# The same vehicle equations as the environment
+
+
+def test_ocp_dynamics_are_the_environments_to_1e9():
+    """The kernel IPOPT's constraints are built from (batched, jitted, float64) against
+    ``dynamics.derivatives`` at random states, controls, gears and positions."""
+    rng = np.random.default_rng(7)
+    track = tracks.get("seed_sector")
+    with jax.enable_x64(True):
+        params = VehicleParams().astype(jnp.float64)
+        td = TrackData.from_track(track, jnp.float64)
+        n = optimal._BATCH
+        y = np.stack([rng.uniform(-5, 5, n), rng.uniform(-0.3, 0.3, n), rng.uniform(5, 95, n),
+                      rng.uniform(-3, 3, n), rng.uniform(-1, 1, n), np.zeros(n),
+                      rng.uniform(-40, 30, n), rng.uniform(-0.3, 0.3, n), rng.uniform(0, 1, n),
+                      rng.uniform(0, 1, n)], axis=1)
+        y[:, 5] = y[:, 2] * (1 + rng.uniform(-0.2, 0.3, n)) / 0.33
+        u = rng.uniform(-2, 2, (n, 3))
+        s = rng.uniform(0, track.length_m, n)
+        gear = rng.integers(0, 7, n).astype(np.int32)
+        shift = rng.choice([0.0, 0.3, 1.0], n)
+        kernel = optimal._kernels("axle")[0]
+        out = np.asarray(kernel(jnp.asarray(np.concatenate([y, u], axis=1)),
+                                dict(s=jnp.asarray(s), gear=jnp.asarray(gear),
+                                     shift=jnp.asarray(shift), margin=jnp.full(n, 1e-4)),
+                                params, td))
+        worst = 0.0
+        for i in range(n):
+            x = jnp.asarray(np.concatenate([[s[i]], y[i, :7]]))
+            ref = np.asarray(dynamics.derivatives(x, y[i, 7], y[i, 8], y[i, 9], int(gear[i]),
+                                                  shift[i], params, td))
+            s_dot = 1.0 / out[i, 10]
+            dy_dt = out[i, :10] * s_dot
+            want = np.concatenate([ref[1:], u[i]])
+            worst = max(worst, abs(s_dot - ref[0]) / abs(ref[0]),
+                        float(np.max(np.abs(dy_dt - want) / (np.abs(want) + 1e-3))))
+        assert out.dtype == np.float64
+    assert worst < 1e-9, worst
+
+
+def test_spatial_derivatives_divide_by_progress_rate():
+    with jax.enable_x64(True):
+        params = VehicleParams().astype(jnp.float64)
+        td = TrackData.from_track(tracks.get("short_circuit"), jnp.float64)
+        y = jnp.asarray([1.0, 0.05, 50.0, 0.5, 0.2, 160.0, 2.0, 0.03, 0.6, 0.0])
+        u = jnp.asarray([0.1, -1.0, 0.5])
+        dt, s_dot = optimal.time_derivatives(y, u, 1140.0, 3, 0.0, params, td)
+        ds, s_dot2 = optimal.spatial_derivatives(y, u, 1140.0, 3, 0.0, params, td)
+        kappa = float(np.interp(1140.0, td.ds_m * np.arange(td.curvature_1pm.size),
+                                td.curvature_1pm))
+        expect = (50.0 * math.cos(0.05) - 0.5 * math.sin(0.05)) / (1.0 - 1.0 * kappa)
+        assert float(s_dot) == pytest.approx(expect, rel=1e-12)
+        np.testing.assert_allclose(np.asarray(ds) * float(s_dot), np.asarray(dt), rtol=1e-12)
+        assert float(s_dot2) == float(s_dot)
+
+
+# ----------------------------------------------------------------------------------------------
+# Solutions
+
+
+def test_ocp_beats_the_qss_reference_on_every_built_in_track(cache):
+    for name in tracks.names():
+        track = tracks.get(name)
+        lap = optimal.min_time_lap(track, ds_m=LAP_DS_M, gear_iterations=2, max_iter=150,
+                                   cache=cache)
+        assert lap.converged, (name, lap.status)
+        ref = float(qss.lap_time(track))
+        assert lap.lap_time_s <= ref, (name, lap.lap_time_s, ref)
+        assert lap.lap_time_s > 0.8 * ref  # the same car (the width is worth up to ~15 %)
+        # The car stays on the track (centre at least the margin inside both edges).
+        assert np.all(np.abs(lap.n_m) <= tracks.HALF_WIDTH_M - 1.0 + 1e-6)
+        assert math.isclose(sum(lap.sector_times_s()), lap.lap_time_s, rel_tol=1e-9)
+
+
+def test_point_mass_variant_beats_its_qss_and_the_axle_model(chicane, chicane_laps, cache):
+    pm = optimal.min_time_lap(chicane, model="point_mass", ds_m=COARSE_DS_M, cache=cache)
+    assert pm.converged, pm.status
+    assert pm.lap_time_s <= float(qss.lap_time(chicane, model="point_mass"))
+    assert pm.lap_time_s < chicane_laps[COARSE_DS_M].lap_time_s  # no axle balance, no shifts
+
+
+def test_halving_the_mesh_changes_the_lap_time_by_under_0_1_percent(chicane_laps):
+    coarse, fine = chicane_laps[10.0], chicane_laps[5.0]
+    assert coarse.converged and fine.converged
+    change = abs(coarse.lap_time_s - fine.lap_time_s) / fine.lap_time_s
+    assert change < 1e-3, (coarse.lap_time_s, fine.lap_time_s)
+
+
+def test_open_loop_resimulation_reproduces_the_ocp_through_the_first_corner(chicane,
+                                                                          chicane_laps):
+    """The OCP's steer, throttle and brake, replayed open-loop through the environment's
+    physics (200 Hz, its own gearbox), from the start through C1 (the first 500 m, 6.3 s).
+
+    Past C1's exit the open-loop car drifts off the line (at the limit it is laterally
+    unstable: the environment at 1 kHz drifts from the environment at 200 Hz as much), so the
+    replay is compared where it still holds the line."""
+    lap = chicane_laps[5.0]
+    end = 500.0
+    run = optimal.resimulate(lap, chicane, until_s_m=end)
+    assert run["time_s"] is not None, "the car did not reach the end of C1"
+    t_ocp = float(lap.time_at(end))
+    assert abs(run["time_s"] - t_ocp) / t_ocp < 5e-3, (run["time_s"], t_ocp)
+    on_the_way = run["s_m"] <= end
+    assert np.max(np.abs(run["line_error_m"][on_the_way])) < 0.25
+
+
+def test_the_cache_returns_the_stored_result_and_keys_on_parameters(chicane, chicane_laps, cache):
+    t0 = time.perf_counter()
+    again = optimal.min_time_lap(chicane, ds_m=5.0, cache=cache)
+    assert time.perf_counter() - t0 < 5.0
+    assert again.lap_time_s == chicane_laps[5.0].lap_time_s
+    np.testing.assert_array_equal(again.n_m, chicane_laps[5.0].n_m)
+    heavier = VehicleParams().replace(**{"chassis.mass_kg": 840.0})
+    keys = {optimal._cache_key(chicane, p, {"ds_m": 5.0}) for p in (VehicleParams(), heavier)}
+    assert len(keys) == 2
+
+
+# ----------------------------------------------------------------------------------------------
+# Bad input
+
+
+def test_parameters_outside_physical_ranges_are_rejected():
+    with pytest.raises(ValueError, match="mu"):
+        VehicleParams().replace(**{"tyre.mu": -1.0})
+    with pytest.raises(TypeError, match="VehicleParams"):
+        optimal.min_time_lap(tracks.get("seed_sector"), {"mu": 1.7}, cache=False)
+    for kwargs, match in ((dict(model="kart"), "model"), (dict(ds_m=0.0), "ds_m"),
+                          (dict(edge_margin_m=-1.0), "edge_margin_m"),
+                          (dict(start_speed_mps=500.0), "start_speed_mps")):
+        with pytest.raises(ValueError, match=match):
+            optimal.min_time_lap(tracks.get("seed_sector"), cache=False, **kwargs)
+
+
+def test_a_track_narrower_than_the_car_is_rejected():
+    narrow = Track.from_corners(tracks.SEED_SECTOR_CORNERS[:1], 800.0, 0.9, False,
+                                name="narrow", start_speed_mps=60.0)
+    with pytest.raises(ValueError, match="too narrow"):
+        optimal.min_time_lap(narrow, cache=False)
+
+
+def test_a_start_too_fast_for_the_first_corner_is_flagged_not_timed():
+    """95 m/s with 60 m to a 20 m hairpin: no braking can make it."""
+    hairpin = Track.from_corners(((60.0, 70.0, 130.0, 140.0, 20.0),), 200.0, 6.0, False,
+                                 name="hairpin", start_speed_mps=95.0)
+    lap = optimal.min_time_lap(hairpin, ds_m=20.0, cache=False, max_iter=30, gear_iterations=1)
+    assert not lap.converged and lap.lap_time_s is None
+    assert lap.status not in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+
+
+def test_ipopt_out_of_iterations_gives_no_lap_time(chicane):
+    lap = optimal.min_time_lap(chicane, ds_m=COARSE_DS_M, cache=False, max_iter=3)
+    assert not lap.converged and lap.lap_time_s is None
+    assert lap.status == "Maximum_Iterations_Exceeded"
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        lap.lap_time_s = 1.0
