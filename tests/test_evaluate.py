@@ -24,7 +24,11 @@ VIDEO_FPS, MAX_VIDEO_S, TIME_SCALE, WIDTH, HEIGHT = 20, 1.0, 20.0, 320, 240
 PNGS = ("gg.png", "speed.png", "racing_line.png", "controls.png", "gear_rpm.png",
         "time_delta.png")
 TOP_KEYS = {"track", "track_length_m", "closed", "episodes", "control_hz", "baseline_driver",
-            "qss_reference", "plots", "drivers"}
+            "qss_reference", "plots", "optimal", "drivers"}
+OPTIMAL_KEYS = {"converged", "status", "lap_time_s", "sector_times_s", "top_speed_mps",
+                "min_speed_mps", "gap_to_qss_reference_s", "gap_to_qss_reference_pct", "model",
+                "ds_m", "num_intervals", "iterations", "solve_time_s"}
+OPTIMAL_DS_M = 20  # a coarse minimum-time lap: the smoke test checks the plumbing, not the OCP
 REFERENCE_KEYS = {"lap_time_s", "sector_times_s", "top_speed_mps", "min_speed_mps"}
 DIAGNOSTIC_KEYS = {"top_speed_mps", "min_speed_mps", "time_off_track_s", "throttle_full_fraction",
                    "brake_full_fraction", "steer_saturation_fraction", "steer_sign_changes_per_s",
@@ -32,15 +36,17 @@ DIAGNOSTIC_KEYS = {"top_speed_mps", "min_speed_mps", "time_off_track_s", "thrott
 DRIVER_KEYS = DIAGNOSTIC_KEYS | {
     "policy", "episodes", "completion_rate", "lap_time_mean_s", "lap_time_std_s",
     "lap_time_best_s", "sector_times_mean_s", "sector_times_best_s", "gap_to_qss_driver_s",
-    "gap_to_qss_driver_pct", "gap_to_qss_reference_s", "gap_to_qss_reference_pct", "video",
-    "per_episode"}
+    "gap_to_qss_driver_pct", "gap_to_qss_reference_s", "gap_to_qss_reference_pct",
+    "gap_to_optimal_s", "gap_to_optimal_pct", "video", "per_episode"}
 EPISODE_KEYS = DIAGNOSTIC_KEYS | {"episode", "start", "seed", "completed", "reason", "lap_time_s",
                                   "sector_times_s", "duration_s", "distance_m"}
 
 
-def run_evaluate(*args, timeout=300):
+def run_evaluate(*args, timeout=300, cache_dir=None):
     env = dict(os.environ)
     env.setdefault("MUJOCO_GL", "egl")
+    if cache_dir is not None:
+        env["F1LAP_CACHE_DIR"] = str(cache_dir)
     return subprocess.run([sys.executable, str(SCRIPT), *map(str, args)], cwd=ROOT, env=env,
                           capture_output=True, text=True, timeout=timeout)
 
@@ -50,7 +56,9 @@ def evaluation(tmp_path_factory):
     out = tmp_path_factory.mktemp("evaluate") / "out"
     proc = run_evaluate("--policy", "qss", "--track", "seed_sector", "--episodes", 1,
                         "--out", out, "--time-scale", TIME_SCALE, "--max-video-s", MAX_VIDEO_S,
-                        "--video-fps", VIDEO_FPS, "--video-size", f"{WIDTH}x{HEIGHT}")
+                        "--video-fps", VIDEO_FPS, "--video-size", f"{WIDTH}x{HEIGHT}",
+                        "--optimal-ds", OPTIMAL_DS_M,
+                        cache_dir=tmp_path_factory.mktemp("ocp_cache"))
     assert proc.returncode == 0, proc.stderr[-3000:]
     return proc, out
 
@@ -119,6 +127,56 @@ def test_metric_values_are_consistent(metrics):
     assert math.isclose(ep["distance_m"], metrics["track_length_m"], rel_tol=1e-6)
 
 
+def test_optimal_row_and_gaps_to_it(evaluation, metrics):
+    proc, out = evaluation
+    opt = metrics["optimal"]
+    assert OPTIMAL_KEYS <= set(opt)
+    assert opt["converged"], opt["status"]
+    assert opt["ds_m"] == OPTIMAL_DS_M and opt["model"] == "axle"
+    ref = metrics["qss_reference"]["lap_time_s"]
+    assert opt["lap_time_s"] < ref  # it may use the whole width of the track
+    assert math.isclose(sum(opt["sector_times_s"]), opt["lap_time_s"], rel_tol=1e-6)
+    assert math.isclose(opt["gap_to_qss_reference_s"], opt["lap_time_s"] - ref, abs_tol=1e-9)
+    d = metrics["drivers"]["qss"]
+    assert math.isclose(d["gap_to_optimal_s"], d["lap_time_mean_s"] - opt["lap_time_s"],
+                        abs_tol=1e-9)
+    assert d["gap_to_optimal_s"] > 0.0
+    assert math.isclose(d["gap_to_optimal_pct"], 100 * d["gap_to_optimal_s"] / opt["lap_time_s"],
+                        abs_tol=1e-9)
+    report = (out / "report.md").read_text()
+    assert "| **optimal** (OCP) |" in report and "Gap to optimum" in report
+    assert any(line.startswith("optimal (OCP)") for line in proc.stdout.splitlines())
+
+
+UNSOLVED_OPTIMAL = """
+import evaluate
+opt = evaluate.optimal_failure("Infeasible_Problem_Detected", 5.0)
+drivers = {"qss": evaluate.driver_summary("qss", [dict(
+    completed=True, lap_time_s=50.0, sector_times_s=[10.0, 20.0, 20.0], top_speed_mps=90.0,
+    min_speed_mps=20.0, time_off_track_s=0.0, throttle_full_fraction=0.5,
+    brake_full_fraction=0.1, steer_saturation_fraction=0.0, steer_sign_changes_per_s=0.1,
+    gears_used=[2, 3], reason="lap_completed")])}
+evaluate.add_gaps(drivers, "qss", 49.0, opt["lap_time_s"])
+assert drivers["qss"]["gap_to_optimal_s"] is None
+m = {"track": "seed_sector", "track_length_m": 3100.0, "closed": False, "episodes": 1,
+     "control_hz": 50.0, "qss_reference": {"lap_time_s": 49.0, "sector_times_s": [10, 20, 19],
+                                           "top_speed_mps": 95.0, "min_speed_mps": 20.0},
+     "plots": dict(evaluate.PLOT_FILES), "optimal": opt, "drivers": drivers}
+print(evaluate.report_markdown(m))
+"""
+
+
+def test_an_unsolved_optimal_lap_is_reported_not_timed():
+    """A failed OCP leaves no lap time and no gaps, and the report says why (a subprocess: the
+    evaluate module imports JAX, which this test process keeps out)."""
+    proc = subprocess.run([sys.executable, "-c", UNSOLVED_OPTIMAL], cwd=ROOT, capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "Optimal lap not available" in proc.stdout
+    assert "Infeasible_Problem_Detected" in proc.stdout
+    assert "| **optimal** (OCP) |" not in proc.stdout
+
+
 def test_pngs_are_real_images(evaluation):
     _, out = evaluation
     for name in PNGS:
@@ -167,6 +225,7 @@ def _corrupt_model(tmp_path):
     ("unwritable out", ["--out", "{tmp}/a_file/out"], "--out"),
     ("bad episodes", ["--episodes", "0"], "--episodes"),
     ("bad size", ["--video-size", "big"], "--video-size"),
+    ("bad OCP mesh", ["--optimal-ds", "100"], "--optimal-ds"),
 ])
 def test_bad_input_exits_2_with_one_line(tmp_path, case, args, message):
     (tmp_path / "a_file").write_text("a file, not a folder")
