@@ -7,14 +7,22 @@ The optimal-control problem (OCP) is posed in progress ``s`` along the centrelin
 where ``f`` is the environment's own time derivative :func:`f1_env.dynamics.derivatives` (not a
 copy of it) and ``s_dot = (vx cos xi - vy sin xi) / (1 - n kappa)`` its first component.
 
-* **State** ``y`` (8): lateral offset ``n``, heading error ``xi``, ``vx``, ``vy``, yaw rate, rear
-  wheel speed, load-transfer lag state (the environment's continuous state without ``s``), and
-  the road-wheel steer angle. The steer angle is a state because the environment's actuator is
-  rate-limited: the OCP control is the steer *rate*, bounded by ``steering.max_rate_radps``, and
-  the angle is bounded by ``steering.max_angle_rad`` -- the same actuator as
-  :func:`f1_env.dynamics.substep`.
-* **Controls** ``u`` (3), piecewise constant per mesh interval: steer rate [rad/s], throttle and
-  brake in [0, 1].
+* **State** ``y`` (10, ``BICYCLE_STATES``): lateral offset ``n``, heading error ``xi``, ``vx``,
+  ``vy``, yaw rate, rear wheel speed, load-transfer lag state (the environment's continuous state
+  without ``s``), then the road-wheel steer angle, throttle and brake. The steer angle is a state
+  because the environment's actuator is rate-limited: its rate is bounded by
+  ``steering.max_rate_radps`` and the angle by ``steering.max_angle_rad`` -- the actuator of
+  :func:`f1_env.dynamics.substep`. Throttle and brake in [0, 1] are states too, with rates up to
+  ``PEDAL_RATE_MAX_1PS`` (full travel in one 50 Hz control step), so that the pedals are
+  continuous and a small penalty on the rates (``REG_WEIGHT``) makes them unique where the time
+  does not care; the penalty is left out of the reported lap time.
+* **Controls** ``u`` (3), piecewise constant per mesh interval: the rates of steer [rad/s],
+  throttle and brake [1/s].
+* **Tyres** inside the friction ellipse: the demand of each axle *before* eq. (6) caps it
+  (:func:`ellipse_utilisation`) is at most ``(1 - grip_margin)^2`` at every collocation point.
+  This loses no grip (any capped force is reached with a demand on the ellipse) and keeps IPOPT
+  off the kink of the cap, where it otherwise stalls; the dynamics are still
+  :func:`f1_env.dynamics.derivatives` with the cap in place.
 * **Gear**: the environment's gearbox is a state machine (up at ``upshift_rpm``, down at
   ``downshift_rpm``, a torque interrupt of ``shift_time_s``), not a decision. The OCP holds a
   *fixed gear schedule along s*: the environment's own :func:`f1_env.powertrain.gearbox_update`
@@ -22,7 +30,9 @@ copy of it) and ``s_dot = (vx cos xi - vy sin xi) / (1 - n kappa)`` its first co
   profile). Each mesh interval carries the gear at each collocation point and the fraction of its
   time spent in a torque interrupt (``in_shift`` of ``derivatives``, which scales the drive
   torque by ``1 - in_shift``). The OCP is re-solved, warm-started, until the schedule of its own
-  solution no longer changes (``gear_iterations``).
+  solution no longer changes (at most ``gear_iterations`` solves; whether it got there is
+  ``options["gear_schedule_consistent"]``). A schedule from a slower lap can hold a gear into the
+  rev limiter, where IPOPT may stall: the stalled iterate's schedule is then tried instead.
 * **Track width**: ``-(w_right - edge_margin) <= n <= w_left - edge_margin`` at every collocation
   point (``edge_margin_m`` = half the car's width: the whole car stays on track).
 * **Start**: the environment's start (:func:`f1_env.core.reset`): ``s = 0`` on the centreline,
@@ -34,11 +44,17 @@ Discretisation: 2-stage Radau IIA collocation (Hairer & Wanner, *Solving ODEs II
 their spatial rate reaches ~20 / m at low speed, ~100 per 5 m interval. The objective uses the
 same quadrature (weights b = (3/4, 1/4) at c = (1/3, 1)).
 
-The NLP goes to IPOPT through CasADi, with every value and derivative from JAX in float64: the
-constraint values and their Jacobian (``jax.jacfwd`` of the per-interval defect, ``vmap``-ed
-over all intervals, block-sparse), the objective gradient and the *exact* Hessian of the
-Lagrangian (``jax.hessian`` per interval; the defects are linear in the interval's start state,
-so the Hessian is block diagonal in the intervals' own variables).
+The NLP goes to IPOPT (MUMPS) through CasADi callbacks (``grad_f``, ``jac_g``, ``hess_lag``),
+with every value and derivative from JAX in float64 (``jax.enable_x64`` for the solve only):
+per collocation point ``jax.jacfwd`` and ``jax.hessian`` of ``[dy/ds, 1/s_dot, path
+constraints]``, batched with ``vmap`` in fixed chunks of ``_BATCH`` points (one compile per model
+for every mesh and track), assembled here into block-sparse interval blocks. The defects are
+linear in an interval's start state, so the exact Hessian of the Lagrangian is block diagonal in
+the intervals' own variables.
+
+Open-loop replay (:func:`resimulate`): at the limit the car is laterally unstable, so replaying
+the OCP's controls through the environment's physics follows the OCP's line and clock closely
+through the first corner and then drifts off the line.
 
 ``model="point_mass"`` is the comparison variant (the counterpart of ``qss`` ``point_mass``):
 state ``(n, chi, v)`` with ``chi`` the heading error of the velocity, controls the tyre
@@ -168,7 +184,8 @@ class OptimalLap:
     ``lap_time_s`` is ``None`` unless IPOPT converged (``converged``); ``status`` is IPOPT's
     return status. Controls are piecewise constant per interval: element k applies on
     ``[s_m[k], s_m[k+1])`` (the last element repeats the last interval's). ``gear`` is 1-based
-    (the schedule the OCP held); the point-mass model has no steer, wheel or gear states (zeros).
+    (the schedule the OCP held); the point-mass model has no steer, pedal, wheel or gear states
+    (zeros). ``options`` holds the solve's options and ``gear_schedule_consistent``.
     """
 
     track_name: str
@@ -595,7 +612,6 @@ def _run_gearbox(time_s, speed_mps, gear0, params):
 def _schedule(s_nodes, time_nodes, speed_nodes, gear0, params):
     """Gear (0-based) at each collocation point (n_int, 2) and the in-shift fraction (n_int,)."""
     t, gears, shifting = _run_gearbox(time_nodes, speed_nodes, gear0, params)
-    n_int = s_nodes.size - 1
     t_pts = np.stack([np.interp(s_nodes[:-1] + c * np.diff(s_nodes), s_nodes, time_nodes)
                       for c in RADAU_C], axis=1)
     idx = np.clip(np.floor(t_pts * PHYSICS_HZ - 1e-9).astype(int), 0, t.size - 1)
@@ -604,7 +620,6 @@ def _schedule(s_nodes, time_nodes, speed_nodes, gear0, params):
     t_cum = np.arange(cum.size) / PHYSICS_HZ
     t0, t1 = time_nodes[:-1], time_nodes[1:]
     frac = (np.interp(t1, t_cum, cum) - np.interp(t0, t_cum, cum)) / np.maximum(t1 - t0, 1e-9)
-    del n_int
     return gear_pts.astype(np.int32), np.clip(frac, 0.0, 1.0)
 
 
@@ -620,9 +635,13 @@ def _check_inputs(track, params, model, ds_m, edge_margin_m, start_speed_mps):
         raise TypeError(f"params must be a VehicleParams, got {type(params).__name__}")
     if model not in MODELS:
         raise ValueError(f"model = {model!r}: must be one of {MODELS}")
-    for leaf in jax.tree_util.tree_leaves(params):
-        if np.ndim(leaf) and np.asarray(leaf).ndim > 1:
-            raise ValueError("params: a batch of parameter sets; min_time_lap takes one")
+    arrays = ("powertrain.engine_rpm", "powertrain.engine_torque_nm", "powertrain.gear_ratios")
+    for name, value in params.flat().items():
+        if np.ndim(value) != (1 if name in arrays else 0):
+            raise ValueError(f"params.{name} has shape {np.shape(value)}: min_time_lap takes one "
+                             "parameter set, not a batch")
+    for group in ("chassis", "aero", "tyre", "powertrain", "brakes", "steering"):
+        dataclasses.replace(getattr(params, group))  # re-runs the physical-range checks
     if not (isinstance(ds_m, (int, float)) and math.isfinite(ds_m) and 0.2 <= ds_m <= 100.0):
         raise ValueError(f"ds_m = {ds_m!r}: mesh spacing must be in [0.2, 100] m")
     if not (isinstance(edge_margin_m, (int, float)) and math.isfinite(edge_margin_m)
@@ -909,8 +928,7 @@ def _result(track, model, layout, z, prob, s_nodes, gear0, schedule, converged, 
         v = nodes[:, 2]
         fields = dict(vx_mps=v, vy_mps=zeros, speed_mps=v, yaw_rate_radps=zeros,
                       omega_rear_radps=zeros, steer_rad=zeros, steer_rate_radps=zeros,
-                      throttle=last(np.clip(u[:, 0], 0, None)) / 1.0,
-                      brake=last(np.clip(-u[:, 0], 0, None)), gear=np.zeros(s_nodes.size, np.int64))
+                      throttle=zeros, brake=zeros, gear=np.zeros(s_nodes.size, np.int64))
     lap = float(t_nodes[-1]) if converged and np.all(np.isfinite(t_nodes)) else None
     return OptimalLap(track_name=track.name, model=model, converged=lap is not None,
                       status=status, lap_time_s=lap, qss_lap_time_s=qss_lap, iterations=iters,

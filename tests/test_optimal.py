@@ -176,6 +176,11 @@ def test_the_cache_returns_the_stored_result_and_keys_on_parameters(chicane, chi
 def test_parameters_outside_physical_ranges_are_rejected():
     with pytest.raises(ValueError, match="mu"):
         VehicleParams().replace(**{"tyre.mu": -1.0})
+    # A parameter tree rebuilt by JAX skips the constructor's checks; min_time_lap re-runs them.
+    leaves, tree = jax.tree_util.tree_flatten(VehicleParams())
+    negative_mass = jax.tree_util.tree_unflatten(tree, [-830.0] + leaves[1:])
+    with pytest.raises(ValueError, match="mass_kg"):
+        optimal.min_time_lap(tracks.get("seed_sector"), negative_mass, cache=False)
     with pytest.raises(TypeError, match="VehicleParams"):
         optimal.min_time_lap(tracks.get("seed_sector"), {"mu": 1.7}, cache=False)
     for kwargs, match in ((dict(model="kart"), "model"), (dict(ds_m=0.0), "ds_m"),
