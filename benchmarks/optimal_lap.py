@@ -18,6 +18,8 @@ from __future__ import annotations
 import argparse
 import time
 
+import numpy as np
+
 from f1_env import core, optimal, qss, tracks
 
 
@@ -42,6 +44,11 @@ def main(argv=None) -> int:
                 end = track.length_m / core.NUM_SECTORS
                 run = optimal.resimulate(lap, track, until_s_m=end)
                 row.update(s1_ocp=float(lap.time_at(end)), s1_env=run["time_s"])
+                # Where the open-loop car is still on the OCP's line (within 0.5 m).
+                off = np.nonzero(np.abs(run["line_error_m"]) > 0.5)[0]
+                i = int(off[0]) if off.size else run["s_m"].size - 1
+                row.update(held_s=float(run["s_m"][i]), held_env=float(run["t"][i]),
+                           held_ocp=float(lap.time_at(run["s_m"][i])))
             rows.append(row)
             _print_row(row)
     return 0
@@ -57,8 +64,11 @@ def _print_row(r):
     if "s1_ocp" in r:
         err = (None if r["s1_env"] is None
                else 100 * (r["s1_env"] - r["s1_ocp"]) / r["s1_ocp"])
+        held = 100 * (r["held_env"] - r["held_ocp"]) / r["held_ocp"]
         resim = (f"  S1 OCP {r['s1_ocp']:.3f} s, env open-loop {f(r['s1_env'])} s "
-                 f"({'did not reach the end' if err is None else f'{err:+.3f} %'})")
+                 f"({'did not reach the end' if err is None else f'{err:+.3f} %'}); on the line "
+                 f"(< 0.5 m) to s = {r['held_s']:.0f} m: {r['held_env']:.3f} s vs "
+                 f"{r['held_ocp']:.3f} s ({held:+.3f} %)")
     print(f"{r['track']:<14} {r['model']:<10} OCP {f(lap.lap_time_s)} s  QSS {r['qss']:.3f} s "
           f"({'-' if gain is None else f'{gain:+.2f} %'})  mesh/2 {f(half.lap_time_s)} s "
           f"({'-' if change is None else f'{change:+.4f} %'})  {lap.status}, "

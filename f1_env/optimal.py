@@ -93,7 +93,7 @@ __all__ = ["MODELS", "OptimalLap", "cache_dir", "min_time_lap", "resimulate",
 
 MODELS = ("axle", "point_mass")
 CACHE_VERSION = {"axle": 1, "point_mass": 2}  # bump when a formulation changes
-REG_WEIGHT = 1e-4  # [s/m] control-rate regularisation (see _regulariser)  # bump when the formulation changes: old cache entries are then ignored
+REG_WEIGHT = 1e-4  # [s/m] control-rate regularisation (see _regulariser)
 
 # Radau IIA, 2 stages (Butcher tableau).
 RADAU_A = np.array([[5.0 / 12.0, -1.0 / 12.0], [3.0 / 4.0, 1.0 / 4.0]])
@@ -101,9 +101,9 @@ RADAU_B = np.array([3.0 / 4.0, 1.0 / 4.0])
 RADAU_C = np.array([1.0 / 3.0, 1.0])
 NUM_STAGES = 2
 
-PHYSICS_HZ = 200.0
+PHYSICS_HZ = 200.0  # rate of the gear-schedule simulation (the environment's physics rate)
 GRIP_MARGIN = 1e-4  # default: the OCP's tyres use at most (1 - this) of the friction ellipse
-PEDAL_RATE_MAX_1PS = 50.0  # throttle and brake: full travel in 20 ms (one control step at 50 Hz)  # rate of the gear-schedule simulation (the environment's physics rate)
+PEDAL_RATE_MAX_1PS = 50.0  # throttle and brake: full travel in 20 ms (a 50 Hz control step)
 
 BICYCLE_STATES = ("n_m", "heading_error_rad", "vx_mps", "vy_mps", "yaw_rate_radps",
                   "omega_rear_radps", "ax_lag_mps2", "steer_rad", "throttle", "brake")
@@ -440,7 +440,8 @@ class _Problem:
             jw[:, rows, :nu] = -self.h * np.einsum("j,kjnv->knv", RADAU_A[i], jf[:, :, :, ny:])
             for j in range(NUM_STAGES):
                 cols = slice(nu + j * ny, nu + (j + 1) * ny)
-                jw[:, rows, cols] = (eye if i == j else 0.0) - self.h * RADAU_A[i, j] * jf[:, j, :, :ny]
+                jw[:, rows, cols] = ((eye if i == j else 0.0)
+                                     - self.h * RADAU_A[i, j] * jf[:, j, :, :ny])
         if ly.nc:
             jc = jac[:, :, ny + 1:]  # (n_int, 2, nc, ny+nu)
             for j in range(NUM_STAGES):
@@ -572,7 +573,8 @@ def _solve_nlp(problem: _Problem, z0, lbz, ubz, lbg, ubg, ipopt_options, lam_g0=
     zs = ca.MX.sym("z", ly.nz)
     nlp = {"x": zs, "f": fns["f"](zs, ca.MX(0, 1)), "g": fns["g"](zs, ca.MX(0, 1))}
     opts = {"grad_f": fns["grad_f"], "jac_g": fns["jac_g"], "hess_lag": fns["hess_lag"],
-            "calc_lam_p": False, "calc_lam_x": False, "no_nlp_grad": True, "print_time": False, "error_on_fail": False,
+            "calc_lam_p": False, "calc_lam_x": False, "no_nlp_grad": True, "print_time": False,
+            "error_on_fail": False,
             "ipopt": dict(ipopt_options)}
     solver = ca.nlpsol("ocp", "ipopt", nlp, opts)
     kw = dict(x0=z0, lbx=lbz, ubx=ubz, lbg=lbg, ubg=ubg)
@@ -699,7 +701,8 @@ def _bounds_and_guess(model, track, td, params, s_nodes, h, profile, v0, gear0, 
                             brake], axis=1)
         guess_y[0, :8] = [0.0, 0.0, v0, 0.0, 0.0, v0 / rw, 0.0, 0.0]
         dt = h / np.maximum(0.5 * (v_ref[1:] + v_ref[:-1]), 1.0)
-        guess_u = np.stack([np.diff(steer), np.diff(throttle), np.diff(brake)], axis=1) / dt[:, None]
+        guess_u = (np.stack([np.diff(steer), np.diff(throttle), np.diff(brake)], axis=1)
+                   / dt[:, None])
         guess_u = np.clip(guess_u, u_lo, u_hi)
         x0 = guess_y[0].copy()
         x0_lo, x0_hi = x0.copy(), x0.copy()
@@ -1019,7 +1022,8 @@ def cache_dir() -> Path:
 
 def _cache_key(track, params, options) -> str:
     h = hashlib.sha256()
-    h.update(json.dumps({"version": CACHE_VERSION[options.get("model", "axle")], "closed": bool(track.closed),
+    h.update(json.dumps({"version": CACHE_VERSION[options.get("model", "axle")],
+                         "closed": bool(track.closed),
                          "start": getattr(track, "start_speed_mps", None),
                          "options": options}, sort_keys=True, default=str).encode())
     for arr in (track.curvature_1pm, track.half_width_left_m, track.half_width_right_m):
