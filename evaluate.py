@@ -16,8 +16,9 @@ baseline of the gaps and of the time-delta plot. With no ``--policy`` the driver
 and the shipped ``ppo`` (``qss`` alone, with a note, while no PPO driver is shipped).
 
 The **optimal** row is the minimum-time lap of the same car from the same start
-(:func:`f1_env.optimal.min_time_lap`, mesh ``--optimal-ds`` metres): the bound no driver can
-beat; every driver gets its gap to it. OCP results are cached on disk
+(:func:`f1_env.optimal.min_time_lap`, mesh ``--optimal-ds`` metres), using the whole width of
+the track: the bound for the drivers (a local optimum of the discretised problem); every driver
+gets its gap to it. OCP results are cached on disk
 (:func:`f1_env.optimal.cache_dir`, ``$F1LAP_CACHE_DIR`` overrides), so only the first run per
 track and car pays for the solve (about a minute on seed_sector). A failed or unconverged solve
 is reported (status in ``metrics.json`` and ``report.md``) and the evaluation goes on without it.
@@ -527,7 +528,8 @@ def report_markdown(m: dict) -> str:
                 f"(`f1_env.optimal`, direct collocation on the environment's vehicle equations, "
                 f"{opt['num_intervals']} intervals of {opt['ds_m']:g} m, IPOPT: {opt['status']}, "
                 f"{opt['iterations']} iterations, {opt['solve_time_s']:.0f} s). It uses the whole "
-                f"width of the track; no driver can beat it.", ""]
+                f"width of the track: a bound for the drivers (a local optimum of the discretised "
+                f"problem).", ""]
         else:
             lines += [f"**Optimal lap not available**: the minimum-time problem did not solve "
                       f"({opt['status']}); no gaps to the optimum.", ""]
