@@ -23,11 +23,15 @@ copy of it) and ``s_dot = (vx cos xi - vy sin xi) / (1 - n kappa)`` its first co
   This loses no grip (any capped force is reached with a demand on the ellipse) and keeps IPOPT
   off the kink of the cap, where it otherwise stalls; the dynamics are still
   :func:`f1_env.dynamics.derivatives` with the cap in place.
+* **Engine speed** short of the rev limiter's full cut (``rev_limit_rpm + rev_limit_band_rpm -
+  REV_MARGIN_RPM``) in the scheduled gear: past it the torque is zero and has no gradient, and
+  IPOPT stalls there when a schedule from a slower lap holds a low gear. The limiter's ramp
+  (which the environment's car reaches under wheelspin) stays usable.
 * **Gear**: the environment's gearbox is a state machine (up at ``upshift_rpm``, down at
   ``downshift_rpm``, a torque interrupt of ``shift_time_s``), not a decision. The OCP holds a
   *fixed gear schedule along s*: the environment's own :func:`f1_env.powertrain.gearbox_update`
-  run at the physics rate along the speed-time profile of the previous iterate (first the QSS
-  profile). Each mesh interval carries the gear at each collocation point and the fraction of its
+  run at the physics rate along the speed-time profile of the previous iterate (first the
+  point-mass QSS profile, which is faster in the corners). Each mesh interval carries the gear at each collocation point and the fraction of its
   time spent in a torque interrupt (``in_shift`` of ``derivatives``, which scales the drive
   torque by ``1 - in_shift``). The OCP is re-solved, warm-started, until the schedule of its own
   solution no longer changes (at most ``gear_iterations`` solves; whether it got there is
@@ -92,7 +96,7 @@ __all__ = ["MODELS", "OptimalLap", "cache_dir", "min_time_lap", "resimulate",
            "spatial_derivatives", "time_derivatives"]
 
 MODELS = ("axle", "point_mass")
-CACHE_VERSION = {"axle": 1, "point_mass": 2}  # bump when a formulation changes
+CACHE_VERSION = {"axle": 2, "point_mass": 2}  # bump when a formulation changes
 REG_WEIGHT = 1e-4  # [s/m] control-rate regularisation (see _regulariser)
 
 # Radau IIA, 2 stages (Butcher tableau).
@@ -103,6 +107,7 @@ NUM_STAGES = 2
 
 PHYSICS_HZ = 200.0  # rate of the gear-schedule simulation (the environment's physics rate)
 GRIP_MARGIN = 1e-4  # default: the OCP's tyres use at most (1 - this) of the friction ellipse
+REV_MARGIN_RPM = 10.0  # the engine stays this far below full cut of the rev limiter
 PEDAL_RATE_MAX_1PS = 50.0  # throttle and brake: full travel in 20 ms (a 50 Hz control step)
 
 BICYCLE_STATES = ("n_m", "heading_error_rad", "vx_mps", "vy_mps", "yaw_rate_radps",
@@ -300,7 +305,11 @@ def _point_outputs(model, y, u, s, gear, shift, margin, params, td):
         # Inside the ellipse by a hair: eq. (6)'s cap, min(1, limit / demand), has its kink on
         # the ellipse, and the interior-point iterates must not straddle it.
         demand = ellipse_utilisation(y, s, gear, shift, params, td) - (1.0 - margin) ** 2
-        return jnp.concatenate([f, (1.0 / s_dot)[None], demand])
+        # Short of where the rev limiter has cut the torque to zero (a dead band: no gradient).
+        pt = params.powertrain
+        cut_rpm = pt.rev_limit_rpm + pt.rev_limit_band_rpm - REV_MARGIN_RPM
+        revs = (ptm.engine_rpm(y[5], gear, pt) - cut_rpm) / 1000.0
+        return jnp.concatenate([f, (1.0 / s_dot)[None], demand, revs[None]])
     f, s_dot = _point_mass_spatial(y, u, s, params, td)
     return jnp.concatenate([f, (1.0 / s_dot)[None], _point_mass_path(y, u, params)])
 
@@ -814,7 +823,8 @@ def _solve(track, params, options, max_cpu_time_s, verbose, extra_ipopt):
                           options["edge_margin_m"])
     ny = b["ny"]
     nu = b["u_scale"].size
-    nc = 2  # point mass: friction circle, engine force; axle: the friction ellipse per axle
+    # point mass: friction circle, engine force; axle: the friction ellipse per axle, the revs
+    nc = 3 if model == "axle" else 2
     layout = _Layout(ny=ny, nu=nu, nc=nc, n_int=n_int)
     s_stage = s_nodes[:-1, None] + RADAU_C[None, :] * h  # (n_int, 2)
 
@@ -836,8 +846,14 @@ def _solve(track, params, options, max_cpu_time_s, verbose, extra_ipopt):
         per[NUM_STAGES * ny:] = True
         mask = np.tile(per, n_int)
         lbg[mask] = -np.inf
-    t_nodes = np.interp(s_nodes, np.asarray(profile.s_m), np.asarray(profile.time_s))
-    speed_nodes = b["guess_y"][:, 2]
+    # The first gear schedule comes from the point-mass QSS profile: faster in the corners than
+    # the axle model's, so its gears do not hold the OCP under the rev limit where it can go
+    # faster than the QSS reference (a schedule from a slower lap would, one round at a time).
+    first = profile if model == "point_mass" else qss.speed_profile(
+        track, p64, model="point_mass", dtype=jnp.float64)
+    t_nodes = np.interp(s_nodes, np.asarray(first.s_m), np.asarray(first.time_s))
+    speed_nodes = np.interp(s_nodes, np.asarray(first.s_m), np.asarray(first.speed_mps))
+    speed_nodes[0] = b["x0"][2]
     ipopt = {"max_iter": options["max_iter"], "tol": options["tol"],
              "acceptable_tol": 1e-6, "acceptable_iter": 10,
              "max_cpu_time": float(max_cpu_time_s), "print_level": 5 if verbose else 0,
