@@ -51,7 +51,8 @@ def test_ppo_run_writes_model_record_and_logs(ppo_run):
 def test_trained_model_loads_in_evaluate(ppo_run, tmp_path):
     out = tmp_path / "eval"
     proc = run_script("evaluate.py", "--policy", ppo_run / "final_model.zip",
-                      "--track", "short_circuit", "--episodes", 1, "--no-video", "--out", out,
+                      "--track", "short_circuit", "--episodes", 1, "--no-video", "--no-optimal",
+                      "--out", out,
                       timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
     metrics = json.loads((out / "metrics.json").read_text())
