@@ -96,7 +96,7 @@ __all__ = ["MODELS", "OptimalLap", "cache_dir", "min_time_lap", "resimulate",
            "spatial_derivatives", "time_derivatives"]
 
 MODELS = ("axle", "point_mass")
-CACHE_VERSION = {"axle": 2, "point_mass": 2}  # bump when a formulation changes
+CACHE_VERSION = {"axle": 3, "point_mass": 2}  # bump when a formulation changes
 REG_WEIGHT = 1e-4  # [s/m] control-rate regularisation (see _regulariser)
 
 # Radau IIA, 2 stages (Butcher tableau).
