@@ -120,11 +120,11 @@ def fit_policy(model, observations, actions, *, epochs: int = 30, batch_size: in
     gen = torch.Generator().manual_seed(seed)
     obs = torch.as_tensor(observations, dtype=torch.float32)
     act = torch.as_tensor(np.clip(actions, -1.0, 1.0), dtype=torch.float32)
-    if hasattr(policy, "actor"):
-        params = list(policy.actor.parameters())
-    else:
-        params = [p for n, p in policy.named_parameters()
-                  if not n.startswith(("value_net", "mlp_extractor.value_net", "log_std"))]
+    from agents.training import actor_parameters
+
+    # PPO's log_std parameter stays as configured (the fit is of the mean only).
+    log_std = getattr(policy, "log_std", None)
+    params = [p for p in actor_parameters(model) if p is not log_std]
     opt = torch.optim.Adam(params, lr=lr)
     loss = torch.tensor(0.0)
     for _ in range(epochs):
