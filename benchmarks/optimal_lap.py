@@ -1,13 +1,15 @@
 """Minimum-time laps (f1_env.optimal) on every built-in track, against the QSS reference.
 
-    python benchmarks/optimal_lap.py              # 5 m mesh and its halving; ~15 min cold
+    python benchmarks/optimal_lap.py              # default meshes and their halving; ~15 min cold
     python benchmarks/optimal_lap.py --no-cache   # solve everything again (solve times)
 
 Prints one table: per track and model (``axle``: the environment's bicycle; ``point_mass``: the
-g-g circle), the OCP lap time at a 5 m mesh, the QSS reference lap time and the gain, the lap
-time on the halved mesh (2.5 m) and the change, IPOPT's status, iterations and solve time; and
-for the axle model the open-loop re-simulation of the OCP controls on the environment's physics
-(:func:`f1_env.optimal.resimulate`) over the first sector: its time against the OCP's.
+g-g circle), the OCP lap time on its default mesh, the QSS reference lap time and the gain, the lap
+time on the halved mesh and the change, IPOPT's status, iterations and solve time; and
+for the axle model the re-simulation of the OCP controls on the environment's physics
+(:func:`f1_env.optimal.resimulate`): open loop, how far the car holds the OCP's line (within
+0.5 m) and its time there against the OCP's; with the tracking LQR, its first-sector and lap
+times against the OCP's, the largest line error and the RMS steer correction in the first sector.
 
 Solve times include the JAX compilation of the collocation kernels (about 20 s per process and
 model); results come from the cache (:func:`f1_env.optimal.cache_dir`) unless ``--no-cache``.
@@ -26,7 +28,8 @@ from f1_env import core, optimal, qss, tracks
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--no-cache", action="store_true", help="solve again, do not read the cache")
-    p.add_argument("--ds", type=float, default=5.0, help="mesh spacing [m] (default 5)")
+    p.add_argument("--ds", type=float, default=None,
+                   help="mesh spacing [m] (default: optimal.DEFAULT_DS_M, 5 axle, 2.5 point mass)")
     p.add_argument("--track", action="append", default=[], help="track (default: all)")
     a = p.parse_args(argv)
     cache = not a.no_cache
@@ -36,22 +39,33 @@ def main(argv=None) -> int:
         for model in optimal.MODELS:
             ref = float(qss.lap_time(track, model=model))
             t0 = time.perf_counter()
-            lap = optimal.min_time_lap(track, model=model, ds_m=a.ds, cache=cache)
+            ds = a.ds or optimal.DEFAULT_DS_M[model]
+            lap = optimal.min_time_lap(track, model=model, ds_m=ds, cache=cache)
             wall = time.perf_counter() - t0
-            half = optimal.min_time_lap(track, model=model, ds_m=a.ds / 2, cache=cache)
+            half = optimal.min_time_lap(track, model=model, ds_m=ds / 2, cache=cache)
             row = dict(track=name, model=model, qss=ref, lap=lap, half=half, wall=wall)
             if model == "axle" and lap.converged:
-                end = track.length_m / core.NUM_SECTORS
-                run = optimal.resimulate(lap, track, until_s_m=end)
-                row.update(s1_ocp=float(lap.time_at(end)), s1_env=run["time_s"])
-                # Where the open-loop car is still on the OCP's line (within 0.5 m).
-                off = np.nonzero(np.abs(run["line_error_m"]) > 0.5)[0]
-                i = int(off[0]) if off.size else run["s_m"].size - 1
-                row.update(held_s=float(run["s_m"][i]), held_env=float(run["t"][i]),
-                           held_ocp=float(lap.time_at(run["s_m"][i])))
+                row.update(_replays(lap, track))
             rows.append(row)
             _print_row(row)
     return 0
+
+
+def _replays(lap, track):
+    """Open-loop and tracking replays of the OCP on the environment's physics."""
+    end = track.length_m / core.NUM_SECTORS
+    run = optimal.resimulate(lap, track)
+    off = np.nonzero(np.abs(run["line_error_m"]) > 0.5)[0]  # where it leaves the OCP's line
+    i = int(off[0]) if off.size else run["s_m"].size - 1
+    out = dict(held_s=float(run["s_m"][i]), held_env=float(run["t"][i]),
+               held_ocp=float(lap.time_at(run["s_m"][i])), s1_ocp=float(lap.time_at(end)))
+    s1 = optimal.resimulate(lap, track, until_s_m=end, tracking=True)
+    in_s1 = s1["s_m"] <= end
+    out.update(s1_env=s1["time_s"],
+               s1_line=float(np.max(np.abs(s1["line_error_m"][in_s1]))),
+               s1_steer=float(np.sqrt(np.mean(s1["steer_correction_rad"][in_s1] ** 2))),
+               lap_env=optimal.resimulate(lap, track, tracking=True)["time_s"])
+    return out
 
 
 def _print_row(r):
@@ -62,13 +76,14 @@ def _print_row(r):
               else 100 * (half.lap_time_s - lap.lap_time_s) / lap.lap_time_s)
     resim = ""
     if "s1_ocp" in r:
-        err = (None if r["s1_env"] is None
-               else 100 * (r["s1_env"] - r["s1_ocp"]) / r["s1_ocp"])
-        held = 100 * (r["held_env"] - r["held_ocp"]) / r["held_ocp"]
-        resim = (f"  S1 OCP {r['s1_ocp']:.3f} s, env open-loop {f(r['s1_env'])} s "
-                 f"({'did not reach the end' if err is None else f'{err:+.3f} %'}); on the line "
-                 f"(< 0.5 m) to s = {r['held_s']:.0f} m: {r['held_env']:.3f} s vs "
-                 f"{r['held_ocp']:.3f} s ({held:+.3f} %)")
+        pct = lambda x, ref: "did not reach it" if x is None else f"{100 * (x - ref) / ref:+.3f} %"
+        resim = (f"\n    open loop: on the line (< 0.5 m) to s = {r['held_s']:.0f} m, "
+                 f"{r['held_env']:.3f} s vs OCP {r['held_ocp']:.3f} s "
+                 f"({pct(r['held_env'], r['held_ocp'])})"
+                 f"\n    tracking LQR: S1 {f(r['s1_env'])} s vs OCP {r['s1_ocp']:.3f} s "
+                 f"({pct(r['s1_env'], r['s1_ocp'])}), line error <= {r['s1_line']:.3f} m, "
+                 f"steer correction {1e3 * r['s1_steer']:.2f} mrad RMS; lap {f(r['lap_env'])} s "
+                 f"({pct(r['lap_env'], lap.lap_time_s)})")
     print(f"{r['track']:<14} {r['model']:<10} OCP {f(lap.lap_time_s)} s  QSS {r['qss']:.3f} s "
           f"({'-' if gain is None else f'{gain:+.2f} %'})  mesh/2 {f(half.lap_time_s)} s "
           f"({'-' if change is None else f'{change:+.4f} %'})  {lap.status}, "

@@ -56,9 +56,11 @@ for every mesh and track), assembled here into block-sparse interval blocks. The
 linear in an interval's start state, so the exact Hessian of the Lagrangian is block diagonal in
 the intervals' own variables.
 
-Open-loop replay (:func:`resimulate`): at the limit the car is laterally unstable, so replaying
-the OCP's controls through the environment's physics follows the OCP's line and clock closely
-through the first corner and then drifts off the line.
+Replay (:func:`resimulate`): at the limit the car is laterally unstable, so replaying the
+OCP's controls open-loop through the environment's physics follows the OCP's line and clock
+closely through the first corner and then drifts off the line. With ``tracking``, a
+time-varying LQR on the environment's linearised substep adds small corrections to the same
+controls and holds the car on the OCP's line and clock through the first sector.
 
 ``model="point_mass"`` is the comparison variant (the counterpart of ``qss`` ``point_mass``):
 state ``(n, chi, v)`` with ``chi`` the heading error of the velocity, controls the tyre
@@ -92,11 +94,15 @@ from f1_env.params import VehicleParams
 from f1_env.track import Track
 from f1_env.trackdata import TrackData
 
-__all__ = ["MODELS", "OptimalLap", "cache_dir", "min_time_lap", "resimulate",
+__all__ = ["DEFAULT_DS_M", "MODELS", "OptimalLap", "TrackingWeights", "cache_dir", "min_time_lap", "resimulate",
            "spatial_derivatives", "time_derivatives"]
 
 MODELS = ("axle", "point_mass")
 CACHE_VERSION = {"axle": 3, "point_mass": 2}  # bump when a formulation changes
+# Default mesh spacing [m] per model: the point mass's controls are piecewise constant (its
+# lap time converges to first order in the spacing), so it needs a finer mesh than the axle
+# model (whose pedals and steer are states) to be within 0.1 % of the mesh halved.
+DEFAULT_DS_M = {"axle": 5.0, "point_mass": 2.5}
 REG_WEIGHT = 1e-4  # [s/m] control-rate regularisation (see _regulariser)
 
 # Radau IIA, 2 stages (Butcher tableau).
@@ -753,7 +759,8 @@ def _pack(layout, x0, u, ys):
 
 
 def min_time_lap(track: Track, params: VehicleParams | None = None, *, model: str = "axle",
-                 ds_m: float = 5.0, edge_margin_m: float = 1.0, grip_margin: float = GRIP_MARGIN,
+                 ds_m: float | None = None, edge_margin_m: float = 1.0,
+                 grip_margin: float = GRIP_MARGIN,
                  start_speed_mps: float | None = None, max_iter: int = 500,
                  gear_iterations: int = 5, tol: float = 1e-8, max_cpu_time_s: float = 600.0,
                  cache: bool | str | os.PathLike = True, verbose: bool = False,
@@ -764,7 +771,8 @@ def min_time_lap(track: Track, params: VehicleParams | None = None, *, model: st
       track: a :class:`f1_env.track.Track` (open: to its end; closed: one flying lap).
       params: :class:`f1_env.VehicleParams` (validated when built); default ``VehicleParams()``.
       model: ``"axle"`` (the environment's bicycle) or ``"point_mass"`` (g-g circle).
-      ds_m: mesh spacing [m] (the number of intervals is ``ceil(L / ds_m)``).
+      ds_m: mesh spacing [m] (the number of intervals is ``ceil(L / ds_m)``); default
+        ``DEFAULT_DS_M[model]`` (5 m axle, 2.5 m point mass).
       edge_margin_m: the car's centre keeps this far inside both edges [m] (half its width).
       grip_margin: the tyres use at most ``1 - grip_margin`` of each axle's friction ellipse (the
         cap of eq. (6) has a kink on the ellipse; a larger margin gives a lap whose controls
@@ -784,6 +792,8 @@ def min_time_lap(track: Track, params: VehicleParams | None = None, *, model: st
       (including a track narrower than the car).
     """
     params = VehicleParams() if params is None else params
+    if ds_m is None:
+        ds_m = DEFAULT_DS_M.get(model, DEFAULT_DS_M["axle"])  # an unknown model fails below
     _check_inputs(track, params, model, ds_m, edge_margin_m, start_speed_mps)
     if not (isinstance(grip_margin, (int, float)) and 0.0 < grip_margin < 0.5):
         raise ValueError(f"grip_margin = {grip_margin!r}: must be in (0, 0.5)")
@@ -967,26 +977,54 @@ def _scale_vector(prob, layout):
 # ----------------------------------------------------------------------------------------------
 
 
+# State of the tracking replay: the environment's continuous state, then the steer actuator.
+_TRACK_STATES = dynamics.STATE_FIELDS + ("steer_rad",)
+
+
+@dataclasses.dataclass(frozen=True)
+class TrackingWeights:
+    """Weights of the tracking replay's time-varying LQR (:func:`resimulate` with ``tracking``):
+    the deviation of each state (``_TRACK_STATES``) and of each control (steer command [rad],
+    throttle, brake) that costs as much as any other (Bryson's rule)."""
+
+    state_scale: tuple = (1.0, 0.05, 0.01, 0.5, 0.2, 0.05, 5.0, 5.0, 0.01)
+    control_scale: tuple = (0.01, 0.01, 0.01)
+
+
 def resimulate(lap: OptimalLap, track: Track, params: VehicleParams | None = None, *,
-               until_s_m: float | None = None, physics_hz: float = PHYSICS_HZ):
-    """Drive the OCP's controls open-loop through the environment's physics (float64).
+               until_s_m: float | None = None, physics_hz: float = PHYSICS_HZ,
+               tracking: TrackingWeights | bool | None = None):
+    """Drive the OCP's controls through the environment's physics (float64).
 
-    Steer, throttle and brake are interpolated in time from the OCP (steer at the end of each
-    substep, where :func:`f1_env.dynamics.substep`'s rate-limited actuator reaches it; pedals at
-    the substep's midpoint); the gearbox is the environment's own. From the environment's start
-    state until ``until_s_m`` (default: the end) or the OCP's time runs out.
+    Open loop (``tracking=None``, the default): steer, throttle and brake interpolated in time
+    from the OCP (steer at the end of each substep, where :func:`f1_env.dynamics.substep`'s
+    rate-limited actuator reaches it; pedals at the substep's midpoint). At the limit the car is
+    laterally unstable: the open-loop replay follows the OCP's line closely through the first
+    corners and then drifts off it, however exact the controls (the environment's own physics
+    at 200 Hz and at 1 kHz drift apart in the same way).
 
-    At the limit the car is laterally unstable: the open-loop replay follows the OCP's line
-    closely through the first corners and then drifts off it, however exact the controls (the
-    environment's own physics at 200 Hz and at 1 kHz drift apart in the same way). Compare times
-    where ``line_error_m`` is still small.
+    Tracking (``tracking=True`` or :class:`TrackingWeights`): the same controls plus the
+    feedback of a time-varying LQR (finite-horizon, discrete Riccati recursion) on the deviation
+    from the OCP's trajectory on the clock, with the environment's substep linearised (``jax``)
+    along that trajectory in its scheduled gears. It holds the car on the OCP's line and clock
+    without changing the plan: ``steer_correction_rad`` says how much feedback it took.
 
-    Returns a dict: ``time_s`` [s] at which the car reached ``until_s_m`` (``None`` if it did not),
-    and arrays ``t, s_m, n_m, speed_mps`` of the run and ``line_error_m`` (``n`` minus the
-    OCP's ``n`` at the same ``s``).
+    From the environment's start state until ``until_s_m`` (default: the end) or the OCP's time
+    runs out; the gearbox is the environment's own. Returns a dict: ``time_s`` [s] at which the
+    car reached ``until_s_m`` (``None`` if it did not), and arrays ``t, s_m, n_m, speed_mps`` of
+    the run, ``line_error_m`` (``n`` minus the OCP's ``n`` at the same ``s``) and
+    ``steer_correction_rad`` (the feedback's part of the steer command; zeros open loop).
     """
     if lap.model != "axle":
         raise ValueError("resimulate: only the axle model drives the environment's physics")
+    if not lap.converged:
+        raise ValueError(f"resimulate: the OCP did not converge ({lap.status}); no lap to replay")
+    if tracking is True:
+        tracking = TrackingWeights()
+    if tracking not in (None, False) and not isinstance(tracking, TrackingWeights):
+        raise TypeError(f"resimulate: tracking must be None, a bool or TrackingWeights, "
+                        f"not {type(tracking).__name__}")
+    tracking = tracking or None
     params = VehicleParams() if params is None else params
     target = float(track.length_m if until_s_m is None else until_s_m)
     with jax.enable_x64(True):
@@ -995,21 +1033,30 @@ def resimulate(lap: OptimalLap, track: Track, params: VehicleParams | None = Non
         dt = 1.0 / physics_hz
         t_end = float(np.interp(target, lap.s_m, lap.time_s)) * 1.05 + 0.5
         t = np.arange(0.0, t_end, dt)
-        steer = np.interp(t + dt, lap.time_s, lap.steer_rad)
-        pedal = lambda x: np.interp(t + 0.5 * dt, lap.time_s, x)
-        ctrl = jnp.asarray(np.stack([steer, pedal(lap.throttle), pedal(lap.brake)], axis=1))
         v0 = float(lap.vx_mps[0])
         state = dynamics.initial_state(v0, p64, dtype=jnp.float64)
+        if tracking is None:
+            steer = np.interp(t + dt, lap.time_s, lap.steer_rad)
+            pedal = lambda x: np.interp(t + 0.5 * dt, lap.time_s, x)
+            plan = (jnp.asarray(np.stack([steer, pedal(lap.throttle), pedal(lap.brake)], axis=1)),)
+            control = lambda st, c: (c[0][0], c[0][1], c[0][2], 0.0 * c[0][0])
+        else:
+            x_ref, u_ref, gears, timers = _reference_on_clock(lap, p64, dt, t.size)
+            gains = _tvlqr_gains(x_ref, u_ref, gears, timers, p64, td, dt, tracking)
+            plan = tuple(jnp.asarray(a) for a in (x_ref[:-1], u_ref, gains))
+            control = _lqr_control(p64)
 
         @jax.jit
-        def run(state, ctrl):
+        def run(state, plan):
             def body(st, c):
-                st = dynamics.substep(st, c[0], c[1], c[2], p64, td, dt)
-                return st, jnp.stack([st.s_m, st.n_m, jnp.hypot(st.vx_mps, st.vy_mps)])
+                steer, throttle, brake, correction = control(st, c)
+                st = dynamics.substep(st, steer, throttle, brake, p64, td, dt)
+                return st, jnp.stack([st.s_m, st.n_m, jnp.hypot(st.vx_mps, st.vy_mps),
+                                      correction])
 
-            return jax.lax.scan(body, state, ctrl)
+            return jax.lax.scan(body, state, plan)
 
-        _, rec = run(state, ctrl)
+        _, rec = run(state, plan)
         rec = np.asarray(rec)
     s = np.concatenate([[0.0], rec[:, 0]])
     tt = np.concatenate([[0.0], t + dt])
@@ -1021,7 +1068,84 @@ def resimulate(lap: OptimalLap, track: Track, params: VehicleParams | None = Non
     n = np.concatenate([[0.0], rec[:, 1]])
     return dict(time_s=time_at, t=tt, s_m=s, n_m=n,
                 speed_mps=np.concatenate([[v0], rec[:, 2]]),
-                line_error_m=n - np.interp(s, lap.s_m, lap.n_m))
+                line_error_m=n - np.interp(s, lap.s_m, lap.n_m),
+                steer_correction_rad=np.concatenate([[0.0], rec[:, 3]]))
+
+
+def _lqr_control(params: VehicleParams):
+    """Controls of the tracking replay at a state: the OCP's plus the LQR's correction."""
+    max_steer = params.steering.max_angle_rad
+
+    def control(st, plan):
+        x_ref, u_ref, gain = plan
+        x = jnp.concatenate([st.vector(), st.steer_rad[None]])
+        u = u_ref - gain @ (x - x_ref)
+        return (jnp.clip(u[0], -max_steer, max_steer), jnp.clip(u[1], 0.0, 1.0),
+                jnp.clip(u[2], 0.0, 1.0), u[0] - u_ref[0])
+
+    return control
+
+
+def _reference_on_clock(lap: OptimalLap, params: VehicleParams, dt: float, num_steps: int):
+    """The OCP's trajectory on the physics clock ``t_k = k dt``: states (``_TRACK_STATES``,
+    ``num_steps + 1``), controls as the open-loop replay's, and the gearbox (gear, timer) the
+    environment runs along its speed."""
+    t = np.arange(num_steps + 1) * dt
+    at = lambda x, tq=t: np.interp(tq, lap.time_s, x)
+    x_ref = np.stack([at(lap.s_m), at(lap.n_m), at(lap.heading_error_rad), at(lap.vx_mps),
+                      at(lap.vy_mps), at(lap.yaw_rate_radps), at(lap.omega_rear_radps),
+                      np.zeros_like(t), at(lap.steer_rad)], axis=1)
+    # The load-transfer state lags the body's longitudinal acceleration vx' - vy r.
+    ax = np.gradient(x_ref[:, 3], dt) - x_ref[:, 4] * x_ref[:, 5]
+    x_ref[:, 7] = _lag(ax, dt, float(params.chassis.load_transfer_lag_s))
+    tk = t[:-1]
+    u_ref = np.stack([at(lap.steer_rad, tk + dt), at(lap.throttle, tk + 0.5 * dt),
+                      at(lap.brake, tk + 0.5 * dt)], axis=1)
+    pt = params.powertrain
+
+    def body(carry, vk):
+        gear, timer = carry
+        return ptm.gearbox_update(gear, timer, vk, dt, pt), (gear, timer)
+
+    gear0 = dynamics.initial_state(float(lap.vx_mps[0]), params, dtype=jnp.float64).gear
+    _, (gears, timers) = jax.lax.scan(body, (gear0, jnp.asarray(0.0, jnp.float64)),
+                                      jnp.asarray(x_ref[1:, 3]))
+    return x_ref, u_ref, np.asarray(gears), np.asarray(timers)
+
+
+def _lag(x, dt, tau):
+    """First-order lag (time constant ``tau``) of the samples ``x``, from zero."""
+    y = np.zeros_like(x)
+    decay = 1.0 - math.exp(-dt / tau)
+    for k in range(1, x.size):
+        y[k] = y[k - 1] + (x[k - 1] - y[k - 1]) * decay
+    return y
+
+
+def _tvlqr_gains(x_ref, u_ref, gears, timers, params, td, dt, weights: TrackingWeights):
+    """Gains ``K_k`` (``u = u_ref - K_k (x - x_ref)``) of the finite-horizon discrete LQR on the
+    environment's substep linearised along the reference."""
+
+    def step(x, u, gear, timer):
+        st = dynamics.VehicleState(*(x[i] for i in range(len(_TRACK_STATES))), gear=gear,
+                                   shift_timer_s=timer)
+        nxt = dynamics.substep(st, u[0], u[1], u[2], params, td, dt)
+        return jnp.concatenate([nxt.vector(), nxt.steer_rad[None]])
+
+    jac = jax.jit(jax.vmap(jax.jacfwd(step, argnums=(0, 1))))
+    a_mat, b_mat = (np.asarray(m) for m in jac(jnp.asarray(x_ref[:-1]), jnp.asarray(u_ref),
+                                               jnp.asarray(gears), jnp.asarray(timers)))
+    q = np.diag(1.0 / np.asarray(weights.state_scale, float) ** 2)
+    r = np.diag(1.0 / np.asarray(weights.control_scale, float) ** 2)
+    p_mat = q.copy()
+    gains = np.empty((u_ref.shape[0], u_ref.shape[1], x_ref.shape[1]))
+    for k in range(u_ref.shape[0] - 1, -1, -1):
+        a, b = a_mat[k], b_mat[k]
+        pb = p_mat @ b
+        gains[k] = np.linalg.solve(r + b.T @ pb, pb.T @ a)
+        p_mat = q + a.T @ p_mat @ (a - b @ gains[k])
+        p_mat = 0.5 * (p_mat + p_mat.T)
+    return gains
 
 
 # ----------------------------------------------------------------------------------------------

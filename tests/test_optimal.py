@@ -147,7 +147,7 @@ def test_open_loop_resimulation_reproduces_the_ocp_through_the_first_corner(chic
 
     Past C1's exit the open-loop car drifts off the line (at the limit it is laterally
     unstable: the environment at 1 kHz drifts from the environment at 200 Hz as much), so the
-    replay is compared where it still holds the line."""
+    open-loop replay is compared where it still holds the line."""
     lap = chicane_laps[5.0]
     end = 500.0
     run = optimal.resimulate(lap, chicane, until_s_m=end)
@@ -156,6 +156,27 @@ def test_open_loop_resimulation_reproduces_the_ocp_through_the_first_corner(chic
     assert abs(run["time_s"] - t_ocp) / t_ocp < 5e-3, (run["time_s"], t_ocp)
     on_the_way = run["s_m"] <= end
     assert np.max(np.abs(run["line_error_m"][on_the_way])) < 0.25
+    assert not np.any(run["steer_correction_rad"])
+
+
+def test_tracking_resimulation_reproduces_the_ocp_over_the_first_sector(chicane, chicane_laps):
+    """With the tracking LQR's small corrections on top of the OCP's controls, the environment's
+    physics drives the OCP's lap over the seed sector's first sector (its first third, 1 033 m,
+    through the C2 chicane, where the open-loop car is long gone) within 0.5 % of the OCP's
+    time, on its line."""
+    lap = chicane_laps[5.0]
+    end = tracks.get("seed_sector").length_m / 3
+    run = optimal.resimulate(lap, chicane, until_s_m=end, tracking=True)
+    assert run["time_s"] is not None, "the car did not reach the end of the first sector"
+    t_ocp = float(lap.time_at(end))
+    print(f"\nfirst sector: env {run['time_s']:.3f} s, OCP {t_ocp:.3f} s")
+    assert abs(run["time_s"] - t_ocp) / t_ocp < 5e-3, (run["time_s"], t_ocp)
+    on_the_way = run["s_m"] <= end
+    assert np.max(np.abs(run["line_error_m"][on_the_way])) < 0.5
+    # Corrections, not a different plan: RMS steer correction under 1 degree.
+    assert np.sqrt(np.mean(run["steer_correction_rad"][on_the_way] ** 2)) < math.radians(1.0)
+    open_loop = optimal.resimulate(lap, chicane, until_s_m=end)
+    assert np.max(np.abs(open_loop["line_error_m"][open_loop["s_m"] <= end])) > 1.0
 
 
 def test_the_cache_returns_the_stored_result_and_keys_on_parameters(chicane, chicane_laps, cache):
@@ -212,3 +233,13 @@ def test_ipopt_out_of_iterations_gives_no_lap_time(chicane):
     assert lap.status == "Maximum_Iterations_Exceeded"
     with pytest.raises(dataclasses.FrozenInstanceError):
         lap.lap_time_s = 1.0
+    with pytest.raises(ValueError, match="did not converge"):
+        optimal.resimulate(lap, chicane)
+
+
+def test_resimulate_rejects_what_it_cannot_replay(chicane, chicane_laps, cache):
+    with pytest.raises(TypeError, match="tracking"):
+        optimal.resimulate(chicane_laps[5.0], chicane, tracking="lqr")
+    pm = optimal.min_time_lap(chicane, model="point_mass", ds_m=COARSE_DS_M, cache=cache)
+    with pytest.raises(ValueError, match="axle"):
+        optimal.resimulate(pm, chicane)
