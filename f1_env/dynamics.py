@@ -11,7 +11,8 @@ load transfer (SEED_NOTES 9). Forces follow the seed's eqs. (1)-(6):
 * magic-formula tyres, eq. (5), capped per axle by the friction ellipse, eq. (6);
 * front brake force applied at the front contact patch, rear brake and drive torques on the
   rear wheel, whose spin dynamics ``I dw/dt = T_drive - T_brake - F_xr r_w`` close the loop
-  (``I`` = wheel inertia + engine inertia x gear ratio^2, the engine being clutched in).
+  (``I`` = wheel inertia + engine inertia x gear ratio^2, the engine being clutched in; a
+  shift's torque cut disengages the engine, torque and inertia alike).
 
 The wheel-spin mode is stiff at low speed (its rate grows like ``C_kappa r_w^2 / (I_w v_x)``) and
 so is the lateral mode, so the continuous state is integrated with the L-stable, second-order
@@ -57,8 +58,9 @@ class VehicleState:
     omega_rear_radps: jax.Array  # rear-axle wheel speed [rad/s]
     ax_lag_mps2: jax.Array  # lagged longitudinal acceleration for the load transfer [m/s^2]
     steer_rad: jax.Array  # road-wheel steer angle (after the rate limit) [rad]
-    gear: jax.Array  # int32, 0 = 1st gear
-    shift_timer_s: jax.Array  # remaining torque interrupt [s]
+    gear: jax.Array  # int32, 0 = 1st gear: the gear selected
+    shift_timer_s: jax.Array  # time to the end of a shift's torque cut [s] (0: none)
+    shift_from_gear: jax.Array  # int32: the gear a shift in progress started from
 
     def vector(self):
         return jnp.stack([getattr(self, f) for f in STATE_FIELDS])
@@ -81,7 +83,8 @@ def initial_state(speed_mps, params, *, s_m=0.0, n_m=0.0, heading_error_rad=0.0,
     return VehicleState(
         s_m=f(s_m), n_m=f(n_m), heading_error_rad=f(heading_error_rad), vx_mps=f(speed_mps),
         vy_mps=f(0.0), yaw_rate_radps=f(0.0), omega_rear_radps=omega, ax_lag_mps2=f(0.0),
-        steer_rad=f(0.0), gear=gear.astype(jnp.int32), shift_timer_s=f(0.0))
+        steer_rad=f(0.0), gear=gear.astype(jnp.int32), shift_timer_s=f(0.0),
+        shift_from_gear=gear.astype(jnp.int32))
 
 
 def axle_loads_n(vx_mps, ax_mps2, params):
@@ -152,9 +155,22 @@ def forces(x, steer_rad, throttle, brake, gear, in_shift, params, kappa_1pm, *,
     )
 
 
+def rotating_inertia_kgm2(gear, params, inertia_ratio2=None):
+    """Inertia of the rear axle [kg m^2]: the wheels, and the engine through ``gear`` (or the
+    squared ratio ``inertia_ratio2``, a shift handing it over: :func:`powertrain.shift_state`)."""
+    pt = params.powertrain
+    if inertia_ratio2 is None:
+        inertia_ratio2 = jnp.asarray(pt.gear_ratios)[gear] ** 2
+    return pt.rear_wheel_inertia_kgm2 + pt.engine_inertia_kgm2 * inertia_ratio2
+
+
 def derivatives(x, steer_rad, throttle, brake, gear, in_shift, params, td, *,
-                unsaturated=False):
-    """Time derivative of the continuous state (eq. (3), wheel spin, Frenet kinematics)."""
+                inertia_ratio2=None, unsaturated=False):
+    """Time derivative of the continuous state (eq. (3), wheel spin, Frenet kinematics).
+
+    The engine drives through ``gear``, its torque cut by a shift's ``in_shift`` (the cut's mean
+    depth over a substep); its inertia reaches the wheels through ``gear`` or, during a shift,
+    ``inertia_ratio2`` (:func:`f1_env.powertrain.shift_state`)."""
     s, n, xi, vx, vy, r, omega, ax_lag = (x[i] for i in range(NUM_CONTINUOUS))
     kappa = trackdata.curvature(td, s)
     f = forces(x, steer_rad, throttle, brake, gear, in_shift, params, kappa,
@@ -165,8 +181,7 @@ def derivatives(x, steer_rad, throttle, brake, gear, in_shift, params, td, *,
     dvy = f["ay_mps2"] - vx * r
     dr = f["mz_nm"] / ch.yaw_inertia_kgm2
     brake_r = f["brake_torque_rear_nm"] * jnp.tanh(omega / OMEGA_BRAKE_RADPS)
-    ratio = jnp.asarray(pt.gear_ratios)[gear]
-    inertia = pt.rear_wheel_inertia_kgm2 + pt.engine_inertia_kgm2 * ratio * ratio
+    inertia = rotating_inertia_kgm2(gear, params, inertia_ratio2)
     domega = (f["drive_torque_nm"] - brake_r - f["fx_rear_n"] * pt.wheel_radius_m) / inertia
     dax = (f["ax_mps2"] - ax_lag) / ch.load_transfer_lag_s
 
@@ -184,7 +199,7 @@ _LONG = (3, 6, 7)  # vx, omega, ax_lag: the wheel-spin and load-transfer loop
 _LAT = (4, 5)  # vy, yaw rate: the tyre-slip loop of the chassis
 
 
-def step_matrix_blocks(x, steer_rad, brake, gear, params):
+def step_matrix_blocks(x, steer_rad, brake, gear, params, *, in_shift=0.0, inertia_ratio2=None):
     """Jacobian blocks of the car on linear (unsaturated) tyres: (3x3 over vx, omega, a_x;
     2x2 over vy, r). Analytic; the weak couplings between the blocks are left out.
 
@@ -216,9 +231,8 @@ def step_matrix_blocks(x, steer_rad, brake, gear, params):
     sech2 = lambda z: 1.0 - jnp.tanh(z) ** 2
     dfxf_dvx = -t_brake_f / rw * sech2(vx / V_BRAKE_MPS) / V_BRAKE_MPS * jnp.cos(steer_rad)
     ddrag_dvx = ae.air_density_kgpm3 * ae.drag_area_m2 * jnp.abs(vx)
-    ratio = jnp.asarray(pt.gear_ratios)[gear]
-    inertia = pt.rear_wheel_inertia_kgm2 + pt.engine_inertia_kgm2 * ratio * ratio
-    _, dt_dw = jax.jvp(lambda w: ptm.drive_torque_nm(w, gear, 1.0, 0.0, pt), (omega,),
+    inertia = rotating_inertia_kgm2(gear, params, inertia_ratio2)
+    _, dt_dw = jax.jvp(lambda w: ptm.drive_torque_nm(w, gear, 1.0, in_shift, pt), (omega,),
                        (jnp.ones_like(omega),))
     dbrake_dw = t_brake_r * sech2(omega / OMEGA_BRAKE_RADPS) / OMEGA_BRAKE_RADPS
     tau = ch.load_transfer_lag_s
@@ -288,15 +302,19 @@ def substep(state: VehicleState, steer_cmd_rad, throttle, brake, params, td, dt_
     steer_cmd = jnp.clip(steer_cmd_rad, -st.max_angle_rad, st.max_angle_rad)
     max_move = st.max_rate_radps * dt_s
     steer = state.steer_rad + jnp.clip(steer_cmd - state.steer_rad, -max_move, max_move)
-    in_shift = (state.shift_timer_s > 0.0).astype(state.vx_mps.dtype)
+    gear, in_shift, ratio2 = ptm.shift_state(state.gear, state.shift_from_gear,
+                                             state.shift_timer_s, dt_s, params.powertrain)
 
-    fun = lambda x: derivatives(x, steer, throttle, brake, state.gear, in_shift, params, td)
+    fun = lambda x: derivatives(x, steer, throttle, brake, gear, in_shift, params, td,
+                                inertia_ratio2=ratio2)
     x0 = state.vector()
-    x = ros2_step(fun, x0, dt_s, step_matrix_blocks(x0, steer, brake, state.gear, params))
-    gear, timer = ptm.gearbox_update(state.gear, state.shift_timer_s, x[3], dt_s,
-                                     params.powertrain)
+    x = ros2_step(fun, x0, dt_s, step_matrix_blocks(x0, steer, brake, gear, params,
+                                                    in_shift=in_shift, inertia_ratio2=ratio2))
+    gear, from_gear, timer = ptm.gearbox_update(state.gear, state.shift_from_gear,
+                                                state.shift_timer_s, x0[3], x[3], dt_s,
+                                                params.powertrain)
     return dataclasses.replace(state.with_vector(x), steer_rad=steer, gear=gear,
-                               shift_timer_s=timer)
+                               shift_from_gear=from_gear, shift_timer_s=timer)
 
 
 def advance(state: VehicleState, steer_cmd_rad, throttle, brake, params, td, dt_s, num_substeps):
@@ -316,18 +334,31 @@ def slip_ratio_rear(state: VehicleState, params):
         vx * vx + V_LOW_MPS * V_LOW_MPS)
 
 
+def engaged_gear(state: VehicleState, params):
+    """The gear the engine drives through now: a shift's old gear until its cut is at full
+    depth, then the gear selected."""
+    timer = state.shift_timer_s
+    return jnp.where(timer - params.powertrain.shift_time_s > 0.0, state.shift_from_gear,
+                     state.gear)
+
+
 def engine_speed_rpm(state: VehicleState, params):
-    """Engine speed [rpm]: the rear wheel's through the gear, or idle while the clutch slips."""
+    """Engine speed [rpm]: the rear wheel's through the engaged gear, or idle while the clutch
+    slips."""
     pt = params.powertrain
-    return jnp.maximum(ptm.engine_rpm(state.omega_rear_radps, state.gear, pt), pt.idle_rpm)
+    rpm = ptm.engine_rpm(state.omega_rear_radps, engaged_gear(state, params), pt)
+    return jnp.maximum(rpm, pt.idle_rpm)
 
 
 def outputs(state: VehicleState, throttle, brake, params, td):
     """Telemetry at ``state`` for the given pedals: forces, accelerations, rpm, slip."""
-    in_shift = (state.shift_timer_s > 0.0).astype(state.vx_mps.dtype)
+    pt = params.powertrain
+    # The depth of the torque cut at this instant.
+    in_shift = ptm.torque_cut(pt.shift_time_s + pt.shift_ramp_s - state.shift_timer_s, pt)
+    in_shift = jnp.where(state.shift_timer_s > 0.0, in_shift, 0.0)
     kappa = trackdata.curvature(td, state.s_m)
-    f = forces(state.vector(), state.steer_rad, throttle, brake, state.gear, in_shift, params,
-               kappa)
+    f = forces(state.vector(), state.steer_rad, throttle, brake, engaged_gear(state, params),
+               in_shift, params, kappa)
     f["engine_rpm"] = engine_speed_rpm(state, params)
     f["curvature_1pm"] = kappa
     f["speed_mps"] = jnp.hypot(state.vx_mps, state.vy_mps)

@@ -98,7 +98,7 @@ __all__ = ["DEFAULT_DS_M", "MODELS", "OptimalLap", "TrackingWeights", "cache_dir
            "spatial_derivatives", "time_derivatives"]
 
 MODELS = ("axle", "point_mass")
-CACHE_VERSION = {"axle": 3, "point_mass": 2}  # bump when a formulation changes
+CACHE_VERSION = {"axle": 4, "point_mass": 2}  # bump when a formulation changes
 # Default mesh spacing [m] per model: the point mass's controls are piecewise constant (its
 # lap time converges to first order in the spacing), so it needs a finer mesh than the axle
 # model (whose pedals and steer are states) to be within 0.1 % of the mesh halved.
@@ -609,20 +609,20 @@ def _solve_nlp(problem: _Problem, z0, lbz, ubz, lbg, ubg, ipopt_options, lam_g0=
 
 
 def _run_gearbox(time_s, speed_mps, gear0, params):
-    """The environment's gearbox at the physics rate along ``speed(time)``: (t, gear, in_shift)."""
+    """The environment's gearbox at the physics rate along ``speed(time)``: (t, gear, in_shift)
+    per substep starting at ``t``, as :func:`f1_env.dynamics.substep` sees them."""
     dt = 1.0 / PHYSICS_HZ
     t = np.arange(0.0, float(time_s[-1]) + dt, dt)
-    v = jnp.asarray(np.interp(t, time_s, speed_mps))
+    v = jnp.asarray(np.interp(np.append(t, t[-1] + dt), time_s, speed_mps))
     pt = params.powertrain
 
-    def body(carry, vk):
-        gear, timer = carry
-        in_shift = timer > 0.0  # the torque interrupt seen by this substep (as dynamics.substep)
-        gear2, timer2 = ptm.gearbox_update(gear, timer, vk, dt, pt)
-        return (gear2, timer2), (gear, in_shift)
+    def body(carry, v01):
+        drive_gear, in_shift, _ = ptm.shift_state(*carry, dt, pt)
+        return ptm.gearbox_update(*carry, v01[0], v01[1], dt, pt), (drive_gear, in_shift)
 
-    init = (jnp.asarray(gear0, jnp.int32), jnp.asarray(0.0, v.dtype))
-    _, (gears, shifting) = jax.lax.scan(body, init, v)
+    g0 = jnp.asarray(gear0, jnp.int32)
+    init = (g0, g0, jnp.asarray(0.0, v.dtype))
+    _, (gears, shifting) = jax.lax.scan(body, init, jnp.stack([v[:-1], v[1:]], axis=1))
     return t, np.asarray(gears), np.asarray(shifting, float)
 
 
@@ -1041,8 +1041,8 @@ def resimulate(lap: OptimalLap, track: Track, params: VehicleParams | None = Non
             plan = (jnp.asarray(np.stack([steer, pedal(lap.throttle), pedal(lap.brake)], axis=1)),)
             control = lambda st, c: (c[0][0], c[0][1], c[0][2], 0.0 * c[0][0])
         else:
-            x_ref, u_ref, gears, timers = _reference_on_clock(lap, p64, dt, t.size)
-            gains = _tvlqr_gains(x_ref, u_ref, gears, timers, p64, td, dt, tracking)
+            x_ref, u_ref, box = _reference_on_clock(lap, p64, dt, t.size)
+            gains = _tvlqr_gains(x_ref, u_ref, box, p64, td, dt, tracking)
             plan = tuple(jnp.asarray(a) for a in (x_ref[:-1], u_ref, gains))
             control = _lqr_control(p64)
 
@@ -1088,8 +1088,8 @@ def _lqr_control(params: VehicleParams):
 
 def _reference_on_clock(lap: OptimalLap, params: VehicleParams, dt: float, num_steps: int):
     """The OCP's trajectory on the physics clock ``t_k = k dt``: states (``_TRACK_STATES``,
-    ``num_steps + 1``), controls as the open-loop replay's, and the gearbox (gear, timer) the
-    environment runs along its speed."""
+    ``num_steps + 1``), controls as the open-loop replay's, and the gearbox's state (gear,
+    from_gear, timer) at each substep's start as the environment runs it along that speed."""
     t = np.arange(num_steps + 1) * dt
     at = lambda x, tq=t: np.interp(tq, lap.time_s, x)
     x_ref = np.stack([at(lap.s_m), at(lap.n_m), at(lap.heading_error_rad), at(lap.vx_mps),
@@ -1103,14 +1103,14 @@ def _reference_on_clock(lap: OptimalLap, params: VehicleParams, dt: float, num_s
                       at(lap.brake, tk + 0.5 * dt)], axis=1)
     pt = params.powertrain
 
-    def body(carry, vk):
-        gear, timer = carry
-        return ptm.gearbox_update(gear, timer, vk, dt, pt), (gear, timer)
+    def body(carry, v01):
+        return ptm.gearbox_update(*carry, v01[0], v01[1], dt, pt), carry
 
-    gear0 = dynamics.initial_state(float(lap.vx_mps[0]), params, dtype=jnp.float64).gear
-    _, (gears, timers) = jax.lax.scan(body, (gear0, jnp.asarray(0.0, jnp.float64)),
-                                      jnp.asarray(x_ref[1:, 3]))
-    return x_ref, u_ref, np.asarray(gears), np.asarray(timers)
+    g0 = dynamics.initial_state(float(lap.vx_mps[0]), params, dtype=jnp.float64).gear
+    init = (g0, g0, jnp.asarray(0.0, jnp.float64))
+    _, box = jax.lax.scan(body, init, jnp.stack([jnp.asarray(x_ref[:-1, 3]),
+                                                 jnp.asarray(x_ref[1:, 3])], axis=1))
+    return x_ref, u_ref, tuple(np.asarray(b) for b in box)
 
 
 def _lag(x, dt, tau):
@@ -1122,19 +1122,19 @@ def _lag(x, dt, tau):
     return y
 
 
-def _tvlqr_gains(x_ref, u_ref, gears, timers, params, td, dt, weights: TrackingWeights):
+def _tvlqr_gains(x_ref, u_ref, box, params, td, dt, weights: TrackingWeights):
     """Gains ``K_k`` (``u = u_ref - K_k (x - x_ref)``) of the finite-horizon discrete LQR on the
     environment's substep linearised along the reference."""
 
-    def step(x, u, gear, timer):
+    def step(x, u, gear, from_gear, timer):
         st = dynamics.VehicleState(*(x[i] for i in range(len(_TRACK_STATES))), gear=gear,
-                                   shift_timer_s=timer)
+                                   shift_timer_s=timer, shift_from_gear=from_gear)
         nxt = dynamics.substep(st, u[0], u[1], u[2], params, td, dt)
         return jnp.concatenate([nxt.vector(), nxt.steer_rad[None]])
 
     jac = jax.jit(jax.vmap(jax.jacfwd(step, argnums=(0, 1))))
     a_mat, b_mat = (np.asarray(m) for m in jac(jnp.asarray(x_ref[:-1]), jnp.asarray(u_ref),
-                                               jnp.asarray(gears), jnp.asarray(timers)))
+                                               *(jnp.asarray(b) for b in box)))
     q = np.diag(1.0 / np.asarray(weights.state_scale, float) ** 2)
     r = np.diag(1.0 / np.asarray(weights.control_scale, float) ** 2)
     p_mat = q.copy()

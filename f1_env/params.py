@@ -173,7 +173,10 @@ class Powertrain:
     gear_ratios: np.ndarray = dataclasses.field(default_factory=_gear_ratios)
     upshift_rpm: float = 13800.0
     downshift_rpm: float = 9500.0
-    shift_time_s: float = 0.050  # torque interrupt per shift
+    shift_time_s: float = 0.050  # torque interrupt per shift (its area: see shift_ramp_s)
+    # The cut ramps the torque out and back in over this time at each end (zero in between),
+    # so that it loses what a shift_time_s cut does while its timing moves smoothly.
+    shift_ramp_s: float = 0.005
     rev_limit_rpm: float = 15000.0
     rev_limit_band_rpm: float = 400.0
     idle_rpm: float = 3500.0
@@ -205,6 +208,8 @@ class Powertrain:
         _check("Powertrain", "engine_inertia_kgm2", self.engine_inertia_kgm2, lambda a: a >= 0,
                ">= 0")
         _check("Powertrain", "shift_time_s", self.shift_time_s, lambda a: a >= 0, ">= 0")
+        _check("Powertrain", "shift_ramp_s", self.shift_ramp_s,
+               lambda a: (a >= 0) & (a <= self.shift_time_s), "in [0, shift_time_s]")
         _check("Powertrain", "efficiency", self.efficiency, lambda a: (a > 0) & (a <= 1),
                "in (0, 1]")
         if np.ndim(self.upshift_rpm) or np.ndim(self.downshift_rpm) or ratios.ndim != 1:

@@ -3,7 +3,10 @@
 * Engine torque: PCHIP through the map breakpoints (Fritsch-Carlson slopes with the same end
   conditions as ``scipy.interpolate.PchipInterpolator``), clipped outside the map.
 * Gearbox: 7-speed state machine with hysteresis (up at ``upshift_rpm``, down at
-  ``downshift_rpm``), a torque interrupt of ``shift_time_s`` per shift, and a rev limiter.
+  ``downshift_rpm``), a torque cut per shift that loses what a ``shift_time_s`` interrupt does
+  (ramped over ``shift_ramp_s`` at both ends), and a rev limiter. Shifts are timed within the
+  substep (:func:`gearbox_update`), so the lap time is a continuous function of the car's
+  parameters, not a staircase on the physics step.
 * Brakes: total torque split by the bias to both axles (SEED_NOTES 4).
 """
 
@@ -74,22 +77,91 @@ def drive_torque_nm(omega_wheel_radps, gear, throttle, in_shift, pt):
         1.0 - in_shift)
 
 
-def gearbox_update(gear, shift_timer_s, road_speed_mps, dt_s, pt):
-    """One tick of the gearbox state machine; returns (gear, shift_timer_s).
+def gearbox_update(gear, from_gear, shift_timer_s, speed_start_mps, speed_end_mps, dt_s, pt):
+    """One substep of the gearbox state machine; returns ``(gear, from_gear, shift_timer_s)``.
 
-    Shift points are read at the engine speed the road speed implies (no wheel slip), so that
-    wheelspin runs the engine into the limiter instead of shifting up. A shift may start only
-    when no shift is in progress; it starts the torque interrupt.
+    A shift point is crossed when the engine speed implied by the road speed (no wheel slip,
+    so that wheelspin runs the engine into the limiter instead of shifting up) passes
+    ``upshift_rpm`` / ``downshift_rpm`` during the substep; the crossing time is interpolated
+    linearly between the substep's start and end speeds. The new gear is selected at once
+    (``gear``; ``from_gear`` keeps the old one) and the torque cut (:func:`torque_cut`)
+    starts one substep after the crossing (the gearbox's reaction time). ``shift_timer_s`` is
+    the time from the end of this substep to the end of the cut. A shift may start only when
+    none is in progress. :func:`shift_state` says what a substep sees of a shift.
+
+    Timed this way, each shift moves continuously with the car's parameters (a shift that falls
+    one substep later starts its cut a little later, not a whole substep later), so the lap time
+    is a continuous, piecewise-smooth function of them.
     """
     n = pt.gear_ratios.shape[-1]
-    rpm = engine_rpm(road_speed_mps / pt.wheel_radius_m, gear, pt)
+    ratio = jnp.asarray(pt.gear_ratios)[gear] * RPM_PER_RADPS / pt.wheel_radius_m
+    rpm0, rpm1 = speed_start_mps * ratio, speed_end_mps * ratio
     timer = jnp.maximum(shift_timer_s - dt_s, 0.0)
     free = timer <= 0.0
-    up = free & (rpm >= pt.upshift_rpm) & (gear < n - 1)
-    down = free & (rpm <= pt.downshift_rpm) & (gear > 0)
-    new_gear = gear + up.astype(gear.dtype) - down.astype(gear.dtype)
-    timer = jnp.where(up | down, pt.shift_time_s, timer)
-    return new_gear, timer
+    up = free & (rpm1 >= pt.upshift_rpm) & (gear < n - 1)
+    down = free & (rpm1 <= pt.downshift_rpm) & (gear > 0)
+    # Fraction of the substep after the crossing (1: crossed at its start or before).
+    rise, fall = jnp.maximum(rpm1 - rpm0, 1e-9), jnp.maximum(rpm0 - rpm1, 1e-9)
+    after = jnp.where(up, jnp.clip((rpm1 - pt.upshift_rpm) / rise, 0.0, 1.0),
+                      jnp.clip((pt.downshift_rpm - rpm1) / fall, 0.0, 1.0))
+    from_gear = jnp.where(free, gear, from_gear)
+    gear = gear + up.astype(gear.dtype) - down.astype(gear.dtype)
+    timer = jnp.where(up | down, _cut_span_s(pt) + (1.0 - after) * dt_s, timer)
+    return gear, from_gear, timer
+
+
+def _cut_span_s(pt):
+    return pt.shift_time_s + pt.shift_ramp_s
+
+
+def shift_state(gear, from_gear, shift_timer_s, dt_s, pt):
+    """What the coming substep sees of a shift in progress: ``(drive_gear, in_shift,
+    inertia_ratio2)``.
+
+    * ``drive_gear``: the gear the engine drives through: ``from_gear`` until the cut is at
+      full depth at the substep's start, then ``gear``.
+    * ``in_shift``: the cut's mean depth over the substep (:func:`torque_cut`).
+    * ``inertia_ratio2``: the squared ratio through which the engine's inertia reaches the
+      wheels, its mean over the substep: handed over from ``from_gear`` to ``gear`` linearly
+      over the cut (the engine's speed is brought to the new gear's while it is cut), so the
+      inertia too moves smoothly with the shift's timing.
+    """
+    span = _cut_span_s(pt)
+    start = shift_timer_s - span  # from the substep's start
+    in_shift = (_torque_cut_integral(dt_s - start, pt)
+                - _torque_cut_integral(-start, pt)) / dt_s
+    drive_gear = jnp.where(shift_timer_s - pt.shift_time_s > 0.0, from_gear, gear)
+    handed = (_ramp_area(dt_s - start, span) - _ramp_area(-start, span)) / dt_s
+    shifting = shift_timer_s > 0.0  # (exact zeros, not rounding, when no shift is in progress)
+    in_shift, handed = jnp.where(shifting, in_shift, 0.0), jnp.where(shifting, handed, 1.0)
+    ratios = jnp.asarray(pt.gear_ratios)
+    ratio2 = (1.0 - handed) * ratios[from_gear] ** 2 + handed * ratios[gear] ** 2
+    return drive_gear, in_shift, ratio2
+
+
+def _ramp_area(t, ramp):
+    """Integral from -inf to ``t`` of ``clip(t / ramp, 0, 1)``."""
+    ramp = jnp.maximum(ramp, 1e-12)
+    return jnp.where(t <= 0.0, 0.0, jnp.where(t < ramp, 0.5 * t * t / ramp, t - 0.5 * ramp))
+
+
+def torque_cut(t_s, pt):
+    """Depth of the torque cut in [0, 1] at ``t_s`` after it starts: a ramp to 1 over
+    ``shift_ramp_s``, held, and a ramp back to 0 ending ``shift_time_s + shift_ramp_s`` after
+    the start. Its area is ``shift_time_s``."""
+    ramp = jnp.maximum(pt.shift_ramp_s, 1e-12)
+    return jnp.clip(t_s / ramp, 0.0, 1.0) - jnp.clip((t_s - pt.shift_time_s) / ramp, 0.0, 1.0)
+
+
+def _torque_cut_integral(t_s, pt):
+    """Integral of :func:`torque_cut` from its start to ``t_s``."""
+    return _ramp_area(t_s, pt.shift_ramp_s) - _ramp_area(t_s - pt.shift_time_s, pt.shift_ramp_s)
+
+
+def interrupt_fraction(shift_timer_s, dt_s, pt):
+    """Mean depth of the torque cut over the coming substep (it ends ``shift_timer_s`` after
+    the substep's start): the ``in_shift`` of :func:`f1_env.dynamics.derivatives`."""
+    return shift_state(0, 0, shift_timer_s, dt_s, pt)[1]
 
 
 def max_brake_torque_nm(br):

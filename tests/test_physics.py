@@ -333,25 +333,49 @@ def _speed_at_rpm(rpm, gear_index):
     return rpm / (SEED["gear_ratios"][gear_index] * RPM_PER_RADPS) * SEED["wheel_radius_m"]
 
 
+def _tick(pt, dt):
+    """One gearbox substep from a speed step ``v0 -> v1``; carry (gear, next_gear, timer)."""
+
+    def tick(carry, v01):
+        out = ptm.gearbox_update(*carry, v01[0], v01[1], dt, pt)
+        return out, out
+
+    return tick
+
+
 def test_shift_points(params):
     pt = params.powertrain
-    up = jax.jit(lambda g, v: ptm.gearbox_update(g, jnp.asarray(0.0), v, 0.005, pt))
+    dt = 0.005
+    up = jax.jit(lambda g, v0, v1: ptm.gearbox_update(g, g, jnp.asarray(0.0), v0, v1, dt, pt))
+    span = SEED["shift_time_s"] + pt.shift_ramp_s
     for g in range(6):
-        below, _ = up(jnp.asarray(g, jnp.int32), _speed_at_rpm(13790.0, g))
-        above, timer = up(jnp.asarray(g, jnp.int32), _speed_at_rpm(13810.0, g))
-        assert int(below) == g and int(above) == g + 1
-        assert float(timer) == pytest.approx(SEED["shift_time_s"])
+        gi = jnp.asarray(g, jnp.int32)
+        v_below = _speed_at_rpm(13790.0, g)
+        assert int(up(gi, v_below, v_below)[0]) == g
+        # Crossing 13 800 rpm a quarter of the way into the substep: the next gear is selected
+        # and the cut starts one substep (the reaction time) after the crossing, a quarter
+        # substep after this one ends.
+        v0 = _speed_at_rpm(13800.0 - 250.0, g)
+        v1 = _speed_at_rpm(13800.0 + 750.0, g)
+        selected, old, timer = up(gi, v0, v1)
+        assert int(selected) == g + 1 and int(old) == g
+        assert float(timer) == pytest.approx(span + 0.25 * dt, rel=1e-5)
+        # Already above at the substep's start: as if it crossed at the start.
+        v_above = _speed_at_rpm(13810.0, g)
+        assert float(up(gi, v_above, v_above)[2]) == pytest.approx(span, rel=1e-6)
     for g in range(1, 7):
-        above, _ = up(jnp.asarray(g, jnp.int32), _speed_at_rpm(9510.0, g))
-        below, _ = up(jnp.asarray(g, jnp.int32), _speed_at_rpm(9490.0, g))
-        assert int(above) == g and int(below) == g - 1
+        gi = jnp.asarray(g, jnp.int32)
+        v_above, v_below = _speed_at_rpm(9510.0, g), _speed_at_rpm(9490.0, g)
+        assert int(up(gi, v_above, v_above)[0]) == g
+        assert int(up(gi, v_below, v_below)[0]) == g - 1
     # No shift starts while one is in progress.
-    g, timer = ptm.gearbox_update(jnp.asarray(2, jnp.int32), jnp.asarray(0.03),
-                                  _speed_at_rpm(14500.0, 2), 0.005, pt)
+    g2 = jnp.asarray(2, jnp.int32)
+    v = _speed_at_rpm(14500.0, 2)
+    g, _, timer = ptm.gearbox_update(g2, g2, jnp.asarray(0.03), v, v, dt, pt)
     assert int(g) == 2 and float(timer) == pytest.approx(0.025)
     # Top gear does not shift up, first does not shift down.
-    assert int(up(jnp.asarray(6, jnp.int32), 200.0)[0]) == 6
-    assert int(up(jnp.asarray(0, jnp.int32), 1.0)[0]) == 0
+    assert int(up(jnp.asarray(6, jnp.int32), 200.0, 200.0)[0]) == 6
+    assert int(up(jnp.asarray(0, jnp.int32), 1.0, 1.0)[0]) == 0
 
 
 def test_gearbox_hysteresis_no_hunting(params):
@@ -361,48 +385,79 @@ def test_gearbox_hysteresis_no_hunting(params):
         assert 13800.0 * ratios[g + 1] / ratios[g] > 9500.0
         assert 9500.0 * ratios[g] / ratios[g + 1] < 13800.0
     pt = params.powertrain
-    dt = 0.01
+    tick = _tick(pt, 0.01)
     speeds = np.concatenate([np.linspace(5.0, 115.0, 3000), np.linspace(115.0, 5.0, 3000)])
-
-    def tick(carry, v):
-        g, timer = ptm.gearbox_update(*carry, v, dt, pt)
-        return (g, timer), g
-
-    _, gears = jax.lax.scan(tick, (jnp.asarray(0, jnp.int32), jnp.asarray(0.0)),
-                            jnp.asarray(speeds))
+    steps = jnp.asarray(np.stack([speeds[:-1], speeds[1:]], axis=1))
+    g0 = jnp.asarray(0, jnp.int32)
+    _, (gears, _, _) = jax.lax.scan(tick, (g0, g0, jnp.asarray(0.0)), steps)
     gears = np.asarray(gears)
     changes = np.flatnonzero(np.diff(gears))
     assert len(changes) == 12  # 6 up on the way up, 6 down on the way down, nothing else
-    assert np.all(np.diff(gears[:3000]) >= 0) and np.all(np.diff(gears[3000:]) <= 0)
-    assert gears[2999] == 6 and gears[-1] == 0
+    assert np.all(np.diff(gears[:2999]) >= 0) and np.all(np.diff(gears[2999:]) <= 0)
+    assert gears[2998] == 6 and gears[-1] == 0
     # Held at a constant speed just past an upshift: one shift, then it stays.
-    _, held = jax.lax.scan(tick, (jnp.asarray(2, jnp.int32), jnp.asarray(0.0)),
-                           jnp.full(500, _speed_at_rpm(13801.0, 2)))
+    g2 = jnp.asarray(2, jnp.int32)
+    _, (held, _, _) = jax.lax.scan(tick, (g2, g2, jnp.asarray(0.0)),
+                                   jnp.full((500, 2), _speed_at_rpm(13801.0, 2)))
     assert np.all(np.asarray(held) == 3)
 
 
-def test_torque_interrupt_is_50ms(params):
+def _shift_in_third(params, dt, v0, upshift_rpm=None):
+    """Full throttle on a straight from the speed ``v0`` in 3rd (for each ``upshift_rpm``, if
+    given): per substep the engaged gear, the drive torque of its start, the cut's mean depth
+    over it and the speed at its end."""
     td = TrackData.from_track(validation.straight_track(3000.0, 50.0))
+    third = jnp.asarray(2, jnp.int32)
+
+    def run(up):
+        p = params if up is None else params.replace(**{"powertrain.upshift_rpm": up})
+        st = dataclasses.replace(dynamics.initial_state(v0, p), gear=third,
+                                 shift_from_gear=third)
+
+        def tick(st, _):
+            st2 = dynamics.substep(st, 0.0, 1.0, 0.0, p, td, dt)
+            out = dynamics.outputs(st, 1.0, 0.0, p, td)
+            cut = ptm.interrupt_fraction(st.shift_timer_s, dt, p.powertrain)
+            return st2, (st.gear, out["drive_torque_nm"], cut, st2.vx_mps)
+
+        return jax.lax.scan(tick, st, None, length=int(round(0.4 / dt)))[1]
+
+    if upshift_rpm is None:
+        return [np.asarray(r) for r in jax.jit(lambda: run(None))()]
+    return [np.asarray(r) for r in jax.jit(jax.vmap(run))(jnp.asarray(upshift_rpm))]
+
+
+def test_torque_interrupt_loses_50ms_of_torque(params):
+    """One upshift under full throttle: the torque falls to zero for the shift (0.045 s at full
+    depth, ramped over 5 ms at both ends), the cut's area is the seed's 50 ms, and the engine
+    drives through the new gear once the torque is zero."""
     dt = 0.001
-    v0 = _speed_at_rpm(13700.0, 2)  # in 3rd, about to shift up under full throttle
-    st = dynamics.initial_state(v0, params)
-    st = dataclasses.replace(st, gear=jnp.asarray(2, jnp.int32))
-
-    def tick(st, _):
-        st2 = dynamics.substep(st, 0.0, 1.0, 0.0, params, td, dt)
-        out = dynamics.outputs(st, 1.0, 0.0, params, td)  # the torque applied in this substep
-        return st2, (st.gear, out["drive_torque_nm"])
-
-    _, (gear, torque) = jax.lax.scan(tick, st, None, length=400)
-    gear, torque = np.asarray(gear), np.asarray(torque)
+    gear, torque, cut, _ = _shift_in_third(params, dt, _speed_at_rpm(13700.0, 2))
     shifts = np.flatnonzero(np.diff(gear))
     assert len(shifts) == 1 and gear[-1] == 3
-    cut = torque == 0.0
-    assert not cut[: shifts[0] + 1].any()
-    n_cut = int(cut.sum())
-    assert abs(n_cut * dt - SEED["shift_time_s"]) <= dt + 1e-9, n_cut
-    assert np.all(cut[shifts[0] + 1: shifts[0] + 1 + n_cut])  # one contiguous window
+    assert float(np.sum(cut)) * dt == pytest.approx(SEED["shift_time_s"], rel=1e-4)  # float32
+    zero = torque == 0.0
+    ramp = params.powertrain.shift_ramp_s
+    assert abs(zero.sum() * dt - (SEED["shift_time_s"] - ramp)) <= dt + 1e-9, zero.sum()
+    first = np.flatnonzero(cut > 0)[0]  # one substep (the reaction time) after the crossing
+    assert first == shifts[0] + 1
+    assert not zero[:first].any() and np.all(cut[first: first + int(round(ramp / dt))] < 1.0)
+    assert np.all(zero[first + int(round(ramp / dt)) + 1: np.flatnonzero(zero)[-1]])  # one window
     assert torque[-1] > 1000.0
+
+
+def test_shift_timing_moves_continuously_with_the_crossing(params):
+    """The speed after an upshift is a continuous function of when the engine crosses the shift
+    point, across substep boundaries: moving ``upshift_rpm`` over 100 rpm moves the crossing
+    over about eight 5 ms substeps, and the speed 0.4 s on changes at a steady rate, not in
+    steps of a substep's drive (a gearbox that shifts on the substep grid gives a staircase)."""
+    upshift = np.linspace(13700.0, 13800.0, 61)
+    with jax.enable_x64(True):  # differences of 1e-4 m/s: below float32's resolution at 60 m/s
+        *_, vx = _shift_in_third(params.astype(jnp.float64), 0.005, _speed_at_rpm(13400.0, 2),
+                                 upshift)
+    first = np.diff(vx[:, -1])
+    assert np.all(first > 0.0)  # a later shift: longer in 3rd, which pulls harder there
+    assert np.max(np.abs(np.diff(first))) < 0.2 * np.median(np.abs(first)), first
 
 
 def test_rev_limiter(params):
