@@ -9,11 +9,11 @@ the checks:
   change moves the 50 s lap by more than 20 ms). Those agree within 1 % at one of the two steps
   (the QSS is only piecewise smooth: a kink of a minimum inside the step spoils one of them).
 * Closed loop: the QSS driver on ``seed_sector`` (driver and reference rebuilt from the
-  parameters), ``d T / d bias_front`` by ``jax.grad`` against central differences. The run is
-  piecewise smooth: gear shifts fall on the 5 ms physics step, and each shift that moves by a
-  step jumps the lap by up to ~0.5 ms, about every 3e-4 of bias. Differences at a step inside
-  one smooth piece (1e-5) agree within 1 %; at the seed's step of 1e-3 they straddle several
-  jumps, so the check there is 10 %.
+  parameters), ``d T / d bias_front`` by ``jax.grad`` against central differences at 1e-5 and at
+  the seed's 1e-3, both within 1 %. The run is continuous in the parameters because the gearbox
+  times each shift within the physics step (``f1_env.powertrain.gearbox_update``); it is still
+  only piecewise smooth (clipped controls, the friction ellipse), so the derivative ripples by a
+  few per cent over 1e-4 of bias.
 * The example ``examples/optimise_setup.py`` on a small budget: the lap improves, and the
   closed-loop re-simulation confirms the predicted gain.
 
@@ -175,6 +175,7 @@ def test_qss_gradient_is_zero_for_unused_fields(qss_results):
     g = qss_results["grad"]
     for name in ("chassis.yaw_inertia_kgm2", "chassis.load_transfer_lag_s",
                  "powertrain.downshift_rpm", "powertrain.shift_time_s",
+                 "powertrain.shift_ramp_s",
                  "powertrain.rear_wheel_inertia_kgm2", "powertrain.engine_inertia_kgm2",
                  "steering.max_angle_rad", "steering.max_rate_radps"):
         assert g[name] == 0.0, name
@@ -188,7 +189,7 @@ def test_closed_loop_brake_bias_gradient(closed_loop_results):
           + f"; timing [s]: {c['timing']}")
     assert math.isfinite(c["grad"]) and c["grad"] < 0.0  # more front bias is faster here
     assert _rel(c["grad"], c["fd"]["1e-05"]) < 0.01
-    assert _rel(c["grad"], c["fd"]["0.001"]) < 0.10
+    assert _rel(c["grad"], c["fd"]["0.001"]) < 0.01
 
 
 def test_optimise_setup_example_improves_and_resimulation_confirms(qss_results, child_out):
@@ -213,7 +214,7 @@ def test_parameter_names_cover_every_leaf():
 
     names = sensitivity.parameter_names()
     leaves = jax.tree_util.tree_leaves(VehicleParams())
-    assert len(names) == sum(int(np.size(x)) for x in leaves) == 58
+    assert len(names) == sum(int(np.size(x)) for x in leaves) == 59
     assert "powertrain.gear_ratios[6]" in names and "aero.drag_area_m2" in names
 
 

@@ -24,7 +24,7 @@ from f1_env.track import Track
 from f1_env.trackdata import TrackData
 
 COARSE_DS_M = 10.0
-LAP_DS_M = 20.0  # whole laps in the test suite: a coarse mesh, two gear schedules
+LAP_DS_M = 25.0  # whole laps in the test suite: a coarse mesh, two gear schedules
 
 
 @pytest.fixture(scope="module")
