@@ -15,6 +15,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 RPM_PER_RADPS = 60.0 / (2.0 * jnp.pi)
+SHIFT_REACTION_S = 0.005  # from the shift point to the start of the torque cut (>= 1 substep)
 
 
 def _pchip_slopes(x, y):
@@ -85,7 +86,8 @@ def gearbox_update(gear, from_gear, shift_timer_s, speed_start_mps, speed_end_mp
     ``upshift_rpm`` / ``downshift_rpm`` during the substep; the crossing time is interpolated
     linearly between the substep's start and end speeds. The new gear is selected at once
     (``gear``; ``from_gear`` keeps the old one) and the torque cut (:func:`torque_cut`)
-    starts one substep after the crossing (the gearbox's reaction time). ``shift_timer_s`` is
+    starts ``SHIFT_REACTION_S`` after the crossing, or one substep if that is longer (the cut
+    cannot start before the substep that saw the crossing has ended). ``shift_timer_s`` is
     the time from the end of this substep to the end of the cut. A shift may start only when
     none is in progress. :func:`shift_state` says what a substep sees of a shift.
 
@@ -106,7 +108,8 @@ def gearbox_update(gear, from_gear, shift_timer_s, speed_start_mps, speed_end_mp
                       jnp.clip((pt.downshift_rpm - rpm1) / fall, 0.0, 1.0))
     from_gear = jnp.where(free, gear, from_gear)
     gear = gear + up.astype(gear.dtype) - down.astype(gear.dtype)
-    timer = jnp.where(up | down, _cut_span_s(pt) + (1.0 - after) * dt_s, timer)
+    reaction = jnp.maximum(SHIFT_REACTION_S, dt_s)
+    timer = jnp.where(up | down, _cut_span_s(pt) + reaction - after * dt_s, timer)
     return gear, from_gear, timer
 
 

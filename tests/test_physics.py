@@ -353,7 +353,7 @@ def test_shift_points(params):
         v_below = _speed_at_rpm(13790.0, g)
         assert int(up(gi, v_below, v_below)[0]) == g
         # Crossing 13 800 rpm a quarter of the way into the substep: the next gear is selected
-        # and the cut starts one substep (the reaction time) after the crossing, a quarter
+        # and the cut starts the reaction time (here one substep) after the crossing, a quarter
         # substep after this one ends.
         v0 = _speed_at_rpm(13800.0 - 250.0, g)
         v1 = _speed_at_rpm(13800.0 + 750.0, g)
@@ -439,8 +439,8 @@ def test_torque_interrupt_loses_50ms_of_torque(params):
     zero = torque == 0.0
     ramp = params.powertrain.shift_ramp_s
     assert abs(zero.sum() * dt - (SEED["shift_time_s"] - ramp)) <= dt + 1e-9, zero.sum()
-    first = np.flatnonzero(cut > 0)[0]  # one substep (the reaction time) after the crossing
-    assert first == shifts[0] + 1
+    first = np.flatnonzero(cut > 0)[0]  # the gearbox's reaction time after the crossing
+    assert first == shifts[0] + round(ptm.SHIFT_REACTION_S / dt)
     assert not zero[:first].any() and np.all(cut[first: first + int(round(ramp / dt))] < 1.0)
     assert np.all(zero[first + int(round(ramp / dt)) + 1: np.flatnonzero(zero)[-1]])  # one window
     assert torque[-1] > 1000.0
