@@ -4,6 +4,9 @@
 and the evaluation the model reaches now — the standard-start lap (deterministic, what the test
 reproduces) and ``--episodes`` randomized starts (seeds 0..N-1, which no training evaluation
 used; training evaluates on seeds from 1 000 000).
+
+``python -m agents.ship --refresh`` re-evaluates the drivers already shipped (after a change to
+the physics) and rewrites the ``evaluation`` of their records; the rest of a record is kept.
 """
 
 from __future__ import annotations
@@ -31,28 +34,53 @@ def standard_lap(track, model) -> dict:
             "qss_lap_time_s": float(qss.lap_time(track))}
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m agents.ship", description=__doc__.split("\n")[0])
-    ap.add_argument("run_dir", type=Path, help="a train.py --out directory")
-    ap.add_argument("--model", default="best_model.zip", help="model file in RUN_DIR to ship")
-    ap.add_argument("--episodes", type=int, default=10, help="randomized-start episodes")
-    ap.add_argument("--summary", default="", help="one-paragraph description for the record")
-    a = ap.parse_args(argv)
-    run = json.loads((a.run_dir / "run.json").read_text())
-    algo, track_name = run["args"]["algo"], run["args"]["track"]
-
+def evaluation(track_name: str, model, episodes: int) -> dict:
+    """The record's ``evaluation``: the standard-start lap and ``episodes`` randomized starts."""
     from agents.training import evaluate_laps
     from f1_env import tracks
     from f1_env.env import F1LapEnv
 
-    model = load_model(a.run_dir / a.model, algo)
     track = tracks.get(track_name)
     lap = standard_lap(track, model)
-    ev = evaluate_laps(model, F1LapEnv(track, randomize_start=True), a.episodes, seed=0)
-    lap["randomized_starts"] = {"seeds": list(range(a.episodes)),
+    ev = evaluate_laps(model, F1LapEnv(track, randomize_start=True), episodes, seed=0)
+    lap["randomized_starts"] = {"seeds": list(range(episodes)),
                                 "completion_rate": ev.completion_rate,
                                 "mean_lap_time_s": ev.mean_lap_time_s,
                                 "best_lap_time_s": ev.best_lap_time_s, "reasons": ev.reasons}
+    return lap
+
+
+def refresh(episodes: int) -> int:
+    """Re-evaluate every shipped driver and rewrite the evaluation in its record."""
+    for path in sorted(PRETRAINED_DIR.glob("*.json")):
+        record = json.loads(path.read_text())
+        model = load_model(PRETRAINED_DIR / record["model"], record["algo"])
+        record["evaluation"] = evaluation(record["track"], model, episodes)
+        with replacing(path, ".json") as tmp:
+            Path(tmp).write_text(json.dumps(record, indent=2) + "\n")
+        print(json.dumps({"refreshed": str(path), "evaluation": record["evaluation"]}, indent=2))
+    return 0
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m agents.ship", description=__doc__.split("\n")[0])
+    ap.add_argument("run_dir", type=Path, nargs="?", help="a train.py --out directory")
+    ap.add_argument("--model", default="best_model.zip", help="model file in RUN_DIR to ship")
+    ap.add_argument("--episodes", type=int, default=10, help="randomized-start episodes")
+    ap.add_argument("--summary", default="", help="one-paragraph description for the record")
+    ap.add_argument("--refresh", action="store_true",
+                    help="re-evaluate the shipped drivers instead (no RUN_DIR)")
+    a = ap.parse_args(argv)
+    if a.refresh == (a.run_dir is not None):
+        ap.error("give RUN_DIR or --refresh (one of them)")
+    if a.episodes < 1:
+        ap.error(f"--episodes must be >= 1, got {a.episodes}")
+    if a.refresh:
+        return refresh(a.episodes)
+    run = json.loads((a.run_dir / "run.json").read_text())
+    algo, track_name = run["args"]["algo"], run["args"]["track"]
+    model = load_model(a.run_dir / a.model, algo)
+    lap = evaluation(track_name, model, a.episodes)
     best = run.get("best_evaluation") or {}
     record = {"algo": algo, "track": track_name, "model": f"{algo}_{track_name}.zip",
               "training": {"summary": a.summary, "seed": run["seed"],
