@@ -28,15 +28,17 @@ copy of it) and ``s_dot = (vx cos xi - vy sin xi) / (1 - n kappa)`` its first co
   IPOPT stalls there when a schedule from a slower lap holds a low gear. The limiter's ramp
   (which the environment's car reaches under wheelspin) stays usable.
 * **Gear**: the environment's gearbox is a state machine (up at ``upshift_rpm``, down at
-  ``downshift_rpm``, a torque interrupt of ``shift_time_s``), not a decision. The OCP holds a
-  *fixed gear schedule along s*: the environment's own :func:`f1_env.powertrain.gearbox_update`
-  run at the physics rate along the speed-time profile of the previous iterate (first the
-  point-mass QSS profile, which is faster in the corners). Each mesh interval carries the gear at each collocation point and the fraction of its
-  time spent in a torque interrupt (``in_shift`` of ``derivatives``, which scales the drive
-  torque by ``1 - in_shift``). The OCP is re-solved, warm-started, until the schedule of its own
-  solution no longer changes (at most ``gear_iterations`` solves; whether it got there is
-  ``options["gear_schedule_consistent"]``). A schedule from a slower lap can hold a gear into the
-  rev limiter, where IPOPT may stall: the stalled iterate's schedule is then tried instead.
+  ``downshift_rpm``, a torque cut per shift), not a decision. The OCP holds a *fixed gear
+  schedule along s*: the environment's own :func:`f1_env.powertrain.gearbox_update` run at the
+  physics rate along the speed-time profile of the previous iterate (first the point-mass QSS
+  profile, which is faster in the corners). Each mesh interval carries the gear the engine
+  drives through at each collocation point and the mean depth of the torque cut over it
+  (``in_shift`` of ``derivatives``, which scales the drive torque by ``1 - in_shift``; the
+  engine's inertia is taken through the collocation point's gear). The OCP is re-solved,
+  warm-started, until the schedule of its own solution no longer changes (at most
+  ``gear_iterations`` solves; whether it got there is ``options["gear_schedule_consistent"]``).
+  A schedule from a slower lap can hold a gear into the rev limiter, where IPOPT may stall: the
+  stalled iterate's schedule is then tried instead.
 * **Track width**: ``-(w_right - edge_margin) <= n <= w_left - edge_margin`` at every collocation
   point (``edge_margin_m`` = half the car's width: the whole car stays on track).
 * **Start**: the environment's start (:func:`f1_env.core.reset`): ``s = 0`` on the centreline,

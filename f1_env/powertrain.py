@@ -4,9 +4,10 @@
   conditions as ``scipy.interpolate.PchipInterpolator``), clipped outside the map.
 * Gearbox: 7-speed state machine with hysteresis (up at ``upshift_rpm``, down at
   ``downshift_rpm``), a torque cut per shift that loses what a ``shift_time_s`` interrupt does
-  (ramped over ``shift_ramp_s`` at both ends), and a rev limiter. Shifts are timed within the
-  substep (:func:`gearbox_update`), so the lap time is a continuous function of the car's
-  parameters, not a staircase on the physics step.
+  (ramped over ``shift_ramp_s`` at both ends), across which the engine's inertia is handed
+  from the old gear to the new one, and a rev limiter. Shifts are timed within the substep
+  (:func:`gearbox_update`, :func:`shift_state`), so the lap time is a continuous function of
+  the car's parameters, not a staircase on the physics step.
 * Brakes: total torque split by the bias to both axles (SEED_NOTES 4).
 """
 
