@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+PRETRAINED_DIR = ROOT / "agents" / "pretrained"
 
 
 def run_script(name, *args, timeout=600):
@@ -185,3 +186,17 @@ def test_bad_input_exits_2_with_one_line(tmp_path, case, args, message):
     assert len(lines) == 1 and "Traceback" not in proc.stderr, (case, proc.stderr)
     assert lines[0].startswith("train.py: error:") and message in lines[0], (case, lines)
     assert sorted(p.name for p in tmp_path.iterdir()) == before  # nothing written
+
+
+@pytest.mark.parametrize("args, message", [
+    ([], "give RUN_DIR or --refresh"),
+    (["--refresh", "runs/ppo"], "give RUN_DIR or --refresh"),
+    (["--refresh", "--episodes", "0"], "--episodes must be >= 1"),
+])
+def test_ship_bad_input_exits_2_and_leaves_the_shipped_drivers(args, message):
+    shipped = {p.name: p.read_bytes() for p in PRETRAINED_DIR.glob("*.json")}
+    proc = subprocess.run([sys.executable, "-m", "agents.ship", *args], cwd=ROOT,
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2, (args, proc.stdout, proc.stderr)
+    assert message in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
+    assert {p.name: p.read_bytes() for p in PRETRAINED_DIR.glob("*.json")} == shipped
