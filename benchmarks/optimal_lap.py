@@ -9,7 +9,7 @@ time on the halved mesh and the change, IPOPT's status, iterations and solve tim
 for the axle model the re-simulation of the OCP controls on the environment's physics
 (:func:`f1_env.optimal.resimulate`): open loop, how far the car holds the OCP's line (within
 0.5 m) and its time there against the OCP's; with the tracking LQR, its first-sector and lap
-times against the OCP's, the largest line error and the RMS steer correction in the first sector.
+times against the OCP's, with the largest line error and the RMS steer correction of each.
 
 Solve times include the JAX compilation of the collocation kernels (about 20 s per process and
 model); results come from the cache (:func:`f1_env.optimal.cache_dir`) unless ``--no-cache``.
@@ -63,8 +63,12 @@ def _replays(lap, track):
     in_s1 = s1["s_m"] <= end
     out.update(s1_env=s1["time_s"],
                s1_line=float(np.max(np.abs(s1["line_error_m"][in_s1]))),
-               s1_steer=float(np.sqrt(np.mean(s1["steer_correction_rad"][in_s1] ** 2))),
-               lap_env=optimal.resimulate(lap, track, tracking=True)["time_s"])
+               s1_steer=float(np.sqrt(np.mean(s1["steer_correction_rad"][in_s1] ** 2))))
+    whole = optimal.resimulate(lap, track, tracking=True)
+    on_lap = whole["s_m"] <= track.length_m
+    out.update(lap_env=whole["time_s"],
+               lap_line=float(np.max(np.abs(whole["line_error_m"][on_lap]))),
+               lap_steer=float(np.sqrt(np.mean(whole["steer_correction_rad"][on_lap] ** 2))))
     return out
 
 
@@ -83,7 +87,8 @@ def _print_row(r):
                  f"\n    tracking LQR: S1 {f(r['s1_env'])} s vs OCP {r['s1_ocp']:.3f} s "
                  f"({pct(r['s1_env'], r['s1_ocp'])}), line error <= {r['s1_line']:.3f} m, "
                  f"steer correction {1e3 * r['s1_steer']:.2f} mrad RMS; lap {f(r['lap_env'])} s "
-                 f"({pct(r['lap_env'], lap.lap_time_s)})")
+                 f"({pct(r['lap_env'], lap.lap_time_s)}), line error <= {r['lap_line']:.3f} m, "
+                 f"steer correction {1e3 * r['lap_steer']:.2f} mrad RMS")
     print(f"{r['track']:<14} {r['model']:<10} OCP {f(lap.lap_time_s)} s  QSS {r['qss']:.3f} s "
           f"({'-' if gain is None else f'{gain:+.2f} %'})  mesh/2 {f(half.lap_time_s)} s "
           f"({'-' if change is None else f'{change:+.4f} %'})  {lap.status}, "

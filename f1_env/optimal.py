@@ -62,7 +62,7 @@ Replay (:func:`resimulate`): at the limit the car is laterally unstable, so repl
 OCP's controls open-loop through the environment's physics follows the OCP's line and clock
 closely through the first corner and then drifts off the line. With ``tracking``, a
 time-varying LQR on the environment's linearised substep adds small corrections to the same
-controls and holds the car on the OCP's line and clock through the first sector.
+controls and holds the car on the OCP's line and clock over the whole lap.
 
 ``model="point_mass"`` is the comparison variant (the counterpart of ``qss`` ``point_mass``):
 state ``(n, chi, v)`` with ``chi`` the heading error of the velocity, controls the tyre
@@ -989,7 +989,7 @@ class TrackingWeights:
     the deviation of each state (``_TRACK_STATES``) and of each control (steer command [rad],
     throttle, brake) that costs as much as any other (Bryson's rule)."""
 
-    state_scale: tuple = (1.0, 0.05, 0.01, 0.5, 0.2, 0.05, 5.0, 5.0, 0.01)
+    state_scale: tuple = (1.0, 0.05, 0.01, 0.1, 0.05, 0.01, 5.0, 5.0, 0.01)
     control_scale: tuple = (0.01, 0.01, 0.01)
 
 
@@ -1009,7 +1009,8 @@ def resimulate(lap: OptimalLap, track: Track, params: VehicleParams | None = Non
     feedback of a time-varying LQR (finite-horizon, discrete Riccati recursion) on the deviation
     from the OCP's trajectory on the clock, with the environment's substep linearised (``jax``)
     along that trajectory in its scheduled gears. It holds the car on the OCP's line and clock
-    without changing the plan: ``steer_correction_rad`` says how much feedback it took.
+    through whole laps without changing the plan: ``steer_correction_rad`` says how much
+    feedback it took.
 
     From the environment's start state until ``until_s_m`` (default: the end) or the OCP's time
     runs out; the gearbox is the environment's own. Returns a dict: ``time_s`` [s] at which the

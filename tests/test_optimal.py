@@ -177,6 +177,10 @@ def test_tracking_resimulation_reproduces_the_ocp_over_the_first_sector(chicane,
     assert np.sqrt(np.mean(run["steer_correction_rad"][on_the_way] ** 2)) < math.radians(1.0)
     open_loop = optimal.resimulate(lap, chicane, until_s_m=end)
     assert np.max(np.abs(open_loop["line_error_m"][open_loop["s_m"] <= end])) > 1.0
+    # And to the end of the track.
+    whole = optimal.resimulate(lap, chicane, tracking=True)
+    assert whole["time_s"] is not None
+    assert abs(whole["time_s"] - lap.lap_time_s) / lap.lap_time_s < 5e-3
 
 
 def test_the_cache_returns_the_stored_result_and_keys_on_parameters(chicane, chicane_laps, cache):
