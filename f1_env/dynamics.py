@@ -11,8 +11,8 @@ load transfer (SEED_NOTES 9). Forces follow the seed's eqs. (1)-(6):
 * magic-formula tyres, eq. (5), capped per axle by the friction ellipse, eq. (6);
 * front brake force applied at the front contact patch, rear brake and drive torques on the
   rear wheel, whose spin dynamics ``I dw/dt = T_drive - T_brake - F_xr r_w`` close the loop
-  (``I`` = wheel inertia + engine inertia x gear ratio^2, the engine being clutched in; a
-  shift's torque cut disengages the engine, torque and inertia alike).
+  (``I`` = wheel inertia + engine inertia x gear ratio^2, the engine being clutched in; across
+  a shift's torque cut the engine's inertia is handed from the old ratio to the new one).
 
 The wheel-spin mode is stiff at low speed (its rate grows like ``C_kappa r_w^2 / (I_w v_x)``) and
 so is the lateral mode, so the continuous state is integrated with the L-stable, second-order
