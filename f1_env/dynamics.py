@@ -337,9 +337,8 @@ def slip_ratio_rear(state: VehicleState, params):
 def engaged_gear(state: VehicleState, params):
     """The gear the engine drives through now: a shift's old gear until its cut is at full
     depth, then the gear selected."""
-    timer = state.shift_timer_s
-    return jnp.where(timer - params.powertrain.shift_time_s > 0.0, state.shift_from_gear,
-                     state.gear)
+    return ptm.drive_gear(state.gear, state.shift_from_gear, state.shift_timer_s,
+                          params.powertrain)
 
 
 def engine_speed_rpm(state: VehicleState, params):

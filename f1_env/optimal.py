@@ -610,21 +610,29 @@ def _solve_nlp(problem: _Problem, z0, lbz, ubz, lbg, ubg, ipopt_options, lam_g0=
 # ----------------------------------------------------------------------------------------------
 
 
+def _gearbox_along(speed_mps, gear0, params, dt):
+    """The environment's gearbox run along the speeds at the substep boundaries ``speed_mps``
+    (n + 1): its state (gear, from_gear, timer) at the start of each of the n substeps."""
+    pt = params.powertrain
+    v = jnp.asarray(speed_mps)
+
+    def body(carry, v01):
+        return ptm.gearbox_update(*carry, v01[0], v01[1], dt, pt), carry
+
+    g0 = jnp.asarray(gear0, jnp.int32)
+    _, box = jax.lax.scan(body, (g0, g0, jnp.asarray(0.0, v.dtype)),
+                          jnp.stack([v[:-1], v[1:]], axis=1))
+    return box
+
+
 def _run_gearbox(time_s, speed_mps, gear0, params):
     """The environment's gearbox at the physics rate along ``speed(time)``: (t, gear, in_shift)
     per substep starting at ``t``, as :func:`f1_env.dynamics.substep` sees them."""
     dt = 1.0 / PHYSICS_HZ
     t = np.arange(0.0, float(time_s[-1]) + dt, dt)
-    v = jnp.asarray(np.interp(np.append(t, t[-1] + dt), time_s, speed_mps))
-    pt = params.powertrain
-
-    def body(carry, v01):
-        drive_gear, in_shift, _ = ptm.shift_state(*carry, dt, pt)
-        return ptm.gearbox_update(*carry, v01[0], v01[1], dt, pt), (drive_gear, in_shift)
-
-    g0 = jnp.asarray(gear0, jnp.int32)
-    init = (g0, g0, jnp.asarray(0.0, v.dtype))
-    _, (gears, shifting) = jax.lax.scan(body, init, jnp.stack([v[:-1], v[1:]], axis=1))
+    box = _gearbox_along(np.interp(np.append(t, t[-1] + dt), time_s, speed_mps), gear0, params,
+                         dt)
+    gears, shifting, _ = jax.vmap(lambda *b: ptm.shift_state(*b, dt, params.powertrain))(*box)
     return t, np.asarray(gears), np.asarray(shifting, float)
 
 
@@ -1104,15 +1112,8 @@ def _reference_on_clock(lap: OptimalLap, params: VehicleParams, dt: float, num_s
     tk = t[:-1]
     u_ref = np.stack([at(lap.steer_rad, tk + dt), at(lap.throttle, tk + 0.5 * dt),
                       at(lap.brake, tk + 0.5 * dt)], axis=1)
-    pt = params.powertrain
-
-    def body(carry, v01):
-        return ptm.gearbox_update(*carry, v01[0], v01[1], dt, pt), carry
-
     g0 = dynamics.initial_state(float(lap.vx_mps[0]), params, dtype=jnp.float64).gear
-    init = (g0, g0, jnp.asarray(0.0, jnp.float64))
-    _, box = jax.lax.scan(body, init, jnp.stack([jnp.asarray(x_ref[:-1, 3]),
-                                                 jnp.asarray(x_ref[1:, 3])], axis=1))
+    box = _gearbox_along(x_ref[:, 3], g0, params, dt)
     return x_ref, u_ref, tuple(np.asarray(b) for b in box)
 
 

@@ -118,12 +118,17 @@ def _cut_span_s(pt):
     return pt.shift_time_s + pt.shift_ramp_s
 
 
+def drive_gear(gear, from_gear, shift_timer_s, pt):
+    """The gear the engine drives through: a shift's ``from_gear`` until its cut is at full
+    depth (``shift_time_s`` before the cut ends), then ``gear``."""
+    return jnp.where(shift_timer_s - pt.shift_time_s > 0.0, from_gear, gear)
+
+
 def shift_state(gear, from_gear, shift_timer_s, dt_s, pt):
     """What the coming substep sees of a shift in progress: ``(drive_gear, in_shift,
     inertia_ratio2)``.
 
-    * ``drive_gear``: the gear the engine drives through: ``from_gear`` until the cut is at
-      full depth at the substep's start, then ``gear``.
+    * ``drive_gear``: :func:`drive_gear` at the substep's start.
     * ``in_shift``: the cut's mean depth over the substep (:func:`torque_cut`).
     * ``inertia_ratio2``: the squared ratio through which the engine's inertia reaches the
       wheels, its mean over the substep: handed over from ``from_gear`` to ``gear`` linearly
@@ -134,13 +139,13 @@ def shift_state(gear, from_gear, shift_timer_s, dt_s, pt):
     start = shift_timer_s - span  # from the substep's start
     in_shift = (_torque_cut_integral(dt_s - start, pt)
                 - _torque_cut_integral(-start, pt)) / dt_s
-    drive_gear = jnp.where(shift_timer_s - pt.shift_time_s > 0.0, from_gear, gear)
+    driving = drive_gear(gear, from_gear, shift_timer_s, pt)
     handed = (_ramp_area(dt_s - start, span) - _ramp_area(-start, span)) / dt_s
     shifting = shift_timer_s > 0.0  # (exact zeros, not rounding, when no shift is in progress)
     in_shift, handed = jnp.where(shifting, in_shift, 0.0), jnp.where(shifting, handed, 1.0)
     ratios = jnp.asarray(pt.gear_ratios)
     ratio2 = (1.0 - handed) * ratios[from_gear] ** 2 + handed * ratios[gear] ** 2
-    return drive_gear, in_shift, ratio2
+    return driving, in_shift, ratio2
 
 
 def _ramp_area(t, ramp):
