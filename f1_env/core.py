@@ -86,6 +86,16 @@ class EnvState:
     reason: jax.Array  # int32, one of REASONS
 
 
+MIN_CONTROL_HZ, MAX_CONTROL_HZ = 1.0, 1000.0  # agent action rate bounds [Hz]
+MAX_PHYSICS_HZ = 20_000.0  # physics substep rate bound [Hz]
+MAX_LAP_TIME_FACTOR = 100.0  # truncation at most this many reference laps
+
+
+def _is_number(value) -> bool:
+    """A real number that is not a bool (``True`` is an int to Python, never a rate or a speed)."""
+    return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
+
+
 def make_params(track, vehicle: VehicleParams | None = None, *, laps=1, start_speed_mps=None,
                 control_hz=50.0, physics_hz=200.0, reward="qss_delta", randomize_start=False,
                 max_lap_time_factor=2.0, off_track_margin_m=1.0, crash_penalty_s=5.0,
@@ -98,17 +108,35 @@ def make_params(track, vehicle: VehicleParams | None = None, *, laps=1, start_sp
     vehicle = VehicleParams() if vehicle is None else vehicle
     if reward not in ("qss_delta", "progress"):
         raise ValueError(f"reward = {reward!r}: must be 'qss_delta' or 'progress'")
-    if not (isinstance(laps, (int, np.integer)) and laps >= 1):
+    if not (isinstance(laps, (int, np.integer)) and not isinstance(laps, (bool, np.bool_))
+            and laps >= 1):
         raise ValueError(f"laps = {laps!r}: must be an integer >= 1")
     if laps > 1 and not track.closed:
         raise ValueError(f"laps = {laps}: track {track.name!r} is open, so only 1 lap")
+    if not isinstance(randomize_start, (bool, np.bool_)):
+        raise ValueError(f"randomize_start = {randomize_start!r}: must be True or False")
     for name, value in (("control_hz", control_hz), ("physics_hz", physics_hz),
                         ("max_lap_time_factor", max_lap_time_factor)):
-        if not (isinstance(value, numbers.Real) and not isinstance(value, bool)
-                and math.isfinite(value) and value > 0):
+        if not (_is_number(value) and math.isfinite(value) and value > 0):
             raise ValueError(f"{name} = {value!r}: must be a positive number")
-    if max_lap_time_factor < 1.0:
-        raise ValueError(f"max_lap_time_factor = {max_lap_time_factor!r}: must be >= 1")
+    # Bounds that keep a step's cost and the float32 clock sane: at most 20 000 substeps.
+    if not MIN_CONTROL_HZ <= control_hz <= MAX_CONTROL_HZ:
+        raise ValueError(f"control_hz = {control_hz!r}: must be in [{MIN_CONTROL_HZ:g}, "
+                         f"{MAX_CONTROL_HZ:g}] Hz")
+    if not physics_hz <= MAX_PHYSICS_HZ:
+        raise ValueError(f"physics_hz = {physics_hz!r}: must be at most {MAX_PHYSICS_HZ:g} Hz")
+    if not 1.0 <= max_lap_time_factor <= MAX_LAP_TIME_FACTOR:
+        raise ValueError(f"max_lap_time_factor = {max_lap_time_factor!r}: must be in [1, "
+                         f"{MAX_LAP_TIME_FACTOR:g}]")
+    for name, value in (("off_track_margin_m", off_track_margin_m),
+                        ("crash_penalty_s", crash_penalty_s)):
+        if not (_is_number(value) and math.isfinite(value) and value >= 0):
+            raise ValueError(f"{name} = {value!r}: must be a number >= 0")
+    noise = np.asarray(start_noise, dtype=object).ravel()
+    if not (noise.size == 3 and all(_is_number(x) and math.isfinite(x) and x >= 0
+                                    for x in noise) and noise[2] < 1):
+        raise ValueError(f"start_noise = {start_noise!r}: must be three numbers >= 0 (n [m], "
+                         f"heading error [rad], speed fraction < 1)")
     ratio = physics_hz / control_hz
     num_substeps = int(round(ratio))
     if num_substeps < 1 or abs(ratio - num_substeps) > 1e-6 * ratio:
@@ -119,7 +147,7 @@ def make_params(track, vehicle: VehicleParams | None = None, *, laps=1, start_sp
     profile = profile or qss.speed_profile(track, vehicle, dtype=dtype)
     if start_speed_mps is None:
         start_speed_mps = float(profile.speed_mps[0]) if track.closed else track.start_speed_mps
-    if not (isinstance(start_speed_mps, numbers.Real) and math.isfinite(start_speed_mps)
+    if not (_is_number(start_speed_mps) and math.isfinite(start_speed_mps)
             and 0.0 <= start_speed_mps <= 120.0):
         raise ValueError(f"start_speed_mps = {start_speed_mps!r}: must be in [0, 120] m/s")
     ref_lap = float(profile.lap_time_s)
@@ -171,7 +199,7 @@ def observation(state: EnvState, params: EnvParams):
     ])
     tail = jnp.stack([
         jnp.clip(slip / SLIP_SCALE, -5.0, 5.0),
-        2.0 * v.gear.astype(s.dtype) / (n_gears - 1) - 1.0,
+        2.0 * v.gear.astype(s.dtype) / max(n_gears - 1, 1) - 1.0,  # one gear reads -1
         2.0 * rpm / RPM_SCALE - 1.0,
         v.steer_rad / vp.steering.max_angle_rad,
     ])
@@ -238,8 +266,12 @@ def step(key, state: EnvState, action, params: EnvParams):
     t1 = t0 + frac * dt
     s_end = jnp.where(crossed, finish, s1)
 
-    # Sector splits: boundaries at k * L / NUM_SECTORS, times interpolated within the step.
-    bounds = finish * jnp.arange(1, params.laps * NUM_SECTORS + 1) / (params.laps * NUM_SECTORS)
+    # Sector splits: boundaries at k * L / NUM_SECTORS, times interpolated within the step. The
+    # last boundary is the finish itself: finish * N / N need not round back to finish, and
+    # progress stops at finish, so a rounded-up last boundary would never be reached.
+    n_splits = params.laps * NUM_SECTORS
+    bounds = finish * jnp.arange(1, n_splits + 1) / n_splits
+    bounds = jnp.where(jnp.arange(n_splits) == n_splits - 1, finish, bounds)
     hit = (s0 < bounds) & (s_end >= bounds) & (state.split_times_s < 0) & finite
     t_hit = t0 + dt * jnp.clip((bounds - s0) / jnp.where(moved > 0, moved, 1.0), 0.0, 1.0)
     t_hit = jnp.where(bounds >= finish, t1, t_hit)

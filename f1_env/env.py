@@ -110,7 +110,7 @@ def _episode_info(split_times_s, reason_code, env_params) -> dict[str, Any]:
     laps_t, sectors = lap_results(np.asarray(split_times_s), env_params.laps)
     reason = core.REASONS[int(reason_code)]
     completed = reason == "lap_completed"
-    info = {"lap_completed": completed, "lap_time_s": laps_t[0] if completed else None,
+    info = {"lap_completed": completed, "lap_time_s": laps_t[0] if completed and laps_t else None,
             "lap_times_s": laps_t, "sector_times_s": sectors,
             "qss_lap_time_s": float(env_params.ref_lap_time_s)}
     if reason == "non_finite":
@@ -333,7 +333,8 @@ class F1LapVectorEnv(VectorEnv):
     def __init__(self, num_envs: int, track="seed_sector", laps=1, start_speed_mps=None,
                  control_hz=50.0, physics_hz=200.0, reward="qss_delta", randomize_start=False,
                  max_lap_time_factor=2.0, params=None, render_mode=None):
-        if not (isinstance(num_envs, (int, np.integer)) and num_envs >= 1):
+        if not (isinstance(num_envs, (int, np.integer)) and not isinstance(num_envs, bool)
+                and num_envs >= 1):
             raise ValueError(f"num_envs = {num_envs!r}: must be an integer >= 1")
         if render_mode is not None:
             raise ValueError("the batched F1Lap-v0 does not render; use a single env")

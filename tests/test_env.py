@@ -555,6 +555,10 @@ BAD_KWARGS = [
     dict(physics_hz=float("inf")), dict(reward="x"), dict(start_speed_mps=-1.0),
     dict(start_speed_mps=float("nan")), dict(max_lap_time_factor=0.5), dict(params="car"),
     dict(render_mode="human"), dict(render_mode="rgb"),
+    # bools are not numbers here; rates and the time limit are bounded
+    dict(laps=True), dict(start_speed_mps=True), dict(control_hz=True),
+    dict(randomize_start="no"), dict(randomize_start=1), dict(physics_hz=1e9),
+    dict(control_hz=1e-300), dict(control_hz=5000.0), dict(max_lap_time_factor=1e308),
 ]
 
 
@@ -570,7 +574,29 @@ def test_invalid_kwargs_raise_value_error(kwargs):
             gymnasium.make("F1Lap-v0", **kwargs)
 
 
-@pytest.mark.parametrize("num_envs", [0, -3, 2.5, "4"])
+@pytest.mark.parametrize("kwargs", [dict(physics_hz=1e9), dict(control_hz=1e-300),
+                                    dict(max_lap_time_factor=1e308), dict(laps=True),
+                                    dict(randomize_start="no"), dict(start_speed_mps=True)],
+                         ids=lambda kw: ",".join(kw))
+def test_invalid_kwargs_fail_fast_with_one_line_naming_the_argument(kwargs):
+    with pytest.raises(ValueError) as err:
+        F1LapEnv(**kwargs)
+    msg = str(err.value)
+    assert "\n" not in msg and msg.startswith(f"{next(iter(kwargs))} = "), msg
+
+
+def test_single_gear_car_has_finite_observations():
+    params = f1_env.VehicleParams().replace(**{"powertrain.gear_ratios": np.array([5.0])})
+    env = F1LapEnv(params=params, start_speed_mps=30.0)
+    obs, _ = env.reset(seed=0)
+    gear = core.OBS_NAMES.index("gear")
+    assert obs[gear] == -1.0
+    for _ in range(20):
+        obs, *_ = env.step(np.array([0.0, 1.0, -1.0], np.float32))
+        assert np.all(np.isfinite(obs)) and obs[gear] == -1.0
+
+
+@pytest.mark.parametrize("num_envs", [0, -3, 2.5, "4", True])
 def test_batch_env_invalid_num_envs(num_envs):
     with pytest.raises(ValueError):
         F1LapVectorEnv(num_envs)
