@@ -39,7 +39,7 @@ def main():
                                stderr=subprocess.PIPE, text=True,
                                env=dict(os.environ, JAX_ENABLE_X64="1"))
 
-    _rule("Seed checks (seed §4-§8)")
+    _rule("Seed checks (docs/physics.md#checks)")
     cd = validation.coast_down()
     pp = validation.powertrain_point()
     pk = validation.peak_power()
@@ -57,7 +57,7 @@ def main():
          "atan(L/R)", "7.41"],
     ])
 
-    _rule("Tyre, eq. (5) (SEED_NOTES 2; peaks found on a grid, Fz = 5 kN)")
+    _rule("Tyre, eq. (5) (docs/physics.md#tyres; peaks found on a grid, Fz = 5 kN)")
     ty = validation.tyre_peaks()
     _table(["curve", "peak at", "peak force [N]", "mu Fz [N]", "far slip [N]"], [
         ["lateral", f"{ty['lateral_peak_deg']:.3f} deg", f"{ty['lateral_peak_n']:.2f}",
@@ -66,7 +66,7 @@ def main():
          f"{ty['mu_fz_n']:.0f}", f"{ty['longitudinal_at_0p5_n']:.0f} at 0.5"],
     ])
 
-    _rule("Constant radius (SEED_NOTES 6) [m/s]")
+    _rule("Constant radius (docs/physics.md#6-a-constant-radius-cornering-check) [m/s]")
     circles = validation.constant_radius_limits([50.0, 100.0, 150.0])
     _table(["R [m]", "measured", "axle bal.", "point mass", "axle+drag", "trim",
             "trim static", "qss", "meas/drag"], [
@@ -88,7 +88,7 @@ def main():
           "ramp. trim: steady bicycle with the body-x load\ntransfer the dynamics has; trim "
           "static: without it (as qss.cornering_limit_mps).")
 
-    _rule("Top speed (SEED_NOTES 3)")
+    _rule("Top speed (docs/physics.md#3-one-powertrain)")
     ts = validation.top_speed_run()
     _table(["quantity", "value"], [
         ["top speed, dynamics [m/s]", f"{ts['top_speed_mps']:.2f} "
@@ -112,7 +112,7 @@ def main():
         [k, f"{v['t_100_s']:.3f}", f"{v['t_200_s']:.3f}", f"{v['max_engine_rpm']:.0f}",
          f"{v['max_slip_ratio']:.3f}", v["gears_used"]] for k, v in ss.items()])
 
-    _rule("QSS reference (SEED_NOTES 7) [s]")
+    _rule("QSS reference (docs/physics.md#qss-reference) [s]")
     q = [validation.qss_lap_times(n) for n in names]
     _table(["track", "axle model", "point mass", "difference", "max speed - limit [m/s]"], [
         [r["track"], f"{r['axle_s']:.3f}", f"{r['point_mass_s']:.3f}",

@@ -1,9 +1,11 @@
 """Dynamic bicycle model in track (Frenet) coordinates, and its integrator.
 
-State (SEED_NOTES 5): progress ``s`` along the centreline, lateral offset ``n`` (left +),
+The equations are specified in ``docs/physics.md``; eq. (N) below refers to its numbers.
+
+State (docs/physics.md#state): progress ``s`` along the centreline, lateral offset ``n`` (left +),
 heading error ``xi`` (car yaw minus centreline heading), body velocities ``vx, vy``, yaw rate
 ``r``, rear-axle wheel speed ``omega``, and the lagged longitudinal acceleration that sets the
-load transfer (SEED_NOTES 9). Forces follow the seed's eqs. (1)-(6):
+load transfer (docs/physics.md#axle-loads). Forces follow eqs. (1)-(6):
 
 * slip angles, eq. (1); rear slip ratio, eq. (2);
 * Newton-Euler in the body frame, eq. (3);
@@ -16,9 +18,10 @@ load transfer (SEED_NOTES 9). Forces follow the seed's eqs. (1)-(6):
 
 The wheel-spin mode is stiff at low speed (its rate grows like ``C_kappa r_w^2 / (I_w v_x)``) and
 so is the lateral mode, so the continuous state is integrated with the L-stable, second-order
-Rosenbrock method ROS2 (Verwer et al. 1999). ROS2 is second order for any step matrix, so it
-uses an analytic block Jacobian of the car on linear tyres (:func:`step_matrix_blocks`): cheap,
-and stable from standstill to top speed with substeps of 5 ms.
+Rosenbrock method ROS2 (Verwer et al. 1999; docs/physics.md#integrator). ROS2 is second order
+for any step matrix, so it uses an analytic block Jacobian of the car on linear tyres
+(:func:`step_matrix_blocks`): cheap, and stable from standstill to top speed with substeps of
+5 ms.
 """
 
 from __future__ import annotations

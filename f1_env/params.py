@@ -1,7 +1,7 @@
 """Vehicle parameters: one frozen, typed pytree, grouped by subsystem.
 
 Defaults are the seed car (a 2022-era F1 car) with the project's decisions applied
-(see the README, "Physics"):
+(``docs/physics.md#parameters``; the reasons in "Departures from the original notebook, and why"):
 
 * CoG 1.95 m behind the front axle and 1.30 m ahead of the rear axle: 40 % front / 60 % rear.
 * Magic-formula coefficients with the lateral peak at 6.5 deg and the longitudinal peak at a
@@ -77,7 +77,7 @@ def _skip(obj) -> bool:
 @_register
 @dataclasses.dataclass(frozen=True, eq=False)
 class Chassis:
-    """Rigid chassis of the bicycle model (seed §1, SEED_NOTES 1)."""
+    """Rigid chassis of the bicycle model (docs/physics.md#parameters, #1-weight-distribution)."""
 
     mass_kg: float = 830.0  # car + driver + mid-stint fuel
     yaw_inertia_kgm2: float = 1350.0
@@ -126,7 +126,8 @@ class Tyre:
 
     Peak positions with these coefficients (E = 0): lateral at tan(pi/(2 C_y)) / B_y = 6.5 deg,
     longitudinal at tan(pi/(2 C_x)) / B_x = 0.100 slip ratio. Past the peak the force falls
-    towards D * sin(C * pi / 2): 0.81 D laterally and 0.52 D longitudinally (race-tyre roll-off).
+    towards D * sin(C * pi / 2): 0.76 D laterally and 0.52 D longitudinally (race-tyre roll-off;
+    docs/physics.md#tyres, #2-tyre-coefficients).
     """
 
     mu: float = 1.7
@@ -233,7 +234,7 @@ class Powertrain:
 @_register
 @dataclasses.dataclass(frozen=True, eq=False)
 class Brakes:
-    """Brake torque split by the bias to both axles (SEED_NOTES 4).
+    """Brake torque split by the bias to both axles (docs/physics.md#4-both-axles-brake).
 
     Full pedal commands the largest total torque at which neither axle exceeds its peak:
     ``min(peak_front / bias, peak_rear / (1 - bias))`` -- 10.3 kN m with the defaults.

@@ -1,4 +1,4 @@
-"""Engine map, gearbox and brakes.
+"""Engine map, gearbox and brakes (docs/physics.md#engine, #gearbox, #brakes).
 
 * Engine torque: PCHIP through the map breakpoints (Fritsch-Carlson slopes with the same end
   conditions as ``scipy.interpolate.PchipInterpolator``), clipped outside the map.
@@ -8,7 +8,7 @@
   from the old gear to the new one, and a rev limiter. Shifts are timed within the substep
   (:func:`gearbox_update`, :func:`shift_state`), so the lap time is a continuous function of
   the car's parameters, not a staircase on the physics step.
-* Brakes: total torque split by the bias to both axles (SEED_NOTES 4).
+* Brakes: total torque split by the bias to both axles (docs/physics.md#brakes).
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 The reference speed ``V(s)`` is the classic forward/backward construction (Casanova 2000,
 ch. 4) over a g-g-V envelope derived from the vehicle model rather than a point-mass circle
-(SEED_NOTES 7):
+(docs/physics.md#qss-reference, #7-a-reference-the-car-can-drive):
 
 * **Lateral**, per axle with yaw balance: in steady cornering the axles carry ``m a_y b/L``
   (front) and ``m a_y a/L`` (rear) of the lateral force; each must fit in ``mu * Fz`` of its

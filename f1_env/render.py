@@ -4,7 +4,7 @@ This is a leaf module: it only reads a track and a recorded trajectory (poses ov
 them. MuJoCo is used purely as a renderer here: the model has no dynamics worth the name, poses are
 written into ``mocap``/``qpos`` and only ``mj_forward`` is run. Nothing in physics, track or the
 environment may import this module: software OpenGL manages some tens of frames/s at 640x480
-(see ``shared/RENDERING.md``), so render evaluation videos from saved trajectories, never inside
+(see ``docs/rendering.md``), so render evaluation videos from saved trajectories, never inside
 training.
 
 Public API

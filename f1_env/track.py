@@ -2,7 +2,7 @@
 
 A track is described by its centreline curvature ``kappa(s)`` [1/m] as a function of arc length
 ``s`` [m] (positive curvature turns left), plus the half widths to the left and right edges [m].
-The world centreline follows from (seed §7)
+The world centreline follows from (docs/physics.md#track-geometry)
 
     psi(s) = psi_0 + int_0^s kappa ds',   X(s) = X_0 + int_0^s cos psi ds',   Y(s) = ... sin psi ...
 
@@ -323,7 +323,7 @@ class Track:
                      start_speed_mps: float | None = None, ds_m: float = 1.0,
                      half_width_left_m: ArrayLike | None = None,
                      half_width_right_m: ArrayLike | None = None) -> Track:
-        """Track from a corner table (seed §7).
+        """Track from a corner table (docs/physics.md#track-geometry).
 
         Args:
             corners: rows ``(s_enter, s_apex_start, s_apex_end, s_exit, R_signed)`` [m]. The

@@ -1,8 +1,9 @@
 """Built-in tracks, by name.
 
 Corner rows are ``(s_enter, s_apex_start, s_apex_end, s_exit, R_signed)`` [m] as in the seed's
-§7 table (clothoid in, constant-radius arc, clothoid out; R > 0 is a left-hander); everything
-between corners is straight. All tracks are 12 m wide (half width 6 m each side).
+corner table (docs/physics.md#track-geometry: clothoid in, constant-radius arc, clothoid out;
+R > 0 is a left-hander); everything between corners is straight. All tracks are 12 m wide
+(half width 6 m each side).
 
 ``seed_sector`` -- the seed's sector, open, 3 100 m, standing start at s = 0 with 60 m/s:
 

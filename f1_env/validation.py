@@ -1,6 +1,6 @@
 """Validation experiments for the vehicle model: pure functions that return numbers.
 
-Each experiment says which check it implements (seed section or SEED_NOTES item) and returns a
+Each experiment says which check of ``docs/physics.md`` it implements and returns a
 dict of plain Python floats (or small lists), so tests can assert on it and
 ``benchmarks/physics_report.py`` can print it. Nothing here prints or plots.
 
@@ -12,17 +12,19 @@ drivers written here, or from :func:`f1_env.simulate.simulate_lap` with the QSS 
 
 Experiments:
 
-* :func:`coast_down` -- seed §5: drag deceleration at 50 m/s.
-* :func:`powertrain_point` -- seed §6: 120 rad/s wheel speed in 3rd, full throttle.
-* :func:`peak_power` -- seed §4: peak of the engine map's power curve.
-* :func:`kinematic_steer_deg` -- seed §8: the kinematic steer angle ``atan(L / R)``.
-* :func:`tyre_peaks` -- SEED_NOTES 2: peak positions of eq. (5), found on a grid.
+* :func:`coast_down` -- #checks: drag deceleration at 50 m/s.
+* :func:`powertrain_point` -- #checks: 120 rad/s wheel speed in 3rd, full throttle.
+* :func:`peak_power` -- #checks: peak of the engine map's power curve.
+* :func:`kinematic_steer_deg` -- #checks: the kinematic steer angle ``atan(L / R)``.
+* :func:`tyre_peaks` -- #2-tyre-coefficients: peak positions of eq. (5), found on a grid.
 * :func:`cornering_predictions`, :func:`constant_radius_limit`,
-  :func:`constant_radius_limits` -- SEED_NOTES 6: the constant-radius test.
-* :func:`top_speed_run` -- SEED_NOTES 3: top speed from power against drag.
+  :func:`constant_radius_limits` -- #6-a-constant-radius-cornering-check: the constant-radius
+  test.
+* :func:`top_speed_run` -- #3-one-powertrain: top speed from power against drag.
 * :func:`standing_start` -- 0-100 and 0-200 km/h, traction-limited and full-throttle.
 * :func:`qss_lap_times`, :func:`qss_driver_lap`, :func:`convergence`,
-  :func:`float64_laps` -- SEED_NOTES 7 and the integrator: the QSS reference, the QSS driver
+  :func:`float64_laps` -- #7-a-reference-the-car-can-drive and #integrator: the QSS reference,
+  the QSS driver
   against it, the physics step and the float precision.
 """
 
@@ -114,7 +116,8 @@ def _car(params):
 
 
 def coast_down(params=None, speed_mps=50.0):
-    """Seed §5: longitudinal acceleration [m/s^2] coasting straight at ``speed_mps``.
+    """Longitudinal acceleration [m/s^2] coasting straight at ``speed_mps``
+    (docs/physics.md#checks).
 
     Read from :func:`f1_env.dynamics.outputs` (wheels rolling freely, no pedals, straight
     track); the prediction is pure drag, ``-rho C_D A V^2 / (2 m)`` (seed: -2.029 m/s^2).
@@ -132,8 +135,9 @@ def coast_down(params=None, speed_mps=50.0):
 
 
 def powertrain_point(params=None, omega_wheel_radps=120.0, gear=3):
-    """Seed §6: engine speed [rpm] and wheel torque [N m] at ``omega_wheel_radps`` in ``gear``
-    (1-based), full throttle, no shift in progress. Seed: 8 021 rpm and 3 425 N m in 3rd.
+    """Engine speed [rpm] and wheel torque [N m] at ``omega_wheel_radps`` in ``gear`` (1-based),
+    full throttle, no shift in progress. Seed: 8 021 rpm and 3 425 N m in 3rd
+    (docs/physics.md#checks).
 
     Returns the package's values and a SciPy re-derivation
     (``rpm = omega * ratio * 60 / 2 pi``, ``T = T_map(rpm) * ratio * eta``).
@@ -151,7 +155,8 @@ def powertrain_point(params=None, omega_wheel_radps=120.0, gear=3):
 
 
 def peak_power(params=None):
-    """Seed §4: peak power [kW] of the full-throttle engine map and where it lies [rpm].
+    """Peak power [kW] of the full-throttle engine map and where it lies [rpm]
+    (docs/physics.md#checks).
 
     Found on a 0.1 rpm grid over the map with :func:`f1_env.powertrain.engine_torque_nm`
     (seed: 722 kW at 13 139 rpm on its 400-point grid), and with SciPy's PCHIP.
@@ -170,15 +175,16 @@ def peak_power(params=None):
 
 
 def kinematic_steer_deg(radius_m, params=None):
-    """Seed §8: kinematic (Ackermann) road-wheel angle ``atan(L / R)`` [deg]; 7.41 at 25 m."""
+    """Kinematic (Ackermann) road-wheel angle ``atan(L / R)`` [deg]; 7.41 at 25 m
+    (docs/physics.md#checks)."""
     params = _default(params)
     wheelbase = _f(params.chassis.cog_to_front_m) + _f(params.chassis.cog_to_rear_m)
     return math.degrees(math.atan(wheelbase / radius_m))
 
 
 def tyre_peaks(params=None, fz_n=5000.0):
-    """SEED_NOTES 2: where eq. (5) peaks, found on a fine grid of the package's
-    :func:`f1_env.tyre.magic_formula` (not its ``peak_slip``), and the peak values [N].
+    """Where eq. (5) peaks, found on a fine grid of the package's :func:`f1_env.tyre.magic_formula`
+    (not its ``peak_slip``), and the peak values [N] (docs/physics.md#2-tyre-coefficients).
 
     Grids: slip angle 0..20 deg in 1e-4 deg steps, slip ratio 0..0.5 in 1e-6 steps.
     The far-slip values (20 deg, slip ratio 0.5) show the roll-off after the peak.
@@ -200,7 +206,7 @@ def tyre_peaks(params=None, fz_n=5000.0):
 
 
 # ----------------------------------------------------------------------------------------------
-# Constant radius (SEED_NOTES 6)
+# Constant radius (docs/physics.md#6-a-constant-radius-cornering-check)
 # ----------------------------------------------------------------------------------------------
 
 
@@ -217,8 +223,9 @@ def circle_track(radius_m, half_width_m=6.0, num_points=629) -> Track:
 
 
 def _axle_balance(radius_m, c):
-    """SEED_NOTES 6 formula per axle: ``V_i = sqrt(mu g / (1/R - mu beta_i q' / (share_i m)))``
-    with ``q' = rho C_L A / 2``; inf where the denominator is not positive."""
+    """Eq. (16) of docs/physics.md per axle,
+    ``V_i = sqrt(mu g / (1/R - mu beta_i q' / (share_i m)))`` with ``q' = rho C_L A / 2``; inf
+    where the denominator is not positive."""
     wheelbase = c["a"] + c["b"]
     q = 0.5 * c["rho"] * c["cla"]
     out = []
@@ -254,7 +261,8 @@ def _trimmed_bicycle(radius_m, c, *, body_x_transfer=True):
     the steer angle delta from eq. (1); the rear must also deliver
     ``drag + F_yf sin(delta) - m v_y r`` longitudinally. With ``body_x_transfer`` the body-x
     acceleration ``-v_y r`` moves load ``m a_x h / L`` to the rear, as the dynamics does
-    (SEED_NOTES 9 with a_x in the body frame); without it, the loads are static plus aero.
+    (docs/physics.md#axle-loads, with a_x in the body frame); without it, the loads are static
+    plus aero.
     Returns (V_lim, dict of the trim at V_lim) -- angles in degrees.
     """
     wheelbase = c["a"] + c["b"]
@@ -291,7 +299,8 @@ def _trimmed_bicycle(radius_m, c, *, body_x_transfer=True):
 
 
 def cornering_predictions(radius_m, params=None):
-    """SEED_NOTES 6: predictions of the steady cornering limit [m/s] on radius ``radius_m``.
+    """Predictions of the steady cornering limit [m/s] on radius ``radius_m``
+    (docs/physics.md#6-a-constant-radius-cornering-check).
 
     * ``axle_front_mps``, ``axle_rear_mps``, ``axle_balance_mps`` (their min): each axle
       carries its static-load share of ``m a_y`` and gets its aero share of the downforce.
@@ -299,7 +308,7 @@ def cornering_predictions(radius_m, params=None):
     * ``axle_drag_mps``: the axle balance with the rear friction circle also carrying drag.
     * ``trimmed_bicycle_mps`` (+ ``trim``): the steady bicycle of :func:`_trimmed_bicycle`,
       with the body-x load transfer that the dynamics has; ``trimmed_bicycle_static_mps``
-      without it (the SEED_NOTES "trimmed bicycle ~51.6 m/s" at 100 m).
+      without it (51.5 m/s at 100 m, docs/physics.md#6-a-constant-radius-cornering-check).
     * ``qss_mps``: the package's :func:`f1_env.qss.cornering_limit_mps` (body slip and steer
       terms, no transfer in steady cornering).
     All but the last are computed here, independently of the package.
@@ -471,7 +480,8 @@ def constant_radius_limits(radii_m, params=None, *, ramp_mps2=0.1, start_fractio
                            end_fraction=1.05, n_tol_m=0.5, tracking_tol_mps=0.15,
                            window_s=2.0, settle_s=12.0, control_hz=50.0, physics_hz=200.0,
                            gains: CircleDriverGains | None = None):
-    """SEED_NOTES 6, the constant-radius test, for several radii at once (one compile).
+    """The constant-radius test (docs/physics.md#6-a-constant-radius-cornering-check), for several
+    radii at once (one compile).
 
     For each radius R: a closed circle of half width 6 m; the car starts on it at
     ``start_fraction`` x the lowest prediction (axle balance with drag) in its cornering trim
@@ -524,9 +534,10 @@ def constant_radius_limits(radii_m, params=None, *, ramp_mps2=0.1, start_fractio
 
 
 def constant_radius_limit(radius_m, params=None, **kwargs):
-    """SEED_NOTES 6 for one radius; see :func:`constant_radius_limits` for the method and the
-    keyword arguments. Expected (SEED_NOTES) at R = 100 m: axle balance 52.8 m/s, point mass
-    54.5, with drag 52.4, a trimmed bicycle (no body-x load transfer) ~51.6."""
+    """The constant-radius test for one radius; see :func:`constant_radius_limits` for the method
+    and the keyword arguments. Expected (docs/physics.md#6-a-constant-radius-cornering-check) at
+    R = 100 m: axle balance 52.8 m/s, point mass 54.5, with drag 52.4, a trimmed bicycle (no
+    body-x load transfer) ~51.5."""
     return constant_radius_limits([radius_m], params, **kwargs)[0]
 
 
@@ -542,10 +553,11 @@ def straight_track(length_m=6000.0, start_speed_mps=0.0) -> Track:
 
 
 def power_drag_balance(params=None):
-    """SEED_NOTES 3, re-derived in NumPy/SciPy: per gear, the speed [m/s] where the full-throttle
-    force ``T(rpm) ratio eta / r_w`` meets drag ``rho C_D A V^2 / 2``, with the rpm of the
-    road speed (no slip), the map by ``PchipInterpolator`` (clipped) and a hard cut at the rev
-    limit (then that gear's top is the speed at the rev limit). The best gear is the fastest.
+    """Top speed (docs/physics.md#3-one-powertrain) re-derived in NumPy/SciPy: per gear, the speed
+    [m/s] where the full-throttle force ``T(rpm) ratio eta / r_w`` meets drag
+    ``rho C_D A V^2 / 2``, with the rpm of the road speed (no slip), the map by
+    ``PchipInterpolator`` (clipped) and a hard cut at the rev limit (then that gear's top is the
+    speed at the rev limit). The best gear is the fastest.
     Also the speed at which the shift schedule would leave each gear (upshift rpm).
     """
     params = _default(params)
@@ -599,9 +611,9 @@ def _traction_control(slip, params):
 
 def top_speed_run(params=None, *, start_speed_mps=60.0, duration_s=60.0, control_hz=50.0,
                   physics_hz=200.0):
-    """SEED_NOTES 3: full throttle on a 6 km straight from ``start_speed_mps`` until the speed
-    settles; compared with :func:`power_drag_balance` (independent) and
-    :func:`f1_env.qss.top_speed_mps` (the package's reference).
+    """Top speed (docs/physics.md#3-one-powertrain): full throttle on a 6 km straight from
+    ``start_speed_mps`` until the speed settles; compared with :func:`power_drag_balance`
+    (independent) and :func:`f1_env.qss.top_speed_mps` (the package's reference).
 
     Returns the top speed [m/s], the gear at top speed (1-based), how much the speed still
     changed over the last 5 s, and the predictions.
@@ -668,7 +680,8 @@ def standing_start(params=None, *, duration_s=8.0, control_hz=1000.0, physics_hz
 
 
 def qss_lap_times(track_name, params=None):
-    """SEED_NOTES 7: QSS lap time [s] of the axle model and of the seed's point mass."""
+    """docs/physics.md#7-a-reference-the-car-can-drive: QSS lap time [s] of the axle model and of
+    the seed's point mass."""
     params = _default(params)
     track = tracks.get(track_name)
     axle = qss.speed_profile(track, params)

@@ -1,7 +1,7 @@
 """End-to-end smoke test of ``evaluate.py`` on a small budget: one QSS lap, a 20-frame video.
 
 The script runs as a subprocess, as a user would run it. Software OpenGL is slow, so the video is
-capped at 20 small frames (see ``shared/RENDERING.md``).
+capped at 20 small frames (see ``docs/rendering.md``).
 """
 
 import json

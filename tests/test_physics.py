@@ -3,7 +3,7 @@
 Layered as STYLE 7 asks: seed checks and closed-form results first, then properties
 (symmetry, limits, the friction ellipse), then closed-loop experiments (constant radius, top
 speed, standing start, laps), then the numerics (integrator step, float precision, jit/vmap/
-grad) and input validation. Expected numbers are the seed notebook's printed values,
+grad) and input validation. Expected numbers are the seed's printed values (docs/physics.md),
 formulas evaluated here, or SciPy -- never values read back from the code under test.
 
 float64 checks run in a subprocess of this interpreter (``jax_enable_x64`` on from the start),
@@ -37,7 +37,8 @@ from f1_env.tyre import friction_ellipse, magic_formula
 
 TRACKS = tracks.names()
 
-# Seed §1 (copied from the notebook), with SEED_NOTES 1 applied (CoG->front 1.95, ->rear 1.30).
+# The seed's parameters (docs/physics.md#parameters), with the weight distribution of
+# docs/physics.md#1-weight-distribution (CoG->front 1.95, ->rear 1.30).
 SEED = dict(mass_kg=830.0, yaw_inertia_kgm2=1350.0, cog_to_front_m=1.95, cog_to_rear_m=1.30,
             cog_height_m=0.32, rho=1.225, cla=3.5, cda=1.1, balance_front=0.45, mu=1.7,
             engine_rpm=[1500., 3000., 5000., 7000., 9000., 10500., 12000., 13500., 15000.],
@@ -49,7 +50,7 @@ RPM_PER_RADPS = 60.0 / (2.0 * math.pi)
 
 
 def seed_engine_torque(rpm):
-    """The seed's engine map: PCHIP through its breakpoints, clipped (seed §4)."""
+    """The seed's engine map: PCHIP through its breakpoints, clipped (docs/physics.md#engine)."""
     x = np.asarray(SEED["engine_rpm"])
     return PchipInterpolator(x, SEED["engine_torque"])(np.clip(rpm, x[0], x[-1]))
 
@@ -150,7 +151,7 @@ def circle_results():
 
 
 # ----------------------------------------------------------------------------------------------
-# Seed checks (seed §1-§8, SEED_NOTES "kept as the seed has it")
+# Seed checks (docs/physics.md#checks, #kept-from-the-notebook)
 # ----------------------------------------------------------------------------------------------
 
 
@@ -173,13 +174,13 @@ def test_defaults_are_the_seed_car(params):
         SEED["rev_limit_rpm"], SEED["efficiency"], SEED["wheel_radius_m"])
     assert (br.peak_torque_front_nm, br.peak_torque_rear_nm, br.bias_front) == (
         SEED["brake_peak_nm"], SEED["brake_peak_nm"], SEED["bias_front"])
-    # SEED_NOTES 1: 40 % front / 60 % rear static.
+    # docs/physics.md#1-weight-distribution: 40 % front / 60 % rear static.
     assert ch.cog_to_rear_m / (ch.cog_to_front_m + ch.cog_to_rear_m) == pytest.approx(0.4)
 
 
 def test_coast_down(params):
     res = validation.coast_down(params, 50.0)
-    assert res["ax_mps2"] == pytest.approx(-2.029, abs=5e-4)  # seed §5 printed value
+    assert res["ax_mps2"] == pytest.approx(-2.029, abs=5e-4)  # the seed's printed value
     drag = -0.5 * SEED["rho"] * SEED["cda"] * 50.0 ** 2 / SEED["mass_kg"]
     # float32: omega = v / r_w times r_w is off by one ulp, a slip ratio of ~1e-7 that the
     # rear tyre's ~3e5 N per unit slip turns into ~0.03 N (1e-5 of the drag).
@@ -189,7 +190,7 @@ def test_coast_down(params):
 
 def test_powertrain_point(params):
     res = validation.powertrain_point(params, 120.0, 3)
-    assert round(res["engine_rpm"]) == 8021  # seed §6
+    assert round(res["engine_rpm"]) == 8021  # the seed's printed values
     assert round(res["wheel_torque_nm"]) == 3425
     rpm = 120.0 * 7.0 * RPM_PER_RADPS
     assert res["engine_rpm"] == pytest.approx(rpm, rel=1e-6)
@@ -199,7 +200,7 @@ def test_powertrain_point(params):
 
 def test_peak_power(params):
     res = validation.peak_power(params)
-    assert round(res["peak_kw"]) == 722  # seed §4
+    assert round(res["peak_kw"]) == 722  # the seed's printed value
     assert abs(res["peak_rpm"] - 13150.0) < 50.0
     grid = np.arange(1500.0, 15000.0, 0.1)
     power = seed_engine_torque(grid) * grid / RPM_PER_RADPS / 1e3
@@ -232,7 +233,7 @@ def test_pchip_matches_scipy_float32():
 
 
 # ----------------------------------------------------------------------------------------------
-# Tyre (SEED_NOTES 2) and the friction ellipse, eq. (6)
+# Tyre (docs/physics.md#2-tyre-coefficients) and the friction ellipse, eq. (6)
 # ----------------------------------------------------------------------------------------------
 
 
@@ -297,7 +298,7 @@ def test_friction_ellipse_along_a_qss_driver_lap(params):
 
 
 # ----------------------------------------------------------------------------------------------
-# Brakes (SEED_NOTES 4)
+# Brakes (docs/physics.md#4-both-axles-brake)
 # ----------------------------------------------------------------------------------------------
 
 
@@ -484,7 +485,7 @@ def test_rev_limiter_holds_a_full_throttle_launch(launch):
 
 
 # ----------------------------------------------------------------------------------------------
-# Constant radius (SEED_NOTES 6)
+# Constant radius (docs/physics.md#6-a-constant-radius-cornering-check)
 # ----------------------------------------------------------------------------------------------
 
 
@@ -522,7 +523,7 @@ def test_constant_radius_limit(circle_results, radius):
 
 
 # ----------------------------------------------------------------------------------------------
-# Straight line (SEED_NOTES 3)
+# Straight line (docs/physics.md#3-one-powertrain)
 # ----------------------------------------------------------------------------------------------
 
 
@@ -534,7 +535,7 @@ def test_power_drag_balance_independent():
     force = float(seed_engine_torque(rpm)) * 4.3 * SEED["efficiency"] / SEED["wheel_radius_m"]
     assert force == pytest.approx(0.5 * SEED["rho"] * SEED["cda"] * v * v, rel=1e-6)
     assert res["balance_gear"] == 6
-    assert v == pytest.approx(99.4, abs=0.05)  # SEED_NOTES
+    assert v == pytest.approx(99.4, abs=0.05)  # docs/physics.md#3-one-powertrain
     assert res["upshift_speed_mps"][5] == pytest.approx(111.0, abs=0.1)  # 7th is never reached
 
 
@@ -568,7 +569,7 @@ def test_standing_start(launch):
 
 
 # ----------------------------------------------------------------------------------------------
-# QSS reference (SEED_NOTES 7) and the QSS driver
+# QSS reference (docs/physics.md#7-a-reference-the-car-can-drive) and the QSS driver
 # ----------------------------------------------------------------------------------------------
 
 

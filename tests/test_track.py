@@ -22,7 +22,7 @@ DATA = Path(__file__).parent / "data"
 ELLIPSE_CSV = DATA / "ellipse_300x200.csv"  # a = 300 m, b = 200 m, 200 points uniform in angle
 ELLIPSE_A_M, ELLIPSE_B_M = 300.0, 200.0
 
-SEED_CORNERS = [  # seed §7, copied from the notebook
+SEED_CORNERS = [  # the seed's corner table, docs/physics.md#track-geometry
     (350.0, 430.0, 520.0, 600.0, +150.0),
     (800.0, 840.0, 900.0, 950.0, +40.0),
     (980.0, 1010.0, 1040.0, 1080.0, -40.0),
@@ -33,7 +33,7 @@ CLOSED_TRACKS = ["gp_circuit", "short_circuit"]
 
 
 def seed_kappa(s):
-    """The seed's kappa_track(s), re-implemented in numpy (seed §7)."""
+    """The seed's kappa_track(s), re-implemented in numpy (docs/physics.md#track-geometry)."""
     s = np.asarray(s, dtype=np.float64)
     out = np.zeros_like(s)
     for s_e, s_as, s_ae, s_x, radius in SEED_CORNERS:
