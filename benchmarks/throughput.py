@@ -27,8 +27,11 @@ import argparse
 import dataclasses
 import os
 import platform
+import re
+import tempfile
 import time
 import warnings
+from pathlib import Path
 
 import gymnasium as gym
 import jax
@@ -61,9 +64,37 @@ QUICK = Budget(single_s=1.0, batch_s=1.0, core_steps=50, ppo_warmup_steps=2048,
                ppo_steps=4096)
 
 
+def make_env(env_id: str) -> gym.Env:
+    """``gymnasium.make(env_id)``; HalfCheetah-v5 from its model without ``settotalmass``.
+
+    MuJoCo has deprecated that compiler attribute of Gymnasium's ``half_cheetah.xml`` and logs a
+    warning for it on every load (into ``MUJOCO_LOG.TXT`` in the working directory). The same
+    model is compiled without it and given the same total mass as MuJoCo advises, with
+    ``mj_setTotalmass`` and ``mj_setConst``: masses, inertias and steps are identical.
+    """
+    if env_id != "HalfCheetah-v5":
+        return gym.make(env_id)
+    import mujoco
+    from gymnasium.envs.mujoco import half_cheetah_v5
+
+    xml = (Path(half_cheetah_v5.__file__).parent / "assets" / "half_cheetah.xml").read_text()
+    found = re.search(r'settotalmass="([^"]+)"', xml)
+    if found is None:
+        return gym.make(env_id)
+    total_mass_kg = float(found.group(1))
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "half_cheetah.xml"
+        path.write_text(re.sub(r'\s+settotalmass="[^"]*"', "", xml))
+        env = gym.make(env_id, xml_file=str(path))
+    model, data = env.unwrapped.model, env.unwrapped.data
+    mujoco.mj_setTotalmass(model, total_mass_kg)
+    mujoco.mj_setConst(model, data)
+    return env
+
+
 def single_env_rate(env_id: str, seconds: float, seed: int = 0) -> float:
-    """env.step calls per second of one ``gymnasium.make(env_id)`` env, random actions."""
-    env = gym.make(env_id)
+    """env.step calls per second of one ``make_env(env_id)`` env, random actions."""
+    env = make_env(env_id)
     env.action_space.seed(seed)
     actions = [env.action_space.sample() for _ in range(4096)]
     # Warm-up: the first F1Lap step compiles, and the first episode end compiles the eager
