@@ -70,7 +70,45 @@ def _positive(owner, obj, *names):
         _check(owner, n, getattr(obj, n), lambda a: np.all(a > 0), "> 0")
 
 
+_ARRAY_FIELDS = frozenset({"engine_rpm", "engine_torque_nm", "gear_ratios"})
+
+
+def _coerce_fields(obj) -> None:
+    """Check that every field is a number or a numeric array, naming the field otherwise.
+
+    Lists and tuples of numbers are accepted for the array fields (breakpoints, ratios) and
+    become arrays; NumPy arrays are copied read-only, so that the frozen parameters cannot be
+    edited in place. JAX tracers and abstract values pass unchecked (parameters built inside
+    ``jit``/``grad``).
+    """
+    owner = type(obj).__name__
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        if isinstance(value, (jax.core.Tracer, jax.ShapeDtypeStruct)):
+            continue
+        if isinstance(value, (bool, np.bool_)):
+            raise TypeError(f"{owner}.{f.name} = {value!r}: must be a number, not a bool")
+        if isinstance(value, (int, float, np.integer, np.floating)):
+            continue
+        if isinstance(value, (list, tuple)) and f.name in _ARRAY_FIELDS:
+            value = np.asarray(value) if value else np.zeros(0)
+        if isinstance(value, (np.ndarray, jax.Array)) and value.dtype.kind in "iuf":
+            if isinstance(value, np.ndarray):
+                value = np.array(value)  # a private copy, then frozen
+                value.flags.writeable = False
+                object.__setattr__(obj, f.name, value)
+            continue
+        original = getattr(obj, f.name)
+        what = (f"a {type(original).__name__} with non-numeric items"
+                if isinstance(original, (list, tuple)) else f"an array of {value.dtype}"
+                if isinstance(value, (np.ndarray, jax.Array)) else type(value).__name__)
+        kind = "a 1-D array (or list) of numbers" if f.name in _ARRAY_FIELDS else (
+            "a number (int, float, or a NumPy/JAX array of them)")
+        raise TypeError(f"{owner}.{f.name} = {original!r}: must be {kind}, got {what}")
+
+
 def _skip(obj) -> bool:
+    _coerce_fields(obj)
     return not all(_concrete(getattr(obj, f.name)) for f in dataclasses.fields(obj))
 
 
@@ -284,6 +322,13 @@ class VehicleParams:
     powertrain: Powertrain = dataclasses.field(default_factory=Powertrain)
     brakes: Brakes = dataclasses.field(default_factory=Brakes)
     steering: Steering = dataclasses.field(default_factory=Steering)
+
+    def __post_init__(self):
+        for group, cls in _GROUPS.items():
+            value = getattr(self, group)
+            if not isinstance(value, cls):
+                raise TypeError(f"VehicleParams.{group} must be a {cls.__name__}, got "
+                                f"{type(value).__name__}")
 
     def replace(self, **changes: Any) -> "VehicleParams":
         """Return a copy with ``group.field`` entries changed (validated like the constructor)."""

@@ -720,3 +720,42 @@ def test_hunting_gearbox_is_rejected(params):
     with pytest.raises(ValueError, match="hunt"):
         params.replace(**{"powertrain.gear_ratios": np.array([12.0, 7.0, 5.8, 4.9, 4.3, 3.8,
                                                               3.5])})
+
+
+@pytest.mark.parametrize("field,value", [
+    ("chassis.mass_kg", [830.0]), ("chassis.mass_kg", "830"), ("chassis.mass_kg", None),
+    ("chassis.mass_kg", __import__("decimal").Decimal("830")), ("aero.drag_area_m2", True),
+    ("tyre.mu", 1.7j), ("powertrain.gear_ratios", "12,9,7"),
+    ("powertrain.gear_ratios", [12.0, None, 7.0]), ("powertrain.engine_rpm", None),
+    ("brakes.bias_front", np.array(["0.58"])),
+])
+def test_parameters_of_the_wrong_type_raise_naming_the_field(params, field, value):
+    group, name = field.split(".")
+    owner = type(getattr(params, group)).__name__
+    with pytest.raises(TypeError) as err:
+        params.replace(**{field: value})
+    msg = str(err.value)
+    assert msg.startswith(f"{owner}.{name} = ") and "\n" not in msg, msg
+
+
+def test_array_parameters_accept_lists_and_are_frozen(params):
+    ratios = [12.0, 9.0, 7.0, 5.8, 4.9, 4.3, 3.8]
+    p = params.replace(**{"powertrain.gear_ratios": ratios})
+    np.testing.assert_array_equal(p.powertrain.gear_ratios, ratios)
+    for arr in (p.powertrain.gear_ratios, params.powertrain.engine_torque_nm):
+        with pytest.raises(ValueError, match="read-only"):
+            arr[0] = 1.0
+    mine = np.array(ratios)
+    p = params.replace(**{"powertrain.gear_ratios": mine})
+    mine[0] = 99.0  # the caller's array stays the caller's
+    assert p.powertrain.gear_ratios[0] == 12.0
+    # Parameters built inside a transformation are not checked (tracers pass through).
+    g = jax.grad(lambda m: params.replace(**{"chassis.mass_kg": m}).chassis.mass_kg ** 2)(2.0)
+    assert g == pytest.approx(4.0)
+
+
+def test_a_sub_record_of_the_wrong_type_raises():
+    from f1_env.params import Aero
+
+    with pytest.raises(TypeError, match=r"^VehicleParams.tyre must be a Tyre, got Aero$"):
+        VehicleParams(tyre=Aero())
