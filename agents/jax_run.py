@@ -1,0 +1,345 @@
+"""``train.py --backend jax``: a PPO run of :mod:`agents.ppo_jax`, with its records.
+
+One program trains every seed of ``--seeds`` side by side. Every ``--eval-freq`` env steps
+each seed's deterministic policy is evaluated in JAX from the same randomized starts
+(completion rate, mean lap time), logged to TensorBoard and to ``curve.csv``, and the best so
+far (completion rate, then lap time) is exported as a standard SB3 ``PPO`` zip. The run folder
+(one sub-folder ``seed_<k>/`` per seed when there are several)::
+
+    best_model.zip  final_model.zip   SB3 PPO models (observation normalisation folded in)
+    checkpoint.npz                    the whole training state (for --resume)
+    curve.csv  learning_curve.png     evaluations against env steps and wall time
+    tb/                               TensorBoard scalars
+    run.json                          arguments, hyperparameters, versions, evaluations
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import datetime
+import json
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from agents.training import write_json as write_json_atomic
+
+ENV_ID = "F1Lap-v0"
+BACKEND = "jax"
+RUN_KEYS = ("n_timesteps", "env_kwargs")
+
+
+class RunError(ValueError):
+    """Bad configuration or input for a JAX run (reported in one line, exit code 2)."""
+
+
+def load_config(path: Path, algo: str = "ppo", env_id: str = ENV_ID):
+    """``(PPOConfig, env_kwargs, n_timesteps)`` from the YAML entry ``algo`` -> ``env_id``."""
+    from agents.ppo_jax import PPOConfig
+
+    try:
+        doc = yaml.safe_load(Path(path).read_text())
+    except OSError as exc:
+        raise RunError(f"cannot read hyperparameter file {path}: {exc.strerror}") from None
+    except yaml.YAMLError as exc:
+        raise RunError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
+    entry = (doc or {}).get(algo, {}).get(env_id) if isinstance(doc, dict) else None
+    if not isinstance(entry, dict):
+        raise RunError(f"{path}: no '{algo}: {env_id}:' entry")
+    fields = {f.name for f in dataclasses.fields(PPOConfig)}
+    unknown = sorted(set(entry) - fields - set(RUN_KEYS))
+    if unknown:
+        raise RunError(f"{path}: unknown key(s) {', '.join(unknown)} for the jax backend's "
+                       f"{algo} (known: {', '.join(sorted(fields | set(RUN_KEYS)))})")
+    kw = {k: tuple(v) if isinstance(v, list) else v for k, v in entry.items() if k in fields}
+    cfg = PPOConfig(**kw)
+    try:
+        cfg.check()
+    except ValueError as exc:
+        raise RunError(f"{path}: {exc}") from None
+    n_timesteps = entry.get("n_timesteps", 10_000_000)
+    env_kwargs = dict(entry.get("env_kwargs") or {})
+    return cfg, env_kwargs, int(n_timesteps)
+
+
+@dataclasses.dataclass
+class SeedRecord:
+    """What one seed's folder records."""
+
+    seed: int
+    folder: Path
+    evaluations: list = dataclasses.field(default_factory=list)
+    best: dict | None = None
+
+
+def _evaluation(timesteps, wall_s, completed, lap_s) -> dict:
+    completed = np.asarray(completed, bool)
+    laps = np.asarray(lap_s, float)[completed]
+    return dict(timesteps=int(timesteps), wall_time_s=round(float(wall_s), 1),
+                episodes=int(completed.size), completion_rate=float(completed.mean()),
+                mean_lap_time_s=float(laps.mean()) if laps.size else None,
+                best_lap_time_s=float(laps.min()) if laps.size else None)
+
+
+def _score(ev: dict) -> tuple[float, float]:
+    lap = ev["mean_lap_time_s"]
+    return (ev["completion_rate"], -lap if lap is not None else -math.inf)
+
+
+def save_checkpoint(path: Path, state, meta: dict) -> None:
+    import jax
+
+    leaves = [np.asarray(x) for x in jax.tree_util.tree_leaves(state)]
+    tmp = path.with_name(f".{path.stem}.{int(time.time() * 1e6)}.npz")
+    np.savez(tmp, meta=np.asarray(json.dumps(meta)), **{f"leaf_{i}": x
+                                                         for i, x in enumerate(leaves)})
+    tmp.replace(path)
+
+
+def load_checkpoint(path: Path):
+    """(meta, leaves) of a ``checkpoint.npz`` written by :func:`save_checkpoint`."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            meta = json.loads(str(z["meta"]))
+            leaves = [z[f"leaf_{i}"] for i in range(len(z.files) - 1)]
+    except (OSError, ValueError, KeyError) as exc:
+        raise RunError(f"cannot resume from {path}: not a jax-backend checkpoint "
+                       f"({type(exc).__name__})") from None
+    if meta.get("backend") != BACKEND:
+        raise RunError(f"cannot resume from {path}: not a jax-backend checkpoint")
+    return meta, leaves
+
+
+def plot_curves(records: list[SeedRecord], qss_lap_s: float, path: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 2, figsize=(11, 6.5), sharey="row")
+    for rec in records:
+        evs = rec.evaluations
+        if not evs:
+            continue
+        steps = np.array([e["timesteps"] for e in evs]) / 1e6
+        wall = np.array([e["wall_time_s"] for e in evs]) / 60.0
+        comp = np.array([e["completion_rate"] for e in evs]) * 100
+        lap = np.array([np.nan if e["mean_lap_time_s"] is None else e["mean_lap_time_s"]
+                        for e in evs])
+        for col, x in enumerate((steps, wall)):
+            axes[0, col].plot(x, comp, label=f"seed {rec.seed}")
+            axes[1, col].plot(x, lap, marker=".", label=f"seed {rec.seed}")
+    for col, xlabel in enumerate(("env steps [millions]", "wall time [min]")):
+        axes[1, col].axhline(qss_lap_s, color="k", ls="--", lw=1, label="QSS driver ref.")
+        axes[1, col].axhline(1.03 * qss_lap_s, color="0.5", ls=":", lw=1, label="+3 %")
+        axes[1, col].set_xlabel(xlabel)
+        axes[0, col].grid(alpha=0.3)
+        axes[1, col].grid(alpha=0.3)
+    axes[0, 0].set_ylabel("laps completed [%]")
+    axes[1, 0].set_ylabel("mean lap time [s]")
+    lo = qss_lap_s * 0.97
+    axes[1, 0].set_ylim(lo, qss_lap_s * 1.25)
+    axes[0, 0].legend(loc="lower right", fontsize=8)
+    axes[1, 1].legend(loc="upper right", fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    tmp = path.with_name(f".{path.stem}.tmp.png")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    tmp.replace(path)
+
+
+def _write_curve_csv(rec: SeedRecord) -> None:
+    path = rec.folder / "curve.csv"
+    tmp = path.with_name(".curve.csv.tmp")
+    with tmp.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=["timesteps", "wall_time_s", "completion_rate",
+                                           "mean_lap_time_s", "best_lap_time_s", "episodes"])
+        w.writeheader()
+        for ev in rec.evaluations:
+            w.writerow({k: ev[k] for k in w.fieldnames})
+    tmp.replace(path)
+
+
+def run(*, track_name: str, config_path: Path, out: Path, seeds: list[int],
+        timesteps: int | None, eval_freq: int, eval_episodes: int, eval_seed: int,
+        checkpoint_freq: int, resume: Path | None, args_record: dict, versions: dict,
+        verbose: int = 1, num_envs: int | None = None) -> dict:
+    """Train, evaluate and record; returns the run record. Raises :class:`RunError` on bad
+    input before anything is written."""
+    cfg, env_kwargs, n_timesteps = load_config(config_path)
+    if num_envs is not None:
+        cfg = dataclasses.replace(cfg, num_envs=num_envs)
+        try:
+            cfg.check()
+        except ValueError as exc:
+            raise RunError(f"--n-envs {num_envs}: {exc}") from None
+    total = n_timesteps if timesteps is None else timesteps
+    meta = None
+    if resume is not None:
+        meta, leaves = load_checkpoint(resume)
+        if meta["seeds"] != list(seeds):
+            raise RunError(f"{resume} was trained with --seeds {' '.join(map(str, meta['seeds']))}")
+        cfg = load_config_from_meta(meta)
+    import jax
+
+    from agents import ppo_jax
+    from f1_env import core, tracks
+
+    track = tracks.get(track_name)
+    try:
+        env_params = core.make_params(track, **env_kwargs)
+    except (TypeError, ValueError) as exc:
+        raise RunError(f"{config_path}: bad env_kwargs ({exc})") from None
+    eval_params = core.make_params(track, randomize_start=True)
+    total_updates = max(1, math.ceil(total / cfg.batch_size))
+    start_update = 0 if meta is None else int(meta["updates"])
+    if start_update >= total_updates:
+        raise RunError(f"{resume} already has {start_update * cfg.batch_size} steps; "
+                       f"--timesteps {total} leaves nothing to train")
+    folders = ([out] if len(seeds) == 1 else [out / f"seed_{s}" for s in seeds])
+    records = [SeedRecord(s, f) for s, f in zip(seeds, folders)]
+    if meta is not None:
+        for rec, prev in zip(records, meta.get("records", [])):
+            rec.evaluations, rec.best = prev["evaluations"], prev["best"]
+
+    # --- Everything checked: from here on the run writes into --out ---------------------
+    for rec in records:
+        rec.folder.mkdir(parents=True, exist_ok=True)
+    init = ppo_jax.make_init(cfg, env_params, total_updates)
+    chunk = ppo_jax.make_train_chunk(cfg, env_params, total_updates, len(seeds))
+    evaluate = ppo_jax.make_evaluate(cfg, eval_params, eval_episodes, eval_seed)
+    state = init(jax.vmap(jax.random.PRNGKey)(np.asarray(seeds)))
+    if meta is not None:
+        treedef = jax.tree_util.tree_structure(state)
+        state = jax.tree_util.tree_unflatten(treedef, [jax.numpy.asarray(x) for x in leaves])
+    state = ppo_jax.shard_envs(state)
+
+    from torch.utils.tensorboard import SummaryWriter
+
+    writers = [SummaryWriter(str(out / "tb" / f"seed_{s}")) for s in seeds]
+    from f1_env.env import F1LapEnv
+
+    spaces_env = F1LapEnv(track_name)
+    qss_lap = float(eval_params.ref_lap_time_s)
+    started = time.time()
+    wall_offset = 0.0 if meta is None else float(meta.get("wall_time_s", 0.0))
+    record: dict[str, Any] = dict(
+        backend=BACKEND, algo="ppo", env_id=ENV_ID, track=track_name, seeds=list(seeds),
+        args=args_record, out=str(out), total_timesteps=int(total_updates * cfg.batch_size),
+        config=str(config_path), hyperparams=dataclasses.asdict(cfg), env_kwargs=env_kwargs,
+        qss_lap_time_s=qss_lap, versions=versions, devices=[str(d) for d in jax.devices()],
+        started=datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
+        resumed_from=None if resume is None else str(resume), status="running")
+
+    def wall():
+        return wall_offset + time.time() - started
+
+    def export(rec_i: int, name: str):
+        net = ppo_jax.unstack(state.net, rec_i)
+        stats = ppo_jax.unstack(state.stats, rec_i)
+        model = ppo_jax.to_sb3(net, stats, cfg, spaces_env)
+        path = records[rec_i].folder / name
+        tmp = path.with_name(f".{path.stem}.tmp.zip")
+        model.save(tmp)
+        tmp.replace(path)
+
+    def write_records(status: str):
+        record["status"] = status
+        record["wall_time_s"] = round(wall(), 1)
+        record["timesteps"] = int(update * cfg.batch_size)
+        record["steps_per_s_per_seed"] = round((update - start_update) * cfg.batch_size
+                                               / max(time.time() - started, 1e-9), 1)
+        record["env_steps_per_s"] = record["steps_per_s_per_seed"] * len(seeds)
+        for rec in records:
+            per_seed = dict(record, seed=rec.seed, seeds=[rec.seed], best_evaluation=rec.best,
+                            last_evaluation=rec.evaluations[-1] if rec.evaluations else None,
+                            evaluations=rec.evaluations)
+            write_json_atomic(per_seed, rec.folder / "run.json")
+            _write_curve_csv(rec)
+        if len(records) > 1:
+            summary = dict(record, results=[dict(seed=r.seed, best_evaluation=r.best,
+                                                 last_evaluation=r.evaluations[-1]
+                                                 if r.evaluations else None)
+                                            for r in records])
+            write_json_atomic(summary, out / "run.json")
+        for rec in records:
+            plot_curves([rec], qss_lap, rec.folder / "learning_curve.png",
+                        f"PPO (JAX) from a fresh policy on {track_name}, seed {rec.seed}")
+        if len(records) > 1:
+            plot_curves(records, qss_lap, out / "learning_curve.png",
+                        f"PPO (JAX) from a fresh policy on {track_name}, "
+                        f"{len(records)} seeds")
+
+    def checkpoint():
+        meta_out = dict(backend=BACKEND, seeds=list(seeds), updates=int(update),
+                        hyperparams=dataclasses.asdict(cfg), wall_time_s=wall(),
+                        records=[dict(evaluations=r.evaluations, best=r.best)
+                                 for r in records])
+        save_checkpoint(out / "checkpoint.npz", state, meta_out)
+
+    update = start_update
+    steps_per_chunk = cfg.updates_per_call * cfg.batch_size
+    next_eval = update * cfg.batch_size + max(eval_freq, 1)
+    next_ckpt = update * cfg.batch_size + (checkpoint_freq or math.inf)
+    if verbose:
+        print(f"jax PPO on {track_name}: seeds {seeds}, {cfg.num_envs} envs x {cfg.num_steps} "
+              f"steps per update, {total_updates * cfg.batch_size} steps per seed -> {out}",
+              flush=True)
+    write_records("running")
+    interrupted = False
+    try:
+        while update < total_updates:
+            state, metrics = chunk(state)
+            update += cfg.updates_per_call
+            steps = update * cfg.batch_size
+            metrics = jax.device_get(metrics)
+            for i, w in enumerate(writers):
+                for k, v in metrics.items():
+                    w.add_scalar(f"train/{k}", float(v[i, -1]), steps)
+            last = update >= total_updates
+            if steps >= next_eval or last:
+                next_eval = steps + max(eval_freq, steps_per_chunk)
+                completed, lap = jax.device_get(evaluate(state.net, state.stats))
+                for i, rec in enumerate(records):
+                    ev = _evaluation(steps, wall(), completed[i], lap[i])
+                    rec.evaluations.append(ev)
+                    writers[i].add_scalar("eval/completion_rate", ev["completion_rate"], steps)
+                    if ev["mean_lap_time_s"] is not None:
+                        writers[i].add_scalar("eval/mean_lap_time_s", ev["mean_lap_time_s"],
+                                              steps)
+                    if rec.best is None or _score(ev) > _score(rec.best):
+                        rec.best = ev
+                        export(i, "best_model.zip")
+                    if verbose:
+                        lap_txt = ("-" if ev["mean_lap_time_s"] is None
+                                   else f"{ev['mean_lap_time_s']:.3f} s")
+                        print(f"seed {rec.seed} @ {steps / 1e6:.1f} M steps, {wall():.0f} s: "
+                              f"completed {ev['completion_rate']:.0%}, mean lap {lap_txt}",
+                              flush=True)
+                write_records("running")
+            if steps >= next_ckpt:
+                next_ckpt = steps + checkpoint_freq
+                checkpoint()
+    except KeyboardInterrupt:
+        interrupted = True
+    for i in range(len(records)):
+        export(i, "final_model.zip")
+    checkpoint()
+    write_records("interrupted" if interrupted else "finished")
+    for w in writers:
+        w.close()
+    spaces_env.close()
+    return record
+
+
+def load_config_from_meta(meta: dict):
+    from agents.ppo_jax import PPOConfig
+
+    kw = {k: tuple(v) if isinstance(v, list) else v for k, v in meta["hyperparams"].items()}
+    return PPOConfig(**kw)

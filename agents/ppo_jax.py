@@ -1,0 +1,458 @@
+"""PPO trained end to end in JAX: rollout and update in one jitted program over vmapped envs.
+
+The loop follows the PureJaxRL / brax layout: ``num_envs`` copies of the functional core
+(:mod:`f1_env.core`) step in one ``vmap``; ``num_steps`` steps are collected in a
+``lax.scan``; GAE and ``num_epochs`` x ``num_minibatches`` clipped-objective updates with optax
+follow in the same program, and ``updates_per_call`` such iterations run in one more
+``lax.scan`` per host call. Several seeds train side by side in one program (``jax.vmap`` over
+the whole training state), and the env batch is sharded over the devices when there are
+several.
+
+The networks are SB3's ``MlpPolicy`` for PPO (separate policy and value MLPs, a Gaussian with
+a state-independent log std, actions clipped by the env), so a trained policy is exported to a
+standard SB3 ``PPO`` zip (:func:`export_sb3`): the running observation normalisation is folded
+into the first layers, so the exported model acts on the env's raw observations.
+
+Episodes for training end as the env ends them (lap completed, crash, time limit) or after
+``episode_steps`` steps. Time limits and ``episode_steps`` are truncations: the return is
+bootstrapped with the value of the state reached (``r + gamma V(s')``), so reaching the time
+limit is never a free exit. Only a crash or a completed lap is terminal.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from f1_env import core, rollout
+
+ACTION_SIZE = 3
+ACTIVATIONS = {"tanh": jnp.tanh, "relu": jax.nn.relu, "elu": jax.nn.elu, "silu": jax.nn.silu}
+
+
+@dataclasses.dataclass(frozen=True)
+class PPOConfig:
+    """Hyperparameters of the JAX PPO loop (one YAML entry of ``agents/ppo_jax.yaml``)."""
+
+    num_envs: int = 1024  # envs stepped in one vmap (per seed)
+    num_steps: int = 32  # steps per env per update (the rollout length)
+    num_epochs: int = 4  # passes over each rollout
+    num_minibatches: int = 8  # minibatches per pass
+    learning_rate: float = 3e-4
+    anneal_lr: bool = True  # linear decay to 0 over the run
+    gamma: float = 0.995  # 200-step (4 s) horizon at 50 Hz: longer than a braking zone
+    gae_lambda: float = 0.95
+    clip_eps: float = 0.2
+    vf_coef: float = 0.5
+    ent_coef: float = 0.0
+    max_grad_norm: float = 0.5
+    pi_hidden: tuple[int, ...] = (64, 64)
+    vf_hidden: tuple[int, ...] = (64, 64)
+    activation: str = "tanh"
+    log_std_init: tuple[float, float, float] = (-1.0, -1.0, -1.0)  # steer, throttle, brake
+    initial_action: tuple[float, float, float] = (0.0, 0.0, -1.0)  # fresh policy's mean
+    reward_scale: float = 1.0  # training reward = env reward x scale
+    episode_steps: int = 1000  # training episodes are truncated after this many steps
+    normalize_obs: bool = True
+    updates_per_call: int = 10  # PPO iterations per jitted host call
+
+    @property
+    def batch_size(self) -> int:
+        return self.num_envs * self.num_steps
+
+    def check(self) -> None:
+        """Raise ValueError naming the first bad field."""
+        positive_ints = ("num_envs", "num_steps", "num_epochs", "num_minibatches",
+                         "episode_steps", "updates_per_call")
+        for name in positive_ints:
+            v = getattr(self, name)
+            if not (isinstance(v, int) and not isinstance(v, bool) and v >= 1):
+                raise ValueError(f"{name} = {v!r}: must be an integer >= 1")
+        if self.batch_size % self.num_minibatches:
+            raise ValueError(f"num_envs x num_steps = {self.batch_size} is not divisible by "
+                             f"num_minibatches = {self.num_minibatches}")
+        for name in ("learning_rate", "clip_eps", "max_grad_norm", "reward_scale"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and not isinstance(v, bool)
+                    and math.isfinite(v) and v > 0):
+                raise ValueError(f"{name} = {v!r}: must be a positive number")
+        for name in ("gamma", "gae_lambda"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and 0.0 < v <= 1.0):
+                raise ValueError(f"{name} = {v!r}: must be in (0, 1]")
+        for name in ("vf_coef", "ent_coef"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"{name} = {v!r}: must be a number >= 0")
+        if self.activation not in ACTIVATIONS:
+            raise ValueError(f"activation = {self.activation!r}: one of {sorted(ACTIVATIONS)}")
+        for name in ("pi_hidden", "vf_hidden"):
+            v = getattr(self, name)
+            if not (len(v) >= 1 and all(isinstance(h, int) and h >= 1 for h in v)):
+                raise ValueError(f"{name} = {v!r}: must be a list of layer widths >= 1")
+        for name in ("log_std_init", "initial_action"):
+            if len(getattr(self, name)) != ACTION_SIZE:
+                raise ValueError(f"{name}: needs {ACTION_SIZE} numbers (steer, throttle, brake)")
+
+
+# --- Networks ---------------------------------------------------------------------------
+
+
+def _orthogonal(key, n_in, n_out, gain):
+    return jax.nn.initializers.orthogonal(gain)(key, (n_in, n_out), jnp.float32)
+
+
+def init_network(key, cfg: PPOConfig, obs_size: int = core.OBS_SIZE) -> dict:
+    """SB3 ``MlpPolicy`` layout with its orthogonal initialisation (gains sqrt 2, 0.01 for
+    the action head, 1 for the value head). Weights are (in, out)."""
+
+    def mlp(key, sizes, head_gain):
+        keys = jax.random.split(key, len(sizes))
+        layers = []
+        for i, (k, n_in, n_out) in enumerate(zip(keys, sizes[:-1], sizes[1:])):
+            gain = head_gain if i == len(sizes) - 2 else math.sqrt(2.0)
+            layers.append({"w": _orthogonal(k, n_in, n_out, gain), "b": jnp.zeros(n_out)})
+        return layers
+
+    k_pi, k_vf = jax.random.split(key)
+    pi = mlp(k_pi, (obs_size, *cfg.pi_hidden, ACTION_SIZE), 0.01)
+    pi[-1]["b"] = jnp.asarray(cfg.initial_action, jnp.float32)
+    vf = mlp(k_vf, (obs_size, *cfg.vf_hidden, 1), 1.0)
+    return {"pi": pi, "vf": vf, "log_std": jnp.asarray(cfg.log_std_init, jnp.float32)}
+
+
+def mlp_apply(layers, x, activation: str):
+    act = ACTIVATIONS[activation]
+    for i, layer in enumerate(layers):
+        x = x @ layer["w"] + layer["b"]
+        if i < len(layers) - 1:
+            x = act(x)
+    return x
+
+
+class ObsStats(NamedTuple):
+    """Running mean and variance of the observations (parallel Welford)."""
+
+    count: jax.Array
+    mean: jax.Array
+    var: jax.Array
+
+
+def obs_stats_init(obs_size: int = core.OBS_SIZE) -> ObsStats:
+    return ObsStats(jnp.asarray(1e-4), jnp.zeros(obs_size), jnp.ones(obs_size))
+
+
+def obs_stats_update(stats: ObsStats, batch) -> ObsStats:
+    b_mean, b_var, b_count = batch.mean(0), batch.var(0), batch.shape[0]
+    delta = b_mean - stats.mean
+    total = stats.count + b_count
+    mean = stats.mean + delta * b_count / total
+    m2 = stats.var * stats.count + b_var * b_count + delta**2 * stats.count * b_count / total
+    return ObsStats(total, mean, m2 / total)
+
+
+def obs_scale(stats: ObsStats):
+    """(offset, scale): the network sees ``(obs - offset) / scale``."""
+    return stats.mean, jnp.sqrt(stats.var + 1e-8)
+
+
+def gaussian_log_prob(mean, log_std, x):
+    z = (x - mean) * jnp.exp(-log_std)
+    return jnp.sum(-0.5 * z * z - log_std - 0.5 * jnp.log(2.0 * jnp.pi), axis=-1)
+
+
+def gaussian_entropy(log_std):
+    return jnp.sum(log_std + 0.5 * jnp.log(2.0 * jnp.pi * jnp.e), axis=-1)
+
+
+# --- Acting policy (for evaluation and export) ------------------------------------------
+
+
+def acting_policy(net: dict, stats: ObsStats) -> dict:
+    """The deterministic actor as a pytree: policy layers and the normalisation."""
+    offset, scale = obs_scale(stats)
+    return {"pi": net["pi"], "offset": offset, "scale": scale}
+
+
+def policy_apply(policy: dict, obs, *, activation: str = "tanh"):
+    """Deterministic action of :func:`acting_policy`'s pytree (the Gaussian's mean, clipped
+    to the action box as SB3's ``predict`` does)."""
+    x = (obs - policy["offset"]) / policy["scale"]
+    return jnp.clip(mlp_apply(policy["pi"], x, activation), -1.0, 1.0)
+
+
+@functools.lru_cache(maxsize=None)
+def policy_apply_for(activation: str):
+    """:func:`policy_apply` with its activation bound (one object per activation, so that
+    :func:`f1_env.rollout.rollout` compiles once per architecture)."""
+    return functools.partial(policy_apply, activation=activation)
+
+
+# --- Losses -----------------------------------------------------------------------------
+
+
+def gae(rewards, values, next_values, terminals, dones, gamma: float, lam: float):
+    """Generalised advantage estimation over a rollout (time first).
+
+    ``next_values`` is V of the state each step reached (before any reset), so truncated
+    steps bootstrap; ``terminals`` zero that bootstrap; ``dones`` (terminal or truncated)
+    cut the recursion at episode ends. Returns (advantages, value targets).
+    """
+    deltas = rewards + gamma * next_values * (1.0 - terminals) - values
+
+    def body(adv_next, x):
+        delta, done = x
+        adv = delta + gamma * lam * (1.0 - done) * adv_next
+        return adv, adv
+
+    _, adv = jax.lax.scan(body, jnp.zeros_like(deltas[0]), (deltas, dones), reverse=True)
+    return adv, adv + values
+
+
+def ppo_loss(net, batch, cfg: PPOConfig):
+    """Clipped surrogate + value loss - entropy bonus; advantages normalised per minibatch."""
+    mean = mlp_apply(net["pi"], batch["obs"], cfg.activation)
+    value = mlp_apply(net["vf"], batch["obs"], cfg.activation)[..., 0]
+    logp = gaussian_log_prob(mean, net["log_std"], batch["action"])
+    ratio = jnp.exp(logp - batch["logp"])
+    adv = batch["adv"]
+    adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+    pg = -jnp.minimum(ratio * adv, jnp.clip(ratio, 1 - cfg.clip_eps, 1 + cfg.clip_eps) * adv)
+    pg_loss = pg.mean()
+    v_loss = 0.5 * jnp.mean((value - batch["target"]) ** 2)
+    entropy = gaussian_entropy(net["log_std"])
+    loss = pg_loss + cfg.vf_coef * v_loss - cfg.ent_coef * entropy
+    approx_kl = jnp.mean((ratio - 1.0) - (logp - batch["logp"]))
+    clip_frac = jnp.mean(jnp.abs(ratio - 1.0) > cfg.clip_eps)
+    return loss, dict(pg_loss=pg_loss, v_loss=v_loss, entropy=entropy, approx_kl=approx_kl,
+                      clip_frac=clip_frac)
+
+
+# --- Training state and one update ------------------------------------------------------
+
+
+class TrainState(NamedTuple):
+    net: dict
+    opt_state: Any
+    stats: ObsStats
+    env_state: core.EnvState  # (num_envs,) batched
+    obs: jax.Array  # (num_envs, obs) raw observations of env_state
+    episode_t: jax.Array  # (num_envs,) steps since the episode's reset
+    key: jax.Array
+    update: jax.Array  # PPO iterations done
+
+
+def make_optimizer(cfg: PPOConfig, total_updates: int):
+    n_grad = max(total_updates, 1) * cfg.num_epochs * cfg.num_minibatches
+    lr = (optax.linear_schedule(cfg.learning_rate, 0.0, n_grad) if cfg.anneal_lr
+          else cfg.learning_rate)
+    return optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm),
+                       optax.adam(lr, eps=1e-5))
+
+
+def init_state(key, cfg: PPOConfig, env_params: core.EnvParams, total_updates: int):
+    k_net, k_env, key = jax.random.split(key, 3)
+    net = init_network(k_net, cfg)
+    opt_state = make_optimizer(cfg, total_updates).init(net)
+    obs, env_state = jax.vmap(core.reset, (0, None))(
+        jax.random.split(k_env, cfg.num_envs), env_params)
+    stats = obs_stats_init()
+    if cfg.normalize_obs:
+        stats = obs_stats_update(stats, obs)
+    return TrainState(net, opt_state, stats, env_state, obs,
+                      jnp.zeros(cfg.num_envs, jnp.int32), key, jnp.zeros((), jnp.int32))
+
+
+def _env_step(cfg: PPOConfig, env_params: core.EnvParams, net, stats, carry, key):
+    """One step of every env: act, step, bootstrap value, auto-reset."""
+    env_state, obs, episode_t = carry
+    k_act, k_reset = jax.random.split(key)
+    offset, scale = obs_scale(stats)
+    x = (obs - offset) / scale
+    mean = mlp_apply(net["pi"], x, cfg.activation)
+    value = mlp_apply(net["vf"], x, cfg.activation)[..., 0]
+    noise = jax.random.normal(k_act, mean.shape)
+    action = mean + jnp.exp(net["log_std"]) * noise
+    logp = gaussian_log_prob(mean, net["log_std"], action)
+    obs2, state2, reward, term, trunc, info = jax.vmap(
+        core.step, (None, 0, 0, None))(None, env_state, action, env_params)
+    episode_t = episode_t + 1
+    trunc = trunc | (~term & (episode_t >= cfg.episode_steps))
+    done = term | trunc
+    next_value = mlp_apply(net["vf"], (obs2 - offset) / scale, cfg.activation)[..., 0]
+    obs_r, state_r = jax.vmap(core.reset, (0, None))(
+        jax.random.split(k_reset, obs.shape[0]), env_params)
+    pick = lambda new, old: jnp.where(done.reshape(done.shape + (1,) * (new.ndim - 1)), new, old)
+    env_state = jax.tree_util.tree_map(pick, state_r, state2)
+    obs_next = pick(obs_r, obs2)
+    episode_t = jnp.where(done, 0, episode_t)
+    transition = dict(obs=x, raw_obs=obs, action=action, logp=logp, value=value,
+                      next_value=next_value, reward=reward * cfg.reward_scale,
+                      terminal=term.astype(jnp.float32), done=done.astype(jnp.float32),
+                      completed=(info["reason"] == core.LAP_COMPLETED) & term,
+                      crashed=term & (info["reason"] != core.LAP_COMPLETED))
+    return (env_state, obs_next, episode_t), transition
+
+
+def update_step(cfg: PPOConfig, env_params: core.EnvParams, total_updates: int,
+                ts: TrainState, _=None):
+    """One PPO iteration: collect ``num_steps`` x ``num_envs``, then the epochs of updates."""
+    optimizer = make_optimizer(cfg, total_updates)
+    key, k_roll, k_perm = jax.random.split(ts.key, 3)
+    step = functools.partial(_env_step, cfg, env_params, ts.net, ts.stats)
+    (env_state, obs, episode_t), traj = jax.lax.scan(
+        step, (ts.env_state, ts.obs, ts.episode_t), jax.random.split(k_roll, cfg.num_steps))
+    adv, target = gae(traj["reward"], traj["value"], traj["next_value"], traj["terminal"],
+                      traj["done"], cfg.gamma, cfg.gae_lambda)
+    flat = lambda x: x.reshape((cfg.batch_size,) + x.shape[2:])
+    data = {k: flat(traj[k]) for k in ("obs", "action", "logp")}
+    data.update(adv=flat(adv), target=flat(target))
+
+    def epoch(carry, k):
+        net, opt_state = carry
+        perm = jax.random.permutation(k, cfg.batch_size)
+        mb = jax.tree_util.tree_map(
+            lambda x: x[perm].reshape((cfg.num_minibatches, -1) + x.shape[1:]), data)
+
+        def minibatch(carry, batch):
+            net, opt_state = carry
+            (_, aux), grads = jax.value_and_grad(ppo_loss, has_aux=True)(net, batch, cfg)
+            updates, opt_state = optimizer.update(grads, opt_state, net)
+            return (optax.apply_updates(net, updates), opt_state), aux
+
+        return jax.lax.scan(minibatch, (net, opt_state), mb)
+
+    (net, opt_state), aux = jax.lax.scan(epoch, (ts.net, ts.opt_state),
+                                         jax.random.split(k_perm, cfg.num_epochs))
+    stats = ts.stats
+    if cfg.normalize_obs:
+        stats = obs_stats_update(stats, flat(traj["raw_obs"]))
+    episodes = jnp.maximum(traj["done"].sum(), 1.0)
+    metrics = {k: v.mean() for k, v in aux.items()}
+    metrics.update(
+        reward=traj["reward"].mean() / cfg.reward_scale,
+        episodes=traj["done"].sum(),
+        completed_frac=traj["completed"].sum() / episodes,
+        crash_frac=traj["crashed"].sum() / episodes,
+        speed_mps=(traj["raw_obs"][..., 0] * core.SPEED_SCALE_MPS).mean(),
+        value=traj["value"].mean(),
+        std=jnp.exp(net["log_std"]).mean())
+    new = TrainState(net, opt_state, stats, env_state, obs, episode_t, key, ts.update + 1)
+    return new, metrics
+
+
+def make_train_chunk(cfg: PPOConfig, env_params: core.EnvParams, total_updates: int,
+                     num_seeds: int):
+    """``chunk(states) -> (states, metrics)``: ``cfg.updates_per_call`` PPO iterations for
+    every seed (leading axis), jitted (the input states are donated)."""
+
+    def chunk(ts):
+        return jax.lax.scan(functools.partial(update_step, cfg, env_params, total_updates), ts,
+                            None, length=cfg.updates_per_call)
+
+    return jax.jit(jax.vmap(chunk), donate_argnums=0)
+
+
+def make_init(cfg: PPOConfig, env_params: core.EnvParams, total_updates: int):
+    return jax.jit(jax.vmap(lambda k: init_state(k, cfg, env_params, total_updates)))
+
+
+def shard_envs(states: TrainState) -> TrainState:
+    """Place the env batch (axis 1, after the seeds) across the devices when there are
+    several and the batch divides evenly; the rest is replicated. A no-op on one device."""
+    devices = jax.devices()
+    n_envs = states.obs.shape[1]
+    if len(devices) < 2 or n_envs % len(devices):
+        return states
+    from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
+
+    mesh = Mesh(np.asarray(devices), ("envs",))
+    by_env = NamedSharding(mesh, P(None, "envs"))
+    replicated = NamedSharding(mesh, P())
+    env_part = dict(env_state=states.env_state, obs=states.obs, episode_t=states.episode_t)
+    env_part = jax.device_put(env_part, by_env)
+    rest = jax.device_put(states._replace(env_state=None, obs=None, episode_t=None), replicated)
+    return rest._replace(**env_part)
+
+
+# --- Evaluation in JAX ------------------------------------------------------------------
+
+
+def make_evaluate(cfg: PPOConfig, eval_params: core.EnvParams, episodes: int, seed: int):
+    """``evaluate(nets, stats) -> (completed (seeds, episodes), lap time [s] or NaN)``: the
+    deterministic policy of every seed from the same ``episodes`` randomized starts (reset
+    keys ``PRNGKey(seed + j)``), each a whole run through :func:`f1_env.rollout.run`."""
+    keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(episodes) + seed)
+    steps = rollout.max_steps(eval_params)
+    apply = policy_apply_for(cfg.activation)
+
+    def one_seed(net, stats):
+        policy = acting_policy(net, stats)
+        _, final, _ = jax.vmap(lambda k: rollout.run(apply, policy, k, eval_params, steps))(keys)
+        return rollout.summary(final)
+
+    return jax.jit(jax.vmap(one_seed))
+
+
+# --- Export to stable-baselines3 ---------------------------------------------------------
+
+
+def folded_layers(layers, offset, scale):
+    """``layers`` with the input normalisation ``(obs - offset) / scale`` folded into the
+    first layer, so that they act on raw observations."""
+    first = dict(layers[0])
+    w = first["w"] / scale[:, None]
+    first["b"] = first["b"] - offset / scale @ first["w"]
+    first["w"] = w
+    return [first] + list(layers[1:])
+
+
+def sb3_policy_kwargs(cfg: PPOConfig) -> dict:
+    import torch.nn as nn
+
+    act = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU, "silu": nn.SiLU}[cfg.activation]
+    return dict(net_arch=dict(pi=list(cfg.pi_hidden), vf=list(cfg.vf_hidden)),
+                activation_fn=act, log_std_init=float(np.mean(cfg.log_std_init)),
+                ortho_init=True)
+
+
+def to_sb3(net: dict, stats: ObsStats, cfg: PPOConfig, env, sb3_kwargs: dict | None = None):
+    """A stable-baselines3 ``PPO`` whose ``MlpPolicy`` holds these weights (normalisation
+    folded in). ``env`` gives the spaces (an ``F1LapEnv``)."""
+    import torch
+    from stable_baselines3 import PPO
+
+    offset, scale = (np.asarray(x, np.float64) for x in obs_scale(stats))
+    net = jax.tree_util.tree_map(lambda x: np.asarray(x, np.float64), net)
+    model = PPO("MlpPolicy", env, device="cpu", policy_kwargs=sb3_policy_kwargs(cfg),
+                gamma=cfg.gamma, gae_lambda=cfg.gae_lambda, clip_range=cfg.clip_eps,
+                ent_coef=cfg.ent_coef, vf_coef=cfg.vf_coef, max_grad_norm=cfg.max_grad_norm,
+                n_epochs=cfg.num_epochs, learning_rate=cfg.learning_rate,
+                **(sb3_kwargs or {}))
+    pol = model.policy
+    pairs = [(pol.mlp_extractor.policy_net, pol.action_net, folded_layers(net["pi"], offset,
+                                                                          scale)),
+             (pol.mlp_extractor.value_net, pol.value_net, folded_layers(net["vf"], offset,
+                                                                        scale))]
+    with torch.no_grad():
+        for body, head, layers in pairs:
+            linears = [m for m in body if isinstance(m, torch.nn.Linear)] + [head]
+            if len(linears) != len(layers):
+                raise ValueError("network layout differs from the SB3 policy's")
+            for lin, layer in zip(linears, layers):
+                lin.weight.copy_(torch.as_tensor(layer["w"].T, dtype=torch.float32))
+                lin.bias.copy_(torch.as_tensor(layer["b"], dtype=torch.float32))
+        pol.log_std.copy_(torch.as_tensor(net["log_std"], dtype=torch.float32))
+    return model
+
+
+def unstack(tree, i: int):
+    """Seed ``i`` of a seed-stacked pytree."""
+    return jax.tree_util.tree_map(lambda x: x[i], tree)
