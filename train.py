@@ -53,6 +53,13 @@ class Args:
 
     algo: str = dataclasses.field(metadata={
         "help": "algorithm: ppo or sac", "choices": ("ppo", "sac")})
+    backend: str = dataclasses.field(default="sb3", metadata={
+        "help": "sb3: stable-baselines3 on torch, stepping F1LapSB3VecEnv; jax: PPO trained "
+                "end to end in JAX on the vmapped functional core (agents.ppo_jax)",
+        "choices": ("sb3", "jax")})
+    seeds: list[int] | None = dataclasses.field(default=None, metadata={
+        "help": "jax backend: train these seeds side by side in one program (one sub-folder "
+                "seed_<k> each); default: --seed", "nargs": "+"})
     track: str = dataclasses.field(default="seed_sector", metadata={
         "help": "built-in track name (f1_env.tracks.names())"})
     timesteps: int | None = dataclasses.field(default=None, metadata={
@@ -117,6 +124,9 @@ def parse_args(argv: list[str] | None = None) -> Args:
             kw["default"] = f.default
         if base is bool:
             kw["action"] = argparse.BooleanOptionalAction
+        elif "nargs" in f.metadata:
+            kw.update(type=typing.get_args(base)[0], nargs=f.metadata["nargs"],
+                      metavar=f.name.upper().rstrip("S"))
         else:
             kw["type"] = base
             kw["metavar"] = f.name.upper()
@@ -132,6 +142,25 @@ def _check_args(args: Args) -> None:
 
     if args.track not in tracks.names():
         raise UsageError(f"unknown track {args.track!r}; known: {', '.join(tracks.names())}")
+    if args.backend == "jax":
+        if args.algo != "ppo":
+            raise UsageError(f"--backend jax trains ppo only; use --backend sb3 for "
+                             f"{args.algo}")
+        if args.warm_start != "none":
+            raise UsageError("--warm-start is for --backend sb3; the jax backend trains from "
+                             "a fresh policy")
+        if args.resume is not None and args.resume.suffix != ".npz":
+            raise UsageError(f"--resume {args.resume}: --backend jax resumes from the "
+                             f"checkpoint.npz of a jax run (a .zip is an SB3 checkpoint: "
+                             f"use --backend sb3)")
+        if args.seeds is not None and len(set(args.seeds)) != len(args.seeds):
+            raise UsageError(f"--seeds {' '.join(map(str, args.seeds))}: repeated seed")
+    else:
+        if args.seeds is not None:
+            raise UsageError("--seeds is for --backend jax; --backend sb3 takes one --seed")
+        if args.resume is not None and args.resume.suffix == ".npz":
+            raise UsageError(f"--resume {args.resume}: a jax-backend checkpoint; use "
+                             f"--backend jax")
     if args.warm_start != "none" and args.resume is not None:
         raise UsageError("--warm-start and --resume exclude each other (a checkpoint is "
                          "already trained)")
@@ -220,12 +249,37 @@ def _warm_start_qss(model, args: Args) -> dict[str, Any]:
             "wall_time_s": round(time.time() - started, 1)}
 
 
+def _main_jax(args: Args) -> int:
+    from agents import jax_run
+
+    seeds = args.seeds or [args.seed]
+    tag = f"seed{seeds[0]}" if len(seeds) == 1 else "seeds" + "-".join(map(str, seeds))
+    out = args.out or ROOT / "runs" / f"ppo_jax_{args.track}_{tag}"
+    _check_writable(out)
+    try:
+        jax_run.run(track_name=args.track, config_path=args.config, out=out, seeds=seeds,
+                    timesteps=args.timesteps, eval_freq=args.eval_freq,
+                    eval_episodes=args.eval_episodes, eval_seed=args.eval_seed,
+                    checkpoint_freq=args.checkpoint_freq, resume=args.resume,
+                    args_record={k: (str(v) if isinstance(v, Path) else v)
+                                 for k, v in vars(args).items()},
+                    versions=_versions(), verbose=args.verbose, num_envs=args.n_envs)
+    except jax_run.RunError as exc:
+        raise UsageError(str(exc)) from None
+    print(f"done: {out}", flush=True)
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
+    if args.config is None and args.backend == "jax":
+        args.config = ROOT / "agents" / "ppo_jax.yaml"
     if args.config is None:
         name = "finetune.yaml" if args.warm_start == "qss" else "hyperparams.yaml"
         args.config = ROOT / "agents" / name
     _check_args(args)
+    if args.backend == "jax":
+        return _main_jax(args)
     out = args.out or ROOT / "runs" / f"{args.algo}_{args.track}_seed{args.seed}"
     _check_writable(out)
 

@@ -68,10 +68,13 @@ class EnvParams:
     off_track_margin_m: jax.Array  # centre beyond an edge by more than this ends the episode
     crash_penalty_s: jax.Array  # extra penalty on termination off track / spun / non-finite
     start_noise: jax.Array  # (3,) half-ranges of (n [m], heading error [rad], speed fraction)
+    max_lap_time_factor: jax.Array  # time limit / reference time to the finish
     num_substeps: int = dataclasses.field(metadata=dict(static=True))
     laps: int = dataclasses.field(metadata=dict(static=True))
     reward: str = dataclasses.field(metadata=dict(static=True))
     randomize_start: bool = dataclasses.field(metadata=dict(static=True))
+    start: str = dataclasses.field(default="line", metadata=dict(static=True))
+    crash_forfeit: bool = dataclasses.field(default=True, metadata=dict(static=True))
 
 
 @jax.tree_util.register_dataclass
@@ -84,6 +87,7 @@ class EnvState:
     split_times_s: jax.Array  # (laps * NUM_SECTORS,) time at each sector end, -1 = not yet
     done: jax.Array  # bool
     reason: jax.Array  # int32, one of REASONS
+    time_limit_s: jax.Array  # the episode is truncated when time_s reaches this
 
 
 MIN_CONTROL_HZ, MAX_CONTROL_HZ = 1.0, 1000.0  # agent action rate bounds [Hz]
@@ -99,12 +103,25 @@ def _is_number(value) -> bool:
 def make_params(track, vehicle: VehicleParams | None = None, *, laps=1, start_speed_mps=None,
                 control_hz=50.0, physics_hz=200.0, reward="qss_delta", randomize_start=False,
                 max_lap_time_factor=2.0, off_track_margin_m=1.0, crash_penalty_s=5.0,
-                start_noise=(0.5, 0.02, 0.03), profile=None, dtype=None) -> EnvParams:
+                start_noise=(0.5, 0.02, 0.03), profile=None, dtype=None, start="line",
+                crash_forfeit=True) -> EnvParams:
     """Build :class:`EnvParams` for ``track`` (a :class:`f1_env.track.Track`).
 
     ``start_speed_mps`` defaults to the track's standing speed (open tracks) or the QSS
     reference speed at s = 0 (closed tracks, a flying start).
+
+    ``start="anywhere"`` (for training) starts each episode at a uniformly drawn progress
+    ``s`` in [0, race length) at the QSS reference speed there, with a time limit of
+    ``max_lap_time_factor`` x the reference time from there to the finish; ``"line"`` (the
+    default, for evaluation) starts at s = 0. ``crash_forfeit=False`` makes a crash under
+    ``"qss_delta"`` cost ``crash_penalty_s`` alone instead of also the reference time still
+    to go (a bounded cost, so that a fresh policy is not taught to crawl; a completed lap's
+    return is the same either way).
     """
+    if start not in ("line", "anywhere"):
+        raise ValueError(f"start = {start!r}: must be 'line' or 'anywhere'")
+    if not isinstance(crash_forfeit, (bool, np.bool_)):
+        raise ValueError(f"crash_forfeit = {crash_forfeit!r}: must be True or False")
     vehicle = VehicleParams() if vehicle is None else vehicle
     if reward not in ("qss_delta", "progress"):
         raise ValueError(f"reward = {reward!r}: must be 'qss_delta' or 'progress'")
@@ -157,8 +174,9 @@ def make_params(track, vehicle: VehicleParams | None = None, *, laps=1, start_sp
         ref_lap_time_s=f(ref_lap), start_speed_mps=f(start_speed_mps),
         control_dt_s=f(1.0 / control_hz), max_time_s=f(max_lap_time_factor * ref_lap * laps),
         off_track_margin_m=f(off_track_margin_m), crash_penalty_s=f(crash_penalty_s),
-        start_noise=f(start_noise), num_substeps=num_substeps, laps=int(laps), reward=reward,
-        randomize_start=bool(randomize_start))
+        start_noise=f(start_noise), max_lap_time_factor=f(max_lap_time_factor),
+        num_substeps=num_substeps, laps=int(laps), reward=reward,
+        randomize_start=bool(randomize_start), start=start, crash_forfeit=bool(crash_forfeit))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -216,20 +234,30 @@ def action_to_controls(action, params: EnvParams):
 
 
 def reset(key, params: EnvParams):
-    """Start of an episode: at s = 0 on the centreline (perturbed when ``randomize_start``)."""
+    """Start of an episode: at s = 0 on the centreline (perturbed when ``randomize_start``),
+    or, with ``params.start == "anywhere"``, at a uniformly drawn ``s`` at the reference speed
+    there."""
+    k_noise, k_start = key, jax.random.fold_in(key, 1)  # the line start's draw unchanged
     speed = params.start_speed_mps
-    n0 = xi0 = jnp.zeros_like(speed)
+    s0 = n0 = xi0 = jnp.zeros_like(speed)
+    time_limit = params.max_time_s
+    if params.start == "anywhere":
+        s0 = jax.random.uniform(k_start, (), speed.dtype) * race_length_m(params)
+        speed = trackdata.sample(params.track, params.ref_speed_mps, s0)
+        to_go = ref_time(params, race_length_m(params)) - ref_time(params, s0)
+        time_limit = params.max_lap_time_factor * to_go
     if params.randomize_start:
-        u = jax.random.uniform(key, (3,), speed.dtype, -1.0, 1.0) * params.start_noise
+        u = jax.random.uniform(k_noise, (3,), speed.dtype, -1.0, 1.0) * params.start_noise
         n0, xi0 = u[0], u[1]
         speed = speed * (1.0 - 0.5 * (u[2] + params.start_noise[2]))
-    veh = dynamics.initial_state(speed, params.vehicle, n_m=n0, heading_error_rad=xi0,
+    veh = dynamics.initial_state(speed, params.vehicle, s_m=s0, n_m=n0, heading_error_rad=xi0,
                                  dtype=speed.dtype)
     state = EnvState(
         vehicle=veh, time_s=jnp.zeros_like(speed), steps=jnp.zeros((), jnp.int32),
         prev_action=jnp.array([0.0, -1.0, -1.0], speed.dtype),
         split_times_s=-jnp.ones(params.laps * NUM_SECTORS, speed.dtype),
-        done=jnp.zeros((), bool), reason=jnp.zeros((), jnp.int32))
+        done=jnp.zeros((), bool), reason=jnp.zeros((), jnp.int32),
+        time_limit_s=jnp.asarray(time_limit, speed.dtype))
     return observation(state, params), state
 
 
@@ -286,7 +314,7 @@ def step(key, state: EnvState, action, params: EnvParams):
              jnp.where(off, OFF_TRACK,
              jnp.where(spun, SPUN, RUNNING))))
     terminated = reason != RUNNING
-    truncated = ~terminated & (t1 >= params.max_time_s)
+    truncated = ~terminated & (t1 >= state.time_limit_s)
     reason = jnp.where(truncated, TIME_LIMIT, reason)
 
     crash = (reason == OFF_TRACK) | (reason == SPUN) | (reason == NON_FINITE)
@@ -294,7 +322,8 @@ def step(key, state: EnvState, action, params: EnvParams):
         # A crash forfeits the reference time still to go, so that ending early never scores
         # better than finishing slowly, and a crash further round still scores better.
         to_go = ref_time(params, finish) - ref_time(params, s_end)
-        penalty = jnp.where(crash, -(to_go + params.crash_penalty_s), 0.0)
+        forfeit = to_go if params.crash_forfeit else 0.0
+        penalty = jnp.where(crash, -(forfeit + params.crash_penalty_s), 0.0)
         gained = ref_time(params, s_end) - ref_time(params, s0)
         spent = -(t1 - t0)
         parts = {"reward_ref_time": gained, "reward_time": spent, "reward_crash": penalty}
@@ -305,7 +334,8 @@ def step(key, state: EnvState, action, params: EnvParams):
 
     prev_action = jnp.clip(action, -1.0, 1.0).astype(state.prev_action.dtype)
     new = EnvState(vehicle=veh, time_s=t1, steps=state.steps + 1, prev_action=prev_action,
-                   split_times_s=splits, done=terminated | truncated, reason=reason)
+                   split_times_s=splits, done=terminated | truncated, reason=reason,
+                   time_limit_s=state.time_limit_s)
     out = dynamics.outputs(veh, throttle, brake, params.vehicle, params.track)
     info = dict(parts)
     info.update(reason=reason, time_s=t1, s_m=s_end, speed_mps=out["speed_mps"],

@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import dataclasses
-import functools
 from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from f1_env import core
+from f1_env import core, rollout
 
 
 @dataclasses.dataclass
@@ -64,34 +63,16 @@ def lap_results(split_times_s, laps: int):
     return [float(t) for t in lap_times], [float(t) for t in sectors]
 
 
-@functools.partial(jax.jit, static_argnums=(0, 3))
-def _rollout_jax(policy, params: core.EnvParams, key, max_steps: int):
-    """The whole run as one ``lax.scan``; compiled once per (policy, track layout, length)."""
-    obs, state = core.reset(key, params)
-
-    def body(carry, _):
-        obs, state = carry
-        action = policy(obs)
-        obs2, state2, reward, term, trunc, info = core.step(key, state, action, params)
-        keep = state.done
-        state2 = jax.tree_util.tree_map(lambda a, b: jnp.where(keep, a, b), state, state2)
-        obs2 = jnp.where(keep, obs, obs2)
-        reward = jnp.where(keep, 0.0, reward)
-        rec = dict(state=state2, reward=reward, info=info, action=action, valid=~keep)
-        return (obs2, state2), rec
-
-    (_, final), recs = jax.lax.scan(body, (obs, state), None, length=max_steps)
-    return state, final, recs
-
-
 def simulate_lap(track, driver, params=None, *, laps: int = 1, control_hz: float = 50.0,
                  physics_hz: float = 200.0, max_lap_time_factor: float = 2.0,
                  start_speed_mps: float | None = None, env_params: core.EnvParams | None = None,
                  seed: int = 0) -> Trajectory:
     """Drive ``driver`` around ``track`` from the standard start and record the run.
 
-    ``driver`` is either an object with ``jax_policy(obs) -> action`` (a pure JAX function; the
-    whole run is one ``lax.scan``) or anything with the SB3 ``predict(obs, deterministic=True)``
+    ``driver`` is an object with ``policy_apply(policy_params, obs) -> action`` and
+    ``policy_params`` (a pure JAX policy and its weights: the whole run is one
+    :func:`f1_env.rollout.rollout`, compiled once per architecture), or with
+    ``jax_policy(obs) -> action`` (a pure JAX function, run the same way), or anything with the SB3 ``predict(obs, deterministic=True)``
     method (stepped from Python through the jitted core). Runs until the lap(s) are completed,
     the car leaves the track or spins, or the time limit (``max_lap_time_factor`` x the QSS
     lap time) is reached.
@@ -101,10 +82,15 @@ def simulate_lap(track, driver, params=None, *, laps: int = 1, control_hz: float
                                       physics_hz=physics_hz,
                                       max_lap_time_factor=max_lap_time_factor,
                                       start_speed_mps=start_speed_mps)
-    max_steps = int(np.ceil(float(env_params.max_time_s) / float(env_params.control_dt_s))) + 1
+    max_steps = rollout.max_steps(env_params)
     key = jax.random.PRNGKey(seed)
-    if hasattr(driver, "jax_policy"):
-        start, final, recs = _rollout_jax(driver.jax_policy, env_params, key, max_steps)
+    policy = None
+    if hasattr(driver, "policy_apply"):
+        policy = driver.policy_apply, driver.policy_params
+    elif hasattr(driver, "jax_policy"):
+        policy = rollout.parameterless(driver.jax_policy), None
+    if policy is not None:
+        start, final, recs = rollout.rollout(*policy, key, env_params, max_steps)
         recs = jax.device_get(recs)
         valid = np.asarray(recs["valid"])
         n = int(valid.sum())
