@@ -8,6 +8,8 @@ self-intersection, edge clearance and the features their docstrings promise.
 from __future__ import annotations
 
 import math
+import re
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +18,7 @@ from scipy.spatial import cKDTree
 from scipy.special import ellipe
 
 from f1_env import tracks
-from f1_env.track import CLOSURE_TOL_HEADING_RAD, CLOSURE_TOL_POSITION_M, Track
+from f1_env.track import CLOSURE_TOL_HEADING_RAD, CLOSURE_TOL_POSITION_M, MAX_CSV_POINTS, Track
 
 DATA = Path(__file__).parent / "data"
 ELLIPSE_CSV = DATA / "ellipse_300x200.csv"  # a = 300 m, b = 200 m, 200 points uniform in angle
@@ -511,3 +513,61 @@ def test_bad_csv(tmp_path, header, rows, field):
 def test_query_with_non_finite_s_is_rejected():
     with pytest.raises(ValueError, match="s"):
         tracks.get("gp_circuit").curvature(float("nan"))
+
+
+HEADER = "# x_m,y_m,w_tr_right_m,w_tr_left_m"
+
+
+def test_csv_with_a_byte_order_mark_reads_like_one_without(tmp_path):
+    plain = write_csv(tmp_path / "plain.csv", HEADER, ellipse_rows(40))
+    bom = tmp_path / "bom.csv"
+    bom.write_bytes(b"\xef\xbb\xbf" + plain.read_bytes())
+    a, b = Track.from_csv(plain), Track.from_csv(bom)
+    assert a.length_m == b.length_m
+    np.testing.assert_array_equal(a.curvature_1pm, b.curvature_1pm)
+
+
+@pytest.mark.parametrize("case", ["latin1", "huge_coordinate", "too_many_points"])
+def test_bad_csv_files_give_one_line_naming_the_file(tmp_path, case):
+    path = tmp_path / f"{case}.csv"
+    if case == "latin1":
+        write_csv(path, HEADER + ",Kurve", [(*r, "Südkurve") for r in ellipse_rows()])
+        path.write_bytes(path.read_text().encode("latin-1"))
+        match = "not UTF-8"
+    elif case == "huge_coordinate":
+        write_csv(path, HEADER, [(1e300, 0.0, 6.0, 6.0)] + ellipse_rows()[1:])
+        match = "'x_m' must be within"
+    else:
+        n = MAX_CSV_POINTS + 1
+        t = 2 * math.pi * np.arange(n) / n
+        rows = np.stack([2e4 * np.cos(t), 2e4 * np.sin(t), np.full(n, 6.0), np.full(n, 6.0)], 1)
+        path.write_text(HEADER + "\n" + "\n".join(f"{a:.3f},{b:.3f},6,6" for a, b, *_ in rows))
+        match = f"more than {MAX_CSV_POINTS}"
+    with pytest.raises(ValueError) as err:
+        Track.from_csv(path)
+    msg = str(err.value)
+    assert msg.startswith(str(path)) and match in msg and "\n" not in msg, msg
+
+
+def test_csv_whose_edge_folds_over_itself_warns_where(tmp_path):
+    # A 300 x 40 m ellipse: its ends have a radius of 40**2 / 300 = 5.3 m, under the 6 m width.
+    t = 2 * math.pi * np.arange(80) / 80
+    rows = [(300 * math.cos(a), 40 * math.sin(a), 6.0, 6.0) for a in t]
+    with pytest.warns(UserWarning, match=r"left edge folds over itself at s = \d+ m"):
+        Track.from_csv(write_csv(tmp_path / "thin.csv", HEADER, rows))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        Track.from_csv(write_csv(tmp_path / "wide.csv", HEADER, ellipse_rows(40)))
+
+
+def test_csv_centreline_that_crosses_itself_warns_where(tmp_path):
+    # A figure of eight (a lemniscate of Gerono, 800 x 200 m) from the tip of one lobe: the
+    # centreline crosses at the origin, a quarter and three quarters of the way round.
+    t = math.pi / 2 + 2 * math.pi * np.arange(200) / 200  # from the right-hand tip
+    rows = [(400 * math.sin(a), 200 * math.sin(a) * math.cos(a), 4.0, 4.0) for a in t]
+    with pytest.warns(UserWarning, match=r"crosses itself at s = \d+ m and s = \d+ m") as rec:
+        track = Track.from_csv(write_csv(tmp_path / "eight.csv", HEADER, rows))
+    (msg,) = [str(w.message) for w in rec if "crosses" in str(w.message)]
+    s_a, s_b = map(float, re.findall(r"s = (\d+) m", msg))
+    assert s_a == pytest.approx(0.25 * track.length_m, abs=10.0)
+    assert s_b == pytest.approx(0.75 * track.length_m, abs=10.0)
