@@ -35,7 +35,8 @@ Everything is written to a temporary folder beside ``--out`` and moved into plac
 (``os.replace``) only once all of it is done, so a failed run leaves ``--out`` as it was (files
 of earlier runs that this run does not write again are left alone). Bad
 input (unknown policy or track, missing or corrupt model, unwritable ``--out``, bad numbers)
-prints one line on stderr and exits with status 2.
+prints one line on stderr and exits with status 2; Ctrl-C (SIGINT) or SIGTERM ends the run
+with one line and status 130 / 143, the temporary folder removed.
 
 metrics.json keys
 -----------------
@@ -88,6 +89,7 @@ import json
 import math
 import re
 import shutil
+import signal
 import sys
 import tempfile
 import time
@@ -98,6 +100,7 @@ import numpy as np
 
 from agents.learned import DriverLoadError, load_driver, pretrained_path
 from f1_env import core, tracks
+from f1_env.atomic import replacing
 from f1_env.params import VehicleParams
 from f1_env.simulate import Trajectory, simulate_lap
 
@@ -621,9 +624,8 @@ def commit(staging: Path, out: Path) -> list[Path]:
 
 
 def _write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    with replacing(path) as tmp:  # a fresh temporary name: concurrent runs do not collide
+        tmp.write_text(text)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -776,13 +778,40 @@ def run(args: EvalArgs) -> int:
     return 0
 
 
+class Terminated(BaseException):
+    """SIGTERM, raised like KeyboardInterrupt so that every ``finally`` runs (the staging
+    folder is removed) and no ``except Exception`` swallows it."""
+
+
+def _on_sigterm(signum, frame):
+    raise Terminated()
+
+
 def main(argv=None) -> int:
+    """Exit status: 0 done, 2 bad input, 130 interrupted (SIGINT), 143 terminated (SIGTERM);
+    an interrupted or terminated run prints one line and leaves ``--out`` as it was."""
+    previous = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         return run(parse_args(argv))
     except UsageError as exc:
         print(f"evaluate.py: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("evaluate.py: interrupted", file=sys.stderr)
+        return 130
+    except Terminated:
+        print("evaluate.py: terminated", file=sys.stderr)
+        return 143
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    status = main()
+    if status in (130, 143):
+        # Skip the interpreter's teardown: JAX's and MuJoCo's native threads may be mid-call
+        # after an interrupt, and tearing down under them can crash the process.
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(status)
+    sys.exit(status)

@@ -243,3 +243,40 @@ def test_bad_input_exits_2_with_one_line(tmp_path, case, args, message):
     assert "Traceback" not in proc.stderr
     assert lines[0].startswith("evaluate.py: error:") and message in lines[0], (case, lines)
     assert sorted(p.name for p in tmp_path.iterdir()) == before  # nothing written
+
+
+@pytest.mark.parametrize("sig, status, word", [("SIGINT", 130, "interrupted"),
+                                               ("SIGTERM", 143, "terminated")])
+def test_an_interrupted_run_exits_with_one_line_and_leaves_nothing(tmp_path, sig, status, word):
+    import signal
+    import time
+
+    work = tmp_path / "work"
+    work.mkdir()
+    out = work / "out"
+    env = dict(os.environ, MUJOCO_GL="egl", F1LAP_CACHE_DIR=str(tmp_path / "cache"))
+    proc = subprocess.Popen([sys.executable, str(SCRIPT), "--policy", "qss", "--episodes", "2",
+                             "--no-video", "--out", str(out)], cwd=ROOT, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 240
+    while not list(work.glob(".out.tmp-*")):  # the run has started its work
+        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+        time.sleep(0.2)
+    time.sleep(2.0)
+    proc.send_signal(getattr(signal, sig))
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == status, stderr[-3000:]
+    assert "Traceback" not in stderr
+    assert stderr.strip().splitlines()[-1] == f"evaluate.py: {word}"
+    assert sorted(p.name for p in work.iterdir()) == []  # no staging folder, no --out
+
+
+def test_text_files_are_written_under_a_fresh_temporary_name(tmp_path):
+    sys.path.insert(0, str(ROOT))
+    import evaluate
+
+    target = tmp_path / "metrics.json"
+    (tmp_path / ".metrics.json.tmp").mkdir()  # another run's fixed temporary name, in use
+    evaluate._write_text(target, "{}\n")
+    assert target.read_text() == "{}\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".metrics.json.tmp", "metrics.json"]
