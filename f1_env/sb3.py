@@ -17,13 +17,16 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
+from gymnasium.vector import AutoresetMode
+
 from f1_env import core
-from f1_env.env import F1LapVectorEnv
+from f1_env.env import F1LapVectorEnv, _check_action, info_at
 
 
 class F1LapSB3VecEnv(VecEnv):
     def __init__(self, num_envs: int = 8, seed: int | None = None, **env_kwargs: Any):
-        self.venv = F1LapVectorEnv(num_envs, **env_kwargs)
+        self.venv = F1LapVectorEnv(num_envs, autoreset_mode=AutoresetMode.SAME_STEP,
+                                   **env_kwargs)
         super().__init__(num_envs, self.venv.single_observation_space,
                          self.venv.single_action_space)
         self._seed = seed
@@ -41,17 +44,17 @@ class F1LapSB3VecEnv(VecEnv):
         return obs
 
     def step_async(self, actions):
-        self._actions = np.asarray(actions, dtype=np.float32).reshape(self.num_envs, 3)
+        self._actions = _check_action(actions, self.num_envs)  # the env's own checks
 
     def step_wait(self):
-        obs, rewards, terminated, truncated, info = self.venv.step(
-            np.clip(self._actions, -1.0, 1.0))
+        obs, rewards, terminated, truncated, info = self.venv.step(self._actions)
         self._returns += rewards
         self._lengths += 1
         dones = terminated | truncated
         infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
         for i in np.flatnonzero(dones):
-            end = info["final_info"][i]
+            end = info_at(info["final_info"], i)
+            end.pop("reason")
             infos[i] = {
                 "terminal_observation": info["final_obs"][i],
                 "TimeLimit.truncated": bool(truncated[i] and not terminated[i]),

@@ -30,7 +30,9 @@ import pytest
 import f1_env
 from agents.qss_driver import QSSDriver
 from f1_env import core, tracks
-from f1_env.env import F1LapEnv, F1LapVectorEnv
+from gymnasium.vector import AutoresetMode
+
+from f1_env.env import F1LapEnv, F1LapVectorEnv, info_at
 
 TRACKS = tracks.names()
 BATCH = 256  # envs in the stress batch; x STRESS_STEPS >= 100 000 env-steps per track
@@ -155,7 +157,7 @@ def run_checked(venv, actions, seed) -> collections.Counter:
         assert np.all(np.isfinite(info["final_obs"][done]))
         for i in np.flatnonzero(done):
             reason = core.REASONS[code[i]]
-            end = info["final_info"][i]
+            end = info_at(info["final_info"], i)
             assert END_KEYS <= end.keys()
             assert end["lap_completed"] == (reason == "lap_completed")
             assert all(np.isfinite(end["sector_times_s"]))
@@ -195,7 +197,8 @@ def rand_env(track_name):
 @pytest.fixture(scope="module")
 def batch_env(track_name):
     venv = gymnasium.make_vec("F1Lap-v0", num_envs=BATCH, vectorization_mode="vector_entry_point",
-                              track=track_name, randomize_start=True)
+                              track=track_name, randomize_start=True,
+                              autoreset_mode=AutoresetMode.SAME_STEP)
     assert isinstance(venv, F1LapVectorEnv)
     yield venv
     venv.close()
@@ -443,8 +446,8 @@ def test_batch_env_matches_single_envs_across_autoresets(batch_env, rand_env):
         rec["reason"].append(info["reason"][idx])
         final = info.get("final_obs", np.full_like(obs, np.nan))
         rec["final_obs"].append(final[idx])
-        rec["final_info"].append([info["final_info"][i] if "final_info" in info else None
-                                  for i in idx])
+        rec["final_info"].append([info_at(info["final_info"], i) if "final_info" in info
+                                  else None for i in idx])
     rec = {k: np.array(v) if k != "final_info" else v for k, v in rec.items()}
 
     # float32 rounding differs between the vmapped and the single compiled step
@@ -484,7 +487,8 @@ def test_batch_stress_standing_start(track_name):
     never move must run into the time limit (1 x the QSS lap time). At 10 Hz control (20
     physics substeps per step) the time limit comes within a few hundred steps."""
     venv = F1LapVectorEnv(STANDING_BATCH, track=track_name, start_speed_mps=0.0,
-                          control_hz=10.0, max_lap_time_factor=1.0, randomize_start=True)
+                          control_hz=10.0, max_lap_time_factor=1.0, randomize_start=True,
+                          autoreset_mode=AutoresetMode.SAME_STEP)
     steps = int(np.ceil(float(venv.env_params.max_time_s / venv.env_params.control_dt_s))) + 2
     reasons = run_checked(venv, standing_actions(8, steps, STANDING_BATCH), seed=9)
     assert reasons["time_limit"] >= STANDING_BATCH // 4, reasons  # kinds 0 and 1 sit still
@@ -495,6 +499,233 @@ def test_batch_env_observations_are_writable(batch_env):
     step_obs = batch_env.step(np.zeros((BATCH, 3), np.float32))[0]
     assert step_obs.flags.writeable
     assert obs.flags.writeable
+
+
+# --------------------------------------------------------------------------------------------
+# Gymnasium vector conventions: autoreset modes, info layout, seeds, limits, async
+
+
+SMALL_BATCH = 8
+
+
+@pytest.fixture(scope="module")
+def next_step_env():
+    """The batched env in its default mode (NEXT_STEP), seed_sector, randomized starts."""
+    venv = gymnasium.make_vec("F1Lap-v0", num_envs=SMALL_BATCH, randomize_start=True)
+    yield venv
+    venv.close()
+
+
+@pytest.fixture(scope="module")
+def single_rand_env():
+    return F1LapEnv(randomize_start=True)
+
+
+def test_make_vec_defaults_to_the_native_env_with_next_step_autoreset(next_step_env):
+    assert isinstance(next_step_env, F1LapVectorEnv)
+    assert next_step_env.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
+    same = F1LapVectorEnv(2, autoreset_mode=AutoresetMode.SAME_STEP)
+    assert same.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP
+    assert F1LapVectorEnv.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP  # per instance
+
+
+@pytest.mark.parametrize("mode", ["sometimes", AutoresetMode.DISABLED, None, 1])
+def test_unsupported_autoreset_modes_are_rejected(mode):
+    with pytest.raises(ValueError, match="autoreset_mode"):
+        F1LapVectorEnv(2, autoreset_mode=mode)
+
+
+def test_next_step_autoreset_matches_single_envs(next_step_env, single_rand_env):
+    seed, steps = 300, 160
+    actions = random_actions(20, (steps, SMALL_BATCH))
+    obs0, _ = next_step_env.reset(seed=seed)
+    rec = []
+    for k in range(steps):
+        obs, rew, term, trunc, info = next_step_env.step(actions[k])
+        rec.append((obs, rew, term, trunc, info))
+    close = dict(rtol=1e-4, atol=1e-4)
+    resets = 0
+    for i in (0, SMALL_BATCH - 1):
+        o, _ = single_rand_env.reset(seed=seed + i)
+        np.testing.assert_allclose(o, obs0[i], **close)
+        ended = False
+        for k, (obs, rew, term, trunc, info) in enumerate(rec):
+            where = f"sub-env {i}, step {k}"
+            if ended:  # the step after an end is the reset: action ignored, nothing scored
+                o, _ = single_rand_env.reset()
+                assert (rew[i], term[i], trunc[i]) == (0.0, False, False), where
+                assert info["reason"][i] == core.RUNNING and not info["_time_s"][i], where
+                np.testing.assert_allclose(obs[i], o, **close, err_msg=where)
+                ended = False
+                resets += 1
+                continue
+            o, r, t, tr, single = single_rand_env.step(actions[k, i])
+            assert (t, tr) == (term[i], trunc[i]), where
+            assert r == pytest.approx(rew[i], rel=1e-4, abs=1e-4), where
+            np.testing.assert_allclose(obs[i], o, **close, err_msg=where)
+            mine = info_at(info, i)
+            assert mine["reason"] == core.REASONS.index(single["reason"]), where
+            assert mine["s_m"] == pytest.approx(single["s_m"], rel=1e-4, abs=1e-3), where
+            if t or tr:
+                ended = True
+                assert END_KEYS <= mine.keys(), where
+                assert mine["lap_completed"] == single["lap_completed"]
+                assert (mine["lap_time_s"] is None) == (single["lap_time_s"] is None)
+                np.testing.assert_allclose(mine["sector_times_s"], single["sector_times_s"],
+                                           **close)
+            else:
+                assert not END_KEYS & mine.keys(), where
+    assert resets >= 2
+
+
+def test_info_is_a_dict_of_arrays_with_masks(next_step_env):
+    next_step_env.reset(seed=1)
+    _, rew, _, _, info = next_step_env.step(np.zeros((SMALL_BATCH, 3), np.float32))
+    keys = [k for k in info if not k.startswith("_")]
+    assert {"reason", "s_m", "speed_mps", "gear", *REWARD_PARTS_QSS} <= set(keys)
+    for k in keys:
+        assert info[k].shape[0] == SMALL_BATCH and info[f"_{k}"].dtype == bool, k
+        assert info[f"_{k}"].all(), k  # no episode ended: every sub-env has every key
+    assert np.all(info["gear"] >= 1)  # 1-based, as in the single env
+    np.testing.assert_allclose(sum(info[k] for k in REWARD_PARTS_QSS), rew, atol=1e-5)
+    assert not np.allclose(rew, 0.0)
+
+
+def test_gymnasium_vector_observation_wrappers_accept_the_native_env():
+    from gymnasium.wrappers.vector import NormalizeObservation, RecordEpisodeStatistics
+
+    venv = RecordEpisodeStatistics(NormalizeObservation(F1LapVectorEnv(4)))
+    venv.reset(seed=0)
+    ended = 0
+    for a in random_actions(21, (150, 4)):
+        obs, rew, term, trunc, info = venv.step(a)
+        assert obs.shape == (4, core.OBS_SIZE) and np.all(np.isfinite(obs))
+        if "episode" in info:
+            ended += int(info["_episode"].sum())
+    assert ended >= 1  # episodes ended, and the statistics wrapper saw them
+    assert abs(float(np.mean(obs))) < 3.0  # normalized
+    with pytest.raises(Exception, match="NEXT_STEP|NextStep"):
+        NormalizeObservation(F1LapVectorEnv(2, autoreset_mode=AutoresetMode.SAME_STEP))
+
+
+@pytest.mark.parametrize("mode", ["vector_entry_point", "sync"])
+def test_make_vec_max_episode_steps_truncates(mode):
+    venv = gymnasium.make_vec("F1Lap-v0", num_envs=2, vectorization_mode=mode,
+                              max_episode_steps=7)
+    venv.reset(seed=0)
+    straight = np.tile(np.array([0.0, 0.0, -1.0], np.float32), (2, 1))
+    for k in range(1, 9):
+        _, rew, term, trunc, _ = venv.step(straight)
+        assert not term.any()
+        assert trunc.all() == (k == 7) and trunc.any() == (k == 7), k
+    venv.close()  # step 8 was the reset step (NEXT_STEP in both modes)
+    with pytest.raises(ValueError, match="max_episode_steps"):
+        F1LapVectorEnv(2, max_episode_steps=0)
+
+
+def test_spec_max_episode_steps_is_the_internal_time_limit():
+    env = gymnasium.make("F1Lap-v0", start_speed_mps=0.0, control_hz=10.0,
+                         max_lap_time_factor=1.0)
+    steps = env.spec.max_episode_steps
+    assert steps == env.unwrapped.max_episode_steps
+    assert steps == pytest.approx(float(env.unwrapped.env_params.max_time_s) * 10.0, abs=1)
+    env.reset(seed=0)
+    for k in range(1, steps + 1):
+        _, _, term, trunc, info = env.step(np.array([0.0, -1.0, -1.0], np.float32))
+        assert not term and trunc == (k == steps), k
+    assert info["reason"] == "time_limit"
+    # A limit given to make() is Gymnasium's TimeLimit and shows in the spec as usual.
+    assert gymnasium.make("F1Lap-v0", max_episode_steps=10).spec.max_episode_steps == 10
+
+
+@pytest.mark.parametrize("seed", [1.5, True, -1, "3", np.random.default_rng(0), [1, 2],
+                                  [0.5] * SMALL_BATCH, {"seed": 1}])
+def test_batched_reset_rejects_bad_seeds_in_one_line(next_step_env, seed):
+    with pytest.raises(ValueError) as err:
+        next_step_env.reset(seed=seed)
+    assert "seed" in str(err.value) and "\n" not in str(err.value)
+
+
+def test_batched_reset_without_seed_continues_the_seeded_streams(next_step_env):
+    runs = []
+    for _ in range(2):
+        first, _ = next_step_env.reset(seed=5)
+        second, _ = next_step_env.reset()
+        runs.append((first, second))
+    np.testing.assert_array_equal(runs[0][1], runs[1][1])
+    assert not np.array_equal(runs[0][0], runs[0][1])
+    seeds = list(range(10, 10 + SMALL_BATCH))
+    np.testing.assert_array_equal(next_step_env.reset(seed=seeds)[0],
+                                  next_step_env.reset(seed=10)[0])
+
+
+def test_batched_env_pickles_and_steps_identically(next_step_env):
+    next_step_env.reset(seed=2)
+    next_step_env.step(random_actions(22, (SMALL_BATCH,)))
+    clone = pickle.loads(pickle.dumps(next_step_env))
+    for a in random_actions(23, (60, SMALL_BATCH)):
+        want = next_step_env.step(a)
+        got = clone.step(a)
+        for x, y in zip(got[:4], want[:4]):
+            np.testing.assert_array_equal(x, y)
+
+
+def _start_method():
+    import multiprocessing
+
+    return multiprocessing.get_context().get_start_method()
+
+
+@pytest.mark.skipif(_start_method() != "fork", reason="the default start method is not fork")
+def test_async_make_vec_with_fork_fails_at_once_with_the_fix():
+    with pytest.raises(ValueError) as err:
+        gymnasium.make_vec("F1Lap-v0", num_envs=2, vectorization_mode="async")
+    msg = str(err.value)
+    assert "spawn" in msg and "vector_entry_point" in msg and "\n" not in msg
+
+
+@pytest.mark.timeout(600)
+def test_async_make_vec_with_spawn_matches_the_native_env():
+    kwargs = dict(num_envs=2, track="short_circuit", randomize_start=True)
+    ctx = "spawn" if _start_method() == "fork" else None
+    venv = gymnasium.make_vec("F1Lap-v0", vectorization_mode="async",
+                              vector_kwargs={"context": ctx}, **kwargs)
+    native = gymnasium.make_vec("F1Lap-v0", vectorization_mode="vector_entry_point", **kwargs)
+    try:
+        a, b = venv.reset(seed=4)[0], native.reset(seed=4)[0]
+        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-4)
+        for act in random_actions(24, (5, 2)):
+            a, b = venv.step(act), native.step(act)
+            np.testing.assert_allclose(a[0], b[0], rtol=1e-4, atol=1e-4)
+            np.testing.assert_allclose(a[1], b[1], rtol=1e-4, atol=1e-4)
+    finally:
+        venv.close()
+        native.close()
+
+
+def test_env_in_a_process_forked_after_jax_started_refuses_at_once():
+    import multiprocessing
+
+    import jax.numpy as jnp
+
+    jnp.zeros(1).block_until_ready()  # JAX started in this process
+    ctx = multiprocessing.get_context("fork")
+    queue = ctx.Queue()
+
+    def child(q):
+        try:
+            F1LapEnv()
+            q.put("built")
+        except RuntimeError as err:
+            q.put(str(err))
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # JAX's own os.fork warning
+        proc = ctx.Process(target=child, args=(queue,))
+        proc.start()
+    msg = queue.get(timeout=120)
+    proc.join(timeout=60)
+    assert "forked after JAX started" in msg and "spawn" in msg
 
 
 # --------------------------------------------------------------------------------------------
@@ -611,6 +842,38 @@ def test_batch_env_bad_actions(batch_env):
             batch_env.step(a)
 
 
+def test_huge_finite_actions_are_clipped_not_called_infinite(env):
+    big = np.array([1e300, -1e300, 1e300], np.float64)
+    first = rollout(env, [big] * 5, seed=0)
+    second = rollout(env, [np.array([1.0, -1.0, 1.0], np.float32)] * 5, seed=0)
+    for a, b in zip(first, second):
+        np.testing.assert_array_equal(a, b)
+    with pytest.raises(ValueError, match=r"^action must be finite, got \[0.0, 0.0, inf\]$"):
+        env.step(np.array([0.0, 0.0, np.inf]))
+
+
+def test_batch_env_names_the_sub_env_with_a_non_finite_action(next_step_env):
+    next_step_env.reset(seed=0)
+    a = np.zeros((SMALL_BATCH, 3))
+    a[5, 1] = np.nan
+    with pytest.raises(ValueError, match=r"for env 5 \(1 envs\)$"):
+        next_step_env.step(a)
+
+
+def test_sb3_vec_env_rejects_what_the_other_envs_reject():
+    from f1_env.sb3 import F1LapSB3VecEnv
+
+    venv = F1LapSB3VecEnv(num_envs=2, seed=0)
+    venv.reset()
+    for bad, match in ((np.zeros(6), "shape"), (np.full((2, 3), np.inf), "finite"),
+                       (np.zeros((3, 2)), "shape"), (np.full((2, 3), "a"), "dtype")):
+        with pytest.raises(ValueError, match=match):
+            venv.step_async(bad)
+    obs, *_ = venv.step(np.full((2, 3), 1e300))  # finite: clipped like 1.0
+    assert np.all(np.isfinite(obs))
+    venv.close()
+
+
 # --------------------------------------------------------------------------------------------
 # stable-baselines3
 
@@ -684,3 +947,66 @@ def test_render_trajectory_of_a_simulated_lap_to_mp4(qss_traj, env, tmp_path):
     path = write_mp4(tmp_path / "lap.mp4", frames, fps=30.0)
     back = imageio.mimread(path)
     assert len(back) == 20 and back[0].shape == (240, 320, 3)
+
+
+@pytest.mark.filterwarnings("ignore:os.fork")
+def test_record_video_plays_an_episode_in_real_time(tmp_path):
+    pytest.importorskip("mujoco")
+    pytest.importorskip("moviepy")
+    imageio = pytest.importorskip("imageio.v3")
+    from gymnasium.wrappers import RecordVideo
+
+    steps = 20
+    env = gymnasium.make("F1Lap-v0", render_mode="rgb_array", max_episode_steps=steps)
+    assert env.metadata["render_fps"] == 50.0  # the control rate: one frame per step
+    env = RecordVideo(env, str(tmp_path / "videos"), episode_trigger=lambda _: True,
+                      disable_logger=True)
+    env.reset(seed=0)
+    for k in range(1, steps + 1):
+        _, _, term, trunc, info = env.step(np.array([0.0, 0.0, -1.0], np.float32))
+        if term or trunc:
+            break
+    assert trunc and k == steps
+    env.close()
+    (video,) = (tmp_path / "videos").glob("*.mp4")
+    frames = list(imageio.imiter(video))
+    fps = imageio.immeta(video)["fps"]
+    assert len(frames) == steps + 1  # the start and every step
+    assert fps == pytest.approx(50.0)
+    episode_s = info["time_s"]
+    assert len(frames) / fps == pytest.approx(episode_s + 1 / fps, rel=1e-3)  # real time
+    assert F1LapEnv(control_hz=10.0).metadata["render_fps"] == 10.0
+
+
+def test_core_install_imports_and_steps_without_the_extras():
+    """Only jax, numpy, scipy and gymnasium importable: the env works, rendering says which
+    extra it needs."""
+    code = (
+        "import importlib.abc, sys\n"
+        "EXTRAS = {'torch', 'stable_baselines3', 'tensorboard', 'mujoco', 'imageio', 'PIL',\n"
+        "          'imageio_ffmpeg', 'matplotlib', 'moviepy', 'casadi', 'optax', 'tqdm', 'rich',\n"
+        "          'yaml'}\n"
+        "class Block(importlib.abc.MetaPathFinder):\n"
+        "    def find_spec(self, name, path=None, target=None):\n"
+        "        if name.split('.')[0] in EXTRAS:\n"
+        "            raise ModuleNotFoundError(f'No module named {name!r}', name=name)\n"
+        "sys.meta_path.insert(0, Block())\n"
+        "import gymnasium, numpy as np, f1_env\n"
+        "env = gymnasium.make('F1Lap-v0', render_mode='rgb_array')\n"
+        "env.reset(seed=0)\n"
+        "obs, *_ = env.step(np.zeros(3, np.float32))\n"
+        "venv = gymnasium.make_vec('F1Lap-v0', num_envs=2)\n"
+        "venv.reset(seed=0)\n"
+        "venv.step(np.zeros((2, 3), np.float32))\n"
+        "try:\n"
+        "    env.render()\n"
+        "except gymnasium.error.DependencyNotInstalled as err:\n"
+        "    print('render:', err)\n"
+        "print('loaded:', sorted({m.split('.')[0] for m in sys.modules} & EXTRAS))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=300)
+    assert out.returncode == 0, out.stderr[-3000:]
+    lines = out.stdout.splitlines()
+    assert lines[-1] == "loaded: []"
+    assert lines[-2].startswith("render: rendering needs the 'render' extra"), lines
