@@ -34,6 +34,9 @@ import optax
 from f1_env import core, rollout
 
 ACTION_SIZE = 3
+# Added to the running variance before scaling: the observations are designed to be O(1), so
+# a feature that is (nearly) constant in training is never amplified more than 10x.
+OBS_VAR_EPS = 1e-2
 ACTIVATIONS = {"tanh": jnp.tanh, "relu": jax.nn.relu, "elu": jax.nn.elu, "silu": jax.nn.silu}
 
 
@@ -160,7 +163,7 @@ def obs_stats_update(stats: ObsStats, batch) -> ObsStats:
 
 def obs_scale(stats: ObsStats):
     """(offset, scale): the network sees ``(obs - offset) / scale``."""
-    return stats.mean, jnp.sqrt(stats.var + 1e-8)
+    return stats.mean, jnp.sqrt(stats.var + OBS_VAR_EPS)
 
 
 def gaussian_log_prob(mean, log_std, x):

@@ -6,24 +6,28 @@
 #
 # Learning from a fresh policy needs episodes that start everywhere on the track at the
 # reference speed there (start: anywhere), so that every corner is met from the first update,
-# and a crash that costs a fixed 5 s (crash_forfeit: false) rather than the reference time
-# still to go (up to ~50 s, which teaches a fresh policy to crawl). Training episodes are
-# truncated after episode_steps and bootstrapped, so a time limit is never a free exit.
+# and a crash that costs 5 s plus the time gained on the reference in the episode so far
+# (crash_forfeit: gain): bounded, unlike the reference time still to go (up to ~50 s, which
+# teaches a fresh policy to crawl), and overspeeding into a braking zone gains nothing.
+# Training episodes are truncated after episode_steps and bootstrapped, so a time limit is
+# never a free exit.
 
 ppo:
   F1Lap-v0:
     n_timesteps: 100000000
     env_kwargs:
       start: anywhere
-      crash_forfeit: false
+      crash_forfeit: gain
       randomize_start: true
     num_envs: 1024
     num_steps: 32            # 32 768 samples per update
     num_epochs: 4
-    num_minibatches: 8
+    num_minibatches: 32      # 128 gradient steps per update
     learning_rate: 3.0e-4
     anneal_lr: true
-    gamma: 0.995             # 4 s horizon at 50 Hz: longer than the 2-3 s of a braking zone
+    # 10 s horizon at 50 Hz: longer than a 2-3 s braking zone, and stopping is worth
+    # -0.02 / (1 - gamma) = -10 s, worse than a crash (5 s): stalling never beats driving.
+    gamma: 0.998
     gae_lambda: 0.95
     clip_eps: 0.2
     vf_coef: 0.5
@@ -32,7 +36,9 @@ ppo:
     pi_hidden: [64, 64]
     vf_hidden: [64, 64]
     activation: tanh
-    log_std_init: [-1.0, -1.0, -1.0]   # std 0.37: at std 1 random steering leaves the track
+    # std 0.08 of the steering range (1.6 deg) and 0.37 of the pedals: at 300 km/h wider
+    # steering noise alone throws the car off.
+    log_std_init: [-2.5, -1.0, -1.0]
     initial_action: [0.0, 0.0, -1.0]   # brake released (pedal a -> (a + 1) / 2)
     reward_scale: 1.0
     episode_steps: 1000      # 20 s

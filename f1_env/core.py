@@ -25,6 +25,8 @@ CURVATURE_PREVIEW_M = (0.0, 10.0, 20.0, 35.0, 50.0, 75.0, 100.0, 150.0, 200.0, 2
 SPEED_PREVIEW_M = (0.0, 2.0, 5.0, 10.0, 25.0, 50.0, 100.0, 200.0, 300.0)
 NUM_SECTORS = 3
 
+CRASH_FORFEITS = ("to_go", "gain", "none")  # what a crash forfeits (make_params)
+
 # Termination reasons (info["reason"]).
 RUNNING, LAP_COMPLETED, OFF_TRACK, SPUN, NON_FINITE, TIME_LIMIT = range(6)
 REASONS = ("running", "lap_completed", "off_track", "spun", "non_finite", "time_limit")
@@ -74,7 +76,7 @@ class EnvParams:
     reward: str = dataclasses.field(metadata=dict(static=True))
     randomize_start: bool = dataclasses.field(metadata=dict(static=True))
     start: str = dataclasses.field(default="line", metadata=dict(static=True))
-    crash_forfeit: bool = dataclasses.field(default=True, metadata=dict(static=True))
+    crash_forfeit: str = dataclasses.field(default="to_go", metadata=dict(static=True))
 
 
 @jax.tree_util.register_dataclass
@@ -88,6 +90,7 @@ class EnvState:
     done: jax.Array  # bool
     reason: jax.Array  # int32, one of REASONS
     time_limit_s: jax.Array  # the episode is truncated when time_s reaches this
+    start_s_m: jax.Array  # progress at the episode's start
 
 
 MIN_CONTROL_HZ, MAX_CONTROL_HZ = 1.0, 1000.0  # agent action rate bounds [Hz]
@@ -104,7 +107,7 @@ def make_params(track, vehicle: VehicleParams | None = None, *, laps=1, start_sp
                 control_hz=50.0, physics_hz=200.0, reward="qss_delta", randomize_start=False,
                 max_lap_time_factor=2.0, off_track_margin_m=1.0, crash_penalty_s=5.0,
                 start_noise=(0.5, 0.02, 0.03), profile=None, dtype=None, start="line",
-                crash_forfeit=True) -> EnvParams:
+                crash_forfeit="to_go") -> EnvParams:
     """Build :class:`EnvParams` for ``track`` (a :class:`f1_env.track.Track`).
 
     ``start_speed_mps`` defaults to the track's standing speed (open tracks) or the QSS
@@ -113,15 +116,21 @@ def make_params(track, vehicle: VehicleParams | None = None, *, laps=1, start_sp
     ``start="anywhere"`` (for training) starts each episode at a uniformly drawn progress
     ``s`` in [0, race length) at the QSS reference speed there, with a time limit of
     ``max_lap_time_factor`` x the reference time from there to the finish; ``"line"`` (the
-    default, for evaluation) starts at s = 0. ``crash_forfeit=False`` makes a crash under
-    ``"qss_delta"`` cost ``crash_penalty_s`` alone instead of also the reference time still
-    to go (a bounded cost, so that a fresh policy is not taught to crawl; a completed lap's
-    return is the same either way).
+    default, for evaluation) starts at s = 0.
+
+    ``crash_forfeit`` sets what a crash forfeits under ``"qss_delta"``, besides
+    ``crash_penalty_s``: ``"to_go"`` (default) the reference time still to go, so that no
+    crash scores better than any finish; ``"gain"`` the time gained on the reference since
+    the episode started (when positive), so that overspeeding into a crash gains nothing while
+    the cost stays bounded (for training from a fresh policy, which the to-go forfeit of up
+    to ~50 s teaches to crawl); ``"none"`` nothing. A completed lap's return is the
+    same in every mode.
     """
     if start not in ("line", "anywhere"):
         raise ValueError(f"start = {start!r}: must be 'line' or 'anywhere'")
-    if not isinstance(crash_forfeit, (bool, np.bool_)):
-        raise ValueError(f"crash_forfeit = {crash_forfeit!r}: must be True or False")
+    if crash_forfeit not in CRASH_FORFEITS:
+        raise ValueError(f"crash_forfeit = {crash_forfeit!r}: must be one of "
+                         f"{', '.join(map(repr, CRASH_FORFEITS))}")
     vehicle = VehicleParams() if vehicle is None else vehicle
     if reward not in ("qss_delta", "progress"):
         raise ValueError(f"reward = {reward!r}: must be 'qss_delta' or 'progress'")
@@ -176,7 +185,7 @@ def make_params(track, vehicle: VehicleParams | None = None, *, laps=1, start_sp
         off_track_margin_m=f(off_track_margin_m), crash_penalty_s=f(crash_penalty_s),
         start_noise=f(start_noise), max_lap_time_factor=f(max_lap_time_factor),
         num_substeps=num_substeps, laps=int(laps), reward=reward,
-        randomize_start=bool(randomize_start), start=start, crash_forfeit=bool(crash_forfeit))
+        randomize_start=bool(randomize_start), start=start, crash_forfeit=crash_forfeit)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -257,7 +266,7 @@ def reset(key, params: EnvParams):
         prev_action=jnp.array([0.0, -1.0, -1.0], speed.dtype),
         split_times_s=-jnp.ones(params.laps * NUM_SECTORS, speed.dtype),
         done=jnp.zeros((), bool), reason=jnp.zeros((), jnp.int32),
-        time_limit_s=jnp.asarray(time_limit, speed.dtype))
+        time_limit_s=jnp.asarray(time_limit, speed.dtype), start_s_m=veh.s_m)
     return observation(state, params), state
 
 
@@ -322,7 +331,13 @@ def step(key, state: EnvState, action, params: EnvParams):
         # A crash forfeits the reference time still to go, so that ending early never scores
         # better than finishing slowly, and a crash further round still scores better.
         to_go = ref_time(params, finish) - ref_time(params, s_end)
-        forfeit = to_go if params.crash_forfeit else 0.0
+        if params.crash_forfeit == "to_go":
+            forfeit = to_go
+        elif params.crash_forfeit == "gain":
+            gain = ref_time(params, s_end) - ref_time(params, state.start_s_m) - t1
+            forfeit = jnp.maximum(gain, 0.0)
+        else:
+            forfeit = 0.0
         penalty = jnp.where(crash, -(forfeit + params.crash_penalty_s), 0.0)
         gained = ref_time(params, s_end) - ref_time(params, s0)
         spent = -(t1 - t0)
@@ -335,7 +350,7 @@ def step(key, state: EnvState, action, params: EnvParams):
     prev_action = jnp.clip(action, -1.0, 1.0).astype(state.prev_action.dtype)
     new = EnvState(vehicle=veh, time_s=t1, steps=state.steps + 1, prev_action=prev_action,
                    split_times_s=splits, done=terminated | truncated, reason=reason,
-                   time_limit_s=state.time_limit_s)
+                   time_limit_s=state.time_limit_s, start_s_m=state.start_s_m)
     out = dynamics.outputs(veh, throttle, brake, params.vehicle, params.track)
     info = dict(parts)
     info.update(reason=reason, time_s=t1, s_m=s_end, speed_mps=out["speed_mps"],

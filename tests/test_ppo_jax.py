@@ -1,0 +1,327 @@
+"""The JAX PPO backend: loss pieces on hand-computed batches, the SB3 export, the training
+episode options of the core, sharding over devices, and ``train.py --backend jax`` end to end
+on a tiny budget with its bad input."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from agents import ppo_jax
+from f1_env import core, rollout, tracks
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def run_script(name, *args, timeout=600, env_extra=None):
+    env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"), **(env_extra or {}))
+    return subprocess.run([sys.executable, str(ROOT / name), *map(str, args)], cwd=ROOT,
+                          env=env, capture_output=True, text=True, timeout=timeout)
+
+
+# --- Loss pieces ------------------------------------------------------------------------
+
+
+def test_gae_on_a_hand_computed_rollout():
+    # One env, three steps: step 0 ordinary, step 1 truncated (bootstrap with V(s') = 2.0,
+    # then a new episode), step 2 terminal (no bootstrap).
+    g, lam = 0.9, 0.5
+    rewards = jnp.array([[1.0], [0.5], [-2.0]])
+    values = jnp.array([[0.4], [0.3], [0.2]])
+    next_values = jnp.array([[0.3], [2.0], [7.0]])
+    terminals = jnp.array([[0.0], [0.0], [1.0]])
+    dones = jnp.array([[0.0], [1.0], [1.0]])
+    adv, target = ppo_jax.gae(rewards, values, next_values, terminals, dones, g, lam)
+    d2 = -2.0 - 0.2  # terminal: no bootstrap
+    d1 = 0.5 + 0.9 * 2.0 - 0.3  # truncated: bootstrap, recursion cut
+    d0 = 1.0 + 0.9 * 0.3 - 0.4
+    expected = np.array([d0 + g * lam * d1, d1, d2])
+    np.testing.assert_allclose(np.asarray(adv)[:, 0], expected, rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(target)[:, 0], expected + [0.4, 0.3, 0.2], rtol=1e-6)
+
+
+def test_clipped_objective_on_a_hand_computed_batch():
+    cfg = ppo_jax.PPOConfig(pi_hidden=(4,), vf_hidden=(4,), clip_eps=0.2, vf_coef=0.0,
+                            ent_coef=0.0)
+    net = ppo_jax.init_network(jax.random.PRNGKey(0), cfg)
+    obs = jax.random.normal(jax.random.PRNGKey(1), (4, core.OBS_SIZE))
+    mean = ppo_jax.mlp_apply(net["pi"], obs, "tanh")
+    action = mean + 0.1
+    logp_now = ppo_jax.gaussian_log_prob(mean, net["log_std"], action)
+    # Old log-probs chosen so that the ratios are 1.5, 0.5, 1.1, 0.9.
+    ratios = np.array([1.5, 0.5, 1.1, 0.9])
+    logp_old = logp_now - jnp.log(ratios)
+    adv = jnp.array([1.0, 1.0, -1.0, -1.0])
+    batch = dict(obs=obs, action=action, logp=logp_old, adv=adv, target=jnp.zeros(4))
+    _, aux = ppo_jax.ppo_loss(net, batch, cfg)
+    a = (np.asarray(adv) - 0.0) / (np.std(np.asarray(adv)) + 1e-8)  # mean 0, std 1
+    clipped = np.clip(ratios, 0.8, 1.2)
+    expected = -np.mean(np.minimum(ratios * a, clipped * a))
+    # By hand: min(1.5, 1.2) = 1.2; min(0.5, 0.8) = 0.5; -min(-1.1, -1.1) ; -min(-0.9, -0.9)
+    assert expected == pytest.approx(-(1.2 + 0.5 - 1.1 - 0.9) / 4, rel=1e-6)
+    assert float(aux["pg_loss"]) == pytest.approx(expected, rel=1e-5)
+    assert float(aux["clip_frac"]) == pytest.approx(0.5)
+
+
+def test_gaussian_log_prob_matches_scipy():
+    from scipy.stats import norm
+
+    mean = np.array([0.1, -0.3, 0.7])
+    log_std = np.array([-1.0, -0.5, 0.2])
+    x = np.array([0.0, 0.2, 0.5])
+    expected = norm.logpdf(x, mean, np.exp(log_std)).sum()
+    assert float(ppo_jax.gaussian_log_prob(mean, log_std, x)) == pytest.approx(expected,
+                                                                                rel=1e-6)
+    entropy = norm.entropy(mean, np.exp(log_std)).sum()
+    assert float(ppo_jax.gaussian_entropy(jnp.asarray(log_std))) == pytest.approx(entropy,
+                                                                                  rel=1e-6)
+
+
+def test_running_observation_statistics_match_numpy():
+    rng = np.random.default_rng(0)
+    a, b = rng.normal(2.0, 3.0, (500, 5)), rng.normal(-1.0, 0.5, (300, 5))
+    stats = ppo_jax.obs_stats_init(5)
+    stats = ppo_jax.obs_stats_update(ppo_jax.obs_stats_update(stats, a), b)
+    both = np.concatenate([a, b])
+    np.testing.assert_allclose(stats.mean, both.mean(0), rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(stats.var, both.var(0), rtol=1e-3)
+
+
+def test_config_rejects_bad_values():
+    with pytest.raises(ValueError, match="num_minibatches"):
+        ppo_jax.PPOConfig(num_envs=6, num_steps=1, num_minibatches=4).check()
+    with pytest.raises(ValueError, match="gamma"):
+        ppo_jax.PPOConfig(gamma=1.5).check()
+    with pytest.raises(ValueError, match="activation"):
+        ppo_jax.PPOConfig(activation="sigmoid").check()
+
+
+# --- Export -----------------------------------------------------------------------------
+
+
+def test_exported_sb3_policy_acts_exactly_as_the_jax_policy():
+    from f1_env.env import F1LapEnv
+
+    cfg = ppo_jax.PPOConfig(pi_hidden=(32, 32), vf_hidden=(16, 16))
+    net = ppo_jax.init_network(jax.random.PRNGKey(3), cfg)
+    # Non-trivial weights and normalisation, so that the folding is exercised.
+    net = jax.tree_util.tree_map(
+        lambda x: x + 0.3 * jax.random.normal(jax.random.PRNGKey(x.size), x.shape), net)
+    rng = np.random.default_rng(0)
+    raw = rng.normal(0.3, 2.0, (1000, core.OBS_SIZE)).astype(np.float32)
+    stats = ppo_jax.obs_stats_update(ppo_jax.obs_stats_init(), jnp.asarray(raw[:500]))
+    env = F1LapEnv("seed_sector")
+    model = ppo_jax.to_sb3(net, stats, cfg, env)
+    sb3_actions, _ = model.predict(raw, deterministic=True)
+    jax_actions = jax.vmap(lambda o: ppo_jax.policy_apply(
+        ppo_jax.acting_policy(net, stats), o))(jnp.asarray(raw))
+    np.testing.assert_allclose(sb3_actions, np.asarray(jax_actions), atol=2e-5)
+    assert np.abs(np.asarray(jax_actions)).max() > 0.5  # the test sees real actions
+    import torch
+
+    with torch.no_grad():
+        v = model.policy.predict_values(torch.as_tensor(raw[:50])).numpy()[:, 0]
+    offset, scale = ppo_jax.obs_scale(stats)
+    v_jax = ppo_jax.mlp_apply(net["vf"], (jnp.asarray(raw[:50]) - offset) / scale, "tanh")
+    np.testing.assert_allclose(v, np.asarray(v_jax)[:, 0], rtol=1e-4, atol=1e-4)
+    np.testing.assert_allclose(model.policy.log_std.detach().numpy(), net["log_std"],
+                               rtol=1e-6)
+    env.close()
+
+
+# --- Training episodes in the core ------------------------------------------------------
+
+
+def test_start_anywhere_spreads_starts_at_the_reference_speed():
+    track = tracks.get("seed_sector")
+    params = core.make_params(track, start="anywhere")
+    keys = jax.random.split(jax.random.PRNGKey(0), 256)
+    _, states = jax.vmap(core.reset, (0, None))(keys, params)
+    s = np.asarray(states.vehicle.s_m)
+    assert s.min() >= 0 and s.max() < float(track.length_m)
+    # Uniform over the track: every tenth of it holds some starts.
+    hist, _ = np.histogram(s, bins=10, range=(0, float(track.length_m)))
+    assert hist.min() > 5
+    ref = np.interp(s, np.arange(len(params.ref_speed_mps)) * float(track.ds_m),
+                    np.asarray(params.ref_speed_mps))
+    np.testing.assert_allclose(np.asarray(states.vehicle.vx_mps), ref, rtol=1e-4)
+    # The time limit is the lap factor x the reference time still to go.
+    to_go = float(params.ref_lap_time_s) - np.asarray(core.ref_time(params, jnp.asarray(s)))
+    np.testing.assert_allclose(np.asarray(states.time_limit_s), 2.0 * to_go, rtol=1e-4)
+    # The standard start is unchanged by the option's existence.
+    _, line = core.reset(jax.random.PRNGKey(0), core.make_params(track))
+    assert float(line.vehicle.s_m) == 0.0
+
+
+def steer_left(_, obs):
+    return jnp.array([1.0, 1.0, -1.0])
+
+
+@pytest.mark.parametrize("forfeit", ["to_go", "gain", "none"])
+def test_crash_forfeit_modes(forfeit):
+    track = tracks.get("seed_sector")
+    params = core.make_params(track, crash_forfeit=forfeit, crash_penalty_s=5.0)
+    _, final, recs = rollout.rollout(steer_left, None, jax.random.PRNGKey(0), params, 400)
+    assert core.REASONS[int(final.reason)] in ("off_track", "spun")
+    last = int(np.asarray(recs["valid"]).sum()) - 1
+    crash = float(recs["info"]["reward_crash"][last])
+    s_end, t_end = float(recs["info"]["s_m"][last]), float(recs["info"]["time_s"][last])
+    ref_at = lambda s: float(core.ref_time(params, jnp.asarray(s)))
+    to_go = float(params.ref_lap_time_s) - ref_at(s_end)
+    gain = ref_at(s_end) - ref_at(0.0) - t_end
+    expected = {"to_go": -(to_go + 5.0), "gain": -(max(gain, 0.0) + 5.0), "none": -5.0}
+    assert crash == pytest.approx(expected[forfeit], rel=1e-5)
+
+
+def test_gain_forfeit_takes_back_the_time_gained_before_a_crash():
+    """The QSS driver's steering with full throttle and no braking: the car is ahead of the
+    reference when it runs off at the first braking zone; the crash costs exactly that lead
+    plus the penalty, so the episode's return is -penalty."""
+    from agents.qss_driver import QSSDriver
+
+    track = tracks.get("seed_sector")
+    qss_driver = QSSDriver(track)
+    flat_out = lambda _, obs: qss_driver.jax_policy(obs).at[1].set(1.0).at[2].set(-1.0)
+    params = core.make_params(track, crash_forfeit="gain", crash_penalty_s=5.0)
+    _, final, recs = rollout.rollout(flat_out, None, jax.random.PRNGKey(0), params, 2000)
+    assert core.REASONS[int(final.reason)] in ("off_track", "spun")
+    rewards = np.asarray(recs["reward"])[np.asarray(recs["valid"])]
+    gained = rewards[:-1].sum()
+    assert gained > 0.1  # ahead of the reference before the crash
+    assert rewards.sum() == pytest.approx(-5.0, abs=1e-3)
+
+
+def test_make_params_rejects_bad_training_options():
+    track = tracks.get("seed_sector")
+    with pytest.raises(ValueError, match="start"):
+        core.make_params(track, start="random")
+    for bad in ("no", True, None):
+        with pytest.raises(ValueError, match="crash_forfeit"):
+            core.make_params(track, crash_forfeit=bad)
+
+
+# --- Training ---------------------------------------------------------------------------
+
+
+def test_training_improves_the_return_on_a_tiny_budget():
+    """A few PPO iterations must raise the batch reward of the fresh policy (it learns
+    something) and every metric stays finite."""
+    cfg = ppo_jax.PPOConfig(num_envs=64, num_steps=32, num_minibatches=4, updates_per_call=15)
+    params = core.make_params(tracks.get("seed_sector"), start="anywhere", crash_forfeit="gain",
+                              randomize_start=True)
+    init = ppo_jax.make_init(cfg, params, 45)
+    chunk = ppo_jax.make_train_chunk(cfg, params, 45, 1)
+    state = init(jax.vmap(jax.random.PRNGKey)(jnp.arange(1)))
+    rewards = []
+    for _ in range(3):
+        state, m = chunk(state)
+        assert all(np.isfinite(np.asarray(v)).all() for v in m.values())
+        rewards.append(float(np.mean(m["reward"])))
+    assert rewards[-1] > rewards[0], rewards
+
+
+def test_sharded_training_over_two_devices_runs(tmp_path):
+    code = (
+        "import jax, jax.numpy as jnp, numpy as np\n"
+        "from agents import ppo_jax\n"
+        "from f1_env import core, tracks\n"
+        "assert jax.device_count() == 2\n"
+        "cfg = ppo_jax.PPOConfig(num_envs=16, num_steps=8, num_minibatches=2,"
+        " updates_per_call=2)\n"
+        "p = core.make_params(tracks.get('seed_sector'), start='anywhere')\n"
+        "st = ppo_jax.make_init(cfg, p, 4)(jax.vmap(jax.random.PRNGKey)(jnp.arange(2)))\n"
+        "st = ppo_jax.shard_envs(st)\n"
+        "assert len(st.obs.sharding.device_set) == 2\n"
+        "st, m = ppo_jax.make_train_chunk(cfg, p, 4, 2)(st)\n"
+        "assert np.isfinite(np.asarray(m['reward'])).all()\n"
+        "print('ok')\n")
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2")
+    proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env,
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0 and "ok" in proc.stdout, proc.stderr[-3000:]
+
+
+@pytest.fixture(scope="module")
+def jax_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("jaxrun") / "ppo"
+    proc = run_script("train.py", "--algo", "ppo", "--backend", "jax", "--seeds", 0, 1,
+                      "--n-envs", 16, "--timesteps", 16 * 32 * 20 * 2, "--eval-freq", 1,
+                      "--eval-episodes", 2, "--checkpoint-freq", 10000, "--out", out,
+                      "--verbose", 0)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return out
+
+
+def test_jax_run_writes_models_records_and_curves(jax_run):
+    for seed in (0, 1):
+        folder = jax_run / f"seed_{seed}"
+        for name in ("final_model.zip", "best_model.zip", "run.json", "curve.csv",
+                     "learning_curve.png"):
+            assert (folder / name).stat().st_size > 0, (seed, name)
+        rec = json.loads((folder / "run.json").read_text())
+        assert rec["backend"] == "jax" and rec["seed"] == seed and rec["status"] == "finished"
+        assert len(rec["evaluations"]) == 2 and rec["evaluations"][-1]["episodes"] == 2
+        assert rec["timesteps"] == 16 * 32 * 20 * 2
+    assert (jax_run / "checkpoint.npz").stat().st_size > 0
+    assert any((jax_run / "tb").rglob("events.out.tfevents.*"))
+    summary = json.loads((jax_run / "run.json").read_text())
+    assert [r["seed"] for r in summary["results"]] == [0, 1]
+    assert not list(jax_run.rglob(".*tmp*"))
+
+
+def test_jax_model_loads_with_plain_sb3_and_in_evaluate(jax_run, tmp_path):
+    from stable_baselines3 import PPO
+
+    model = PPO.load(jax_run / "seed_0" / "final_model.zip", device="cpu")
+    assert model.observation_space.shape == (core.OBS_SIZE,)
+    out = tmp_path / "eval"
+    proc = run_script("evaluate.py", "--policy", jax_run / "seed_0" / "final_model.zip",
+                      "--track", "seed_sector", "--episodes", 1, "--no-video", "--no-optimal",
+                      "--out", out, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["drivers"]["final_model"]["episodes"] == 1
+
+
+def test_jax_resume_continues_the_run(jax_run, tmp_path):
+    out = tmp_path / "resumed"
+    proc = run_script("train.py", "--algo", "ppo", "--backend", "jax", "--seeds", 0, 1,
+                      "--n-envs", 16, "--timesteps", 16 * 32 * 20 * 3, "--eval-freq", 1,
+                      "--eval-episodes", 2, "--out", out, "--resume",
+                      jax_run / "checkpoint.npz", "--verbose", 0)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    rec = json.loads((out / "seed_1" / "run.json").read_text())
+    assert rec["timesteps"] == 16 * 32 * 20 * 3 and len(rec["evaluations"]) == 3
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--backend", "tpu"], "invalid choice: 'tpu'"),
+    (["--backend", "jax", "--seeds", "0", "one"], "invalid int value: 'one'"),
+    (["--backend", "jax", "--seeds", "1", "1"], "repeated seed"),
+    (["--backend", "jax", "--algo", "sac"], "trains ppo only"),
+    (["--backend", "jax", "--warm-start", "qss"], "--warm-start is for --backend sb3"),
+    (["--backend", "sb3", "--seeds", "0", "1"], "--seeds is for --backend jax"),
+    (["--backend", "jax", "--resume", "RUN/final_model.zip"], "SB3 checkpoint"),
+    (["--backend", "sb3", "--resume", "RUN/checkpoint.npz"], "jax-backend checkpoint"),
+    (["--backend", "jax", "--resume", "BAD/checkpoint.npz"], "not a jax-backend checkpoint"),
+])
+def test_jax_backend_bad_input_exits_2_with_one_line(jax_run, tmp_path, args, message):
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    (bad / "checkpoint.npz").write_text("not a checkpoint")
+    args = [a.replace("RUN", str(jax_run / "seed_0") if a.endswith(".zip") else str(jax_run))
+            .replace("BAD", str(bad)) for a in args]
+    if "--algo" not in args:
+        args = ["--algo", "ppo", *args]
+    out = tmp_path / "out"
+    proc = run_script("train.py", *args, "--timesteps", 1000, "--out", out, timeout=300)
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], proc.stderr
+    assert not out.exists()
