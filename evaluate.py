@@ -99,7 +99,7 @@ from pathlib import Path
 import numpy as np
 
 from agents.learned import DriverLoadError, load_driver, pretrained_path
-from f1_env import core, tracks
+from f1_env import core, progress, tracks
 from f1_env.atomic import replacing
 from f1_env.params import VehicleParams
 from f1_env.simulate import Trajectory, simulate_lap
@@ -422,6 +422,8 @@ def solve_optimal(track, vehicle: VehicleParams, ds_m: float):
     from f1_env import optimal
 
     t0 = time.perf_counter()
+    _log(f"[{track.name}] optimal: the minimum-time lap (from the cache, or a solve of a few "
+         f"minutes)")
     try:
         lap = optimal.min_time_lap(track, vehicle, ds_m=ds_m)
     except (ValueError, RuntimeError) as exc:  # infeasible setup or a solver error: go on
@@ -633,20 +635,23 @@ def _write_text(path: Path, text: str) -> None:
 
 
 def _log(msg: str) -> None:
-    print(msg, file=sys.stderr, flush=True)
+    progress.write(msg)
 
 
 def run_episodes(track, driver, name: str, episodes: int, standard, randomized):
     trajs = []
-    for ep in range(episodes):
-        params = standard if ep == 0 else randomized
-        t0 = time.perf_counter()
-        traj = simulate_lap(track, driver, env_params=params, seed=ep)
-        lap = f"{traj.lap_time_s:.3f} s" if traj.completed else traj.reason
-        _log(f"[{track.name}] {name}: episode {ep + 1}/{episodes} "
-             f"({'standard' if ep == 0 else 'randomized'} start): {lap} "
-             f"({time.perf_counter() - t0:.1f} s)")
-        trajs.append(traj)
+    _log(f"[{track.name}] {name}: {episodes} episode(s); the first compiles the simulation")
+    with progress.bar(total=episodes, desc=f"[{track.name}] {name}", unit="episode") as pbar:
+        for ep in range(episodes):
+            params = standard if ep == 0 else randomized
+            t0 = time.perf_counter()
+            traj = simulate_lap(track, driver, env_params=params, seed=ep)
+            lap = f"{traj.lap_time_s:.3f} s" if traj.completed else traj.reason
+            _log(f"[{track.name}] {name}: episode {ep + 1}/{episodes} "
+                 f"({'standard' if ep == 0 else 'randomized'} start): {lap} "
+                 f"({time.perf_counter() - t0:.1f} s)")
+            trajs.append(traj)
+            pbar.update(1)
     return trajs
 
 
@@ -662,10 +667,14 @@ def write_video(path: Path, track, traj: Trajectory, args: EvalArgs) -> dict:
         traj.gear, fps=args.video_fps, time_scale=args.time_scale, width=width, height=height,
         max_frames=max_frames)
     count = [0]
+    span_s = float(traj.time_s[-1] - traj.time_s[0])
+    total = int(math.floor(span_s * args.video_fps / args.time_scale + 1e-9)) + 1
+    total = total if max_frames is None else min(total, max_frames)
 
-    def counted():
+    def counted(pbar):
         for f in frames:
             count[0] += 1
+            pbar.update(1)
             yield f
 
     with warnings.catch_warnings():
@@ -673,7 +682,8 @@ def write_video(path: Path, track, traj: Trajectory, args: EvalArgs) -> dict:
         # at once and never touches JAX's threads.
         warnings.filterwarnings("ignore", message=r"os\.fork\(\) was called",
                                 category=RuntimeWarning)
-        render.write_mp4(path, counted(), fps=args.video_fps)
+        with progress.bar(total=total, desc=f"[{track.name}] {path.name}", unit="frame") as pbar:
+            render.write_mp4(path, counted(pbar), fps=args.video_fps)
     return {"file": path.name, "frames": count[0], "fps": args.video_fps,
             "time_scale": args.time_scale, "width": width, "height": height}
 

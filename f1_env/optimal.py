@@ -89,7 +89,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from f1_env import dynamics, qss, trackdata
+from f1_env import dynamics, progress, qss, trackdata
 from f1_env import powertrain as ptm
 from f1_env.atomic import replacing
 from f1_env.params import VehicleParams
@@ -564,8 +564,16 @@ def _casadi_function(name, sp_in, sp_out, fun):
     return _Cb()
 
 
-def _solve_nlp(problem: _Problem, z0, lbz, ubz, lbg, ubg, ipopt_options, lam_g0=None):
+def _solve_nlp(problem: _Problem, z0, lbz, ubz, lbg, ubg, ipopt_options, lam_g0=None,
+               on_iteration=None):
+    """One IPOPT solve; ``on_iteration()`` is called at each Hessian evaluation (one per
+    IPOPT iteration)."""
     import casadi as ca
+
+    def hess_lag(z, p, lf, lg):
+        if on_iteration is not None:
+            on_iteration()
+        return [problem.hess_values(z, float(lf[0]), lg)]
 
     ly = problem.layout
     ng = ly.n_int * ly.ng_int
@@ -583,9 +591,7 @@ def _solve_nlp(problem: _Problem, z0, lbz, ubz, lbg, ubg, ipopt_options, lam_g0=
                                 lambda z, p: [problem.f(z), problem.grad_values(z)]),
         jac_g=_casadi_function("ocp_jac_g", [sx, sp0], [sg, sj],
                                lambda z, p: [problem.g(z), problem.jac_values(z)]),
-        hess_lag=_casadi_function(
-            "ocp_hess_l", [sx, sp0, s1, sg], [sh],
-            lambda z, p, lf, lg: [problem.hess_values(z, float(lf[0]), lg)]),
+        hess_lag=_casadi_function("ocp_hess_l", [sx, sp0, s1, sg], [sh], hess_lag),
     )
     zs = ca.MX.sym("z", ly.nz)
     nlp = {"x": zs, "f": fns["f"](zs, ca.MX(0, 1)), "g": fns["g"](zs, ca.MX(0, 1))}
@@ -887,47 +893,52 @@ def _solve(track, params, options, max_cpu_time_s, verbose, extra_ipopt):
     schedule, best = None, None
     status, consistent = "not_started", model != "axle"
     rounds = max(options["gear_iterations"], 1) if model == "axle" else 1
-    for k in range(rounds + 1):
-        new_schedule = (_schedule(s_nodes, t_nodes, speed_nodes, gear0, p64) if model == "axle"
-                        else (np.zeros((n_int, NUM_STAGES), np.int32), np.zeros(n_int)))
-        if schedule is not None and np.array_equal(new_schedule[0], schedule[0]) and np.allclose(
-                new_schedule[1], schedule[1], atol=1e-3):
-            consistent = True  # the solution implies the schedule it was solved with
-            break
-        if k == rounds:
-            break
-        schedule = new_schedule
-        prob = _Problem(model, layout, b["y_scale"], b["u_scale"], p64, td, s_nodes, h, schedule,
-                        reg, options["grip_margin"])
-        z_s, lam, stats, elapsed = _solve_nlp(prob, z / scale, lo / scale, hi / scale, lbg, ubg,
-                                              ipopt, lam)
-        total_time += elapsed
-        total_iter += int(stats.get("iter_count", 0))
-        status = str(stats.get("return_status", "unknown"))
-        converged = bool(stats.get("success", False)) and status in (
-            "Solve_Succeeded", "Solved_To_Acceptable_Level")
-        if not converged:
-            # A schedule made from a slower lap can hold a gear into the rev limiter, whose
-            # kink stalls IPOPT near the solution. The iterate is still a good guess of the
-            # speeds: try again with the schedule it implies (while rounds are left).
-            finite = np.all(np.isfinite(z_s))
-            if best is None or not best[3]:
-                best = (z_s * scale, prob, schedule, False, status)
-            else:  # keep the last solved schedule's lap; say why it stopped there
-                best = best[:4] + (f"{best[4]} (the next gear schedule: {status})",)
+    # Hessian evaluations count IPOPT iterations for the progress bar.
+    with progress.bar(desc=f"optimal lap {track.name}, IPOPT", unit="it") as pbar:
+        for k in range(rounds + 1):
+            new_schedule = (
+                _schedule(s_nodes, t_nodes, speed_nodes, gear0, p64) if model == "axle"
+                else (np.zeros((n_int, NUM_STAGES), np.int32), np.zeros(n_int)))
+            if schedule is not None and np.array_equal(new_schedule[0], schedule[0]) and (
+                    np.allclose(new_schedule[1], schedule[1], atol=1e-3)):
+                consistent = True  # the solution implies the schedule it was solved with
                 break
-            if model != "axle" or not finite:
+            if k == rounds:
                 break
-            z = z_s * scale
-        else:
-            z = z_s * scale
-            best = (z, prob, schedule, True, status)
-            if model != "axle":
-                break
-        dt = prob.interval_times(z_s)
-        t_nodes = np.concatenate([[0.0], np.cumsum(dt)])
-        u, ys = layout.stage_states(z)
-        speed_nodes = np.concatenate([[b["x0"][2]], ys[:, -1, 2]])
+            schedule = new_schedule
+            prob = _Problem(model, layout, b["y_scale"], b["u_scale"], p64, td, s_nodes, h,
+                            schedule, reg, options["grip_margin"])
+            pbar.set_postfix_str(f"gear schedule {k + 1}/{rounds}")
+            z_s, lam, stats, elapsed = _solve_nlp(prob, z / scale, lo / scale, hi / scale, lbg,
+                                                  ubg, ipopt, lam,
+                                                  on_iteration=lambda: pbar.update(1))
+            total_time += elapsed
+            total_iter += int(stats.get("iter_count", 0))
+            status = str(stats.get("return_status", "unknown"))
+            converged = bool(stats.get("success", False)) and status in (
+                "Solve_Succeeded", "Solved_To_Acceptable_Level")
+            if not converged:
+                # A schedule made from a slower lap can hold a gear into the rev limiter, whose
+                # kink stalls IPOPT near the solution. The iterate is still a good guess of the
+                # speeds: try again with the schedule it implies (while rounds are left).
+                finite = np.all(np.isfinite(z_s))
+                if best is None or not best[3]:
+                    best = (z_s * scale, prob, schedule, False, status)
+                else:  # keep the last solved schedule's lap; say why it stopped there
+                    best = best[:4] + (f"{best[4]} (the next gear schedule: {status})",)
+                    break
+                if model != "axle" or not finite:
+                    break
+                z = z_s * scale
+            else:
+                z = z_s * scale
+                best = (z, prob, schedule, True, status)
+                if model != "axle":
+                    break
+            dt = prob.interval_times(z_s)
+            t_nodes = np.concatenate([[0.0], np.cumsum(dt)])
+            u, ys = layout.stage_states(z)
+            speed_nodes = np.concatenate([[b["x0"][2]], ys[:, -1, 2]])
     z, prob, schedule, converged, status = best
     return _result(track, model, layout, z, prob, s_nodes, gear0, schedule, converged, status,
                    qss_lap, total_iter, total_time, dict(options, gear_schedule_consistent=bool(
