@@ -488,6 +488,10 @@ class Track:
         t[0], t[-1] = 0.0, t_knots[-1]
 
         pos, v, acc = spline(t), d1(t), d2(t)
+        back = np.flatnonzero(np.sum(v[:-1] * v[1:], axis=1) <= 0.0)
+        if back.size:  # a cusp: e.g. collinear points, the loop closing back along itself
+            raise ValueError(f"{path}: x_m, y_m: the centreline turns back on itself at s = "
+                             f"{grid[back[0]]:.0f} m (points collinear or out of order?)")
         curvature = (v[:, 0] * acc[:, 1] - v[:, 1] * acc[:, 0]) / np.hypot(v[:, 0], v[:, 1]) ** 3
         heading = np.unwrap(np.arctan2(v[:, 1], v[:, 0]))
         s_knots = s_fine[::sub]

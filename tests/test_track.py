@@ -571,3 +571,10 @@ def test_csv_centreline_that_crosses_itself_warns_where(tmp_path):
     s_a, s_b = map(float, re.findall(r"s = (\d+) m", msg))
     assert s_a == pytest.approx(0.25 * track.length_m, abs=10.0)
     assert s_b == pytest.approx(0.75 * track.length_m, abs=10.0)
+
+
+def test_csv_of_collinear_points_is_rejected_naming_where_it_turns_back(tmp_path):
+    rows = [(x, 0.0, 5.0, 5.0) for x in np.arange(0.0, 500.0, 10.0)]
+    with pytest.raises(ValueError, match=r"x_m, y_m: the centreline turns back on itself at s = "
+                                         r"\d+ m"):
+        Track.from_csv(write_csv(tmp_path / "line.csv", HEADER, rows))
