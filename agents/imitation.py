@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 import torch
 
-from f1_env import core
+from f1_env import core, rollout
 
 
 _ACTIVATIONS = {"Tanh": jnp.tanh, "ReLU": jax.nn.relu, "ELU": jax.nn.elu,
@@ -59,8 +59,7 @@ def actor_apply(layers, structure, obs):
 
 def _episodes(track, params, episodes, seed):
     ep = core.make_params(track, params, randomize_start=True)
-    steps = int(np.ceil(float(ep.max_time_s) / float(ep.control_dt_s)))
-    return ep, steps, jax.random.split(jax.random.PRNGKey(seed), episodes)
+    return ep, rollout.max_steps(ep), jax.random.split(jax.random.PRNGKey(seed), episodes)
 
 
 @functools.partial(jax.jit, static_argnames=("expert", "structure", "steps"))
@@ -70,20 +69,18 @@ def _record(keys, layers, ep, *, expert, structure, steps, noise, beta):
 
     def run(key):
         k_reset, k_noise, k_mix = jax.random.split(key, 3)
-        obs, state = core.reset(k_reset, ep)
         use_expert = jax.random.uniform(k_mix) < beta
 
-        def body(carry, k):
-            obs, state = carry
+        def policy(layers, obs, k):
             label = expert(obs)
             act = label if structure is None else jnp.where(
                 use_expert, label, actor_apply(layers, structure, obs))
-            executed = act.at[0].add(noise * jax.random.normal(k, (), obs.dtype))
-            obs2, state2, *_ = core.step(None, state, executed, ep)
-            return (obs2, state2), (obs, label, ~state.done)
+            return act.at[0].add(noise * jax.random.normal(k, (), obs.dtype))
 
-        (_, final), (o, a, v) = jax.lax.scan(body, (obs, state), jax.random.split(k_noise, steps))
-        return o, a, v, final.reason, final.time_s
+        _, final, recs = rollout.run(policy, layers, k_reset, ep, steps,
+                                     step_keys=jax.random.split(k_noise, steps))
+        labels = jax.vmap(expert)(recs["obs"])
+        return recs["obs"], labels, recs["valid"], final.reason, final.time_s
 
     return jax.vmap(run)(keys)
 

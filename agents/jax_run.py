@@ -144,7 +144,8 @@ def plot_curves(records: list[SeedRecord], qss_lap_s: float, path: Path, title: 
     axes[1, 0].set_ylabel("mean lap time [s]")
     lo = qss_lap_s * 0.97
     axes[1, 0].set_ylim(lo, qss_lap_s * 1.25)
-    axes[0, 0].legend(loc="lower right", fontsize=8)
+    if any(rec.evaluations for rec in records):
+        axes[0, 0].legend(loc="lower right", fontsize=8)
     axes[1, 1].legend(loc="upper right", fontsize=8)
     fig.suptitle(title)
     fig.tight_layout()
@@ -211,6 +212,9 @@ def run(*, track_name: str, config_path: Path, out: Path, seeds: list[int],
     # --- Everything checked: from here on the run writes into --out ---------------------
     for rec in records:
         rec.folder.mkdir(parents=True, exist_ok=True)
+    from f1_env.env import F1LapEnv
+
+    spaces_env = F1LapEnv(track_name)  # the observation and action spaces of the export
     init = ppo_jax.make_init(cfg, env_params, total_updates)
     chunk = ppo_jax.make_train_chunk(cfg, env_params, total_updates, len(seeds))
     evaluate = ppo_jax.make_evaluate(cfg, eval_params, eval_episodes, eval_seed)
@@ -218,14 +222,11 @@ def run(*, track_name: str, config_path: Path, out: Path, seeds: list[int],
     if meta is not None:
         treedef = jax.tree_util.tree_structure(state)
         state = jax.tree_util.tree_unflatten(treedef, [jax.numpy.asarray(x) for x in leaves])
-    state = ppo_jax.shard_envs(state)
+    state = jax.block_until_ready(ppo_jax.shard_envs(state))
 
     from torch.utils.tensorboard import SummaryWriter
 
     writers = [SummaryWriter(str(out / "tb" / f"seed_{s}")) for s in seeds]
-    from f1_env.env import F1LapEnv
-
-    spaces_env = F1LapEnv(track_name)
     qss_lap = float(eval_params.ref_lap_time_s)
     started = time.time()
     wall_offset = 0.0 if meta is None else float(meta.get("wall_time_s", 0.0))

@@ -65,9 +65,16 @@ def load_model(path, algo: str | None = None):
         raise DriverLoadError(f"{path}: could not load as {algo.upper()} ({exc})") from None
 
 
+def shipped_names() -> list[str]:
+    """Names of the shipped drivers (``agents/pretrained/NAME_seed_sector.zip``)."""
+    return sorted(p.name.removesuffix("_seed_sector.zip")
+                  for p in PRETRAINED_DIR.glob("*_seed_sector.zip"))
+
+
 def load_driver(spec: str, track, params=None):
-    """``"qss"`` -> :class:`QSSDriver`; ``"ppo"``/``"sac"`` -> the shipped driver for
-    seed_sector; anything else is read as a model file path."""
+    """``"qss"`` -> :class:`QSSDriver`; ``"ppo"``/``"sac"`` (or another shipped name, e.g.
+    ``"ppo_scratch"``) -> the shipped driver for seed_sector; anything else is read as a model
+    file path."""
     if spec == "qss":
         driver = QSSDriver(track, params)
         driver.name = "qss"
@@ -78,6 +85,9 @@ def load_driver(spec: str, track, params=None):
             raise DriverLoadError(f"no shipped {spec.upper()} driver at {path}; train one with "
                                   f"'python train.py --algo {spec}'")
         return LearnedDriver(load_model(path, spec), spec, path)
+    if spec in shipped_names():
+        path = pretrained_path(spec)
+        return LearnedDriver(load_model(path), spec, path)
     path = Path(spec)
     if path.suffix != ".zip" and not path.exists():
         raise DriverLoadError(f"unknown driver {spec!r}: use qss, ppo, sac or a model .zip path")

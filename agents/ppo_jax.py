@@ -364,7 +364,18 @@ def make_train_chunk(cfg: PPOConfig, env_params: core.EnvParams, total_updates: 
 
 
 def make_init(cfg: PPOConfig, env_params: core.EnvParams, total_updates: int):
-    return jax.jit(jax.vmap(lambda k: init_state(k, cfg, env_params, total_updates)))
+    """``init(keys) -> states``: one training state per key, stacked on a leading seed axis.
+
+    Each seed is initialised by its own call of one jitted program and the results are
+    stacked: the ``vmap`` of the whole initialisation over 3 seeds of >= 512 envs never
+    returned on the CPU (XLA 0.10.2, 2 cores), while each seed alone takes seconds."""
+    one = jax.jit(lambda k: init_state(k, cfg, env_params, total_updates))
+
+    def init(keys):
+        states = [one(k) for k in keys]
+        return jax.tree_util.tree_map(lambda *x: jnp.stack(x), *states)
+
+    return init
 
 
 def shard_envs(states: TrainState) -> TrainState:

@@ -68,6 +68,8 @@ def main(argv=None) -> int:
     ap.add_argument("--model", default="best_model.zip", help="model file in RUN_DIR to ship")
     ap.add_argument("--episodes", type=int, default=10, help="randomized-start episodes")
     ap.add_argument("--summary", default="", help="one-paragraph description for the record")
+    ap.add_argument("--name", default=None,
+                    help="shipped name (default: ALGO); the files are NAME_TRACK.zip/.json")
     ap.add_argument("--refresh", action="store_true",
                     help="re-evaluate the shipped drivers instead (no RUN_DIR)")
     a = ap.parse_args(argv)
@@ -75,6 +77,8 @@ def main(argv=None) -> int:
         ap.error("give RUN_DIR or --refresh (one of them)")
     if a.episodes < 1:
         ap.error(f"--episodes must be >= 1, got {a.episodes}")
+    if a.name is not None and not (a.name.replace("_", "").isalnum() and a.name.islower()):
+        ap.error(f"--name {a.name!r}: lower-case letters, digits and '_' only")
     if a.refresh:
         return refresh(a.episodes)
     run = json.loads((a.run_dir / "run.json").read_text())
@@ -82,7 +86,8 @@ def main(argv=None) -> int:
     model = load_model(a.run_dir / a.model, algo)
     lap = evaluation(track_name, model, a.episodes)
     best = run.get("best_evaluation") or {}
-    record = {"algo": algo, "track": track_name, "model": f"{algo}_{track_name}.zip",
+    name = a.name or algo
+    record = {"algo": algo, "track": track_name, "model": f"{name}_{track_name}.zip",
               "training": {"summary": a.summary, "seed": run["seed"],
                            "shipped_model": a.model,
                            "shipped_timesteps": best.get("timesteps") if a.model == "best_model.zip"

@@ -50,7 +50,7 @@ RUN_KEYS = ("n_envs", "n_timesteps", "reward_scale", "env_kwargs", "initial_acti
 _RESERVED = ("self", "env", "seed", "device", "verbose", "tensorboard_log", "_init_setup_model")
 # Env keywords a config may set (the track comes from the command line).
 ENV_KWARGS = ("laps", "start_speed_mps", "control_hz", "physics_hz", "reward",
-              "randomize_start", "max_lap_time_factor")
+              "randomize_start", "max_lap_time_factor", "start", "crash_forfeit")
 ACTIVATIONS = ("tanh", "relu", "elu", "leaky_relu", "gelu", "silu")
 
 

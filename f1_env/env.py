@@ -119,7 +119,7 @@ def _key_data(rng) -> np.ndarray:
 
 
 def _env_kwargs(track, laps, start_speed_mps, control_hz, physics_hz, reward, randomize_start,
-                max_lap_time_factor, params):
+                max_lap_time_factor, params, start="line", crash_forfeit="to_go"):
     track = _resolve_track(track)
     params = VehicleParams() if params is None else params
     if not isinstance(params, VehicleParams):
@@ -127,7 +127,8 @@ def _env_kwargs(track, laps, start_speed_mps, control_hz, physics_hz, reward, ra
     env_params = core.make_params(track, params, laps=laps, start_speed_mps=start_speed_mps,
                                   control_hz=control_hz, physics_hz=physics_hz, reward=reward,
                                   randomize_start=randomize_start,
-                                  max_lap_time_factor=max_lap_time_factor)
+                                  max_lap_time_factor=max_lap_time_factor, start=start,
+                                  crash_forfeit=crash_forfeit)
     return track, params, env_params
 
 
@@ -228,7 +229,10 @@ class F1LapEnv(gym.Env):
     ``"qss_delta"`` minus the reference time still to go to the finish minus 5 s, so that a
     crash late in the lap scores better than an early one (for a car faster than half the
     reference pace) and a crash scores worse than finishing up to twice the forfeited
-    reference time (+5 s) later; under ``"progress"`` minus 5. The parts are in ``info``
+    reference time (+5 s) later; under ``"progress"`` minus 5. With ``crash_forfeit="gain"``
+    the crash forfeits instead the time gained on the reference since the episode began (when
+    positive), and with ``"none"`` nothing: bounded crash costs, for training from a fresh
+    policy (a completed lap's return is the same in every mode). The parts are in ``info``
     (``reward_ref_time``, ``reward_time``, ``reward_crash`` / ``reward_progress``) and sum to
     the reward.
 
@@ -237,7 +241,10 @@ class F1LapEnv(gym.Env):
     holds. Open tracks start at the track's standing speed (``seed_sector``: 60 m/s); closed
     tracks start flying at the QSS reference speed. ``randomize_start=True`` draws a uniform
     lateral offset within +-0.5 m, heading error within +-0.02 rad and a speed up to 3 % lower,
-    from the key seeded by ``reset(seed=...)``.
+    from the key seeded by ``reset(seed=...)``. ``start="anywhere"`` (for training) starts at
+    a uniformly drawn progress ``s`` at the QSS reference speed there (perturbed the same way
+    when ``randomize_start``), with the time limit counted from there to the finish; lap and
+    sector times are then those of the part driven.
 
     ## Episode End
     Terminated when the lap(s) are completed (``info["reason"] == "lap_completed"``), when the
@@ -251,7 +258,8 @@ class F1LapEnv(gym.Env):
     ## Arguments
     ``gymnasium.make("F1Lap-v0", track="seed_sector", laps=1, start_speed_mps=None,
     control_hz=50.0, physics_hz=200.0, reward="qss_delta", randomize_start=False,
-    max_lap_time_factor=2.0, params=None, render_mode=None)``
+    max_lap_time_factor=2.0, params=None, render_mode=None, start="line",
+    crash_forfeit="to_go")``
 
     * ``track``: a built-in name (``f1_env.tracks.names()``) or an :class:`f1_env.Track`.
     * ``laps``: laps per episode (closed tracks only).
@@ -261,6 +269,8 @@ class F1LapEnv(gym.Env):
     * ``max_lap_time_factor``: the time limit in QSS lap times, in [1, 100];
       ``spec.max_episode_steps`` is that limit in steps.
     * ``params``: an :class:`f1_env.VehicleParams` (default: the 2022-era car).
+    * ``start``: ``"line"`` (s = 0) or ``"anywhere"`` (see Starting State).
+    * ``crash_forfeit``: ``"to_go"``, ``"gain"`` or ``"none"`` (see Rewards).
     * ``render_mode``: ``"rgb_array"`` (MuJoCo chase camera, 640x480) or None;
       ``metadata["render_fps"]`` is ``control_hz``, so recorded frames play in real time.
 
@@ -284,20 +294,23 @@ class F1LapEnv(gym.Env):
         (was an object array of dicts); it takes ``max_episode_steps``, and ``reset()`` after
         ``reset(seed=s)`` continues the seeded streams (it drew fresh ones);
       * bad arguments (bools as numbers, unbounded rates and time limits, bad seeds, actions
-        beyond float32) are a ``ValueError`` naming the argument.
+        beyond float32) are a ``ValueError`` naming the argument;
+      * new options for training, off by default: ``start="anywhere"`` and
+        ``crash_forfeit="gain"`` / ``"none"``.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 50.0}  # per env: control_hz
 
     def __init__(self, track="seed_sector", laps=1, start_speed_mps=None, control_hz=50.0,
                  physics_hz=200.0, reward="qss_delta", randomize_start=False,
-                 max_lap_time_factor=2.0, params=None, render_mode=None):
+                 max_lap_time_factor=2.0, params=None, render_mode=None, start="line",
+                 crash_forfeit="to_go"):
         _refuse_forked_jax()
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode = {render_mode!r}: must be 'rgb_array' or None")
         self.track, self.params, self.env_params = _env_kwargs(
             track, laps, start_speed_mps, control_hz, physics_hz, reward, randomize_start,
-            max_lap_time_factor, params)
+            max_lap_time_factor, params, start, crash_forfeit)
         self.metadata = dict(self.metadata, render_fps=float(control_hz))  # frames in real time
         self.max_episode_steps = _truncation_step(self.env_params)
         self.render_mode = render_mode
@@ -458,7 +471,8 @@ class F1LapVectorEnv(VectorEnv):
     def __init__(self, num_envs: int, track="seed_sector", laps=1, start_speed_mps=None,
                  control_hz=50.0, physics_hz=200.0, reward="qss_delta", randomize_start=False,
                  max_lap_time_factor=2.0, params=None, render_mode=None,
-                 autoreset_mode=AutoresetMode.NEXT_STEP, max_episode_steps=None):
+                 autoreset_mode=AutoresetMode.NEXT_STEP, max_episode_steps=None, start="line",
+                 crash_forfeit="to_go"):
         _refuse_forked_jax()
         if not (isinstance(num_envs, (int, np.integer)) and not isinstance(num_envs, bool)
                 and num_envs >= 1):
@@ -470,7 +484,7 @@ class F1LapVectorEnv(VectorEnv):
         self.num_envs = int(num_envs)
         self.track, self.params, self.env_params = _env_kwargs(
             track, laps, start_speed_mps, control_hz, physics_hz, reward, randomize_start,
-            max_lap_time_factor, params)
+            max_lap_time_factor, params, start, crash_forfeit)
         self.metadata = dict(self.metadata, autoreset_mode=self.autoreset_mode,
                              render_fps=float(control_hz))
         self.single_action_space = spaces.Box(-1.0, 1.0, (3,), np.float32)

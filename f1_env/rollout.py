@@ -24,30 +24,33 @@ def max_steps(env_params: core.EnvParams) -> int:
 
 
 def run(policy_apply, policy_params, key, env_params: core.EnvParams, num_steps: int, *,
-        state: core.EnvState | None = None):
+        step_keys=None):
     """Unjitted body of :func:`rollout` (for use inside other jitted or vmapped programs).
 
-    Runs ``num_steps`` control steps from ``core.reset(key, env_params)`` (or from ``state``).
-    Once an episode ends the state is frozen: later records repeat it with ``valid = False``
-    and zero reward. Returns ``(start, final, records)``; ``records`` holds, per step, the
-    state after it, the reward, the info dict, the action and ``valid``.
+    Runs ``num_steps`` control steps from ``core.reset(key, env_params)``. Once an episode
+    ends the state is frozen: later records repeat it with ``valid = False`` and zero reward.
+    With ``step_keys`` (``num_steps`` PRNG keys) the policy is stochastic:
+    ``policy_apply(policy_params, obs, step_key)``. Returns ``(start, final, records)``;
+    ``records`` holds, per step, the observation the action was taken on, the action, the
+    state after the step, the reward, the info dict and ``valid``.
     """
     obs, start = core.reset(key, env_params)
-    if state is not None:
-        start, obs = state, core.observation(state, env_params)
 
-    def body(carry, _):
+    def body(carry, step_key):
         obs, st = carry
-        action = policy_apply(policy_params, obs)
+        if step_keys is None:
+            action = policy_apply(policy_params, obs)
+        else:
+            action = policy_apply(policy_params, obs, step_key)
         obs2, st2, reward, _, _, info = core.step(None, st, action, env_params)
         keep = st.done
         st2 = jax.tree_util.tree_map(lambda a, b: jnp.where(keep, a, b), st, st2)
         obs2 = jnp.where(keep, obs, obs2)
         reward = jnp.where(keep, 0.0, reward)
-        rec = dict(state=st2, reward=reward, info=info, action=action, valid=~keep)
+        rec = dict(obs=obs, action=action, state=st2, reward=reward, info=info, valid=~keep)
         return (obs2, st2), rec
 
-    (_, final), recs = jax.lax.scan(body, (obs, start), None, length=num_steps)
+    (_, final), recs = jax.lax.scan(body, (obs, start), step_keys, length=num_steps)
     return start, final, recs
 
 

@@ -27,7 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from f1_env import core, qss
+from f1_env import core, qss, rollout
 from f1_env.params import VehicleParams
 
 
@@ -164,7 +164,7 @@ def closed_loop_lap_time_fn(track, make_policy: Callable[[VehicleParams], Callab
     dtype = dtype or jnp.asarray(0.0).dtype
     base = core.make_params(track, params, control_hz=control_hz, physics_hz=physics_hz,
                             max_lap_time_factor=max_lap_time_factor, dtype=dtype)
-    max_steps = int(np.ceil(float(base.max_time_s) / float(base.control_dt_s))) + 1
+    max_steps = rollout.max_steps(base)
     key = jax.random.PRNGKey(0)
 
     def lap_time(p: VehicleParams):
@@ -174,16 +174,7 @@ def closed_loop_lap_time_fn(track, make_policy: Callable[[VehicleParams], Callab
             env = dataclasses.replace(env, ref_speed_mps=prof.speed_mps, ref_time_s=prof.time_s,
                                       ref_lap_time_s=prof.lap_time_s)
         policy = make_policy(p)
-        obs, state = core.reset(key, env)
-
-        def body(carry, _):
-            obs, state = carry
-            obs2, state2, *_ = core.step(key, state, policy(obs), env)
-            keep = state.done
-            state2 = jax.tree_util.tree_map(lambda a, b: jnp.where(keep, a, b), state, state2)
-            return (jnp.where(keep, obs, obs2), state2), None
-
-        (_, final), _ = jax.lax.scan(body, (obs, state), None, length=max_steps)
+        _, final, _ = rollout.run(lambda _, obs: policy(obs), None, key, env, max_steps)
         done = final.reason == core.LAP_COMPLETED
         return jnp.where(done, final.time_s, jnp.nan)
 

@@ -43,7 +43,7 @@ import numpy as np
 from scipy.interpolate import PchipInterpolator
 from scipy.optimize import brentq, minimize_scalar
 
-from f1_env import dynamics, qss, simulate, tracks
+from f1_env import dynamics, qss, rollout, simulate, tracks
 from f1_env import powertrain as ptm
 from f1_env.params import VehicleParams
 from f1_env.track import Track
@@ -768,29 +768,26 @@ def friction_use_along_lap(track_name, params=None, *, physics_hz=200.0, control
     driver = QSSDriver(track, params)
     env = core.make_params(track, params, control_hz=control_hz, physics_hz=physics_hz,
                            profile=driver.profile)
-    max_steps = int(np.ceil(float(env.max_time_s) / float(env.control_dt_s))) + 1
-    key = jax.random.PRNGKey(0)
+    max_steps = rollout.max_steps(env)
+    policy = rollout.parameterless(driver.jax_policy)
 
+    @jax.jit
     def run(env):
-        obs, state = core.reset(key, env)
+        start, final, recs = rollout.run(policy, None, jax.random.PRNGKey(0), env, max_steps)
+        # Forces at the start of each step, with the pedals applied in it.
+        before = jax.tree_util.tree_map(lambda x0, xs: jnp.concatenate([x0[None], xs[:-1]]),
+                                        start.vehicle, recs["state"].vehicle)
 
-        def body(carry, _):
-            obs, state = carry
-            action = driver.jax_policy(obs)
+        def forces(vehicle, action):
             _, throttle, brake = core.action_to_controls(action, env)
-            out = dynamics.outputs(state.vehicle, throttle, brake, env.vehicle, env.track)
-            obs2, state2, *_ = core.step(key, state, action, env)
-            keep = state.done
-            state2 = jax.tree_util.tree_map(lambda a, b: jnp.where(keep, a, b), state, state2)
-            rec = {k: out[k] for k in ("fx_front_n", "fy_front_n", "fz_front_n", "fx_rear_n",
-                                       "fy_rear_n", "fz_rear_n")}
-            rec["valid"] = ~keep
-            return (obs2, state2), rec
+            out = dynamics.outputs(vehicle, throttle, brake, env.vehicle, env.track)
+            return {k: out[k] for k in ("fx_front_n", "fy_front_n", "fz_front_n", "fx_rear_n",
+                                        "fy_rear_n", "fz_rear_n")}
 
-        (_, final), recs = jax.lax.scan(body, (obs, state), None, length=max_steps)
-        return final.reason, recs
+        out = jax.vmap(forces)(before, recs["action"])
+        return final.reason, dict(out, valid=recs["valid"])
 
-    reason, recs = jax.device_get(jax.jit(run)(env))
+    reason, recs = jax.device_get(run(env))
     valid = np.asarray(recs["valid"])
     mu = _f(params.tyre.mu)
     use = {}
