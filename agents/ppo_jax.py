@@ -65,6 +65,11 @@ class PPOConfig:
     episode_steps: int = 1000  # training episodes are truncated after this many steps
     normalize_obs: bool = True
     updates_per_call: int = 10  # PPO iterations per jitted host call
+    # Potential-based shaping of the training reward (Ng et al. 1999), r + gamma Phi(s') -
+    # Phi(s) with Phi = -lateral_shaping_s (n / 6 m)^2: moving towards the centreline pays at
+    # once, while over an episode the shaping adds up to the change of Phi alone, so the
+    # width stays free to use. 0 disables it.
+    lateral_shaping_s: float = 0.0
 
     @property
     def batch_size(self) -> int:
@@ -90,7 +95,7 @@ class PPOConfig:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and 0.0 < v <= 1.0):
                 raise ValueError(f"{name} = {v!r}: must be in (0, 1]")
-        for name in ("vf_coef", "ent_coef"):
+        for name in ("vf_coef", "ent_coef", "lateral_shaping_s"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ValueError(f"{name} = {v!r}: must be a number >= 0")
@@ -290,6 +295,7 @@ def _env_step(cfg: PPOConfig, env_params: core.EnvParams, net, stats, carry, key
     trunc = trunc | (~term & (episode_t >= cfg.episode_steps))
     done = term | trunc
     next_value = mlp_apply(net["vf"], (obs2 - offset) / scale, cfg.activation)[..., 0]
+    shaping = cfg.gamma * lateral_potential(obs2, cfg) - lateral_potential(obs, cfg)
     obs_r, state_r = jax.vmap(core.reset, (0, None))(
         jax.random.split(k_reset, obs.shape[0]), env_params)
     pick = lambda new, old: jnp.where(done.reshape(done.shape + (1,) * (new.ndim - 1)), new, old)
@@ -297,11 +303,20 @@ def _env_step(cfg: PPOConfig, env_params: core.EnvParams, net, stats, carry, key
     obs_next = pick(obs_r, obs2)
     episode_t = jnp.where(done, 0, episode_t)
     transition = dict(obs=x, raw_obs=obs, action=action, logp=logp, value=value,
-                      next_value=next_value, reward=reward * cfg.reward_scale,
+                      next_value=next_value, reward=(reward + shaping) * cfg.reward_scale,
+                      env_reward=reward,
                       terminal=term.astype(jnp.float32), done=done.astype(jnp.float32),
                       completed=(info["reason"] == core.LAP_COMPLETED) & term,
                       crashed=term & (info["reason"] != core.LAP_COMPLETED))
     return (env_state, obs_next, episode_t), transition
+
+
+_N_INDEX = core.OBS_NAMES.index("n")
+
+
+def lateral_potential(obs, cfg: PPOConfig):
+    """Phi of the lateral shaping from raw observations (``n`` is observed as n / 6 m)."""
+    return -cfg.lateral_shaping_s * obs[..., _N_INDEX] ** 2
 
 
 def update_step(cfg: PPOConfig, env_params: core.EnvParams, total_updates: int,
@@ -340,7 +355,7 @@ def update_step(cfg: PPOConfig, env_params: core.EnvParams, total_updates: int,
     episodes = jnp.maximum(traj["done"].sum(), 1.0)
     metrics = {k: v.mean() for k, v in aux.items()}
     metrics.update(
-        reward=traj["reward"].mean() / cfg.reward_scale,
+        reward=traj["env_reward"].mean(),
         episodes=traj["done"].sum(),
         completed_frac=traj["completed"].sum() / episodes,
         crash_frac=traj["crashed"].sum() / episodes,

@@ -43,4 +43,8 @@ ppo:
     reward_scale: 1.0
     episode_steps: 1000      # 20 s
     normalize_obs: true
+    # Potential-based shaping towards the centreline (agents.ppo_jax.PPOConfig): without it
+    # the policy weaved across the track (lateral errors cost nothing until they end the
+    # lap) and 3 seeds x 26 M steps completed no lap; with it the first laps came at ~12 M.
+    lateral_shaping_s: 1.0
     updates_per_call: 20
