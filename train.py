@@ -61,7 +61,8 @@ class Args:
         "help": "jax backend: train these seeds side by side in one program (one sub-folder "
                 "seed_<k> each); default: --seed", "nargs": "+"})
     track: str = dataclasses.field(default="seed_sector", metadata={
-        "help": "built-in track name (f1_env.tracks.names())"})
+        "help": "built-in track name: seed_sector, gp_circuit, short_circuit "
+                "(f1_env.tracks.names())"})
     timesteps: int | None = dataclasses.field(default=None, metadata={
         "help": "total training budget [env steps], counting a resumed checkpoint's steps "
                 "(default: the config's n_timesteps)"})
@@ -73,7 +74,8 @@ class Args:
         "help": "output directory (default: runs/{algo}_{track}_seed{seed})"})
     config: Path | None = dataclasses.field(default=None, metadata={
         "help": "hyperparameter YAML, keyed by algorithm then env id (default: "
-                "agents/hyperparams.yaml, or agents/finetune.yaml with --warm-start qss)"})
+                "agents/hyperparams.yaml, agents/finetune.yaml with --warm-start qss, "
+                "agents/ppo_jax.yaml with --backend jax)"})
     warm_start: str = dataclasses.field(default="none", metadata={
         "help": "qss: before RL, fit the policy to the QSS driver by DAgger (agents.imitation);"
                 " none: RL from a fresh policy", "choices": ("none", "qss")})
@@ -122,6 +124,8 @@ def parse_args(argv: list[str] | None = None) -> Args:
             kw["required"] = True
         else:
             kw["default"] = f.default
+            if f.default is not None and "default" not in kw["help"]:
+                kw["help"] += f" (default: {f.default})"
         if base is bool:
             kw["action"] = argparse.BooleanOptionalAction
         elif "nargs" in f.metadata:
