@@ -28,6 +28,7 @@ import numpy as np
 import yaml
 
 from agents.training import write_json as write_json_atomic
+from f1_env.atomic import replacing
 
 ENV_ID = "F1Lap-v0"
 BACKEND = "jax"
@@ -77,11 +78,12 @@ class SeedRecord:
     best: dict | None = None
 
 
-def _evaluation(timesteps, wall_s, completed, lap_s) -> dict:
+def _evaluation(timesteps, wall_s, completed, lap_s, progress) -> dict:
     completed = np.asarray(completed, bool)
     laps = np.asarray(lap_s, float)[completed]
     return dict(timesteps=int(timesteps), wall_time_s=round(float(wall_s), 1),
                 episodes=int(completed.size), completion_rate=float(completed.mean()),
+                mean_progress=float(np.mean(progress)),
                 mean_lap_time_s=float(laps.mean()) if laps.size else None,
                 best_lap_time_s=float(laps.min()) if laps.size else None)
 
@@ -95,10 +97,9 @@ def save_checkpoint(path: Path, state, meta: dict) -> None:
     import jax
 
     leaves = [np.asarray(x) for x in jax.tree_util.tree_leaves(state)]
-    tmp = path.with_name(f".{path.stem}.{int(time.time() * 1e6)}.npz")
-    np.savez(tmp, meta=np.asarray(json.dumps(meta)), **{f"leaf_{i}": x
-                                                         for i, x in enumerate(leaves)})
-    tmp.replace(path)
+    with replacing(path, ".npz") as tmp:
+        np.savez(tmp, meta=np.asarray(json.dumps(meta)),
+                 **{f"leaf_{i}": x for i, x in enumerate(leaves)})
 
 
 def load_checkpoint(path: Path):
@@ -129,10 +130,13 @@ def plot_curves(records: list[SeedRecord], qss_lap_s: float, path: Path, title: 
         steps = np.array([e["timesteps"] for e in evs]) / 1e6
         wall = np.array([e["wall_time_s"] for e in evs]) / 60.0
         comp = np.array([e["completion_rate"] for e in evs]) * 100
+        prog = np.array([e.get("mean_progress", np.nan) for e in evs]) * 100
         lap = np.array([np.nan if e["mean_lap_time_s"] is None else e["mean_lap_time_s"]
                         for e in evs])
         for col, x in enumerate((steps, wall)):
-            axes[0, col].plot(x, comp, label=f"seed {rec.seed}")
+            line, = axes[0, col].plot(x, comp, label=f"seed {rec.seed}: laps completed")
+            axes[0, col].plot(x, prog, ls=":", color=line.get_color(),
+                              label=f"seed {rec.seed}: distance reached")
             axes[1, col].plot(x, lap, marker=".", label=f"seed {rec.seed}")
     for col, xlabel in enumerate(("env steps [millions]", "wall time [min]")):
         axes[1, col].axhline(qss_lap_s, color="k", ls="--", lw=1, label="QSS driver ref.")
@@ -140,7 +144,7 @@ def plot_curves(records: list[SeedRecord], qss_lap_s: float, path: Path, title: 
         axes[1, col].set_xlabel(xlabel)
         axes[0, col].grid(alpha=0.3)
         axes[1, col].grid(alpha=0.3)
-    axes[0, 0].set_ylabel("laps completed [%]")
+    axes[0, 0].set_ylabel("laps completed, distance [%]")
     axes[1, 0].set_ylabel("mean lap time [s]")
     lo = qss_lap_s * 0.97
     axes[1, 0].set_ylim(lo, qss_lap_s * 1.25)
@@ -149,22 +153,20 @@ def plot_curves(records: list[SeedRecord], qss_lap_s: float, path: Path, title: 
     axes[1, 1].legend(loc="upper right", fontsize=8)
     fig.suptitle(title)
     fig.tight_layout()
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    fig.savefig(tmp, dpi=110)
+    with replacing(path, ".png") as tmp:
+        fig.savefig(tmp, dpi=110)
     plt.close(fig)
-    tmp.replace(path)
 
 
 def _write_curve_csv(rec: SeedRecord) -> None:
     path = rec.folder / "curve.csv"
-    tmp = path.with_name(".curve.csv.tmp")
-    with tmp.open("w", newline="") as fh:
+    with replacing(path, ".csv") as tmp, tmp.open("w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=["timesteps", "wall_time_s", "completion_rate",
-                                           "mean_lap_time_s", "best_lap_time_s", "episodes"])
+                                           "mean_progress", "mean_lap_time_s",
+                                           "best_lap_time_s", "episodes"])
         w.writeheader()
         for ev in rec.evaluations:
-            w.writerow({k: ev[k] for k in w.fieldnames})
-    tmp.replace(path)
+            w.writerow({k: ev.get(k) for k in w.fieldnames})
 
 
 def run(*, track_name: str, config_path: Path, out: Path, seeds: list[int],
@@ -246,9 +248,8 @@ def run(*, track_name: str, config_path: Path, out: Path, seeds: list[int],
         stats = ppo_jax.unstack(state.stats, rec_i)
         model = ppo_jax.to_sb3(net, stats, cfg, spaces_env)
         path = records[rec_i].folder / name
-        tmp = path.with_name(f".{path.stem}.tmp.zip")
-        model.save(tmp)
-        tmp.replace(path)
+        with replacing(path, ".zip") as tmp:
+            model.save(tmp)
 
     def write_records(status: str):
         record["status"] = status
@@ -306,9 +307,9 @@ def run(*, track_name: str, config_path: Path, out: Path, seeds: list[int],
             last = update >= total_updates
             if steps >= next_eval or last:
                 next_eval = steps + max(eval_freq, steps_per_chunk)
-                completed, lap = jax.device_get(evaluate(state.net, state.stats))
+                completed, lap, progress = jax.device_get(evaluate(state.net, state.stats))
                 for i, rec in enumerate(records):
-                    ev = _evaluation(steps, wall(), completed[i], lap[i])
+                    ev = _evaluation(steps, wall(), completed[i], lap[i], progress[i])
                     rec.evaluations.append(ev)
                     writers[i].add_scalar("eval/completion_rate", ev["completion_rate"], steps)
                     if ev["mean_lap_time_s"] is not None:
@@ -321,8 +322,8 @@ def run(*, track_name: str, config_path: Path, out: Path, seeds: list[int],
                         lap_txt = ("-" if ev["mean_lap_time_s"] is None
                                    else f"{ev['mean_lap_time_s']:.3f} s")
                         print(f"seed {rec.seed} @ {steps / 1e6:.1f} M steps, {wall():.0f} s: "
-                              f"completed {ev['completion_rate']:.0%}, mean lap {lap_txt}",
-                              flush=True)
+                              f"completed {ev['completion_rate']:.0%}, mean lap {lap_txt}, "
+                              f"distance {ev['mean_progress']:.0%}", flush=True)
                 write_records("running")
             if steps >= next_ckpt:
                 next_ckpt = steps + checkpoint_freq

@@ -415,7 +415,8 @@ def shard_envs(states: TrainState) -> TrainState:
 
 
 def make_evaluate(cfg: PPOConfig, eval_params: core.EnvParams, episodes: int, seed: int):
-    """``evaluate(nets, stats) -> (completed (seeds, episodes), lap time [s] or NaN)``: the
+    """``evaluate(nets, stats) -> (completed, lap time [s] or NaN, progress [-])``, each
+    (seeds, episodes): the
     deterministic policy of every seed from the same ``episodes`` randomized starts (reset
     keys ``PRNGKey(seed + j)``), each a whole run through :func:`f1_env.rollout.run`."""
     keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(episodes) + seed)
@@ -425,7 +426,9 @@ def make_evaluate(cfg: PPOConfig, eval_params: core.EnvParams, episodes: int, se
     def one_seed(net, stats):
         policy = acting_policy(net, stats)
         _, final, _ = jax.vmap(lambda k: rollout.run(apply, policy, k, eval_params, steps))(keys)
-        return rollout.summary(final)
+        completed, lap = rollout.summary(final)
+        progress = jnp.clip(final.vehicle.s_m / core.race_length_m(eval_params), 0.0, 1.0)
+        return completed, lap, progress
 
     return jax.jit(jax.vmap(one_seed))
 

@@ -6,7 +6,7 @@
 #
 # Learning from a fresh policy needs episodes that start everywhere on the track at the
 # reference speed there (start: anywhere), so that every corner is met from the first update,
-# and a crash that costs 5 s plus the time gained on the reference in the episode so far
+# and a crash that costs 10 s plus the time gained on the reference in the episode so far
 # (crash_forfeit: gain): bounded, unlike the reference time still to go (up to ~50 s, which
 # teaches a fresh policy to crawl), and overspeeding into a braking zone gains nothing.
 # Training episodes are truncated after episode_steps and bootstrapped, so a time limit is
@@ -18,6 +18,9 @@ ppo:
     env_kwargs:
       start: anywhere
       crash_forfeit: gain
+      # 10 s rather than the env's default 5: at 5 s, 3 seeds settled into driving ~30 %
+      # above the reference's mean speed and crashing in ~40 % of the 20 s episodes.
+      crash_penalty_s: 10.0
       randomize_start: true
     num_envs: 1024
     num_steps: 32            # 32 768 samples per update
@@ -26,7 +29,7 @@ ppo:
     learning_rate: 3.0e-4
     anneal_lr: true
     # 10 s horizon at 50 Hz: longer than a 2-3 s braking zone, and stopping is worth
-    # -0.02 / (1 - gamma) = -10 s, worse than a crash (5 s): stalling never beats driving.
+    # -0.02 / (1 - gamma) = -10 s, as much as a crash: stalling never beats driving.
     gamma: 0.998
     gae_lambda: 0.95
     clip_eps: 0.2
