@@ -99,10 +99,12 @@ from pathlib import Path
 import numpy as np
 
 from agents.learned import DriverLoadError, load_driver, pretrained_path
-from f1_env import core, progress, tracks
-from f1_env.atomic import replacing
-from f1_env.params import VehicleParams
-from f1_env.simulate import Trajectory, simulate_lap
+from f1_env.envs import core
+from f1_env.util import progress
+from f1_env.track import builtin as tracks
+from f1_env.util.atomic import replacing
+from f1_env.physics.params import VehicleParams
+from f1_env.envs.simulate import Trajectory, simulate_lap
 
 DEFAULT_OUT = Path("results")
 DEFAULT_TRACK = "seed_sector"
@@ -419,7 +421,7 @@ def optimal_trajectory(lap, track) -> Trajectory:
 
 def solve_optimal(track, vehicle: VehicleParams, ds_m: float):
     """(OptimalLap or None, status line): the OCP lap, from the cache when it is there."""
-    from f1_env import optimal
+    from f1_env.ocp import optimal
 
     t0 = time.perf_counter()
     _log(f"[{track.name}] optimal: the minimum-time lap (from the cache, or a solve of a few "
@@ -656,7 +658,7 @@ def run_episodes(track, driver, name: str, episodes: int, standard, randomized):
 
 
 def write_video(path: Path, track, traj: Trajectory, args: EvalArgs) -> dict:
-    from f1_env import render
+    from f1_env.viz import render
 
     width, height = args.video_size
     max_frames = None
@@ -690,7 +692,7 @@ def write_video(path: Path, track, traj: Trajectory, args: EvalArgs) -> dict:
 
 def evaluate_track(track, specs, learned, args: EvalArgs, folder: Path,
                    vehicle: VehicleParams) -> dict:
-    from f1_env import plots
+    from f1_env.viz import plots
 
     folder.mkdir(parents=True, exist_ok=True)
     qss_driver = load_driver(BASELINE, track, vehicle)

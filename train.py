@@ -142,7 +142,7 @@ def parse_args(argv: list[str] | None = None) -> Args:
 
 
 def _check_args(args: Args) -> None:
-    from f1_env import tracks
+    from f1_env.track import builtin as tracks
 
     if args.track not in tracks.names():
         raise UsageError(f"unknown track {args.track!r}; known: {', '.join(tracks.names())}")
@@ -236,7 +236,7 @@ def _warm_start_qss(model, args: Args) -> dict[str, Any]:
     """Fit the fresh policy to the QSS driver by DAgger; returns the record for run.json."""
     from agents import imitation
     from agents.qss_driver import QSSDriver
-    from f1_env import tracks
+    from f1_env.track import builtin as tracks
 
     started = time.time()
     track = tracks.get(args.track)
@@ -294,8 +294,8 @@ def main(argv: list[str] | None = None) -> int:
     from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
     from agents import training
-    from f1_env.env import F1LapEnv
-    from f1_env.sb3 import F1LapSB3VecEnv
+    from f1_env.envs.gym_env import F1LapEnv
+    from f1_env.envs.sb3 import F1LapSB3VecEnv
 
     try:
         cfg = training.load_hyperparams(args.config, args.algo)

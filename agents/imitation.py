@@ -17,7 +17,8 @@ import jax.numpy as jnp
 import numpy as np
 import torch
 
-from f1_env import core, rollout
+from f1_env.envs import core
+from f1_env.envs import rollout
 
 
 _ACTIVATIONS = {"Tanh": jnp.tanh, "ReLU": jax.nn.relu, "ELU": jax.nn.elu,

@@ -190,7 +190,8 @@ def run(*, track_name: str, config_path: Path, out: Path, seeds: list[int],
     import jax
 
     from agents import ppo_jax
-    from f1_env import core, tracks
+    from f1_env.envs import core
+    from f1_env.track import builtin as tracks
 
     track = tracks.get(track_name)
     try:
@@ -212,7 +213,7 @@ def run(*, track_name: str, config_path: Path, out: Path, seeds: list[int],
     # --- Everything checked: from here on the run writes into --out ---------------------
     for rec in records:
         rec.folder.mkdir(parents=True, exist_ok=True)
-    from f1_env.env import F1LapEnv
+    from f1_env.envs.gym_env import F1LapEnv
 
     spaces_env = F1LapEnv(track_name)  # the observation and action spaces of the export
     init = ppo_jax.make_init(cfg, env_params, total_updates)

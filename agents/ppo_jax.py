@@ -31,7 +31,8 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from f1_env import core, rollout
+from f1_env.envs import core
+from f1_env.envs import rollout
 
 ACTION_SIZE = 3
 # Added to the running variance before scaling: the observations are designed to be O(1), so

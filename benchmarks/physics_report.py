@@ -2,7 +2,7 @@
 
     python benchmarks/physics_report.py
 
-Runs :mod:`f1_env.validation` (seed checks, tyre, constant radius, top speed, standing start,
+Runs :mod:`validation` (seed checks, tyre, constant radius, top speed, standing start,
 QSS and QSS-driver laps, integrator convergence, float32 against float64) and prints the
 results. The float64 laps run in a subprocess started first, so they overlap the rest.
 Takes a few minutes on two CPU cores.
@@ -12,9 +12,14 @@ from __future__ import annotations
 
 import os
 import subprocess
+import sys
 import time
+from pathlib import Path
 
-from f1_env import tracks, validation
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repository's validation/
+
+import validation  # noqa: E402
+from f1_env.track import builtin as tracks  # noqa: E402
 
 
 def _rule(title):

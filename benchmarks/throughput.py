@@ -38,7 +38,7 @@ import jax
 import numpy as np
 
 import f1_env  # noqa: F401  (registers F1Lap-v0)
-from f1_env import core
+from f1_env.envs import core
 
 SINGLE_TARGET_ENV = "HalfCheetah-v5"
 BATCH_SIZES = (64, 1024, 8192)
@@ -184,7 +184,7 @@ def ppo_rate(make_venv, warmup_steps: int, steps: int) -> float:
 
 
 def sb3_batched_venv():
-    from f1_env.sb3 import F1LapSB3VecEnv
+    from f1_env.envs.sb3 import F1LapSB3VecEnv
 
     return F1LapSB3VecEnv(num_envs=8, seed=0)
 

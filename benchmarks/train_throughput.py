@@ -31,7 +31,7 @@ def sb3_rate(steps: int, net_arch=None) -> float:
     from stable_baselines3 import PPO
 
     from agents import training
-    from f1_env.sb3 import F1LapSB3VecEnv
+    from f1_env.envs.sb3 import F1LapSB3VecEnv
 
     torch.set_num_threads(1)
     cfg = training.load_hyperparams(ROOT / "agents" / "hyperparams.yaml", "ppo")
@@ -54,7 +54,8 @@ def jax_rate(calls: int, seeds: int = 1) -> float:
     import jax
 
     from agents import jax_run, ppo_jax
-    from f1_env import core, tracks
+    from f1_env.envs import core
+    from f1_env.track import builtin as tracks
 
     cfg, env_kwargs, _ = jax_run.load_config(ROOT / "agents" / "ppo_jax.yaml")
     params = core.make_params(tracks.get("seed_sector"), **env_kwargs)

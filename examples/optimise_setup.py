@@ -36,9 +36,11 @@ import optax  # noqa: E402
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from agents.qss_driver import QSSDriver  # noqa: E402
-from f1_env import qss, sensitivity, tracks  # noqa: E402
-from f1_env.atomic import replacing  # noqa: E402
-from f1_env.params import VehicleParams  # noqa: E402
+from f1_env.reference import qss  # noqa: E402
+from f1_env.reference import sensitivity  # noqa: E402
+from f1_env.track import builtin as tracks  # noqa: E402
+from f1_env.util.atomic import replacing  # noqa: E402
+from f1_env.physics.params import VehicleParams  # noqa: E402
 
 LD_MARGINAL = 2.5  # lift/drag ratio of the downforce added or removed by the wing level
 

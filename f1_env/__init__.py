@@ -1,18 +1,59 @@
 """F1Lap: reinforcement-learning drivers race a 2022-era Formula 1 car against the clock.
 
-``import f1_env; env = gymnasium.make("F1Lap-v0")``. The physics is pure JAX
-(:mod:`f1_env.dynamics`), the reference is the car's own quasi-steady-state lap
-(:mod:`f1_env.qss`), and :mod:`f1_env.core` is the functional environment.
+``import f1_env; env = gymnasium.make("F1Lap-v0")``. The package is in layers, each importing
+only those before it:
+
+* :mod:`f1_env.physics` -- parameters, tyres, powertrain, the bicycle model (pure JAX);
+* :mod:`f1_env.track` -- track geometry, lookup arrays, the built-in tracks;
+* :mod:`f1_env.reference` -- the car's quasi-steady-state lap (QSS) and its sensitivities;
+* :mod:`f1_env.envs` -- the functional environment, the rollout, Gymnasium and SB3 adapters;
+* :mod:`f1_env.ocp` -- the minimum-time lap (collocation + IPOPT);
+* :mod:`f1_env.viz` -- video and plots (leaves);
+
+and :mod:`f1_env.util` (file writes, progress bars) below them all. Importing ``f1_env``
+imports none of them: names are loaded on first use, and ``F1Lap-v0`` is registered with
+Gymnasium by string entry points (at once if Gymnasium is loaded, else when it is imported).
+The flat module paths of version 0.1 (``f1_env.qss``, ``f1_env.core``, ``f1_env.optimal``,
+...) still import, as aliases of the modules they moved to.
 """
 
-from f1_env import qss, tracks
-from f1_env.env import F1LapEnv, F1LapVectorEnv, register_envs
-from f1_env.params import VehicleParams
-from f1_env.simulate import Trajectory, simulate_lap
-from f1_env.track import Track
+from __future__ import annotations
 
-register_envs()
+import importlib
+
+from f1_env import _aliases, _registration
+
+__version__ = "0.1.0"
+
+# public name -> the module that defines it
+_LAZY = {
+    "F1LapEnv": "f1_env.envs.gym_env",
+    "F1LapVectorEnv": "f1_env.envs.gym_env",
+    "register_envs": "f1_env._registration",
+    "Track": "f1_env.track.geometry",
+    "Trajectory": "f1_env.envs.simulate",
+    "VehicleParams": "f1_env.physics.params",
+    "simulate_lap": "f1_env.envs.simulate",
+}
 
 __all__ = ["F1LapEnv", "F1LapVectorEnv", "Track", "Trajectory", "VehicleParams", "qss",
            "simulate_lap", "tracks"]
-__version__ = "0.1.0"
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        value = getattr(importlib.import_module(_LAZY[name]), name)
+    elif name in _aliases.MOVED:
+        value = importlib.import_module(f"f1_env.{name}")
+    else:
+        raise AttributeError(f"module 'f1_env' has no attribute {name!r}")
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_LAZY) | set(_aliases.MOVED))
+
+
+_aliases.install()
+_registration.register_when_gymnasium_loads()

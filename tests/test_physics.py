@@ -29,7 +29,8 @@ import numpy as np
 import pytest
 from scipy.interpolate import PchipInterpolator
 
-from f1_env import dynamics, qss, tracks, validation
+import validation
+from f1_env import dynamics, qss, tracks
 from f1_env import powertrain as ptm
 from f1_env.params import VehicleParams
 from f1_env.trackdata import TrackData

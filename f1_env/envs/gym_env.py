@@ -18,10 +18,12 @@ from gymnasium import spaces
 from gymnasium.envs.registration import EnvSpec
 from gymnasium.vector import AsyncVectorEnv, AutoresetMode, VectorEnv
 
-from f1_env import core, tracks
-from f1_env.params import VehicleParams
-from f1_env.simulate import lap_results
-from f1_env.track import Track
+from f1_env._registration import register_envs  # noqa: F401  (its old home)
+from f1_env.envs import core
+from f1_env.track import builtin as tracks
+from f1_env.physics.params import VehicleParams
+from f1_env.envs.simulate import lap_results
+from f1_env.track.geometry import Track
 
 # Scalars returned by the jitted step in one array (one device-to-host copy per step).
 _PACK = ("reward", "terminated", "truncated", "reason", "time_s", "s_m", "speed_mps", "ax_mps2",
@@ -412,7 +414,7 @@ class F1LapEnv(gym.Env):
         if self._state is None:
             raise gym.error.ResetNeeded("call reset() before render()")
         try:
-            from f1_env.render import TrackScene
+            from f1_env.viz.render import TrackScene
         except ModuleNotFoundError as err:
             raise gym.error.DependencyNotInstalled(
                 f"rendering needs the 'render' extra: pip install 'f1lap[render]' ({err})"
@@ -700,10 +702,3 @@ def _check_seeds(seed, num_envs: int) -> list[int | None] | None:
         if not bad:
             return [None if s is None else int(s) for s in seeds]
     raise ValueError(f"seed = {seed!r}: {rule}")
-
-
-def register_envs():
-    """Register ``F1Lap-v0`` with Gymnasium (idempotent)."""
-    if "F1Lap-v0" not in gym.registry:
-        gym.register(id="F1Lap-v0", entry_point="f1_env.env:F1LapEnv",
-                     vector_entry_point="f1_env.env:F1LapVectorEnv")

@@ -43,12 +43,16 @@ import numpy as np
 from scipy.interpolate import PchipInterpolator
 from scipy.optimize import brentq, minimize_scalar
 
-from f1_env import dynamics, qss, rollout, simulate, tracks
-from f1_env import powertrain as ptm
-from f1_env.params import VehicleParams
-from f1_env.track import Track
-from f1_env.trackdata import TrackData
-from f1_env.tyre import magic_formula
+from f1_env.physics import dynamics
+from f1_env.reference import qss
+from f1_env.envs import rollout
+from f1_env.envs import simulate
+from f1_env.track import builtin as tracks
+from f1_env.physics import powertrain as ptm
+from f1_env.physics.params import VehicleParams
+from f1_env.track.geometry import Track
+from f1_env.track.data import TrackData
+from f1_env.physics.tyre import magic_formula
 
 KMH = 1.0 / 3.6  # m/s per km/h
 
@@ -722,9 +726,10 @@ def convergence(track_name, physics_hz=(200.0, 400.0), params=None):
 
 _FLOAT64_CHILD = """
 import json, sys
+sys.path.insert(0, sys.argv[3])
 import jax
 jax.config.update("jax_enable_x64", True)
-from f1_env import validation
+import validation
 names = json.loads(sys.argv[1])
 hz = float(sys.argv[2])
 print(json.dumps([validation.qss_driver_lap(n, physics_hz=hz) for n in names]))
@@ -734,8 +739,9 @@ print(json.dumps([validation.qss_driver_lap(n, physics_hz=hz) for n in names]))
 def float64_laps_command(track_names, physics_hz=200.0):
     """The command that runs :func:`qss_driver_lap` in float64 in a fresh interpreter (x64
     cannot be switched on safely in a process that has already traced float32 code)."""
+    repo_root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     return [sys.executable, "-c", _FLOAT64_CHILD, json.dumps(list(track_names)),
-            str(float(physics_hz))]
+            str(float(physics_hz)), repo_root]
 
 
 def parse_float64_laps(stdout):
@@ -761,7 +767,7 @@ def friction_use_along_lap(track_name, params=None, *, physics_hz=200.0, control
     completed.
     """
     from agents.qss_driver import QSSDriver
-    from f1_env import core
+    from f1_env.envs import core
 
     params = _default(params)
     track = tracks.get(track_name)

@@ -37,6 +37,11 @@ class TrackData:
             closed=bool(track.closed),
         )
 
+    def curvature(self, s_m):
+        """Centreline curvature [1/m] at progress ``s_m``: the lookup the physics calls
+        (:mod:`f1_env.physics.dynamics` takes any object with this method)."""
+        return curvature(self, s_m)
+
 
 def local_s(td: TrackData, s_m):
     """Progress folded onto [0, L]: modulo the length on closed tracks, clamped on open ones."""

@@ -67,7 +67,7 @@ from __future__ import annotations
 
 import functools
 
-from f1_env.track import Track
+from f1_env.track.geometry import Track
 
 __all__ = ["GP_CIRCUIT_CORNERS", "SEED_SECTOR_CORNERS", "SHORT_CIRCUIT_CORNERS", "get", "names"]
 

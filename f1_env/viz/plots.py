@@ -36,7 +36,7 @@ from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
-from f1_env.atomic import replacing
+from f1_env.util.atomic import replacing
 
 __all__ = [
     "REFERENCE_COLOUR",
@@ -165,7 +165,7 @@ def gg_envelope(v_mps: float, params, *, points: int = 4000, max_lateral_g: floa
     """
     import jax.numpy as jnp
 
-    from f1_env import qss
+    from f1_env.reference import qss
 
     if not (np.isfinite(v_mps) and v_mps > 0):
         raise ValueError(f"v_mps must be a positive speed, got {v_mps!r}")

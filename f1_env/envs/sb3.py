@@ -1,6 +1,6 @@
 """stable-baselines3 ``VecEnv`` over the batched F1Lap-v0 (one ``vmap``-ed step for all envs).
 
-    from f1_env.sb3 import F1LapSB3VecEnv
+    from f1_env.envs.sb3 import F1LapSB3VecEnv
     venv = F1LapSB3VecEnv(num_envs=8, track="seed_sector", seed=0)
     model = PPO("MlpPolicy", venv)
 
@@ -19,8 +19,8 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from gymnasium.vector import AutoresetMode
 
-from f1_env import core
-from f1_env.env import F1LapVectorEnv, _check_action, info_at
+from f1_env.envs import core
+from f1_env.envs.gym_env import F1LapVectorEnv, _check_action, info_at
 
 
 class F1LapSB3VecEnv(VecEnv):

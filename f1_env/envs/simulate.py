@@ -9,7 +9,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from f1_env import core, rollout
+from f1_env.envs import core
+from f1_env.envs import rollout
 
 
 @dataclasses.dataclass

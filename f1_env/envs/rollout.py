@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from f1_env import core
+from f1_env.envs import core
 
 
 def max_steps(env_params: core.EnvParams) -> int:

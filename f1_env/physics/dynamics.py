@@ -22,6 +22,9 @@ Rosenbrock method ROS2 (Verwer et al. 1999; docs/physics.md#integrator). ROS2 is
 for any step matrix, so it uses an analytic block Jacobian of the car on linear tyres
 (:func:`step_matrix_blocks`): cheap, and stable from standstill to top speed with substeps of
 5 ms.
+
+The track enters as ``td``, any object with ``curvature(s_m)`` [1/m] at progress ``s_m``
+(:class:`f1_env.track.data.TrackData`): the physics imports nothing above it.
 """
 
 from __future__ import annotations
@@ -31,9 +34,8 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
-from f1_env import powertrain as ptm
-from f1_env import trackdata
-from f1_env.tyre import friction_ellipse, linear_tyre, magic_formula
+from f1_env.physics import powertrain as ptm
+from f1_env.physics.tyre import friction_ellipse, linear_tyre, magic_formula
 
 # Regularising speeds [m/s] / wheel speed [rad/s] for the low-speed limit of eqs. (1)-(2) and
 # for the sign of the brake torques (smooth, so the Jacobian stays informative).
@@ -175,7 +177,7 @@ def derivatives(x, steer_rad, throttle, brake, gear, in_shift, params, td, *,
     depth over a substep); its inertia reaches the wheels through ``gear`` or, during a shift,
     ``inertia_ratio2`` (:func:`f1_env.powertrain.shift_state`)."""
     s, n, xi, vx, vy, r, omega, ax_lag = (x[i] for i in range(NUM_CONTINUOUS))
-    kappa = trackdata.curvature(td, s)
+    kappa = td.curvature(s)
     f = forces(x, steer_rad, throttle, brake, gear, in_shift, params, kappa,
                unsaturated=unsaturated)
     ch, pt = params.chassis, params.powertrain
@@ -358,7 +360,7 @@ def outputs(state: VehicleState, throttle, brake, params, td):
     # The depth of the torque cut at this instant.
     in_shift = ptm.torque_cut(pt.shift_time_s + pt.shift_ramp_s - state.shift_timer_s, pt)
     in_shift = jnp.where(state.shift_timer_s > 0.0, in_shift, 0.0)
-    kappa = trackdata.curvature(td, state.s_m)
+    kappa = td.curvature(state.s_m)
     f = forces(state.vector(), state.steer_rad, throttle, brake, engaged_gear(state, params),
                in_shift, params, kappa)
     f["engine_rpm"] = engine_speed_rpm(state, params)

@@ -40,7 +40,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
-from f1_env.atomic import replacing
+from f1_env.util.atomic import replacing
 
 __all__ = [
     "TrackScene",

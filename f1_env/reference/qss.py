@@ -60,8 +60,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from f1_env import powertrain as ptm
-from f1_env.params import VehicleParams
+from f1_env.physics import powertrain as ptm
+from f1_env.physics.params import VehicleParams
 
 MODELS = ("axle", "point_mass")
 _BISECTION_STEPS = 48
