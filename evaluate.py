@@ -100,11 +100,11 @@ import numpy as np
 
 from agents.learned import DriverLoadError, load_driver, pretrained_path
 from f1_env.envs import core
-from f1_env.util import progress
-from f1_env.track import builtin as tracks
-from f1_env.util.atomic import replacing
-from f1_env.physics.params import VehicleParams
 from f1_env.envs.simulate import Trajectory, simulate_lap
+from f1_env.physics.params import VehicleParams
+from f1_env.track import builtin as tracks
+from f1_env.util import progress
+from f1_env.util.atomic import replacing
 
 DEFAULT_OUT = Path("results")
 DEFAULT_TRACK = "seed_sector"

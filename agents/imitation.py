@@ -17,9 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 import torch
 
-from f1_env.envs import core
-from f1_env.envs import rollout
-
+from f1_env.envs import core, rollout
 
 _ACTIVATIONS = {"Tanh": jnp.tanh, "ReLU": jax.nn.relu, "ELU": jax.nn.elu,
                 "LeakyReLU": jax.nn.leaky_relu, "GELU": jax.nn.gelu, "SiLU": jax.nn.silu}

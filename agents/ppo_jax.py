@@ -31,8 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from f1_env.envs import core
-from f1_env.envs import rollout
+from f1_env.envs import core, rollout
 
 ACTION_SIZE = 3
 # Added to the running variance before scaling: the observations are designed to be O(1), so
@@ -197,7 +196,7 @@ def policy_apply(policy: dict, obs, *, activation: str = "tanh"):
     return jnp.clip(mlp_apply(policy["pi"], x, activation), -1.0, 1.0)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def policy_apply_for(activation: str):
     """:func:`policy_apply` with its activation bound (one object per activation, so that
     :func:`f1_env.rollout.rollout` compiles once per architecture)."""
@@ -401,7 +400,8 @@ def shard_envs(states: TrainState) -> TrainState:
     n_envs = states.obs.shape[1]
     if len(devices) < 2 or n_envs % len(devices):
         return states
-    from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
+    from jax.sharding import Mesh, NamedSharding
+    from jax.sharding import PartitionSpec as P
 
     mesh = Mesh(np.asarray(devices), ("envs",))
     by_env = NamedSharding(mesh, P(None, "envs"))

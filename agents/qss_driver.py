@@ -23,10 +23,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from f1_env.envs import core
-from f1_env.reference import qss
 from f1_env.physics import powertrain as ptm
 from f1_env.physics.params import VehicleParams
 from f1_env.physics.tyre import peak_slip
+from f1_env.reference import qss
 
 _IDX = {name: i for i, name in enumerate(core.OBS_NAMES)}
 _CURV_IDX = [_IDX[f"curvature_{int(d)}m"] for d in core.CURVATURE_PREVIEW_M]

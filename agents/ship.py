@@ -23,8 +23,8 @@ from f1_env.util.atomic import replacing
 
 def standard_lap(track, model) -> dict:
     from agents.learned import LearnedDriver
-    from f1_env.reference import qss
     from f1_env.envs.simulate import simulate_lap
+    from f1_env.reference import qss
 
     run = simulate_lap(track, LearnedDriver(model, "shipped", Path()))
     return {"note": "standard start, deterministic policy, 50 Hz control, 200 Hz physics",
@@ -37,8 +37,8 @@ def standard_lap(track, model) -> dict:
 def evaluation(track_name: str, model, episodes: int) -> dict:
     """The record's ``evaluation``: the standard-start lap and ``episodes`` randomized starts."""
     from agents.training import evaluate_laps
-    from f1_env.track import builtin as tracks
     from f1_env.envs.gym_env import F1LapEnv
+    from f1_env.track import builtin as tracks
 
     track = tracks.get(track_name)
     lap = standard_lap(track, model)

@@ -26,7 +26,6 @@ import dataclasses
 import inspect
 import json
 import math
-import os
 from pathlib import Path
 from typing import Any, Callable
 

@@ -18,8 +18,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repository's validation/
 
-import validation  # noqa: E402
-from f1_env.track import builtin as tracks  # noqa: E402
+import validation
+from f1_env.track import builtin as tracks
 
 
 def _rule(title):

@@ -29,18 +29,17 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
-import jax.numpy as jnp  # noqa: E402
-import numpy as np  # noqa: E402
-import optax  # noqa: E402
+import jax.numpy as jnp
+import numpy as np
+import optax
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from agents.qss_driver import QSSDriver  # noqa: E402
-from f1_env.reference import qss  # noqa: E402
-from f1_env.reference import sensitivity  # noqa: E402
-from f1_env.track import builtin as tracks  # noqa: E402
-from f1_env.util.atomic import replacing  # noqa: E402
-from f1_env.physics.params import VehicleParams  # noqa: E402
+from agents.qss_driver import QSSDriver
+from f1_env.physics.params import VehicleParams
+from f1_env.reference import qss, sensitivity
+from f1_env.track import builtin as tracks
+from f1_env.util.atomic import replacing
 
 LD_MARGINAL = 2.5  # lift/drag ratio of the downforce added or removed by the wing level
 

@@ -26,12 +26,11 @@ import warnings
 import gymnasium
 import numpy as np
 import pytest
+from gymnasium.vector import AutoresetMode
 
 import f1_env
 from agents.qss_driver import QSSDriver
 from f1_env import core, tracks
-from gymnasium.vector import AutoresetMode
-
 from f1_env.env import F1LapEnv, F1LapVectorEnv, info_at
 
 TRACKS = tracks.names()
@@ -395,7 +394,7 @@ def test_time_limit_truncates_a_car_at_rest():
     env = F1LapEnv(start_speed_mps=0.0, control_hz=10.0, max_lap_time_factor=1.0)
     env.reset(seed=0)
     limit_s = float(env.env_params.max_time_s)
-    for k in range(int(limit_s * 10.0) + 5):
+    for _ in range(int(limit_s * 10.0) + 5):
         obs, r, term, trunc, info = env.step(np.array([0.0, -1.0, -1.0], np.float32))
         if term or trunc:
             break
@@ -962,7 +961,7 @@ def test_record_video_plays_an_episode_in_real_time(tmp_path):
     env = RecordVideo(env, str(tmp_path / "videos"), episode_trigger=lambda _: True,
                       disable_logger=True)
     env.reset(seed=0)
-    for k in range(1, steps + 1):
+    for k in range(1, steps + 1):  # noqa: B007  (k is read after the loop)
         _, _, term, trunc, info = env.step(np.array([0.0, 0.0, -1.0], np.float32))
         if term or trunc:
             break

@@ -43,16 +43,15 @@ import numpy as np
 from scipy.interpolate import PchipInterpolator
 from scipy.optimize import brentq, minimize_scalar
 
+from f1_env.envs import rollout, simulate
 from f1_env.physics import dynamics
-from f1_env.reference import qss
-from f1_env.envs import rollout
-from f1_env.envs import simulate
-from f1_env.track import builtin as tracks
 from f1_env.physics import powertrain as ptm
 from f1_env.physics.params import VehicleParams
-from f1_env.track.geometry import Track
-from f1_env.track.data import TrackData
 from f1_env.physics.tyre import magic_formula
+from f1_env.reference import qss
+from f1_env.track import builtin as tracks
+from f1_env.track.data import TrackData
+from f1_env.track.geometry import Track
 
 KMH = 1.0 / 3.6  # m/s per km/h
 

@@ -18,9 +18,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from f1_env.physics import dynamics
+from f1_env.physics.params import VehicleParams
 from f1_env.reference import qss
 from f1_env.track import data as trackdata
-from f1_env.physics.params import VehicleParams
 from f1_env.track.data import TrackData
 
 CURVATURE_PREVIEW_M = (0.0, 10.0, 20.0, 35.0, 50.0, 75.0, 100.0, 150.0, 200.0, 250.0, 300.0)

@@ -20,9 +20,9 @@ from gymnasium.vector import AsyncVectorEnv, AutoresetMode, VectorEnv
 
 from f1_env._registration import register_envs  # noqa: F401  (its old home)
 from f1_env.envs import core
-from f1_env.track import builtin as tracks
-from f1_env.physics.params import VehicleParams
 from f1_env.envs.simulate import lap_results
+from f1_env.physics.params import VehicleParams
+from f1_env.track import builtin as tracks
 from f1_env.track.geometry import Track
 
 # Scalars returned by the jitted step in one array (one device-to-host copy per step).
@@ -214,7 +214,7 @@ class F1LapEnv(gym.Env):
     | 3 | lateral offset n from the centreline [m], left + | 6 |
     | 4 | heading error to the centreline [rad] | pi/4 |
     | 5, 6 | distance to the left / right track edge [m] | 6 |
-    | 7-17 | centreline curvature at 0, 10, 20, 35, 50, 75, 100, 150, 200, 250, 300 m ahead [1/m] | 1/25 |
+    | 7-17 | centreline curvature [1/m] at 0, 10, 20, 35, 50, 75, 100, 150, 200, 250, 300 m | 1/25 |
     | 18 | rear slip ratio [-] | 0.2 |
     | 19 | gear (1st..7th -> -1..1) | - |
     | 20 | engine speed [rpm] | 2/15000, offset -1 |

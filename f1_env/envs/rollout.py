@@ -78,7 +78,7 @@ def call_method(_, obs, *, fn):
     return fn(obs)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def parameterless(fn):
     """``policy_apply`` for a parameterless ``fn(obs)``; cached so that it compiles once."""
     return functools.partial(call_method, fn=fn)

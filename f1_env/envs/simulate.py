@@ -3,14 +3,12 @@
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from f1_env.envs import core
-from f1_env.envs import rollout
+from f1_env.envs import core, rollout
 
 
 @dataclasses.dataclass
@@ -73,10 +71,10 @@ def simulate_lap(track, driver, params=None, *, laps: int = 1, control_hz: float
     ``driver`` is an object with ``policy_apply(policy_params, obs) -> action`` and
     ``policy_params`` (a pure JAX policy and its weights: the whole run is one
     :func:`f1_env.rollout.rollout`, compiled once per architecture), or with
-    ``jax_policy(obs) -> action`` (a pure JAX function, run the same way), or anything with the SB3 ``predict(obs, deterministic=True)``
-    method (stepped from Python through the jitted core). Runs until the lap(s) are completed,
-    the car leaves the track or spins, or the time limit (``max_lap_time_factor`` x the QSS
-    lap time) is reached.
+    ``jax_policy(obs) -> action`` (a pure JAX function, run the same way), or anything with
+    the SB3 ``predict(obs, deterministic=True)`` method (stepped from Python through the jitted
+    core). Runs until the lap(s) are completed, the car leaves the track or spins, or the time
+    limit (``max_lap_time_factor`` x the QSS lap time) is reached.
     """
     if env_params is None:
         env_params = core.make_params(track, params, laps=laps, control_hz=control_hz,

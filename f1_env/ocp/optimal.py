@@ -90,14 +90,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from f1_env.physics import dynamics
-from f1_env.util import progress
+from f1_env.physics import powertrain as ptm
+from f1_env.physics.params import VehicleParams
 from f1_env.reference import qss
 from f1_env.track import data as trackdata
-from f1_env.physics import powertrain as ptm
-from f1_env.util.atomic import replacing
-from f1_env.physics.params import VehicleParams
-from f1_env.track.geometry import Track
 from f1_env.track.data import TrackData
+from f1_env.track.geometry import Track
+from f1_env.util import progress
+from f1_env.util.atomic import replacing
 
 __all__ = ["DEFAULT_DS_M", "MODELS", "OptimalLap", "TrackingWeights", "cache_dir", "min_time_lap", "resimulate",
            "spatial_derivatives", "time_derivatives"]

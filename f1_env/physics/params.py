@@ -330,7 +330,7 @@ class VehicleParams:
                 raise TypeError(f"VehicleParams.{group} must be a {cls.__name__}, got "
                                 f"{type(value).__name__}")
 
-    def replace(self, **changes: Any) -> "VehicleParams":
+    def replace(self, **changes: Any) -> VehicleParams:
         """Return a copy with ``group.field`` entries changed (validated like the constructor)."""
         groups: dict[str, dict[str, Any]] = {}
         for key, value in changes.items():
@@ -345,7 +345,7 @@ class VehicleParams:
         new = {g: dataclasses.replace(getattr(self, g), **kw) for g, kw in groups.items()}
         return dataclasses.replace(self, **new)
 
-    def astype(self, dtype) -> "VehicleParams":
+    def astype(self, dtype) -> VehicleParams:
         """All leaves as ``jax.numpy`` arrays of ``dtype`` (e.g. float64 for checks)."""
         import jax.numpy as jnp
 

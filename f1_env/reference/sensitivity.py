@@ -19,7 +19,6 @@ change [s] per 100 % change of ``p`` at first order (the "relative sensitivity")
 
 from __future__ import annotations
 
-import dataclasses
 from typing import Callable
 
 import jax
@@ -27,7 +26,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from f1_env.physics.params import VehicleParams
-
 
 # ----------------------------------------------------------------------------------------------
 # Flat views of the parameter pytree
@@ -68,8 +66,8 @@ def gradient_table(grads: VehicleParams) -> dict[str, float]:
 
 
 def with_values(params: VehicleParams, values: dict[str, float]) -> VehicleParams:
-    """``params`` with elements set by name (``"aero.drag_area_m2"``, ``"powertrain.gear_ratios[2]"``);
-    validated like :meth:`VehicleParams.replace`."""
+    """``params`` with elements set by name (``"aero.drag_area_m2"``,
+    ``"powertrain.gear_ratios[2]"``); validated like :meth:`VehicleParams.replace`."""
     fields: dict[str, np.ndarray | float] = {}
     elements = {name: (key, i) for name, key, i in _elements(params)}
     flat = params.flat()

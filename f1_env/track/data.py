@@ -25,7 +25,7 @@ class TrackData:
     closed: bool = dataclasses.field(metadata=dict(static=True))
 
     @classmethod
-    def from_track(cls, track, dtype=None) -> "TrackData":
+    def from_track(cls, track, dtype=None) -> TrackData:
         dtype = dtype or jnp.asarray(0.0).dtype
         as_ = lambda a: jnp.asarray(np.asarray(a, dtype=np.float64), dtype)
         return cls(

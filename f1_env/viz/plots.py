@@ -31,9 +31,9 @@ from typing import Mapping, Sequence
 import matplotlib
 import numpy as np
 from matplotlib.collections import LineCollection
-from matplotlib.lines import Line2D
 from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
 from matplotlib.patches import Rectangle
 
 from f1_env.util.atomic import replacing

@@ -114,7 +114,7 @@ class _Centreline:
     name: str
 
     @classmethod
-    def from_track(cls, track) -> "_Centreline":
+    def from_track(cls, track) -> _Centreline:
         arrays = {}
         names = ("s_m", "x_m", "y_m", "heading_rad", "half_width_left_m", "half_width_right_m")
         for name in names:
@@ -150,7 +150,7 @@ class _Centreline:
             name=str(getattr(track, "name", "track")),
         )
 
-    def resample(self, ds_m: float) -> "_Centreline":
+    def resample(self, ds_m: float) -> _Centreline:
         """Linear resampling at spacing ``ds_m`` (ends kept), for finely striped dressing."""
         n = max(2, int(math.ceil(self.s_m[-1] / ds_m)) + 1)
         s = np.linspace(0.0, self.s_m[-1], n)
@@ -603,7 +603,7 @@ class TrackScene:
             renderer.close()
             self._renderer = None
 
-    def __enter__(self) -> "TrackScene":
+    def __enter__(self) -> TrackScene:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -1,0 +1,86 @@
+"""The package's layers: light imports, registration without Gymnasium, and the old paths.
+
+The import directions themselves are checked by import-linter (``lint-imports``, the contracts
+in pyproject.toml), which ``.ci/run`` runs before the tests.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import subprocess
+import sys
+import types
+
+import pytest
+
+from f1_env import _aliases
+
+HEAVY = ("gymnasium", "stable_baselines3", "torch", "matplotlib", "mujoco", "casadi")
+
+
+def _loaded_after(code: str) -> list[str]:
+    probe = f"{code}\nimport json, sys\nprint(json.dumps(sorted(sys.modules)))"
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                         check=True, timeout=120)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+@pytest.mark.parametrize("code", [
+    "import f1_env",
+    "import f1_env.physics.dynamics, f1_env.physics.params",
+    "import f1_env.track.builtin, f1_env.track.data, f1_env.reference.qss",
+    "from f1_env import VehicleParams, Track, qss, tracks",
+])
+def test_the_lower_layers_load_no_gymnasium_sb3_or_torch(code):
+    loaded = _loaded_after(code)
+    assert not [m for m in HEAVY if m in loaded]
+
+
+def test_import_f1_env_registers_the_env_when_gymnasium_comes_second():
+    code = ("import f1_env, sys\nassert 'gymnasium' not in sys.modules\nimport gymnasium\n"
+            "assert 'F1Lap-v0' in gymnasium.registry\n"
+            "assert 'f1_env.envs.gym_env' not in sys.modules\n"
+            "print(gymnasium.registry['F1Lap-v0'].entry_point)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, timeout=120)
+    assert out.stdout.strip().splitlines()[-1] == "f1_env.envs.gym_env:F1LapEnv"
+
+
+def test_import_f1_env_registers_the_env_when_gymnasium_comes_first():
+    code = "import gymnasium, f1_env\nprint('F1Lap-v0' in gymnasium.registry)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, timeout=120)
+    assert out.stdout.strip().splitlines()[-1] == "True"
+
+
+@pytest.mark.parametrize("old", sorted(_aliases.MOVED))
+def test_the_flat_module_paths_are_the_moved_modules(old):
+    alias = importlib.import_module(f"f1_env.{old}")
+    targets = [importlib.import_module(t) for t in _aliases.MOVED[old]]
+    import f1_env
+
+    assert getattr(f1_env, old) is alias
+    if len(targets) == 1:
+        assert alias is targets[0]
+    else:  # merged: every public name of each new module, the same objects
+        assert isinstance(alias, types.ModuleType)
+        for module in targets:
+            for name, value in vars(module).items():
+                if not name.startswith("_"):
+                    assert getattr(alias, name) is value
+
+
+def test_the_top_level_names_still_resolve():
+    import agents
+    import f1_env
+    from f1_env.envs.gym_env import F1LapEnv
+    from f1_env.physics.params import VehicleParams
+    from f1_env.track.geometry import Track
+
+    assert f1_env.VehicleParams is VehicleParams and f1_env.Track is Track
+    assert f1_env.F1LapEnv is F1LapEnv and f1_env.track.Track is Track
+    assert callable(f1_env.simulate_lap) and callable(f1_env.register_envs)
+    assert agents.QSSDriver.__module__ == "agents.qss_driver"
+    with pytest.raises(AttributeError):
+        f1_env.no_such_name  # noqa: B018
