@@ -421,7 +421,7 @@ def optimal_trajectory(lap, track) -> Trajectory:
 
 def solve_optimal(track, vehicle: VehicleParams, ds_m: float):
     """(OptimalLap or None, status line): the OCP lap, from the cache when it is there."""
-    from f1_env.ocp import optimal
+    from f1_env import ocp as optimal
 
     t0 = time.perf_counter()
     _log(f"[{track.name}] optimal: the minimum-time lap (from the cache, or a solve of a few "

@@ -27,7 +27,7 @@ MOVED: dict[str, tuple[str, ...]] = {
     "simulate": ("f1_env.envs.simulate",),
     "env": ("f1_env.envs.gym_env",),
     "sb3": ("f1_env.envs.sb3",),
-    "optimal": ("f1_env.ocp.optimal",),
+    "optimal": ("f1_env.ocp",),
     "render": ("f1_env.viz.render",),
     "plots": ("f1_env.viz.plots",),
     "atomic": ("f1_env.util.atomic",),

@@ -19,6 +19,8 @@ import numpy as np
 import pytest
 
 from f1_env import dynamics, optimal, qss, tracks
+from f1_env.ocp import cache as ocp_cache
+from f1_env.ocp import nlp as ocp_nlp
 from f1_env.params import VehicleParams
 from f1_env.track import Track
 from f1_env.trackdata import TrackData
@@ -63,7 +65,7 @@ def test_ocp_dynamics_are_the_environments_to_1e9():
     with jax.enable_x64(True):
         params = VehicleParams().astype(jnp.float64)
         td = TrackData.from_track(track, jnp.float64)
-        n = optimal._BATCH
+        n = ocp_nlp._BATCH
         y = np.stack([rng.uniform(-5, 5, n), rng.uniform(-0.3, 0.3, n), rng.uniform(5, 95, n),
                       rng.uniform(-3, 3, n), rng.uniform(-1, 1, n), np.zeros(n),
                       rng.uniform(-40, 30, n), rng.uniform(-0.3, 0.3, n), rng.uniform(0, 1, n),
@@ -73,7 +75,7 @@ def test_ocp_dynamics_are_the_environments_to_1e9():
         s = rng.uniform(0, track.length_m, n)
         gear = rng.integers(0, 7, n).astype(np.int32)
         shift = rng.choice([0.0, 0.3, 1.0], n)
-        kernel = optimal._kernels("axle")[0]
+        kernel = ocp_nlp._kernels("axle")[0]
         out = np.asarray(kernel(jnp.asarray(np.concatenate([y, u], axis=1)),
                                 dict(s=jnp.asarray(s), gear=jnp.asarray(gear),
                                      shift=jnp.asarray(shift), margin=jnp.full(n, 1e-4)),
@@ -190,7 +192,7 @@ def test_the_cache_returns_the_stored_result_and_keys_on_parameters(chicane, chi
     assert again.lap_time_s == chicane_laps[5.0].lap_time_s
     np.testing.assert_array_equal(again.n_m, chicane_laps[5.0].n_m)
     heavier = VehicleParams().replace(**{"chassis.mass_kg": 840.0})
-    keys = {optimal._cache_key(chicane, p, {"ds_m": 5.0}) for p in (VehicleParams(), heavier)}
+    keys = {ocp_cache.cache_key(chicane, p, {"ds_m": 5.0}) for p in (VehicleParams(), heavier)}
     assert len(keys) == 2
 
 

@@ -1,3 +1,96 @@
-"""The minimum-time lap of the car on a track: direct collocation on the environment's own
-equations, solved by IPOPT through CasADi. Imports physics, track and reference.
+"""Minimum-time lap: direct collocation in the spatial domain, solved with IPOPT.
+
+The optimal-control problem (OCP) is posed in progress ``s`` along the centreline:
+
+    minimise  T = int_0^L ds / s_dot(y, s)     subject to   dy/ds = f(y, u, s) / s_dot(y, s)
+
+where ``f`` is the environment's own time derivative :func:`f1_env.dynamics.derivatives` (not a
+copy of it) and ``s_dot = (vx cos xi - vy sin xi) / (1 - n kappa)`` its first component.
+
+* **State** ``y`` (10, ``BICYCLE_STATES``): lateral offset ``n``, heading error ``xi``, ``vx``,
+  ``vy``, yaw rate, rear wheel speed, load-transfer lag state (the environment's continuous state
+  without ``s``), then the road-wheel steer angle, throttle and brake. The steer angle is a state
+  because the environment's actuator is rate-limited: its rate is bounded by
+  ``steering.max_rate_radps`` and the angle by ``steering.max_angle_rad`` -- the actuator of
+  :func:`f1_env.dynamics.substep`. Throttle and brake in [0, 1] are states too, with rates up to
+  ``PEDAL_RATE_MAX_1PS`` (full travel in one 50 Hz control step), so that the pedals are
+  continuous and a small penalty on the rates (``REG_WEIGHT``) makes them unique where the time
+  does not care; the penalty is left out of the reported lap time.
+* **Controls** ``u`` (3), piecewise constant per mesh interval: the rates of steer [rad/s],
+  throttle and brake [1/s].
+* **Tyres** inside the friction ellipse: the demand of each axle *before* eq. (6) caps it
+  (:func:`ellipse_utilisation`) is at most ``(1 - grip_margin)^2`` at every collocation point.
+  This loses no grip (any capped force is reached with a demand on the ellipse) and keeps IPOPT
+  off the kink of the cap, where it otherwise stalls; the dynamics are still
+  :func:`f1_env.dynamics.derivatives` with the cap in place.
+* **Engine speed** short of the rev limiter's full cut (``rev_limit_rpm + rev_limit_band_rpm -
+  REV_MARGIN_RPM``) in the scheduled gear: past it the torque is zero and has no gradient, and
+  IPOPT stalls there when a schedule from a slower lap holds a low gear. The limiter's ramp
+  (which the environment's car reaches under wheelspin) stays usable.
+* **Gear**: the environment's gearbox is a state machine (up at ``upshift_rpm``, down at
+  ``downshift_rpm``, a torque cut per shift), not a decision. The OCP holds a *fixed gear
+  schedule along s*: the environment's own :func:`f1_env.powertrain.gearbox_update` run at the
+  physics rate along the speed-time profile of the previous iterate (first the point-mass QSS
+  profile, which is faster in the corners). Each mesh interval carries the gear the engine
+  drives through at each collocation point and the mean depth of the torque cut over it
+  (``in_shift`` of ``derivatives``, which scales the drive torque by ``1 - in_shift``; the
+  engine's inertia is taken through the collocation point's gear). The OCP is re-solved,
+  warm-started, until the schedule of its own solution no longer changes (at most
+  ``gear_iterations`` solves; whether it got there is ``options["gear_schedule_consistent"]``).
+  A schedule from a slower lap can hold a gear into the rev limiter, where IPOPT may stall: the
+  stalled iterate's schedule is then tried instead.
+* **Track width**: ``-(w_right - edge_margin) <= n <= w_left - edge_margin`` at every collocation
+  point (``edge_margin_m`` = half the car's width: the whole car stays on track).
+* **Start**: the environment's start (:func:`f1_env.core.reset`): ``s = 0`` on the centreline,
+  straight, free-rolling wheels, at the track's start speed (open tracks) or the QSS reference
+  speed at ``s = 0`` (closed tracks, a flying lap). The end state is free.
+
+Discretisation: 2-stage Radau IIA collocation (Hairer & Wanner, *Solving ODEs II*, IV.5; order
+3, L-stable and stiffly accurate), because the wheel-spin and load-transfer modes are stiff:
+their spatial rate reaches ~20 / m at low speed, ~100 per 5 m interval. The objective uses the
+same quadrature (weights b = (3/4, 1/4) at c = (1/3, 1)).
+
+The NLP goes to IPOPT (MUMPS) through CasADi callbacks (``grad_f``, ``jac_g``, ``hess_lag``),
+with every value and derivative from JAX in float64 (``jax.enable_x64`` for the solve only):
+per collocation point ``jax.jacfwd`` and ``jax.hessian`` of ``[dy/ds, 1/s_dot, path
+constraints]``, batched with ``vmap`` in fixed chunks of ``_BATCH`` points (one compile per model
+for every mesh and track), assembled here into block-sparse interval blocks. The defects are
+linear in an interval's start state, so the exact Hessian of the Lagrangian is block diagonal in
+the intervals' own variables.
+
+Replay (:func:`resimulate`): at the limit the car is laterally unstable, so replaying the
+OCP's controls open-loop through the environment's physics follows the OCP's line and clock
+closely through the first corner and then drifts off the line. With ``tracking``, a
+time-varying LQR on the environment's linearised substep adds small corrections to the same
+controls and holds the car on the OCP's line and clock over the whole lap.
+
+``model="point_mass"`` is the comparison variant (the counterpart of ``qss`` ``point_mass``):
+state ``(n, chi, v)`` with ``chi`` the heading error of the velocity, controls the tyre
+acceleration ``(a_t, a_n)`` along and normal to the path, within one friction circle of radius
+``mu (m g + downforce) / m`` and with ``m a_t`` at most the engine force in the best gear
+(:func:`engine_envelope_n`; no shift interrupts); drag as in the bicycle.
+
+Results are cached on disk (:func:`cache_dir`), keyed by a hash of the track arrays, the
+parameters, the model and the mesh options.
+The package, by concern: :mod:`.model` (the equations and constants), :mod:`.nlp` (the
+collocation NLP and its JAX kernels), :mod:`.ipopt` (CasADi glue), :mod:`.gears` (the gear
+schedule), :mod:`.solve` (:func:`min_time_lap`), :mod:`.result` (:class:`OptimalLap`),
+:mod:`.tracking` (:func:`resimulate`) and :mod:`.cache`. Imports physics, track and reference.
 """
+
+from f1_env.ocp.cache import cache_dir
+from f1_env.ocp.model import (
+    DEFAULT_DS_M,
+    MODELS,
+    engine_envelope_n,
+    spatial_derivatives,
+    time_derivatives,
+)
+from f1_env.ocp.nlp import ellipse_utilisation
+from f1_env.ocp.result import OptimalLap
+from f1_env.ocp.solve import min_time_lap
+from f1_env.ocp.tracking import TrackingWeights, resimulate
+
+__all__ = ["DEFAULT_DS_M", "MODELS", "OptimalLap", "TrackingWeights", "cache_dir",
+           "ellipse_utilisation", "engine_envelope_n", "min_time_lap", "resimulate",
+           "spatial_derivatives", "time_derivatives"]

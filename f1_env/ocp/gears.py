@@ -1,0 +1,51 @@
+"""The gear schedule along a solution: the environment's gearbox run on its speed-time
+profile."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from f1_env.ocp.model import PHYSICS_HZ, RADAU_C
+from f1_env.physics import powertrain as ptm
+
+
+def gearbox_along(speed_mps, gear0, params, dt):
+    """The environment's gearbox run along the speeds at the substep boundaries ``speed_mps``
+    (n + 1): its state (gear, from_gear, timer) at the start of each of the n substeps."""
+    pt = params.powertrain
+    v = jnp.asarray(speed_mps)
+
+    def body(carry, v01):
+        return ptm.gearbox_update(*carry, v01[0], v01[1], dt, pt), carry
+
+    g0 = jnp.asarray(gear0, jnp.int32)
+    _, box = jax.lax.scan(body, (g0, g0, jnp.asarray(0.0, v.dtype)),
+                          jnp.stack([v[:-1], v[1:]], axis=1))
+    return box
+
+
+def run_gearbox(time_s, speed_mps, gear0, params):
+    """The environment's gearbox at the physics rate along ``speed(time)``: (t, gear, in_shift)
+    per substep starting at ``t``, as :func:`f1_env.dynamics.substep` sees them."""
+    dt = 1.0 / PHYSICS_HZ
+    t = np.arange(0.0, float(time_s[-1]) + dt, dt)
+    box = gearbox_along(np.interp(np.append(t, t[-1] + dt), time_s, speed_mps), gear0, params,
+                         dt)
+    gears, shifting, _ = jax.vmap(lambda *b: ptm.shift_state(*b, dt, params.powertrain))(*box)
+    return t, np.asarray(gears), np.asarray(shifting, float)
+
+
+def gear_schedule(s_nodes, time_nodes, speed_nodes, gear0, params):
+    """Gear (0-based) at each collocation point (n_int, 2) and the in-shift fraction (n_int,)."""
+    t, gears, shifting = run_gearbox(time_nodes, speed_nodes, gear0, params)
+    t_pts = np.stack([np.interp(s_nodes[:-1] + c * np.diff(s_nodes), s_nodes, time_nodes)
+                      for c in RADAU_C], axis=1)
+    idx = np.clip(np.floor(t_pts * PHYSICS_HZ - 1e-9).astype(int), 0, t.size - 1)
+    gear_pts = gears[idx]
+    cum = np.concatenate([[0.0], np.cumsum(shifting) / PHYSICS_HZ])  # time in shift up to t
+    t_cum = np.arange(cum.size) / PHYSICS_HZ
+    t0, t1 = time_nodes[:-1], time_nodes[1:]
+    frac = (np.interp(t1, t_cum, cum) - np.interp(t0, t_cum, cum)) / np.maximum(t1 - t0, 1e-9)
+    return gear_pts.astype(np.int32), np.clip(frac, 0.0, 1.0)

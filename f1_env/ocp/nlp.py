@@ -1,0 +1,310 @@
+"""The collocation NLP: its variable layout, scaling, and the jitted JAX kernels that give
+IPOPT values, sparse Jacobians and exact Hessians."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from f1_env.ocp.model import (
+    BICYCLE_STATES,
+    GRIP_MARGIN,
+    NUM_STAGES,
+    POINT_MASS_STATES,
+    RADAU_A,
+    RADAU_B,
+    RADAU_C,
+    REV_MARGIN_RPM,
+    _point_mass_path,
+    _point_mass_spatial,
+    spatial_derivatives,
+)
+from f1_env.physics import dynamics
+from f1_env.physics import powertrain as ptm
+from f1_env.physics.params import VehicleParams
+from f1_env.track import data as trackdata
+from f1_env.track.data import TrackData
+
+
+@dataclasses.dataclass(frozen=True)
+class Layout:
+    """Decision vector (scaled): ``[x_0 (ny), then per interval k: u_k (nu), Y_k1, Y_k2]``."""
+
+    ny: int
+    nu: int
+    nc: int  # path constraints per collocation point
+    n_int: int
+
+    @property
+    def nw(self):
+        return self.nu + NUM_STAGES * self.ny
+
+    @property
+    def nz(self):
+        return self.ny + self.n_int * self.nw
+
+    @property
+    def ng_int(self):
+        return NUM_STAGES * (self.ny + self.nc)
+
+    def w_index(self):
+        """(n_int, nw) columns of each interval's own variables."""
+        return self.ny + np.arange(self.n_int)[:, None] * self.nw + np.arange(self.nw)[None, :]
+
+    def x_index(self):
+        """(n_int, ny) columns of each interval's start state (previous end, or x_0)."""
+        start = np.empty((self.n_int, self.ny), dtype=np.int64)
+        start[0] = np.arange(self.ny)
+        prev_end = self.w_index()[:-1, self.nu + self.ny:]
+        start[1:] = prev_end
+        return start
+
+    def stage_states(self, z):
+        w = z[self.w_index()]
+        u = w[:, :self.nu]
+        ys = w[:, self.nu:].reshape(self.n_int, NUM_STAGES, self.ny)
+        return u, ys
+
+
+# Typical magnitude of each bicycle state (the NLP's variables are divided by it).
+BICYCLE_SCALE = (5.0, 0.2, 50.0, 2.0, 1.0, 150.0, 20.0, 0.1, 1.0, 1.0)
+_BATCH = 256  # collocation points per kernel call: one compiled shape for every mesh and track
+
+
+def ellipse_utilisation(y, s_m, gear, in_shift, params: VehicleParams, td: TrackData):
+    """Tyre demand over the friction ellipse, (front, rear): ``hypot(Fx, Fy) / (mu Fz)`` of the
+    forces *before* eq. (6) caps them (:func:`f1_env.dynamics.forces`)."""
+    x = jnp.concatenate([jnp.reshape(s_m, (1,)).astype(y.dtype), y[:7]])
+    f = dynamics.forces(x, y[7], y[8], y[9], gear, in_shift, params,
+                        trackdata.curvature(td, s_m))
+    mu = params.tyre.mu
+    front = (f["fx_front_raw_n"] ** 2 + f["fy_front_raw_n"] ** 2) / (mu * f["fz_front_n"]) ** 2
+    rear = (f["fx_rear_raw_n"] ** 2 + f["fy_rear_raw_n"] ** 2) / (mu * f["fz_rear_n"]) ** 2
+    return jnp.stack([front, rear])
+
+
+def _point_outputs(model, y, u, s, gear, shift, margin, params, td):
+    """Per collocation point: ``[dy/ds (ny), 1/s_dot, path constraints (nc)]``."""
+    if model == "axle":
+        f, s_dot = spatial_derivatives(y, u, s, gear, shift, params, td)
+        # Inside the ellipse by a hair: eq. (6)'s cap, min(1, limit / demand), has its kink on
+        # the ellipse, and the interior-point iterates must not straddle it.
+        demand = ellipse_utilisation(y, s, gear, shift, params, td) - (1.0 - margin) ** 2
+        # Short of where the rev limiter has cut the torque to zero (a dead band: no gradient).
+        pt = params.powertrain
+        cut_rpm = pt.rev_limit_rpm + pt.rev_limit_band_rpm - REV_MARGIN_RPM
+        revs = (ptm.engine_rpm(y[5], gear, pt) - cut_rpm) / 1000.0
+        return jnp.concatenate([f, (1.0 / s_dot)[None], demand, revs[None]])
+    f, s_dot = _point_mass_spatial(y, u, s, params, td)
+    return jnp.concatenate([f, (1.0 / s_dot)[None], _point_mass_path(y, u, params)])
+
+
+def _make_kernels(model):
+    ny = len(BICYCLE_STATES) if model == "axle" else len(POINT_MASS_STATES)
+
+    def out(v, d, params, td):
+        return _point_outputs(model, v[:ny], v[ny:], d["s"], d["gear"], d["shift"], d["margin"],
+                              params, td)
+
+    batched = lambda fn: jax.jit(jax.vmap(fn, in_axes=(0, 0, None, None)))
+    value = batched(out)
+    jac = batched(jax.jacfwd(out))
+
+    def hess(v, d, params, td):
+        return jax.hessian(lambda vv: jnp.dot(d["rho"], out(vv, d, params, td)))(v)
+
+    return value, jac, batched(hess)
+
+
+_KERNELS = {}
+
+
+def _kernels(model):
+    if model not in _KERNELS:
+        _KERNELS[model] = _make_kernels(model)
+    return _KERNELS[model]
+
+
+class Problem:
+    """The NLP of one model, mesh, gear schedule and parameter set, in scaled variables.
+
+    Derivatives come from JAX per collocation point (``jacfwd``, ``hessian``; float64) and are
+    assembled into the interval blocks here: the defects ``Y_i - x - h sum_j a_ij f(Y_j, u)``
+    are linear in ``x`` and in ``Y`` except through ``f``.
+    """
+
+    def __init__(self, model, layout: Layout, y_scale, u_scale, params, td, s_nodes, h,
+                 schedule, reg, grip_margin=GRIP_MARGIN):
+        self.model, self.layout = model, layout
+        self.ys, self.us = np.asarray(y_scale, float), np.asarray(u_scale, float)
+        self.params, self.td, self.reg = params, td, reg
+        self.h = float(h)
+        ly = layout
+        n_pts = ly.n_int * NUM_STAGES
+        s_pts = (np.asarray(s_nodes[:-1])[:, None] + RADAU_C[None, :] * self.h).reshape(-1)
+        shift = np.repeat(np.asarray(schedule[1], float), NUM_STAGES)
+        gear = np.asarray(schedule[0], np.int32).reshape(-1)
+        pad = (-n_pts) % _BATCH
+        self.n_pts, self.pad = n_pts, pad
+        padded = lambda a: np.concatenate([a, np.repeat(a[-1:], pad, axis=0)])
+        self.pts = dict(s=padded(s_pts), gear=padded(gear), shift=padded(shift),
+                        margin=np.full(n_pts + pad, float(grip_margin)))
+        self.kernels = _kernels(model)
+        self.sc_v = np.concatenate([self.ys, self.us])  # scale of a point's (y, u)
+        self.no = ly.ny + 1 + ly.nc
+        self._sparsity()
+        self._cache = {}
+
+    # ---- per-point evaluation in chunks of _BATCH
+    def _points(self, z):
+        u, ys = self.layout.stage_states(z)  # scaled
+        y = ys.reshape(self.n_pts, -1) * self.ys
+        uu = np.repeat(u, NUM_STAGES, axis=0) * self.us
+        v = np.concatenate([y, uu], axis=1)
+        return np.concatenate([v, np.repeat(v[-1:], self.pad, axis=0)])
+
+    def _run(self, kernel, v, extra=None):
+        outs = []
+        for i in range(0, v.shape[0], _BATCH):
+            d = {k: jnp.asarray(a[i:i + _BATCH]) for k, a in self.pts.items()}
+            if extra is not None:
+                d["rho"] = jnp.asarray(extra[i:i + _BATCH])
+            outs.append(np.asarray(kernel(jnp.asarray(v[i:i + _BATCH]), d, self.params,
+                                          self.td)))
+        return np.concatenate(outs)[:self.n_pts]
+
+    def _values(self, z):
+        key = ("v", z.tobytes())
+        if key not in self._cache:
+            self._cache.clear()
+            self._cache[key] = self._run(self.kernels[0], self._points(z))
+        return self._cache[key]
+
+    # ---- NLP functions (scaled)
+    def g(self, z):
+        ly = self.layout
+        o = self._values(z).reshape(ly.n_int, NUM_STAGES, self.no)
+        f = o[:, :, :ly.ny]
+        _, ys = ly.stage_states(z)
+        x = z[ly.x_index()]
+        defects = ys - x[:, None, :] - self.h * np.einsum("ij,kjn->kin", RADAU_A, f) / self.ys
+        parts = [defects.reshape(ly.n_int, -1)]
+        if ly.nc:
+            parts.append(o[:, :, ly.ny + 1:].reshape(ly.n_int, -1))
+        return np.concatenate(parts, axis=1).reshape(-1)
+
+    def interval_times(self, z):
+        o = self._values(z).reshape(self.layout.n_int, NUM_STAGES, self.no)
+        return self.h * o[:, :, self.layout.ny] @ RADAU_B
+
+    def f(self, z):
+        u, _ = self.layout.stage_states(z)
+        return float(np.sum(self.interval_times(z)) + self.h * np.sum(self._reg_value(u)))
+
+    def _reg_value(self, u_scaled):
+        return np.asarray(self.reg[0](jnp.asarray(u_scaled * self.us)))
+
+    def grad_values(self, z):
+        ly = self.layout
+        jac = self._run(self.kernels[1], self._points(z)).reshape(
+            ly.n_int, NUM_STAGES, self.no, ly.ny + ly.nu) * self.sc_v
+        dinv = jac[:, :, ly.ny]  # d(1/s_dot)/d(y, u) scaled, (n_int, 2, ny+nu)
+        u, _ = ly.stage_states(z)
+        gw = np.zeros((ly.n_int, ly.nw))
+        gw[:, :ly.nu] = self.h * (np.einsum("j,kjv->kv", RADAU_B, dinv[:, :, ly.ny:])
+                                  + np.asarray(self.reg[1](jnp.asarray(u * self.us))) * self.us)
+        for j in range(NUM_STAGES):
+            sl = slice(ly.nu + j * ly.ny, ly.nu + (j + 1) * ly.ny)
+            gw[:, sl] = self.h * RADAU_B[j] * dinv[:, j, :ly.ny]
+        g = np.zeros(ly.nz)
+        g[ly.w_index()] = gw
+        return g
+
+    def _jac_blocks(self, z):
+        """(jx (n_int, ng_int, ny), jw (n_int, ng_int, nw)) in scaled variables."""
+        ly = self.layout
+        ny, nu = ly.ny, ly.nu
+        jac = self._run(self.kernels[1], self._points(z)).reshape(
+            ly.n_int, NUM_STAGES, self.no, ny + nu) * self.sc_v
+        jf = jac[:, :, :ny] / self.ys[:, None]  # d(f / ys)/d(scaled y, u)
+        jw = np.zeros((ly.n_int, ly.ng_int, ly.nw))
+        eye = np.eye(ny)
+        for i in range(NUM_STAGES):
+            rows = slice(i * ny, (i + 1) * ny)
+            jw[:, rows, :nu] = -self.h * np.einsum("j,kjnv->knv", RADAU_A[i], jf[:, :, :, ny:])
+            for j in range(NUM_STAGES):
+                cols = slice(nu + j * ny, nu + (j + 1) * ny)
+                jw[:, rows, cols] = ((eye if i == j else 0.0)
+                                     - self.h * RADAU_A[i, j] * jf[:, j, :, :ny])
+        if ly.nc:
+            jc = jac[:, :, ny + 1:]  # (n_int, 2, nc, ny+nu)
+            for j in range(NUM_STAGES):
+                rows = slice(NUM_STAGES * ny + j * ly.nc, NUM_STAGES * ny + (j + 1) * ly.nc)
+                jw[:, rows, :nu] = jc[:, j, :, ny:]
+                cols = slice(nu + j * ny, nu + (j + 1) * ny)
+                jw[:, rows, cols] = jc[:, j, :, :ny]
+        jx = np.zeros((ly.n_int, ly.ng_int, ny))
+        for i in range(NUM_STAGES):
+            jx[:, i * ny:(i + 1) * ny] = -eye
+        return jx, jw
+
+    def jac_values(self, z):
+        jx, jw = self._jac_blocks(z)
+        vals = np.concatenate([jx[:, self._jmask_x].ravel(), jw.reshape(-1)])
+        return vals[self.jac_order]
+
+    def hess_values(self, z, lam_f, lam_g):
+        ly = self.layout
+        ny, nu = ly.ny, ly.nu
+        lg = np.asarray(lam_g).reshape(ly.n_int, ly.ng_int)
+        lam_d = lg[:, :NUM_STAGES * ny].reshape(ly.n_int, NUM_STAGES, ny)
+        rho = np.zeros((ly.n_int, NUM_STAGES, self.no))
+        # defect_i = ... - h sum_j a_ij f_j / ys  ->  weight of f_j: -h sum_i a_ij lam_i / ys
+        rho[:, :, :ny] = -self.h * np.einsum("ij,kin->kjn", RADAU_A, lam_d) / self.ys
+        rho[:, :, ny] = lam_f * self.h * RADAU_B
+        if ly.nc:
+            rho[:, :, ny + 1:] = lg[:, NUM_STAGES * ny:].reshape(ly.n_int, NUM_STAGES, ly.nc)
+        rho = rho.reshape(self.n_pts, self.no)
+        rho = np.concatenate([rho, np.zeros((self.pad, self.no))])
+        hp = self._run(self.kernels[2], self._points(z), rho).reshape(
+            ly.n_int, NUM_STAGES, ny + nu, ny + nu) * np.outer(self.sc_v, self.sc_v)
+        hb = np.zeros((ly.n_int, ly.nw, ly.nw))
+        u, _ = ly.stage_states(z)
+        hb[:, :nu, :nu] = hp[:, :, ny:, ny:].sum(1) + lam_f * self.h * np.asarray(
+            self.reg[2](jnp.asarray(u * self.us))) * np.outer(self.us, self.us)
+        for j in range(NUM_STAGES):
+            sl = slice(nu + j * ny, nu + (j + 1) * ny)
+            hb[:, sl, sl] = hp[:, j, :ny, :ny]
+            hb[:, sl, :nu] = hp[:, j, :ny, ny:]
+            hb[:, :nu, sl] = hp[:, j, ny:, :ny]
+        iu, ju = self._hess_tri
+        return hb[:, iu, ju].ravel()[self.hess_order]
+
+    def _sparsity(self):
+        ly = self.layout
+        rows = (np.arange(ly.n_int)[:, None] * ly.ng_int + np.arange(ly.ng_int)[None, :])
+        xi, wi = ly.x_index(), ly.w_index()
+        jr_x = np.broadcast_to(rows[:, :, None], (ly.n_int, ly.ng_int, ly.ny))
+        jc_x = np.broadcast_to(xi[:, None, :], (ly.n_int, ly.ng_int, ly.ny))
+        mask_x = np.zeros((ly.ng_int, ly.ny), bool)
+        for j in range(NUM_STAGES):
+            mask_x[j * ly.ny:(j + 1) * ly.ny] |= np.eye(ly.ny, dtype=bool)
+        jr_w = np.broadcast_to(rows[:, :, None], (ly.n_int, ly.ng_int, ly.nw))
+        jc_w = np.broadcast_to(wi[:, None, :], (ly.n_int, ly.ng_int, ly.nw))
+        self._jmask_x = mask_x
+        r = np.concatenate([jr_x[:, mask_x].ravel(), jr_w.reshape(-1)])
+        c = np.concatenate([jc_x[:, mask_x].ravel(), jc_w.reshape(-1)])
+        self.jac_rows, self.jac_cols, self.jac_order = _ccs(r, c)
+        iu, ju = np.triu_indices(ly.nw)
+        self._hess_tri = (iu, ju)
+        self.hess_rows, self.hess_cols, self.hess_order = _ccs(wi[:, iu].ravel(),
+                                                               wi[:, ju].ravel())
+
+
+def _ccs(rows, cols):
+    """Sort triplets into CasADi's column-major order: (rows, cols, permutation)."""
+    order = np.lexsort((rows, cols))
+    return rows[order], cols[order], order
