@@ -28,7 +28,7 @@ __version__ = "0.1.0"
 # public name -> the module that defines it
 _LAZY = {
     "F1LapEnv": "f1_env.envs.gym_env",
-    "F1LapVectorEnv": "f1_env.envs.gym_env",
+    "F1LapVectorEnv": "f1_env.envs.vector_env",
     "register_envs": "f1_env._registration",
     "Track": "f1_env.track.geometry",
     "Trajectory": "f1_env.envs.simulate",

@@ -25,7 +25,7 @@ MOVED: dict[str, tuple[str, ...]] = {
     "core": ("f1_env.envs.core",),
     "rollout": ("f1_env.envs.rollout",),
     "simulate": ("f1_env.envs.simulate",),
-    "env": ("f1_env.envs.gym_env",),
+    "env": ("f1_env.envs.gym_env", "f1_env.envs.vector_env"),
     "sb3": ("f1_env.envs.sb3",),
     "optimal": ("f1_env.ocp",),
     "render": ("f1_env.viz.render",),

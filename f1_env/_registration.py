@@ -13,7 +13,7 @@ import sys
 
 ENV_ID = "F1Lap-v0"
 ENTRY_POINT = "f1_env.envs.gym_env:F1LapEnv"
-VECTOR_ENTRY_POINT = "f1_env.envs.gym_env:F1LapVectorEnv"
+VECTOR_ENTRY_POINT = "f1_env.envs.vector_env:F1LapVectorEnv"
 
 
 def register_envs() -> None:

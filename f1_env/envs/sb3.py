@@ -19,7 +19,8 @@ from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from f1_env.envs import core
-from f1_env.envs.gym_env import F1LapVectorEnv, _check_action, info_at
+from f1_env.envs.gym_env import _check_action
+from f1_env.envs.vector_env import F1LapVectorEnv, info_at
 
 
 class F1LapSB3VecEnv(VecEnv):

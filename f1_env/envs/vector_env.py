@@ -1,0 +1,290 @@
+"""The batched Gymnasium env: ``F1LapVectorEnv``, one ``vmap``-ed JAX step for N cars, with
+Gymnasium's autoreset modes and its dict-of-arrays ``info``."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import gymnasium as gym
+import jax
+import jax.flatten_util
+import jax.numpy as jnp
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, VectorEnv
+
+from f1_env.envs import core
+from f1_env.envs.gym_env import (  # the adapters' shared helpers
+    _PACK,
+    _check_action,
+    _env_kwargs,
+    _episode_info,
+    _Flat,
+    _key_data,
+    _packed_reset,
+    _packed_step,
+    _refuse_forked_jax,
+    _reward_names,
+)
+
+
+class F1LapVectorEnv(VectorEnv):
+    """``num_envs`` F1Lap-v0 environments stepped by one ``vmap``-ed, jitted step.
+
+    ``gymnasium.make_vec("F1Lap-v0", num_envs, vectorization_mode="vector_entry_point",
+    **kwargs)`` builds it; it takes the keywords of ``F1Lap-v0`` plus ``autoreset_mode`` and
+    ``max_episode_steps``.
+
+    * ``autoreset_mode=AutoresetMode.NEXT_STEP`` (the default, as Gymnasium's own vector envs):
+      the step on which an episode ends returns its last observation and, in ``info``, its
+      end-of-episode keys; the next ``step`` resets that sub-env (its action is ignored, reward
+      0, not terminated or truncated) and returns the new episode's first observation.
+      Gymnasium's vector observation wrappers (``NormalizeObservation``, ...) need this mode.
+    * ``autoreset_mode=AutoresetMode.SAME_STEP``: the step on which an episode ends returns
+      the next episode's first observation; the last observation is in ``info["final_obs"]``
+      (an ``(N, 34)`` array) and the end-of-episode keys in ``info["final_info"]``, valid where
+      ``info["_final_obs"]`` / ``info["_final_info"]`` are True (stable-baselines3's layout).
+
+    ``info`` is Gymnasium's dict of arrays: every key ``k`` has a boolean mask ``info["_k"]``
+    saying which sub-envs it holds. ``reason`` (codes of ``f1_env.core.REASONS``), the reward
+    parts and the telemetry of ``F1Lap-v0``'s step info are there on every step; the
+    end-of-episode keys (``lap_completed``, ``lap_time_s`` (NaN unless completed),
+    ``lap_times_s``, ``sector_times_s`` (object arrays of lists), ``qss_lap_time_s``,
+    ``error``) where an episode ended. :func:`info_at` gives one sub-env's dict.
+
+    ``max_episode_steps`` truncates episodes after that many steps (``reason`` ``time_limit``)
+    if the time limit has not ended them first. Sub-environment ``i`` seeded with ``seed + i``
+    steps like a single ``F1Lap-v0`` seeded with ``seed + i`` that is reset whenever its
+    episode ends (to float32 rounding); ``reset()`` without a seed continues the seeded streams.
+    """
+
+    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
+
+    def __init__(self, num_envs: int, track="seed_sector", laps=1, start_speed_mps=None,
+                 control_hz=50.0, physics_hz=200.0, reward="qss_delta", randomize_start=False,
+                 max_lap_time_factor=2.0, params=None, render_mode=None,
+                 autoreset_mode=AutoresetMode.NEXT_STEP, max_episode_steps=None, start="line",
+                 crash_forfeit="to_go"):
+        _refuse_forked_jax()
+        if not (isinstance(num_envs, (int, np.integer)) and not isinstance(num_envs, bool)
+                and num_envs >= 1):
+            raise ValueError(f"num_envs = {num_envs!r}: must be an integer >= 1")
+        if render_mode is not None:
+            raise ValueError("the batched F1Lap-v0 does not render; use a single env")
+        self.autoreset_mode = _check_autoreset_mode(autoreset_mode)
+        self.max_episode_steps = _check_max_episode_steps(max_episode_steps)
+        self.num_envs = int(num_envs)
+        self.track, self.params, self.env_params = _env_kwargs(
+            track, laps, start_speed_mps, control_hz, physics_hz, reward, randomize_start,
+            max_lap_time_factor, params, start, crash_forfeit)
+        self.metadata = dict(self.metadata, autoreset_mode=self.autoreset_mode,
+                             render_fps=float(control_hz))
+        self.single_action_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
+        self.single_observation_space = spaces.Box(-core.OBS_BOUND, core.OBS_BOUND,
+                                                   (core.OBS_SIZE,), np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, (self.num_envs, 3), np.float32)
+        self.observation_space = spaces.Box(-core.OBS_BOUND, core.OBS_BOUND,
+                                            (self.num_envs, core.OBS_SIZE), np.float32)
+        self.render_mode = None
+        self._reward_names = _reward_names(self.env_params)
+        self._build()
+        self._state = None
+        self._rngs = None
+        self._next_keys = None
+        self._pending = np.zeros(self.num_envs, bool)  # NEXT_STEP: reset on the next step
+
+    def _build(self):
+        ep = self.env_params
+        self._flat = flat = _Flat(ep)
+        step_one = _packed_step(ep, flat)
+        reset_one = _packed_reset(ep, flat)
+        n_obs, n_state = core.OBS_SIZE, flat.size
+        col = {k: i for i, k in enumerate(_PACK)}
+        limit = self.max_episode_steps
+        same_step = self.autoreset_mode == AutoresetMode.SAME_STEP
+
+        def reset_b(keys):
+            out = jax.vmap(reset_one)(keys)
+            return out[:, n_obs:], out[:, :n_obs]
+
+        def step_b(state, action, next_keys, pending):
+            out = jax.vmap(step_one)(state, action)
+            obs, new = out[:, :n_obs], out[:, n_obs:n_obs + n_state]
+            pack = out[:, n_obs + n_state:]
+            if limit is not None:  # Gymnasium's TimeLimit, inside the batch
+                steps = jax.vmap(lambda v: flat.unpack(v).steps)(new)
+                cut = (pack[:, col["terminated"]] + pack[:, col["truncated"]] < 0.5) & (
+                    steps >= limit)
+                pack = pack.at[:, col["truncated"]].set(
+                    jnp.where(cut, 1.0, pack[:, col["truncated"]]))
+                pack = pack.at[:, col["reason"]].set(
+                    jnp.where(cut, float(core.TIME_LIMIT), pack[:, col["reason"]]))
+            done = (pack[:, col["terminated"]] + pack[:, col["truncated"]]) > 0.5
+            fresh, obs0 = reset_b(next_keys)
+            if same_step:
+                swap = done
+            else:  # the sub-envs that ended last step start again; this step's result is void
+                swap = pending
+                pack = jnp.where(pending[:, None], 0.0, pack)
+            state2 = jnp.where(swap[:, None], fresh, new)
+            obs2 = jnp.where(swap[:, None], obs0, obs)
+            splits = jax.vmap(lambda v: flat.unpack(v).split_times_s)(new)
+            return state2, jnp.concatenate([obs2, obs, pack, splits.astype(obs.dtype)], axis=1)
+
+        self._reset_b = jax.jit(reset_b)
+        self._step_b = jax.jit(step_b)
+
+    # Pickling and deepcopy: drop the compiled functions, rebuild them.
+    def __getstate__(self):
+        d = dict(self.__dict__)
+        for k in ("_reset_b", "_step_b", "_flat"):
+            d.pop(k, None)
+        if d.get("_state") is not None:
+            d["_state"] = np.asarray(d["_state"])
+        return d
+
+    def __setstate__(self, d):
+        self.__dict__.update(d)
+        self._build()
+        if self._state is not None:
+            self._state = jnp.asarray(self._state)
+
+    def _draw_keys(self, idx):
+        return np.stack([_key_data(self._rngs[i]) for i in idx])
+
+    def reset(self, *, seed=None, options=None):
+        seeds = _check_seeds(seed, self.num_envs)
+        if seeds is not None or self._rngs is None:
+            seeds = seeds or [None] * self.num_envs
+            self._rngs = [gym.utils.seeding.np_random(s)[0] for s in seeds]
+        keys = self._draw_keys(range(self.num_envs))
+        self._state, obs = self._reset_b(jnp.asarray(keys))
+        self._next_keys = self._draw_keys(range(self.num_envs))
+        self._pending[:] = False
+        qss = np.full(self.num_envs, float(self.env_params.ref_lap_time_s))
+        return np.array(obs, dtype=np.float32), {"qss_lap_time_s": qss,
+                                                 "_qss_lap_time_s": np.ones(self.num_envs, bool)}
+
+    def step(self, actions):
+        if self._state is None:
+            raise gym.error.ResetNeeded("call reset() before step()")
+        a = _check_action(actions, self.num_envs)
+        pending = self._pending.copy()
+        self._state, out = self._step_b(self._state, a, jnp.asarray(self._next_keys),
+                                        jnp.asarray(pending))
+        out = np.asarray(out)
+        n_obs, n_pack, n_parts = core.OBS_SIZE, len(_PACK), len(self._reward_names)
+        obs = out[:, :n_obs]
+        final_obs = out[:, n_obs:2 * n_obs]
+        pack = out[:, 2 * n_obs:2 * n_obs + n_pack].astype(np.float64)
+        parts = out[:, 2 * n_obs + n_pack:2 * n_obs + n_pack + n_parts].astype(np.float64)
+        splits = out[:, 2 * n_obs + n_pack + n_parts:]
+        vals = {k: pack[:, i] for i, k in enumerate(_PACK)}
+        rewards = vals["reward"].copy()
+        terminated = vals["terminated"] > 0.5
+        truncated = vals["truncated"] > 0.5
+        reasons = vals["reason"].astype(np.int64)
+        done = terminated | truncated
+        stepped = ~pending
+        infos: dict[str, Any] = {"reason": reasons, "_reason": np.ones(self.num_envs, bool)}
+        for k in _PACK[4:]:
+            infos[k] = vals[k].astype(np.int64) if k == "gear" else vals[k]
+            infos[f"_{k}"] = stepped
+        for j, k in enumerate(self._reward_names):
+            infos[k], infos[f"_{k}"] = parts[:, j], stepped
+        if pending.any():
+            self._next_keys[pending] = self._draw_keys(np.flatnonzero(pending))
+        if done.any():
+            end = _batched_episode_info(splits, reasons, done, self.env_params)
+            if self.autoreset_mode == AutoresetMode.SAME_STEP:
+                self._next_keys[done] = self._draw_keys(np.flatnonzero(done))
+                end.update(reason=np.where(done, reasons, 0), _reason=done)
+                infos.update(final_obs=final_obs.astype(np.float32), _final_obs=done,
+                             final_info=end, _final_info=done)
+            else:
+                infos.update(end)
+        self._pending = done if self.autoreset_mode == AutoresetMode.NEXT_STEP else (
+            np.zeros(self.num_envs, bool))
+        return np.array(obs, dtype=np.float32), rewards, terminated, truncated, infos
+
+    def close_extras(self, **kwargs):
+        self._state = None
+
+
+def _batched_episode_info(splits, reasons, done, env_params) -> dict[str, np.ndarray]:
+    """End-of-episode info of the sub-envs in ``done`` as Gymnasium's dict of masked arrays."""
+    n = len(done)
+    completed = np.zeros(n, bool)
+    lap_time = np.full(n, np.nan)
+    lap_times = np.full(n, None, dtype=object)
+    sectors = np.full(n, None, dtype=object)
+    errors = np.full(n, None, dtype=object)
+    for i in np.flatnonzero(done):
+        e = _episode_info(splits[i], reasons[i], env_params)
+        completed[i] = e["lap_completed"]
+        lap_time[i] = np.nan if e["lap_time_s"] is None else e["lap_time_s"]
+        lap_times[i], sectors[i] = e["lap_times_s"], e["sector_times_s"]
+        errors[i] = e.get("error")
+    qss = np.where(done, float(env_params.ref_lap_time_s), np.nan)
+    return {"lap_completed": completed, "_lap_completed": done, "lap_time_s": lap_time,
+            "_lap_time_s": done, "lap_times_s": lap_times, "_lap_times_s": done,
+            "sector_times_s": sectors, "_sector_times_s": done, "qss_lap_time_s": qss,
+            "_qss_lap_time_s": done, "error": errors, "_error": errors != None}  # noqa: E711
+
+
+def info_at(info: dict[str, Any], i: int) -> dict[str, Any]:
+    """Sub-env ``i``'s entries of a vector env's ``info`` (the keys whose mask holds ``i``),
+    as plain Python values; ``lap_time_s`` is None unless the lap was completed, as in the
+    single env. Nested dicts (``final_info``) are unpacked the same way."""
+    out = {}
+    for k, v in info.items():
+        if k.startswith("_") or not bool(info.get(f"_{k}", np.ones(len(v), bool))[i]):
+            continue
+        x = info_at(v, i) if isinstance(v, dict) else v[i]
+        if isinstance(x, np.generic):
+            x = x.item()
+        if k == "lap_time_s" and x is not None and math.isnan(x):
+            x = None
+        out[k] = x
+    return out
+
+
+def _check_autoreset_mode(value) -> AutoresetMode:
+    try:
+        mode = AutoresetMode(value)
+    except (ValueError, TypeError):
+        mode = None
+    if mode not in (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP):
+        raise ValueError(f"autoreset_mode = {value!r}: must be AutoresetMode.NEXT_STEP or "
+                         f"AutoresetMode.SAME_STEP")
+    return mode
+
+
+def _check_max_episode_steps(value) -> int | None:
+    if value is None:
+        return None
+    if not (isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+            and value >= 1):
+        raise ValueError(f"max_episode_steps = {value!r}: must be an integer >= 1 or None")
+    return int(value)
+
+
+def _check_seeds(seed, num_envs: int) -> list[int | None] | None:
+    """None, or one seed per sub-env from ``seed`` (an int: ``seed + i``; or a sequence)."""
+    ok = lambda s: (isinstance(s, (int, np.integer)) and not isinstance(s, (bool, np.bool_))
+                    and s >= 0)
+    rule = (f"must be None, an integer >= 0 (sub-env i gets seed + i) or a list of {num_envs} "
+            f"such integers (or None)")
+    if seed is None:
+        return None
+    if ok(seed):
+        return [int(seed) + i for i in range(num_envs)]
+    if isinstance(seed, (list, tuple, np.ndarray)) and np.ndim(seed) == 1:
+        seeds = list(seed)
+        if len(seeds) != num_envs:
+            raise ValueError(f"seed: expected {num_envs} seeds, got {len(seeds)}")
+        bad = [s for s in seeds if not (s is None or ok(s))]
+        if not bad:
+            return [None if s is None else int(s) for s in seeds]
+    raise ValueError(f"seed = {seed!r}: {rule}")
