@@ -36,6 +36,7 @@ import optax
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from agents.qss_driver import QSSDriver
+from f1_env.envs import closed_loop
 from f1_env.physics.params import VehicleParams
 from f1_env.reference import qss, sensitivity
 from f1_env.track import builtin as tracks
@@ -173,7 +174,7 @@ def plot(path, rows, history, top):
 
 def closed_loop_laps_s(track, base, setups) -> list[float]:
     """Closed-loop QSS-driver lap times [s] of each setup vector (one compiled batched run)."""
-    fn = sensitivity.closed_loop_lap_time_fn(track, lambda p: QSSDriver(track, p).jax_policy,
+    fn = closed_loop.closed_loop_lap_time_fn(track, lambda p: QSSDriver(track, p).jax_policy,
                                              base, dtype=jnp.float64)
     laps = np.asarray(jax.jit(jax.vmap(lambda x: fn(setup_params(base, x))))(
         jnp.asarray(np.stack(setups))))
