@@ -25,7 +25,6 @@ from f1_env.ocp.model import (
 from f1_env.physics import dynamics
 from f1_env.physics import powertrain as ptm
 from f1_env.physics.params import VehicleParams
-from f1_env.track import data as trackdata
 from f1_env.track.data import TrackData
 
 
@@ -78,8 +77,7 @@ def ellipse_utilisation(y, s_m, gear, in_shift, params: VehicleParams, td: Track
     """Tyre demand over the friction ellipse, (front, rear): ``hypot(Fx, Fy) / (mu Fz)`` of the
     forces *before* eq. (6) caps them (:func:`f1_env.dynamics.forces`)."""
     x = jnp.concatenate([jnp.reshape(s_m, (1,)).astype(y.dtype), y[:7]])
-    f = dynamics.forces(x, y[7], y[8], y[9], gear, in_shift, params,
-                        trackdata.curvature(td, s_m))
+    f = dynamics.forces(x, y[7], y[8], y[9], gear, in_shift, params)
     mu = params.tyre.mu
     front = (f["fx_front_raw_n"] ** 2 + f["fy_front_raw_n"] ** 2) / (mu * f["fz_front_n"]) ** 2
     rear = (f["fx_rear_raw_n"] ** 2 + f["fy_rear_raw_n"] ** 2) / (mu * f["fz_rear_n"]) ** 2

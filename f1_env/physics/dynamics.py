@@ -109,8 +109,7 @@ def drag_n(vx_mps, params):
     return 0.5 * ae.air_density_kgpm3 * ae.drag_area_m2 * vx_mps * jnp.abs(vx_mps)
 
 
-def forces(x, steer_rad, throttle, brake, gear, in_shift, params, kappa_1pm, *,
-           unsaturated=False):
+def forces(x, steer_rad, throttle, brake, gear, in_shift, params, *, unsaturated=False):
     """Tyre and body forces for the continuous state vector ``x`` (order of STATE_FIELDS).
 
     Returns a dict of named quantities (loads, slips, axle forces, body accelerations).
@@ -178,8 +177,7 @@ def derivatives(x, steer_rad, throttle, brake, gear, in_shift, params, td, *,
     ``inertia_ratio2`` (:func:`f1_env.powertrain.shift_state`)."""
     s, n, xi, vx, vy, r, omega, ax_lag = (x[i] for i in range(NUM_CONTINUOUS))
     kappa = td.curvature(s)
-    f = forces(x, steer_rad, throttle, brake, gear, in_shift, params, kappa,
-               unsaturated=unsaturated)
+    f = forces(x, steer_rad, throttle, brake, gear, in_shift, params, unsaturated=unsaturated)
     ch, pt = params.chassis, params.powertrain
 
     dvx = f["ax_mps2"] + vy * r
@@ -362,7 +360,7 @@ def outputs(state: VehicleState, throttle, brake, params, td):
     in_shift = jnp.where(state.shift_timer_s > 0.0, in_shift, 0.0)
     kappa = td.curvature(state.s_m)
     f = forces(state.vector(), state.steer_rad, throttle, brake, engaged_gear(state, params),
-               in_shift, params, kappa)
+               in_shift, params)
     f["engine_rpm"] = engine_speed_rpm(state, params)
     f["curvature_1pm"] = kappa
     f["speed_mps"] = jnp.hypot(state.vx_mps, state.vy_mps)
