@@ -429,6 +429,7 @@ def test_progress_reward_parts_and_sum():
 # batched env
 
 
+@pytest.mark.slow
 def test_batch_env_matches_single_envs_across_autoresets(batch_env, rand_env):
     seed, steps = 100, 200
     actions = random_actions(5, (steps, BATCH))
@@ -481,6 +482,7 @@ def test_batch_stress_adversarial_actions(batch_env, track_name):
     assert reasons["off_track"] + reasons["spun"] > 0
 
 
+@pytest.mark.slow
 def test_batch_stress_standing_start(track_name):
     """Cars at rest (start_speed_mps=0): sitting, launching, steering at rest; the cars that
     never move must run into the time limit (1 x the QSS lap time). At 10 Hz control (20
@@ -684,6 +686,7 @@ def test_async_make_vec_with_fork_fails_at_once_with_the_fix():
 
 
 @pytest.mark.timeout(600)
+@pytest.mark.slow
 def test_async_make_vec_with_spawn_matches_the_native_env():
     kwargs = dict(num_envs=2, track="short_circuit", randomize_start=True)
     ctx = "spawn" if _start_method() == "fork" else None
@@ -977,6 +980,7 @@ def test_record_video_plays_an_episode_in_real_time(tmp_path):
     assert F1LapEnv(control_hz=10.0).metadata["render_fps"] == 10.0
 
 
+@pytest.mark.slow
 def test_core_install_imports_and_steps_without_the_extras():
     """Only jax, numpy, scipy and gymnasium importable: the env works, rendering says which
     extra it needs."""

@@ -73,6 +73,7 @@ def metrics(evaluation):
     return json.loads((out / "metrics.json").read_text(), parse_constant=no_nan)
 
 
+@pytest.mark.slow
 def test_runs_and_prints_summary(evaluation):
     proc, _ = evaluation
     assert "Traceback" not in proc.stderr
@@ -83,6 +84,7 @@ def test_runs_and_prints_summary(evaluation):
     assert 45.0 < float(row.split()[1]) < 60.0
 
 
+@pytest.mark.slow
 def test_writes_exactly_the_expected_files(evaluation):
     _, out = evaluation
     expected = {"metrics.json", "report.md", "lap_qss.mp4", *PNGS}
@@ -90,6 +92,7 @@ def test_writes_exactly_the_expected_files(evaluation):
     assert [p.name for p in out.parent.iterdir()] == ["out"]  # no temporary folder left
 
 
+@pytest.mark.slow
 def test_metrics_have_the_documented_keys(metrics):
     assert TOP_KEYS <= set(metrics)
     assert REFERENCE_KEYS <= set(metrics["qss_reference"])
@@ -101,6 +104,7 @@ def test_metrics_have_the_documented_keys(metrics):
     assert EPISODE_KEYS <= set(d["per_episode"][0])
 
 
+@pytest.mark.slow
 def test_metric_values_are_consistent(metrics):
     ref = metrics["qss_reference"]
     d = metrics["drivers"]["qss"]
@@ -127,6 +131,7 @@ def test_metric_values_are_consistent(metrics):
     assert math.isclose(ep["distance_m"], metrics["track_length_m"], rel_tol=1e-6)
 
 
+@pytest.mark.slow
 def test_optimal_row_and_gaps_to_it(evaluation, metrics):
     proc, out = evaluation
     opt = metrics["optimal"]
@@ -177,6 +182,7 @@ def test_an_unsolved_optimal_lap_is_reported_not_timed():
     assert "| **optimal** (OCP) |" not in proc.stdout
 
 
+@pytest.mark.slow
 def test_pngs_are_real_images(evaluation):
     _, out = evaluation
     for name in PNGS:
@@ -190,6 +196,7 @@ def test_pngs_are_real_images(evaluation):
         assert len(colours) > 50, name  # lines, text, colour maps
 
 
+@pytest.mark.slow
 def test_video_has_the_expected_frames(evaluation, metrics):
     _, out = evaluation
     frames = imageio.mimread(out / "lap_qss.mp4")
@@ -202,6 +209,7 @@ def test_video_has_the_expected_frames(evaluation, metrics):
     assert not np.array_equal(frames[0], frames[-1])  # the car and the clock move
 
 
+@pytest.mark.slow
 def test_report_embeds_the_plots(evaluation):
     _, out = evaluation
     text = (out / "report.md").read_text()
@@ -247,6 +255,7 @@ def test_bad_input_exits_2_with_one_line(tmp_path, case, args, message):
 
 @pytest.mark.parametrize("sig, status, word", [("SIGINT", 130, "interrupted"),
                                                ("SIGTERM", 143, "terminated")])
+@pytest.mark.slow
 def test_an_interrupted_run_exits_with_one_line_and_leaves_nothing(tmp_path, sig, status, word):
     import signal
     import time

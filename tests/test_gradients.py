@@ -150,6 +150,7 @@ def _rel(a, b):
     return abs(a - b) / max(abs(b), 1e-300)
 
 
+@pytest.mark.slow
 def test_qss_gradient_matches_finite_differences(qss_results):
     q = qss_results
     print(f"\nQSS lap {q['lap_s']:.4f} s on seed_sector; gradient {1e3 * q['grad_s']:.0f} ms "
@@ -171,6 +172,7 @@ def test_qss_gradient_matches_finite_differences(qss_results):
     assert not failures, failures
 
 
+@pytest.mark.slow
 def test_qss_gradient_is_zero_for_unused_fields(qss_results):
     g = qss_results["grad"]
     for name in ("chassis.yaw_inertia_kgm2", "chassis.load_transfer_lag_s",
@@ -181,6 +183,7 @@ def test_qss_gradient_is_zero_for_unused_fields(qss_results):
         assert g[name] == 0.0, name
 
 
+@pytest.mark.slow
 def test_closed_loop_brake_bias_gradient(closed_loop_results):
     c = closed_loop_results
     print(f"\nclosed loop seed_sector: lap {c['lap_s']:.4f} s, dT/dbias = {c['grad']:.4f} s "
@@ -192,6 +195,7 @@ def test_closed_loop_brake_bias_gradient(closed_loop_results):
     assert _rel(c["grad"], c["fd"]["0.001"]) < 0.01
 
 
+@pytest.mark.slow
 def test_optimise_setup_example_improves_and_resimulation_confirms(qss_results, child_out):
     e = qss_results["example"]
     print(f"\nexample: QSS {e['qss_before_s']:.4f} -> {e['qss_after_s']:.4f} s (predicted gain "

@@ -75,6 +75,7 @@ def test_one_step_across_the_finish_records_the_last_split_for_any_length(circle
 
 
 @pytest.mark.parametrize("radius_m", [60.0, 61.7, 95.0])
+@pytest.mark.slow
 def test_qss_driver_laps_of_a_circle_have_a_lap_time_and_three_sectors(radius_m):
     track = _circle(radius_m)
     traj = f1_env.simulate_lap(track, QSSDriver(track))
@@ -106,6 +107,7 @@ def _stadium(straight_m, radius_m, step_m=5.0):
 
 
 @pytest.mark.parametrize("straight_m,radius_m", [(400.0, 60.0), (733.0, 85.0), (1210.0, 110.0)])
+@pytest.mark.slow
 def test_closed_csv_tracks_complete_with_a_lap_time_in_the_env(tmp_path, straight_m, radius_m):
     track = Track.from_csv(_closed_csv(tmp_path / "stadium.csv", _stadium(straight_m, radius_m)))
     env = F1LapEnv(track=track)

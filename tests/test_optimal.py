@@ -114,6 +114,7 @@ def test_spatial_derivatives_divide_by_progress_rate():
 # Solutions
 
 
+@pytest.mark.slow
 def test_ocp_beats_the_qss_reference_on_every_built_in_track(cache):
     for name in tracks.names():
         track = tracks.get(name)
@@ -128,6 +129,7 @@ def test_ocp_beats_the_qss_reference_on_every_built_in_track(cache):
         assert math.isclose(sum(lap.sector_times_s()), lap.lap_time_s, rel_tol=1e-9)
 
 
+@pytest.mark.slow
 def test_point_mass_variant_beats_its_qss_and_the_axle_model(chicane, chicane_laps, cache):
     pm = optimal.min_time_lap(chicane, model="point_mass", ds_m=COARSE_DS_M, cache=cache)
     assert pm.converged, pm.status
@@ -135,6 +137,7 @@ def test_point_mass_variant_beats_its_qss_and_the_axle_model(chicane, chicane_la
     assert pm.lap_time_s < chicane_laps[COARSE_DS_M].lap_time_s  # no axle balance, no shifts
 
 
+@pytest.mark.slow
 def test_halving_the_mesh_changes_the_lap_time_by_under_0_1_percent(chicane_laps):
     coarse, fine = chicane_laps[10.0], chicane_laps[5.0]
     assert coarse.converged and fine.converged
@@ -142,6 +145,7 @@ def test_halving_the_mesh_changes_the_lap_time_by_under_0_1_percent(chicane_laps
     assert change < 1e-3, (coarse.lap_time_s, fine.lap_time_s)
 
 
+@pytest.mark.slow
 def test_open_loop_resimulation_reproduces_the_ocp_through_the_first_corner(chicane,
                                                                           chicane_laps):
     """The OCP's steer, throttle and brake, replayed open-loop through the environment's
@@ -161,6 +165,7 @@ def test_open_loop_resimulation_reproduces_the_ocp_through_the_first_corner(chic
     assert not np.any(run["steer_correction_rad"])
 
 
+@pytest.mark.slow
 def test_tracking_resimulation_reproduces_the_ocp_over_the_first_sector(chicane, chicane_laps):
     """With the tracking LQR's small corrections on top of the OCP's controls, the environment's
     physics drives the OCP's lap over the seed sector's first sector (its first third, 1 033 m,
@@ -185,6 +190,7 @@ def test_tracking_resimulation_reproduces_the_ocp_over_the_first_sector(chicane,
     assert abs(whole["time_s"] - lap.lap_time_s) / lap.lap_time_s < 5e-3
 
 
+@pytest.mark.slow
 def test_the_cache_returns_the_stored_result_and_keys_on_parameters(chicane, chicane_laps, cache):
     t0 = time.perf_counter()
     again = optimal.min_time_lap(chicane, ds_m=5.0, cache=cache)
@@ -224,6 +230,7 @@ def test_a_track_narrower_than_the_car_is_rejected():
         optimal.min_time_lap(narrow, cache=False)
 
 
+@pytest.mark.slow
 def test_a_start_too_fast_for_the_first_corner_is_flagged_not_timed():
     """95 m/s with 60 m to a 20 m hairpin: no braking can make it."""
     hairpin = Track.from_corners(((60.0, 70.0, 130.0, 140.0, 20.0),), 200.0, 6.0, False,
@@ -233,6 +240,7 @@ def test_a_start_too_fast_for_the_first_corner_is_flagged_not_timed():
     assert lap.status not in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
 
+@pytest.mark.slow
 def test_ipopt_out_of_iterations_gives_no_lap_time(chicane):
     lap = optimal.min_time_lap(chicane, ds_m=COARSE_DS_M, cache=False, max_iter=3)
     assert not lap.converged and lap.lap_time_s is None
@@ -243,6 +251,7 @@ def test_ipopt_out_of_iterations_gives_no_lap_time(chicane):
         optimal.resimulate(lap, chicane)
 
 
+@pytest.mark.slow
 def test_resimulate_rejects_what_it_cannot_replay(chicane, chicane_laps, cache):
     with pytest.raises(TypeError, match="tracking"):
         optimal.resimulate(chicane_laps[5.0], chicane, tracking="lqr")

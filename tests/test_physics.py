@@ -100,9 +100,11 @@ def _start(cmd):
 
 
 @pytest.fixture(scope="module", autouse=True)
-def background():
-    procs = {"pchip": _start([sys.executable, "-c", PCHIP_CHILD]),
-             "laps": _start(validation.float64_laps_command(TRACKS))}
+def background(request):
+    procs = {"pchip": _start([sys.executable, "-c", PCHIP_CHILD])}
+    # The float64 laps take minutes of CPU: started only when their (slow) test is selected.
+    if any(item.name == "test_float32_and_float64_laps_agree" for item in request.session.items):
+        procs["laps"] = _start(validation.float64_laps_command(TRACKS))
     yield procs
     for p in procs.values():
         if p.poll() is None:
@@ -288,6 +290,7 @@ def test_friction_ellipse_random_samples(params):
     assert np.max(np.abs(cross) / (np.hypot(gx[out], gy[out]) * np.hypot(fx[out], fy[out]))) < 1e-5
 
 
+@pytest.mark.slow
 def test_friction_ellipse_along_a_qss_driver_lap(params):
     res = validation.friction_use_along_lap("gp_circuit", params)
     assert res["completed"]
@@ -448,6 +451,7 @@ def test_torque_interrupt_loses_50ms_of_torque(params):
     assert torque[-1] > 1000.0
 
 
+@pytest.mark.slow
 def test_shift_timing_moves_continuously_with_the_crossing(params):
     """The speed after an upshift is a continuous function of when the engine crosses the shift
     point, across substep boundaries: moving ``upshift_rpm`` over 100 rpm moves the crossing
@@ -479,6 +483,7 @@ def launch(params):
     return validation.standing_start(params)
 
 
+@pytest.mark.slow
 def test_rev_limiter_holds_a_full_throttle_launch(launch):
     ft = launch["full_throttle"]
     assert ft["max_slip_ratio"] > 1.0  # wheelspin...
@@ -490,6 +495,7 @@ def test_rev_limiter_holds_a_full_throttle_launch(launch):
 # ----------------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_constant_radius_formulas_match_seed_notes(circle_results):
     r100 = circle_results[100]
     assert r100["axle_balance_mps"] == pytest.approx(52.8, abs=0.05)
@@ -504,6 +510,7 @@ def test_constant_radius_formulas_match_seed_notes(circle_results):
 
 
 @pytest.mark.parametrize("radius", [50, 100, 150])
+@pytest.mark.slow
 def test_constant_radius_limit(circle_results, radius):
     r = circle_results[radius]
     print(f"\nR={radius} m: measured {r['measured_mps']:.3f} m/s; axle balance "
@@ -550,6 +557,7 @@ def test_top_speed(params):
     assert res["gear_at_top"] == res["balance_gear"] == 6
 
 
+@pytest.mark.slow
 def test_standing_start(launch):
     tc, ft = launch["traction"], launch["full_throttle"]
     print(f"\n0-100 km/h: {tc['t_100_s']:.2f} s (traction control), {ft['t_100_s']:.2f} s "
@@ -592,6 +600,7 @@ def test_point_mass_is_faster_than_the_axle_model(qss_laps):
         assert r["point_mass_s"] < r["axle_s"]
 
 
+@pytest.mark.slow
 def test_qss_driver_completes_every_track(driver_laps, qss_laps):
     print("\nQSS driver [s]: track | lap | QSS | gap")
     for name, r in driver_laps.items():
@@ -609,6 +618,7 @@ def test_qss_driver_completes_every_track(driver_laps, qss_laps):
 
 
 @pytest.mark.parametrize("name", TRACKS)
+@pytest.mark.slow
 def test_halving_the_physics_step(name, driver_laps):
     fine = validation.qss_driver_lap(name, physics_hz=400.0)
     coarse = driver_laps[name]
@@ -619,6 +629,7 @@ def test_halving_the_physics_step(name, driver_laps):
     assert diff < 5e-4
 
 
+@pytest.mark.slow
 def test_float32_and_float64_laps_agree(background, driver_laps):
     laps64 = validation.parse_float64_laps(_collect(background["laps"]))
     for r64 in laps64:

@@ -209,6 +209,7 @@ def test_make_params_rejects_bad_training_options():
 # --- Training ---------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_training_improves_the_return_on_a_tiny_budget():
     """A few PPO iterations must raise the batch reward of the fresh policy (it learns
     something) and every metric stays finite."""
@@ -226,6 +227,7 @@ def test_training_improves_the_return_on_a_tiny_budget():
     assert rewards[-1] > rewards[0], rewards
 
 
+@pytest.mark.slow
 def test_sharded_training_over_two_devices_runs(tmp_path):
     code = (
         "import jax, jax.numpy as jnp, numpy as np\n"
@@ -258,6 +260,7 @@ def jax_run(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_jax_run_writes_models_records_and_curves(jax_run):
     for seed in (0, 1):
         folder = jax_run / f"seed_{seed}"
@@ -275,6 +278,7 @@ def test_jax_run_writes_models_records_and_curves(jax_run):
     assert not list(jax_run.rglob(".*tmp*"))
 
 
+@pytest.mark.slow
 def test_jax_model_loads_with_plain_sb3_and_in_evaluate(jax_run, tmp_path):
     from stable_baselines3 import PPO
 
@@ -289,6 +293,7 @@ def test_jax_model_loads_with_plain_sb3_and_in_evaluate(jax_run, tmp_path):
     assert metrics["drivers"]["final_model"]["episodes"] == 1
 
 
+@pytest.mark.slow
 def test_jax_resume_continues_the_run(jax_run, tmp_path):
     out = tmp_path / "resumed"
     proc = run_script("train.py", "--algo", "ppo", "--backend", "jax", "--seeds", 0, 1,
@@ -311,6 +316,7 @@ def test_jax_resume_continues_the_run(jax_run, tmp_path):
     (["--backend", "sb3", "--resume", "RUN/checkpoint.npz"], "jax-backend checkpoint"),
     (["--backend", "jax", "--resume", "BAD/checkpoint.npz"], "not a jax-backend checkpoint"),
 ])
+@pytest.mark.slow
 def test_jax_backend_bad_input_exits_2_with_one_line(jax_run, tmp_path, args, message):
     bad = tmp_path / "bad"
     bad.mkdir()

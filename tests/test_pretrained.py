@@ -10,6 +10,7 @@ from f1_env.simulate import simulate_lap
 
 
 @pytest.mark.parametrize("algo", ALGOS)
+@pytest.mark.slow
 def test_shipped_driver_reproduces_its_recorded_run(algo):
     path = pretrained_path(algo)
     meta = json.loads(path.with_suffix(".json").read_text())

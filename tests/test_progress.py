@@ -42,6 +42,7 @@ def test_without_tqdm_bars_are_silent_and_lines_still_print(monkeypatch, capsys)
     assert capsys.readouterr().err == "a line\n"
 
 
+@pytest.mark.slow
 def test_the_optimal_lap_solve_reports_its_iterations(monkeypatch, capsys):
     pytest.importorskip("casadi")
     pytest.importorskip("tqdm")

@@ -14,6 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.slow  # every test here trains or runs train.py
+
 ROOT = Path(__file__).resolve().parents[1]
 PRETRAINED_DIR = ROOT / "agents" / "pretrained"
 
