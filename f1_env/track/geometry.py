@@ -1,5 +1,8 @@
 """Race-track geometry: centreline curvature kappa(s), half widths and world coordinates.
 
+The input checks are :mod:`f1_env.track.checks`, the piecewise-linear curvature
+:mod:`f1_env.track.curvature`, the CSV reading :mod:`f1_env.track.csv_input`.
+
 A track is described by its centreline curvature ``kappa(s)`` [1/m] as a function of arc length
 ``s`` [m] (positive curvature turns left), plus the half widths to the left and right edges [m].
 The world centreline follows from (docs/physics.md#track-geometry)
@@ -31,6 +34,15 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from f1_env.track.checks import (
+    SEAM_TOL,
+    check_bool,
+    check_name,
+    finite_1d,
+    finite_scalar,
+    resolve_widths,
+    uniform_grid,
+)
 from f1_env.track.csv_input import (  # the CSV limits are part of this module's interface
     CSV_COLUMNS,
     MAX_CSV_COORD_M,
@@ -39,6 +51,7 @@ from f1_env.track.csv_input import (  # the CSV limits are part of this module's
     read_csv_lines,
     warn_about_geometry,
 )
+from f1_env.track.curvature import PiecewiseLinearCurvature, corner_segments
 
 __all__ = [
     "CLOSURE_TOL_HEADING_RAD",
@@ -55,198 +68,9 @@ CLOSURE_TOL_POSITION_M = 0.01
 CLOSURE_TOL_HEADING_RAD = 1.0e-3
 """Largest heading gap [rad] between the start and end of a closed centreline (modulo 2*pi)."""
 
-# Curvature and widths at s = 0 and s = L of a closed track are one point; they may differ by
-# rounding only.
-_SEAM_TOL = 1.0e-6
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(6)
 
 FloatArray = NDArray[np.float64]
-
-
-# --------------------------------------------------------------------------------------------
-# Validation helpers
-# --------------------------------------------------------------------------------------------
-
-
-def _finite_scalar(value: object, field: str, *, positive: bool = False,
-                   non_negative: bool = False) -> float:
-    if np.ndim(value) != 0:
-        raise ValueError(f"{field}: expected a scalar, got shape {np.shape(value)}")
-    try:
-        x = float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        raise ValueError(f"{field}: expected a number, got {value!r}") from None
-    if not math.isfinite(x):
-        raise ValueError(f"{field}: must be finite, got {x!r}")
-    if positive and x <= 0.0:
-        raise ValueError(f"{field}: must be > 0, got {x!r}")
-    if non_negative and x < 0.0:
-        raise ValueError(f"{field}: must be >= 0, got {x!r}")
-    return x
-
-
-def _finite_1d(value: ArrayLike, field: str) -> FloatArray:
-    try:
-        a = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ValueError(f"{field}: expected a 1-D array of numbers, got {value!r}") from None
-    if a.ndim != 1:
-        raise ValueError(f"{field}: must be 1-D, got shape {a.shape}")
-    bad = np.flatnonzero(~np.isfinite(a))
-    if bad.size:
-        raise ValueError(f"{field}: must be finite, got {float(a[bad[0]])!r} at index {bad[0]}")
-    return a
-
-
-def _check_bool(value: object, field: str) -> bool:
-    if not isinstance(value, (bool, np.bool_)):
-        raise ValueError(f"{field}: expected True or False, got {value!r}")
-    return bool(value)
-
-
-def _check_name(value: object) -> str:
-    if not isinstance(value, str) or not value:
-        raise ValueError(f"name: expected a non-empty string, got {value!r}")
-    return value
-
-
-def _uniform_grid(length_m: float, ds_m: float) -> FloatArray:
-    """Uniform grid on [0, L], both ends included; ds is adjusted so that N - 1 steps fit L."""
-    ds = _finite_scalar(ds_m, "ds_m", positive=True)
-    if ds > length_m:
-        raise ValueError(f"ds_m: must be <= length_m ({length_m!r} m), got {ds!r}")
-    n = int(round(length_m / ds)) + 1
-    return np.linspace(0.0, length_m, n)
-
-
-def _width_on_grid(value: ArrayLike, field: str, sample_s: FloatArray | None,
-                   grid_s: FloatArray, closed: bool) -> FloatArray:
-    """A half width [m], scalar or one value per sample, as an array on the grid."""
-    if np.ndim(value) == 0:
-        w = _finite_scalar(value, field, positive=True)
-        return np.full(grid_s.shape, w)
-    a = _finite_1d(value, field)
-    n_expected = grid_s.size if sample_s is None else sample_s.size
-    if a.size != n_expected:
-        what = ("grid point, N = round(length_m / ds_m) + 1" if sample_s is None
-                else "sample of s_m")
-        raise ValueError(f"{field}: expected a scalar or {n_expected} values (one per {what}), "
-                         f"got {a.size}")
-    bad = np.flatnonzero(a <= 0.0)
-    if bad.size:
-        raise ValueError(f"{field}: must be > 0, got {float(a[bad[0]])!r} at index {bad[0]}")
-    if closed and abs(a[-1] - a[0]) > _SEAM_TOL:
-        raise ValueError(f"{field}: on a closed track the first and last values are the same "
-                         f"point, but they differ: {float(a[0])!r} and {float(a[-1])!r}")
-    return a.copy() if sample_s is None else np.interp(grid_s, sample_s, a)
-
-
-def _resolve_widths(half_width_m: ArrayLike | None, left: ArrayLike | None,
-                    right: ArrayLike | None, sample_s: FloatArray | None,
-                    grid_s: FloatArray, closed: bool) -> tuple[FloatArray, FloatArray]:
-    if half_width_m is None and (left is None or right is None):
-        raise ValueError("half_width_m: required unless both half_width_left_m and "
-                         "half_width_right_m are given")
-    if left is None:
-        left_grid = _width_on_grid(half_width_m, "half_width_m", sample_s, grid_s, closed)
-    else:
-        left_grid = _width_on_grid(left, "half_width_left_m", sample_s, grid_s, closed)
-    if right is None:
-        right_grid = _width_on_grid(half_width_m, "half_width_m", sample_s, grid_s, closed)
-    else:
-        right_grid = _width_on_grid(right, "half_width_right_m", sample_s, grid_s, closed)
-    return left_grid, right_grid
-
-
-# --------------------------------------------------------------------------------------------
-# Piecewise-linear curvature with exact heading
-# --------------------------------------------------------------------------------------------
-
-
-class _PiecewiseLinearCurvature:
-    """kappa(s) linear on each segment [s0_i, s1_i]; segments are contiguous, jumps allowed.
-
-    The heading psi(s) = int_0^s kappa is piecewise quadratic and evaluated exactly.
-    """
-
-    def __init__(self, s0: FloatArray, s1: FloatArray, k0: FloatArray, k1: FloatArray):
-        self.s0, self.s1, self.k0 = s0, s1, k0
-        length = s1 - s0
-        self.slope = (k1 - k0) / length
-        self.psi0 = np.concatenate([[0.0], np.cumsum(0.5 * (k0 + k1) * length)[:-1]])
-
-    def _locate(self, s: FloatArray) -> tuple[NDArray[np.intp], FloatArray]:
-        i = np.clip(np.searchsorted(self.s0, s, side="right") - 1, 0, self.s0.size - 1)
-        return i, s - self.s0[i]
-
-    def curvature(self, s: FloatArray) -> FloatArray:
-        i, u = self._locate(s)
-        return self.k0[i] + self.slope[i] * u
-
-    def heading(self, s: FloatArray) -> FloatArray:
-        i, u = self._locate(s)
-        return self.psi0[i] + u * (self.k0[i] + 0.5 * self.slope[i] * u)
-
-    def positions(self, grid_s: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """X, Y [m] at the grid points, starting at (0, 0) with heading 0."""
-        nodes = np.unique(np.concatenate([grid_s, self.s0[1:]]))
-        a, b = nodes[:-1], nodes[1:]
-        half = 0.5 * (b - a)
-        # Quadrature points lie strictly inside a sub-interval, hence inside one segment.
-        sq = (0.5 * (a + b))[:, None] + half[:, None] * _GL_X[None, :]
-        psi = self.heading(sq)
-        dx = half * (np.cos(psi) @ _GL_W)
-        dy = half * (np.sin(psi) @ _GL_W)
-        x_nodes = np.concatenate([[0.0], np.cumsum(dx)])
-        y_nodes = np.concatenate([[0.0], np.cumsum(dy)])
-        idx = np.searchsorted(nodes, grid_s)
-        return x_nodes[idx], y_nodes[idx]
-
-
-def _corner_segments(corners: Sequence[Sequence[float]], length_m: float
-                     ) -> _PiecewiseLinearCurvature:
-    """Validate a corner table and turn it into piecewise-linear curvature segments."""
-    try:
-        rows = list(corners)
-    except TypeError:
-        raise ValueError(f"corners: expected a sequence of 5-tuples, got {corners!r}") from None
-    seg: list[tuple[float, float, float, float]] = []
-    s_prev = 0.0
-    for i, row in enumerate(rows):
-        field = f"corners[{i}]"
-        try:
-            values = [float(v) for v in row]
-        except (TypeError, ValueError):
-            raise ValueError(f"{field}: expected 5 numbers (s_enter, s_apex_start, s_apex_end, "
-                             f"s_exit, R_signed), got {row!r}") from None
-        if len(values) != 5:
-            raise ValueError(f"{field}: expected 5 numbers (s_enter, s_apex_start, s_apex_end, "
-                             f"s_exit, R_signed), got {len(values)}: {row!r}")
-        if not all(math.isfinite(v) for v in values):
-            raise ValueError(f"{field}: all values must be finite, got {row!r}")
-        s_e, s_as, s_ae, s_x, radius = values
-        if not (s_e <= s_as <= s_ae <= s_x) or not s_e < s_x:
-            raise ValueError(f"{field}: need s_enter <= s_apex_start <= s_apex_end <= s_exit "
-                             f"and s_enter < s_exit, got {row!r}")
-        if radius == 0.0:
-            raise ValueError(f"{field}: R_signed must be non-zero, got {radius!r}")
-        if s_e < s_prev:
-            what = "0" if i == 0 else f"previous s_exit {s_prev!r}"
-            raise ValueError(f"{field}: s_enter {s_e!r} is before {what} (corners must be "
-                             f"sorted, must not overlap and must lie in [0, length_m])")
-        if s_x > length_m:
-            raise ValueError(f"{field}: s_exit {s_x!r} is beyond length_m {length_m!r}")
-        k = 1.0 / radius
-        if s_e > s_prev:
-            seg.append((s_prev, s_e, 0.0, 0.0))
-        for a, b, ka, kb in ((s_e, s_as, 0.0, k), (s_as, s_ae, k, k), (s_ae, s_x, k, 0.0)):
-            if b > a:
-                seg.append((a, b, ka, kb))
-        s_prev = s_x
-    if length_m > s_prev:
-        seg.append((s_prev, length_m, 0.0, 0.0))
-    s0, s1, k0, k1 = (np.array(c, dtype=np.float64) for c in zip(*seg))
-    return _PiecewiseLinearCurvature(s0, s1, k0, k1)
 
 
 # --------------------------------------------------------------------------------------------
@@ -282,13 +106,13 @@ class Track:
                  x_m: FloatArray, y_m: FloatArray, heading_rad: FloatArray,
                  start_speed_mps: float | None, require_single_turn: bool = True):
         """Low-level constructor on an already uniform grid; use the ``from_*`` classmethods."""
-        self.name = _check_name(name)
-        self.closed = _check_bool(closed, "closed")
+        self.name = check_name(name)
+        self.closed = check_bool(closed, "closed")
         arrays = {"s_m": s_m, "curvature_1pm": curvature_1pm,
                   "half_width_left_m": half_width_left_m,
                   "half_width_right_m": half_width_right_m,
                   "x_m": x_m, "y_m": y_m, "heading_rad": heading_rad}
-        checked = {k: _finite_1d(v, k) for k, v in arrays.items()}
+        checked = {k: finite_1d(v, k) for k, v in arrays.items()}
         n = checked["s_m"].size
         for k, v in checked.items():
             if v.size != n:
@@ -321,7 +145,7 @@ class Track:
             if start_speed_mps is None:
                 raise ValueError("start_speed_mps: required for an open track (the speed at "
                                  "s = 0 at the start)")
-            self.start_speed_mps = _finite_scalar(start_speed_mps, "start_speed_mps",
+            self.start_speed_mps = finite_scalar(start_speed_mps, "start_speed_mps",
                                                   non_negative=True)
 
     # ---- constructors ----------------------------------------------------------------------
@@ -350,8 +174,8 @@ class Track:
             half_width_left_m, half_width_right_m: per-side half widths [m] overriding
                 half_width_m (scalar or shape (N,)).
         """
-        length = _finite_scalar(length_m, "length_m", positive=True)
-        curv = _corner_segments(corners, length)
+        length = finite_scalar(length_m, "length_m", positive=True)
+        curv = corner_segments(corners, length)
         return cls._from_piecewise(curv, length, half_width_m, half_width_left_m,
                                    half_width_right_m, None, closed, name, start_speed_mps, ds_m)
 
@@ -374,8 +198,8 @@ class Track:
             name, start_speed_mps, ds_m, half_width_left_m, half_width_right_m: as in
                 :meth:`from_corners` (per-side widths: scalar or shape (M,)).
         """
-        s = _finite_1d(s_m, "s_m")
-        k = _finite_1d(curvature_1pm, "curvature_1pm")
+        s = finite_1d(s_m, "s_m")
+        k = finite_1d(curvature_1pm, "curvature_1pm")
         if k.size != s.size:
             raise ValueError(f"curvature_1pm: expected {s.size} values (one per s_m sample), "
                              f"got {k.size}")
@@ -388,18 +212,18 @@ class Track:
         if bad.size:
             raise ValueError(f"s_m: must be strictly increasing, got {float(s[bad[0]])!r} then "
                              f"{float(s[bad[0] + 1])!r} at index {bad[0] + 1}")
-        curv = _PiecewiseLinearCurvature(s[:-1], s[1:], k[:-1], k[1:])
+        curv = PiecewiseLinearCurvature(s[:-1], s[1:], k[:-1], k[1:])
         return cls._from_piecewise(curv, float(s[-1]), half_width_m, half_width_left_m,
                                    half_width_right_m, s, closed, name, start_speed_mps, ds_m)
 
     @classmethod
-    def _from_piecewise(cls, curv: _PiecewiseLinearCurvature, length_m: float,
+    def _from_piecewise(cls, curv: PiecewiseLinearCurvature, length_m: float,
                         half_width_m: ArrayLike | None, left: ArrayLike | None,
                         right: ArrayLike | None, sample_s: FloatArray | None, closed: bool,
                         name: str, start_speed_mps: float | None, ds_m: float) -> Track:
-        grid = _uniform_grid(length_m, ds_m)
-        closed = _check_bool(closed, "closed")
-        w_left, w_right = _resolve_widths(half_width_m, left, right, sample_s, grid, closed)
+        grid = uniform_grid(length_m, ds_m)
+        closed = check_bool(closed, "closed")
+        w_left, w_right = resolve_widths(half_width_m, left, right, sample_s, grid, closed)
         x, y = curv.positions(grid)
         return cls(name=name, closed=closed, s_m=grid, curvature_1pm=curv.curvature(grid),
                    half_width_left_m=w_left, half_width_right_m=w_right, x_m=x, y_m=y,
@@ -486,7 +310,7 @@ class Track:
         speed = np.hypot(*np.moveaxis(d1(tq), -1, 0))
         s_fine = np.concatenate([[0.0], np.cumsum(half * (speed @ _GL_W))])
         length = float(s_fine[-1])
-        grid = _uniform_grid(length, ds_m)
+        grid = uniform_grid(length, ds_m)
         t_of_s = CubicSpline(s_fine, t_fine)
         t = np.clip(t_of_s(grid), 0.0, t_knots[-1])
         t[0], t[-1] = 0.0, t_knots[-1]
@@ -534,7 +358,7 @@ class Track:
     def _check_seam(self) -> None:
         for k in ("curvature_1pm", "half_width_left_m", "half_width_right_m"):
             a = getattr(self, k)
-            if abs(a[-1] - a[0]) > _SEAM_TOL:
+            if abs(a[-1] - a[0]) > SEAM_TOL:
                 raise ValueError(f"{k}: on a closed track s = 0 and s = L are the same point, "
                                  f"but the values differ: {float(a[0])!r} and {float(a[-1])!r}")
 
