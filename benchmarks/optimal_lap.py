@@ -22,8 +22,8 @@ import time
 
 import numpy as np
 
-from f1_env.envs import core
 from f1_env import ocp as optimal
+from f1_env.envs import core
 from f1_env.reference import qss
 from f1_env.track import builtin as tracks
 

@@ -149,7 +149,8 @@ def main():
     laps64 = {r["track"]: r for r in validation.parse_float64_laps(out)}
     _table(["track", "float32", "float64", "difference"], [
         [n, f"{conv[n]['laps'][0]['lap_time_s']:.4f}", f"{laps64[n]['lap_time_s']:.4f}",
-         f"{100 * abs(conv[n]['laps'][0]['lap_time_s'] / laps64[n]['lap_time_s'] - 1):.4f} %"]
+         f"{100 * abs(conv[n]['laps'][0]['lap_time_s'] / laps64[n]['lap_time_s'] - 1):.4f}"
+         " %"]
         for n in names])
     print(f"\n(report took {time.time() - t_start:.0f} s)")
 

@@ -227,10 +227,11 @@ def _batched_episode_info(splits, reasons, done, env_params) -> dict[str, np.nda
         lap_times[i], sectors[i] = e["lap_times_s"], e["sector_times_s"]
         errors[i] = e.get("error")
     qss = np.where(done, float(env_params.ref_lap_time_s), np.nan)
+    has_error = errors != None  # noqa: E711  (elementwise over an object array)
     return {"lap_completed": completed, "_lap_completed": done, "lap_time_s": lap_time,
             "_lap_time_s": done, "lap_times_s": lap_times, "_lap_times_s": done,
             "sector_times_s": sectors, "_sector_times_s": done, "qss_lap_time_s": qss,
-            "_qss_lap_time_s": done, "error": errors, "_error": errors != None}  # noqa: E711
+            "_qss_lap_time_s": done, "error": errors, "_error": has_error}
 
 
 def info_at(info: dict[str, Any], i: int) -> dict[str, Any]:
