@@ -37,8 +37,9 @@ from f1_env.track import builtin as tracks
 from f1_env.util import progress
 from f1_env.util.atomic import replacing
 
-DESCRIPTION = ("Evaluate F1Lap drivers against the clock and the QSS reference: metrics, plots "
-               "and videos.")
+DESCRIPTION = (
+    "Evaluate F1Lap drivers against the clock and the QSS reference: metrics, plots and videos."
+)
 DEFAULT_OUT = Path("results")
 DEFAULT_TRACK = "seed_sector"
 BASELINE = "qss"
@@ -97,38 +98,88 @@ def _size(text):
 
 def parse_args(argv=None) -> EvalArgs:
     p = _Parser(prog="evaluate.py", description=DESCRIPTION)
-    p.add_argument("--policy", action="append", default=[], metavar="SPEC",
-                   help="qss, ppo, sac or a model .zip path; repeatable (default: qss and the "
-                        "shipped ppo)")
-    p.add_argument("--track", action="append", default=[], metavar="NAME",
-                   help=f"track name, repeatable (default: {DEFAULT_TRACK}; known: "
-                        f"{', '.join(tracks.names())})")
-    p.add_argument("--episodes", type=_positive(int), default=5,
-                   help="episodes per driver and track (default: 5)")
-    p.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output folder (default: "
-                   "results/)")
-    p.add_argument("--video", action=argparse.BooleanOptionalAction, default=True,
-                   help="write lap_<driver>.mp4 (default: yes)")
-    p.add_argument("--time-scale", type=_positive(float), default=2.0,
-                   help="sim seconds per video second (default: 2)")
-    p.add_argument("--video-fps", type=_positive(float), default=30.0,
-                   help="video frame rate (default: 30)")
-    p.add_argument("--max-video-s", type=_positive(float), default=None,
-                   help="cap on the video length in seconds of video (default: whole lap)")
-    p.add_argument("--video-size", type=_size, default=(640, 480), metavar="WxH",
-                   help="video frame size in pixels (default: 640x480)")
-    p.add_argument("--optimal", action=argparse.BooleanOptionalAction, default=True,
-                   help="add the minimum-time (OCP) lap and every driver's gap to it (default: "
-                        "yes; cached after the first solve)")
-    p.add_argument("--optimal-ds", type=_positive(float), default=5.0, metavar="M",
-                   help="mesh spacing of the OCP in metres (default: 5)")
+    p.add_argument(
+        "--policy",
+        action="append",
+        default=[],
+        metavar="SPEC",
+        help="qss, ppo, sac or a model .zip path; repeatable (default: qss and the shipped ppo)",
+    )
+    p.add_argument(
+        "--track",
+        action="append",
+        default=[],
+        metavar="NAME",
+        help=f"track name, repeatable (default: {DEFAULT_TRACK}; known: "
+        f"{', '.join(tracks.names())})",
+    )
+    p.add_argument(
+        "--episodes",
+        type=_positive(int),
+        default=5,
+        help="episodes per driver and track (default: 5)",
+    )
+    p.add_argument(
+        "--out", type=Path, default=DEFAULT_OUT, help="output folder (default: results/)"
+    )
+    p.add_argument(
+        "--video",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="write lap_<driver>.mp4 (default: yes)",
+    )
+    p.add_argument(
+        "--time-scale",
+        type=_positive(float),
+        default=2.0,
+        help="sim seconds per video second (default: 2)",
+    )
+    p.add_argument(
+        "--video-fps", type=_positive(float), default=30.0, help="video frame rate (default: 30)"
+    )
+    p.add_argument(
+        "--max-video-s",
+        type=_positive(float),
+        default=None,
+        help="cap on the video length in seconds of video (default: whole lap)",
+    )
+    p.add_argument(
+        "--video-size",
+        type=_size,
+        default=(640, 480),
+        metavar="WxH",
+        help="video frame size in pixels (default: 640x480)",
+    )
+    p.add_argument(
+        "--optimal",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="add the minimum-time (OCP) lap and every driver's gap to it (default: "
+        "yes; cached after the first solve)",
+    )
+    p.add_argument(
+        "--optimal-ds",
+        type=_positive(float),
+        default=5.0,
+        metavar="M",
+        help="mesh spacing of the OCP in metres (default: 5)",
+    )
     a = p.parse_args(argv)
     if not 0.5 <= a.optimal_ds <= 50.0:
         raise UsageError(f"argument --optimal-ds: must be in [0.5, 50] m, got {a.optimal_ds!r}")
-    return EvalArgs(policies=tuple(a.policy), tracks=tuple(a.track) or (DEFAULT_TRACK,),
-                    episodes=a.episodes, out=a.out, video=a.video, time_scale=a.time_scale,
-                    video_fps=a.video_fps, max_video_s=a.max_video_s, video_size=a.video_size,
-                    optimal=a.optimal, optimal_ds_m=a.optimal_ds)
+    return EvalArgs(
+        policies=tuple(a.policy),
+        tracks=tuple(a.track) or (DEFAULT_TRACK,),
+        episodes=a.episodes,
+        out=a.out,
+        video=a.video,
+        time_scale=a.time_scale,
+        video_fps=a.video_fps,
+        max_video_s=a.max_video_s,
+        video_size=a.video_size,
+        optimal=a.optimal,
+        optimal_ds_m=a.optimal_ds,
+    )
 
 
 # ----------------------------------------------------------------------------------------------
@@ -148,8 +199,9 @@ class _SteppedDriver:
         self.driver, self.name = driver, driver.name
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
-        return self.driver.predict(observation, state=state, episode_start=episode_start,
-                                   deterministic=deterministic)
+        return self.driver.predict(
+            observation, state=state, episode_start=episode_start, deterministic=deterministic
+        )
 
 
 def _check_spaces(driver, spec: str) -> None:
@@ -159,8 +211,10 @@ def _check_spaces(driver, spec: str) -> None:
     obs = getattr(model.observation_space, "shape", None)
     act = getattr(model.action_space, "shape", None)
     if obs != (core.OBS_SIZE,) or act != (3,):
-        raise UsageError(f"policy {spec!r}: model expects observations {obs} and actions {act}, "
-                         f"F1Lap-v0 has ({core.OBS_SIZE},) and (3,)")
+        raise UsageError(
+            f"policy {spec!r}: model expects observations {obs} and actions {act}, "
+            f"F1Lap-v0 has ({core.OBS_SIZE},) and (3,)"
+        )
 
 
 def resolve_policies(specs: tuple[str, ...]) -> tuple[list[str], str | None]:
@@ -170,8 +224,10 @@ def resolve_policies(specs: tuple[str, ...]) -> tuple[list[str], str | None]:
         specs = (BASELINE, "ppo")
         if not pretrained_path("ppo").is_file():
             specs = (BASELINE,)
-            note = (f"note: no shipped PPO driver at {_display(pretrained_path('ppo'))}; "
-                    "evaluating the QSS driver only")
+            note = (
+                f"note: no shipped PPO driver at {_display(pretrained_path('ppo'))}; "
+                "evaluating the QSS driver only"
+            )
     ordered = [BASELINE] + [s for s in specs if s != BASELINE]
     return list(dict.fromkeys(ordered)), note
 
@@ -207,15 +263,15 @@ def _unique_names(drivers: dict[str, object]) -> dict[str, str]:
     return names
 
 
-
-
 def solve_optimal(track, vehicle: VehicleParams, ds_m: float):
     """(OptimalLap or None, status line): the OCP lap, from the cache when it is there."""
     from f1_env import ocp as optimal
 
     t0 = time.perf_counter()
-    _log(f"[{track.name}] optimal: the minimum-time lap (from the cache, or a solve of a few "
-         f"minutes)")
+    _log(
+        f"[{track.name}] optimal: the minimum-time lap (from the cache, or a solve of a few "
+        f"minutes)"
+    )
     try:
         lap = optimal.min_time_lap(track, vehicle, ds_m=ds_m)
     except (ValueError, RuntimeError) as exc:  # infeasible setup or a solver error: go on
@@ -226,8 +282,6 @@ def solve_optimal(track, vehicle: VehicleParams, ds_m: float):
     else:
         _log(f"[{track.name}] optimal: NOT CONVERGED ({lap.status}); no optimal row")
     return lap, lap.status
-
-
 
 
 # ----------------------------------------------------------------------------------------------
@@ -264,8 +318,10 @@ def make_staging(out: Path) -> Path:
 
 def commit(staging: Path, out: Path) -> list[Path]:
     """Move every file of ``staging`` into ``out`` (reports last); returns the final paths."""
-    files = sorted((p for p in staging.rglob("*") if p.is_file()),
-                   key=lambda p: (p.suffix in (".json", ".md"), str(p)))
+    files = sorted(
+        (p for p in staging.rglob("*") if p.is_file()),
+        key=lambda p: (p.suffix in (".json", ".md"), str(p)),
+    )
     moved = []
     for src in files:
         dst = out / src.relative_to(staging)
@@ -297,9 +353,11 @@ def run_episodes(track, driver, name: str, episodes: int, standard, randomized):
             t0 = time.perf_counter()
             traj = simulate_lap(track, driver, env_params=params, seed=ep)
             lap = f"{traj.lap_time_s:.3f} s" if traj.completed else traj.reason
-            _log(f"[{track.name}] {name}: episode {ep + 1}/{episodes} "
-                 f"({'standard' if ep == 0 else 'randomized'} start): {lap} "
-                 f"({time.perf_counter() - t0:.1f} s)")
+            _log(
+                f"[{track.name}] {name}: episode {ep + 1}/{episodes} "
+                f"({'standard' if ep == 0 else 'randomized'} start): {lap} "
+                f"({time.perf_counter() - t0:.1f} s)"
+            )
             trajs.append(traj)
             pbar.update(1)
     return trajs
@@ -313,9 +371,20 @@ def write_video(path: Path, track, traj: Trajectory, args: EvalArgs) -> dict:
     if args.max_video_s is not None:
         max_frames = max(1, int(math.floor(args.max_video_s * args.video_fps + 1e-9)))
     frames = render.trajectory_frames(
-        track, traj.time_s, traj.x_m, traj.y_m, traj.yaw_rad, traj.steer_rad, traj.speed_mps,
-        traj.gear, fps=args.video_fps, time_scale=args.time_scale, width=width, height=height,
-        max_frames=max_frames)
+        track,
+        traj.time_s,
+        traj.x_m,
+        traj.y_m,
+        traj.yaw_rad,
+        traj.steer_rad,
+        traj.speed_mps,
+        traj.gear,
+        fps=args.video_fps,
+        time_scale=args.time_scale,
+        width=width,
+        height=height,
+        max_frames=max_frames,
+    )
     count = [0]
     span_s = float(traj.time_s[-1] - traj.time_s[0])
     total = int(math.floor(span_s * args.video_fps / args.time_scale + 1e-9)) + 1
@@ -330,22 +399,31 @@ def write_video(path: Path, track, traj: Trajectory, args: EvalArgs) -> dict:
     with warnings.catch_warnings():
         # imageio starts ffmpeg with fork + exec; JAX warns about any fork, but the child execs
         # at once and never touches JAX's threads.
-        warnings.filterwarnings("ignore", message=r"os\.fork\(\) was called",
-                                category=RuntimeWarning)
+        warnings.filterwarnings(
+            "ignore", message=r"os\.fork\(\) was called", category=RuntimeWarning
+        )
         with progress.bar(total=total, desc=f"[{track.name}] {path.name}", unit="frame") as pbar:
             render.write_mp4(path, counted(pbar), fps=args.video_fps)
-    return {"file": path.name, "frames": count[0], "fps": args.video_fps,
-            "time_scale": args.time_scale, "width": width, "height": height}
+    return {
+        "file": path.name,
+        "frames": count[0],
+        "fps": args.video_fps,
+        "time_scale": args.time_scale,
+        "width": width,
+        "height": height,
+    }
 
 
-def evaluate_track(track, specs, learned, args: EvalArgs, folder: Path,
-                   vehicle: VehicleParams) -> dict:
+def evaluate_track(
+    track, specs, learned, args: EvalArgs, folder: Path, vehicle: VehicleParams
+) -> dict:
     from f1_env.viz import plots
 
     folder.mkdir(parents=True, exist_ok=True)
     qss_driver = load_driver(BASELINE, track, vehicle)
-    drivers = {spec: (_SteppedDriver(qss_driver) if spec == BASELINE else learned[spec])
-               for spec in specs}
+    drivers = {
+        spec: (_SteppedDriver(qss_driver) if spec == BASELINE else learned[spec]) for spec in specs
+    }
     names = _unique_names(drivers)
     profile = qss_driver.profile
     standard = core.make_params(track, vehicle, profile=profile)
@@ -367,8 +445,11 @@ def evaluate_track(track, specs, learned, args: EvalArgs, folder: Path,
     opt_lap, opt = None, None
     if args.optimal:
         opt_lap, status = solve_optimal(track, vehicle, args.optimal_ds_m)
-        opt = (optimal_metrics(opt_lap, ref["lap_time_s"]) if opt_lap is not None
-               else optimal_failure(status, args.optimal_ds_m))
+        opt = (
+            optimal_metrics(opt_lap, ref["lap_time_s"])
+            if opt_lap is not None
+            else optimal_failure(status, args.optimal_ds_m)
+        )
     optimal_s = opt["lap_time_s"] if opt is not None else None
     add_gaps(summaries, names[BASELINE], ref["lap_time_s"], optimal_s)
     # The distance plots show the optimal lap beside the drivers.
@@ -379,15 +460,14 @@ def evaluate_track(track, specs, learned, args: EvalArgs, folder: Path,
     t0 = time.perf_counter()
     colours = plots.driver_colours(list(with_optimal))
     p = {k: folder / v for k, v in PLOT_FILES.items()}
-    plots.gg_diagram(p["gg"], runs, vehicle, colours=colours,
-                     title=f"g-g diagram - {track.name}")
+    plots.gg_diagram(p["gg"], runs, vehicle, colours=colours, title=f"g-g diagram - {track.name}")
     plots.speed_vs_distance(p["speed"], track, with_optimal, profile, colours=colours)
     plots.racing_line(p["racing_line"], track, with_optimal, colours=colours)
-    plots.controls_vs_distance(p["controls"], track, runs, max_steer_rad=max_steer,
-                               colours=colours)
+    plots.controls_vs_distance(p["controls"], track, runs, max_steer_rad=max_steer, colours=colours)
     plots.gear_rpm_vs_distance(p["gear_rpm"], track, runs, colours=colours)
-    plots.time_delta_vs_distance(p["time_delta"], track, runs, names[BASELINE], profile,
-                                 colours=colours)
+    plots.time_delta_vs_distance(
+        p["time_delta"], track, runs, names[BASELINE], profile, colours=colours
+    )
     _log(f"[{track.name}] plots: {time.perf_counter() - t0:.1f} s")
 
     if args.video:
@@ -395,14 +475,21 @@ def evaluate_track(track, specs, learned, args: EvalArgs, folder: Path,
             t0 = time.perf_counter()
             video = write_video(folder / f"lap_{name}.mp4", track, traj, args)
             summaries[name]["video"] = video
-            _log(f"[{track.name}] {name}: video {video['frames']} frames "
-                 f"({time.perf_counter() - t0:.1f} s)")
+            _log(
+                f"[{track.name}] {name}: video {video['frames']} frames "
+                f"({time.perf_counter() - t0:.1f} s)"
+            )
 
     metrics = {
-        "track": track.name, "track_length_m": float(track.length_m),
-        "closed": bool(track.closed), "episodes": args.episodes,
-        "control_hz": round(1.0 / float(standard.control_dt_s), 6), "baseline_driver":
-        names[BASELINE], "qss_reference": ref, "plots": dict(PLOT_FILES), "optimal": opt,
+        "track": track.name,
+        "track_length_m": float(track.length_m),
+        "closed": bool(track.closed),
+        "episodes": args.episodes,
+        "control_hz": round(1.0 / float(standard.control_dt_s), 6),
+        "baseline_driver": names[BASELINE],
+        "qss_reference": ref,
+        "plots": dict(PLOT_FILES),
+        "optimal": opt,
         "drivers": summaries,
     }
     _write_text(folder / "metrics.json", json.dumps(metrics, indent=2) + "\n")
@@ -414,8 +501,7 @@ def run(args: EvalArgs) -> int:
     t_start = time.perf_counter()
     for name in args.tracks:
         if name not in tracks.names():
-            raise UsageError(f"--track {name!r}: unknown track; known: "
-                             f"{', '.join(tracks.names())}")
+            raise UsageError(f"--track {name!r}: unknown track; known: {', '.join(tracks.names())}")
     track_objs = [tracks.get(name) for name in dict.fromkeys(args.tracks)]
     specs, note = resolve_policies(args.policies)
     staging = make_staging(args.out)
@@ -433,8 +519,10 @@ def run(args: EvalArgs) -> int:
         shutil.rmtree(staging, ignore_errors=True)
     for m in results:
         print_summary(m)
-    print(f"\nwrote {len(moved)} files to {_display(args.out)}/ in "
-          f"{time.perf_counter() - t_start:.0f} s")
+    print(
+        f"\nwrote {len(moved)} files to {_display(args.out)}/ in "
+        f"{time.perf_counter() - t_start:.0f} s"
+    )
     return 0
 
 

@@ -19,8 +19,14 @@ import torch
 
 from f1_env.envs import core, rollout
 
-_ACTIVATIONS = {"Tanh": jnp.tanh, "ReLU": jax.nn.relu, "ELU": jax.nn.elu,
-                "LeakyReLU": jax.nn.leaky_relu, "GELU": jax.nn.gelu, "SiLU": jax.nn.silu}
+_ACTIVATIONS = {
+    "Tanh": jnp.tanh,
+    "ReLU": jax.nn.relu,
+    "ELU": jax.nn.elu,
+    "LeakyReLU": jax.nn.leaky_relu,
+    "GELU": jax.nn.gelu,
+    "SiLU": jax.nn.silu,
+}
 
 
 def actor_weights(model):
@@ -34,8 +40,12 @@ def actor_weights(model):
     for module in list(seq) + [head]:
         kind = type(module).__name__
         if kind == "Linear":
-            layers.append((jnp.asarray(module.weight.detach().numpy()),
-                           jnp.asarray(module.bias.detach().numpy())))
+            layers.append(
+                (
+                    jnp.asarray(module.weight.detach().numpy()),
+                    jnp.asarray(module.bias.detach().numpy()),
+                )
+            )
             names.append("identity")
         elif kind in _ACTIVATIONS:
             names[-1] = kind
@@ -72,20 +82,33 @@ def _record(keys, layers, ep, *, expert, structure, steps, noise, beta):
 
         def policy(layers, obs, k):
             label = expert(obs)
-            act = label if structure is None else jnp.where(
-                use_expert, label, actor_apply(layers, structure, obs))
+            act = (
+                label
+                if structure is None
+                else jnp.where(use_expert, label, actor_apply(layers, structure, obs))
+            )
             return act.at[0].add(noise * jax.random.normal(k, (), obs.dtype))
 
-        _, final, recs = rollout.run(policy, layers, k_reset, ep, steps,
-                                     step_keys=jax.random.split(k_noise, steps))
+        _, final, recs = rollout.run(
+            policy, layers, k_reset, ep, steps, step_keys=jax.random.split(k_noise, steps)
+        )
         labels = jax.vmap(expert)(recs["obs"])
         return recs["obs"], labels, recs["valid"], final.reason, final.time_s
 
     return jax.vmap(run)(keys)
 
 
-def qss_demonstrations(track, driver, params=None, *, episodes: int = 32, seed: int = 0,
-                       noise: float = 0.0, learner=None, beta: float = 0.0):
+def qss_demonstrations(
+    track,
+    driver,
+    params=None,
+    *,
+    episodes: int = 32,
+    seed: int = 0,
+    noise: float = 0.0,
+    learner=None,
+    beta: float = 0.0,
+):
     """(observations, expert actions) over ``episodes`` randomized starts.
 
     The expert is ``driver.jax_policy``. Without ``learner`` the expert drives; with a learner
@@ -96,16 +119,36 @@ def qss_demonstrations(track, driver, params=None, *, episodes: int = 32, seed: 
     """
     ep, steps, keys = _episodes(track, params, episodes, seed)
     layers, structure = (None, None) if learner is None else actor_weights(learner)
-    o, a, v, reason, time_s = _record(keys, layers, ep, expert=driver.jax_policy,
-                                      structure=structure, steps=steps,
-                                      noise=jnp.float32(noise), beta=jnp.float32(beta))
+    o, a, v, reason, time_s = _record(
+        keys,
+        layers,
+        ep,
+        expert=driver.jax_policy,
+        structure=structure,
+        steps=steps,
+        noise=jnp.float32(noise),
+        beta=jnp.float32(beta),
+    )
     v = np.asarray(v).reshape(-1)
-    return (np.asarray(o).reshape(-1, core.OBS_SIZE)[v], np.asarray(a).reshape(-1, 3)[v],
-            np.asarray(reason), np.asarray(time_s))
+    return (
+        np.asarray(o).reshape(-1, core.OBS_SIZE)[v],
+        np.asarray(a).reshape(-1, 3)[v],
+        np.asarray(reason),
+        np.asarray(time_s),
+    )
 
 
-def fit_policy(model, observations, actions, *, epochs: int = 30, batch_size: int = 512,
-               lr: float = 1e-3, seed: int = 0, sac_log_std: float | None = -3.0) -> float:
+def fit_policy(
+    model,
+    observations,
+    actions,
+    *,
+    epochs: int = 30,
+    batch_size: int = 512,
+    lr: float = 1e-3,
+    seed: int = 0,
+    sac_log_std: float | None = -3.0,
+) -> float:
     """Fit the SB3 policy's deterministic action to ``actions`` (MSE); returns the final loss.
 
     PPO: the Gaussian mean (its ``log_std`` parameter is left as configured). SAC: the
@@ -126,7 +169,7 @@ def fit_policy(model, observations, actions, *, epochs: int = 30, batch_size: in
     for _ in range(epochs):
         perm = torch.randperm(obs.shape[0], generator=gen)
         for i in range(0, obs.shape[0], batch_size):
-            idx = perm[i:i + batch_size]
+            idx = perm[i : i + batch_size]
             mean, log_std = _action_mean(policy, obs[idx])
             loss = torch.mean((mean - act[idx]) ** 2)
             if log_std is not None and sac_log_std is not None:
@@ -146,9 +189,20 @@ def _action_mean(policy, obs):
     return torch.clamp(policy.action_net(latent_pi), -1.0, 1.0), None
 
 
-def dagger(model, track, driver, params=None, *, iterations: int = 6, episodes: int = 32,
-           noise: float = 0.03, epochs: int = 40, refit_epochs: int = 15, seed: int = 0,
-           log=None) -> list[dict]:
+def dagger(
+    model,
+    track,
+    driver,
+    params=None,
+    *,
+    iterations: int = 6,
+    episodes: int = 32,
+    noise: float = 0.03,
+    epochs: int = 40,
+    refit_epochs: int = 15,
+    seed: int = 0,
+    log=None,
+) -> list[dict]:
     """Fit ``model``'s policy to ``driver`` (the QSS driver) by DAgger and keep the best fit.
 
     Round 0 records the driver itself from ``episodes`` randomized starts (steering noise
@@ -159,17 +213,23 @@ def dagger(model, track, driver, params=None, *, iterations: int = 6, episodes: 
     grade the fit of the round before (lap completion, mean lap time); the policy is left at
     the best-graded fit. Returns one record per graded fit.
     """
-    obs, act, _, _ = qss_demonstrations(track, driver, params, episodes=episodes, seed=seed,
-                                        noise=noise)
+    obs, act, _, _ = qss_demonstrations(
+        track, driver, params, episodes=episodes, seed=seed, noise=noise
+    )
     loss = fit_policy(model, obs, act, epochs=epochs, seed=seed)
     history, best, best_state = [], None, None
     for k in range(1, iterations + 1):
-        o, a, reason, time_s = qss_demonstrations(track, driver, params, episodes=episodes,
-                                                  seed=seed + 1000 * k, learner=model)
+        o, a, reason, time_s = qss_demonstrations(
+            track, driver, params, episodes=episodes, seed=seed + 1000 * k, learner=model
+        )
         done = reason == core.REASONS.index("lap_completed")
-        rec = {"round": k - 1, "samples": int(obs.shape[0]), "mse": loss,
-               "completion_rate": float(done.mean()),
-               "mean_lap_time_s": float(time_s[done].mean()) if done.any() else None}
+        rec = {
+            "round": k - 1,
+            "samples": int(obs.shape[0]),
+            "mse": loss,
+            "completion_rate": float(done.mean()),
+            "mean_lap_time_s": float(time_s[done].mean()) if done.any() else None,
+        }
         history.append(rec)
         if log is not None:
             log(rec)

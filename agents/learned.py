@@ -43,8 +43,9 @@ class LearnedDriver:
         self.model, self.name, self.path = model, name, path
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
-        return self.model.predict(observation, state=state, episode_start=episode_start,
-                                  deterministic=deterministic)
+        return self.model.predict(
+            observation, state=state, episode_start=episode_start, deterministic=deterministic
+        )
 
 
 def load_model(path, algo: str | None = None):
@@ -67,8 +68,9 @@ def load_model(path, algo: str | None = None):
 
 def shipped_names() -> list[str]:
     """Names of the shipped drivers (``agents/pretrained/NAME_seed_sector.zip``)."""
-    return sorted(p.name.removesuffix("_seed_sector.zip")
-                  for p in PRETRAINED_DIR.glob("*_seed_sector.zip"))
+    return sorted(
+        p.name.removesuffix("_seed_sector.zip") for p in PRETRAINED_DIR.glob("*_seed_sector.zip")
+    )
 
 
 def load_driver(spec: str, track, params=None):
@@ -82,8 +84,10 @@ def load_driver(spec: str, track, params=None):
     if spec in ALGOS:
         path = pretrained_path(spec)
         if not path.is_file():
-            raise DriverLoadError(f"no shipped {spec.upper()} driver at {path}; train one with "
-                                  f"'python train.py --algo {spec}'")
+            raise DriverLoadError(
+                f"no shipped {spec.upper()} driver at {path}; train one with "
+                f"'python train.py --algo {spec}'"
+            )
         return LearnedDriver(load_model(path, spec), spec, path)
     if spec in shipped_names():
         path = pretrained_path(spec)

@@ -63,8 +63,9 @@ class QSSDriver:
     stable-baselines3 protocol, so scripts can treat it like a learned driver.
     """
 
-    def __init__(self, track, params: VehicleParams | None = None,
-                 gains: DriverGains | None = None):
+    def __init__(
+        self, track, params: VehicleParams | None = None, gains: DriverGains | None = None
+    ):
         self.track = track
         self.params = VehicleParams() if params is None else params
         self.gains = gains or DriverGains()
@@ -97,8 +98,11 @@ class QSSDriver:
         a_cmd = a_ff + g.speed_gain_1ps * (v_tgt - vx)
         # Never ask for more than the car can give here (the envelope the reference is built on).
         kappa_now = curv[0]
-        a_cmd = jnp.clip(a_cmd, -g.grip_use_brake * qss.decel_limit_mps2(v, kappa_now, p),
-                         g.grip_use_accel * jnp.maximum(qss.accel_limit_mps2(v, kappa_now, p), 0.0))
+        a_cmd = jnp.clip(
+            a_cmd,
+            -g.grip_use_brake * qss.decel_limit_mps2(v, kappa_now, p),
+            g.grip_use_accel * jnp.maximum(qss.accel_limit_mps2(v, kappa_now, p), 0.0),
+        )
         force = ch.mass_kg * a_cmd + qss.cornering_resistance_n(vx, kappa_now, p)
         v_pos = jnp.maximum(vx, 0.5)
         traction = qss.traction_with_slip_n(v_pos, qss.traction_force_n(v_pos, p), p)
@@ -113,7 +117,8 @@ class QSSDriver:
         alpha_r = jnp.abs(alpha_r_signed)
         alpha_peak = peak_slip(p.tyre.b_lat, p.tyre.c_lat, p.tyre.e_lat)
         slide = (alpha_r - g.rear_slip_start * alpha_peak) / (
-            (g.rear_slip_end - g.rear_slip_start) * alpha_peak)
+            (g.rear_slip_end - g.rear_slip_start) * alpha_peak
+        )
         throttle = throttle * jnp.clip(1.0 - slide, 0.0, 1.0)
         brake = jnp.clip(-force / brake_full, 0.0, 1.0)
 
@@ -128,8 +133,9 @@ class QSSDriver:
         excess = jnp.maximum(alpha_r - g.rear_slip_start * alpha_peak, 0.0)
         steer = steer - g.countersteer_gain * jnp.sign(alpha_r_signed) * excess
         steer_norm = steer / p.steering.max_angle_rad
-        return jnp.clip(jnp.stack([steer_norm, 2.0 * throttle - 1.0, 2.0 * brake - 1.0]),
-                        -1.0, 1.0).astype(obs.dtype)
+        return jnp.clip(
+            jnp.stack([steer_norm, 2.0 * throttle - 1.0, 2.0 * brake - 1.0]), -1.0, 1.0
+        ).astype(obs.dtype)
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
         """SB3-style: ``(action, state)``; accepts one observation or a batch."""

@@ -27,11 +27,15 @@ def standard_lap(track, model) -> dict:
     from f1_env.reference import qss
 
     run = simulate_lap(track, LearnedDriver(model, "shipped", Path()))
-    return {"note": "standard start, deterministic policy, 50 Hz control, 200 Hz physics",
-            "completed": bool(run.completed), "reason": run.reason,
-            "lap_time_s": float(run.lap_time_s) if run.completed else None,
-            "distance_m": float(run.s_m[-1]), "time_s": float(run.time_s[-1]),
-            "qss_lap_time_s": float(qss.lap_time(track))}
+    return {
+        "note": "standard start, deterministic policy, 50 Hz control, 200 Hz physics",
+        "completed": bool(run.completed),
+        "reason": run.reason,
+        "lap_time_s": float(run.lap_time_s) if run.completed else None,
+        "distance_m": float(run.s_m[-1]),
+        "time_s": float(run.time_s[-1]),
+        "qss_lap_time_s": float(qss.lap_time(track)),
+    }
 
 
 def evaluation(track_name: str, model, episodes: int) -> dict:
@@ -43,10 +47,13 @@ def evaluation(track_name: str, model, episodes: int) -> dict:
     track = tracks.get(track_name)
     lap = standard_lap(track, model)
     ev = evaluate_laps(model, F1LapEnv(track, randomize_start=True), episodes, seed=0)
-    lap["randomized_starts"] = {"seeds": list(range(episodes)),
-                                "completion_rate": ev.completion_rate,
-                                "mean_lap_time_s": ev.mean_lap_time_s,
-                                "best_lap_time_s": ev.best_lap_time_s, "reasons": ev.reasons}
+    lap["randomized_starts"] = {
+        "seeds": list(range(episodes)),
+        "completion_rate": ev.completion_rate,
+        "mean_lap_time_s": ev.mean_lap_time_s,
+        "best_lap_time_s": ev.best_lap_time_s,
+        "reasons": ev.reasons,
+    }
     return lap
 
 
@@ -68,10 +75,16 @@ def main(argv=None) -> int:
     ap.add_argument("--model", default="best_model.zip", help="model file in RUN_DIR to ship")
     ap.add_argument("--episodes", type=int, default=10, help="randomized-start episodes")
     ap.add_argument("--summary", default="", help="one-paragraph description for the record")
-    ap.add_argument("--name", default=None,
-                    help="shipped name (default: ALGO); the files are NAME_TRACK.zip/.json")
-    ap.add_argument("--refresh", action="store_true",
-                    help="re-evaluate the shipped drivers instead (no RUN_DIR)")
+    ap.add_argument(
+        "--name",
+        default=None,
+        help="shipped name (default: ALGO); the files are NAME_TRACK.zip/.json",
+    )
+    ap.add_argument(
+        "--refresh",
+        action="store_true",
+        help="re-evaluate the shipped drivers instead (no RUN_DIR)",
+    )
     a = ap.parse_args(argv)
     if a.refresh == (a.run_dir is not None):
         ap.error("give RUN_DIR or --refresh (one of them)")
@@ -87,15 +100,24 @@ def main(argv=None) -> int:
     lap = evaluation(track_name, model, a.episodes)
     best = run.get("best_evaluation") or {}
     name = a.name or algo
-    record = {"algo": algo, "track": track_name, "model": f"{name}_{track_name}.zip",
-              "training": {"summary": a.summary, "seed": run["seed"],
-                           "shipped_model": a.model,
-                           "shipped_timesteps": best.get("timesteps") if a.model == "best_model.zip"
-                           else run["timesteps"],
-                           "total_timesteps": run["timesteps"],
-                           "wall_time_s": run["wall_time_s"]
-                           + (run.get("warm_start") or {}).get("wall_time_s", 0.0)},
-              "source_run": run, "evaluation": lap}
+    record = {
+        "algo": algo,
+        "track": track_name,
+        "model": f"{name}_{track_name}.zip",
+        "training": {
+            "summary": a.summary,
+            "seed": run["seed"],
+            "shipped_model": a.model,
+            "shipped_timesteps": best.get("timesteps")
+            if a.model == "best_model.zip"
+            else run["timesteps"],
+            "total_timesteps": run["timesteps"],
+            "wall_time_s": run["wall_time_s"]
+            + (run.get("warm_start") or {}).get("wall_time_s", 0.0),
+        },
+        "source_run": run,
+        "evaluation": lap,
+    }
     dest = PRETRAINED_DIR / record["model"]
     with replacing(dest, ".zip") as tmp:
         shutil.copyfile(a.run_dir / a.model, tmp)

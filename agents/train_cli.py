@@ -26,55 +26,106 @@ DESCRIPTION = "Train a PPO or SAC driver on F1Lap-v0."
 class Args:
     """Command-line arguments of ``train.py``."""
 
-    algo: str = dataclasses.field(metadata={
-        "help": "algorithm: ppo or sac", "choices": ("ppo", "sac")})
-    backend: str = dataclasses.field(default="sb3", metadata={
-        "help": "sb3: stable-baselines3 on torch, stepping F1LapSB3VecEnv; jax: PPO trained "
-                "end to end in JAX on the vmapped functional core (agents.ppo_jax)",
-        "choices": ("sb3", "jax")})
-    seeds: list[int] | None = dataclasses.field(default=None, metadata={
-        "help": "jax backend: train these seeds side by side in one program (one sub-folder "
-                "seed_<k> each); default: --seed", "nargs": "+"})
-    track: str = dataclasses.field(default="seed_sector", metadata={
-        "help": "built-in track name: seed_sector, gp_circuit, short_circuit "
-                "(f1_env.tracks.names())"})
-    timesteps: int | None = dataclasses.field(default=None, metadata={
-        "help": "total training budget [env steps], counting a resumed checkpoint's steps "
-                "(default: the config's n_timesteps)"})
-    n_envs: int | None = dataclasses.field(default=None, metadata={
-        "help": "number of batched training envs (default: the config's n_envs)"})
-    seed: int = dataclasses.field(default=0, metadata={
-        "help": "seed of python, numpy, torch and the training envs (env i gets seed + i)"})
-    out: Path | None = dataclasses.field(default=None, metadata={
-        "help": "output directory (default: runs/{algo}_{track}_seed{seed})"})
-    config: Path | None = dataclasses.field(default=None, metadata={
-        "help": "hyperparameter YAML, keyed by algorithm then env id (default: "
-                "agents/hyperparams.yaml, agents/finetune.yaml with --warm-start qss, "
-                "agents/ppo_jax.yaml with --backend jax)"})
-    warm_start: str = dataclasses.field(default="none", metadata={
-        "help": "qss: before RL, fit the policy to the QSS driver by DAgger (agents.imitation);"
-                " none: RL from a fresh policy", "choices": ("none", "qss")})
-    dagger_rounds: int = dataclasses.field(default=6, metadata={
-        "help": "DAgger rounds of the QSS warm start (round 0 is plain cloning)"})
-    dagger_episodes: int = dataclasses.field(default=32, metadata={
-        "help": "randomized-start episodes recorded per DAgger round"})
-    resume: Path | None = dataclasses.field(default=None, metadata={
-        "help": "checkpoint .zip to continue from (SAC: its replay buffer is loaded if saved "
-                "beside it)"})
-    eval_freq: int = dataclasses.field(default=50_000, metadata={
-        "help": "evaluate every this many env steps (0: only at the end)"})
-    eval_episodes: int = dataclasses.field(default=10, metadata={
-        "help": "deterministic episodes per evaluation"})
-    eval_seed: int = dataclasses.field(default=1_000_000, metadata={
-        "help": "episode j of every evaluation starts from reset(seed=eval_seed + j); "
-                "independent of --seed so that runs with different seeds are compared on "
-                "the same starts"})
-    checkpoint_freq: int = dataclasses.field(default=500_000, metadata={
-        "help": "save a checkpoint every this many env steps (0: none)"})
-    progress_bar: bool = dataclasses.field(default=True, metadata={
-        "help": "show a progress bar (tqdm + rich)"})
-    verbose: int = dataclasses.field(default=1, metadata={
-        "help": "SB3 verbosity: 0 quiet, 1 training tables"})
+    algo: str = dataclasses.field(
+        metadata={"help": "algorithm: ppo or sac", "choices": ("ppo", "sac")}
+    )
+    backend: str = dataclasses.field(
+        default="sb3",
+        metadata={
+            "help": "sb3: stable-baselines3 on torch, stepping F1LapSB3VecEnv; jax: PPO trained "
+            "end to end in JAX on the vmapped functional core (agents.ppo_jax)",
+            "choices": ("sb3", "jax"),
+        },
+    )
+    seeds: list[int] | None = dataclasses.field(
+        default=None,
+        metadata={
+            "help": "jax backend: train these seeds side by side in one program (one sub-folder "
+            "seed_<k> each); default: --seed",
+            "nargs": "+",
+        },
+    )
+    track: str = dataclasses.field(
+        default="seed_sector",
+        metadata={
+            "help": "built-in track name: seed_sector, gp_circuit, short_circuit "
+            "(f1_env.tracks.names())"
+        },
+    )
+    timesteps: int | None = dataclasses.field(
+        default=None,
+        metadata={
+            "help": "total training budget [env steps], counting a resumed checkpoint's steps "
+            "(default: the config's n_timesteps)"
+        },
+    )
+    n_envs: int | None = dataclasses.field(
+        default=None,
+        metadata={"help": "number of batched training envs (default: the config's n_envs)"},
+    )
+    seed: int = dataclasses.field(
+        default=0,
+        metadata={
+            "help": "seed of python, numpy, torch and the training envs (env i gets seed + i)"
+        },
+    )
+    out: Path | None = dataclasses.field(
+        default=None,
+        metadata={"help": "output directory (default: runs/{algo}_{track}_seed{seed})"},
+    )
+    config: Path | None = dataclasses.field(
+        default=None,
+        metadata={
+            "help": "hyperparameter YAML, keyed by algorithm then env id (default: "
+            "agents/hyperparams.yaml, agents/finetune.yaml with --warm-start qss, "
+            "agents/ppo_jax.yaml with --backend jax)"
+        },
+    )
+    warm_start: str = dataclasses.field(
+        default="none",
+        metadata={
+            "help": "qss: before RL, fit the policy to the QSS driver by DAgger (agents.imitation);"
+            " none: RL from a fresh policy",
+            "choices": ("none", "qss"),
+        },
+    )
+    dagger_rounds: int = dataclasses.field(
+        default=6,
+        metadata={"help": "DAgger rounds of the QSS warm start (round 0 is plain cloning)"},
+    )
+    dagger_episodes: int = dataclasses.field(
+        default=32, metadata={"help": "randomized-start episodes recorded per DAgger round"}
+    )
+    resume: Path | None = dataclasses.field(
+        default=None,
+        metadata={
+            "help": "checkpoint .zip to continue from (SAC: its replay buffer is loaded if saved "
+            "beside it)"
+        },
+    )
+    eval_freq: int = dataclasses.field(
+        default=50_000, metadata={"help": "evaluate every this many env steps (0: only at the end)"}
+    )
+    eval_episodes: int = dataclasses.field(
+        default=10, metadata={"help": "deterministic episodes per evaluation"}
+    )
+    eval_seed: int = dataclasses.field(
+        default=1_000_000,
+        metadata={
+            "help": "episode j of every evaluation starts from reset(seed=eval_seed + j); "
+            "independent of --seed so that runs with different seeds are compared on "
+            "the same starts"
+        },
+    )
+    checkpoint_freq: int = dataclasses.field(
+        default=500_000, metadata={"help": "save a checkpoint every this many env steps (0: none)"}
+    )
+    progress_bar: bool = dataclasses.field(
+        default=True, metadata={"help": "show a progress bar (tqdm + rich)"}
+    )
+    verbose: int = dataclasses.field(
+        default=1, metadata={"help": "SB3 verbosity: 0 quiet, 1 training tables"}
+    )
 
 
 class UsageError(Exception):
@@ -104,8 +155,11 @@ def parse_args(argv: list[str] | None = None) -> Args:
         if base is bool:
             kw["action"] = argparse.BooleanOptionalAction
         elif "nargs" in f.metadata:
-            kw.update(type=typing.get_args(base)[0], nargs=f.metadata["nargs"],
-                      metavar=f.name.upper().rstrip("S"))
+            kw.update(
+                type=typing.get_args(base)[0],
+                nargs=f.metadata["nargs"],
+                metavar=f.name.upper().rstrip("S"),
+            )
         else:
             kw["type"] = base
             kw["metavar"] = f.name.upper()
@@ -123,29 +177,37 @@ def _check_args(args: Args) -> None:
         raise UsageError(f"unknown track {args.track!r}; known: {', '.join(tracks.names())}")
     if args.backend == "jax":
         if args.algo != "ppo":
-            raise UsageError(f"--backend jax trains ppo only; use --backend sb3 for "
-                             f"{args.algo}")
+            raise UsageError(f"--backend jax trains ppo only; use --backend sb3 for {args.algo}")
         if args.warm_start != "none":
-            raise UsageError("--warm-start is for --backend sb3; the jax backend trains from "
-                             "a fresh policy")
+            raise UsageError(
+                "--warm-start is for --backend sb3; the jax backend trains from a fresh policy"
+            )
         if args.resume is not None and args.resume.suffix != ".npz":
-            raise UsageError(f"--resume {args.resume}: --backend jax resumes from the "
-                             f"checkpoint.npz of a jax run (a .zip is an SB3 checkpoint: "
-                             f"use --backend sb3)")
+            raise UsageError(
+                f"--resume {args.resume}: --backend jax resumes from the "
+                f"checkpoint.npz of a jax run (a .zip is an SB3 checkpoint: "
+                f"use --backend sb3)"
+            )
         if args.seeds is not None and len(set(args.seeds)) != len(args.seeds):
             raise UsageError(f"--seeds {' '.join(map(str, args.seeds))}: repeated seed")
     else:
         if args.seeds is not None:
             raise UsageError("--seeds is for --backend jax; --backend sb3 takes one --seed")
         if args.resume is not None and args.resume.suffix == ".npz":
-            raise UsageError(f"--resume {args.resume}: a jax-backend checkpoint; use "
-                             f"--backend jax")
+            raise UsageError(f"--resume {args.resume}: a jax-backend checkpoint; use --backend jax")
     if args.warm_start != "none" and args.resume is not None:
-        raise UsageError("--warm-start and --resume exclude each other (a checkpoint is "
-                         "already trained)")
-    for name, low in (("timesteps", 0 if args.warm_start != "none" else 1), ("n_envs", 1),
-                      ("eval_freq", 0), ("eval_episodes", 1), ("checkpoint_freq", 0),
-                      ("dagger_rounds", 1), ("dagger_episodes", 1)):
+        raise UsageError(
+            "--warm-start and --resume exclude each other (a checkpoint is already trained)"
+        )
+    for name, low in (
+        ("timesteps", 0 if args.warm_start != "none" else 1),
+        ("n_envs", 1),
+        ("eval_freq", 0),
+        ("eval_episodes", 1),
+        ("checkpoint_freq", 0),
+        ("dagger_rounds", 1),
+        ("dagger_episodes", 1),
+    ):
         value = getattr(args, name)
         if value is not None and value < low:
             raise UsageError(f"--{name.replace('_', '-')} must be >= {low}, got {value}")
@@ -178,20 +240,26 @@ def _versions() -> dict[str, str]:
 
     import f1_env
 
-    return {"python": platform.python_version(), "f1lap": f1_env.__version__,
-            "numpy": numpy.__version__, "jax": jax.__version__, "torch": torch.__version__,
-            "stable_baselines3": stable_baselines3.__version__,
-            "gymnasium": gymnasium.__version__, "platform": platform.platform()}
+    return {
+        "python": platform.python_version(),
+        "f1lap": f1_env.__version__,
+        "numpy": numpy.__version__,
+        "jax": jax.__version__,
+        "torch": torch.__version__,
+        "stable_baselines3": stable_baselines3.__version__,
+        "gymnasium": gymnasium.__version__,
+        "platform": platform.platform(),
+    }
 
 
 def _load_checkpoint(cls, path: Path, venv, tb_dir: Path, verbose: int):
     try:
-        return cls.load(path, env=venv, device="cpu", tensorboard_log=str(tb_dir),
-                        verbose=verbose)
+        return cls.load(path, env=venv, device="cpu", tensorboard_log=str(tb_dir), verbose=verbose)
     except Exception as exc:  # SB3 raises many types for a corrupt or foreign file
         first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise UsageError(f"cannot resume from {path}: not a {cls.__name__} checkpoint for "
-                         f"this env ({first})") from None
+        raise UsageError(
+            f"cannot resume from {path}: not a {cls.__name__} checkpoint for this env ({first})"
+        ) from None
 
 
 def _previous_best(out: Path):
@@ -218,14 +286,27 @@ def _warm_start_qss(model, args: Args) -> dict[str, Any]:
 
     def log(rec):
         lap = "-" if rec["mean_lap_time_s"] is None else f"{rec['mean_lap_time_s']:.3f} s"
-        print(f"DAgger round {rec['round']}: {rec['samples']} samples, mse {rec['mse']:.2e}, "
-              f"completed {rec['completion_rate']:.0%}, mean lap {lap}", flush=True)
+        print(
+            f"DAgger round {rec['round']}: {rec['samples']} samples, mse {rec['mse']:.2e}, "
+            f"completed {rec['completion_rate']:.0%}, mean lap {lap}",
+            flush=True,
+        )
 
-    history = imitation.dagger(model, track, QSSDriver(track), iterations=args.dagger_rounds,
-                               episodes=args.dagger_episodes, seed=args.seed,
-                               log=log if args.verbose else None)
-    return {"method": "dagger", "expert": "qss", "rounds": history,
-            "wall_time_s": round(time.time() - started, 1)}
+    history = imitation.dagger(
+        model,
+        track,
+        QSSDriver(track),
+        iterations=args.dagger_rounds,
+        episodes=args.dagger_episodes,
+        seed=args.seed,
+        log=log if args.verbose else None,
+    )
+    return {
+        "method": "dagger",
+        "expert": "qss",
+        "rounds": history,
+        "wall_time_s": round(time.time() - started, 1),
+    }
 
 
 def _main_jax(args: Args) -> int:
@@ -236,13 +317,22 @@ def _main_jax(args: Args) -> int:
     out = args.out or ROOT / "runs" / f"ppo_jax_{args.track}_{tag}"
     _check_writable(out)
     try:
-        jax_run.run(track_name=args.track, config_path=args.config, out=out, seeds=seeds,
-                    timesteps=args.timesteps, eval_freq=args.eval_freq,
-                    eval_episodes=args.eval_episodes, eval_seed=args.eval_seed,
-                    checkpoint_freq=args.checkpoint_freq, resume=args.resume,
-                    args_record={k: (str(v) if isinstance(v, Path) else v)
-                                 for k, v in vars(args).items()},
-                    versions=_versions(), verbose=args.verbose, num_envs=args.n_envs)
+        jax_run.run(
+            track_name=args.track,
+            config_path=args.config,
+            out=out,
+            seeds=seeds,
+            timesteps=args.timesteps,
+            eval_freq=args.eval_freq,
+            eval_episodes=args.eval_episodes,
+            eval_seed=args.eval_seed,
+            checkpoint_freq=args.checkpoint_freq,
+            resume=args.resume,
+            args_record={k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
+            versions=_versions(),
+            verbose=args.verbose,
+            num_envs=args.n_envs,
+        )
     except jax_run.RunError as exc:
         raise UsageError(str(exc)) from None
     print(f"done: {out}", flush=True)
@@ -301,8 +391,10 @@ def main(argv: list[str] | None = None) -> int:
         model = _load_checkpoint(cls, args.resume, train_env, tb_dir, args.verbose)
         model.set_random_seed(model_seed)
         if model.num_timesteps >= total:
-            raise UsageError(f"{args.resume} already has {model.num_timesteps} steps; "
-                             f"--timesteps {total} leaves nothing to train")
+            raise UsageError(
+                f"{args.resume} already has {model.num_timesteps} steps; "
+                f"--timesteps {total} leaves nothing to train"
+            )
         if isinstance(model, OffPolicyAlgorithm):
             buffer = training.replay_buffer_path(args.resume)
             if buffer.is_file():
@@ -311,15 +403,23 @@ def main(argv: list[str] | None = None) -> int:
                 except Exception as exc:
                     raise UsageError(f"cannot load replay buffer {buffer} ({exc})") from None
                 if model.replay_buffer.n_envs != n_envs:
-                    raise UsageError(f"replay buffer {buffer} was filled by "
-                                     f"{model.replay_buffer.n_envs} envs; use --n-envs "
-                                     f"{model.replay_buffer.n_envs}")
+                    raise UsageError(
+                        f"replay buffer {buffer} was filled by "
+                        f"{model.replay_buffer.n_envs} envs; use --n-envs "
+                        f"{model.replay_buffer.n_envs}"
+                    )
             else:  # an empty buffer: warm it up again before training
                 model.learning_starts = model.num_timesteps + model.learning_starts
     else:
         try:
-            model = cls(env=train_env, seed=model_seed, device="cpu", verbose=args.verbose,
-                        tensorboard_log=str(tb_dir), **cfg.sb3_kwargs())
+            model = cls(
+                env=train_env,
+                seed=model_seed,
+                device="cpu",
+                verbose=args.verbose,
+                tensorboard_log=str(tb_dir),
+                **cfg.sb3_kwargs(),
+            )
         except (TypeError, ValueError, AssertionError, KeyError) as exc:
             raise UsageError(f"{args.config}: bad {args.algo} hyperparameters ({exc})") from None
         if cfg.initial_action is not None:
@@ -336,17 +436,28 @@ def main(argv: list[str] | None = None) -> int:
     best = _previous_best(out) if args.resume is not None else None
     started = time.time()
     record: dict[str, Any] = {
-        "run_name": run_name, "status": "running", "env_id": training.ENV_ID,
+        "run_name": run_name,
+        "status": "running",
+        "env_id": training.ENV_ID,
         "args": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
-        "out": str(out), "seed": args.seed, "n_envs": n_envs, "total_timesteps": total,
-        "hyperparams": {"reward_scale": cfg.reward_scale, "env_kwargs": cfg.env_kwargs,
-                        "initial_action": cfg.initial_action, **cfg.model_kwargs},
+        "out": str(out),
+        "seed": args.seed,
+        "n_envs": n_envs,
+        "total_timesteps": total,
+        "hyperparams": {
+            "reward_scale": cfg.reward_scale,
+            "env_kwargs": cfg.env_kwargs,
+            "initial_action": cfg.initial_action,
+            **cfg.model_kwargs,
+        },
         "qss_lap_time_s": float(eval_env.env_params.ref_lap_time_s),
         "resumed_from": None if args.resume is None else str(args.resume),
-        "initial_timesteps": int(model.num_timesteps), "versions": _versions(),
+        "initial_timesteps": int(model.num_timesteps),
+        "versions": _versions(),
         "started": datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
         "warm_start": warm_start,
-        "wall_time_s": 0.0, "timesteps": int(model.num_timesteps),
+        "wall_time_s": 0.0,
+        "timesteps": int(model.num_timesteps),
         "last_evaluation": None,
         "best_evaluation": None if best is None else dataclasses.asdict(best),
     }
@@ -356,8 +467,10 @@ def main(argv: list[str] | None = None) -> int:
             record["status"] = status
         record["wall_time_s"] = round(time.time() - started, 1)
         record["timesteps"] = int(model.num_timesteps)
-        record["steps_per_s"] = round((model.num_timesteps - record["initial_timesteps"])
-                                      / max(record["wall_time_s"], 1e-9), 1)
+        record["steps_per_s"] = round(
+            (model.num_timesteps - record["initial_timesteps"]) / max(record["wall_time_s"], 1e-9),
+            1,
+        )
         training.write_json(record, out / "run.json")
 
     def on_eval(ev, is_best: bool) -> None:
@@ -367,19 +480,26 @@ def main(argv: list[str] | None = None) -> int:
         write_record()
 
     evaluator = training.LapEvalCallback(
-        eval_env, args.eval_freq or sys.maxsize, args.eval_episodes, eval_env_seed,
-        out / "best_model.zip", on_eval=on_eval, best=best, verbose=args.verbose,
-        at_start=warm_start is not None)
+        eval_env,
+        args.eval_freq or sys.maxsize,
+        args.eval_episodes,
+        eval_env_seed,
+        out / "best_model.zip",
+        on_eval=on_eval,
+        best=best,
+        verbose=args.verbose,
+        at_start=warm_start is not None,
+    )
     callbacks = [training.LapStatsCallback(), evaluator]
     if cfg.critic_warmup_steps and args.resume is None:
         callbacks.append(training.CriticWarmup(cfg.critic_warmup_steps, verbose=args.verbose))
     if args.checkpoint_freq:
-        checkpoints = training.PeriodicCheckpoint(args.checkpoint_freq, out / "checkpoints",
-                                                  run_name, verbose=args.verbose)
+        checkpoints = training.PeriodicCheckpoint(
+            args.checkpoint_freq, out / "checkpoints", run_name, verbose=args.verbose
+        )
         callbacks.append(checkpoints)
     write_record()
-    print(f"{run_name}: {total - model.num_timesteps} steps on {n_envs} envs -> {out}",
-          flush=True)
+    print(f"{run_name}: {total - model.num_timesteps} steps on {n_envs} envs -> {out}", flush=True)
     if total == 0:  # the warm start alone
         from stable_baselines3.common.logger import configure
 
@@ -388,9 +508,13 @@ def main(argv: list[str] | None = None) -> int:
         evaluator.evaluate()
     try:
         if total > 0:
-            model.learn(total_timesteps=total - model.num_timesteps, callback=callbacks,
-                        tb_log_name=run_name, reset_num_timesteps=args.resume is None,
-                        progress_bar=args.progress_bar)
+            model.learn(
+                total_timesteps=total - model.num_timesteps,
+                callback=callbacks,
+                tb_log_name=run_name,
+                reset_num_timesteps=args.resume is None,
+                progress_bar=args.progress_bar,
+            )
     except KeyboardInterrupt:
         path = training.PeriodicCheckpoint(1, out / "checkpoints", run_name)
         path.init_callback(model)
@@ -401,8 +525,11 @@ def main(argv: list[str] | None = None) -> int:
         evaluator.evaluate()
     training.save_model(model, out / "final_model.zip")
     write_record("finished")
-    print(f"done in {record['wall_time_s']:.0f} s ({record['steps_per_s']:.0f} steps/s): "
-          f"{out / 'final_model.zip'}", flush=True)
+    print(
+        f"done in {record['wall_time_s']:.0f} s ({record['steps_per_s']:.0f} steps/s): "
+        f"{out / 'final_model.zip'}",
+        flush=True,
+    )
     venv.close()
     eval_env.close()
     return 0

@@ -43,13 +43,28 @@ ENV_ID = "F1Lap-v0"
 ALGOS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC}
 
 # Keys of an algorithm's YAML entry that configure the run, not the SB3 constructor.
-RUN_KEYS = ("n_envs", "n_timesteps", "reward_scale", "env_kwargs", "initial_action",
-            "critic_warmup_steps")
+RUN_KEYS = (
+    "n_envs",
+    "n_timesteps",
+    "reward_scale",
+    "env_kwargs",
+    "initial_action",
+    "critic_warmup_steps",
+)
 # SB3 constructor arguments that train.py sets itself.
 _RESERVED = ("self", "env", "seed", "device", "verbose", "tensorboard_log", "_init_setup_model")
 # Env keywords a config may set (the track comes from the command line).
-ENV_KWARGS = ("laps", "start_speed_mps", "control_hz", "physics_hz", "reward",
-              "randomize_start", "max_lap_time_factor", "start", "crash_forfeit")
+ENV_KWARGS = (
+    "laps",
+    "start_speed_mps",
+    "control_hz",
+    "physics_hz",
+    "reward",
+    "randomize_start",
+    "max_lap_time_factor",
+    "start",
+    "crash_forfeit",
+)
 ACTIVATIONS = ("tanh", "relu", "elu", "leaky_relu", "gelu", "silu")
 
 
@@ -81,9 +96,14 @@ class TrainConfig:
             kwargs["learning_rate"] = linear_schedule(float(lr.removeprefix("lin_")))
         pk = dict(kwargs.get("policy_kwargs") or {})
         if isinstance(pk.get("activation_fn"), str):
-            pk["activation_fn"] = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU,
-                                   "leaky_relu": nn.LeakyReLU, "gelu": nn.GELU,
-                                   "silu": nn.SiLU}[pk["activation_fn"]]
+            pk["activation_fn"] = {
+                "tanh": nn.Tanh,
+                "relu": nn.ReLU,
+                "elu": nn.ELU,
+                "leaky_relu": nn.LeakyReLU,
+                "gelu": nn.GELU,
+                "silu": nn.SiLU,
+            }[pk["activation_fn"]]
         if pk:
             kwargs["policy_kwargs"] = pk
         return kwargs
@@ -106,8 +126,11 @@ def _allowed_model_keys(algo: str) -> set[str]:
 
 def _allowed_policy_keys(algo: str) -> set[str]:
     policy = ALGOS[algo].policy_aliases["MlpPolicy"]
-    return {k for k in inspect.signature(policy.__init__).parameters
-            if k not in ("self", "observation_space", "action_space", "lr_schedule")}
+    return {
+        k
+        for k in inspect.signature(policy.__init__).parameters
+        if k not in ("self", "observation_space", "action_space", "lr_schedule")
+    }
 
 
 def load_hyperparams(path: Path, algo: str, env_id: str = ENV_ID) -> TrainConfig:
@@ -126,8 +149,9 @@ def load_hyperparams(path: Path, algo: str, env_id: str = ENV_ID) -> TrainConfig
         raise ConfigError(f"{path}: expected a mapping of algorithm -> env id -> settings")
     unknown = sorted(set(map(str, data)) - set(ALGOS))
     if unknown:
-        raise ConfigError(f"{path}: unknown algorithm key(s) {', '.join(unknown)}; "
-                          f"known: {', '.join(ALGOS)}")
+        raise ConfigError(
+            f"{path}: unknown algorithm key(s) {', '.join(unknown)}; known: {', '.join(ALGOS)}"
+        )
     if not isinstance(data.get(algo), dict) or env_id not in data[algo]:
         raise ConfigError(f"{path}: no entry for {algo} / {env_id}")
     entry = data[algo][env_id]
@@ -144,8 +168,10 @@ def load_hyperparams(path: Path, algo: str, env_id: str = ENV_ID) -> TrainConfig
         raise ConfigError(f"{where}: env_kwargs must be a mapping")
     unknown = sorted(set(map(str, env_kwargs)) - set(ENV_KWARGS))
     if unknown:
-        raise ConfigError(f"{where}: unknown env_kwargs key(s) {', '.join(unknown)}; "
-                          f"known: {', '.join(ENV_KWARGS)}")
+        raise ConfigError(
+            f"{where}: unknown env_kwargs key(s) {', '.join(unknown)}; "
+            f"known: {', '.join(ENV_KWARGS)}"
+        )
     model_kwargs = {k: v for k, v in entry.items() if k not in RUN_KEYS}
     pk = model_kwargs.get("policy_kwargs") or {}
     if not isinstance(pk, dict):
@@ -154,8 +180,9 @@ def load_hyperparams(path: Path, algo: str, env_id: str = ENV_ID) -> TrainConfig
     if unknown:
         raise ConfigError(f"{where}: unknown policy_kwargs key(s) {', '.join(unknown)}")
     if "activation_fn" in pk and pk["activation_fn"] not in ACTIVATIONS:
-        raise ConfigError(f"{where}: activation_fn {pk['activation_fn']!r}; "
-                          f"known: {', '.join(ACTIVATIONS)}")
+        raise ConfigError(
+            f"{where}: activation_fn {pk['activation_fn']!r}; known: {', '.join(ACTIVATIONS)}"
+        )
     lr = model_kwargs.get("learning_rate", 3e-4)
     if isinstance(lr, str):
         try:
@@ -167,27 +194,41 @@ def load_hyperparams(path: Path, algo: str, env_id: str = ENV_ID) -> TrainConfig
 
     def positive(key, default, kind):
         value = entry.get(key, default)
-        if isinstance(value, bool) or not isinstance(value, kind) or not value > 0 or (
-                isinstance(value, float) and not math.isfinite(value)):
-            raise ConfigError(f"{where}: {key} must be a positive {kind.__name__}, "
-                              f"got {value!r}")
+        if (
+            isinstance(value, bool)
+            or not isinstance(value, kind)
+            or not value > 0
+            or (isinstance(value, float) and not math.isfinite(value))
+        ):
+            raise ConfigError(f"{where}: {key} must be a positive {kind.__name__}, got {value!r}")
         return value
 
     initial_action = entry.get("initial_action")
     if initial_action is not None:
-        if not (isinstance(initial_action, list) and len(initial_action) == 3 and all(
+        if not (
+            isinstance(initial_action, list)
+            and len(initial_action) == 3
+            and all(
                 isinstance(a, (int, float)) and not isinstance(a, bool) and -1 <= a <= 1
-                for a in initial_action)):
-            raise ConfigError(f"{where}: initial_action must be 3 numbers in [-1, 1] "
-                              f"(steer, throttle, brake)")
+                for a in initial_action
+            )
+        ):
+            raise ConfigError(
+                f"{where}: initial_action must be 3 numbers in [-1, 1] (steer, throttle, brake)"
+            )
         initial_action = tuple(float(a) for a in initial_action)
 
-    return TrainConfig(algo=algo, env_id=env_id, n_envs=positive("n_envs", 8, int),
-                       n_timesteps=positive("n_timesteps", 1_000_000, int),
-                       reward_scale=float(positive("reward_scale", 1.0, (int, float))),
-                       env_kwargs=dict(env_kwargs), initial_action=initial_action,
-                       critic_warmup_steps=_non_negative_int(entry, "critic_warmup_steps", where),
-                       model_kwargs=model_kwargs)
+    return TrainConfig(
+        algo=algo,
+        env_id=env_id,
+        n_envs=positive("n_envs", 8, int),
+        n_timesteps=positive("n_timesteps", 1_000_000, int),
+        reward_scale=float(positive("reward_scale", 1.0, (int, float))),
+        env_kwargs=dict(env_kwargs),
+        initial_action=initial_action,
+        critic_warmup_steps=_non_negative_int(entry, "critic_warmup_steps", where),
+        model_kwargs=model_kwargs,
+    )
 
 
 def _non_negative_int(entry, key, where) -> int:
@@ -237,6 +278,7 @@ class ScaleReward(VecEnvWrapper):
 
 # -- evaluation -----------------------------------------------------------------------------
 
+
 @dataclasses.dataclass(frozen=True)
 class LapEvaluation:
     """Result of ``n`` deterministic episodes (SI units; lap times over completed laps only)."""
@@ -259,9 +301,11 @@ class LapEvaluation:
         lap = "-" if self.mean_lap_time_s is None else f"{self.mean_lap_time_s:.3f} s"
         best = "-" if self.best_lap_time_s is None else f"{self.best_lap_time_s:.3f} s"
         ends = ", ".join(f"{k} {v}" for k, v in sorted(self.reasons.items()))
-        return (f"eval @ {self.timesteps} steps: completed {self.completion_rate:.0%} of "
-                f"{self.episodes}, mean lap {lap}, best {best}, return {self.mean_return:+.3f}, "
-                f"progress {self.mean_progress:.0%} ({ends})")
+        return (
+            f"eval @ {self.timesteps} steps: completed {self.completion_rate:.0%} of "
+            f"{self.episodes}, mean lap {lap}, best {best}, return {self.mean_return:+.3f}, "
+            f"progress {self.mean_progress:.0%} ({ends})"
+        )
 
 
 def evaluate_laps(model, env, episodes: int, seed: int, timesteps: int = 0) -> LapEvaluation:
@@ -283,12 +327,15 @@ def evaluate_laps(model, env, episodes: int, seed: int, timesteps: int = 0) -> L
         if info["lap_completed"]:
             lap_times.append(float(info["lap_time_s"]))
     return LapEvaluation(
-        timesteps=int(timesteps), episodes=episodes,
+        timesteps=int(timesteps),
+        episodes=episodes,
         completion_rate=len(lap_times) / episodes,
         mean_lap_time_s=float(np.mean(lap_times)) if lap_times else None,
         best_lap_time_s=float(np.min(lap_times)) if lap_times else None,
-        mean_return=float(np.mean(returns)), mean_progress=float(np.mean(progress)),
-        reasons=reasons)
+        mean_return=float(np.mean(returns)),
+        mean_progress=float(np.mean(progress)),
+        reasons=reasons,
+    )
 
 
 class LapEvalCallback(BaseCallback):
@@ -298,12 +345,25 @@ class LapEvalCallback(BaseCallback):
     after each evaluation. ``best`` carries the best result of an earlier run when resuming;
     ``at_start`` also evaluates when training starts (a warm-started policy is a candidate)."""
 
-    def __init__(self, eval_env, eval_freq: int, episodes: int, seed: int, best_path: Path,
-                 on_eval: Callable[[LapEvaluation, bool], None] | None = None,
-                 best: LapEvaluation | None = None, verbose: int = 1,
-                 at_start: bool = False):
+    def __init__(
+        self,
+        eval_env,
+        eval_freq: int,
+        episodes: int,
+        seed: int,
+        best_path: Path,
+        on_eval: Callable[[LapEvaluation, bool], None] | None = None,
+        best: LapEvaluation | None = None,
+        verbose: int = 1,
+        at_start: bool = False,
+    ):
         super().__init__(verbose)
-        self.eval_env, self.eval_freq, self.episodes, self.seed = eval_env, eval_freq, episodes, seed
+        self.eval_env, self.eval_freq, self.episodes, self.seed = (
+            eval_env,
+            eval_freq,
+            episodes,
+            seed,
+        )
         self.at_start = at_start
         self.best_path, self.on_eval = Path(best_path), on_eval
         self.best, self.last = best, None
@@ -345,8 +405,11 @@ def actor_parameters(model: BaseAlgorithm) -> list:
     """The parameters of the policy's action distribution (not the value function/critics)."""
     if isinstance(model, SAC):
         return list(model.actor.parameters())
-    return [p for n, p in model.policy.named_parameters()
-            if not n.startswith(("value_net", "mlp_extractor.value_net", "vf_features"))]
+    return [
+        p
+        for n, p in model.policy.named_parameters()
+        if not n.startswith(("value_net", "mlp_extractor.value_net", "vf_features"))
+    ]
 
 
 class CriticWarmup(BaseCallback):
@@ -372,8 +435,9 @@ class CriticWarmup(BaseCallback):
         if self._frozen and self.num_timesteps >= self._until:
             self._set(True)
             if self.verbose:
-                print(f"critic warm-up done at {self.num_timesteps} steps; actor training",
-                      flush=True)
+                print(
+                    f"critic warm-up done at {self.num_timesteps} steps; actor training", flush=True
+                )
         return True
 
     def _on_training_end(self) -> None:
@@ -394,9 +458,9 @@ class LapStatsCallback(BaseCallback):
     def _on_step(self) -> bool:
         for done, info in zip(self.locals["dones"], self.locals["infos"]):
             if done and "lap_completed" in info:
-                self._completed = (self._completed + [bool(info["lap_completed"])])[-self.window:]
+                self._completed = (self._completed + [bool(info["lap_completed"])])[-self.window :]
                 if info["lap_completed"]:
-                    self._times = (self._times + [float(info["lap_time_s"])])[-self.window:]
+                    self._times = (self._times + [float(info["lap_time_s"])])[-self.window :]
         if self._completed:
             self.logger.record("rollout/lap_completion_rate", float(np.mean(self._completed)))
         if self._times:
@@ -445,6 +509,7 @@ def replay_buffer_path(checkpoint: Path) -> Path:
 
 
 # -- atomic writes --------------------------------------------------------------------------
+
 
 def save_model(model: BaseAlgorithm, path: Path) -> None:
     """``model.save`` to a temporary file beside ``path``, then rename it into place."""

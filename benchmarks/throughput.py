@@ -58,10 +58,8 @@ class Budget:
     ppo_steps: int  # timesteps of the timed learn
 
 
-FULL = Budget(single_s=3.0, batch_s=3.0, core_steps=200, ppo_warmup_steps=2048,
-              ppo_steps=10_240)
-QUICK = Budget(single_s=1.0, batch_s=1.0, core_steps=50, ppo_warmup_steps=2048,
-               ppo_steps=4096)
+FULL = Budget(single_s=3.0, batch_s=3.0, core_steps=200, ppo_warmup_steps=2048, ppo_steps=10_240)
+QUICK = Budget(single_s=1.0, batch_s=1.0, core_steps=50, ppo_warmup_steps=2048, ppo_steps=4096)
 
 
 def make_env(env_id: str) -> gym.Env:
@@ -154,13 +152,15 @@ def core_rate(num_envs: int, steps: int, seed: int = 0) -> float:
 
         def body(state, a):
             obs, state, reward, *_ = jax.vmap(core.step, in_axes=(None, 0, 0, None))(
-                None, state, a, params)
+                None, state, a, params
+            )
             return state, reward.sum() + obs[:, 0].sum()
 
         return jax.lax.scan(body, state, actions)[1].sum()
 
-    actions = jax.random.uniform(jax.random.PRNGKey(seed + 1), (steps, num_envs, 3),
-                                 minval=-1.0, maxval=1.0)
+    actions = jax.random.uniform(
+        jax.random.PRNGKey(seed + 1), (steps, num_envs, 3), minval=-1.0, maxval=1.0
+    )
     run(keys, actions).block_until_ready()  # compile
     t0 = time.perf_counter()
     run(keys, actions).block_until_ready()
@@ -201,10 +201,12 @@ def machine() -> str:
     import torch
 
     load = "/".join(f"{x:.1f}" for x in os.getloadavg())
-    return (f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, load avg "
-            f"{load} | python {platform.python_version()}, jax {jax.__version__} "
-            f"({jax.default_backend()}), gymnasium {gym.__version__}, sb3 "
-            f"{stable_baselines3.__version__}, torch {torch.__version__} (1 thread for PPO)")
+    return (
+        f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, load avg "
+        f"{load} | python {platform.python_version()}, jax {jax.__version__} "
+        f"({jax.default_backend()}), gymnasium {gym.__version__}, sb3 "
+        f"{stable_baselines3.__version__}, torch {torch.__version__} (1 thread for PPO)"
+    )
 
 
 def fmt(x: float) -> str:
@@ -228,15 +230,27 @@ def main(argv=None) -> None:
         rows.append((f"single env  {env_id}  env.step/s", fmt(single[env_id]), "", ""))
         print(f"  {rows[-1][0]}: {rows[-1][1]}", flush=True)
     ratio = single["F1Lap-v0"] / single[SINGLE_TARGET_ENV]
-    rows.append((f"single env  F1Lap-v0 / {SINGLE_TARGET_ENV}", f"{ratio:.2f}", ">= 1",
-                 "ok" if ratio >= 1 else "MISS"))
+    rows.append(
+        (
+            f"single env  F1Lap-v0 / {SINGLE_TARGET_ENV}",
+            f"{ratio:.2f}",
+            ">= 1",
+            "ok" if ratio >= 1 else "MISS",
+        )
+    )
 
     for n in BATCH_SIZES:
         rate, ended = batched_rate(n, budget.batch_s)
         target = f">= {fmt(BATCH_TARGET[1])}" if n == BATCH_TARGET[0] else ""
         status = ("ok" if rate >= BATCH_TARGET[1] else "MISS") if target else ""
-        rows.append((f"batched F1Lap-v0  N={n}  env-steps/s ({ended:.1f} resets/step)",
-                     fmt(rate), target, status))
+        rows.append(
+            (
+                f"batched F1Lap-v0  N={n}  env-steps/s ({ended:.1f} resets/step)",
+                fmt(rate),
+                target,
+                status,
+            )
+        )
         print(f"  {rows[-1][0]}: {rows[-1][1]}", flush=True)
 
     n = BATCH_TARGET[0]
@@ -245,16 +259,19 @@ def main(argv=None) -> None:
     print(f"  {rows[-1][0]}: {rows[-1][1]}", flush=True)
 
     ppo = {}
-    for name, make in (("F1LapSB3VecEnv(8)", sb3_batched_venv),
-                       ("DummyVecEnv(8 x F1Lap-v0)", sb3_dummy_venv)):
+    for name, make in (
+        ("F1LapSB3VecEnv(8)", sb3_batched_venv),
+        ("DummyVecEnv(8 x F1Lap-v0)", sb3_dummy_venv),
+    ):
         ppo[name] = ppo_rate(make, budget.ppo_warmup_steps, budget.ppo_steps)
         rows.append((f"PPO n_steps=256  {name}  timesteps/s", fmt(ppo[name]), "", ""))
         print(f"  {rows[-1][0]}: {rows[-1][1]}", flush=True)
     a, b = ppo.values()
     rows.append(("PPO  F1LapSB3VecEnv / DummyVecEnv", f"{a / b:.2f}", "", ""))
 
-    w = [max(len(r[i]) for r in rows + [("measure", "value", "target", "status")])
-         for i in range(4)]
+    w = [
+        max(len(r[i]) for r in rows + [("measure", "value", "target", "status")]) for i in range(4)
+    ]
     print()
     print(f"{'measure':<{w[0]}}  {'value':>{w[1]}}  {'target':<{w[2]}}  status")
     print("-" * (sum(w) + 12))

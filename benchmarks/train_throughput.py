@@ -83,14 +83,24 @@ def main(argv=None) -> None:
     rows = []
     base = sb3_rate(args.sb3_steps)
     rows.append(("SB3 PPO, F1LapSB3VecEnv, hyperparams.yaml (8 envs, 256x256)", base))
-    rows.append(("SB3 PPO, F1LapSB3VecEnv, 8 envs, 64x64",
-                 sb3_rate(args.sb3_steps, dict(pi=[64, 64], vf=[64, 64]))))
+    rows.append(
+        (
+            "SB3 PPO, F1LapSB3VecEnv, 8 envs, 64x64",
+            sb3_rate(args.sb3_steps, dict(pi=[64, 64], vf=[64, 64])),
+        )
+    )
     rows.append(("JAX PPO, ppo_jax.yaml (1 024 envs, 64x64), 1 seed", jax_rate(args.jax_calls)))
     if args.seeds > 1:
-        rows.append((f"JAX PPO, ppo_jax.yaml, {args.seeds} seeds in one program (all seeds)",
-                     jax_rate(args.jax_calls, args.seeds)))
-    print(f"PPO training throughput on seed_sector ({jax.devices()[0].platform}, "
-          f"jax {jax.__version__})")
+        rows.append(
+            (
+                f"JAX PPO, ppo_jax.yaml, {args.seeds} seeds in one program (all seeds)",
+                jax_rate(args.jax_calls, args.seeds),
+            )
+        )
+    print(
+        f"PPO training throughput on seed_sector ({jax.devices()[0].platform}, "
+        f"jax {jax.__version__})"
+    )
     print(f"{'':70s} {'env-steps/s':>12s} {'x SB3':>8s}")
     for name, rate in rows:
         print(f"{name:70s} {rate:12,.0f} {rate / base:8.1f}")

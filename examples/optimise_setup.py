@@ -58,9 +58,11 @@ class Bound:
 # The bounds keep the car where the closed-loop QSS driver (tuned on the default car) holds
 # the QSS reference: with 42 % front aero or less, or 20 % less downforce, it loses more in
 # closed loop than the setup gains in QSS (front-limited entries it does not drive to the limit).
-BOUNDS = (Bound("brakes.bias_front", 0.54, 0.64, "front share"),
-          Bound("aero.balance_front", 0.43, 0.48, "front share"),
-          Bound("wing_level", -0.10, 0.10, "x C_L A_0"))
+BOUNDS = (
+    Bound("brakes.bias_front", 0.54, 0.64, "front share"),
+    Bound("aero.balance_front", 0.43, 0.48, "front share"),
+    Bound("wing_level", -0.10, 0.10, "x C_L A_0"),
+)
 
 
 @dataclasses.dataclass
@@ -87,16 +89,27 @@ def parse_args(argv=None) -> Args:
     a = ap.parse_args(argv)
     if a.steps < 1:
         ap.error("--steps must be >= 1")
-    return Args(track=a.track, steps=a.steps, learning_rate=a.learning_rate, top=a.top,
-                out=a.out, json=a.json)
+    return Args(
+        track=a.track,
+        steps=a.steps,
+        learning_rate=a.learning_rate,
+        top=a.top,
+        out=a.out,
+        json=a.json,
+    )
 
 
 def setup_params(base: VehicleParams, x):
     """The car with the setup vector ``x`` = (brake bias, aero balance, wing level)."""
     cla0, cda0 = base.aero.downforce_area_m2, base.aero.drag_area_m2
-    return base.replace(**{"brakes.bias_front": x[0], "aero.balance_front": x[1],
-                           "aero.downforce_area_m2": cla0 * (1.0 + x[2]),
-                           "aero.drag_area_m2": cda0 + cla0 * x[2] / LD_MARGINAL})
+    return base.replace(
+        **{
+            "brakes.bias_front": x[0],
+            "aero.balance_front": x[1],
+            "aero.downforce_area_m2": cla0 * (1.0 + x[2]),
+            "aero.drag_area_m2": cda0 + cla0 * x[2] / LD_MARGINAL,
+        }
+    )
 
 
 def _to_bounded(z):
@@ -174,10 +187,12 @@ def plot(path, rows, history, top):
 
 def closed_loop_laps_s(track, base, setups) -> list[float]:
     """Closed-loop QSS-driver lap times [s] of each setup vector (one compiled batched run)."""
-    fn = closed_loop.closed_loop_lap_time_fn(track, lambda p: QSSDriver(track, p).jax_policy,
-                                             base, dtype=jnp.float64)
-    laps = np.asarray(jax.jit(jax.vmap(lambda x: fn(setup_params(base, x))))(
-        jnp.asarray(np.stack(setups))))
+    fn = closed_loop.closed_loop_lap_time_fn(
+        track, lambda p: QSSDriver(track, p).jax_policy, base, dtype=jnp.float64
+    )
+    laps = np.asarray(
+        jax.jit(jax.vmap(lambda x: fn(setup_params(base, x))))(jnp.asarray(np.stack(setups)))
+    )
     if not np.all(np.isfinite(laps)):
         raise RuntimeError(f"the QSS driver did not complete {track.name}: {laps}")
     return [float(t) for t in laps]
@@ -189,8 +204,10 @@ def main(argv=None) -> dict:
     base = VehicleParams().astype(jnp.float64)
 
     rows, grad_s = sensitivities(track, base)
-    print(f"QSS lap-time sensitivities on {track.name} (gradient {1e3 * grad_s:.0f} ms "
-          f"after compilation)")
+    print(
+        f"QSS lap-time sensitivities on {track.name} (gradient {1e3 * grad_s:.0f} ms "
+        f"after compilation)"
+    )
     print(f"  {'parameter':34s} {'value':>11s} {'dT/dp':>12s} {'dT/dp*p [s]':>12s}")
     for name, value, g, rel in sorted(rows, key=lambda r: abs(r[3]), reverse=True):
         print(f"  {name:34s} {value:11.4g} {g:12.4e} {rel:+12.4f}")
@@ -198,29 +215,44 @@ def main(argv=None) -> dict:
     x0, x1, history = optimise(track, base, args)
     p0, p1 = setup_params(base, jnp.asarray(x0)), setup_params(base, jnp.asarray(x1))
     t0, t1 = float(qss.lap_time(track, p0)), float(qss.lap_time(track, p1))
-    print("\nSetup optimisation (QSS lap time, optax Adam, "
-          f"{args.steps} steps, lr {args.learning_rate}):")
+    print(
+        "\nSetup optimisation (QSS lap time, optax Adam, "
+        f"{args.steps} steps, lr {args.learning_rate}):"
+    )
     for b, a, c in zip(BOUNDS, x0, x1):
         print(f"  {b.name:20s} {a:8.4f} -> {c:8.4f}   in [{b.lo}, {b.hi}] ({b.unit})")
-    print(f"  C_L A {float(p0.aero.downforce_area_m2):.3f} -> "
-          f"{float(p1.aero.downforce_area_m2):.3f} m^2, C_D A {float(p0.aero.drag_area_m2):.3f} "
-          f"-> {float(p1.aero.drag_area_m2):.3f} m^2")
+    print(
+        f"  C_L A {float(p0.aero.downforce_area_m2):.3f} -> "
+        f"{float(p1.aero.downforce_area_m2):.3f} m^2, C_D A {float(p0.aero.drag_area_m2):.3f} "
+        f"-> {float(p1.aero.drag_area_m2):.3f} m^2"
+    )
     predicted = t0 - t1
     print(f"  QSS lap time {t0:.4f} s -> {t1:.4f} s: predicted gain {predicted:.4f} s")
 
     c0, c1 = closed_loop_laps_s(track, base, [x0, x1])
     resim = c0 - c1
-    print(f"Re-simulated with the QSS driver: {c0:.4f} s -> {c1:.4f} s: gain {resim:.4f} s "
-          f"({100 * resim / predicted:.0f} % of the predicted gain)")
+    print(
+        f"Re-simulated with the QSS driver: {c0:.4f} s -> {c1:.4f} s: gain {resim:.4f} s "
+        f"({100 * resim / predicted:.0f} % of the predicted gain)"
+    )
 
     plot(args.out, rows, history, args.top)
     print(f"chart: {args.out}")
-    result = dict(track=track.name, gradient_s=grad_s, setup_names=[b.name for b in BOUNDS],
-                  setup_before=[float(v) for v in x0], setup_after=[float(v) for v in x1],
-                  qss_before_s=t0, qss_after_s=t1, predicted_gain_s=predicted,
-                  closed_loop_before_s=c0, closed_loop_after_s=c1, resimulated_gain_s=resim,
-                  history_s=[h[1] for h in history],
-                  sensitivities={r[0]: dict(value=r[1], grad=r[2], relative_s=r[3]) for r in rows})
+    result = dict(
+        track=track.name,
+        gradient_s=grad_s,
+        setup_names=[b.name for b in BOUNDS],
+        setup_before=[float(v) for v in x0],
+        setup_after=[float(v) for v in x1],
+        qss_before_s=t0,
+        qss_after_s=t1,
+        predicted_gain_s=predicted,
+        closed_loop_before_s=c0,
+        closed_loop_after_s=c1,
+        resimulated_gain_s=resim,
+        history_s=[h[1] for h in history],
+        sensitivities={r[0]: dict(value=r[1], grad=r[2], relative_s=r[3]) for r in rows},
+    )
     if args.json:
         with replacing(args.json, ".json") as tmp:
             with open(tmp, "w") as f:

@@ -36,8 +36,16 @@ _LAZY = {
     "simulate_lap": "f1_env.envs.simulate",
 }
 
-__all__ = ["F1LapEnv", "F1LapVectorEnv", "Track", "Trajectory", "VehicleParams", "qss",
-           "simulate_lap", "tracks"]
+__all__ = [
+    "F1LapEnv",
+    "F1LapVectorEnv",
+    "Track",
+    "Trajectory",
+    "VehicleParams",
+    "qss",
+    "simulate_lap",
+    "tracks",
+]
 
 
 def __getattr__(name: str):

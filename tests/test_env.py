@@ -92,12 +92,14 @@ def adversarial_actions(seed: int, steps: int, n: int) -> np.ndarray:
         2: (np.where(after, side, 0.0), 1.0, -1.0),
         3: (0.2 * a[..., 0], 1.0, 1.0),  # throttle and brake together
         4: (side * rng.uniform(0.3, 1.0, n), 1.0, -1.0),  # constant steer at full power: spin
-        5: (np.where(after, a[..., 0], 0.0), np.where(after, a[..., 1], -1.0),
-            np.where(after, a[..., 2], 1.0)),  # brake to a stop, then random
+        5: (
+            np.where(after, a[..., 0], 0.0),
+            np.where(after, a[..., 1], -1.0),
+            np.where(after, a[..., 2], 1.0),
+        ),  # brake to a stop, then random
         6: tuple(4.0 * a[..., j] for j in range(3)),  # out of range (clipped inside)
         # slalom: full-lock reversals every few steps at full throttle
-        7: (side * np.sign(np.sin(2 * np.pi * k / rng.choice([4, 10, 25], n)) + 1e-9), 1.0,
-            -1.0),
+        7: (side * np.sign(np.sin(2 * np.pi * k / rng.choice([4, 10, 25], n)) + 1e-9), 1.0, -1.0),
     }
     for g, (steer, throttle, brake) in blocks.items():
         m = kind == g
@@ -195,9 +197,14 @@ def rand_env(track_name):
 
 @pytest.fixture(scope="module")
 def batch_env(track_name):
-    venv = gymnasium.make_vec("F1Lap-v0", num_envs=BATCH, vectorization_mode="vector_entry_point",
-                              track=track_name, randomize_start=True,
-                              autoreset_mode=AutoresetMode.SAME_STEP)
+    venv = gymnasium.make_vec(
+        "F1Lap-v0",
+        num_envs=BATCH,
+        vectorization_mode="vector_entry_point",
+        track=track_name,
+        randomize_start=True,
+        autoreset_mode=AutoresetMode.SAME_STEP,
+    )
     assert isinstance(venv, F1LapVectorEnv)
     yield venv
     venv.close()
@@ -265,8 +272,7 @@ def test_make_with_module_prefix_in_fresh_interpreter():
         "assert isinstance(u.params, f1_env.VehicleParams)\n"
         "print(u.track.name, u.observation_space.shape, u.observation_space.dtype)\n"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         timeout=300)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-3000:]
     assert out.stdout.split() == ["short_circuit", f"({core.OBS_SIZE},)", "float32"]
 
@@ -364,8 +370,9 @@ def test_end_of_episode_info(qss_env_lap, env):
     assert end["qss_lap_time_s"] == pytest.approx(float(env.env_params.ref_lap_time_s))
     assert end["time_s"] == pytest.approx(end["lap_time_s"])
     # Only the last step ends the episode; the running steps carry no end-of-episode keys.
-    assert all(info["reason"] == "running" and not END_KEYS & info.keys()
-               for info in qss_env_lap[1][:-1])
+    assert all(
+        info["reason"] == "running" and not END_KEYS & info.keys() for info in qss_env_lap[1][:-1]
+    )
 
 
 def test_crash_ends_the_episode_with_the_penalty_and_needs_reset(env):
@@ -446,8 +453,9 @@ def test_batch_env_matches_single_envs_across_autoresets(batch_env, rand_env):
         rec["reason"].append(info["reason"][idx])
         final = info.get("final_obs", np.full_like(obs, np.nan))
         rec["final_obs"].append(final[idx])
-        rec["final_info"].append([info_at(info["final_info"], i) if "final_info" in info
-                                  else None for i in idx])
+        rec["final_info"].append(
+            [info_at(info["final_info"], i) if "final_info" in info else None for i in idx]
+        )
     rec = {k: np.array(v) if k != "final_info" else v for k, v in rec.items()}
 
     # float32 rounding differs between the vmapped and the single compiled step
@@ -467,8 +475,7 @@ def test_batch_env_matches_single_envs_across_autoresets(batch_env, rand_env):
                 np.testing.assert_allclose(o, rec["final_obs"][k, j], **close, err_msg=where)
                 end = rec["final_info"][k][j]
                 assert end["lap_completed"] == info["lap_completed"]
-                np.testing.assert_allclose(end["sector_times_s"], info["sector_times_s"],
-                                           **close)
+                np.testing.assert_allclose(end["sector_times_s"], info["sector_times_s"], **close)
                 o, _ = rand_env.reset()
             np.testing.assert_allclose(o, rec["obs"][k, j], **close, err_msg=where)
     assert resets >= len(idx)
@@ -487,9 +494,15 @@ def test_batch_stress_standing_start(track_name):
     """Cars at rest (start_speed_mps=0): sitting, launching, steering at rest; the cars that
     never move must run into the time limit (1 x the QSS lap time). At 10 Hz control (20
     physics substeps per step) the time limit comes within a few hundred steps."""
-    venv = F1LapVectorEnv(STANDING_BATCH, track=track_name, start_speed_mps=0.0,
-                          control_hz=10.0, max_lap_time_factor=1.0, randomize_start=True,
-                          autoreset_mode=AutoresetMode.SAME_STEP)
+    venv = F1LapVectorEnv(
+        STANDING_BATCH,
+        track=track_name,
+        start_speed_mps=0.0,
+        control_hz=10.0,
+        max_lap_time_factor=1.0,
+        randomize_start=True,
+        autoreset_mode=AutoresetMode.SAME_STEP,
+    )
     steps = int(np.ceil(float(venv.env_params.max_time_s / venv.env_params.control_dt_s))) + 2
     reasons = run_checked(venv, standing_actions(8, steps, STANDING_BATCH), seed=9)
     assert reasons["time_limit"] >= STANDING_BATCH // 4, reasons  # kinds 0 and 1 sit still
@@ -572,8 +585,9 @@ def test_next_step_autoreset_matches_single_envs(next_step_env, single_rand_env)
                 assert END_KEYS <= mine.keys(), where
                 assert mine["lap_completed"] == single["lap_completed"]
                 assert (mine["lap_time_s"] is None) == (single["lap_time_s"] is None)
-                np.testing.assert_allclose(mine["sector_times_s"], single["sector_times_s"],
-                                           **close)
+                np.testing.assert_allclose(
+                    mine["sector_times_s"], single["sector_times_s"], **close
+                )
             else:
                 assert not END_KEYS & mine.keys(), where
     assert resets >= 2
@@ -611,8 +625,7 @@ def test_gymnasium_vector_observation_wrappers_accept_the_native_env():
 
 @pytest.mark.parametrize("mode", ["vector_entry_point", "sync"])
 def test_make_vec_max_episode_steps_truncates(mode):
-    venv = gymnasium.make_vec("F1Lap-v0", num_envs=2, vectorization_mode=mode,
-                              max_episode_steps=7)
+    venv = gymnasium.make_vec("F1Lap-v0", num_envs=2, vectorization_mode=mode, max_episode_steps=7)
     venv.reset(seed=0)
     straight = np.tile(np.array([0.0, 0.0, -1.0], np.float32), (2, 1))
     for k in range(1, 9):
@@ -625,8 +638,7 @@ def test_make_vec_max_episode_steps_truncates(mode):
 
 
 def test_spec_max_episode_steps_is_the_internal_time_limit():
-    env = gymnasium.make("F1Lap-v0", start_speed_mps=0.0, control_hz=10.0,
-                         max_lap_time_factor=1.0)
+    env = gymnasium.make("F1Lap-v0", start_speed_mps=0.0, control_hz=10.0, max_lap_time_factor=1.0)
     steps = env.spec.max_episode_steps
     assert steps == env.unwrapped.max_episode_steps
     assert steps == pytest.approx(float(env.unwrapped.env_params.max_time_s) * 10.0, abs=1)
@@ -639,8 +651,9 @@ def test_spec_max_episode_steps_is_the_internal_time_limit():
     assert gymnasium.make("F1Lap-v0", max_episode_steps=10).spec.max_episode_steps == 10
 
 
-@pytest.mark.parametrize("seed", [1.5, True, -1, "3", np.random.default_rng(0), [1, 2],
-                                  [0.5] * SMALL_BATCH, {"seed": 1}])
+@pytest.mark.parametrize(
+    "seed", [1.5, True, -1, "3", np.random.default_rng(0), [1, 2], [0.5] * SMALL_BATCH, {"seed": 1}]
+)
 def test_batched_reset_rejects_bad_seeds_in_one_line(next_step_env, seed):
     with pytest.raises(ValueError) as err:
         next_step_env.reset(seed=seed)
@@ -656,8 +669,9 @@ def test_batched_reset_without_seed_continues_the_seeded_streams(next_step_env):
     np.testing.assert_array_equal(runs[0][1], runs[1][1])
     assert not np.array_equal(runs[0][0], runs[0][1])
     seeds = list(range(10, 10 + SMALL_BATCH))
-    np.testing.assert_array_equal(next_step_env.reset(seed=seeds)[0],
-                                  next_step_env.reset(seed=10)[0])
+    np.testing.assert_array_equal(
+        next_step_env.reset(seed=seeds)[0], next_step_env.reset(seed=10)[0]
+    )
 
 
 def test_batched_env_pickles_and_steps_identically(next_step_env):
@@ -690,8 +704,9 @@ def test_async_make_vec_with_fork_fails_at_once_with_the_fix():
 def test_async_make_vec_with_spawn_matches_the_native_env():
     kwargs = dict(num_envs=2, track="short_circuit", randomize_start=True)
     ctx = "spawn" if _start_method() == "fork" else None
-    venv = gymnasium.make_vec("F1Lap-v0", vectorization_mode="async",
-                              vector_kwargs={"context": ctx}, **kwargs)
+    venv = gymnasium.make_vec(
+        "F1Lap-v0", vectorization_mode="async", vector_kwargs={"context": ctx}, **kwargs
+    )
     native = gymnasium.make_vec("F1Lap-v0", vectorization_mode="vector_entry_point", **kwargs)
     try:
         a, b = venv.reset(seed=4)[0], native.reset(seed=4)[0]
@@ -734,12 +749,25 @@ def test_env_in_a_process_forked_after_jax_started_refuses_at_once():
 # bad input
 
 
-@pytest.mark.parametrize("action", [
-    [np.nan, 0.0, 0.0], [0.0, np.inf, 0.0], [0.0, 0.0, -np.inf],  # not finite
-    [0.0, 0.0], [0.0, 0.0, 0.0, 0.0], [[0.0, 0.0, 0.0]], 0.0, [],  # wrong shape
-    ["a", "b", "c"], ["0", "0", "0"], [0.0, None, 0.0], None, {"steer": 0.0},  # not numbers
-    np.array([1j, 0, 0]),
-])
+@pytest.mark.parametrize(
+    "action",
+    [
+        [np.nan, 0.0, 0.0],
+        [0.0, np.inf, 0.0],
+        [0.0, 0.0, -np.inf],  # not finite
+        [0.0, 0.0],
+        [0.0, 0.0, 0.0, 0.0],
+        [[0.0, 0.0, 0.0]],
+        0.0,
+        [],  # wrong shape
+        ["a", "b", "c"],
+        ["0", "0", "0"],
+        [0.0, None, 0.0],
+        None,
+        {"steer": 0.0},  # not numbers
+        np.array([1j, 0, 0]),
+    ],
+)
 def test_bad_action_raises_value_error_and_leaves_state(env, action):
     good = random_actions(10, (2,))
     env.reset(seed=0)
@@ -783,20 +811,37 @@ def test_unknown_track_raises_value_error_listing_known_names(track):
 
 
 BAD_KWARGS = [
-    dict(laps=0), dict(laps=-1), dict(laps=1.5), dict(laps=2),  # seed_sector is open: 1 lap
-    dict(control_hz=-1), dict(control_hz=0), dict(physics_hz=float("nan")),
-    dict(physics_hz=float("inf")), dict(reward="x"), dict(start_speed_mps=-1.0),
-    dict(start_speed_mps=float("nan")), dict(max_lap_time_factor=0.5), dict(params="car"),
-    dict(render_mode="human"), dict(render_mode="rgb"),
+    dict(laps=0),
+    dict(laps=-1),
+    dict(laps=1.5),
+    dict(laps=2),  # seed_sector is open: 1 lap
+    dict(control_hz=-1),
+    dict(control_hz=0),
+    dict(physics_hz=float("nan")),
+    dict(physics_hz=float("inf")),
+    dict(reward="x"),
+    dict(start_speed_mps=-1.0),
+    dict(start_speed_mps=float("nan")),
+    dict(max_lap_time_factor=0.5),
+    dict(params="car"),
+    dict(render_mode="human"),
+    dict(render_mode="rgb"),
     # bools are not numbers here; rates and the time limit are bounded
-    dict(laps=True), dict(start_speed_mps=True), dict(control_hz=True),
-    dict(randomize_start="no"), dict(randomize_start=1), dict(physics_hz=1e9),
-    dict(control_hz=1e-300), dict(control_hz=5000.0), dict(max_lap_time_factor=1e308),
+    dict(laps=True),
+    dict(start_speed_mps=True),
+    dict(control_hz=True),
+    dict(randomize_start="no"),
+    dict(randomize_start=1),
+    dict(physics_hz=1e9),
+    dict(control_hz=1e-300),
+    dict(control_hz=5000.0),
+    dict(max_lap_time_factor=1e308),
 ]
 
 
-@pytest.mark.parametrize("kwargs", BAD_KWARGS, ids=lambda kw: ",".join(f"{k}={v}" for k, v in
-                                                                      kw.items()))
+@pytest.mark.parametrize(
+    "kwargs", BAD_KWARGS, ids=lambda kw: ",".join(f"{k}={v}" for k, v in kw.items())
+)
 def test_invalid_kwargs_raise_value_error(kwargs):
     with pytest.raises(ValueError):
         F1LapEnv(**kwargs)
@@ -807,10 +852,18 @@ def test_invalid_kwargs_raise_value_error(kwargs):
             gymnasium.make("F1Lap-v0", **kwargs)
 
 
-@pytest.mark.parametrize("kwargs", [dict(physics_hz=1e9), dict(control_hz=1e-300),
-                                    dict(max_lap_time_factor=1e308), dict(laps=True),
-                                    dict(randomize_start="no"), dict(start_speed_mps=True)],
-                         ids=lambda kw: ",".join(kw))
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        dict(physics_hz=1e9),
+        dict(control_hz=1e-300),
+        dict(max_lap_time_factor=1e308),
+        dict(laps=True),
+        dict(randomize_start="no"),
+        dict(start_speed_mps=True),
+    ],
+    ids=lambda kw: ",".join(kw),
+)
 def test_invalid_kwargs_fail_fast_with_one_line_naming_the_argument(kwargs):
     with pytest.raises(ValueError) as err:
         F1LapEnv(**kwargs)
@@ -837,8 +890,13 @@ def test_batch_env_invalid_num_envs(num_envs):
 
 def test_batch_env_bad_actions(batch_env):
     batch_env.reset(seed=0)
-    bad = [np.zeros((BATCH, 2)), np.zeros(3), np.zeros((BATCH - 1, 3)),
-           np.full((BATCH, 3), "x"), np.where(np.eye(BATCH, 3) > 0, np.nan, 0.0)]
+    bad = [
+        np.zeros((BATCH, 2)),
+        np.zeros(3),
+        np.zeros((BATCH - 1, 3)),
+        np.full((BATCH, 3), "x"),
+        np.where(np.eye(BATCH, 3) > 0, np.nan, 0.0),
+    ]
     for a in bad:
         with pytest.raises(ValueError):
             batch_env.step(a)
@@ -867,8 +925,12 @@ def test_sb3_vec_env_rejects_what_the_other_envs_reject():
 
     venv = F1LapSB3VecEnv(num_envs=2, seed=0)
     venv.reset()
-    for bad, match in ((np.zeros(6), "shape"), (np.full((2, 3), np.inf), "finite"),
-                       (np.zeros((3, 2)), "shape"), (np.full((2, 3), "a"), "dtype")):
+    for bad, match in (
+        (np.zeros(6), "shape"),
+        (np.full((2, 3), np.inf), "finite"),
+        (np.zeros((3, 2)), "shape"),
+        (np.full((2, 3), "a"), "dtype"),
+    ):
         with pytest.raises(ValueError, match=match):
             venv.step_async(bad)
     obs, *_ = venv.step(np.full((2, 3), 1e300))  # finite: clipped like 1.0
@@ -941,9 +1003,20 @@ def test_render_trajectory_of_a_simulated_lap_to_mp4(qss_traj, env, tmp_path):
 
     t = qss_traj
     part = slice(0, 40)  # 0.8 s at 50 Hz
-    frames = render_trajectory(env.track, t.time_s[part], t.x_m[part], t.y_m[part],
-                               t.yaw_rad[part], t.steer_rad[part], t.speed_mps[part],
-                               t.gear[part], fps=30.0, width=320, height=240, max_frames=20)
+    frames = render_trajectory(
+        env.track,
+        t.time_s[part],
+        t.x_m[part],
+        t.y_m[part],
+        t.yaw_rad[part],
+        t.steer_rad[part],
+        t.speed_mps[part],
+        t.gear[part],
+        fps=30.0,
+        width=320,
+        height=240,
+        max_frames=20,
+    )
     assert len(frames) == 20
     assert all(f.shape == (240, 320, 3) and f.dtype == np.uint8 for f in frames)
     path = write_mp4(tmp_path / "lap.mp4", frames, fps=30.0)
@@ -961,8 +1034,9 @@ def test_record_video_plays_an_episode_in_real_time(tmp_path):
     steps = 20
     env = gymnasium.make("F1Lap-v0", render_mode="rgb_array", max_episode_steps=steps)
     assert env.metadata["render_fps"] == 50.0  # the control rate: one frame per step
-    env = RecordVideo(env, str(tmp_path / "videos"), episode_trigger=lambda _: True,
-                      disable_logger=True)
+    env = RecordVideo(
+        env, str(tmp_path / "videos"), episode_trigger=lambda _: True, disable_logger=True
+    )
     env.reset(seed=0)
     for k in range(1, steps + 1):  # noqa: B007  (k is read after the loop)
         _, _, term, trunc, info = env.step(np.array([0.0, 0.0, -1.0], np.float32))
@@ -1007,8 +1081,7 @@ def test_core_install_imports_and_steps_without_the_extras():
         "    print('render:', err)\n"
         "print('loaded:', sorted({m.split('.')[0] for m in sys.modules} & EXTRAS))\n"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         timeout=300)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-3000:]
     lines = out.stdout.splitlines()
     assert lines[-1] == "loaded: []"

@@ -21,25 +21,75 @@ ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "evaluate.py"
 
 VIDEO_FPS, MAX_VIDEO_S, TIME_SCALE, WIDTH, HEIGHT = 20, 1.0, 20.0, 320, 240
-PNGS = ("gg.png", "speed.png", "racing_line.png", "controls.png", "gear_rpm.png",
-        "time_delta.png")
-TOP_KEYS = {"track", "track_length_m", "closed", "episodes", "control_hz", "baseline_driver",
-            "qss_reference", "plots", "optimal", "drivers"}
-OPTIMAL_KEYS = {"converged", "status", "lap_time_s", "sector_times_s", "top_speed_mps",
-                "min_speed_mps", "gap_to_qss_reference_s", "gap_to_qss_reference_pct", "model",
-                "ds_m", "num_intervals", "iterations", "solve_time_s"}
+PNGS = ("gg.png", "speed.png", "racing_line.png", "controls.png", "gear_rpm.png", "time_delta.png")
+TOP_KEYS = {
+    "track",
+    "track_length_m",
+    "closed",
+    "episodes",
+    "control_hz",
+    "baseline_driver",
+    "qss_reference",
+    "plots",
+    "optimal",
+    "drivers",
+}
+OPTIMAL_KEYS = {
+    "converged",
+    "status",
+    "lap_time_s",
+    "sector_times_s",
+    "top_speed_mps",
+    "min_speed_mps",
+    "gap_to_qss_reference_s",
+    "gap_to_qss_reference_pct",
+    "model",
+    "ds_m",
+    "num_intervals",
+    "iterations",
+    "solve_time_s",
+}
 OPTIMAL_DS_M = 20  # a coarse minimum-time lap: the smoke test checks the plumbing, not the OCP
 REFERENCE_KEYS = {"lap_time_s", "sector_times_s", "top_speed_mps", "min_speed_mps"}
-DIAGNOSTIC_KEYS = {"top_speed_mps", "min_speed_mps", "time_off_track_s", "throttle_full_fraction",
-                   "brake_full_fraction", "steer_saturation_fraction", "steer_sign_changes_per_s",
-                   "gears_used"}
+DIAGNOSTIC_KEYS = {
+    "top_speed_mps",
+    "min_speed_mps",
+    "time_off_track_s",
+    "throttle_full_fraction",
+    "brake_full_fraction",
+    "steer_saturation_fraction",
+    "steer_sign_changes_per_s",
+    "gears_used",
+}
 DRIVER_KEYS = DIAGNOSTIC_KEYS | {
-    "policy", "episodes", "completion_rate", "lap_time_mean_s", "lap_time_std_s",
-    "lap_time_best_s", "sector_times_mean_s", "sector_times_best_s", "gap_to_qss_driver_s",
-    "gap_to_qss_driver_pct", "gap_to_qss_reference_s", "gap_to_qss_reference_pct",
-    "gap_to_optimal_s", "gap_to_optimal_pct", "video", "per_episode"}
-EPISODE_KEYS = DIAGNOSTIC_KEYS | {"episode", "start", "seed", "completed", "reason", "lap_time_s",
-                                  "sector_times_s", "duration_s", "distance_m"}
+    "policy",
+    "episodes",
+    "completion_rate",
+    "lap_time_mean_s",
+    "lap_time_std_s",
+    "lap_time_best_s",
+    "sector_times_mean_s",
+    "sector_times_best_s",
+    "gap_to_qss_driver_s",
+    "gap_to_qss_driver_pct",
+    "gap_to_qss_reference_s",
+    "gap_to_qss_reference_pct",
+    "gap_to_optimal_s",
+    "gap_to_optimal_pct",
+    "video",
+    "per_episode",
+}
+EPISODE_KEYS = DIAGNOSTIC_KEYS | {
+    "episode",
+    "start",
+    "seed",
+    "completed",
+    "reason",
+    "lap_time_s",
+    "sector_times_s",
+    "duration_s",
+    "distance_m",
+}
 
 
 def run_evaluate(*args, timeout=300, cache_dir=None):
@@ -47,18 +97,40 @@ def run_evaluate(*args, timeout=300, cache_dir=None):
     env.setdefault("MUJOCO_GL", "egl")
     if cache_dir is not None:
         env["F1LAP_CACHE_DIR"] = str(cache_dir)
-    return subprocess.run([sys.executable, str(SCRIPT), *map(str, args)], cwd=ROOT, env=env,
-                          capture_output=True, text=True, timeout=timeout)
+    return subprocess.run(
+        [sys.executable, str(SCRIPT), *map(str, args)],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
 
 
 @pytest.fixture(scope="module")
 def evaluation(tmp_path_factory):
     out = tmp_path_factory.mktemp("evaluate") / "out"
-    proc = run_evaluate("--policy", "qss", "--track", "seed_sector", "--episodes", 1,
-                        "--out", out, "--time-scale", TIME_SCALE, "--max-video-s", MAX_VIDEO_S,
-                        "--video-fps", VIDEO_FPS, "--video-size", f"{WIDTH}x{HEIGHT}",
-                        "--optimal-ds", OPTIMAL_DS_M,
-                        cache_dir=tmp_path_factory.mktemp("ocp_cache"))
+    proc = run_evaluate(
+        "--policy",
+        "qss",
+        "--track",
+        "seed_sector",
+        "--episodes",
+        1,
+        "--out",
+        out,
+        "--time-scale",
+        TIME_SCALE,
+        "--max-video-s",
+        MAX_VIDEO_S,
+        "--video-fps",
+        VIDEO_FPS,
+        "--video-size",
+        f"{WIDTH}x{HEIGHT}",
+        "--optimal-ds",
+        OPTIMAL_DS_M,
+        cache_dir=tmp_path_factory.mktemp("ocp_cache"),
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     return proc, out
 
@@ -116,8 +188,7 @@ def test_metric_values_are_consistent(metrics):
     assert d["gap_to_qss_driver_s"] == 0.0 and d["gap_to_qss_driver_pct"] == 0.0
     gap = d["lap_time_mean_s"] - ref["lap_time_s"]
     assert math.isclose(d["gap_to_qss_reference_s"], gap, abs_tol=1e-9)
-    assert math.isclose(d["gap_to_qss_reference_pct"], 100 * gap / ref["lap_time_s"],
-                        abs_tol=1e-9)
+    assert math.isclose(d["gap_to_qss_reference_pct"], 100 * gap / ref["lap_time_s"], abs_tol=1e-9)
     assert 60.0 < d["top_speed_mps"] < 110.0 and 10.0 < d["min_speed_mps"] < 40.0
     assert d["time_off_track_s"] == 0.0
     for key in ("throttle_full_fraction", "brake_full_fraction", "steer_saturation_fraction"):
@@ -143,11 +214,13 @@ def test_optimal_row_and_gaps_to_it(evaluation, metrics):
     assert math.isclose(sum(opt["sector_times_s"]), opt["lap_time_s"], rel_tol=1e-6)
     assert math.isclose(opt["gap_to_qss_reference_s"], opt["lap_time_s"] - ref, abs_tol=1e-9)
     d = metrics["drivers"]["qss"]
-    assert math.isclose(d["gap_to_optimal_s"], d["lap_time_mean_s"] - opt["lap_time_s"],
-                        abs_tol=1e-9)
+    assert math.isclose(
+        d["gap_to_optimal_s"], d["lap_time_mean_s"] - opt["lap_time_s"], abs_tol=1e-9
+    )
     assert d["gap_to_optimal_s"] > 0.0
-    assert math.isclose(d["gap_to_optimal_pct"], 100 * d["gap_to_optimal_s"] / opt["lap_time_s"],
-                        abs_tol=1e-9)
+    assert math.isclose(
+        d["gap_to_optimal_pct"], 100 * d["gap_to_optimal_s"] / opt["lap_time_s"], abs_tol=1e-9
+    )
     report = (out / "report.md").read_text()
     assert "| **optimal** (OCP) |" in report and "Gap to optimum" in report
     assert any(line.startswith("optimal (OCP)") for line in proc.stdout.splitlines())
@@ -174,8 +247,13 @@ print(evaluate.report_markdown(m))
 def test_an_unsolved_optimal_lap_is_reported_not_timed():
     """A failed OCP leaves no lap time and no gaps, and the report says why (a subprocess: the
     evaluate module imports JAX, which this test process keeps out)."""
-    proc = subprocess.run([sys.executable, "-c", UNSOLVED_OPTIMAL], cwd=ROOT, capture_output=True,
-                          text=True, timeout=120)
+    proc = subprocess.run(
+        [sys.executable, "-c", UNSOLVED_OPTIMAL],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "Optimal lap not available" in proc.stdout
     assert "Infeasible_Problem_Detected" in proc.stdout
@@ -225,16 +303,19 @@ def _corrupt_model(tmp_path):
     return path
 
 
-@pytest.mark.parametrize("case, args, message", [
-    ("unknown policy", ["--policy", "nonsense"], "unknown driver"),
-    ("unknown track", ["--track", "monza"], "unknown track"),
-    ("missing model", ["--policy", "{tmp}/missing.zip"], "not found"),
-    ("corrupt model", ["--policy", "{corrupt}"], "not a stable-baselines3 model"),
-    ("unwritable out", ["--out", "{tmp}/a_file/out"], "--out"),
-    ("bad episodes", ["--episodes", "0"], "--episodes"),
-    ("bad size", ["--video-size", "big"], "--video-size"),
-    ("bad OCP mesh", ["--optimal-ds", "100"], "--optimal-ds"),
-])
+@pytest.mark.parametrize(
+    "case, args, message",
+    [
+        ("unknown policy", ["--policy", "nonsense"], "unknown driver"),
+        ("unknown track", ["--track", "monza"], "unknown track"),
+        ("missing model", ["--policy", "{tmp}/missing.zip"], "not found"),
+        ("corrupt model", ["--policy", "{corrupt}"], "not a stable-baselines3 model"),
+        ("unwritable out", ["--out", "{tmp}/a_file/out"], "--out"),
+        ("bad episodes", ["--episodes", "0"], "--episodes"),
+        ("bad size", ["--video-size", "big"], "--video-size"),
+        ("bad OCP mesh", ["--optimal-ds", "100"], "--optimal-ds"),
+    ],
+)
 def test_bad_input_exits_2_with_one_line(tmp_path, case, args, message):
     (tmp_path / "a_file").write_text("a file, not a folder")
     corrupt = _corrupt_model(tmp_path)
@@ -253,8 +334,9 @@ def test_bad_input_exits_2_with_one_line(tmp_path, case, args, message):
     assert sorted(p.name for p in tmp_path.iterdir()) == before  # nothing written
 
 
-@pytest.mark.parametrize("sig, status, word", [("SIGINT", 130, "interrupted"),
-                                               ("SIGTERM", 143, "terminated")])
+@pytest.mark.parametrize(
+    "sig, status, word", [("SIGINT", 130, "interrupted"), ("SIGTERM", 143, "terminated")]
+)
 @pytest.mark.slow
 def test_an_interrupted_run_exits_with_one_line_and_leaves_nothing(tmp_path, sig, status, word):
     import signal
@@ -264,9 +346,24 @@ def test_an_interrupted_run_exits_with_one_line_and_leaves_nothing(tmp_path, sig
     work.mkdir()
     out = work / "out"
     env = dict(os.environ, MUJOCO_GL="egl", F1LAP_CACHE_DIR=str(tmp_path / "cache"))
-    proc = subprocess.Popen([sys.executable, str(SCRIPT), "--policy", "qss", "--episodes", "2",
-                             "--no-video", "--out", str(out)], cwd=ROOT, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            str(SCRIPT),
+            "--policy",
+            "qss",
+            "--episodes",
+            "2",
+            "--no-video",
+            "--out",
+            str(out),
+        ],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     deadline = time.monotonic() + 240
     while not list(work.glob(".out.tmp-*")):  # the run has started its work
         assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()

@@ -104,8 +104,14 @@ CHILD = textwrap.dedent("""
 
 def _start(*args):
     env = dict(os.environ, JAX_ENABLE_X64="1")
-    return subprocess.Popen([sys.executable, "-c", CHILD, *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT)
+    return subprocess.Popen(
+        [sys.executable, "-c", CHILD, *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+        cwd=ROOT,
+    )
 
 
 def _collect(proc, timeout=900):
@@ -117,7 +123,7 @@ def _collect(proc, timeout=900):
             proc.wait()
     assert proc.returncode == 0, err[-3000:]
     line = [ln for ln in out.splitlines() if ln.startswith("RESULT ")][-1]
-    return json.loads(line[len("RESULT "):])
+    return json.loads(line[len("RESULT ") :])
 
 
 @pytest.fixture(scope="module")
@@ -153,10 +159,14 @@ def _rel(a, b):
 @pytest.mark.slow
 def test_qss_gradient_matches_finite_differences(qss_results):
     q = qss_results
-    print(f"\nQSS lap {q['lap_s']:.4f} s on seed_sector; gradient {1e3 * q['grad_s']:.0f} ms "
-          "after compilation")
-    print(f"  {'parameter':34s} {'dT/dp':>12s} {'FD 1e-4':>12s} {'FD 1e-3':>12s} {'rel err':>8s}"
-          f" {'dT/dp*p [s]':>11s}")
+    print(
+        f"\nQSS lap {q['lap_s']:.4f} s on seed_sector; gradient {1e3 * q['grad_s']:.0f} ms "
+        "after compilation"
+    )
+    print(
+        f"  {'parameter':34s} {'dT/dp':>12s} {'FD 1e-4':>12s} {'FD 1e-3':>12s} {'rel err':>8s}"
+        f" {'dT/dp*p [s]':>11s}"
+    )
     failures = []
     for name in sensitivity.parameter_names():
         g, f4, f3, x = q["grad"][name], q["fd4"][name], q["fd3"][name], q["value"][name]
@@ -175,21 +185,29 @@ def test_qss_gradient_matches_finite_differences(qss_results):
 @pytest.mark.slow
 def test_qss_gradient_is_zero_for_unused_fields(qss_results):
     g = qss_results["grad"]
-    for name in ("chassis.yaw_inertia_kgm2", "chassis.load_transfer_lag_s",
-                 "powertrain.downshift_rpm", "powertrain.shift_time_s",
-                 "powertrain.shift_ramp_s",
-                 "powertrain.rear_wheel_inertia_kgm2", "powertrain.engine_inertia_kgm2",
-                 "steering.max_angle_rad", "steering.max_rate_radps"):
+    for name in (
+        "chassis.yaw_inertia_kgm2",
+        "chassis.load_transfer_lag_s",
+        "powertrain.downshift_rpm",
+        "powertrain.shift_time_s",
+        "powertrain.shift_ramp_s",
+        "powertrain.rear_wheel_inertia_kgm2",
+        "powertrain.engine_inertia_kgm2",
+        "steering.max_angle_rad",
+        "steering.max_rate_radps",
+    ):
         assert g[name] == 0.0, name
 
 
 @pytest.mark.slow
 def test_closed_loop_brake_bias_gradient(closed_loop_results):
     c = closed_loop_results
-    print(f"\nclosed loop seed_sector: lap {c['lap_s']:.4f} s, dT/dbias = {c['grad']:.4f} s "
-          f"(grad, {1e3 * c['grad_s']:.0f} ms after compilation); central differences: "
-          + ", ".join(f"{d}: {v:.4f} ({100 * _rel(c['grad'], v):.2f} %)" for d, v in c["fd"].items())
-          + f"; timing [s]: {c['timing']}")
+    print(
+        f"\nclosed loop seed_sector: lap {c['lap_s']:.4f} s, dT/dbias = {c['grad']:.4f} s "
+        f"(grad, {1e3 * c['grad_s']:.0f} ms after compilation); central differences: "
+        + ", ".join(f"{d}: {v:.4f} ({100 * _rel(c['grad'], v):.2f} %)" for d, v in c["fd"].items())
+        + f"; timing [s]: {c['timing']}"
+    )
     assert math.isfinite(c["grad"]) and c["grad"] < 0.0  # more front bias is faster here
     assert _rel(c["grad"], c["fd"]["1e-05"]) < 0.01
     assert _rel(c["grad"], c["fd"]["0.001"]) < 0.01
@@ -198,9 +216,11 @@ def test_closed_loop_brake_bias_gradient(closed_loop_results):
 @pytest.mark.slow
 def test_optimise_setup_example_improves_and_resimulation_confirms(qss_results, child_out):
     e = qss_results["example"]
-    print(f"\nexample: QSS {e['qss_before_s']:.4f} -> {e['qss_after_s']:.4f} s (predicted gain "
-          f"{e['predicted_gain_s']:.4f} s); closed loop {e['closed_loop_before_s']:.4f} -> "
-          f"{e['closed_loop_after_s']:.4f} s (gain {e['resimulated_gain_s']:.4f} s)")
+    print(
+        f"\nexample: QSS {e['qss_before_s']:.4f} -> {e['qss_after_s']:.4f} s (predicted gain "
+        f"{e['predicted_gain_s']:.4f} s); closed loop {e['closed_loop_before_s']:.4f} -> "
+        f"{e['closed_loop_after_s']:.4f} s (gain {e['resimulated_gain_s']:.4f} s)"
+    )
     assert e["predicted_gain_s"] > 0.02
     assert e["resimulated_gain_s"] > 0.0
     assert e["resimulated_gain_s"] == pytest.approx(e["predicted_gain_s"], rel=0.25)
@@ -223,8 +243,9 @@ def test_parameter_names_cover_every_leaf():
 
 
 def test_with_values_rejects_unphysical_parameters():
-    p = sensitivity.with_values(VehicleParams(), {"powertrain.gear_ratios[2]": 6.9,
-                                                  "aero.drag_area_m2": 1.0})
+    p = sensitivity.with_values(
+        VehicleParams(), {"powertrain.gear_ratios[2]": 6.9, "aero.drag_area_m2": 1.0}
+    )
     assert float(p.powertrain.gear_ratios[2]) == 6.9 and float(p.aero.drag_area_m2) == 1.0
     with pytest.raises(ValueError, match="balance_front"):
         sensitivity.with_values(VehicleParams(), {"aero.balance_front": 1.2})

@@ -10,19 +10,23 @@ from f1_env.params import VehicleParams
 from f1_env.trackdata import TrackData
 
 
-@pytest.mark.parametrize("vx, vy, r, omega_slip, steer, brake, gear", [
-    (10.0, 0.3, 0.2, 0.05, 0.05, 0.0, 0),
-    (45.0, -1.0, 0.4, 0.02, -0.03, 0.0, 3),
-    (80.0, 0.5, -0.3, -0.03, 0.01, 0.6, 5),
-])
+@pytest.mark.parametrize(
+    "vx, vy, r, omega_slip, steer, brake, gear",
+    [
+        (10.0, 0.3, 0.2, 0.05, 0.05, 0.0, 0),
+        (45.0, -1.0, 0.4, 0.02, -0.03, 0.0, 3),
+        (80.0, 0.5, -0.3, -0.03, 0.01, 0.6, 5),
+    ],
+)
 def test_step_matrix_matches_linear_tyre_jacobian(vx, vy, r, omega_slip, steer, brake, gear):
     params = VehicleParams()
     td = TrackData.from_track(tracks.get("seed_sector"))
     rw = params.powertrain.wheel_radius_m
     x = jnp.array([100.0, 0.5, 0.02, vx, vy, r, vx * (1 + omega_slip) / rw, 2.0])
     g = jnp.int32(gear)
-    jac = jax.jacfwd(lambda z: dynamics.derivatives(z, steer, 0.0, brake, g, 0.0, params, td,
-                                                    unsaturated=True))(x)
+    jac = jax.jacfwd(
+        lambda z: dynamics.derivatives(z, steer, 0.0, brake, g, 0.0, params, td, unsaturated=True)
+    )(x)
     long, lat = dynamics.step_matrix_blocks(x, steer, brake, g, params)
     il, iy = list(dynamics._LONG), list(dynamics._LAT)
     exact_long = np.asarray(jac)[np.ix_(il, il)]

@@ -27,8 +27,9 @@ from f1_env.track import Track
 def _circle(radius_m: float) -> Track:
     length = 2 * math.pi * radius_m
     s = np.linspace(0.0, length, 9)
-    return Track.from_curvature(s, np.full(s.shape, 1 / radius_m), 8.0, True,
-                                name=f"circle_{radius_m:g}")
+    return Track.from_curvature(
+        s, np.full(s.shape, 1 / radius_m), 8.0, True, name=f"circle_{radius_m:g}"
+    )
 
 
 @pytest.fixture(scope="module")
@@ -59,8 +60,9 @@ def test_one_step_across_the_finish_records_the_last_split_for_any_length(circle
         before = jnp.arange(1, n, dtype=length.dtype)  # splits of the sectors already run
         splits = state0.split_times_s.at[:-1].set(before)
         veh = dataclasses.replace(state0.vehicle, s_m=finish - 0.3)  # 0.3 m to go at ~60 m/s
-        state = dataclasses.replace(state0, vehicle=veh, split_times_s=splits,
-                                    time_s=jnp.asarray(float(n), length.dtype))
+        state = dataclasses.replace(
+            state0, vehicle=veh, split_times_s=splits, time_s=jnp.asarray(float(n), length.dtype)
+        )
         _, new, _, term, _, info = core.step(None, state, jnp.array([0.0, 1.0, -1.0]), params)
         return new.split_times_s, term, info["reason"], info["time_s"]
 

@@ -21,36 +21,44 @@ HEAVY = ("gymnasium", "stable_baselines3", "torch", "matplotlib", "mujoco", "cas
 
 def _loaded_after(code: str) -> list[str]:
     probe = f"{code}\nimport json, sys\nprint(json.dumps(sorted(sys.modules)))"
-    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
-                         check=True, timeout=120)
+    out = subprocess.run(
+        [sys.executable, "-c", probe], capture_output=True, text=True, check=True, timeout=120
+    )
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-@pytest.mark.parametrize("code", [
-    "import f1_env",
-    "import f1_env.physics.dynamics, f1_env.physics.params",
-    "import f1_env.track.builtin, f1_env.track.data, f1_env.reference.qss",
-    "from f1_env import VehicleParams, Track, qss, tracks",
-])
+@pytest.mark.parametrize(
+    "code",
+    [
+        "import f1_env",
+        "import f1_env.physics.dynamics, f1_env.physics.params",
+        "import f1_env.track.builtin, f1_env.track.data, f1_env.reference.qss",
+        "from f1_env import VehicleParams, Track, qss, tracks",
+    ],
+)
 def test_the_lower_layers_load_no_gymnasium_sb3_or_torch(code):
     loaded = _loaded_after(code)
     assert not [m for m in HEAVY if m in loaded]
 
 
 def test_import_f1_env_registers_the_env_when_gymnasium_comes_second():
-    code = ("import f1_env, sys\nassert 'gymnasium' not in sys.modules\nimport gymnasium\n"
-            "assert 'F1Lap-v0' in gymnasium.registry\n"
-            "assert 'f1_env.envs.gym_env' not in sys.modules\n"
-            "print(gymnasium.registry['F1Lap-v0'].entry_point)")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         check=True, timeout=120)
+    code = (
+        "import f1_env, sys\nassert 'gymnasium' not in sys.modules\nimport gymnasium\n"
+        "assert 'F1Lap-v0' in gymnasium.registry\n"
+        "assert 'f1_env.envs.gym_env' not in sys.modules\n"
+        "print(gymnasium.registry['F1Lap-v0'].entry_point)"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120
+    )
     assert out.stdout.strip().splitlines()[-1] == "f1_env.envs.gym_env:F1LapEnv"
 
 
 def test_import_f1_env_registers_the_env_when_gymnasium_comes_first():
     code = "import gymnasium, f1_env\nprint('F1Lap-v0' in gymnasium.registry)"
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         check=True, timeout=120)
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120
+    )
     assert out.stdout.strip().splitlines()[-1] == "True"
 
 

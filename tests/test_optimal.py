@@ -37,9 +37,14 @@ def cache(tmp_path_factory):
 def first_part_of_seed_sector(length_m: float) -> Track:
     """The seed sector up to ``length_m`` (its corners that end before), same start."""
     corners = [c for c in tracks.SEED_SECTOR_CORNERS if c[3] <= length_m]
-    return Track.from_corners(corners, length_m, tracks.HALF_WIDTH_M, False,
-                              name=f"seed_sector_{length_m:.0f}m",
-                              start_speed_mps=tracks.SEED_SECTOR_START_SPEED_MPS)
+    return Track.from_corners(
+        corners,
+        length_m,
+        tracks.HALF_WIDTH_M,
+        False,
+        name=f"seed_sector_{length_m:.0f}m",
+        start_speed_mps=tracks.SEED_SECTOR_START_SPEED_MPS,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -66,30 +71,56 @@ def test_ocp_dynamics_are_the_environments_to_1e9():
         params = VehicleParams().astype(jnp.float64)
         td = TrackData.from_track(track, jnp.float64)
         n = ocp_nlp._BATCH
-        y = np.stack([rng.uniform(-5, 5, n), rng.uniform(-0.3, 0.3, n), rng.uniform(5, 95, n),
-                      rng.uniform(-3, 3, n), rng.uniform(-1, 1, n), np.zeros(n),
-                      rng.uniform(-40, 30, n), rng.uniform(-0.3, 0.3, n), rng.uniform(0, 1, n),
-                      rng.uniform(0, 1, n)], axis=1)
+        y = np.stack(
+            [
+                rng.uniform(-5, 5, n),
+                rng.uniform(-0.3, 0.3, n),
+                rng.uniform(5, 95, n),
+                rng.uniform(-3, 3, n),
+                rng.uniform(-1, 1, n),
+                np.zeros(n),
+                rng.uniform(-40, 30, n),
+                rng.uniform(-0.3, 0.3, n),
+                rng.uniform(0, 1, n),
+                rng.uniform(0, 1, n),
+            ],
+            axis=1,
+        )
         y[:, 5] = y[:, 2] * (1 + rng.uniform(-0.2, 0.3, n)) / 0.33
         u = rng.uniform(-2, 2, (n, 3))
         s = rng.uniform(0, track.length_m, n)
         gear = rng.integers(0, 7, n).astype(np.int32)
         shift = rng.choice([0.0, 0.3, 1.0], n)
         kernel = ocp_nlp._kernels("axle")[0]
-        out = np.asarray(kernel(jnp.asarray(np.concatenate([y, u], axis=1)),
-                                dict(s=jnp.asarray(s), gear=jnp.asarray(gear),
-                                     shift=jnp.asarray(shift), margin=jnp.full(n, 1e-4)),
-                                params, td))
+        out = np.asarray(
+            kernel(
+                jnp.asarray(np.concatenate([y, u], axis=1)),
+                dict(
+                    s=jnp.asarray(s),
+                    gear=jnp.asarray(gear),
+                    shift=jnp.asarray(shift),
+                    margin=jnp.full(n, 1e-4),
+                ),
+                params,
+                td,
+            )
+        )
         worst = 0.0
         for i in range(n):
             x = jnp.asarray(np.concatenate([[s[i]], y[i, :7]]))
-            ref = np.asarray(dynamics.derivatives(x, y[i, 7], y[i, 8], y[i, 9], int(gear[i]),
-                                                  shift[i], params, td))
+            ref = np.asarray(
+                dynamics.derivatives(
+                    x, y[i, 7], y[i, 8], y[i, 9], int(gear[i]), shift[i], params, td
+                )
+            )
             s_dot = 1.0 / out[i, 10]
             dy_dt = out[i, :10] * s_dot
             want = np.concatenate([ref[1:], u[i]])
-            worst = max(worst, abs(s_dot - ref[0]) / abs(ref[0]),
-                        float(np.max(np.abs(dy_dt - want) / (np.abs(want) + 1e-3))))
+            worst = max(
+                worst,
+                abs(s_dot - ref[0]) / abs(ref[0]),
+                float(np.max(np.abs(dy_dt - want) / (np.abs(want) + 1e-3))),
+            )
         assert out.dtype == np.float64
     assert worst < 1e-9, worst
 
@@ -102,8 +133,9 @@ def test_spatial_derivatives_divide_by_progress_rate():
         u = jnp.asarray([0.1, -1.0, 0.5])
         dt, s_dot = optimal.time_derivatives(y, u, 1140.0, 3, 0.0, params, td)
         ds, s_dot2 = optimal.spatial_derivatives(y, u, 1140.0, 3, 0.0, params, td)
-        kappa = float(np.interp(1140.0, td.ds_m * np.arange(td.curvature_1pm.size),
-                                td.curvature_1pm))
+        kappa = float(
+            np.interp(1140.0, td.ds_m * np.arange(td.curvature_1pm.size), td.curvature_1pm)
+        )
         expect = (50.0 * math.cos(0.05) - 0.5 * math.sin(0.05)) / (1.0 - 1.0 * kappa)
         assert float(s_dot) == pytest.approx(expect, rel=1e-12)
         np.testing.assert_allclose(np.asarray(ds) * float(s_dot), np.asarray(dt), rtol=1e-12)
@@ -118,8 +150,9 @@ def test_spatial_derivatives_divide_by_progress_rate():
 def test_ocp_beats_the_qss_reference_on_every_built_in_track(cache):
     for name in tracks.names():
         track = tracks.get(name)
-        lap = optimal.min_time_lap(track, ds_m=LAP_DS_M, gear_iterations=2, max_iter=150,
-                                   cache=cache)
+        lap = optimal.min_time_lap(
+            track, ds_m=LAP_DS_M, gear_iterations=2, max_iter=150, cache=cache
+        )
         assert lap.converged, (name, lap.status)
         ref = float(qss.lap_time(track))
         assert lap.lap_time_s <= ref, (name, lap.lap_time_s, ref)
@@ -146,8 +179,7 @@ def test_halving_the_mesh_changes_the_lap_time_by_under_0_1_percent(chicane_laps
 
 
 @pytest.mark.slow
-def test_open_loop_resimulation_reproduces_the_ocp_through_the_first_corner(chicane,
-                                                                          chicane_laps):
+def test_open_loop_resimulation_reproduces_the_ocp_through_the_first_corner(chicane, chicane_laps):
     """The OCP's steer, throttle and brake, replayed open-loop through the environment's
     physics (200 Hz, its own gearbox), from the start through C1 (the first 500 m, 6.3 s).
 
@@ -216,16 +248,20 @@ def test_parameters_outside_physical_ranges_are_rejected():
         optimal.min_time_lap(tracks.get("seed_sector"), negative_mass, cache=False)
     with pytest.raises(TypeError, match="VehicleParams"):
         optimal.min_time_lap(tracks.get("seed_sector"), {"mu": 1.7}, cache=False)
-    for kwargs, match in ((dict(model="kart"), "model"), (dict(ds_m=0.0), "ds_m"),
-                          (dict(edge_margin_m=-1.0), "edge_margin_m"),
-                          (dict(start_speed_mps=500.0), "start_speed_mps")):
+    for kwargs, match in (
+        (dict(model="kart"), "model"),
+        (dict(ds_m=0.0), "ds_m"),
+        (dict(edge_margin_m=-1.0), "edge_margin_m"),
+        (dict(start_speed_mps=500.0), "start_speed_mps"),
+    ):
         with pytest.raises(ValueError, match=match):
             optimal.min_time_lap(tracks.get("seed_sector"), cache=False, **kwargs)
 
 
 def test_a_track_narrower_than_the_car_is_rejected():
-    narrow = Track.from_corners(tracks.SEED_SECTOR_CORNERS[:1], 800.0, 0.9, False,
-                                name="narrow", start_speed_mps=60.0)
+    narrow = Track.from_corners(
+        tracks.SEED_SECTOR_CORNERS[:1], 800.0, 0.9, False, name="narrow", start_speed_mps=60.0
+    )
     with pytest.raises(ValueError, match="too narrow"):
         optimal.min_time_lap(narrow, cache=False)
 
@@ -233,8 +269,9 @@ def test_a_track_narrower_than_the_car_is_rejected():
 @pytest.mark.slow
 def test_a_start_too_fast_for_the_first_corner_is_flagged_not_timed():
     """95 m/s with 60 m to a 20 m hairpin: no braking can make it."""
-    hairpin = Track.from_corners(((60.0, 70.0, 130.0, 140.0, 20.0),), 200.0, 6.0, False,
-                                 name="hairpin", start_speed_mps=95.0)
+    hairpin = Track.from_corners(
+        ((60.0, 70.0, 130.0, 140.0, 20.0),), 200.0, 6.0, False, name="hairpin", start_speed_mps=95.0
+    )
     lap = optimal.min_time_lap(hairpin, ds_m=20.0, cache=False, max_iter=30, gear_iterations=1)
     assert not lap.converged and lap.lap_time_s is None
     assert lap.status not in ("Solve_Succeeded", "Solved_To_Acceptable_Level")

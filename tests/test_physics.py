@@ -40,13 +40,30 @@ TRACKS = tracks.names()
 
 # The seed's parameters (docs/physics.md#parameters), with the weight distribution of
 # docs/physics.md#1-weight-distribution (CoG->front 1.95, ->rear 1.30).
-SEED = dict(mass_kg=830.0, yaw_inertia_kgm2=1350.0, cog_to_front_m=1.95, cog_to_rear_m=1.30,
-            cog_height_m=0.32, rho=1.225, cla=3.5, cda=1.1, balance_front=0.45, mu=1.7,
-            engine_rpm=[1500., 3000., 5000., 7000., 9000., 10500., 12000., 13500., 15000.],
-            engine_torque=[300., 410., 470., 510., 540., 560., 555., 510., 410.],
-            gear_ratios=[12.0, 9.0, 7.0, 5.8, 4.9, 4.3, 3.8], upshift_rpm=13800.0,
-            downshift_rpm=9500.0, shift_time_s=0.050, rev_limit_rpm=15000.0, efficiency=0.93,
-            wheel_radius_m=0.330, brake_peak_nm=6000.0, bias_front=0.58, g=9.81)
+SEED = dict(
+    mass_kg=830.0,
+    yaw_inertia_kgm2=1350.0,
+    cog_to_front_m=1.95,
+    cog_to_rear_m=1.30,
+    cog_height_m=0.32,
+    rho=1.225,
+    cla=3.5,
+    cda=1.1,
+    balance_front=0.45,
+    mu=1.7,
+    engine_rpm=[1500.0, 3000.0, 5000.0, 7000.0, 9000.0, 10500.0, 12000.0, 13500.0, 15000.0],
+    engine_torque=[300.0, 410.0, 470.0, 510.0, 540.0, 560.0, 555.0, 510.0, 410.0],
+    gear_ratios=[12.0, 9.0, 7.0, 5.8, 4.9, 4.3, 3.8],
+    upshift_rpm=13800.0,
+    downshift_rpm=9500.0,
+    shift_time_s=0.050,
+    rev_limit_rpm=15000.0,
+    efficiency=0.93,
+    wheel_radius_m=0.330,
+    brake_peak_nm=6000.0,
+    bias_front=0.58,
+    g=9.81,
+)
 RPM_PER_RADPS = 60.0 / (2.0 * math.pi)
 
 
@@ -95,8 +112,7 @@ PCHIP_CHILD = textwrap.dedent("""
 
 def _start(cmd):
     env = dict(os.environ, JAX_ENABLE_X64="1")
-    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=env)
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -142,14 +158,18 @@ def qss_laps():
 @pytest.fixture(scope="module")
 def circle_results():
     res = validation.constant_radius_limits([50.0, 100.0, 150.0])
-    print("\nconstant radius [m/s]:  R | measured | axle bal. | point mass | axle+drag | "
-          "trim | trim (no x-transfer) | qss | body slip deg | steer deg | fail")
+    print(
+        "\nconstant radius [m/s]:  R | measured | axle bal. | point mass | axle+drag | "
+        "trim | trim (no x-transfer) | qss | body slip deg | steer deg | fail"
+    )
     for r in res:
-        print(f"  {r['radius_m']:5.0f} | {r['measured_mps']:7.2f} | {r['axle_balance_mps']:7.2f} "
-              f"({r['limiting_axle']}) | {r['point_mass_mps']:7.2f} | {r['axle_drag_mps']:7.2f} | "
-              f"{r['trimmed_bicycle_mps']:6.2f} | {r['trimmed_bicycle_static_mps']:6.2f} | "
-              f"{r['qss_mps']:6.2f} | {r['body_slip_deg']:6.2f} | {r['steer_deg']:5.2f} | "
-              f"{r['fail_reason']} at {r['fail_time_s']:.1f} s")
+        print(
+            f"  {r['radius_m']:5.0f} | {r['measured_mps']:7.2f} | {r['axle_balance_mps']:7.2f} "
+            f"({r['limiting_axle']}) | {r['point_mass_mps']:7.2f} | {r['axle_drag_mps']:7.2f} | "
+            f"{r['trimmed_bicycle_mps']:6.2f} | {r['trimmed_bicycle_static_mps']:6.2f} | "
+            f"{r['qss_mps']:6.2f} | {r['body_slip_deg']:6.2f} | {r['steer_deg']:5.2f} | "
+            f"{r['fail_reason']} at {r['fail_time_s']:.1f} s"
+        )
     return {int(r["radius_m"]): r for r in res}
 
 
@@ -159,24 +179,56 @@ def circle_results():
 
 
 def test_defaults_are_the_seed_car(params):
-    ch, ae, ty, pt, br = (params.chassis, params.aero, params.tyre, params.powertrain,
-                          params.brakes)
-    assert (ch.mass_kg, ch.yaw_inertia_kgm2, ch.cog_to_front_m, ch.cog_to_rear_m,
-            ch.cog_height_m) == (SEED["mass_kg"], SEED["yaw_inertia_kgm2"],
-                                 SEED["cog_to_front_m"], SEED["cog_to_rear_m"],
-                                 SEED["cog_height_m"])
+    ch, ae, ty, pt, br = (
+        params.chassis,
+        params.aero,
+        params.tyre,
+        params.powertrain,
+        params.brakes,
+    )
+    assert (
+        ch.mass_kg,
+        ch.yaw_inertia_kgm2,
+        ch.cog_to_front_m,
+        ch.cog_to_rear_m,
+        ch.cog_height_m,
+    ) == (
+        SEED["mass_kg"],
+        SEED["yaw_inertia_kgm2"],
+        SEED["cog_to_front_m"],
+        SEED["cog_to_rear_m"],
+        SEED["cog_height_m"],
+    )
     assert (ae.air_density_kgpm3, ae.downforce_area_m2, ae.drag_area_m2, ae.balance_front) == (
-        SEED["rho"], SEED["cla"], SEED["cda"], SEED["balance_front"])
+        SEED["rho"],
+        SEED["cla"],
+        SEED["cda"],
+        SEED["balance_front"],
+    )
     assert ty.mu == SEED["mu"]
     np.testing.assert_array_equal(pt.engine_rpm, SEED["engine_rpm"])
     np.testing.assert_array_equal(pt.engine_torque_nm, SEED["engine_torque"])
     np.testing.assert_array_equal(pt.gear_ratios, SEED["gear_ratios"])
-    assert (pt.upshift_rpm, pt.downshift_rpm, pt.shift_time_s, pt.rev_limit_rpm,
-            pt.efficiency, pt.wheel_radius_m) == (
-        SEED["upshift_rpm"], SEED["downshift_rpm"], SEED["shift_time_s"],
-        SEED["rev_limit_rpm"], SEED["efficiency"], SEED["wheel_radius_m"])
+    assert (
+        pt.upshift_rpm,
+        pt.downshift_rpm,
+        pt.shift_time_s,
+        pt.rev_limit_rpm,
+        pt.efficiency,
+        pt.wheel_radius_m,
+    ) == (
+        SEED["upshift_rpm"],
+        SEED["downshift_rpm"],
+        SEED["shift_time_s"],
+        SEED["rev_limit_rpm"],
+        SEED["efficiency"],
+        SEED["wheel_radius_m"],
+    )
     assert (br.peak_torque_front_nm, br.peak_torque_rear_nm, br.bias_front) == (
-        SEED["brake_peak_nm"], SEED["brake_peak_nm"], SEED["bias_front"])
+        SEED["brake_peak_nm"],
+        SEED["brake_peak_nm"],
+        SEED["bias_front"],
+    )
     # docs/physics.md#1-weight-distribution: 40 % front / 60 % rear static.
     assert ch.cog_to_rear_m / (ch.cog_to_front_m + ch.cog_to_rear_m) == pytest.approx(0.4)
 
@@ -184,7 +236,7 @@ def test_defaults_are_the_seed_car(params):
 def test_coast_down(params):
     res = validation.coast_down(params, 50.0)
     assert res["ax_mps2"] == pytest.approx(-2.029, abs=5e-4)  # the seed's printed value
-    drag = -0.5 * SEED["rho"] * SEED["cda"] * 50.0 ** 2 / SEED["mass_kg"]
+    drag = -0.5 * SEED["rho"] * SEED["cda"] * 50.0**2 / SEED["mass_kg"]
     # float32: omega = v / r_w times r_w is off by one ulp, a slip ratio of ~1e-7 that the
     # rear tyre's ~3e5 N per unit slip turns into ~0.03 N (1e-5 of the drag).
     assert res["ax_mps2"] == pytest.approx(drag, rel=5e-5)
@@ -198,7 +250,8 @@ def test_powertrain_point(params):
     rpm = 120.0 * 7.0 * RPM_PER_RADPS
     assert res["engine_rpm"] == pytest.approx(rpm, rel=1e-6)
     assert res["wheel_torque_nm"] == pytest.approx(
-        float(seed_engine_torque(rpm)) * 7.0 * SEED["efficiency"], rel=1e-5)
+        float(seed_engine_torque(rpm)) * 7.0 * SEED["efficiency"], rel=1e-5
+    )
 
 
 def test_peak_power(params):
@@ -214,7 +267,8 @@ def test_peak_power(params):
 def test_kinematic_steer(params):
     assert validation.kinematic_steer_deg(25.0, params) == pytest.approx(7.41, abs=5e-3)
     assert validation.kinematic_steer_deg(25.0, params) == pytest.approx(
-        math.degrees(math.atan(3.25 / 25.0)), rel=1e-12)
+        math.degrees(math.atan(3.25 / 25.0)), rel=1e-12
+    )
 
 
 # ----------------------------------------------------------------------------------------------
@@ -276,8 +330,10 @@ def test_friction_ellipse_random_samples(params):
     fy = rng.normal(0.0, 15_000.0, n)
     fz = rng.uniform(50.0, 20_000.0, n)
     mu = SEED["mu"]
-    gx, gy = (np.asarray(v, float) for v in friction_ellipse(jnp.asarray(fx), jnp.asarray(fy),
-                                                             jnp.asarray(fz), mu))
+    gx, gy = (
+        np.asarray(v, float)
+        for v in friction_ellipse(jnp.asarray(fx), jnp.asarray(fy), jnp.asarray(fz), mu)
+    )
     assert np.all(np.hypot(gx, gy) <= mu * fz * (1 + 1e-6))
     inside = np.hypot(fx, fy) < 0.999 * mu * fz
     assert inside.sum() > 1000 and (~inside).sum() > 1000
@@ -402,8 +458,9 @@ def test_gearbox_hysteresis_no_hunting(params):
     assert gears[2998] == 6 and gears[-1] == 0
     # Held at a constant speed just past an upshift: one shift, then it stays.
     g2 = jnp.asarray(2, jnp.int32)
-    _, (held, _, _) = jax.lax.scan(tick, (g2, g2, jnp.asarray(0.0)),
-                                   jnp.full((500, 2), _speed_at_rpm(13801.0, 2)))
+    _, (held, _, _) = jax.lax.scan(
+        tick, (g2, g2, jnp.asarray(0.0)), jnp.full((500, 2), _speed_at_rpm(13801.0, 2))
+    )
     assert np.all(np.asarray(held) == 3)
 
 
@@ -416,8 +473,7 @@ def _shift_in_third(params, dt, v0, upshift_rpm=None):
 
     def run(up):
         p = params if up is None else params.replace(**{"powertrain.upshift_rpm": up})
-        st = dataclasses.replace(dynamics.initial_state(v0, p), gear=third,
-                                 shift_from_gear=third)
+        st = dataclasses.replace(dynamics.initial_state(v0, p), gear=third, shift_from_gear=third)
 
         def tick(st, _):
             st2 = dynamics.substep(st, 0.0, 1.0, 0.0, p, td, dt)
@@ -446,8 +502,8 @@ def test_torque_interrupt_loses_50ms_of_torque(params):
     assert abs(zero.sum() * dt - (SEED["shift_time_s"] - ramp)) <= dt + 1e-9, zero.sum()
     first = np.flatnonzero(cut > 0)[0]  # the gearbox's reaction time after the crossing
     assert first == shifts[0] + round(ptm.SHIFT_REACTION_S / dt)
-    assert not zero[:first].any() and np.all(cut[first: first + int(round(ramp / dt))] < 1.0)
-    assert np.all(zero[first + int(round(ramp / dt)) + 1: np.flatnonzero(zero)[-1]])  # one window
+    assert not zero[:first].any() and np.all(cut[first : first + int(round(ramp / dt))] < 1.0)
+    assert np.all(zero[first + int(round(ramp / dt)) + 1 : np.flatnonzero(zero)[-1]])  # one window
     assert torque[-1] > 1000.0
 
 
@@ -459,8 +515,9 @@ def test_shift_timing_moves_continuously_with_the_crossing(params):
     steps of a substep's drive (a gearbox that shifts on the substep grid gives a staircase)."""
     upshift = np.linspace(13700.0, 13800.0, 61)
     with jax.enable_x64(True):  # differences of 1e-4 m/s: below float32's resolution at 60 m/s
-        *_, vx = _shift_in_third(params.astype(jnp.float64), 0.005, _speed_at_rpm(13400.0, 2),
-                                 upshift)
+        *_, vx = _shift_in_third(
+            params.astype(jnp.float64), 0.005, _speed_at_rpm(13400.0, 2), upshift
+        )
     first = np.diff(vx[:, -1])
     assert np.all(first > 0.0)  # a later shift: longer in 3rd, which pulls harder there
     assert np.max(np.abs(np.diff(first))) < 0.2 * np.median(np.abs(first)), first
@@ -468,8 +525,9 @@ def test_shift_timing_moves_continuously_with_the_crossing(params):
 
 def test_rev_limiter(params):
     pt = params.powertrain
-    rpm = np.array([14000.0, 14999.0, 15000.0, 15100.0, 15200.0, 15300.0, 15399.0, 15400.0,
-                    15500.0, 17000.0])
+    rpm = np.array(
+        [14000.0, 14999.0, 15000.0, 15100.0, 15200.0, 15300.0, 15399.0, 15400.0, 15500.0, 17000.0]
+    )
     t = np.asarray(ptm.engine_torque_nm(jnp.asarray(rpm), 1.0, pt), float)
     np.testing.assert_allclose(t[:3], seed_engine_torque(rpm[:3]), rtol=1e-5)
     above = rpm > 15000.0
@@ -513,11 +571,13 @@ def test_constant_radius_formulas_match_seed_notes(circle_results):
 @pytest.mark.slow
 def test_constant_radius_limit(circle_results, radius):
     r = circle_results[radius]
-    print(f"\nR={radius} m: measured {r['measured_mps']:.3f} m/s; axle balance "
-          f"{r['axle_balance_mps']:.3f}, point mass {r['point_mass_mps']:.3f}, with drag "
-          f"{r['axle_drag_mps']:.3f}, trim {r['trimmed_bicycle_mps']:.3f}, qss "
-          f"{r['qss_mps']:.3f}; body slip {r['body_slip_deg']:.2f} deg, steer "
-          f"{r['steer_deg']:.2f} deg ({r['fail_reason']} at {r['fail_time_s']:.1f} s)")
+    print(
+        f"\nR={radius} m: measured {r['measured_mps']:.3f} m/s; axle balance "
+        f"{r['axle_balance_mps']:.3f}, point mass {r['point_mass_mps']:.3f}, with drag "
+        f"{r['axle_drag_mps']:.3f}, trim {r['trimmed_bicycle_mps']:.3f}, qss "
+        f"{r['qss_mps']:.3f}; body slip {r['body_slip_deg']:.2f} deg, steer "
+        f"{r['steer_deg']:.2f} deg ({r['fail_reason']} at {r['fail_time_s']:.1f} s)"
+    )
     assert r["measured_time_s"] > 20.0  # found on the ramp, not at the start
     assert r["max_abs_offset_m"] <= 0.5
     assert r["measured_mps"] < r["axle_balance_mps"]
@@ -549,9 +609,11 @@ def test_power_drag_balance_independent():
 
 def test_top_speed(params):
     res = validation.top_speed_run(params)
-    print(f"\ntop speed {res['top_speed_mps']:.2f} m/s in gear {res['gear_at_top']}; "
-          f"power/drag balance {res['balance_mps']:.2f} m/s in gear {res['balance_gear']}; "
-          f"qss {res['qss_top_speed_mps']:.2f} m/s")
+    print(
+        f"\ntop speed {res['top_speed_mps']:.2f} m/s in gear {res['gear_at_top']}; "
+        f"power/drag balance {res['balance_mps']:.2f} m/s in gear {res['balance_gear']}; "
+        f"qss {res['qss_top_speed_mps']:.2f} m/s"
+    )
     assert abs(res["change_last_5s_mps"]) < 0.01  # settled
     assert rel(res["top_speed_mps"], res["balance_mps"]) < 0.01
     assert res["gear_at_top"] == res["balance_gear"] == 6
@@ -560,8 +622,10 @@ def test_top_speed(params):
 @pytest.mark.slow
 def test_standing_start(launch):
     tc, ft = launch["traction"], launch["full_throttle"]
-    print(f"\n0-100 km/h: {tc['t_100_s']:.2f} s (traction control), {ft['t_100_s']:.2f} s "
-          f"(full throttle); 0-200 km/h: {tc['t_200_s']:.2f} s, {ft['t_200_s']:.2f} s")
+    print(
+        f"\n0-100 km/h: {tc['t_100_s']:.2f} s (traction control), {ft['t_100_s']:.2f} s "
+        f"(full throttle); 0-200 km/h: {tc['t_200_s']:.2f} s, {ft['t_200_s']:.2f} s"
+    )
     assert 1.5 < tc["t_100_s"] < 4.0
     assert 3.5 < tc["t_200_s"] < 8.0
     assert tc["max_slip_ratio"] < 0.2  # the controller holds the slip near the peak
@@ -571,7 +635,7 @@ def test_standing_start(launch):
     # load transfer m a h / L) bounds the acceleration below 100 km/h (~1.45 g), drag aside.
     m, g, h, wb = SEED["mass_kg"], SEED["g"], SEED["cog_height_m"], 3.25
     v100 = 100.0 / 3.6
-    downforce = 0.5 * SEED["rho"] * SEED["cla"] * v100 ** 2
+    downforce = 0.5 * SEED["rho"] * SEED["cla"] * v100**2
     rear_load = m * g * SEED["cog_to_front_m"] / wb + (1 - SEED["balance_front"]) * downforce
     a_max = SEED["mu"] * rear_load / (m * (1.0 - SEED["mu"] * h / wb))
     assert tc["t_100_s"] > v100 / a_max
@@ -604,8 +668,10 @@ def test_point_mass_is_faster_than_the_axle_model(qss_laps):
 def test_qss_driver_completes_every_track(driver_laps, qss_laps):
     print("\nQSS driver [s]: track | lap | QSS | gap")
     for name, r in driver_laps.items():
-        print(f"  {name:14s} {r['lap_time_s']:8.3f} {r['qss_lap_time_s']:8.3f} "
-              f"{100 * r['gap']:+6.2f} %")
+        print(
+            f"  {name:14s} {r['lap_time_s']:8.3f} {r['qss_lap_time_s']:8.3f} "
+            f"{100 * r['gap']:+6.2f} %"
+        )
     for name, r in driver_laps.items():
         assert r["completed"], r
         assert r["qss_lap_time_s"] == pytest.approx(qss_laps[name]["axle_s"], rel=1e-6)
@@ -624,8 +690,10 @@ def test_halving_the_physics_step(name, driver_laps):
     coarse = driver_laps[name]
     assert fine["completed"]
     diff = rel(fine["lap_time_s"], coarse["lap_time_s"])
-    print(f"\n{name}: {coarse['lap_time_s']:.4f} s at 200 Hz, {fine['lap_time_s']:.4f} s at "
-          f"400 Hz ({100 * diff:.4f} %)")
+    print(
+        f"\n{name}: {coarse['lap_time_s']:.4f} s at 200 Hz, {fine['lap_time_s']:.4f} s at "
+        f"400 Hz ({100 * diff:.4f} %)"
+    )
     assert diff < 5e-4
 
 
@@ -637,8 +705,10 @@ def test_float32_and_float64_laps_agree(background, driver_laps):
         assert r64["dtype"] == "float64" and r32["dtype"] == "float32"
         assert r64["completed"]
         diff = rel(r32["lap_time_s"], r64["lap_time_s"])
-        print(f"\n{r64['track']}: float32 {r32['lap_time_s']:.4f} s, float64 "
-              f"{r64['lap_time_s']:.4f} s ({100 * diff:.4f} %)")
+        print(
+            f"\n{r64['track']}: float32 {r32['lap_time_s']:.4f} s, float64 "
+            f"{r64['lap_time_s']:.4f} s ({100 * diff:.4f} %)"
+        )
         assert diff < 1e-3
 
 
@@ -666,9 +736,14 @@ def test_grad_of_a_substep_wrt_every_parameter(params):
     td = TrackData.from_track(tracks.get("gp_circuit"))
     p32 = params.astype(jnp.float32)
     st = dynamics.initial_state(40.0, p32, s_m=960.0)
-    st = dataclasses.replace(st, vy_mps=jnp.asarray(-1.0), yaw_rate_radps=jnp.asarray(0.6),
-                             steer_rad=jnp.asarray(0.06), ax_lag_mps2=jnp.asarray(-3.0),
-                             omega_rear_radps=jnp.asarray(40.0 * 1.03 / 0.33))
+    st = dataclasses.replace(
+        st,
+        vy_mps=jnp.asarray(-1.0),
+        yaw_rate_radps=jnp.asarray(0.6),
+        steer_rad=jnp.asarray(0.06),
+        ax_lag_mps2=jnp.asarray(-3.0),
+        omega_rear_radps=jnp.asarray(40.0 * 1.03 / 0.33),
+    )
 
     def after_one_substep(p):
         out = dynamics.substep(st, 0.07, 0.6, 0.2, p, td, 0.005)
@@ -680,8 +755,15 @@ def test_grad_of_a_substep_wrt_every_parameter(params):
     for path, g in flat:
         assert np.all(np.isfinite(np.asarray(g))), jax.tree_util.keystr(path)
     named = {jax.tree_util.keystr(p): np.asarray(g) for p, g in flat}
-    for key in (".chassis.mass_kg", ".aero.drag_area_m2", ".tyre.mu", ".tyre.b_lat",
-                ".brakes.bias_front", ".powertrain.efficiency", ".chassis.cog_to_front_m"):
+    for key in (
+        ".chassis.mass_kg",
+        ".aero.drag_area_m2",
+        ".tyre.mu",
+        ".tyre.b_lat",
+        ".brakes.bias_front",
+        ".powertrain.efficiency",
+        ".chassis.cog_to_front_m",
+    ):
         assert np.any(named[key] != 0.0), key
 
 
@@ -690,29 +772,52 @@ def test_grad_of_a_substep_wrt_every_parameter(params):
 # ----------------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("change, field, value", [
-    ({"chassis.mass_kg": -830.0}, "Chassis.mass_kg", "-830"),
-    ({"chassis.mass_kg": float("nan")}, "Chassis.mass_kg", "nan"),
-    ({"chassis.yaw_inertia_kgm2": 0.0}, "Chassis.yaw_inertia_kgm2", "0.0"),
-    ({"brakes.bias_front": 1.2}, "Brakes.bias_front", "1.2"),
-    ({"brakes.bias_front": -0.1}, "Brakes.bias_front", "-0.1"),
-    ({"aero.balance_front": 1.5}, "Aero.balance_front", "1.5"),
-    ({"aero.drag_area_m2": -1.0}, "Aero.drag_area_m2", "-1.0"),
-    ({"tyre.mu": 0.0}, "Tyre.mu", "0.0"),
-    ({"tyre.c_lat": 2.5}, "Tyre.c_lat", "2.5"),
-    ({"powertrain.efficiency": 1.2}, "Powertrain.efficiency", "1.2"),
-    ({"powertrain.wheel_radius_m": -0.33}, "Powertrain.wheel_radius_m", "-0.33"),
-    ({"powertrain.engine_rpm": np.array([1500., 3000., 2500., 7000., 9000., 10500., 12000.,
-                                         13500., 15000.])}, "Powertrain.engine_rpm", "2500"),
-    ({"powertrain.engine_torque_nm": np.array([300., 410., -470., 510., 540., 560., 555., 510.,
-                                               410.])}, "Powertrain.engine_torque_nm", "-470"),
-    ({"powertrain.engine_torque_nm": np.array([300., 410.])}, "Powertrain.engine_torque_nm",
-     "shape"),
-    ({"powertrain.gear_ratios": np.array([12.0, 9.0, 9.5, 5.8, 4.9, 4.3, 3.8])},
-     "Powertrain.gear_ratios", "9.5"),
-    ({"powertrain.downshift_rpm": 14000.0}, "Powertrain.downshift_rpm", "14000"),
-    ({"steering.max_angle_rad": 2.0}, "Steering.max_angle_rad", "2.0"),
-])
+@pytest.mark.parametrize(
+    "change, field, value",
+    [
+        ({"chassis.mass_kg": -830.0}, "Chassis.mass_kg", "-830"),
+        ({"chassis.mass_kg": float("nan")}, "Chassis.mass_kg", "nan"),
+        ({"chassis.yaw_inertia_kgm2": 0.0}, "Chassis.yaw_inertia_kgm2", "0.0"),
+        ({"brakes.bias_front": 1.2}, "Brakes.bias_front", "1.2"),
+        ({"brakes.bias_front": -0.1}, "Brakes.bias_front", "-0.1"),
+        ({"aero.balance_front": 1.5}, "Aero.balance_front", "1.5"),
+        ({"aero.drag_area_m2": -1.0}, "Aero.drag_area_m2", "-1.0"),
+        ({"tyre.mu": 0.0}, "Tyre.mu", "0.0"),
+        ({"tyre.c_lat": 2.5}, "Tyre.c_lat", "2.5"),
+        ({"powertrain.efficiency": 1.2}, "Powertrain.efficiency", "1.2"),
+        ({"powertrain.wheel_radius_m": -0.33}, "Powertrain.wheel_radius_m", "-0.33"),
+        (
+            {
+                "powertrain.engine_rpm": np.array(
+                    [1500.0, 3000.0, 2500.0, 7000.0, 9000.0, 10500.0, 12000.0, 13500.0, 15000.0]
+                )
+            },
+            "Powertrain.engine_rpm",
+            "2500",
+        ),
+        (
+            {
+                "powertrain.engine_torque_nm": np.array(
+                    [300.0, 410.0, -470.0, 510.0, 540.0, 560.0, 555.0, 510.0, 410.0]
+                )
+            },
+            "Powertrain.engine_torque_nm",
+            "-470",
+        ),
+        (
+            {"powertrain.engine_torque_nm": np.array([300.0, 410.0])},
+            "Powertrain.engine_torque_nm",
+            "shape",
+        ),
+        (
+            {"powertrain.gear_ratios": np.array([12.0, 9.0, 9.5, 5.8, 4.9, 4.3, 3.8])},
+            "Powertrain.gear_ratios",
+            "9.5",
+        ),
+        ({"powertrain.downshift_rpm": 14000.0}, "Powertrain.downshift_rpm", "14000"),
+        ({"steering.max_angle_rad": 2.0}, "Steering.max_angle_rad", "2.0"),
+    ],
+)
 def test_bad_parameters_raise(params, change, field, value):
     with pytest.raises(ValueError) as err:
         params.replace(**change)
@@ -730,17 +835,24 @@ def test_unknown_parameter_raises(params):
 def test_hunting_gearbox_is_rejected(params):
     # Ratios so far apart that an upshift at 13 800 lands below 9 500 rpm.
     with pytest.raises(ValueError, match="hunt"):
-        params.replace(**{"powertrain.gear_ratios": np.array([12.0, 7.0, 5.8, 4.9, 4.3, 3.8,
-                                                              3.5])})
+        params.replace(**{"powertrain.gear_ratios": np.array([12.0, 7.0, 5.8, 4.9, 4.3, 3.8, 3.5])})
 
 
-@pytest.mark.parametrize("field,value", [
-    ("chassis.mass_kg", [830.0]), ("chassis.mass_kg", "830"), ("chassis.mass_kg", None),
-    ("chassis.mass_kg", __import__("decimal").Decimal("830")), ("aero.drag_area_m2", True),
-    ("tyre.mu", 1.7j), ("powertrain.gear_ratios", "12,9,7"),
-    ("powertrain.gear_ratios", [12.0, None, 7.0]), ("powertrain.engine_rpm", None),
-    ("brakes.bias_front", np.array(["0.58"])),
-])
+@pytest.mark.parametrize(
+    "field,value",
+    [
+        ("chassis.mass_kg", [830.0]),
+        ("chassis.mass_kg", "830"),
+        ("chassis.mass_kg", None),
+        ("chassis.mass_kg", __import__("decimal").Decimal("830")),
+        ("aero.drag_area_m2", True),
+        ("tyre.mu", 1.7j),
+        ("powertrain.gear_ratios", "12,9,7"),
+        ("powertrain.gear_ratios", [12.0, None, 7.0]),
+        ("powertrain.engine_rpm", None),
+        ("brakes.bias_front", np.array(["0.58"])),
+    ],
+)
 def test_parameters_of_the_wrong_type_raise_naming_the_field(params, field, value):
     group, name = field.split(".")
     owner = type(getattr(params, group)).__name__

@@ -21,8 +21,14 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def run_script(name, *args, timeout=600, env_extra=None):
     env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"), **(env_extra or {}))
-    return subprocess.run([sys.executable, str(ROOT / name), *map(str, args)], cwd=ROOT,
-                          env=env, capture_output=True, text=True, timeout=timeout)
+    return subprocess.run(
+        [sys.executable, str(ROOT / name), *map(str, args)],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
 
 
 # --- Loss pieces ------------------------------------------------------------------------
@@ -47,8 +53,7 @@ def test_gae_on_a_hand_computed_rollout():
 
 
 def test_clipped_objective_on_a_hand_computed_batch():
-    cfg = ppo_jax.PPOConfig(pi_hidden=(4,), vf_hidden=(4,), clip_eps=0.2, vf_coef=0.0,
-                            ent_coef=0.0)
+    cfg = ppo_jax.PPOConfig(pi_hidden=(4,), vf_hidden=(4,), clip_eps=0.2, vf_coef=0.0, ent_coef=0.0)
     net = ppo_jax.init_network(jax.random.PRNGKey(0), cfg)
     obs = jax.random.normal(jax.random.PRNGKey(1), (4, core.OBS_SIZE))
     mean = ppo_jax.mlp_apply(net["pi"], obs, "tanh")
@@ -76,11 +81,9 @@ def test_gaussian_log_prob_matches_scipy():
     log_std = np.array([-1.0, -0.5, 0.2])
     x = np.array([0.0, 0.2, 0.5])
     expected = norm.logpdf(x, mean, np.exp(log_std)).sum()
-    assert float(ppo_jax.gaussian_log_prob(mean, log_std, x)) == pytest.approx(expected,
-                                                                                rel=1e-6)
+    assert float(ppo_jax.gaussian_log_prob(mean, log_std, x)) == pytest.approx(expected, rel=1e-6)
     entropy = norm.entropy(mean, np.exp(log_std)).sum()
-    assert float(ppo_jax.gaussian_entropy(jnp.asarray(log_std))) == pytest.approx(entropy,
-                                                                                  rel=1e-6)
+    assert float(ppo_jax.gaussian_entropy(jnp.asarray(log_std))) == pytest.approx(entropy, rel=1e-6)
 
 
 def test_running_observation_statistics_match_numpy():
@@ -112,15 +115,17 @@ def test_exported_sb3_policy_acts_exactly_as_the_jax_policy():
     net = ppo_jax.init_network(jax.random.PRNGKey(3), cfg)
     # Non-trivial weights and normalisation, so that the folding is exercised.
     net = jax.tree_util.tree_map(
-        lambda x: x + 0.3 * jax.random.normal(jax.random.PRNGKey(x.size), x.shape), net)
+        lambda x: x + 0.3 * jax.random.normal(jax.random.PRNGKey(x.size), x.shape), net
+    )
     rng = np.random.default_rng(0)
     raw = rng.normal(0.3, 2.0, (1000, core.OBS_SIZE)).astype(np.float32)
     stats = ppo_jax.obs_stats_update(ppo_jax.obs_stats_init(), jnp.asarray(raw[:500]))
     env = F1LapEnv("seed_sector")
     model = ppo_jax.to_sb3(net, stats, cfg, env)
     sb3_actions, _ = model.predict(raw, deterministic=True)
-    jax_actions = jax.vmap(lambda o: ppo_jax.policy_apply(
-        ppo_jax.acting_policy(net, stats), o))(jnp.asarray(raw))
+    jax_actions = jax.vmap(lambda o: ppo_jax.policy_apply(ppo_jax.acting_policy(net, stats), o))(
+        jnp.asarray(raw)
+    )
     np.testing.assert_allclose(sb3_actions, np.asarray(jax_actions), atol=2e-5)
     assert np.abs(np.asarray(jax_actions)).max() > 0.5  # the test sees real actions
     import torch
@@ -130,8 +135,7 @@ def test_exported_sb3_policy_acts_exactly_as_the_jax_policy():
     offset, scale = ppo_jax.obs_scale(stats)
     v_jax = ppo_jax.mlp_apply(net["vf"], (jnp.asarray(raw[:50]) - offset) / scale, "tanh")
     np.testing.assert_allclose(v, np.asarray(v_jax)[:, 0], rtol=1e-4, atol=1e-4)
-    np.testing.assert_allclose(model.policy.log_std.detach().numpy(), net["log_std"],
-                               rtol=1e-6)
+    np.testing.assert_allclose(model.policy.log_std.detach().numpy(), net["log_std"], rtol=1e-6)
     env.close()
 
 
@@ -148,8 +152,11 @@ def test_start_anywhere_spreads_starts_at_the_reference_speed():
     # Uniform over the track: every tenth of it holds some starts.
     hist, _ = np.histogram(s, bins=10, range=(0, float(track.length_m)))
     assert hist.min() > 5
-    ref = np.interp(s, np.arange(len(params.ref_speed_mps)) * float(track.ds_m),
-                    np.asarray(params.ref_speed_mps))
+    ref = np.interp(
+        s,
+        np.arange(len(params.ref_speed_mps)) * float(track.ds_m),
+        np.asarray(params.ref_speed_mps),
+    )
     np.testing.assert_allclose(np.asarray(states.vehicle.vx_mps), ref, rtol=1e-4)
     # The time limit is the lap factor x the reference time still to go.
     to_go = float(params.ref_lap_time_s) - np.asarray(core.ref_time(params, jnp.asarray(s)))
@@ -214,8 +221,9 @@ def test_training_improves_the_return_on_a_tiny_budget():
     """A few PPO iterations must raise the batch reward of the fresh policy (it learns
     something) and every metric stays finite."""
     cfg = ppo_jax.PPOConfig(num_envs=64, num_steps=32, num_minibatches=4, updates_per_call=15)
-    params = core.make_params(tracks.get("seed_sector"), start="anywhere", crash_forfeit="gain",
-                              randomize_start=True)
+    params = core.make_params(
+        tracks.get("seed_sector"), start="anywhere", crash_forfeit="gain", randomize_start=True
+    )
     init = ppo_jax.make_init(cfg, params, 45)
     chunk = ppo_jax.make_train_chunk(cfg, params, 45, 1)
     state = init(jax.vmap(jax.random.PRNGKey)(jnp.arange(1)))
@@ -242,20 +250,42 @@ def test_sharded_training_over_two_devices_runs(tmp_path):
         "assert len(st.obs.sharding.device_set) == 2\n"
         "st, m = ppo_jax.make_train_chunk(cfg, p, 4, 2)(st)\n"
         "assert np.isfinite(np.asarray(m['reward'])).all()\n"
-        "print('ok')\n")
+        "print('ok')\n"
+    )
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2")
-    proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env,
-                          capture_output=True, text=True, timeout=600)
+    proc = subprocess.run(
+        [sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True, timeout=600
+    )
     assert proc.returncode == 0 and "ok" in proc.stdout, proc.stderr[-3000:]
 
 
 @pytest.fixture(scope="module")
 def jax_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("jaxrun") / "ppo"
-    proc = run_script("train.py", "--algo", "ppo", "--backend", "jax", "--seeds", 0, 1,
-                      "--n-envs", 16, "--timesteps", 16 * 32 * 20 * 2, "--eval-freq", 1,
-                      "--eval-episodes", 2, "--checkpoint-freq", 10000, "--out", out,
-                      "--verbose", 0)
+    proc = run_script(
+        "train.py",
+        "--algo",
+        "ppo",
+        "--backend",
+        "jax",
+        "--seeds",
+        0,
+        1,
+        "--n-envs",
+        16,
+        "--timesteps",
+        16 * 32 * 20 * 2,
+        "--eval-freq",
+        1,
+        "--eval-episodes",
+        2,
+        "--checkpoint-freq",
+        10000,
+        "--out",
+        out,
+        "--verbose",
+        0,
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     return out
 
@@ -264,8 +294,13 @@ def jax_run(tmp_path_factory):
 def test_jax_run_writes_models_records_and_curves(jax_run):
     for seed in (0, 1):
         folder = jax_run / f"seed_{seed}"
-        for name in ("final_model.zip", "best_model.zip", "run.json", "curve.csv",
-                     "learning_curve.png"):
+        for name in (
+            "final_model.zip",
+            "best_model.zip",
+            "run.json",
+            "curve.csv",
+            "learning_curve.png",
+        ):
             assert (folder / name).stat().st_size > 0, (seed, name)
         rec = json.loads((folder / "run.json").read_text())
         assert rec["backend"] == "jax" and rec["seed"] == seed and rec["status"] == "finished"
@@ -285,9 +320,20 @@ def test_jax_model_loads_with_plain_sb3_and_in_evaluate(jax_run, tmp_path):
     model = PPO.load(jax_run / "seed_0" / "final_model.zip", device="cpu")
     assert model.observation_space.shape == (core.OBS_SIZE,)
     out = tmp_path / "eval"
-    proc = run_script("evaluate.py", "--policy", jax_run / "seed_0" / "final_model.zip",
-                      "--track", "seed_sector", "--episodes", 1, "--no-video", "--no-optimal",
-                      "--out", out, timeout=300)
+    proc = run_script(
+        "evaluate.py",
+        "--policy",
+        jax_run / "seed_0" / "final_model.zip",
+        "--track",
+        "seed_sector",
+        "--episodes",
+        1,
+        "--no-video",
+        "--no-optimal",
+        "--out",
+        out,
+        timeout=300,
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["drivers"]["final_model"]["episodes"] == 1
@@ -296,33 +342,60 @@ def test_jax_model_loads_with_plain_sb3_and_in_evaluate(jax_run, tmp_path):
 @pytest.mark.slow
 def test_jax_resume_continues_the_run(jax_run, tmp_path):
     out = tmp_path / "resumed"
-    proc = run_script("train.py", "--algo", "ppo", "--backend", "jax", "--seeds", 0, 1,
-                      "--n-envs", 16, "--timesteps", 16 * 32 * 20 * 3, "--eval-freq", 1,
-                      "--eval-episodes", 2, "--out", out, "--resume",
-                      jax_run / "checkpoint.npz", "--verbose", 0)
+    proc = run_script(
+        "train.py",
+        "--algo",
+        "ppo",
+        "--backend",
+        "jax",
+        "--seeds",
+        0,
+        1,
+        "--n-envs",
+        16,
+        "--timesteps",
+        16 * 32 * 20 * 3,
+        "--eval-freq",
+        1,
+        "--eval-episodes",
+        2,
+        "--out",
+        out,
+        "--resume",
+        jax_run / "checkpoint.npz",
+        "--verbose",
+        0,
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     rec = json.loads((out / "seed_1" / "run.json").read_text())
     assert rec["timesteps"] == 16 * 32 * 20 * 3 and len(rec["evaluations"]) == 3
 
 
-@pytest.mark.parametrize("args, message", [
-    (["--backend", "tpu"], "invalid choice: 'tpu'"),
-    (["--backend", "jax", "--seeds", "0", "one"], "invalid int value: 'one'"),
-    (["--backend", "jax", "--seeds", "1", "1"], "repeated seed"),
-    (["--backend", "jax", "--algo", "sac"], "trains ppo only"),
-    (["--backend", "jax", "--warm-start", "qss"], "--warm-start is for --backend sb3"),
-    (["--backend", "sb3", "--seeds", "0", "1"], "--seeds is for --backend jax"),
-    (["--backend", "jax", "--resume", "RUN/final_model.zip"], "SB3 checkpoint"),
-    (["--backend", "sb3", "--resume", "RUN/checkpoint.npz"], "jax-backend checkpoint"),
-    (["--backend", "jax", "--resume", "BAD/checkpoint.npz"], "not a jax-backend checkpoint"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--backend", "tpu"], "invalid choice: 'tpu'"),
+        (["--backend", "jax", "--seeds", "0", "one"], "invalid int value: 'one'"),
+        (["--backend", "jax", "--seeds", "1", "1"], "repeated seed"),
+        (["--backend", "jax", "--algo", "sac"], "trains ppo only"),
+        (["--backend", "jax", "--warm-start", "qss"], "--warm-start is for --backend sb3"),
+        (["--backend", "sb3", "--seeds", "0", "1"], "--seeds is for --backend jax"),
+        (["--backend", "jax", "--resume", "RUN/final_model.zip"], "SB3 checkpoint"),
+        (["--backend", "sb3", "--resume", "RUN/checkpoint.npz"], "jax-backend checkpoint"),
+        (["--backend", "jax", "--resume", "BAD/checkpoint.npz"], "not a jax-backend checkpoint"),
+    ],
+)
 @pytest.mark.slow
 def test_jax_backend_bad_input_exits_2_with_one_line(jax_run, tmp_path, args, message):
     bad = tmp_path / "bad"
     bad.mkdir()
     (bad / "checkpoint.npz").write_text("not a checkpoint")
-    args = [a.replace("RUN", str(jax_run / "seed_0") if a.endswith(".zip") else str(jax_run))
-            .replace("BAD", str(bad)) for a in args]
+    args = [
+        a.replace("RUN", str(jax_run / "seed_0") if a.endswith(".zip") else str(jax_run)).replace(
+            "BAD", str(bad)
+        )
+        for a in args
+    ]
     if "--algo" not in args:
         args = ["--algo", "ppo", *args]
     out = tmp_path / "out"

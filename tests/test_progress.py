@@ -48,8 +48,14 @@ def test_the_optimal_lap_solve_reports_its_iterations(monkeypatch, capsys):
     pytest.importorskip("tqdm")
     monkeypatch.setenv("F1LAP_PROGRESS", "1")
     corners = [c for c in tracks.SEED_SECTOR_CORNERS if c[3] <= 600.0]
-    track = Track.from_corners(corners, 600.0, tracks.HALF_WIDTH_M, False, name="first_600m",
-                               start_speed_mps=tracks.SEED_SECTOR_START_SPEED_MPS)
+    track = Track.from_corners(
+        corners,
+        600.0,
+        tracks.HALF_WIDTH_M,
+        False,
+        name="first_600m",
+        start_speed_mps=tracks.SEED_SECTOR_START_SPEED_MPS,
+    )
     lap = optimal.min_time_lap(track, ds_m=20.0, cache=False, max_iter=4, gear_iterations=1)
     assert lap.status == "Maximum_Iterations_Exceeded"
     err = capsys.readouterr().err

@@ -61,8 +61,12 @@ def lap_trajectory(track, speed_mps=60.0, rate_hz=20.0, duration_s=1.0):
     t = np.arange(0.0, duration_s + 1e-9, 1.0 / rate_hz)
     s = (10.0 + speed_mps * t) % track.length_m
     yaw = np.interp(s, track.s_m, np.unwrap(track.heading_rad))
-    return dict(t_s=t, x_m=np.interp(s, track.s_m, track.x_m),
-                y_m=np.interp(s, track.s_m, track.y_m), yaw_rad=yaw)
+    return dict(
+        t_s=t,
+        x_m=np.interp(s, track.s_m, track.x_m),
+        y_m=np.interp(s, track.s_m, track.y_m),
+        yaw_rad=yaw,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -80,8 +84,14 @@ def test_render_trajectory_frames_and_mp4(track, tmp_path):
     traj = lap_trajectory(track, duration_s=1.0)
     n = len(traj["t_s"])
     frames = render.render_trajectory(
-        track, **traj, steer_rad=np.full(n, 0.05), speed_mps=np.full(n, 60.0),
-        gear=np.full(n, 6), fps=10, width=W, height=H,
+        track,
+        **traj,
+        steer_rad=np.full(n, 0.05),
+        speed_mps=np.full(n, 60.0),
+        gear=np.full(n, 6),
+        fps=10,
+        width=W,
+        height=H,
     )
     assert len(frames) == 11  # 1 s at 10 frames/s, both ends included
     for f in frames:
@@ -89,8 +99,8 @@ def test_render_trajectory_frames_and_mp4(track, tmp_path):
     f0 = frames[0].astype(float)
     assert f0.std() > 20.0
     # Chase camera: sky on top, road and car at the bottom centre; they must differ clearly.
-    sky = f0[: H // 8, W // 3: 2 * W // 3].mean(axis=(0, 1))
-    road = f0[3 * H // 4:, 2 * W // 5: 3 * W // 5].mean(axis=(0, 1))
+    sky = f0[: H // 8, W // 3 : 2 * W // 3].mean(axis=(0, 1))
+    road = f0[3 * H // 4 :, 2 * W // 5 : 3 * W // 5].mean(axis=(0, 1))
     assert np.abs(sky - road).sum() > 60.0
     assert sky[2] > sky[0]  # the top is sky blue, not grass or road
     assert not np.array_equal(frames[0], frames[-1])  # the clock and the trail move
@@ -104,8 +114,11 @@ def test_render_trajectory_frames_and_mp4(track, tmp_path):
 
 def test_time_scale_and_max_frames(track):
     traj = lap_trajectory(track, duration_s=2.0)
-    frames = list(render.trajectory_frames(track, **traj, fps=5, time_scale=4.0, width=W,
-                                           height=H, inset=False))
+    frames = list(
+        render.trajectory_frames(
+            track, **traj, fps=5, time_scale=4.0, width=W, height=H, inset=False
+        )
+    )
     assert len(frames) == 3  # sim times 0.0, 0.8, 1.6 s
     frames = render.render_trajectory(track, **traj, fps=30, max_frames=2, width=W, height=H)
     assert len(frames) == 2

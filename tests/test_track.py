@@ -28,8 +28,8 @@ SEED_CORNERS = [  # the seed's corner table, docs/physics.md#track-geometry
     (350.0, 430.0, 520.0, 600.0, +150.0),
     (800.0, 840.0, 900.0, 950.0, +40.0),
     (980.0, 1010.0, 1040.0, 1080.0, -40.0),
-    (1300., 1360., 1440., 1500., -25.0),
-    (1900., 1990., 2200., 2300., +200.0),
+    (1300.0, 1360.0, 1440.0, 1500.0, -25.0),
+    (1900.0, 1990.0, 2200.0, 2300.0, +200.0),
 ]
 CLOSED_TRACKS = ["gp_circuit", "short_circuit"]
 
@@ -63,11 +63,14 @@ def count_self_intersections(x, y):
     i, j = i[keep], j[keep]
 
     def orient(p1, p2, p3):
-        return np.sign((p2[:, 0] - p1[:, 0]) * (p3[:, 1] - p1[:, 1])
-                       - (p2[:, 1] - p1[:, 1]) * (p3[:, 0] - p1[:, 0]))
+        return np.sign(
+            (p2[:, 0] - p1[:, 0]) * (p3[:, 1] - p1[:, 1])
+            - (p2[:, 1] - p1[:, 1]) * (p3[:, 0] - p1[:, 0])
+        )
 
-    crosses = ((orient(a[i], b[i], a[j]) * orient(a[i], b[i], b[j]) < 0)
-               & (orient(a[j], b[j], a[i]) * orient(a[j], b[j], b[i]) < 0))
+    crosses = (orient(a[i], b[i], a[j]) * orient(a[i], b[i], b[j]) < 0) & (
+        orient(a[j], b[j], a[i]) * orient(a[j], b[j], b[i]) < 0
+    )
     return int(np.count_nonzero(crosses))
 
 
@@ -84,7 +87,7 @@ def corner_runs(track):
         ends.append(len(k) - 1)
     runs = []
     for i0, i1 in zip(starts, ends):
-        seg = k[i0:i1 + 1]
+        seg = k[i0 : i1 + 1]
         peak = seg[np.argmax(np.abs(seg))]
         runs.append((track.s_m[i0], track.s_m[i1], 1.0 / peak))
     return runs
@@ -173,14 +176,26 @@ def test_from_corners_reproduces_seed_curvature_and_centreline():
 
 
 def test_per_side_widths():
-    track = Track.from_corners([], 100.0, None, False, start_speed_mps=0.0,
-                               half_width_left_m=4.0,
-                               half_width_right_m=np.linspace(5.0, 7.0, 101))
+    track = Track.from_corners(
+        [],
+        100.0,
+        None,
+        False,
+        start_speed_mps=0.0,
+        half_width_left_m=4.0,
+        half_width_right_m=np.linspace(5.0, 7.0, 101),
+    )
     np.testing.assert_array_equal(track.half_width_left_m, 4.0)
     left, right = track.half_widths(50.0)
     assert left == 4.0 and right == pytest.approx(6.0)
-    track = Track.from_curvature([0.0, 50.0, 100.0], [0.0, 0.0, 0.0], [3.0, 4.0, 5.0], False,
-                                 start_speed_mps=0.0, half_width_right_m=2.5)
+    track = Track.from_curvature(
+        [0.0, 50.0, 100.0],
+        [0.0, 0.0, 0.0],
+        [3.0, 4.0, 5.0],
+        False,
+        start_speed_mps=0.0,
+        half_width_right_m=2.5,
+    )
     left, right = track.half_widths(np.array([25.0, 75.0]))
     np.testing.assert_allclose(left, [3.5, 4.5])
     np.testing.assert_allclose(right, [2.5, 2.5])
@@ -209,8 +224,7 @@ def test_from_csv_recovers_ellipse_length_curvature_and_widths():
     np.testing.assert_allclose(track.curvature_1pm, kappa, rtol=2e-3)
     np.testing.assert_allclose((track.x_m / a) ** 2 + (track.y_m / b) ** 2, 1.0, atol=1e-6)
     np.testing.assert_allclose(track.half_width_left_m, 5.0 + np.cos(theta), atol=1e-3)
-    np.testing.assert_allclose(track.half_width_right_m, 6.0 + 0.5 * np.sin(2 * theta),
-                               atol=1e-3)
+    np.testing.assert_allclose(track.half_width_right_m, 6.0 + 0.5 * np.sin(2 * theta), atol=1e-3)
     gap, heading_gap = track.closure_error()
     assert gap < 1e-9 and heading_gap < 1e-9
     assert track.heading_rad[-1] - track.heading_rad[0] == pytest.approx(2 * math.pi)
@@ -270,8 +284,9 @@ def test_closed_tracks_wrap_s(name):
     s = np.random.default_rng(4).uniform(0.0, L, 100)
     for shift in (L, 3 * L, -L):
         np.testing.assert_allclose(track.curvature(s + shift), track.curvature(s), atol=1e-12)
-        np.testing.assert_allclose(track.centerline(s + shift)[:2], track.centerline(s)[:2],
-                                   atol=1e-6)
+        np.testing.assert_allclose(
+            track.centerline(s + shift)[:2], track.centerline(s)[:2], atol=1e-6
+        )
         np.testing.assert_allclose(track.half_widths(s + shift), track.half_widths(s))
     assert track.centerline(L)[:2] == pytest.approx(track.centerline(0.0)[:2])
 
@@ -353,9 +368,12 @@ def test_gp_circuit_features():
     assert np.any(np.abs(radii) <= 25.0), "hairpin"
     assert np.any((np.abs(radii) >= 150.0) & (np.abs(radii) <= 400.0)), "sweeper"
     chicane = [
-        (a, b) for a, b in zip(runs[:-1], runs[1:])
-        if a[2] * b[2] < 0 and b[0] - a[1] <= 200.0
-        and 30.0 <= abs(a[2]) <= 50.0 and 30.0 <= abs(b[2]) <= 50.0
+        (a, b)
+        for a, b in zip(runs[:-1], runs[1:])
+        if a[2] * b[2] < 0
+        and b[0] - a[1] <= 200.0
+        and 30.0 <= abs(a[2]) <= 50.0
+        and 30.0 <= abs(b[2]) <= 50.0
     ]
     assert chicane, "chicane"
 
@@ -383,44 +401,50 @@ def corners_with(index, row):
     return rows
 
 
-@pytest.mark.parametrize("corners, field", [
-    (corners_with(2, (940.0, 1010.0, 1040.0, 1080.0, -40.0)), r"corners\[2\]"),  # overlap
-    (list(reversed(SEED_CORNERS)), r"corners\[1\]"),                            # unsorted
-    (corners_with(0, (350.0, 430.0, 520.0, 600.0)), r"corners\[0\]"),           # 4 values
-    (corners_with(0, (350.0, 430.0, float("nan"), 600.0, 150.0)), r"corners\[0\]"),
-    (corners_with(0, (350.0, 430.0, 520.0, float("inf"), 150.0)), r"corners\[0\]"),
-    (corners_with(1, (800.0, 840.0, 900.0, 950.0, 0.0)), r"corners\[1\]"),     # R = 0
-    (corners_with(1, (800.0, 900.0, 840.0, 950.0, 40.0)), r"corners\[1\]"),    # order
-    (corners_with(1, (800.0, 800.0, 800.0, 800.0, 40.0)), r"corners\[1\]"),    # empty
-    (corners_with(0, (-10.0, 430.0, 520.0, 600.0, 150.0)), r"corners\[0\]"),   # before 0
-    (corners_with(4, (1900., 1990., 2200., 3200., 200.0)), r"corners\[4\]"),   # beyond L
-    ([("a", 1, 2, 3, 4)], r"corners\[0\]"),
-    (42, "corners"),
-])
+@pytest.mark.parametrize(
+    "corners, field",
+    [
+        (corners_with(2, (940.0, 1010.0, 1040.0, 1080.0, -40.0)), r"corners\[2\]"),  # overlap
+        (list(reversed(SEED_CORNERS)), r"corners\[1\]"),  # unsorted
+        (corners_with(0, (350.0, 430.0, 520.0, 600.0)), r"corners\[0\]"),  # 4 values
+        (corners_with(0, (350.0, 430.0, float("nan"), 600.0, 150.0)), r"corners\[0\]"),
+        (corners_with(0, (350.0, 430.0, 520.0, float("inf"), 150.0)), r"corners\[0\]"),
+        (corners_with(1, (800.0, 840.0, 900.0, 950.0, 0.0)), r"corners\[1\]"),  # R = 0
+        (corners_with(1, (800.0, 900.0, 840.0, 950.0, 40.0)), r"corners\[1\]"),  # order
+        (corners_with(1, (800.0, 800.0, 800.0, 800.0, 40.0)), r"corners\[1\]"),  # empty
+        (corners_with(0, (-10.0, 430.0, 520.0, 600.0, 150.0)), r"corners\[0\]"),  # before 0
+        (corners_with(4, (1900.0, 1990.0, 2200.0, 3200.0, 200.0)), r"corners\[4\]"),  # beyond L
+        ([("a", 1, 2, 3, 4)], r"corners\[0\]"),
+        (42, "corners"),
+    ],
+)
 def test_bad_corners(corners, field):
     with pytest.raises(ValueError, match=field):
         Track.from_corners(corners, **GOOD)
 
 
-@pytest.mark.parametrize("override, field", [
-    (dict(length_m=0.0), "length_m"),
-    (dict(length_m=-5.0), "length_m"),
-    (dict(length_m=float("nan")), "length_m"),
-    (dict(ds_m=0.0), "ds_m"),
-    (dict(ds_m=float("inf")), "ds_m"),
-    (dict(half_width_m=0.0), "half_width_m"),
-    (dict(half_width_m=-1.0), "half_width_m"),
-    (dict(half_width_m=float("nan")), "half_width_m"),
-    (dict(half_width_m=np.full(50, 6.0)), "half_width_m"),
-    (dict(half_width_m=None), "half_width_m"),
-    (dict(half_width_left_m=-1.0), "half_width_left_m"),
-    (dict(half_width_right_m=np.full(3101, np.inf)), "half_width_right_m"),
-    (dict(start_speed_mps=None), "start_speed_mps"),
-    (dict(start_speed_mps=-1.0), "start_speed_mps"),
-    (dict(start_speed_mps=float("nan")), "start_speed_mps"),
-    (dict(closed="yes"), "closed"),
-    (dict(name=""), "name"),
-])
+@pytest.mark.parametrize(
+    "override, field",
+    [
+        (dict(length_m=0.0), "length_m"),
+        (dict(length_m=-5.0), "length_m"),
+        (dict(length_m=float("nan")), "length_m"),
+        (dict(ds_m=0.0), "ds_m"),
+        (dict(ds_m=float("inf")), "ds_m"),
+        (dict(half_width_m=0.0), "half_width_m"),
+        (dict(half_width_m=-1.0), "half_width_m"),
+        (dict(half_width_m=float("nan")), "half_width_m"),
+        (dict(half_width_m=np.full(50, 6.0)), "half_width_m"),
+        (dict(half_width_m=None), "half_width_m"),
+        (dict(half_width_left_m=-1.0), "half_width_left_m"),
+        (dict(half_width_right_m=np.full(3101, np.inf)), "half_width_right_m"),
+        (dict(start_speed_mps=None), "start_speed_mps"),
+        (dict(start_speed_mps=-1.0), "start_speed_mps"),
+        (dict(start_speed_mps=float("nan")), "start_speed_mps"),
+        (dict(closed="yes"), "closed"),
+        (dict(name=""), "name"),
+    ],
+)
 def test_bad_corner_track_arguments(override, field):
     with pytest.raises(ValueError, match=field):
         Track.from_corners(SEED_CORNERS, **{**GOOD, **override})
@@ -445,18 +469,21 @@ def test_closed_track_start_speed_is_rejected():
         Track.from_curvature(s, np.full(s.shape, 1 / 50.0), 6.0, True, start_speed_mps=50.0)
 
 
-@pytest.mark.parametrize("s, k, field", [
-    ([0.0, 1.0, 2.0], [[0.0, 0.0, 0.0]], "curvature_1pm"),        # 2-D
-    ([0.0, 1.0, 2.0], [0.0, 0.0], "curvature_1pm"),               # length mismatch
-    ([0.0, 1.0, 2.0], [0.0, float("nan"), 0.0], "curvature_1pm"),
-    ([0.0, 1.0, float("inf")], [0.0, 0.0, 0.0], "s_m"),
-    ([[0.0, 1.0, 2.0]], [0.0, 0.0, 0.0], "s_m"),
-    ([1.0, 2.0, 3.0], [0.0, 0.0, 0.0], "s_m"),                    # not from 0
-    ([0.0, 2.0, 1.0], [0.0, 0.0, 0.0], "s_m"),                    # not increasing
-    ([0.0, 1.0, 1.0], [0.0, 0.0, 0.0], "s_m"),
-    ([0.0], [0.0], "s_m"),
-    (5.0, 0.0, "s_m"),
-])
+@pytest.mark.parametrize(
+    "s, k, field",
+    [
+        ([0.0, 1.0, 2.0], [[0.0, 0.0, 0.0]], "curvature_1pm"),  # 2-D
+        ([0.0, 1.0, 2.0], [0.0, 0.0], "curvature_1pm"),  # length mismatch
+        ([0.0, 1.0, 2.0], [0.0, float("nan"), 0.0], "curvature_1pm"),
+        ([0.0, 1.0, float("inf")], [0.0, 0.0, 0.0], "s_m"),
+        ([[0.0, 1.0, 2.0]], [0.0, 0.0, 0.0], "s_m"),
+        ([1.0, 2.0, 3.0], [0.0, 0.0, 0.0], "s_m"),  # not from 0
+        ([0.0, 2.0, 1.0], [0.0, 0.0, 0.0], "s_m"),  # not increasing
+        ([0.0, 1.0, 1.0], [0.0, 0.0, 0.0], "s_m"),
+        ([0.0], [0.0], "s_m"),
+        (5.0, 0.0, "s_m"),
+    ],
+)
 def test_bad_curvature_samples(s, k, field):
     with pytest.raises(ValueError, match=field):
         Track.from_curvature(s, k, 6.0, False, start_speed_mps=1.0)
@@ -467,8 +494,9 @@ def test_bad_sampled_widths_and_seam():
     with pytest.raises(ValueError, match="half_width_m"):
         Track.from_curvature(s, [0.0] * 3, [6.0, 6.0], False, start_speed_mps=1.0)
     with pytest.raises(ValueError, match="half_width_left_m"):
-        Track.from_curvature(s, [0.0] * 3, 6.0, False, start_speed_mps=1.0,
-                             half_width_left_m=[6.0, 0.0, 6.0])
+        Track.from_curvature(
+            s, [0.0] * 3, 6.0, False, start_speed_mps=1.0, half_width_left_m=[6.0, 0.0, 6.0]
+        )
     radius = 50.0
     s = np.linspace(0.0, 2 * math.pi * radius, 5)
     k = np.full(5, 1 / radius)
@@ -489,21 +517,35 @@ def ellipse_rows(n=20):
     return [(300 * math.cos(a), 200 * math.sin(a), 6.0, 6.0) for a in t]
 
 
-@pytest.mark.parametrize("header, rows, field", [
-    ("# x_m,y_m,w_tr_right_m", [r[:3] for r in ellipse_rows()], "w_tr_left_m"),
-    ("# x_m,w_tr_right_m,w_tr_left_m", [r[1:] for r in ellipse_rows()], "y_m"),
-    ("300,0,6,6", ellipse_rows()[1:], "x_m"),  # no header
-    ("# x_m,y_m,w_tr_right_m,w_tr_left_m",
-     [(float("nan"), 1.0, 6.0, 6.0)] + ellipse_rows()[1:], "x_m"),
-    ("# x_m,y_m,w_tr_right_m,w_tr_left_m",
-     ellipse_rows()[:5] + [(0.0, 200.0, float("nan"), 6.0)] + ellipse_rows()[6:],
-     "w_tr_right_m"),
-    ("# x_m,y_m,w_tr_right_m,w_tr_left_m",
-     ellipse_rows()[:5] + [(0.0, 200.0, 6.0, -1.0)] + ellipse_rows()[6:], "w_tr_left_m"),
-    ("# x_m,y_m,w_tr_right_m,w_tr_left_m", ellipse_rows(5), "x_m"),  # too few points
-    ("# x_m,y_m,w_tr_right_m,w_tr_left_m",
-     ellipse_rows()[:3] + ellipse_rows()[2:], "x_m"),                  # duplicate point
-])
+@pytest.mark.parametrize(
+    "header, rows, field",
+    [
+        ("# x_m,y_m,w_tr_right_m", [r[:3] for r in ellipse_rows()], "w_tr_left_m"),
+        ("# x_m,w_tr_right_m,w_tr_left_m", [r[1:] for r in ellipse_rows()], "y_m"),
+        ("300,0,6,6", ellipse_rows()[1:], "x_m"),  # no header
+        (
+            "# x_m,y_m,w_tr_right_m,w_tr_left_m",
+            [(float("nan"), 1.0, 6.0, 6.0)] + ellipse_rows()[1:],
+            "x_m",
+        ),
+        (
+            "# x_m,y_m,w_tr_right_m,w_tr_left_m",
+            ellipse_rows()[:5] + [(0.0, 200.0, float("nan"), 6.0)] + ellipse_rows()[6:],
+            "w_tr_right_m",
+        ),
+        (
+            "# x_m,y_m,w_tr_right_m,w_tr_left_m",
+            ellipse_rows()[:5] + [(0.0, 200.0, 6.0, -1.0)] + ellipse_rows()[6:],
+            "w_tr_left_m",
+        ),
+        ("# x_m,y_m,w_tr_right_m,w_tr_left_m", ellipse_rows(5), "x_m"),  # too few points
+        (
+            "# x_m,y_m,w_tr_right_m,w_tr_left_m",
+            ellipse_rows()[:3] + ellipse_rows()[2:],
+            "x_m",
+        ),  # duplicate point
+    ],
+)
 def test_bad_csv(tmp_path, header, rows, field):
     path = write_csv(tmp_path / "bad.csv", header, rows)
     with pytest.raises(ValueError, match=field):
@@ -575,6 +617,9 @@ def test_csv_centreline_that_crosses_itself_warns_where(tmp_path):
 
 def test_csv_of_collinear_points_is_rejected_naming_where_it_turns_back(tmp_path):
     rows = [(x, 0.0, 5.0, 5.0) for x in np.arange(0.0, 500.0, 10.0)]
-    with pytest.raises(ValueError, match=r"x_m, y_m: the centreline turns back on itself at s = "
-                                         r"\d+ m"):
+    with pytest.raises(
+        ValueError,
+        match=r"x_m, y_m: the centreline turns back on itself at s = "
+        r"\d+ m",
+    ):
         Track.from_csv(write_csv(tmp_path / "line.csv", HEADER, rows))

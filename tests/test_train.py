@@ -23,17 +23,41 @@ PRETRAINED_DIR = ROOT / "agents" / "pretrained"
 def run_script(name, *args, timeout=600):
     env = dict(os.environ)
     env.setdefault("MUJOCO_GL", "egl")
-    return subprocess.run([sys.executable, str(ROOT / name), *map(str, args)], cwd=ROOT,
-                          env=env, capture_output=True, text=True, timeout=timeout)
+    return subprocess.run(
+        [sys.executable, str(ROOT / name), *map(str, args)],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
 
 
 @pytest.fixture(scope="module")
 def ppo_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("train") / "ppo"
-    proc = run_script("train.py", "--algo", "ppo", "--track", "short_circuit",
-                      "--timesteps", 2048, "--n-envs", 2, "--eval-freq", 0,
-                      "--eval-episodes", 1, "--checkpoint-freq", 1024, "--out", out,
-                      "--no-progress-bar", "--verbose", 0)
+    proc = run_script(
+        "train.py",
+        "--algo",
+        "ppo",
+        "--track",
+        "short_circuit",
+        "--timesteps",
+        2048,
+        "--n-envs",
+        2,
+        "--eval-freq",
+        0,
+        "--eval-episodes",
+        1,
+        "--checkpoint-freq",
+        1024,
+        "--out",
+        out,
+        "--no-progress-bar",
+        "--verbose",
+        0,
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     return out
 
@@ -53,10 +77,20 @@ def test_ppo_run_writes_model_record_and_logs(ppo_run):
 
 def test_trained_model_loads_in_evaluate(ppo_run, tmp_path):
     out = tmp_path / "eval"
-    proc = run_script("evaluate.py", "--policy", ppo_run / "final_model.zip",
-                      "--track", "short_circuit", "--episodes", 1, "--no-video", "--no-optimal",
-                      "--out", out,
-                      timeout=300)
+    proc = run_script(
+        "evaluate.py",
+        "--policy",
+        ppo_run / "final_model.zip",
+        "--track",
+        "short_circuit",
+        "--episodes",
+        1,
+        "--no-video",
+        "--no-optimal",
+        "--out",
+        out,
+        timeout=300,
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     metrics = json.loads((out / "metrics.json").read_text())
     driver = metrics["drivers"]["final_model"]
@@ -66,10 +100,30 @@ def test_trained_model_loads_in_evaluate(ppo_run, tmp_path):
 def test_resume_continues_from_a_checkpoint(ppo_run, tmp_path):
     ckpt = sorted((ppo_run / "checkpoints").glob("*_steps.zip"))[0]
     out = tmp_path / "resumed"
-    proc = run_script("train.py", "--algo", "ppo", "--track", "short_circuit",
-                      "--timesteps", 4096, "--n-envs", 2, "--eval-freq", 0,
-                      "--eval-episodes", 1, "--checkpoint-freq", 0, "--out", out,
-                      "--resume", ckpt, "--no-progress-bar", "--verbose", 0)
+    proc = run_script(
+        "train.py",
+        "--algo",
+        "ppo",
+        "--track",
+        "short_circuit",
+        "--timesteps",
+        4096,
+        "--n-envs",
+        2,
+        "--eval-freq",
+        0,
+        "--eval-episodes",
+        1,
+        "--checkpoint-freq",
+        0,
+        "--out",
+        out,
+        "--resume",
+        ckpt,
+        "--no-progress-bar",
+        "--verbose",
+        0,
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     rec = json.loads((out / "run.json").read_text())
     assert rec["initial_timesteps"] >= 1024 and rec["timesteps"] >= 4096
@@ -77,9 +131,28 @@ def test_resume_continues_from_a_checkpoint(ppo_run, tmp_path):
 
 def test_qss_warm_start_alone(tmp_path):
     out = tmp_path / "warm"
-    proc = run_script("train.py", "--algo", "ppo", "--warm-start", "qss", "--timesteps", 0,
-                      "--dagger-rounds", 2, "--dagger-episodes", 4, "--n-envs", 2,
-                      "--eval-episodes", 1, "--out", out, "--no-progress-bar", "--verbose", 0)
+    proc = run_script(
+        "train.py",
+        "--algo",
+        "ppo",
+        "--warm-start",
+        "qss",
+        "--timesteps",
+        0,
+        "--dagger-rounds",
+        2,
+        "--dagger-episodes",
+        4,
+        "--n-envs",
+        2,
+        "--eval-episodes",
+        1,
+        "--out",
+        out,
+        "--no-progress-bar",
+        "--verbose",
+        0,
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     rec = json.loads((out / "run.json").read_text())
     assert rec["args"]["config"].endswith("finetune.yaml")
@@ -91,6 +164,7 @@ def test_qss_warm_start_alone(tmp_path):
 
 
 # --- imitation, in-process ---------------------------------------------------------------
+
 
 @pytest.fixture(scope="module")
 def demos():
@@ -114,8 +188,15 @@ def _model(algo):
     env = F1LapEnv("seed_sector")
     if algo == "sac":
         return SAC("MlpPolicy", env, device="cpu", seed=0, learning_starts=0)
-    return PPO("MlpPolicy", env, device="cpu", seed=0, n_steps=64, batch_size=64,
-               policy_kwargs=dict(activation_fn=torch.nn.Tanh))
+    return PPO(
+        "MlpPolicy",
+        env,
+        device="cpu",
+        seed=0,
+        n_steps=64,
+        batch_size=64,
+        policy_kwargs=dict(activation_fn=torch.nn.Tanh),
+    )
 
 
 def test_demonstrations_are_the_qss_drivers_laps(demos):
@@ -159,26 +240,39 @@ def test_fit_brings_the_policy_to_the_driver(algo, demos):
 
 # --- bad input ---------------------------------------------------------------------------
 
-@pytest.mark.parametrize("case, args, message", [
-    ("unknown algorithm", ["--algo", "dqn"], "invalid choice"),
-    ("unknown track", ["--algo", "ppo", "--track", "monza"], "unknown track"),
-    ("unknown yaml key", ["--algo", "ppo", "--config", "{bad_yaml}"], "unknown key(s) n_epoch"),
-    ("broken yaml", ["--algo", "ppo", "--config", "{broken_yaml}"], "not valid YAML"),
-    ("missing config", ["--algo", "ppo", "--config", "{tmp}/none.yaml"], "cannot read"),
-    ("corrupt checkpoint", ["--algo", "ppo", "--resume", "{corrupt}"], "cannot resume"),
-    ("unwritable out", ["--algo", "ppo", "--out", "{tmp}/a_file/out"], "--out"),
-    ("warm start and resume", ["--algo", "ppo", "--warm-start", "qss", "--resume", "{corrupt}"],
-     "exclude each other"),
-    ("zero timesteps", ["--algo", "sac", "--timesteps", "0"], "--timesteps must be >= 1"),
-])
+
+@pytest.mark.parametrize(
+    "case, args, message",
+    [
+        ("unknown algorithm", ["--algo", "dqn"], "invalid choice"),
+        ("unknown track", ["--algo", "ppo", "--track", "monza"], "unknown track"),
+        ("unknown yaml key", ["--algo", "ppo", "--config", "{bad_yaml}"], "unknown key(s) n_epoch"),
+        ("broken yaml", ["--algo", "ppo", "--config", "{broken_yaml}"], "not valid YAML"),
+        ("missing config", ["--algo", "ppo", "--config", "{tmp}/none.yaml"], "cannot read"),
+        ("corrupt checkpoint", ["--algo", "ppo", "--resume", "{corrupt}"], "cannot resume"),
+        ("unwritable out", ["--algo", "ppo", "--out", "{tmp}/a_file/out"], "--out"),
+        (
+            "warm start and resume",
+            ["--algo", "ppo", "--warm-start", "qss", "--resume", "{corrupt}"],
+            "exclude each other",
+        ),
+        ("zero timesteps", ["--algo", "sac", "--timesteps", "0"], "--timesteps must be >= 1"),
+    ],
+)
 def test_bad_input_exits_2_with_one_line(tmp_path, case, args, message):
     (tmp_path / "a_file").write_text("a file, not a folder")
     (tmp_path / "bad.yaml").write_text("ppo:\n  F1Lap-v0:\n    n_epoch: 3\n")
     (tmp_path / "broken.yaml").write_text("ppo: [unclosed\n")
     (tmp_path / "broken.zip").write_bytes(b"this is not a zip archive")
-    args = [a.format(tmp=tmp_path, bad_yaml=tmp_path / "bad.yaml",
-                     broken_yaml=tmp_path / "broken.yaml", corrupt=tmp_path / "broken.zip")
-            for a in args]
+    args = [
+        a.format(
+            tmp=tmp_path,
+            bad_yaml=tmp_path / "bad.yaml",
+            broken_yaml=tmp_path / "broken.yaml",
+            corrupt=tmp_path / "broken.zip",
+        )
+        for a in args
+    ]
     if "--out" not in args:
         args += ["--out", str(tmp_path / "out")]
     before = sorted(p.name for p in tmp_path.iterdir())
@@ -190,15 +284,23 @@ def test_bad_input_exits_2_with_one_line(tmp_path, case, args, message):
     assert sorted(p.name for p in tmp_path.iterdir()) == before  # nothing written
 
 
-@pytest.mark.parametrize("args, message", [
-    ([], "give RUN_DIR or --refresh"),
-    (["--refresh", "runs/ppo"], "give RUN_DIR or --refresh"),
-    (["--refresh", "--episodes", "0"], "--episodes must be >= 1"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        ([], "give RUN_DIR or --refresh"),
+        (["--refresh", "runs/ppo"], "give RUN_DIR or --refresh"),
+        (["--refresh", "--episodes", "0"], "--episodes must be >= 1"),
+    ],
+)
 def test_ship_bad_input_exits_2_and_leaves_the_shipped_drivers(args, message):
     shipped = {p.name: p.read_bytes() for p in PRETRAINED_DIR.glob("*.json")}
-    proc = subprocess.run([sys.executable, "-m", "agents.ship", *args], cwd=ROOT,
-                          capture_output=True, text=True, timeout=300)
+    proc = subprocess.run(
+        [sys.executable, "-m", "agents.ship", *args],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert proc.returncode == 2, (args, proc.stdout, proc.stderr)
     assert message in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
     assert {p.name: p.read_bytes() for p in PRETRAINED_DIR.glob("*.json")} == shipped

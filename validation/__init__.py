@@ -80,8 +80,12 @@ def _np_peak(b, c, e, upper):
     grid = np.linspace(0.0, upper, 20001)
     i = int(np.argmax(_np_magic_formula(grid, 1.0, 1.0, b, c, e)))
     lo, hi = grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]
-    res = minimize_scalar(lambda s: -_np_magic_formula(s, 1.0, 1.0, b, c, e), bounds=(lo, hi),
-                          method="bounded", options=dict(xatol=1e-12))
+    res = minimize_scalar(
+        lambda s: -_np_magic_formula(s, 1.0, 1.0, b, c, e),
+        bounds=(lo, hi),
+        method="bounded",
+        options=dict(xatol=1e-12),
+    )
     return float(res.x)
 
 
@@ -106,11 +110,21 @@ def _np_engine(params):
 def _car(params):
     """Plain floats of the parameters the closed-form checks need."""
     ch, ae, ty = params.chassis, params.aero, params.tyre
-    return dict(m=_f(ch.mass_kg), g=_f(ch.gravity_mps2), a=_f(ch.cog_to_front_m),
-                b=_f(ch.cog_to_rear_m), h=_f(ch.cog_height_m), rho=_f(ae.air_density_kgpm3),
-                cla=_f(ae.downforce_area_m2), cda=_f(ae.drag_area_m2),
-                beta_f=_f(ae.balance_front), mu=_f(ty.mu), by=_f(ty.b_lat), cy=_f(ty.c_lat),
-                ey=_f(ty.e_lat))
+    return dict(
+        m=_f(ch.mass_kg),
+        g=_f(ch.gravity_mps2),
+        a=_f(ch.cog_to_front_m),
+        b=_f(ch.cog_to_rear_m),
+        h=_f(ch.cog_height_m),
+        rho=_f(ae.air_density_kgpm3),
+        cla=_f(ae.downforce_area_m2),
+        cda=_f(ae.drag_area_m2),
+        beta_f=_f(ae.balance_front),
+        mu=_f(ty.mu),
+        by=_f(ty.b_lat),
+        cy=_f(ty.c_lat),
+        ey=_f(ty.e_lat),
+    )
 
 
 # ----------------------------------------------------------------------------------------------
@@ -126,15 +140,19 @@ def coast_down(params=None, speed_mps=50.0):
     track); the prediction is pure drag, ``-rho C_D A V^2 / (2 m)`` (seed: -2.029 m/s^2).
     """
     params = _default(params)
-    straight = Track.from_curvature([0.0, 1000.0], [0.0, 0.0], 6.0, False, name="straight",
-                                    start_speed_mps=speed_mps)
+    straight = Track.from_curvature(
+        [0.0, 1000.0], [0.0, 0.0], 6.0, False, name="straight", start_speed_mps=speed_mps
+    )
     td = TrackData.from_track(straight)
     state = dynamics.initial_state(speed_mps, params)
     out = jax.jit(dynamics.outputs)(state, 0.0, 0.0, params, td)
     c = _car(params)
-    return dict(speed_mps=float(speed_mps), ax_mps2=_f(out["ax_mps2"]),
-                ay_mps2=_f(out["ay_mps2"]), drag_prediction_mps2=-0.5 * c["rho"] * c["cda"]
-                * speed_mps ** 2 / c["m"])
+    return dict(
+        speed_mps=float(speed_mps),
+        ax_mps2=_f(out["ax_mps2"]),
+        ay_mps2=_f(out["ay_mps2"]),
+        drag_prediction_mps2=-0.5 * c["rho"] * c["cda"] * speed_mps**2 / c["m"],
+    )
 
 
 def powertrain_point(params=None, omega_wheel_radps=120.0, gear=3):
@@ -153,8 +171,12 @@ def powertrain_point(params=None, omega_wheel_radps=120.0, gear=3):
     ratio = float(np.asarray(pt.gear_ratios)[gear - 1])
     rpm_ref = omega_wheel_radps * ratio * 60.0 / (2.0 * math.pi)
     torque_ref = float(_np_engine(params)(rpm_ref)) * ratio * _f(pt.efficiency)
-    return dict(engine_rpm=rpm, wheel_torque_nm=torque, engine_rpm_reference=rpm_ref,
-                wheel_torque_nm_reference=torque_ref)
+    return dict(
+        engine_rpm=rpm,
+        wheel_torque_nm=torque,
+        engine_rpm_reference=rpm_ref,
+        wheel_torque_nm_reference=torque_ref,
+    )
 
 
 def peak_power(params=None):
@@ -173,8 +195,12 @@ def peak_power(params=None):
     i = int(np.argmax(power))
     power_ref = _np_engine(params)(grid) * grid * 2.0 * math.pi / 60.0 / 1e3
     j = int(np.argmax(power_ref))
-    return dict(peak_kw=float(power[i]), peak_rpm=float(grid[i]),
-                peak_kw_reference=float(power_ref[j]), peak_rpm_reference=float(grid[j]))
+    return dict(
+        peak_kw=float(power[i]),
+        peak_rpm=float(grid[i]),
+        peak_kw_reference=float(power_ref[j]),
+        peak_rpm_reference=float(grid[j]),
+    )
 
 
 def kinematic_steer_deg(radius_m, params=None):
@@ -195,17 +221,25 @@ def tyre_peaks(params=None, fz_n=5000.0):
     params = _default(params)
     ty = params.tyre
     alpha = np.arange(0.0, 20.0 + 1e-9, 1e-4)
-    fy = np.asarray(magic_formula(jnp.asarray(np.radians(alpha)), fz_n, ty.mu, ty.b_lat,
-                                  ty.c_lat, ty.e_lat), float)
+    fy = np.asarray(
+        magic_formula(jnp.asarray(np.radians(alpha)), fz_n, ty.mu, ty.b_lat, ty.c_lat, ty.e_lat),
+        float,
+    )
     kappa = np.arange(0.0, 0.5 + 1e-12, 1e-6)
-    fx = np.asarray(magic_formula(jnp.asarray(kappa), fz_n, ty.mu, ty.b_long, ty.c_long,
-                                  ty.e_long), float)
+    fx = np.asarray(
+        magic_formula(jnp.asarray(kappa), fz_n, ty.mu, ty.b_long, ty.c_long, ty.e_long), float
+    )
     i, j = int(np.argmax(fy)), int(np.argmax(fx))
-    return dict(fz_n=float(fz_n), mu_fz_n=_f(ty.mu) * fz_n,
-                lateral_peak_deg=float(alpha[i]), lateral_peak_n=float(fy[i]),
-                lateral_at_20deg_n=float(fy[-1]),
-                longitudinal_peak=float(kappa[j]), longitudinal_peak_n=float(fx[j]),
-                longitudinal_at_0p5_n=float(fx[-1]))
+    return dict(
+        fz_n=float(fz_n),
+        mu_fz_n=_f(ty.mu) * fz_n,
+        lateral_peak_deg=float(alpha[i]),
+        lateral_peak_n=float(fy[i]),
+        lateral_at_20deg_n=float(fy[-1]),
+        longitudinal_peak=float(kappa[j]),
+        longitudinal_peak_n=float(fx[j]),
+        longitudinal_at_0p5_n=float(fx[-1]),
+    )
 
 
 # ----------------------------------------------------------------------------------------------
@@ -220,9 +254,14 @@ def circle_track(radius_m, half_width_m=6.0, num_points=629) -> Track:
     shapes (one compile for a batch of them).
     """
     length = 2.0 * math.pi * radius_m
-    return Track.from_curvature([0.0, length], [1.0 / radius_m, 1.0 / radius_m], half_width_m,
-                                True, name=f"circle_R{radius_m:g}",
-                                ds_m=length / (num_points - 1))
+    return Track.from_curvature(
+        [0.0, length],
+        [1.0 / radius_m, 1.0 / radius_m],
+        half_width_m,
+        True,
+        name=f"circle_R{radius_m:g}",
+        ds_m=length / (num_points - 1),
+    )
 
 
 def _axle_balance(radius_m, c):
@@ -280,8 +319,11 @@ def _trimmed_bicycle(radius_m, c, *, body_x_transfer=True):
             vx, vy = v * math.cos(beta), v * math.sin(beta)
             ax = -vy * r if body_x_transfer else 0.0
             fz_f = m * c["g"] * b / wheelbase + c["beta_f"] * q * vx * vx - m * ax * h / wheelbase
-            fz_r = (m * c["g"] * a / wheelbase + (1 - c["beta_f"]) * q * vx * vx
-                    + m * ax * h / wheelbase)
+            fz_r = (
+                m * c["g"] * a / wheelbase
+                + (1 - c["beta_f"]) * q * vx * vx
+                + m * ax * h / wheelbase
+            )
             fy_r = m * vx * r * a / wheelbase
             fy_f = m * vx * r * b / wheelbase / math.cos(delta)
             alpha_r = _np_slip_for(fy_r / (mu * fz_r), c["by"], c["cy"], c["ey"], peak)
@@ -290,9 +332,13 @@ def _trimmed_bicycle(radius_m, c, *, body_x_transfer=True):
             delta = alpha_f + math.atan((vy + a * r) / vx)
         fx_r = 0.5 * c["rho"] * c["cda"] * vx * vx + fy_f * math.sin(delta) - m * vy * r
         margin = min(mu * fz_f - fy_f, mu * fz_r - math.hypot(fx_r, fy_r))
-        return margin, dict(body_slip_deg=math.degrees(beta), steer_deg=math.degrees(delta),
-                            alpha_front_deg=math.degrees(alpha_f),
-                            alpha_rear_deg=math.degrees(alpha_r), fx_rear_n=fx_r)
+        return margin, dict(
+            body_slip_deg=math.degrees(beta),
+            steer_deg=math.degrees(delta),
+            alpha_front_deg=math.degrees(alpha_f),
+            alpha_rear_deg=math.degrees(alpha_r),
+            fx_rear_n=fx_r,
+        )
 
     hi = 150.0
     if trim(hi)[0] >= 0:
@@ -326,11 +372,19 @@ def cornering_predictions(radius_m, params=None):
     trim_v, trim = _trimmed_bicycle(radius_m, c, body_x_transfer=True)
     trim_static, _ = _trimmed_bicycle(radius_m, c, body_x_transfer=False)
     qss_v = _f(qss.cornering_limit_mps(jnp.asarray([1.0 / radius_m]), params)[0])
-    return dict(radius_m=float(radius_m), axle_front_mps=front, axle_rear_mps=rear,
-                axle_balance_mps=axle, limiting_axle="front" if front < rear else "rear",
-                point_mass_mps=point_mass, axle_drag_mps=with_drag,
-                trimmed_bicycle_mps=trim_v, trimmed_bicycle_static_mps=trim_static,
-                trim=trim, qss_mps=qss_v)
+    return dict(
+        radius_m=float(radius_m),
+        axle_front_mps=front,
+        axle_rear_mps=rear,
+        axle_balance_mps=axle,
+        limiting_axle="front" if front < rear else "rear",
+        point_mass_mps=point_mass,
+        axle_drag_mps=with_drag,
+        trimmed_bicycle_mps=trim_v,
+        trimmed_bicycle_static_mps=trim_static,
+        trim=trim,
+        qss_mps=qss_v,
+    )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -367,8 +421,9 @@ def _circle_run(td, radius, v0, v_end, ramp, params, gains, n_steps, dt_ctrl, n_
     wheelbase = a + b
     peak = _lateral_peak_rad(params)
     st = dynamics.initial_state(v0, params)
-    st = dataclasses.replace(st, yaw_rate_radps=v0 / radius,
-                             steer_rad=jnp.arctan(wheelbase / radius))
+    st = dataclasses.replace(
+        st, yaw_rate_radps=v0 / radius, steer_rad=jnp.arctan(wheelbase / radius)
+    )
     zero = jnp.zeros_like(v0)
 
     def body(carry, k):
@@ -378,21 +433,30 @@ def _circle_run(td, radius, v0, v_end, ramp, params, gains, n_steps, dt_ctrl, n_
         v = jnp.maximum(st.vx_mps, 1.0)
         n, xi, r, vy = st.n_m, st.heading_error_rad, st.yaw_rate_radps, st.vy_mps
         ld = jnp.clip(gains.pursuit_time_s * v, gains.pursuit_min_m, gains.pursuit_max_m)
-        kappa_cmd = (1.0 / radius - 2.0 * (n + ld * jnp.sin(xi)) / (ld * ld)
-                     - 2.0 * gains.offset_integral_1ps * int_n / (ld * ld))
+        kappa_cmd = (
+            1.0 / radius
+            - 2.0 * (n + ld * jnp.sin(xi)) / (ld * ld)
+            - 2.0 * gains.offset_integral_1ps * int_n / (ld * ld)
+        )
         kappa_yaw = kappa_cmd + gains.yaw_gain * (kappa_cmd - r / v)
         alpha_r = jnp.arctan((b * r - vy) / v)
         excess = jnp.maximum(jnp.abs(alpha_r) - gains.rear_slip_start * peak, 0.0)
-        steer = (jnp.arctan(wheelbase * kappa_yaw)
-                 - gains.countersteer_gain * jnp.sign(alpha_r) * excess)
+        steer = (
+            jnp.arctan(wheelbase * kappa_yaw) - gains.countersteer_gain * jnp.sign(alpha_r) * excess
+        )
 
         drag = 0.5 * ae.air_density_kgpm3 * ae.drag_area_m2 * v * v
         full = ptm.drive_torque_nm(st.omega_rear_radps, st.gear, 1.0, 0.0, pt) / pt.wheel_radius_m
         accel = ramp * (v_tgt < v_end) + gains.speed_gain_1ps * (v_tgt - st.vx_mps)
         force = ch.mass_kg * accel + drag + int_v
         throttle = jnp.clip(force / jnp.maximum(full, 1.0), 0.0, 1.0)
-        guard = jnp.clip(1.0 - (jnp.abs(alpha_r) - gains.rear_slip_start * peak)
-                         / ((gains.rear_slip_end - gains.rear_slip_start) * peak), 0.0, 1.0)
+        guard = jnp.clip(
+            1.0
+            - (jnp.abs(alpha_r) - gains.rear_slip_start * peak)
+            / ((gains.rear_slip_end - gains.rear_slip_start) * peak),
+            0.0,
+            1.0,
+        )
         throttle = throttle * guard
 
         st2 = dynamics.advance(st, steer, throttle, 0.0, params, td, dt_ctrl / n_sub, n_sub)
@@ -402,12 +466,20 @@ def _circle_run(td, radius, v0, v_end, ramp, params, gains, n_steps, dt_ctrl, n_
         vx2 = jnp.maximum(st2.vx_mps, 1.0)
         alpha_r2 = jnp.arctan((b * st2.yaw_rate_radps - st2.vy_mps) / vx2)
         alpha_f2 = st2.steer_rad - jnp.arctan((st2.vy_mps + a * st2.yaw_rate_radps) / vx2)
-        rec = dict(time_s=t + dt_ctrl, target_mps=v_tgt,
-                   speed_mps=jnp.hypot(st2.vx_mps, st2.vy_mps), n_m=st2.n_m,
-                   heading_error_rad=st2.heading_error_rad, alpha_rear_rad=alpha_r2,
-                   alpha_front_rad=alpha_f2, body_slip_rad=jnp.arctan2(st2.vy_mps, st2.vx_mps),
-                   steer_rad=st2.steer_rad, throttle=throttle, gear=st2.gear + 1,
-                   yaw_rate_radps=st2.yaw_rate_radps)
+        rec = dict(
+            time_s=t + dt_ctrl,
+            target_mps=v_tgt,
+            speed_mps=jnp.hypot(st2.vx_mps, st2.vy_mps),
+            n_m=st2.n_m,
+            heading_error_rad=st2.heading_error_rad,
+            alpha_rear_rad=alpha_r2,
+            alpha_front_rad=alpha_f2,
+            body_slip_rad=jnp.arctan2(st2.vy_mps, st2.vx_mps),
+            steer_rad=st2.steer_rad,
+            throttle=throttle,
+            gear=st2.gear + 1,
+            yaw_rate_radps=st2.yaw_rate_radps,
+        )
         return (st2, int_n2, int_v2), rec
 
     _, recs = jax.lax.scan(body, (st, zero, zero), jnp.arange(n_steps))
@@ -416,8 +488,9 @@ def _circle_run(td, radius, v0, v_end, ramp, params, gains, n_steps, dt_ctrl, n_
 
 def _circle_run_batch_impl(td, radius, v0, v_end, ramp, params, gains, n_steps, dt_ctrl, n_sub):
     """:func:`_circle_run` vmapped over (track, radius, start and end speeds)."""
-    run = lambda td_, r_, a_, b_: _circle_run(td_, r_, a_, b_, ramp, params, gains, n_steps,
-                                              dt_ctrl, n_sub)
+    run = lambda td_, r_, a_, b_: _circle_run(
+        td_, r_, a_, b_, ramp, params, gains, n_steps, dt_ctrl, n_sub
+    )
     return jax.vmap(run)(td, radius, v0, v_end)
 
 
@@ -432,7 +505,8 @@ def _lateral_peak_rad(params):
     x = target
     for _ in range(20):
         x = x - (x - ty.e_lat * (x - jnp.arctan(x)) - target) / (
-            1.0 - ty.e_lat * x * x / (1.0 + x * x))
+            1.0 - ty.e_lat * x * x / (1.0 + x * x)
+        )
     return x / ty.b_lat
 
 
@@ -445,7 +519,7 @@ def _limit_from_run(rec, radius, peak_rad, *, n_tol_m, tracking_tol_mps, settle_
     v_r = rec["speed_mps"] * np.sqrt(radius / np.maximum(radius - n, 1.0))
     # The speed lag, averaged over 1 s so that a 50 ms torque interrupt does not count.
     k_lag = max(int(round(1.0 / dt)), 1)
-    lag = np.convolve(rec["target_mps"] - rec["speed_mps"], np.ones(k_lag) / k_lag)[:t.size]
+    lag = np.convolve(rec["target_mps"] - rec["speed_mps"], np.ones(k_lag) / k_lag)[: t.size]
     checks = {
         "offset": np.abs(n) > n_tol_m,
         "rear_sliding": np.abs(rec["alpha_rear_rad"]) > peak_rad,
@@ -453,8 +527,10 @@ def _limit_from_run(rec, radius, peak_rad, *, n_tol_m, tracking_tol_mps, settle_
         "heading": np.abs(rec["heading_error_rad"]) > 0.3,
     }
     settle = t <= settle_s
-    first = {k: (int(np.flatnonzero(v & ~settle)[0]) if np.any(v & ~settle) else t.size)
-             for k, v in checks.items()}
+    first = {
+        k: (int(np.flatnonzero(v & ~settle)[0]) if np.any(v & ~settle) else t.size)
+        for k, v in checks.items()
+    }
     i_fail = min(first.values())
     reason = min(first, key=first.get) if i_fail < t.size else "none (end of run)"
     k = max(int(round(window_s / dt)), 1)
@@ -462,27 +538,43 @@ def _limit_from_run(rec, radius, peak_rad, *, n_tol_m, tracking_tol_mps, settle_
     last = i_fail - k + 1  # windows ending before the first failure
     start = int(np.searchsorted(t, settle_s))
     if last <= start:
-        raise RuntimeError(f"constant radius R={radius} m: the run failed while settling "
-                           f"({reason} at t={float(t[min(i_fail, t.size - 1)]):.1f} s)")
+        raise RuntimeError(
+            f"constant radius R={radius} m: the run failed while settling "
+            f"({reason} at t={float(t[min(i_fail, t.size - 1)]):.1f} s)"
+        )
     i = start + int(np.argmax(ma[start:last]))
     mid = i + k // 2
     return dict(
-        measured_mps=float(ma[i]), measured_time_s=float(t[mid]),
-        fail_time_s=float(t[min(i_fail, t.size - 1)]), fail_reason=reason,
+        measured_mps=float(ma[i]),
+        measured_time_s=float(t[mid]),
+        fail_time_s=float(t[min(i_fail, t.size - 1)]),
+        fail_reason=reason,
         max_instant_mps=float(np.max(v_r[start:i_fail])),
-        body_slip_deg=float(np.degrees(np.mean(rec["body_slip_rad"][i:i + k]))),
-        steer_deg=float(np.degrees(np.mean(rec["steer_rad"][i:i + k]))),
-        alpha_rear_deg=float(np.degrees(np.mean(rec["alpha_rear_rad"][i:i + k]))),
-        alpha_front_deg=float(np.degrees(np.mean(rec["alpha_front_rad"][i:i + k]))),
-        offset_m=float(np.mean(n[i:i + k])), gear=int(rec["gear"][mid]),
+        body_slip_deg=float(np.degrees(np.mean(rec["body_slip_rad"][i : i + k]))),
+        steer_deg=float(np.degrees(np.mean(rec["steer_rad"][i : i + k]))),
+        alpha_rear_deg=float(np.degrees(np.mean(rec["alpha_rear_rad"][i : i + k]))),
+        alpha_front_deg=float(np.degrees(np.mean(rec["alpha_front_rad"][i : i + k]))),
+        offset_m=float(np.mean(n[i : i + k])),
+        gear=int(rec["gear"][mid]),
         max_abs_offset_m=float(np.max(np.abs(n[start:i_fail]))),
     )
 
 
-def constant_radius_limits(radii_m, params=None, *, ramp_mps2=0.1, start_fraction=0.85,
-                           end_fraction=1.05, n_tol_m=0.5, tracking_tol_mps=0.15,
-                           window_s=2.0, settle_s=12.0, control_hz=50.0, physics_hz=200.0,
-                           gains: CircleDriverGains | None = None):
+def constant_radius_limits(
+    radii_m,
+    params=None,
+    *,
+    ramp_mps2=0.1,
+    start_fraction=0.85,
+    end_fraction=1.05,
+    n_tol_m=0.5,
+    tracking_tol_mps=0.15,
+    window_s=2.0,
+    settle_s=12.0,
+    control_hz=50.0,
+    physics_hz=200.0,
+    gains: CircleDriverGains | None = None,
+):
     """The constant-radius test (docs/physics.md#6-a-constant-radius-cornering-check), for several
     radii at once (one compile).
 
@@ -520,18 +612,27 @@ def constant_radius_limits(radii_m, params=None, *, ramp_mps2=0.1, start_fractio
     tds = [TrackData.from_track(circle_track(r)) for r in radii]
     td = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *tds)
     arr = lambda xs: jnp.asarray(xs, jnp.asarray(0.0).dtype)
-    recs = _circle_run_batch(td, arr(radii), arr(v0), arr(v1), float(ramp_mps2), params, gains,
-                             n_steps, dt_ctrl, n_sub)
+    recs = _circle_run_batch(
+        td, arr(radii), arr(v0), arr(v1), float(ramp_mps2), params, gains, n_steps, dt_ctrl, n_sub
+    )
     recs = {k: np.asarray(v) for k, v in jax.device_get(recs).items()}
     peak = float(_lateral_peak_rad(params))
     out = []
     for i, (r, p) in enumerate(zip(radii, preds)):
         rec = {k: v[i] for k, v in recs.items()}
-        res = _limit_from_run(rec, r, peak, n_tol_m=n_tol_m, tracking_tol_mps=tracking_tol_mps,
-                              settle_s=settle_s, window_s=window_s)
+        res = _limit_from_run(
+            rec,
+            r,
+            peak,
+            n_tol_m=n_tol_m,
+            tracking_tol_mps=tracking_tol_mps,
+            settle_s=settle_s,
+            window_s=window_s,
+        )
         res.update(p)
-        res.update(start_mps=v0[i], ramp_mps2=float(ramp_mps2),
-                   rear_peak_slip_deg=math.degrees(peak))
+        res.update(
+            start_mps=v0[i], ramp_mps2=float(ramp_mps2), rear_peak_slip_deg=math.degrees(peak)
+        )
         out.append(res)
     return out
 
@@ -551,8 +652,9 @@ def constant_radius_limit(radius_m, params=None, **kwargs):
 
 def straight_track(length_m=6000.0, start_speed_mps=0.0) -> Track:
     """An open straight of ``length_m`` [m], half width 6 m, starting at ``start_speed_mps``."""
-    return Track.from_curvature([0.0, length_m], [0.0, 0.0], 6.0, False, name="straight",
-                                start_speed_mps=start_speed_mps)
+    return Track.from_curvature(
+        [0.0, length_m], [0.0, 0.0], 6.0, False, name="straight", start_speed_mps=start_speed_mps
+    )
 
 
 def power_drag_balance(params=None):
@@ -578,8 +680,12 @@ def power_drag_balance(params=None):
     best = int(np.argmax(per_gear))
     up = _f(pt.upshift_rpm)
     upshift = [up / (r * 60.0 / (2.0 * math.pi)) * rw for r in np.asarray(pt.gear_ratios, float)]
-    return dict(balance_mps=float(per_gear[best]), balance_gear=best + 1,
-                per_gear_mps=[float(v) for v in per_gear], upshift_speed_mps=upshift)
+    return dict(
+        balance_mps=float(per_gear[best]),
+        balance_gear=best + 1,
+        per_gear_mps=[float(v) for v in per_gear],
+        upshift_speed_mps=upshift,
+    )
 
 
 def _straight_run(params, td, v0, throttle_fn, n_steps, dt_ctrl, n_sub):
@@ -590,9 +696,16 @@ def _straight_run(params, td, v0, throttle_fn, n_steps, dt_ctrl, n_sub):
         thr = throttle_fn(out["slip_ratio_rear"], params)
         st2 = dynamics.advance(st, 0.0, thr, 0.0, params, td, dt_ctrl / n_sub, n_sub)
         o2 = dynamics.outputs(st2, thr, 0.0, params, td)
-        return st2, dict(time_s=(k + 1) * dt_ctrl, speed_mps=o2["speed_mps"], gear=st2.gear + 1,
-                         engine_rpm=o2["engine_rpm"], slip_ratio_rear=o2["slip_ratio_rear"],
-                         throttle=thr, ax_mps2=o2["ax_mps2"], s_m=st2.s_m)
+        return st2, dict(
+            time_s=(k + 1) * dt_ctrl,
+            speed_mps=o2["speed_mps"],
+            gear=st2.gear + 1,
+            engine_rpm=o2["engine_rpm"],
+            slip_ratio_rear=o2["slip_ratio_rear"],
+            throttle=thr,
+            ax_mps2=o2["ax_mps2"],
+            s_m=st2.s_m,
+        )
 
     _, recs = jax.lax.scan(body, st, jnp.arange(n_steps))
     return recs
@@ -612,8 +725,9 @@ def _traction_control(slip, params):
     return jnp.clip((1.3 * target - slip) / (0.4 * target), 0.0, 1.0)
 
 
-def top_speed_run(params=None, *, start_speed_mps=60.0, duration_s=60.0, control_hz=50.0,
-                  physics_hz=200.0):
+def top_speed_run(
+    params=None, *, start_speed_mps=60.0, duration_s=60.0, control_hz=50.0, physics_hz=200.0
+):
     """Top speed (docs/physics.md#3-one-powertrain): full throttle on a 6 km straight from
     ``start_speed_mps`` until the speed settles; compared with :func:`power_drag_balance`
     (independent) and :func:`f1_env.qss.top_speed_mps` (the package's reference).
@@ -625,18 +739,32 @@ def top_speed_run(params=None, *, start_speed_mps=60.0, duration_s=60.0, control
     td = TrackData.from_track(straight_track(6000.0, start_speed_mps))
     dt = 1.0 / control_hz
     n_sub = max(1, int(math.ceil(physics_hz / control_hz - 1e-9)))
-    rec = jax.device_get(_straight_run_jit(params, td, float(start_speed_mps), _full_throttle,
-                                           int(duration_s * control_hz), dt, n_sub))
+    rec = jax.device_get(
+        _straight_run_jit(
+            params,
+            td,
+            float(start_speed_mps),
+            _full_throttle,
+            int(duration_s * control_hz),
+            dt,
+            n_sub,
+        )
+    )
     v = np.asarray(rec["speed_mps"], float)
     i = int(np.argmax(v))
     last5 = int(5.0 * control_hz)
     bal = power_drag_balance(params)
-    return dict(top_speed_mps=float(v[i]), final_speed_mps=float(v[-1]),
-                gear_at_top=int(rec["gear"][i]), engine_rpm_at_top=float(rec["engine_rpm"][i]),
-                slip_ratio_at_top=float(rec["slip_ratio_rear"][i]),
-                change_last_5s_mps=float(v[-1] - v[-1 - last5]),
-                distance_m=float(rec["s_m"][-1]), qss_top_speed_mps=_f(qss.top_speed_mps(params)),
-                **bal)
+    return dict(
+        top_speed_mps=float(v[i]),
+        final_speed_mps=float(v[-1]),
+        gear_at_top=int(rec["gear"][i]),
+        engine_rpm_at_top=float(rec["engine_rpm"][i]),
+        slip_ratio_at_top=float(rec["slip_ratio_rear"][i]),
+        change_last_5s_mps=float(v[-1] - v[-1 - last5]),
+        distance_m=float(rec["s_m"][-1]),
+        qss_top_speed_mps=_f(qss.top_speed_mps(params)),
+        **bal,
+    )
 
 
 def _crossing_time(t, v, target):
@@ -668,12 +796,14 @@ def standing_start(params=None, *, duration_s=8.0, control_hz=1000.0, physics_hz
         rec = jax.device_get(_straight_run_jit(params, td, 0.0, fn, n, dt, n_sub))
         t = np.asarray(rec["time_s"], float)
         v = np.asarray(rec["speed_mps"], float)
-        out[name] = dict(t_100_s=_crossing_time(t, v, 100.0 * KMH),
-                         t_200_s=_crossing_time(t, v, 200.0 * KMH),
-                         max_engine_rpm=float(np.max(rec["engine_rpm"])),
-                         max_slip_ratio=float(np.max(rec["slip_ratio_rear"])),
-                         gears_used=sorted(int(g) for g in np.unique(rec["gear"])),
-                         speed_at_end_mps=float(v[-1]))
+        out[name] = dict(
+            t_100_s=_crossing_time(t, v, 100.0 * KMH),
+            t_200_s=_crossing_time(t, v, 200.0 * KMH),
+            max_engine_rpm=float(np.max(rec["engine_rpm"])),
+            max_slip_ratio=float(np.max(rec["slip_ratio_rear"])),
+            gears_used=sorted(int(g) for g in np.unique(rec["gear"])),
+            speed_at_end_mps=float(v[-1]),
+        )
     return out
 
 
@@ -690,8 +820,13 @@ def qss_lap_times(track_name, params=None):
     axle = qss.speed_profile(track, params)
     point = qss.speed_profile(track, params, model="point_mass")
     ta, tp = _f(axle.lap_time_s), _f(point.lap_time_s)
-    return dict(track=track_name, axle_s=ta, point_mass_s=tp, difference_s=ta - tp,
-                max_over_limit_mps=_f(jnp.max(axle.speed_mps - axle.limit_mps)))
+    return dict(
+        track=track_name,
+        axle_s=ta,
+        point_mass_s=tp,
+        difference_s=ta - tp,
+        max_over_limit_mps=_f(jnp.max(axle.speed_mps - axle.limit_mps)),
+    )
 
 
 def qss_driver_lap(track_name, params=None, *, physics_hz=200.0, control_hz=50.0):
@@ -701,16 +836,22 @@ def qss_driver_lap(track_name, params=None, *, physics_hz=200.0, control_hz=50.0
 
     params = _default(params)
     track = tracks.get(track_name)
-    traj = simulate.simulate_lap(track, QSSDriver(track, params), params,
-                                 control_hz=control_hz, physics_hz=physics_hz)
+    traj = simulate.simulate_lap(
+        track, QSSDriver(track, params), params, control_hz=control_hz, physics_hz=physics_hz
+    )
     lap = traj.lap_time_s
-    return dict(track=track_name, physics_hz=float(physics_hz), completed=bool(traj.completed),
-                reason=traj.reason, lap_time_s=None if lap is None else float(lap),
-                qss_lap_time_s=float(traj.qss_lap_time_s),
-                gap=None if lap is None else float(lap / traj.qss_lap_time_s - 1.0),
-                gears_used=sorted(int(g) for g in np.unique(traj.gear)),
-                max_speed_mps=float(np.max(traj.speed_mps)),
-                dtype=str(jnp.asarray(0.0).dtype))
+    return dict(
+        track=track_name,
+        physics_hz=float(physics_hz),
+        completed=bool(traj.completed),
+        reason=traj.reason,
+        lap_time_s=None if lap is None else float(lap),
+        qss_lap_time_s=float(traj.qss_lap_time_s),
+        gap=None if lap is None else float(lap / traj.qss_lap_time_s - 1.0),
+        gears_used=sorted(int(g) for g in np.unique(traj.gear)),
+        max_speed_mps=float(np.max(traj.speed_mps)),
+        dtype=str(jnp.asarray(0.0).dtype),
+    )
 
 
 def convergence(track_name, physics_hz=(200.0, 400.0), params=None):
@@ -719,8 +860,13 @@ def convergence(track_name, physics_hz=(200.0, 400.0), params=None):
     laps = [qss_driver_lap(track_name, params, physics_hz=hz) for hz in physics_hz]
     t0, t1 = laps[0]["lap_time_s"], laps[1]["lap_time_s"]
     rel = None if t0 is None or t1 is None else abs(t1 - t0) / t0
-    return dict(track=track_name, physics_hz=[float(h) for h in physics_hz],
-                lap_times_s=[t0, t1], relative_difference=rel, laps=laps)
+    return dict(
+        track=track_name,
+        physics_hz=[float(h) for h in physics_hz],
+        lap_times_s=[t0, t1],
+        relative_difference=rel,
+        laps=laps,
+    )
 
 
 _FLOAT64_CHILD = """
@@ -739,8 +885,14 @@ def float64_laps_command(track_names, physics_hz=200.0):
     """The command that runs :func:`qss_driver_lap` in float64 in a fresh interpreter (x64
     cannot be switched on safely in a process that has already traced float32 code)."""
     repo_root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    return [sys.executable, "-c", _FLOAT64_CHILD, json.dumps(list(track_names)),
-            str(float(physics_hz)), repo_root]
+    return [
+        sys.executable,
+        "-c",
+        _FLOAT64_CHILD,
+        json.dumps(list(track_names)),
+        str(float(physics_hz)),
+        repo_root,
+    ]
 
 
 def parse_float64_laps(stdout):
@@ -751,8 +903,14 @@ def parse_float64_laps(stdout):
 def float64_laps(track_names, physics_hz=200.0, timeout_s=600.0):
     """QSS-driver laps in float64 (a subprocess); compare with :func:`qss_driver_lap` here."""
     env = dict(os.environ, JAX_ENABLE_X64="1")
-    proc = subprocess.run(float64_laps_command(track_names, physics_hz), capture_output=True,
-                          text=True, env=env, timeout=timeout_s, check=True)
+    proc = subprocess.run(
+        float64_laps_command(track_names, physics_hz),
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=timeout_s,
+        check=True,
+    )
     return parse_float64_laps(proc.stdout)
 
 
@@ -771,8 +929,9 @@ def friction_use_along_lap(track_name, params=None, *, physics_hz=200.0, control
     params = _default(params)
     track = tracks.get(track_name)
     driver = QSSDriver(track, params)
-    env = core.make_params(track, params, control_hz=control_hz, physics_hz=physics_hz,
-                           profile=driver.profile)
+    env = core.make_params(
+        track, params, control_hz=control_hz, physics_hz=physics_hz, profile=driver.profile
+    )
     max_steps = rollout.max_steps(env)
     policy = rollout.parameterless(driver.jax_policy)
 
@@ -780,14 +939,26 @@ def friction_use_along_lap(track_name, params=None, *, physics_hz=200.0, control
     def run(env):
         start, final, recs = rollout.run(policy, None, jax.random.PRNGKey(0), env, max_steps)
         # Forces at the start of each step, with the pedals applied in it.
-        before = jax.tree_util.tree_map(lambda x0, xs: jnp.concatenate([x0[None], xs[:-1]]),
-                                        start.vehicle, recs["state"].vehicle)
+        before = jax.tree_util.tree_map(
+            lambda x0, xs: jnp.concatenate([x0[None], xs[:-1]]),
+            start.vehicle,
+            recs["state"].vehicle,
+        )
 
         def forces(vehicle, action):
             _, throttle, brake = core.action_to_controls(action, env)
             out = dynamics.outputs(vehicle, throttle, brake, env.vehicle, env.track)
-            return {k: out[k] for k in ("fx_front_n", "fy_front_n", "fz_front_n", "fx_rear_n",
-                                        "fy_rear_n", "fz_rear_n")}
+            return {
+                k: out[k]
+                for k in (
+                    "fx_front_n",
+                    "fy_front_n",
+                    "fz_front_n",
+                    "fx_rear_n",
+                    "fy_rear_n",
+                    "fz_rear_n",
+                )
+            }
 
         out = jax.vmap(forces)(before, recs["action"])
         return final.reason, dict(out, valid=recs["valid"])
@@ -799,7 +970,12 @@ def friction_use_along_lap(track_name, params=None, *, physics_hz=200.0, control
     for axle in ("front", "rear"):
         fx, fy, fz = (np.asarray(recs[f"{c}_{axle}_n"], float)[valid] for c in ("fx", "fy", "fz"))
         use[axle] = np.hypot(fx, fy) / (mu * fz)
-    return dict(track=track_name, steps=int(valid.sum()),
-                completed=core.REASONS[int(reason)] == "lap_completed",
-                front_use=use["front"], rear_use=use["rear"],
-                max_front_use=float(use["front"].max()), max_rear_use=float(use["rear"].max()))
+    return dict(
+        track=track_name,
+        steps=int(valid.sum()),
+        completed=core.REASONS[int(reason)] == "lap_completed",
+        front_use=use["front"],
+        rear_use=use["rear"],
+        max_front_use=float(use["front"].max()),
+        max_rear_use=float(use["rear"].max()),
+    )

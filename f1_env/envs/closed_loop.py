@@ -19,11 +19,17 @@ from f1_env.physics.params import VehicleParams
 from f1_env.reference import qss
 
 
-def closed_loop_lap_time_fn(track, make_policy: Callable[[VehicleParams], Callable],
-                            params: VehicleParams | None = None, *,
-                            follow_reference: bool = True, control_hz: float = 50.0,
-                            physics_hz: float = 200.0, max_lap_time_factor: float = 1.5,
-                            dtype=None) -> Callable[[VehicleParams], jax.Array]:
+def closed_loop_lap_time_fn(
+    track,
+    make_policy: Callable[[VehicleParams], Callable],
+    params: VehicleParams | None = None,
+    *,
+    follow_reference: bool = True,
+    control_hz: float = 50.0,
+    physics_hz: float = 200.0,
+    max_lap_time_factor: float = 1.5,
+    dtype=None,
+) -> Callable[[VehicleParams], jax.Array]:
     """A pure function ``params -> lap time [s]`` of a driver on ``track``; ``jit``/``grad``-able.
 
     The run is :func:`f1_env.simulate.simulate_lap`'s: the standard start, one lap, the same
@@ -48,8 +54,14 @@ def closed_loop_lap_time_fn(track, make_policy: Callable[[VehicleParams], Callab
     """
     params = VehicleParams() if params is None else params
     dtype = dtype or jnp.asarray(0.0).dtype
-    base = core.make_params(track, params, control_hz=control_hz, physics_hz=physics_hz,
-                            max_lap_time_factor=max_lap_time_factor, dtype=dtype)
+    base = core.make_params(
+        track,
+        params,
+        control_hz=control_hz,
+        physics_hz=physics_hz,
+        max_lap_time_factor=max_lap_time_factor,
+        dtype=dtype,
+    )
     max_steps = rollout.max_steps(base)
     key = jax.random.PRNGKey(0)
 
@@ -57,8 +69,12 @@ def closed_loop_lap_time_fn(track, make_policy: Callable[[VehicleParams], Callab
         env = dataclasses.replace(base, vehicle=p)
         if follow_reference:
             prof = qss.speed_profile(track, p, dtype=dtype)
-            env = dataclasses.replace(env, ref_speed_mps=prof.speed_mps, ref_time_s=prof.time_s,
-                                      ref_lap_time_s=prof.lap_time_s)
+            env = dataclasses.replace(
+                env,
+                ref_speed_mps=prof.speed_mps,
+                ref_time_s=prof.time_s,
+                ref_lap_time_s=prof.lap_time_s,
+            )
         policy = make_policy(p)
         _, final, _ = rollout.run(lambda _, obs: policy(obs), None, key, env, max_steps)
         done = final.reason == core.LAP_COMPLETED

@@ -105,11 +105,25 @@ def _is_number(value) -> bool:
     return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
 
 
-def make_params(track, vehicle: VehicleParams | None = None, *, laps=1, start_speed_mps=None,
-                control_hz=50.0, physics_hz=200.0, reward="qss_delta", randomize_start=False,
-                max_lap_time_factor=2.0, off_track_margin_m=1.0, crash_penalty_s=5.0,
-                start_noise=(0.5, 0.02, 0.03), profile=None, dtype=None, start="line",
-                crash_forfeit="to_go") -> EnvParams:
+def make_params(
+    track,
+    vehicle: VehicleParams | None = None,
+    *,
+    laps=1,
+    start_speed_mps=None,
+    control_hz=50.0,
+    physics_hz=200.0,
+    reward="qss_delta",
+    randomize_start=False,
+    max_lap_time_factor=2.0,
+    off_track_margin_m=1.0,
+    crash_penalty_s=5.0,
+    start_noise=(0.5, 0.02, 0.03),
+    profile=None,
+    dtype=None,
+    start="line",
+    crash_forfeit="to_go",
+) -> EnvParams:
     """Build :class:`EnvParams` for ``track`` (a :class:`f1_env.track.Track`).
 
     ``start_speed_mps`` defaults to the track's standing speed (open tracks) or the QSS
@@ -131,63 +145,94 @@ def make_params(track, vehicle: VehicleParams | None = None, *, laps=1, start_sp
     if start not in ("line", "anywhere"):
         raise ValueError(f"start = {start!r}: must be 'line' or 'anywhere'")
     if crash_forfeit not in CRASH_FORFEITS:
-        raise ValueError(f"crash_forfeit = {crash_forfeit!r}: must be one of "
-                         f"{', '.join(map(repr, CRASH_FORFEITS))}")
+        raise ValueError(
+            f"crash_forfeit = {crash_forfeit!r}: must be one of "
+            f"{', '.join(map(repr, CRASH_FORFEITS))}"
+        )
     vehicle = VehicleParams() if vehicle is None else vehicle
     if reward not in ("qss_delta", "progress"):
         raise ValueError(f"reward = {reward!r}: must be 'qss_delta' or 'progress'")
-    if not (isinstance(laps, (int, np.integer)) and not isinstance(laps, (bool, np.bool_))
-            and laps >= 1):
+    if not (
+        isinstance(laps, (int, np.integer)) and not isinstance(laps, (bool, np.bool_)) and laps >= 1
+    ):
         raise ValueError(f"laps = {laps!r}: must be an integer >= 1")
     if laps > 1 and not track.closed:
         raise ValueError(f"laps = {laps}: track {track.name!r} is open, so only 1 lap")
     if not isinstance(randomize_start, (bool, np.bool_)):
         raise ValueError(f"randomize_start = {randomize_start!r}: must be True or False")
-    for name, value in (("control_hz", control_hz), ("physics_hz", physics_hz),
-                        ("max_lap_time_factor", max_lap_time_factor)):
+    for name, value in (
+        ("control_hz", control_hz),
+        ("physics_hz", physics_hz),
+        ("max_lap_time_factor", max_lap_time_factor),
+    ):
         if not (_is_number(value) and math.isfinite(value) and value > 0):
             raise ValueError(f"{name} = {value!r}: must be a positive number")
     # Bounds that keep a step's cost and the float32 clock sane: at most 20 000 substeps.
     if not MIN_CONTROL_HZ <= control_hz <= MAX_CONTROL_HZ:
-        raise ValueError(f"control_hz = {control_hz!r}: must be in [{MIN_CONTROL_HZ:g}, "
-                         f"{MAX_CONTROL_HZ:g}] Hz")
+        raise ValueError(
+            f"control_hz = {control_hz!r}: must be in [{MIN_CONTROL_HZ:g}, {MAX_CONTROL_HZ:g}] Hz"
+        )
     if not physics_hz <= MAX_PHYSICS_HZ:
         raise ValueError(f"physics_hz = {physics_hz!r}: must be at most {MAX_PHYSICS_HZ:g} Hz")
     if not 1.0 <= max_lap_time_factor <= MAX_LAP_TIME_FACTOR:
-        raise ValueError(f"max_lap_time_factor = {max_lap_time_factor!r}: must be in [1, "
-                         f"{MAX_LAP_TIME_FACTOR:g}]")
-    for name, value in (("off_track_margin_m", off_track_margin_m),
-                        ("crash_penalty_s", crash_penalty_s)):
+        raise ValueError(
+            f"max_lap_time_factor = {max_lap_time_factor!r}: must be in [1, "
+            f"{MAX_LAP_TIME_FACTOR:g}]"
+        )
+    for name, value in (
+        ("off_track_margin_m", off_track_margin_m),
+        ("crash_penalty_s", crash_penalty_s),
+    ):
         if not (_is_number(value) and math.isfinite(value) and value >= 0):
             raise ValueError(f"{name} = {value!r}: must be a number >= 0")
     noise = np.asarray(start_noise, dtype=object).ravel()
-    if not (noise.size == 3 and all(_is_number(x) and math.isfinite(x) and x >= 0
-                                    for x in noise) and noise[2] < 1):
-        raise ValueError(f"start_noise = {start_noise!r}: must be three numbers >= 0 (n [m], "
-                         f"heading error [rad], speed fraction < 1)")
+    if not (
+        noise.size == 3
+        and all(_is_number(x) and math.isfinite(x) and x >= 0 for x in noise)
+        and noise[2] < 1
+    ):
+        raise ValueError(
+            f"start_noise = {start_noise!r}: must be three numbers >= 0 (n [m], "
+            f"heading error [rad], speed fraction < 1)"
+        )
     ratio = physics_hz / control_hz
     num_substeps = int(round(ratio))
     if num_substeps < 1 or abs(ratio - num_substeps) > 1e-6 * ratio:
-        raise ValueError(f"physics_hz = {physics_hz!r}: must be a whole multiple of "
-                         f"control_hz = {control_hz!r}")
+        raise ValueError(
+            f"physics_hz = {physics_hz!r}: must be a whole multiple of control_hz = {control_hz!r}"
+        )
     dtype = dtype or jnp.asarray(0.0).dtype
     f = lambda x: jnp.asarray(x, dtype)
     profile = profile or qss.speed_profile(track, vehicle, dtype=dtype)
     if start_speed_mps is None:
         start_speed_mps = float(profile.speed_mps[0]) if track.closed else track.start_speed_mps
-    if not (_is_number(start_speed_mps) and math.isfinite(start_speed_mps)
-            and 0.0 <= start_speed_mps <= 120.0):
+    if not (
+        _is_number(start_speed_mps)
+        and math.isfinite(start_speed_mps)
+        and 0.0 <= start_speed_mps <= 120.0
+    ):
         raise ValueError(f"start_speed_mps = {start_speed_mps!r}: must be in [0, 120] m/s")
     ref_lap = float(profile.lap_time_s)
     return EnvParams(
-        vehicle=vehicle, track=TrackData.from_track(track, dtype),
-        ref_speed_mps=f(profile.speed_mps), ref_time_s=f(profile.time_s),
-        ref_lap_time_s=f(ref_lap), start_speed_mps=f(start_speed_mps),
-        control_dt_s=f(1.0 / control_hz), max_time_s=f(max_lap_time_factor * ref_lap * laps),
-        off_track_margin_m=f(off_track_margin_m), crash_penalty_s=f(crash_penalty_s),
-        start_noise=f(start_noise), max_lap_time_factor=f(max_lap_time_factor),
-        num_substeps=num_substeps, laps=int(laps), reward=reward,
-        randomize_start=bool(randomize_start), start=start, crash_forfeit=crash_forfeit)
+        vehicle=vehicle,
+        track=TrackData.from_track(track, dtype),
+        ref_speed_mps=f(profile.speed_mps),
+        ref_time_s=f(profile.time_s),
+        ref_lap_time_s=f(ref_lap),
+        start_speed_mps=f(start_speed_mps),
+        control_dt_s=f(1.0 / control_hz),
+        max_time_s=f(max_lap_time_factor * ref_lap * laps),
+        off_track_margin_m=f(off_track_margin_m),
+        crash_penalty_s=f(crash_penalty_s),
+        start_noise=f(start_noise),
+        max_lap_time_factor=f(max_lap_time_factor),
+        num_substeps=num_substeps,
+        laps=int(laps),
+        reward=reward,
+        randomize_start=bool(randomize_start),
+        start=start,
+        crash_forfeit=crash_forfeit,
+    )
 
 
 # ----------------------------------------------------------------------------------------------
@@ -217,23 +262,28 @@ def observation(state: EnvState, params: EnvParams):
     slip = dynamics.slip_ratio_rear(v, vp)
     rpm = dynamics.engine_speed_rpm(v, vp)
     n_gears = vp.powertrain.gear_ratios.shape[-1]
-    scalars = jnp.stack([
-        v.vx_mps / SPEED_SCALE_MPS,
-        v.vy_mps / LATERAL_SPEED_SCALE_MPS,
-        v.yaw_rate_radps / YAW_RATE_SCALE_RADPS,
-        v.n_m / left.dtype.type(6.0),
-        v.heading_error_rad / (jnp.pi / 4),
-        (left - v.n_m) / 6.0,
-        (right + v.n_m) / 6.0,
-    ])
-    tail = jnp.stack([
-        jnp.clip(slip / SLIP_SCALE, -5.0, 5.0),
-        2.0 * v.gear.astype(s.dtype) / max(n_gears - 1, 1) - 1.0,  # one gear reads -1
-        2.0 * rpm / RPM_SCALE - 1.0,
-        v.steer_rad / vp.steering.max_angle_rad,
-    ])
-    obs = jnp.concatenate([scalars, curv / CURVATURE_SCALE_1PM, tail, state.prev_action,
-                           ref / SPEED_SCALE_MPS])
+    scalars = jnp.stack(
+        [
+            v.vx_mps / SPEED_SCALE_MPS,
+            v.vy_mps / LATERAL_SPEED_SCALE_MPS,
+            v.yaw_rate_radps / YAW_RATE_SCALE_RADPS,
+            v.n_m / left.dtype.type(6.0),
+            v.heading_error_rad / (jnp.pi / 4),
+            (left - v.n_m) / 6.0,
+            (right + v.n_m) / 6.0,
+        ]
+    )
+    tail = jnp.stack(
+        [
+            jnp.clip(slip / SLIP_SCALE, -5.0, 5.0),
+            2.0 * v.gear.astype(s.dtype) / max(n_gears - 1, 1) - 1.0,  # one gear reads -1
+            2.0 * rpm / RPM_SCALE - 1.0,
+            v.steer_rad / vp.steering.max_angle_rad,
+        ]
+    )
+    obs = jnp.concatenate(
+        [scalars, curv / CURVATURE_SCALE_1PM, tail, state.prev_action, ref / SPEED_SCALE_MPS]
+    )
     return jnp.clip(obs, -OBS_BOUND, OBS_BOUND).astype(s.dtype)
 
 
@@ -261,20 +311,29 @@ def reset(key, params: EnvParams):
         u = jax.random.uniform(k_noise, (3,), speed.dtype, -1.0, 1.0) * params.start_noise
         n0, xi0 = u[0], u[1]
         speed = speed * (1.0 - 0.5 * (u[2] + params.start_noise[2]))
-    veh = dynamics.initial_state(speed, params.vehicle, s_m=s0, n_m=n0, heading_error_rad=xi0,
-                                 dtype=speed.dtype)
+    veh = dynamics.initial_state(
+        speed, params.vehicle, s_m=s0, n_m=n0, heading_error_rad=xi0, dtype=speed.dtype
+    )
     state = EnvState(
-        vehicle=veh, time_s=jnp.zeros_like(speed), steps=jnp.zeros((), jnp.int32),
+        vehicle=veh,
+        time_s=jnp.zeros_like(speed),
+        steps=jnp.zeros((), jnp.int32),
         prev_action=jnp.array([0.0, -1.0, -1.0], speed.dtype),
         split_times_s=-jnp.ones(params.laps * NUM_SECTORS, speed.dtype),
-        done=jnp.zeros((), bool), reason=jnp.zeros((), jnp.int32),
-        time_limit_s=jnp.asarray(time_limit, speed.dtype), start_s_m=veh.s_m)
+        done=jnp.zeros((), bool),
+        reason=jnp.zeros((), jnp.int32),
+        time_limit_s=jnp.asarray(time_limit, speed.dtype),
+        start_s_m=veh.s_m,
+    )
     return observation(state, params), state
 
 
 def _finite(tree):
-    leaves = [jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(tree)
-              if jnp.issubdtype(jnp.asarray(x).dtype, jnp.floating)]
+    leaves = [
+        jnp.all(jnp.isfinite(x))
+        for x in jax.tree_util.tree_leaves(tree)
+        if jnp.issubdtype(jnp.asarray(x).dtype, jnp.floating)
+    ]
     return jnp.all(jnp.stack(leaves))
 
 
@@ -290,8 +349,16 @@ def step(key, state: EnvState, action, params: EnvParams):
     steer, throttle, brake = action_to_controls(action, params)
     dt = params.control_dt_s
     veh0 = state.vehicle
-    veh = dynamics.advance(veh0, steer, throttle, brake, params.vehicle, params.track,
-                           dt / params.num_substeps, params.num_substeps)
+    veh = dynamics.advance(
+        veh0,
+        steer,
+        throttle,
+        brake,
+        params.vehicle,
+        params.track,
+        dt / params.num_substeps,
+        params.num_substeps,
+    )
     finite = _finite(veh)
     veh = jax.tree_util.tree_map(lambda new, old: jnp.where(finite, new, old), veh, veh0)
 
@@ -299,8 +366,9 @@ def step(key, state: EnvState, action, params: EnvParams):
     finish = race_length_m(params)
     moved = s1 - s0
     crossed = finite & (s1 >= finish)
-    frac = jnp.where(crossed, jnp.clip((finish - s0) / jnp.where(moved > 0, moved, 1.0), 0.0, 1.0),
-                     1.0)
+    frac = jnp.where(
+        crossed, jnp.clip((finish - s0) / jnp.where(moved > 0, moved, 1.0), 0.0, 1.0), 1.0
+    )
     t0 = state.time_s
     t1 = t0 + frac * dt
     s_end = jnp.where(crossed, finish, s1)
@@ -320,10 +388,13 @@ def step(key, state: EnvState, action, params: EnvParams):
     margin = params.off_track_margin_m
     off = (veh.n_m > left + margin) | (veh.n_m < -(right + margin))
     spun = (jnp.abs(veh.heading_error_rad) > 0.5 * jnp.pi) | (veh.vx_mps < -1.0)
-    reason = jnp.where(~finite, NON_FINITE,
-             jnp.where(crossed, LAP_COMPLETED,
-             jnp.where(off, OFF_TRACK,
-             jnp.where(spun, SPUN, RUNNING))))
+    reason = jnp.where(
+        ~finite,
+        NON_FINITE,
+        jnp.where(
+            crossed, LAP_COMPLETED, jnp.where(off, OFF_TRACK, jnp.where(spun, SPUN, RUNNING))
+        ),
+    )
     terminated = reason != RUNNING
     truncated = ~terminated & (t1 >= state.time_limit_s)
     reason = jnp.where(truncated, TIME_LIMIT, reason)
@@ -350,15 +421,33 @@ def step(key, state: EnvState, action, params: EnvParams):
     reward = sum(parts.values())
 
     prev_action = jnp.clip(action, -1.0, 1.0).astype(state.prev_action.dtype)
-    new = EnvState(vehicle=veh, time_s=t1, steps=state.steps + 1, prev_action=prev_action,
-                   split_times_s=splits, done=terminated | truncated, reason=reason,
-                   time_limit_s=state.time_limit_s, start_s_m=state.start_s_m)
+    new = EnvState(
+        vehicle=veh,
+        time_s=t1,
+        steps=state.steps + 1,
+        prev_action=prev_action,
+        split_times_s=splits,
+        done=terminated | truncated,
+        reason=reason,
+        time_limit_s=state.time_limit_s,
+        start_s_m=state.start_s_m,
+    )
     out = dynamics.outputs(veh, throttle, brake, params.vehicle, params.track)
     info = dict(parts)
-    info.update(reason=reason, time_s=t1, s_m=s_end, speed_mps=out["speed_mps"],
-                ax_mps2=out["ax_mps2"], ay_mps2=out["ay_mps2"], engine_rpm=out["engine_rpm"],
-                gear=veh.gear + 1, steer_rad=veh.steer_rad, throttle=throttle, brake=brake,
-                slip_ratio_rear=out["slip_ratio_rear"])
+    info.update(
+        reason=reason,
+        time_s=t1,
+        s_m=s_end,
+        speed_mps=out["speed_mps"],
+        ax_mps2=out["ax_mps2"],
+        ay_mps2=out["ay_mps2"],
+        engine_rpm=out["engine_rpm"],
+        gear=veh.gear + 1,
+        steer_rad=veh.steer_rad,
+        throttle=throttle,
+        brake=brake,
+        slip_ratio_rear=out["slip_ratio_rear"],
+    )
     return observation(new, params), new, reward, terminated, truncated, info
 
 

@@ -27,8 +27,23 @@ from f1_env.track import builtin as tracks
 from f1_env.track.geometry import Track
 
 # Scalars returned by the jitted step in one array (one device-to-host copy per step).
-_PACK = ("reward", "terminated", "truncated", "reason", "time_s", "s_m", "speed_mps", "ax_mps2",
-         "ay_mps2", "engine_rpm", "gear", "steer_rad", "throttle", "brake", "slip_ratio_rear")
+_PACK = (
+    "reward",
+    "terminated",
+    "truncated",
+    "reason",
+    "time_s",
+    "s_m",
+    "speed_mps",
+    "ax_mps2",
+    "ay_mps2",
+    "engine_rpm",
+    "gear",
+    "steer_rad",
+    "throttle",
+    "brake",
+    "slip_ratio_rear",
+)
 
 
 def _resolve_track(track) -> Track:
@@ -36,8 +51,9 @@ def _resolve_track(track) -> Track:
         return track
     if isinstance(track, str):
         return tracks.get(track)
-    raise ValueError(f"track = {track!r}: pass a built-in name ({', '.join(tracks.names())}) "
-                     f"or an f1_env.Track")
+    raise ValueError(
+        f"track = {track!r}: pass a built-in name ({', '.join(tracks.names())}) or an f1_env.Track"
+    )
 
 
 def _check_action(action, batch: int | None = None) -> np.ndarray:
@@ -54,16 +70,19 @@ def _check_action(action, batch: int | None = None) -> np.ndarray:
     if raw.dtype.kind not in "fiub":
         raise ValueError(f"action must be a float array, got dtype {raw.dtype}")
     if raw.shape != shape:
-        raise ValueError(f"action must have shape {shape} (steer, throttle, brake), got "
-                         f"{raw.shape}")
+        raise ValueError(
+            f"action must have shape {shape} (steer, throttle, brake), got {raw.shape}"
+        )
     a = raw.astype(np.float64)
     bad = ~np.isfinite(a)
     if bad.any():
         if batch is None:
             raise ValueError(f"action must be finite, got {a.tolist()}")
         i = int(np.flatnonzero(bad.any(axis=1))[0])
-        raise ValueError(f"action must be finite, got {a[i].tolist()} for env {i} "
-                         f"({int(bad.any(axis=1).sum())} envs)")
+        raise ValueError(
+            f"action must be finite, got {a[i].tolist()} for env {i} "
+            f"({int(bad.any(axis=1).sum())} envs)"
+        )
     return np.clip(a, -1.0, 1.0).astype(np.float32)
 
 
@@ -80,9 +99,11 @@ def _truncation_step(env_params) -> int:
 
 # JAX is multithreaded: a process forked after JAX started deadlocks in its first JAX call.
 _FORKED_AFTER_JAX = False
-_FORK_FIX = ("use gymnasium.make_vec(..., vectorization_mode='vector_entry_point') (one batched "
-             "JAX step, the fastest), or vectorization_mode='async' with "
-             "vector_kwargs={'context': 'spawn'} (or 'forkserver')")
+_FORK_FIX = (
+    "use gymnasium.make_vec(..., vectorization_mode='vector_entry_point') (one batched "
+    "JAX step, the fastest), or vectorization_mode='async' with "
+    "vector_kwargs={'context': 'spawn'} (or 'forkserver')"
+)
 
 
 def _mark_fork_child():
@@ -100,8 +121,10 @@ def _refuse_forked_jax():
     """Fail at once where the env would deadlock: in a process forked after JAX started, or
     while ``AsyncVectorEnv`` builds its probe env before forking its workers."""
     if _FORKED_AFTER_JAX:
-        raise RuntimeError(f"F1Lap-v0 cannot run in a process forked after JAX started (it "
-                           f"would deadlock): {_FORK_FIX}")
+        raise RuntimeError(
+            f"F1Lap-v0 cannot run in a process forked after JAX started (it "
+            f"would deadlock): {_FORK_FIX}"
+        )
     frame = sys._getframe(1)
     for _ in range(16):
         frame = frame.f_back
@@ -110,8 +133,10 @@ def _refuse_forked_jax():
         owner = frame.f_locals.get("self") if frame.f_code.co_name == "__init__" else None
         if isinstance(owner, AsyncVectorEnv):
             if multiprocessing.get_context(owner.context).get_start_method() == "fork":
-                raise ValueError(f"F1Lap-v0 cannot run in AsyncVectorEnv workers started by "
-                                 f"fork (JAX is multithreaded: they would deadlock): {_FORK_FIX}")
+                raise ValueError(
+                    f"F1Lap-v0 cannot run in AsyncVectorEnv workers started by "
+                    f"fork (JAX is multithreaded: they would deadlock): {_FORK_FIX}"
+                )
             return
 
 
@@ -121,17 +146,36 @@ def _key_data(rng) -> np.ndarray:
     return np.array([0, int(rng.integers(2**31 - 1))], dtype=np.uint32)
 
 
-def _env_kwargs(track, laps, start_speed_mps, control_hz, physics_hz, reward, randomize_start,
-                max_lap_time_factor, params, start="line", crash_forfeit="to_go"):
+def _env_kwargs(
+    track,
+    laps,
+    start_speed_mps,
+    control_hz,
+    physics_hz,
+    reward,
+    randomize_start,
+    max_lap_time_factor,
+    params,
+    start="line",
+    crash_forfeit="to_go",
+):
     track = _resolve_track(track)
     params = VehicleParams() if params is None else params
     if not isinstance(params, VehicleParams):
         raise ValueError(f"params must be an f1_env.VehicleParams, got {type(params).__name__}")
-    env_params = core.make_params(track, params, laps=laps, start_speed_mps=start_speed_mps,
-                                  control_hz=control_hz, physics_hz=physics_hz, reward=reward,
-                                  randomize_start=randomize_start,
-                                  max_lap_time_factor=max_lap_time_factor, start=start,
-                                  crash_forfeit=crash_forfeit)
+    env_params = core.make_params(
+        track,
+        params,
+        laps=laps,
+        start_speed_mps=start_speed_mps,
+        control_hz=control_hz,
+        physics_hz=physics_hz,
+        reward=reward,
+        randomize_start=randomize_start,
+        max_lap_time_factor=max_lap_time_factor,
+        start=start,
+        crash_forfeit=crash_forfeit,
+    )
     return track, params, env_params
 
 
@@ -160,8 +204,9 @@ def _packed_step(env_params, flat: _Flat):
         vals = dict(info, reward=reward, terminated=term, truncated=trunc)
         pack = jnp.stack([jnp.asarray(vals[k], obs.dtype) for k in _PACK])
         parts = jnp.stack([info[k] for k in sorted(info) if k.startswith("reward_")])
-        return jnp.concatenate([obs, flat.pack(state).astype(obs.dtype), pack,
-                                parts.astype(obs.dtype)])
+        return jnp.concatenate(
+            [obs, flat.pack(state).astype(obs.dtype), pack, parts.astype(obs.dtype)]
+        )
 
     return fn
 
@@ -179,12 +224,18 @@ def _episode_info(split_times_s, reason_code, env_params) -> dict[str, Any]:
     laps_t, sectors = lap_results(np.asarray(split_times_s), env_params.laps)
     reason = core.REASONS[int(reason_code)]
     completed = reason == "lap_completed"
-    info = {"lap_completed": completed, "lap_time_s": laps_t[0] if completed and laps_t else None,
-            "lap_times_s": laps_t, "sector_times_s": sectors,
-            "qss_lap_time_s": float(env_params.ref_lap_time_s)}
+    info = {
+        "lap_completed": completed,
+        "lap_time_s": laps_t[0] if completed and laps_t else None,
+        "lap_times_s": laps_t,
+        "sector_times_s": sectors,
+        "qss_lap_time_s": float(env_params.ref_lap_time_s),
+    }
     if reason == "non_finite":
-        info["error"] = ("the physics state became non-finite (NaN/inf); the episode was ended "
-                         "and the last finite state kept")
+        info["error"] = (
+            "the physics state became non-finite (NaN/inf); the episode was ended "
+            "and the last finite state kept"
+        )
     return info
 
 
@@ -304,22 +355,44 @@ class F1LapEnv(gym.Env):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 50.0}  # per env: control_hz
 
-    def __init__(self, track="seed_sector", laps=1, start_speed_mps=None, control_hz=50.0,
-                 physics_hz=200.0, reward="qss_delta", randomize_start=False,
-                 max_lap_time_factor=2.0, params=None, render_mode=None, start="line",
-                 crash_forfeit="to_go"):
+    def __init__(
+        self,
+        track="seed_sector",
+        laps=1,
+        start_speed_mps=None,
+        control_hz=50.0,
+        physics_hz=200.0,
+        reward="qss_delta",
+        randomize_start=False,
+        max_lap_time_factor=2.0,
+        params=None,
+        render_mode=None,
+        start="line",
+        crash_forfeit="to_go",
+    ):
         _refuse_forked_jax()
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode = {render_mode!r}: must be 'rgb_array' or None")
         self.track, self.params, self.env_params = _env_kwargs(
-            track, laps, start_speed_mps, control_hz, physics_hz, reward, randomize_start,
-            max_lap_time_factor, params, start, crash_forfeit)
+            track,
+            laps,
+            start_speed_mps,
+            control_hz,
+            physics_hz,
+            reward,
+            randomize_start,
+            max_lap_time_factor,
+            params,
+            start,
+            crash_forfeit,
+        )
         self.metadata = dict(self.metadata, render_fps=float(control_hz))  # frames in real time
         self.max_episode_steps = _truncation_step(self.env_params)
         self.render_mode = render_mode
         self.action_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
-        self.observation_space = spaces.Box(-core.OBS_BOUND, core.OBS_BOUND, (core.OBS_SIZE,),
-                                            np.float32)
+        self.observation_space = spaces.Box(
+            -core.OBS_BOUND, core.OBS_BOUND, (core.OBS_SIZE,), np.float32
+        )
         self._reward_names = sorted(k for k in self._info_keys() if k.startswith("reward_"))
         self._qss_lap = float(self.env_params.ref_lap_time_s)
         self._build()
@@ -372,10 +445,10 @@ class F1LapEnv(gym.Env):
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
         out = np.asarray(self._reset_fn(_key_data(self.np_random)))
-        self._state = out[core.OBS_SIZE:]
+        self._state = out[core.OBS_SIZE :]
         self._done = False
         self._trail = []
-        return out[:core.OBS_SIZE].astype(np.float32), {"qss_lap_time_s": self._qss_lap}
+        return out[: core.OBS_SIZE].astype(np.float32), {"qss_lap_time_s": self._qss_lap}
 
     def step(self, action):
         if self._state is None:
@@ -386,9 +459,9 @@ class F1LapEnv(gym.Env):
         out = np.asarray(self._step_fn(self._state, a))
         n_obs, n_state = core.OBS_SIZE, self._flat.size
         obs = out[:n_obs]
-        self._state = out[n_obs:n_obs + n_state]
-        pack = out[n_obs + n_state:n_obs + n_state + len(_PACK)].astype(np.float64)
-        parts = out[n_obs + n_state + len(_PACK):]
+        self._state = out[n_obs : n_obs + n_state]
+        pack = out[n_obs + n_state : n_obs + n_state + len(_PACK)].astype(np.float64)
+        parts = out[n_obs + n_state + len(_PACK) :]
         vals = dict(zip(_PACK, pack.tolist()))
         terminated, truncated = bool(vals["terminated"]), bool(vals["truncated"])
         info = {k: v for k, v in vals.items() if k not in ("reward", "terminated", "truncated")}
@@ -404,8 +477,9 @@ class F1LapEnv(gym.Env):
     def world_pose(self):
         """(x, y, yaw, steer) of the car in world coordinates [m, m, rad, rad]."""
         v = jax.device_get(self.state.vehicle)
-        x, y, yaw = self.track.to_world(float(max(v.s_m, 0.0)), float(v.n_m),
-                                        float(v.heading_error_rad))
+        x, y, yaw = self.track.to_world(
+            float(max(v.s_m, 0.0)), float(v.n_m), float(v.heading_error_rad)
+        )
         return x, y, yaw, float(v.steer_rad)
 
     def render(self):
@@ -427,11 +501,14 @@ class F1LapEnv(gym.Env):
         self._trail.append((x, y))
         state = jax.device_get(self.state)
         v = state.vehicle
-        overlay = {"time": f"{float(state.time_s):6.2f} s",
-                   "speed": f"{3.6 * float(np.hypot(v.vx_mps, v.vy_mps)):5.0f} km/h",
-                   "gear": f"{int(v.gear) + 1}"}
-        return self._scene.frame(x, y, yaw, steer, trail_xy=np.asarray(self._trail),
-                                 overlay=overlay)
+        overlay = {
+            "time": f"{float(state.time_s):6.2f} s",
+            "speed": f"{3.6 * float(np.hypot(v.vx_mps, v.vy_mps)):5.0f} km/h",
+            "gear": f"{int(v.gear) + 1}",
+        }
+        return self._scene.frame(
+            x, y, yaw, steer, trail_xy=np.asarray(self._trail), overlay=overlay
+        )
 
     def close(self):
         if self._scene is not None:
@@ -440,7 +517,8 @@ class F1LapEnv(gym.Env):
 
 
 def _reward_names(env_params) -> list[str]:
-    return ["reward_crash", "reward_ref_time", "reward_time"] if (
-        env_params.reward == "qss_delta") else ["reward_crash", "reward_progress"]
-
-
+    return (
+        ["reward_crash", "reward_ref_time", "reward_time"]
+        if (env_params.reward == "qss_delta")
+        else ["reward_crash", "reward_progress"]
+    )

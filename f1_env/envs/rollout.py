@@ -23,8 +23,9 @@ def max_steps(env_params: core.EnvParams) -> int:
     return int(np.ceil(float(env_params.max_time_s) / float(env_params.control_dt_s))) + 1
 
 
-def run(policy_apply, policy_params, key, env_params: core.EnvParams, num_steps: int, *,
-        step_keys=None):
+def run(
+    policy_apply, policy_params, key, env_params: core.EnvParams, num_steps: int, *, step_keys=None
+):
     """Unjitted body of :func:`rollout` (for use inside other jitted or vmapped programs).
 
     Runs ``num_steps`` control steps from ``core.reset(key, env_params)``. Once an episode
@@ -61,8 +62,7 @@ def rollout(policy_apply, policy_params, key, env_params: core.EnvParams, num_st
 
 
 @functools.partial(jax.jit, static_argnames=("policy_apply", "num_steps"))
-def rollout_batch(policy_apply, policy_params, keys, env_params: core.EnvParams,
-                  num_steps: int):
+def rollout_batch(policy_apply, policy_params, keys, env_params: core.EnvParams, num_steps: int):
     """:func:`run` over a batch of reset keys (one episode each), in one program."""
     return jax.vmap(lambda k: run(policy_apply, policy_params, k, env_params, num_steps))(keys)
 

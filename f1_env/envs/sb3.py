@@ -25,10 +25,10 @@ from f1_env.envs.vector_env import F1LapVectorEnv, info_at
 
 class F1LapSB3VecEnv(VecEnv):
     def __init__(self, num_envs: int = 8, seed: int | None = None, **env_kwargs: Any):
-        self.venv = F1LapVectorEnv(num_envs, autoreset_mode=AutoresetMode.SAME_STEP,
-                                   **env_kwargs)
-        super().__init__(num_envs, self.venv.single_observation_space,
-                         self.venv.single_action_space)
+        self.venv = F1LapVectorEnv(num_envs, autoreset_mode=AutoresetMode.SAME_STEP, **env_kwargs)
+        super().__init__(
+            num_envs, self.venv.single_observation_space, self.venv.single_action_space
+        )
         self._seed = seed
         self._actions = None
         self._returns = np.zeros(num_envs)
@@ -59,7 +59,8 @@ class F1LapSB3VecEnv(VecEnv):
                 "terminal_observation": info["final_obs"][i],
                 "TimeLimit.truncated": bool(truncated[i] and not terminated[i]),
                 "episode": {"r": float(self._returns[i]), "l": int(self._lengths[i])},
-                "reason": core.REASONS[int(info["reason"][i])], **end,
+                "reason": core.REASONS[int(info["reason"][i])],
+                **end,
             }
             self._returns[i] = 0.0
             self._lengths[i] = 0

@@ -62,10 +62,19 @@ def lap_results(split_times_s, laps: int):
     return [float(t) for t in lap_times], [float(t) for t in sectors]
 
 
-def simulate_lap(track, driver, params=None, *, laps: int = 1, control_hz: float = 50.0,
-                 physics_hz: float = 200.0, max_lap_time_factor: float = 2.0,
-                 start_speed_mps: float | None = None, env_params: core.EnvParams | None = None,
-                 seed: int = 0) -> Trajectory:
+def simulate_lap(
+    track,
+    driver,
+    params=None,
+    *,
+    laps: int = 1,
+    control_hz: float = 50.0,
+    physics_hz: float = 200.0,
+    max_lap_time_factor: float = 2.0,
+    start_speed_mps: float | None = None,
+    env_params: core.EnvParams | None = None,
+    seed: int = 0,
+) -> Trajectory:
     """Drive ``driver`` around ``track`` from the standard start and record the run.
 
     ``driver`` is an object with ``policy_apply(policy_params, obs) -> action`` and
@@ -77,10 +86,15 @@ def simulate_lap(track, driver, params=None, *, laps: int = 1, control_hz: float
     limit (``max_lap_time_factor`` x the QSS lap time) is reached.
     """
     if env_params is None:
-        env_params = core.make_params(track, params, laps=laps, control_hz=control_hz,
-                                      physics_hz=physics_hz,
-                                      max_lap_time_factor=max_lap_time_factor,
-                                      start_speed_mps=start_speed_mps)
+        env_params = core.make_params(
+            track,
+            params,
+            laps=laps,
+            control_hz=control_hz,
+            physics_hz=physics_hz,
+            max_lap_time_factor=max_lap_time_factor,
+            start_speed_mps=start_speed_mps,
+        )
     max_steps = rollout.max_steps(env_params)
     key = jax.random.PRNGKey(seed)
     policy = None
@@ -107,8 +121,9 @@ def _rollout_python(driver, params, key, max_steps):
     recs, infos, rewards = [], [], []
     for _ in range(max_steps):
         action, _ = driver.predict(np.asarray(obs), deterministic=True)
-        obs, state, reward, term, trunc, info = core.step_jit(key, state,
-                                                              jnp.asarray(action), params)
+        obs, state, reward, term, trunc, info = core.step_jit(
+            key, state, jnp.asarray(action), params
+        )
         recs.append(state)
         infos.append(info)
         rewards.append(float(reward))
@@ -132,15 +147,31 @@ def _trajectory(track, params, start, final, states, infos, rewards) -> Trajecto
     x, y, yaw = track.to_world(np.clip(s, 0, None), n, xi)
     speed0 = float(np.hypot(v0.vx_mps, v0.vy_mps))
     return Trajectory(
-        track_name=track.name, completed=completed,
-        lap_time_s=laps_t[0] if completed and laps_t else None, lap_times_s=laps_t,
-        sector_times_s=sectors, qss_lap_time_s=float(params.ref_lap_time_s), reason=reason,
-        time_s=first(infos["time_s"], 0.0), s_m=s, n_m=n, heading_error_rad=xi,
-        speed_mps=first(infos["speed_mps"], speed0), vx_mps=first(veh.vx_mps, v0.vx_mps),
-        vy_mps=first(veh.vy_mps, v0.vy_mps), yaw_rate_radps=first(veh.yaw_rate_radps, 0.0),
-        ax_mps2=first(infos["ax_mps2"], 0.0), ay_mps2=first(infos["ay_mps2"], 0.0),
-        steer_rad=first(veh.steer_rad, 0.0), throttle=first(infos["throttle"], 0.0),
-        brake=first(infos["brake"], 0.0), gear=first(infos["gear"], int(v0.gear) + 1),
+        track_name=track.name,
+        completed=completed,
+        lap_time_s=laps_t[0] if completed and laps_t else None,
+        lap_times_s=laps_t,
+        sector_times_s=sectors,
+        qss_lap_time_s=float(params.ref_lap_time_s),
+        reason=reason,
+        time_s=first(infos["time_s"], 0.0),
+        s_m=s,
+        n_m=n,
+        heading_error_rad=xi,
+        speed_mps=first(infos["speed_mps"], speed0),
+        vx_mps=first(veh.vx_mps, v0.vx_mps),
+        vy_mps=first(veh.vy_mps, v0.vy_mps),
+        yaw_rate_radps=first(veh.yaw_rate_radps, 0.0),
+        ax_mps2=first(infos["ax_mps2"], 0.0),
+        ay_mps2=first(infos["ay_mps2"], 0.0),
+        steer_rad=first(veh.steer_rad, 0.0),
+        throttle=first(infos["throttle"], 0.0),
+        brake=first(infos["brake"], 0.0),
+        gear=first(infos["gear"], int(v0.gear) + 1),
         engine_rpm=first(infos["engine_rpm"], infos["engine_rpm"][0] if len(s) > 1 else 0.0),
-        slip_ratio_rear=first(infos["slip_ratio_rear"], 0.0), reward=np.asarray(rewards, float),
-        x_m=np.asarray(x, float), y_m=np.asarray(y, float), yaw_rad=np.asarray(yaw, float))
+        slip_ratio_rear=first(infos["slip_ratio_rear"], 0.0),
+        reward=np.asarray(rewards, float),
+        x_m=np.asarray(x, float),
+        y_m=np.asarray(y, float),
+        yaw_rad=np.asarray(yaw, float),
+    )

@@ -61,14 +61,30 @@ class F1LapVectorEnv(VectorEnv):
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
 
-    def __init__(self, num_envs: int, track="seed_sector", laps=1, start_speed_mps=None,
-                 control_hz=50.0, physics_hz=200.0, reward="qss_delta", randomize_start=False,
-                 max_lap_time_factor=2.0, params=None, render_mode=None,
-                 autoreset_mode=AutoresetMode.NEXT_STEP, max_episode_steps=None, start="line",
-                 crash_forfeit="to_go"):
+    def __init__(
+        self,
+        num_envs: int,
+        track="seed_sector",
+        laps=1,
+        start_speed_mps=None,
+        control_hz=50.0,
+        physics_hz=200.0,
+        reward="qss_delta",
+        randomize_start=False,
+        max_lap_time_factor=2.0,
+        params=None,
+        render_mode=None,
+        autoreset_mode=AutoresetMode.NEXT_STEP,
+        max_episode_steps=None,
+        start="line",
+        crash_forfeit="to_go",
+    ):
         _refuse_forked_jax()
-        if not (isinstance(num_envs, (int, np.integer)) and not isinstance(num_envs, bool)
-                and num_envs >= 1):
+        if not (
+            isinstance(num_envs, (int, np.integer))
+            and not isinstance(num_envs, bool)
+            and num_envs >= 1
+        ):
             raise ValueError(f"num_envs = {num_envs!r}: must be an integer >= 1")
         if render_mode is not None:
             raise ValueError("the batched F1Lap-v0 does not render; use a single env")
@@ -76,16 +92,29 @@ class F1LapVectorEnv(VectorEnv):
         self.max_episode_steps = _check_max_episode_steps(max_episode_steps)
         self.num_envs = int(num_envs)
         self.track, self.params, self.env_params = _env_kwargs(
-            track, laps, start_speed_mps, control_hz, physics_hz, reward, randomize_start,
-            max_lap_time_factor, params, start, crash_forfeit)
-        self.metadata = dict(self.metadata, autoreset_mode=self.autoreset_mode,
-                             render_fps=float(control_hz))
+            track,
+            laps,
+            start_speed_mps,
+            control_hz,
+            physics_hz,
+            reward,
+            randomize_start,
+            max_lap_time_factor,
+            params,
+            start,
+            crash_forfeit,
+        )
+        self.metadata = dict(
+            self.metadata, autoreset_mode=self.autoreset_mode, render_fps=float(control_hz)
+        )
         self.single_action_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
-        self.single_observation_space = spaces.Box(-core.OBS_BOUND, core.OBS_BOUND,
-                                                   (core.OBS_SIZE,), np.float32)
+        self.single_observation_space = spaces.Box(
+            -core.OBS_BOUND, core.OBS_BOUND, (core.OBS_SIZE,), np.float32
+        )
         self.action_space = spaces.Box(-1.0, 1.0, (self.num_envs, 3), np.float32)
-        self.observation_space = spaces.Box(-core.OBS_BOUND, core.OBS_BOUND,
-                                            (self.num_envs, core.OBS_SIZE), np.float32)
+        self.observation_space = spaces.Box(
+            -core.OBS_BOUND, core.OBS_BOUND, (self.num_envs, core.OBS_SIZE), np.float32
+        )
         self.render_mode = None
         self._reward_names = _reward_names(self.env_params)
         self._build()
@@ -110,16 +139,19 @@ class F1LapVectorEnv(VectorEnv):
 
         def step_b(state, action, next_keys, pending):
             out = jax.vmap(step_one)(state, action)
-            obs, new = out[:, :n_obs], out[:, n_obs:n_obs + n_state]
-            pack = out[:, n_obs + n_state:]
+            obs, new = out[:, :n_obs], out[:, n_obs : n_obs + n_state]
+            pack = out[:, n_obs + n_state :]
             if limit is not None:  # Gymnasium's TimeLimit, inside the batch
                 steps = jax.vmap(lambda v: flat.unpack(v).steps)(new)
                 cut = (pack[:, col["terminated"]] + pack[:, col["truncated"]] < 0.5) & (
-                    steps >= limit)
+                    steps >= limit
+                )
                 pack = pack.at[:, col["truncated"]].set(
-                    jnp.where(cut, 1.0, pack[:, col["truncated"]]))
+                    jnp.where(cut, 1.0, pack[:, col["truncated"]])
+                )
                 pack = pack.at[:, col["reason"]].set(
-                    jnp.where(cut, float(core.TIME_LIMIT), pack[:, col["reason"]]))
+                    jnp.where(cut, float(core.TIME_LIMIT), pack[:, col["reason"]])
+                )
             done = (pack[:, col["terminated"]] + pack[:, col["truncated"]]) > 0.5
             fresh, obs0 = reset_b(next_keys)
             if same_step:
@@ -163,23 +195,26 @@ class F1LapVectorEnv(VectorEnv):
         self._next_keys = self._draw_keys(range(self.num_envs))
         self._pending[:] = False
         qss = np.full(self.num_envs, float(self.env_params.ref_lap_time_s))
-        return np.array(obs, dtype=np.float32), {"qss_lap_time_s": qss,
-                                                 "_qss_lap_time_s": np.ones(self.num_envs, bool)}
+        return np.array(obs, dtype=np.float32), {
+            "qss_lap_time_s": qss,
+            "_qss_lap_time_s": np.ones(self.num_envs, bool),
+        }
 
     def step(self, actions):
         if self._state is None:
             raise gym.error.ResetNeeded("call reset() before step()")
         a = _check_action(actions, self.num_envs)
         pending = self._pending.copy()
-        self._state, out = self._step_b(self._state, a, jnp.asarray(self._next_keys),
-                                        jnp.asarray(pending))
+        self._state, out = self._step_b(
+            self._state, a, jnp.asarray(self._next_keys), jnp.asarray(pending)
+        )
         out = np.asarray(out)
         n_obs, n_pack, n_parts = core.OBS_SIZE, len(_PACK), len(self._reward_names)
         obs = out[:, :n_obs]
-        final_obs = out[:, n_obs:2 * n_obs]
-        pack = out[:, 2 * n_obs:2 * n_obs + n_pack].astype(np.float64)
-        parts = out[:, 2 * n_obs + n_pack:2 * n_obs + n_pack + n_parts].astype(np.float64)
-        splits = out[:, 2 * n_obs + n_pack + n_parts:]
+        final_obs = out[:, n_obs : 2 * n_obs]
+        pack = out[:, 2 * n_obs : 2 * n_obs + n_pack].astype(np.float64)
+        parts = out[:, 2 * n_obs + n_pack : 2 * n_obs + n_pack + n_parts].astype(np.float64)
+        splits = out[:, 2 * n_obs + n_pack + n_parts :]
         vals = {k: pack[:, i] for i, k in enumerate(_PACK)}
         rewards = vals["reward"].copy()
         terminated = vals["terminated"] > 0.5
@@ -200,12 +235,19 @@ class F1LapVectorEnv(VectorEnv):
             if self.autoreset_mode == AutoresetMode.SAME_STEP:
                 self._next_keys[done] = self._draw_keys(np.flatnonzero(done))
                 end.update(reason=np.where(done, reasons, 0), _reason=done)
-                infos.update(final_obs=final_obs.astype(np.float32), _final_obs=done,
-                             final_info=end, _final_info=done)
+                infos.update(
+                    final_obs=final_obs.astype(np.float32),
+                    _final_obs=done,
+                    final_info=end,
+                    _final_info=done,
+                )
             else:
                 infos.update(end)
-        self._pending = done if self.autoreset_mode == AutoresetMode.NEXT_STEP else (
-            np.zeros(self.num_envs, bool))
+        self._pending = (
+            done
+            if self.autoreset_mode == AutoresetMode.NEXT_STEP
+            else (np.zeros(self.num_envs, bool))
+        )
         return np.array(obs, dtype=np.float32), rewards, terminated, truncated, infos
 
     def close_extras(self, **kwargs):
@@ -228,10 +270,20 @@ def _batched_episode_info(splits, reasons, done, env_params) -> dict[str, np.nda
         errors[i] = e.get("error")
     qss = np.where(done, float(env_params.ref_lap_time_s), np.nan)
     has_error = errors != None  # noqa: E711  (elementwise over an object array)
-    return {"lap_completed": completed, "_lap_completed": done, "lap_time_s": lap_time,
-            "_lap_time_s": done, "lap_times_s": lap_times, "_lap_times_s": done,
-            "sector_times_s": sectors, "_sector_times_s": done, "qss_lap_time_s": qss,
-            "_qss_lap_time_s": done, "error": errors, "_error": has_error}
+    return {
+        "lap_completed": completed,
+        "_lap_completed": done,
+        "lap_time_s": lap_time,
+        "_lap_time_s": done,
+        "lap_times_s": lap_times,
+        "_lap_times_s": done,
+        "sector_times_s": sectors,
+        "_sector_times_s": done,
+        "qss_lap_time_s": qss,
+        "_qss_lap_time_s": done,
+        "error": errors,
+        "_error": has_error,
+    }
 
 
 def info_at(info: dict[str, Any], i: int) -> dict[str, Any]:
@@ -257,26 +309,34 @@ def _check_autoreset_mode(value) -> AutoresetMode:
     except (ValueError, TypeError):
         mode = None
     if mode not in (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP):
-        raise ValueError(f"autoreset_mode = {value!r}: must be AutoresetMode.NEXT_STEP or "
-                         f"AutoresetMode.SAME_STEP")
+        raise ValueError(
+            f"autoreset_mode = {value!r}: must be AutoresetMode.NEXT_STEP or "
+            f"AutoresetMode.SAME_STEP"
+        )
     return mode
 
 
 def _check_max_episode_steps(value) -> int | None:
     if value is None:
         return None
-    if not (isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
-            and value >= 1):
+    if not (
+        isinstance(value, (int, np.integer))
+        and not isinstance(value, (bool, np.bool_))
+        and value >= 1
+    ):
         raise ValueError(f"max_episode_steps = {value!r}: must be an integer >= 1 or None")
     return int(value)
 
 
 def _check_seeds(seed, num_envs: int) -> list[int | None] | None:
     """None, or one seed per sub-env from ``seed`` (an int: ``seed + i``; or a sequence)."""
-    ok = lambda s: (isinstance(s, (int, np.integer)) and not isinstance(s, (bool, np.bool_))
-                    and s >= 0)
-    rule = (f"must be None, an integer >= 0 (sub-env i gets seed + i) or a list of {num_envs} "
-            f"such integers (or None)")
+    ok = lambda s: (
+        isinstance(s, (int, np.integer)) and not isinstance(s, (bool, np.bool_)) and s >= 0
+    )
+    rule = (
+        f"must be None, an integer >= 0 (sub-env i gets seed + i) or a list of {num_envs} "
+        f"such integers (or None)"
+    )
     if seed is None:
         return None
     if ok(seed):

@@ -82,8 +82,7 @@ def episode_metrics(traj: Trajectory, track, max_steer_rad: float) -> dict:
         "time_off_track_s": float(dt[off[1:]].sum()),
         "throttle_full_fraction": _mean(throttle >= FULL_PEDAL) or 0.0,
         "brake_full_fraction": _mean(brake >= FULL_PEDAL) or 0.0,
-        "steer_saturation_fraction": _mean(np.abs(steer) >= STEER_SATURATED * max_steer_rad)
-        or 0.0,
+        "steer_saturation_fraction": _mean(np.abs(steer) >= STEER_SATURATED * max_steer_rad) or 0.0,
         "steer_sign_changes_per_s": flips / duration if duration > 0 else 0.0,
         "gears_used": sorted({int(g) for g in np.asarray(traj.gear)}),
     }
@@ -93,8 +92,9 @@ def driver_summary(spec: str, episodes: list[dict]) -> dict:
     """Summary over a driver's episodes (gaps are filled in by :func:`add_gaps`)."""
     done = [e for e in episodes if e["completed"] and e["lap_time_s"] is not None]
     laps = np.array([e["lap_time_s"] for e in done], float)
-    sectors = np.array([e["sector_times_s"] for e in done if len(e["sector_times_s"]) ==
-                        core.NUM_SECTORS], float).reshape(-1, core.NUM_SECTORS)
+    sectors = np.array(
+        [e["sector_times_s"] for e in done if len(e["sector_times_s"]) == core.NUM_SECTORS], float
+    ).reshape(-1, core.NUM_SECTORS)
     mean = lambda key: _mean([e[key] for e in episodes])
     return {
         "policy": spec,
@@ -124,8 +124,9 @@ def driver_summary(spec: str, episodes: list[dict]) -> dict:
     }
 
 
-def add_gaps(drivers: dict[str, dict], baseline: str, ref_lap_s: float,
-             optimal_lap_s: float | None = None) -> None:
+def add_gaps(
+    drivers: dict[str, dict], baseline: str, ref_lap_s: float, optimal_lap_s: float | None = None
+) -> None:
     base = drivers[baseline]["lap_time_mean_s"]
     for d in drivers.values():
         lap = d["lap_time_mean_s"]
@@ -146,24 +147,40 @@ def optimal_metrics(lap, ref_lap_s: float) -> dict:
     ok = lap.converged and lap.lap_time_s is not None
     speed = np.asarray(lap.speed_mps, float)
     gap = lap.lap_time_s - ref_lap_s if ok else None
-    return {"converged": bool(ok), "status": lap.status,
-            "lap_time_s": float(lap.lap_time_s) if ok else None,
-            "sector_times_s": lap.sector_times_s(core.NUM_SECTORS) if ok else None,
-            "top_speed_mps": float(speed.max()) if ok else None,
-            "min_speed_mps": float(speed.min()) if ok else None,
-            "gap_to_qss_reference_s": gap,
-            "gap_to_qss_reference_pct": None if gap is None else 100.0 * gap / ref_lap_s,
-            "model": lap.model, "ds_m": float(lap.options["ds_m"]),
-            "num_intervals": int(lap.num_intervals), "iterations": int(lap.iterations),
-            "solve_time_s": float(lap.solve_time_s)}
+    return {
+        "converged": bool(ok),
+        "status": lap.status,
+        "lap_time_s": float(lap.lap_time_s) if ok else None,
+        "sector_times_s": lap.sector_times_s(core.NUM_SECTORS) if ok else None,
+        "top_speed_mps": float(speed.max()) if ok else None,
+        "min_speed_mps": float(speed.min()) if ok else None,
+        "gap_to_qss_reference_s": gap,
+        "gap_to_qss_reference_pct": None if gap is None else 100.0 * gap / ref_lap_s,
+        "model": lap.model,
+        "ds_m": float(lap.options["ds_m"]),
+        "num_intervals": int(lap.num_intervals),
+        "iterations": int(lap.iterations),
+        "solve_time_s": float(lap.solve_time_s),
+    }
 
 
 def optimal_failure(status: str, ds_m: float) -> dict:
     """The ``optimal`` entry when the OCP could not even be set up (bad input, solver error)."""
-    return {"converged": False, "status": status, "lap_time_s": None, "sector_times_s": None,
-            "top_speed_mps": None, "min_speed_mps": None, "gap_to_qss_reference_s": None,
-            "gap_to_qss_reference_pct": None, "model": "axle", "ds_m": float(ds_m),
-            "num_intervals": None, "iterations": None, "solve_time_s": None}
+    return {
+        "converged": False,
+        "status": status,
+        "lap_time_s": None,
+        "sector_times_s": None,
+        "top_speed_mps": None,
+        "min_speed_mps": None,
+        "gap_to_qss_reference_s": None,
+        "gap_to_qss_reference_pct": None,
+        "model": "axle",
+        "ds_m": float(ds_m),
+        "num_intervals": None,
+        "iterations": None,
+        "solve_time_s": None,
+    }
 
 
 def optimal_trajectory(lap, track) -> Trajectory:
@@ -173,27 +190,43 @@ def optimal_trajectory(lap, track) -> Trajectory:
     zeros = np.zeros_like(s)
     sectors = lap.sector_times_s(core.NUM_SECTORS)
     return Trajectory(
-        track_name=track.name, completed=True, lap_time_s=float(lap.lap_time_s),
-        lap_times_s=[float(lap.lap_time_s)], sector_times_s=sectors,
-        qss_lap_time_s=float(lap.qss_lap_time_s), reason="lap_completed",
-        time_s=np.asarray(lap.time_s, float), s_m=s, n_m=np.asarray(lap.n_m, float),
+        track_name=track.name,
+        completed=True,
+        lap_time_s=float(lap.lap_time_s),
+        lap_times_s=[float(lap.lap_time_s)],
+        sector_times_s=sectors,
+        qss_lap_time_s=float(lap.qss_lap_time_s),
+        reason="lap_completed",
+        time_s=np.asarray(lap.time_s, float),
+        s_m=s,
+        n_m=np.asarray(lap.n_m, float),
         heading_error_rad=np.asarray(lap.heading_error_rad, float),
-        speed_mps=np.asarray(lap.speed_mps, float), vx_mps=np.asarray(lap.vx_mps, float),
-        vy_mps=np.asarray(lap.vy_mps, float), yaw_rate_radps=np.asarray(lap.yaw_rate_radps, float),
-        ax_mps2=zeros, ay_mps2=zeros, steer_rad=np.asarray(lap.steer_rad, float),
-        throttle=np.asarray(lap.throttle, float), brake=np.asarray(lap.brake, float),
-        gear=np.asarray(lap.gear), engine_rpm=zeros, slip_ratio_rear=zeros, reward=zeros[1:],
-        x_m=np.asarray(x, float), y_m=np.asarray(y, float), yaw_rad=np.asarray(yaw, float))
-
-
+        speed_mps=np.asarray(lap.speed_mps, float),
+        vx_mps=np.asarray(lap.vx_mps, float),
+        vy_mps=np.asarray(lap.vy_mps, float),
+        yaw_rate_radps=np.asarray(lap.yaw_rate_radps, float),
+        ax_mps2=zeros,
+        ay_mps2=zeros,
+        steer_rad=np.asarray(lap.steer_rad, float),
+        throttle=np.asarray(lap.throttle, float),
+        brake=np.asarray(lap.brake, float),
+        gear=np.asarray(lap.gear),
+        engine_rpm=zeros,
+        slip_ratio_rear=zeros,
+        reward=zeros[1:],
+        x_m=np.asarray(x, float),
+        y_m=np.asarray(y, float),
+        yaw_rad=np.asarray(yaw, float),
+    )
 
 
 def reference_metrics(track, profile) -> dict:
     bounds = track.length_m * np.arange(0, core.NUM_SECTORS + 1) / core.NUM_SECTORS
     times = np.interp(bounds, np.asarray(profile.s_m), np.asarray(profile.time_s))
     speed = np.asarray(profile.speed_mps, float)
-    return {"lap_time_s": float(profile.lap_time_s),
-            "sector_times_s": [float(x) for x in np.diff(times)],
-            "top_speed_mps": float(speed.max()), "min_speed_mps": float(speed.min())}
-
-
+    return {
+        "lap_time_s": float(profile.lap_time_s),
+        "sector_times_s": [float(x) for x in np.diff(times)],
+        "top_speed_mps": float(speed.max()),
+        "min_speed_mps": float(speed.min()),
+    }

@@ -5,9 +5,14 @@ Plain functions of the metrics dict of :mod:`f1_env.evaluation.metrics`.
 
 from __future__ import annotations
 
-PLOT_FILES = {"gg": "gg.png", "speed": "speed.png", "racing_line": "racing_line.png",
-              "controls": "controls.png", "gear_rpm": "gear_rpm.png",
-              "time_delta": "time_delta.png"}
+PLOT_FILES = {
+    "gg": "gg.png",
+    "speed": "speed.png",
+    "racing_line": "racing_line.png",
+    "controls": "controls.png",
+    "gear_rpm": "gear_rpm.png",
+    "time_delta": "time_delta.png",
+}
 
 
 def _f(x, fmt="{:.3f}", none="-"):
@@ -52,10 +57,15 @@ def report_markdown(m: dict) -> str:
         lines.append(
             f"| **optimal** (OCP) | - | {opt['lap_time_s']:.3f} | {opt['lap_time_s']:.3f} | - | "
             f"{_gap(opt['gap_to_qss_reference_s'], opt['gap_to_qss_reference_pct'])} | - | "
-            + " / ".join(f"{x:.3f}" for x in opt["sector_times_s"]) + " | - |")
+            + " / ".join(f"{x:.3f}" for x in opt["sector_times_s"])
+            + " | - |"
+        )
     for name, d in m["drivers"].items():
-        sectors = ("-" if d["sector_times_mean_s"] is None
-                   else " / ".join(f"{x:.3f}" for x in d["sector_times_mean_s"]))
+        sectors = (
+            "-"
+            if d["sector_times_mean_s"] is None
+            else " / ".join(f"{x:.3f}" for x in d["sector_times_mean_s"])
+        )
         done = round(d["completion_rate"] * d["episodes"])
         lines.append(
             f"| {name} | {done}/{d['episodes']} ({100 * d['completion_rate']:.0f} %) | "
@@ -63,7 +73,8 @@ def report_markdown(m: dict) -> str:
             f"{_gap(d['gap_to_qss_driver_s'], d['gap_to_qss_driver_pct'])} | "
             f"{_gap(d['gap_to_qss_reference_s'], d['gap_to_qss_reference_pct'])} | "
             f"{_gap(d['gap_to_optimal_s'], d['gap_to_optimal_pct'])} | {sectors} | "
-            f"{unfinished(d) or '-'} |")
+            f"{unfinished(d) or '-'} |"
+        )
     lines += [
         "",
         "## Driving",
@@ -79,7 +90,8 @@ def report_markdown(m: dict) -> str:
             f"{100 * d['brake_full_fraction']:.1f} % | "
             f"{100 * d['steer_saturation_fraction']:.1f} % | "
             f"{d['steer_sign_changes_per_s']:.2f} | "
-            f"{', '.join(str(g) for g in d['gears_used'])} |")
+            f"{', '.join(str(g) for g in d['gears_used'])} |"
+        )
     lines += [
         "",
         "Full throttle / brake: fraction of control steps with the pedal at >= 99 %. Steer at "
@@ -95,20 +107,32 @@ def report_markdown(m: dict) -> str:
                 f"{opt['num_intervals']} intervals of {opt['ds_m']:g} m, IPOPT: {opt['status']}, "
                 f"{opt['iterations']} iterations, {opt['solve_time_s']:.0f} s). It uses the whole "
                 f"width of the track: a bound for the drivers (a local optimum of the discretised "
-                f"problem).", ""]
+                f"problem).",
+                "",
+            ]
         else:
-            lines += [f"**Optimal lap not available**: the minimum-time problem did not solve "
-                      f"({opt['status']}); no gaps to the optimum.", ""]
+            lines += [
+                f"**Optimal lap not available**: the minimum-time problem did not solve "
+                f"({opt['status']}); no gaps to the optimum.",
+                "",
+            ]
     videos = [(n, d["video"]) for n, d in m["drivers"].items() if d["video"]]
     if videos:
         lines += ["## Videos (first episode)", ""]
         for name, v in videos:
-            lines.append(f"- [{v['file']}]({v['file']}): {name}, {v['frames']} frames at "
-                         f"{v['fps']:g} fps, {v['time_scale']:g}x real time")
+            lines.append(
+                f"- [{v['file']}]({v['file']}): {name}, {v['frames']} frames at "
+                f"{v['fps']:g} fps, {v['time_scale']:g}x real time"
+            )
         lines.append("")
-    captions = {"speed": "Speed vs distance", "time_delta": "Time delta to the QSS driver",
-                "racing_line": "Racing line", "gg": "g-g diagram",
-                "controls": "Controls", "gear_rpm": "Gear and engine speed"}
+    captions = {
+        "speed": "Speed vs distance",
+        "time_delta": "Time delta to the QSS driver",
+        "racing_line": "Racing line",
+        "gg": "g-g diagram",
+        "controls": "Controls",
+        "gear_rpm": "Gear and engine speed",
+    }
     lines += ["## Plots (first episode)", ""]
     for key, caption in captions.items():
         lines += [f"### {caption}", "", f"![{caption}]({m['plots'][key]})", ""]
@@ -118,26 +142,35 @@ def report_markdown(m: dict) -> str:
 def print_summary(m: dict) -> None:
     ref = m["qss_reference"]["lap_time_s"]
     print(f"\n{m['track']}: QSS reference lap {ref:.3f} s, {m['episodes']} episode(s) per driver")
-    header = f"{'driver':<16} {'lap time [s]':>12} {'best [s]':>9} {'gap to qss':>20} " \
-             f"{'completed':>10}  unfinished"
+    header = (
+        f"{'driver':<16} {'lap time [s]':>12} {'best [s]':>9} {'gap to qss':>20} "
+        f"{'completed':>10}  unfinished"
+    )
     print(header)
     print("-" * len(header))
     for name, d in m["drivers"].items():
-        gap = "-" if d["gap_to_qss_driver_s"] is None else \
-            f"{d['gap_to_qss_driver_s']:+.3f} s ({d['gap_to_qss_driver_pct']:+.2f} %)"
+        gap = (
+            "-"
+            if d["gap_to_qss_driver_s"] is None
+            else f"{d['gap_to_qss_driver_s']:+.3f} s ({d['gap_to_qss_driver_pct']:+.2f} %)"
+        )
         done = f"{round(d['completion_rate'] * d['episodes'])}/{d['episodes']}"
-        print(f"{name:<16} {_f(d['lap_time_mean_s']):>12} {_f(d['lap_time_best_s']):>9} "
-              f"{gap:>20} {done:>10}  {unfinished(d) or '-'}")
+        print(
+            f"{name:<16} {_f(d['lap_time_mean_s']):>12} {_f(d['lap_time_best_s']):>9} "
+            f"{gap:>20} {done:>10}  {unfinished(d) or '-'}"
+        )
     opt = m.get("optimal")
     if opt is not None:
         if opt["converged"]:
-            print(f"{'optimal (OCP)':<16} {opt['lap_time_s']:>12.3f} {opt['lap_time_s']:>9.3f} "
-                  f"{'-':>20} {'-':>10}  -")
+            print(
+                f"{'optimal (OCP)':<16} {opt['lap_time_s']:>12.3f} {opt['lap_time_s']:>9.3f} "
+                f"{'-':>20} {'-':>10}  -"
+            )
             for name, d in m["drivers"].items():
                 if d["gap_to_optimal_s"] is not None:
-                    print(f"  {name}: {d['gap_to_optimal_s']:+.3f} s "
-                          f"({d['gap_to_optimal_pct']:+.2f} %) to the optimum")
+                    print(
+                        f"  {name}: {d['gap_to_optimal_s']:+.3f} s "
+                        f"({d['gap_to_optimal_pct']:+.2f} %) to the optimum"
+                    )
         else:
             print(f"{'optimal (OCP)':<16} not available: {opt['status']}")
-
-

@@ -91,6 +91,16 @@ from f1_env.ocp.result import OptimalLap
 from f1_env.ocp.solve import min_time_lap
 from f1_env.ocp.tracking import TrackingWeights, resimulate
 
-__all__ = ["DEFAULT_DS_M", "MODELS", "OptimalLap", "TrackingWeights", "cache_dir",
-           "ellipse_utilisation", "engine_envelope_n", "min_time_lap", "resimulate",
-           "spatial_derivatives", "time_derivatives"]
+__all__ = [
+    "DEFAULT_DS_M",
+    "MODELS",
+    "OptimalLap",
+    "TrackingWeights",
+    "cache_dir",
+    "ellipse_utilisation",
+    "engine_envelope_n",
+    "min_time_lap",
+    "resimulate",
+    "spatial_derivatives",
+    "time_derivatives",
+]

@@ -24,10 +24,18 @@ def cache_dir() -> Path:
 
 def cache_key(track, params, options) -> str:
     h = hashlib.sha256()
-    h.update(json.dumps({"version": CACHE_VERSION[options.get("model", "axle")],
-                         "closed": bool(track.closed),
-                         "start": getattr(track, "start_speed_mps", None),
-                         "options": options}, sort_keys=True, default=str).encode())
+    h.update(
+        json.dumps(
+            {
+                "version": CACHE_VERSION[options.get("model", "axle")],
+                "closed": bool(track.closed),
+                "start": getattr(track, "start_speed_mps", None),
+                "options": options,
+            },
+            sort_keys=True,
+            default=str,
+        ).encode()
+    )
     for arr in (track.curvature_1pm, track.half_width_left_m, track.half_width_right_m):
         h.update(np.ascontiguousarray(np.asarray(arr, np.float64)).tobytes())
     h.update(np.float64(track.length_m).tobytes())

@@ -21,8 +21,9 @@ def gearbox_along(speed_mps, gear0, params, dt):
         return ptm.gearbox_update(*carry, v01[0], v01[1], dt, pt), carry
 
     g0 = jnp.asarray(gear0, jnp.int32)
-    _, box = jax.lax.scan(body, (g0, g0, jnp.asarray(0.0, v.dtype)),
-                          jnp.stack([v[:-1], v[1:]], axis=1))
+    _, box = jax.lax.scan(
+        body, (g0, g0, jnp.asarray(0.0, v.dtype)), jnp.stack([v[:-1], v[1:]], axis=1)
+    )
     return box
 
 
@@ -31,8 +32,7 @@ def run_gearbox(time_s, speed_mps, gear0, params):
     per substep starting at ``t``, as :func:`f1_env.dynamics.substep` sees them."""
     dt = 1.0 / PHYSICS_HZ
     t = np.arange(0.0, float(time_s[-1]) + dt, dt)
-    box = gearbox_along(np.interp(np.append(t, t[-1] + dt), time_s, speed_mps), gear0, params,
-                         dt)
+    box = gearbox_along(np.interp(np.append(t, t[-1] + dt), time_s, speed_mps), gear0, params, dt)
     gears, shifting, _ = jax.vmap(lambda *b: ptm.shift_state(*b, dt, params.powertrain))(*box)
     return t, np.asarray(gears), np.asarray(shifting, float)
 
@@ -40,8 +40,10 @@ def run_gearbox(time_s, speed_mps, gear0, params):
 def gear_schedule(s_nodes, time_nodes, speed_nodes, gear0, params):
     """Gear (0-based) at each collocation point (n_int, 2) and the in-shift fraction (n_int,)."""
     t, gears, shifting = run_gearbox(time_nodes, speed_nodes, gear0, params)
-    t_pts = np.stack([np.interp(s_nodes[:-1] + c * np.diff(s_nodes), s_nodes, time_nodes)
-                      for c in RADAU_C], axis=1)
+    t_pts = np.stack(
+        [np.interp(s_nodes[:-1] + c * np.diff(s_nodes), s_nodes, time_nodes) for c in RADAU_C],
+        axis=1,
+    )
     idx = np.clip(np.floor(t_pts * PHYSICS_HZ - 1e-9).astype(int), 0, t.size - 1)
     gear_pts = gears[idx]
     cum = np.concatenate([[0.0], np.cumsum(shifting) / PHYSICS_HZ])  # time in shift up to t

@@ -32,13 +32,21 @@ GRIP_MARGIN = 1e-4  # default: the OCP's tyres use at most (1 - this) of the fri
 REV_MARGIN_RPM = 10.0  # the engine stays this far below full cut of the rev limiter
 PEDAL_RATE_MAX_1PS = 50.0  # throttle and brake: full travel in 20 ms (a 50 Hz control step)
 
-BICYCLE_STATES = ("n_m", "heading_error_rad", "vx_mps", "vy_mps", "yaw_rate_radps",
-                  "omega_rear_radps", "ax_lag_mps2", "steer_rad", "throttle", "brake")
+BICYCLE_STATES = (
+    "n_m",
+    "heading_error_rad",
+    "vx_mps",
+    "vy_mps",
+    "yaw_rate_radps",
+    "omega_rear_radps",
+    "ax_lag_mps2",
+    "steer_rad",
+    "throttle",
+    "brake",
+)
 BICYCLE_CONTROLS = ("steer_rate_radps", "throttle_rate_1ps", "brake_rate_1ps")
 POINT_MASS_STATES = ("n_m", "heading_error_rad", "speed_mps")
 POINT_MASS_CONTROLS = ("accel_tangential_mps2", "accel_normal_mps2")
-
-
 
 
 def time_derivatives(y, u, s_m, gear, in_shift, params: VehicleParams, td: TrackData):

@@ -57,14 +57,14 @@ class Layout:
         """(n_int, ny) columns of each interval's start state (previous end, or x_0)."""
         start = np.empty((self.n_int, self.ny), dtype=np.int64)
         start[0] = np.arange(self.ny)
-        prev_end = self.w_index()[:-1, self.nu + self.ny:]
+        prev_end = self.w_index()[:-1, self.nu + self.ny :]
         start[1:] = prev_end
         return start
 
     def stage_states(self, z):
         w = z[self.w_index()]
-        u = w[:, :self.nu]
-        ys = w[:, self.nu:].reshape(self.n_int, NUM_STAGES, self.ny)
+        u = w[:, : self.nu]
+        ys = w[:, self.nu :].reshape(self.n_int, NUM_STAGES, self.ny)
         return u, ys
 
 
@@ -104,8 +104,9 @@ def _make_kernels(model):
     ny = len(BICYCLE_STATES) if model == "axle" else len(POINT_MASS_STATES)
 
     def out(v, d, params, td):
-        return _point_outputs(model, v[:ny], v[ny:], d["s"], d["gear"], d["shift"], d["margin"],
-                              params, td)
+        return _point_outputs(
+            model, v[:ny], v[ny:], d["s"], d["gear"], d["shift"], d["margin"], params, td
+        )
 
     batched = lambda fn: jax.jit(jax.vmap(fn, in_axes=(0, 0, None, None)))
     value = batched(out)
@@ -134,8 +135,20 @@ class Problem:
     are linear in ``x`` and in ``Y`` except through ``f``.
     """
 
-    def __init__(self, model, layout: Layout, y_scale, u_scale, params, td, s_nodes, h,
-                 schedule, reg, grip_margin=GRIP_MARGIN):
+    def __init__(
+        self,
+        model,
+        layout: Layout,
+        y_scale,
+        u_scale,
+        params,
+        td,
+        s_nodes,
+        h,
+        schedule,
+        reg,
+        grip_margin=GRIP_MARGIN,
+    ):
         self.model, self.layout = model, layout
         self.ys, self.us = np.asarray(y_scale, float), np.asarray(u_scale, float)
         self.params, self.td, self.reg = params, td, reg
@@ -148,8 +161,12 @@ class Problem:
         pad = (-n_pts) % _BATCH
         self.n_pts, self.pad = n_pts, pad
         padded = lambda a: np.concatenate([a, np.repeat(a[-1:], pad, axis=0)])
-        self.pts = dict(s=padded(s_pts), gear=padded(gear), shift=padded(shift),
-                        margin=np.full(n_pts + pad, float(grip_margin)))
+        self.pts = dict(
+            s=padded(s_pts),
+            gear=padded(gear),
+            shift=padded(shift),
+            margin=np.full(n_pts + pad, float(grip_margin)),
+        )
         self.kernels = _kernels(model)
         self.sc_v = np.concatenate([self.ys, self.us])  # scale of a point's (y, u)
         self.no = ly.ny + 1 + ly.nc
@@ -167,12 +184,11 @@ class Problem:
     def _run(self, kernel, v, extra=None):
         outs = []
         for i in range(0, v.shape[0], _BATCH):
-            d = {k: jnp.asarray(a[i:i + _BATCH]) for k, a in self.pts.items()}
+            d = {k: jnp.asarray(a[i : i + _BATCH]) for k, a in self.pts.items()}
             if extra is not None:
-                d["rho"] = jnp.asarray(extra[i:i + _BATCH])
-            outs.append(np.asarray(kernel(jnp.asarray(v[i:i + _BATCH]), d, self.params,
-                                          self.td)))
-        return np.concatenate(outs)[:self.n_pts]
+                d["rho"] = jnp.asarray(extra[i : i + _BATCH])
+            outs.append(np.asarray(kernel(jnp.asarray(v[i : i + _BATCH]), d, self.params, self.td)))
+        return np.concatenate(outs)[: self.n_pts]
 
     def _values(self, z):
         key = ("v", z.tobytes())
@@ -185,13 +201,13 @@ class Problem:
     def g(self, z):
         ly = self.layout
         o = self._values(z).reshape(ly.n_int, NUM_STAGES, self.no)
-        f = o[:, :, :ly.ny]
+        f = o[:, :, : ly.ny]
         _, ys = ly.stage_states(z)
         x = z[ly.x_index()]
         defects = ys - x[:, None, :] - self.h * np.einsum("ij,kjn->kin", RADAU_A, f) / self.ys
         parts = [defects.reshape(ly.n_int, -1)]
         if ly.nc:
-            parts.append(o[:, :, ly.ny + 1:].reshape(ly.n_int, -1))
+            parts.append(o[:, :, ly.ny + 1 :].reshape(ly.n_int, -1))
         return np.concatenate(parts, axis=1).reshape(-1)
 
     def interval_times(self, z):
@@ -207,16 +223,22 @@ class Problem:
 
     def grad_values(self, z):
         ly = self.layout
-        jac = self._run(self.kernels[1], self._points(z)).reshape(
-            ly.n_int, NUM_STAGES, self.no, ly.ny + ly.nu) * self.sc_v
+        jac = (
+            self._run(self.kernels[1], self._points(z)).reshape(
+                ly.n_int, NUM_STAGES, self.no, ly.ny + ly.nu
+            )
+            * self.sc_v
+        )
         dinv = jac[:, :, ly.ny]  # d(1/s_dot)/d(y, u) scaled, (n_int, 2, ny+nu)
         u, _ = ly.stage_states(z)
         gw = np.zeros((ly.n_int, ly.nw))
-        gw[:, :ly.nu] = self.h * (np.einsum("j,kjv->kv", RADAU_B, dinv[:, :, ly.ny:])
-                                  + np.asarray(self.reg[1](jnp.asarray(u * self.us))) * self.us)
+        gw[:, : ly.nu] = self.h * (
+            np.einsum("j,kjv->kv", RADAU_B, dinv[:, :, ly.ny :])
+            + np.asarray(self.reg[1](jnp.asarray(u * self.us))) * self.us
+        )
         for j in range(NUM_STAGES):
             sl = slice(ly.nu + j * ly.ny, ly.nu + (j + 1) * ly.ny)
-            gw[:, sl] = self.h * RADAU_B[j] * dinv[:, j, :ly.ny]
+            gw[:, sl] = self.h * RADAU_B[j] * dinv[:, j, : ly.ny]
         g = np.zeros(ly.nz)
         g[ly.w_index()] = gw
         return g
@@ -225,8 +247,12 @@ class Problem:
         """(jx (n_int, ng_int, ny), jw (n_int, ng_int, nw)) in scaled variables."""
         ly = self.layout
         ny, nu = ly.ny, ly.nu
-        jac = self._run(self.kernels[1], self._points(z)).reshape(
-            ly.n_int, NUM_STAGES, self.no, ny + nu) * self.sc_v
+        jac = (
+            self._run(self.kernels[1], self._points(z)).reshape(
+                ly.n_int, NUM_STAGES, self.no, ny + nu
+            )
+            * self.sc_v
+        )
         jf = jac[:, :, :ny] / self.ys[:, None]  # d(f / ys)/d(scaled y, u)
         jw = np.zeros((ly.n_int, ly.ng_int, ly.nw))
         eye = np.eye(ny)
@@ -235,10 +261,11 @@ class Problem:
             jw[:, rows, :nu] = -self.h * np.einsum("j,kjnv->knv", RADAU_A[i], jf[:, :, :, ny:])
             for j in range(NUM_STAGES):
                 cols = slice(nu + j * ny, nu + (j + 1) * ny)
-                jw[:, rows, cols] = ((eye if i == j else 0.0)
-                                     - self.h * RADAU_A[i, j] * jf[:, j, :, :ny])
+                jw[:, rows, cols] = (eye if i == j else 0.0) - self.h * RADAU_A[i, j] * jf[
+                    :, j, :, :ny
+                ]
         if ly.nc:
-            jc = jac[:, :, ny + 1:]  # (n_int, 2, nc, ny+nu)
+            jc = jac[:, :, ny + 1 :]  # (n_int, 2, nc, ny+nu)
             for j in range(NUM_STAGES):
                 rows = slice(NUM_STAGES * ny + j * ly.nc, NUM_STAGES * ny + (j + 1) * ly.nc)
                 jw[:, rows, :nu] = jc[:, j, :, ny:]
@@ -246,7 +273,7 @@ class Problem:
                 jw[:, rows, cols] = jc[:, j, :, :ny]
         jx = np.zeros((ly.n_int, ly.ng_int, ny))
         for i in range(NUM_STAGES):
-            jx[:, i * ny:(i + 1) * ny] = -eye
+            jx[:, i * ny : (i + 1) * ny] = -eye
         return jx, jw
 
     def jac_values(self, z):
@@ -258,21 +285,23 @@ class Problem:
         ly = self.layout
         ny, nu = ly.ny, ly.nu
         lg = np.asarray(lam_g).reshape(ly.n_int, ly.ng_int)
-        lam_d = lg[:, :NUM_STAGES * ny].reshape(ly.n_int, NUM_STAGES, ny)
+        lam_d = lg[:, : NUM_STAGES * ny].reshape(ly.n_int, NUM_STAGES, ny)
         rho = np.zeros((ly.n_int, NUM_STAGES, self.no))
         # defect_i = ... - h sum_j a_ij f_j / ys  ->  weight of f_j: -h sum_i a_ij lam_i / ys
         rho[:, :, :ny] = -self.h * np.einsum("ij,kin->kjn", RADAU_A, lam_d) / self.ys
         rho[:, :, ny] = lam_f * self.h * RADAU_B
         if ly.nc:
-            rho[:, :, ny + 1:] = lg[:, NUM_STAGES * ny:].reshape(ly.n_int, NUM_STAGES, ly.nc)
+            rho[:, :, ny + 1 :] = lg[:, NUM_STAGES * ny :].reshape(ly.n_int, NUM_STAGES, ly.nc)
         rho = rho.reshape(self.n_pts, self.no)
         rho = np.concatenate([rho, np.zeros((self.pad, self.no))])
         hp = self._run(self.kernels[2], self._points(z), rho).reshape(
-            ly.n_int, NUM_STAGES, ny + nu, ny + nu) * np.outer(self.sc_v, self.sc_v)
+            ly.n_int, NUM_STAGES, ny + nu, ny + nu
+        ) * np.outer(self.sc_v, self.sc_v)
         hb = np.zeros((ly.n_int, ly.nw, ly.nw))
         u, _ = ly.stage_states(z)
         hb[:, :nu, :nu] = hp[:, :, ny:, ny:].sum(1) + lam_f * self.h * np.asarray(
-            self.reg[2](jnp.asarray(u * self.us))) * np.outer(self.us, self.us)
+            self.reg[2](jnp.asarray(u * self.us))
+        ) * np.outer(self.us, self.us)
         for j in range(NUM_STAGES):
             sl = slice(nu + j * ny, nu + (j + 1) * ny)
             hb[:, sl, sl] = hp[:, j, :ny, :ny]
@@ -283,13 +312,13 @@ class Problem:
 
     def _sparsity(self):
         ly = self.layout
-        rows = (np.arange(ly.n_int)[:, None] * ly.ng_int + np.arange(ly.ng_int)[None, :])
+        rows = np.arange(ly.n_int)[:, None] * ly.ng_int + np.arange(ly.ng_int)[None, :]
         xi, wi = ly.x_index(), ly.w_index()
         jr_x = np.broadcast_to(rows[:, :, None], (ly.n_int, ly.ng_int, ly.ny))
         jc_x = np.broadcast_to(xi[:, None, :], (ly.n_int, ly.ng_int, ly.ny))
         mask_x = np.zeros((ly.ng_int, ly.ny), bool)
         for j in range(NUM_STAGES):
-            mask_x[j * ly.ny:(j + 1) * ly.ny] |= np.eye(ly.ny, dtype=bool)
+            mask_x[j * ly.ny : (j + 1) * ly.ny] |= np.eye(ly.ny, dtype=bool)
         jr_w = np.broadcast_to(rows[:, :, None], (ly.n_int, ly.ng_int, ly.nw))
         jc_w = np.broadcast_to(wi[:, None, :], (ly.n_int, ly.ng_int, ly.nw))
         self._jmask_x = mask_x
@@ -298,8 +327,7 @@ class Problem:
         self.jac_rows, self.jac_cols, self.jac_order = _ccs(r, c)
         iu, ju = np.triu_indices(ly.nw)
         self._hess_tri = (iu, ju)
-        self.hess_rows, self.hess_cols, self.hess_order = _ccs(wi[:, iu].ravel(),
-                                                               wi[:, ju].ravel())
+        self.hess_rows, self.hess_cols, self.hess_order = _ccs(wi[:, iu].ravel(), wi[:, ju].ravel())
 
 
 def _ccs(rows, cols):

@@ -52,10 +52,26 @@ class OptimalLap:
         return np.interp(s_m, self.s_m, self.time_s)
 
     # -- cache (de)serialisation
-    _ARRAYS = ("s_m", "time_s", "n_m", "heading_error_rad", "speed_mps", "vx_mps", "vy_mps",
-               "yaw_rate_radps", "omega_rear_radps", "steer_rad", "steer_rate_radps", "throttle",
-               "brake", "gear")
+    _ARRAYS = (
+        "s_m",
+        "time_s",
+        "n_m",
+        "heading_error_rad",
+        "speed_mps",
+        "vx_mps",
+        "vy_mps",
+        "yaw_rate_radps",
+        "omega_rear_radps",
+        "steer_rad",
+        "steer_rate_radps",
+        "throttle",
+        "brake",
+        "gear",
+    )
 
     def _meta(self) -> dict:
-        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)
-                if f.name not in self._ARRAYS}
+        return {
+            f.name: getattr(self, f.name)
+            for f in dataclasses.fields(self)
+            if f.name not in self._ARRAYS
+        }

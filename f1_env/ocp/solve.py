@@ -44,32 +44,49 @@ def _check_inputs(track, params, model, ds_m, edge_margin_m, start_speed_mps):
     arrays = ("powertrain.engine_rpm", "powertrain.engine_torque_nm", "powertrain.gear_ratios")
     for name, value in params.flat().items():
         if np.ndim(value) != (1 if name in arrays else 0):
-            raise ValueError(f"params.{name} has shape {np.shape(value)}: min_time_lap takes one "
-                             "parameter set, not a batch")
+            raise ValueError(
+                f"params.{name} has shape {np.shape(value)}: min_time_lap takes one "
+                "parameter set, not a batch"
+            )
     for group in ("chassis", "aero", "tyre", "powertrain", "brakes", "steering"):
         dataclasses.replace(getattr(params, group))  # re-runs the physical-range checks
     if not (isinstance(ds_m, (int, float)) and math.isfinite(ds_m) and 0.2 <= ds_m <= 100.0):
         raise ValueError(f"ds_m = {ds_m!r}: mesh spacing must be in [0.2, 100] m")
-    if not (isinstance(edge_margin_m, (int, float)) and math.isfinite(edge_margin_m)
-            and edge_margin_m >= 0.0):
+    if not (
+        isinstance(edge_margin_m, (int, float))
+        and math.isfinite(edge_margin_m)
+        and edge_margin_m >= 0.0
+    ):
         raise ValueError(f"edge_margin_m = {edge_margin_m!r}: must be >= 0 m")
-    usable = (np.asarray(track.half_width_left_m) + np.asarray(track.half_width_right_m)
-              - 2.0 * edge_margin_m)
+    usable = (
+        np.asarray(track.half_width_left_m)
+        + np.asarray(track.half_width_right_m)
+        - 2.0 * edge_margin_m
+    )
     if np.min(usable) <= 0.0:
         i = int(np.argmin(usable))
         raise ValueError(
             f"track {track.name!r} is too narrow for the car at s = {track.s_m[i]:.1f} m: "
             f"{track.half_width_left_m[i] + track.half_width_right_m[i]:.2f} m wide, the car "
-            f"needs more than 2 x edge_margin_m = {2 * edge_margin_m:.2f} m")
-    if (np.asarray(track.half_width_left_m)[0] < edge_margin_m
-            or np.asarray(track.half_width_right_m)[0] < edge_margin_m):
-        raise ValueError(f"track {track.name!r}: the start on the centreline is closer than "
-                         f"edge_margin_m = {edge_margin_m} m to an edge")
-    if start_speed_mps is not None and not (isinstance(start_speed_mps, (int, float))
-                                            and math.isfinite(start_speed_mps)
-                                            and 1.0 <= start_speed_mps <= 120.0):
-        raise ValueError(f"start_speed_mps = {start_speed_mps!r}: must be in [1, 120] m/s "
-                         "(the OCP needs a rolling start)")
+            f"needs more than 2 x edge_margin_m = {2 * edge_margin_m:.2f} m"
+        )
+    if (
+        np.asarray(track.half_width_left_m)[0] < edge_margin_m
+        or np.asarray(track.half_width_right_m)[0] < edge_margin_m
+    ):
+        raise ValueError(
+            f"track {track.name!r}: the start on the centreline is closer than "
+            f"edge_margin_m = {edge_margin_m} m to an edge"
+        )
+    if start_speed_mps is not None and not (
+        isinstance(start_speed_mps, (int, float))
+        and math.isfinite(start_speed_mps)
+        and 1.0 <= start_speed_mps <= 120.0
+    ):
+        raise ValueError(
+            f"start_speed_mps = {start_speed_mps!r}: must be in [1, 120] m/s "
+            "(the OCP needs a rolling start)"
+        )
 
 
 def _bounds_and_guess(model, track, td, params, s_nodes, h, profile, v0, gear0, edge_margin_m):
@@ -100,13 +117,26 @@ def _bounds_and_guess(model, track, td, params, s_nodes, h, profile, v0, gear0, 
         a_max = np.maximum(np.max(np.abs(a_ref)), 1.0)
         throttle = np.where(a_ref > -1.0, np.clip(0.3 + a_ref / 5.0, 0.0, 1.0), 0.0)
         brake = np.clip(-a_ref / a_max, 0.0, 1.0)
-        guess_y = np.stack([np.zeros(n_nodes), np.zeros(n_nodes), v_ref, np.zeros(n_nodes),
-                            v_ref * kappa, v_ref * (1.0 + slip) / rw, a_ref, steer, throttle,
-                            brake], axis=1)
+        guess_y = np.stack(
+            [
+                np.zeros(n_nodes),
+                np.zeros(n_nodes),
+                v_ref,
+                np.zeros(n_nodes),
+                v_ref * kappa,
+                v_ref * (1.0 + slip) / rw,
+                a_ref,
+                steer,
+                throttle,
+                brake,
+            ],
+            axis=1,
+        )
         guess_y[0, :8] = [0.0, 0.0, v0, 0.0, 0.0, v0 / rw, 0.0, 0.0]
         dt = h / np.maximum(0.5 * (v_ref[1:] + v_ref[:-1]), 1.0)
-        guess_u = (np.stack([np.diff(steer), np.diff(throttle), np.diff(brake)], axis=1)
-                   / dt[:, None])
+        guess_u = (
+            np.stack([np.diff(steer), np.diff(throttle), np.diff(brake)], axis=1) / dt[:, None]
+        )
         guess_u = np.clip(guess_u, u_lo, u_hi)
         x0 = guess_y[0].copy()
         x0_lo, x0_hi = x0.copy(), x0.copy()
@@ -120,7 +150,8 @@ def _bounds_and_guess(model, track, td, params, s_nodes, h, profile, v0, gear0, 
         u_hi = np.array([100.0, 100.0])
         guess_y = np.stack([np.zeros(n_nodes), np.zeros(n_nodes), v_ref], axis=1)
         drag = np.asarray(dynamics.drag_n(jnp.asarray(v_ref), params)) / float(
-            params.chassis.mass_kg)
+            params.chassis.mass_kg
+        )
         guess_u = np.stack([(a_ref + drag)[:-1], (v_ref * v_ref * kappa)[:-1]], axis=1)
         x0 = np.array([0.0, 0.0, v0])
         x0_lo, x0_hi = x0, x0
@@ -128,32 +159,54 @@ def _bounds_and_guess(model, track, td, params, s_nodes, h, profile, v0, gear0, 
     lo_nodes = np.tile(y_lo, (n_nodes, 1))
     hi_nodes = np.tile(y_hi, (n_nodes, 1))
     lo_nodes[:, 0], hi_nodes[:, 0] = -right, left
-    return dict(y_scale=y_scale, u_scale=u_scale, lo_nodes=lo_nodes, hi_nodes=hi_nodes,
-                u_lo=u_lo, u_hi=u_hi, guess_y=guess_y, guess_u=guess_u, x0=x0, ny=ny,
-                x0_lo=x0_lo, x0_hi=x0_hi)
+    return dict(
+        y_scale=y_scale,
+        u_scale=u_scale,
+        lo_nodes=lo_nodes,
+        hi_nodes=hi_nodes,
+        u_lo=u_lo,
+        u_hi=u_hi,
+        guess_y=guess_y,
+        guess_u=guess_u,
+        x0=x0,
+        ny=ny,
+        x0_lo=x0_lo,
+        x0_hi=x0_hi,
+    )
 
 
 def _stage_interp(nodes_arr, s_nodes, s_stage):
-    return np.stack([np.interp(s_stage, s_nodes, nodes_arr[:, i])
-                     for i in range(nodes_arr.shape[1])], axis=-1)
+    return np.stack(
+        [np.interp(s_stage, s_nodes, nodes_arr[:, i]) for i in range(nodes_arr.shape[1])], axis=-1
+    )
 
 
 def _pack(layout, x0, u, ys):
     """Physical (x0, u (n_int, nu), ys (n_int, 2, ny)) -> z (unscaled)."""
     z = np.empty(layout.nz)
-    z[:layout.ny] = x0
+    z[: layout.ny] = x0
     w = np.concatenate([u, ys.reshape(layout.n_int, -1)], axis=1)
     z[layout.w_index()] = w
     return z
 
 
-def min_time_lap(track: Track, params: VehicleParams | None = None, *, model: str = "axle",
-                 ds_m: float | None = None, edge_margin_m: float = 1.0,
-                 grip_margin: float = GRIP_MARGIN,
-                 start_speed_mps: float | None = None, max_iter: int = 500,
-                 gear_iterations: int = 5, tol: float = 1e-8, max_cpu_time_s: float = 600.0,
-                 cache: bool | str | os.PathLike = True, verbose: bool = False,
-                 ipopt_options: dict | None = None) -> OptimalLap:
+def min_time_lap(
+    track: Track,
+    params: VehicleParams | None = None,
+    *,
+    model: str = "axle",
+    ds_m: float | None = None,
+    edge_margin_m: float = 1.0,
+    grip_margin: float = GRIP_MARGIN,
+    start_speed_mps: float | None = None,
+    max_iter: int = 500,
+    gear_iterations: int = 5,
+    tol: float = 1e-8,
+    max_cpu_time_s: float = 600.0,
+    cache: bool | str | os.PathLike = True,
+    verbose: bool = False,
+    ipopt_options: dict | None = None,
+) -> OptimalLap:
     """Minimum-time lap of ``params`` (default car) on ``track`` from the environment's start.
 
     Args:
@@ -186,10 +239,16 @@ def min_time_lap(track: Track, params: VehicleParams | None = None, *, model: st
     _check_inputs(track, params, model, ds_m, edge_margin_m, start_speed_mps)
     if not (isinstance(grip_margin, (int, float)) and 0.0 < grip_margin < 0.5):
         raise ValueError(f"grip_margin = {grip_margin!r}: must be in (0, 0.5)")
-    options = dict(model=model, ds_m=float(ds_m), edge_margin_m=float(edge_margin_m),
-                   grip_margin=float(grip_margin),
-                   start_speed_mps=None if start_speed_mps is None else float(start_speed_mps),
-                   max_iter=int(max_iter), gear_iterations=int(gear_iterations), tol=float(tol))
+    options = dict(
+        model=model,
+        ds_m=float(ds_m),
+        edge_margin_m=float(edge_margin_m),
+        grip_margin=float(grip_margin),
+        start_speed_mps=None if start_speed_mps is None else float(start_speed_mps),
+        max_iter=int(max_iter),
+        gear_iterations=int(gear_iterations),
+        tol=float(tol),
+    )
     folder = None if cache is False else (cache_dir() if cache is True else Path(cache))
     key = cache_key(track, params, options)
     if folder is not None:
@@ -218,8 +277,9 @@ def _solve(track, params, options, max_cpu_time_s, verbose, extra_ipopt):
     else:
         v0 = float(profile.speed_mps[0]) if track.closed else float(track.start_speed_mps)
     gear0 = int(dynamics.initial_state(v0, p64, dtype=jnp.float64).gear)
-    b = _bounds_and_guess(model, track, td, p64, s_nodes, h, profile, v0, gear0,
-                          options["edge_margin_m"])
+    b = _bounds_and_guess(
+        model, track, td, p64, s_nodes, h, profile, v0, gear0, options["edge_margin_m"]
+    )
     ny = b["ny"]
     nu = b["u_scale"].size
     # point mass: friction circle, engine force; axle: the friction ellipse per axle, the revs
@@ -228,11 +288,16 @@ def _solve(track, params, options, max_cpu_time_s, verbose, extra_ipopt):
     s_stage = s_nodes[:-1, None] + RADAU_C[None, :] * h  # (n_int, 2)
 
     def to_stage(arr_nodes):
-        return np.stack([_stage_interp(arr_nodes, s_nodes, s_stage[:, j])
-                         for j in range(NUM_STAGES)], axis=1)
+        return np.stack(
+            [_stage_interp(arr_nodes, s_nodes, s_stage[:, j]) for j in range(NUM_STAGES)], axis=1
+        )
 
-    scale = np.concatenate([b["y_scale"], np.tile(np.concatenate(
-        [b["u_scale"], np.tile(b["y_scale"], NUM_STAGES)]), n_int)])
+    scale = np.concatenate(
+        [
+            b["y_scale"],
+            np.tile(np.concatenate([b["u_scale"], np.tile(b["y_scale"], NUM_STAGES)]), n_int),
+        ]
+    )
     lo = _pack(layout, b["x0"], np.tile(b["u_lo"], (n_int, 1)), to_stage(b["lo_nodes"]))
     hi = _pack(layout, b["x0"], np.tile(b["u_hi"], (n_int, 1)), to_stage(b["hi_nodes"]))
     lo[:ny], hi[:ny] = b["x0_lo"], b["x0_hi"]
@@ -242,22 +307,32 @@ def _solve(track, params, options, max_cpu_time_s, verbose, extra_ipopt):
     ubg = np.zeros(n_int * layout.ng_int)
     if nc:
         per = np.zeros(layout.ng_int, bool)
-        per[NUM_STAGES * ny:] = True
+        per[NUM_STAGES * ny :] = True
         mask = np.tile(per, n_int)
         lbg[mask] = -np.inf
     # The first gear schedule comes from the point-mass QSS profile: faster in the corners than
     # the axle model's, so its gears do not hold the OCP under the rev limit where it can go
     # faster than the QSS reference (a schedule from a slower lap would, one round at a time).
-    first = profile if model == "point_mass" else qss.speed_profile(
-        track, p64, model="point_mass", dtype=jnp.float64)
+    first = (
+        profile
+        if model == "point_mass"
+        else qss.speed_profile(track, p64, model="point_mass", dtype=jnp.float64)
+    )
     t_nodes = np.interp(s_nodes, np.asarray(first.s_m), np.asarray(first.time_s))
     speed_nodes = np.interp(s_nodes, np.asarray(first.s_m), np.asarray(first.speed_mps))
     speed_nodes[0] = b["x0"][2]
-    ipopt = {"max_iter": options["max_iter"], "tol": options["tol"],
-             "acceptable_tol": 1e-6, "acceptable_iter": 10,
-             "max_cpu_time": float(max_cpu_time_s), "print_level": 5 if verbose else 0,
-             "sb": "yes", "mu_strategy": "adaptive", "linear_solver": "mumps",
-             "nlp_scaling_method": "none"}
+    ipopt = {
+        "max_iter": options["max_iter"],
+        "tol": options["tol"],
+        "acceptable_tol": 1e-6,
+        "acceptable_iter": 10,
+        "max_cpu_time": float(max_cpu_time_s),
+        "print_level": 5 if verbose else 0,
+        "sb": "yes",
+        "mu_strategy": "adaptive",
+        "linear_solver": "mumps",
+        "nlp_scaling_method": "none",
+    }
     ipopt.update(extra_ipopt)
     max_rate = float(p64.steering.max_rate_radps) if model == "axle" else 1.0
     reg = _regulariser(model, max_rate)
@@ -270,26 +345,52 @@ def _solve(track, params, options, max_cpu_time_s, verbose, extra_ipopt):
     with progress.bar(desc=f"optimal lap {track.name}, IPOPT", unit="it") as pbar:
         for k in range(rounds + 1):
             new_schedule = (
-                gear_schedule(s_nodes, t_nodes, speed_nodes, gear0, p64) if model == "axle"
-                else (np.zeros((n_int, NUM_STAGES), np.int32), np.zeros(n_int)))
-            if schedule is not None and np.array_equal(new_schedule[0], schedule[0]) and (
-                    np.allclose(new_schedule[1], schedule[1], atol=1e-3)):
+                gear_schedule(s_nodes, t_nodes, speed_nodes, gear0, p64)
+                if model == "axle"
+                else (np.zeros((n_int, NUM_STAGES), np.int32), np.zeros(n_int))
+            )
+            if (
+                schedule is not None
+                and np.array_equal(new_schedule[0], schedule[0])
+                and (np.allclose(new_schedule[1], schedule[1], atol=1e-3))
+            ):
                 consistent = True  # the solution implies the schedule it was solved with
                 break
             if k == rounds:
                 break
             schedule = new_schedule
-            prob = Problem(model, layout, b["y_scale"], b["u_scale"], p64, td, s_nodes, h,
-                            schedule, reg, options["grip_margin"])
+            prob = Problem(
+                model,
+                layout,
+                b["y_scale"],
+                b["u_scale"],
+                p64,
+                td,
+                s_nodes,
+                h,
+                schedule,
+                reg,
+                options["grip_margin"],
+            )
             pbar.set_postfix_str(f"gear schedule {k + 1}/{rounds}")
-            z_s, lam, stats, elapsed = solve_nlp(prob, z / scale, lo / scale, hi / scale, lbg,
-                                                  ubg, ipopt, lam,
-                                                  on_iteration=lambda: pbar.update(1))
+            z_s, lam, stats, elapsed = solve_nlp(
+                prob,
+                z / scale,
+                lo / scale,
+                hi / scale,
+                lbg,
+                ubg,
+                ipopt,
+                lam,
+                on_iteration=lambda: pbar.update(1),
+            )
             total_time += elapsed
             total_iter += int(stats.get("iter_count", 0))
             status = str(stats.get("return_status", "unknown"))
             converged = bool(stats.get("success", False)) and status in (
-                "Solve_Succeeded", "Solved_To_Acceptable_Level")
+                "Solve_Succeeded",
+                "Solved_To_Acceptable_Level",
+            )
             if not converged:
                 # A schedule made from a slower lap can hold a gear into the rev limiter, whose
                 # kink stalls IPOPT near the solution. The iterate is still a good guess of the
@@ -313,9 +414,22 @@ def _solve(track, params, options, max_cpu_time_s, verbose, extra_ipopt):
             u, ys = layout.stage_states(z)
             speed_nodes = np.concatenate([[b["x0"][2]], ys[:, -1, 2]])
     z, prob, schedule, converged, status = best
-    return _result(track, model, layout, z, prob, s_nodes, gear0, schedule, converged, status,
-                   qss_lap, total_iter, total_time, dict(options, gear_schedule_consistent=bool(
-                       consistent and converged)))
+    return _result(
+        track,
+        model,
+        layout,
+        z,
+        prob,
+        s_nodes,
+        gear0,
+        schedule,
+        converged,
+        status,
+        qss_lap,
+        total_iter,
+        total_time,
+        dict(options, gear_schedule_consistent=bool(consistent and converged)),
+    )
 
 
 def _regulariser(model, max_rate):
@@ -324,16 +438,31 @@ def _regulariser(model, max_rate):
     mass. They are kept out of the reported lap time. Returns jitted (value, grad, hessian),
     vmapped over intervals."""
     if model == "axle":
-        fn = lambda u: REG_WEIGHT * ((u[0] / max_rate) ** 2 + (u[1] / 10.0) ** 2
-                                     + (u[2] / 10.0) ** 2)
+        fn = lambda u: (
+            REG_WEIGHT * ((u[0] / max_rate) ** 2 + (u[1] / 10.0) ** 2 + (u[2] / 10.0) ** 2)
+        )
     else:
         fn = lambda u: 0.0 * u[0]
     return tuple(jax.jit(jax.vmap(k)) for k in (fn, jax.grad(fn), jax.hessian(fn)))
 
 
-def _result(track, model, layout, z, prob, s_nodes, gear0, schedule, converged, status, qss_lap,
-            iters, solve_time, options):
-    x0 = z[:layout.ny]
+def _result(
+    track,
+    model,
+    layout,
+    z,
+    prob,
+    s_nodes,
+    gear0,
+    schedule,
+    converged,
+    status,
+    qss_lap,
+    iters,
+    solve_time,
+    options,
+):
+    x0 = z[: layout.ny]
     u, ys = layout.stage_states(z)
     nodes = np.concatenate([x0[None], ys[:, -1]], axis=0)
     dt = prob.interval_times(z / _scale_vector(prob, layout))
@@ -343,24 +472,54 @@ def _result(track, model, layout, z, prob, s_nodes, gear0, schedule, converged, 
     if model == "axle":
         vx, vy = nodes[:, 2], nodes[:, 3]
         gear_nodes = np.concatenate([[gear0], schedule[0][:, -1]]) + 1
-        fields = dict(vx_mps=vx, vy_mps=vy, speed_mps=np.hypot(vx, vy), yaw_rate_radps=nodes[:, 4],
-                      omega_rear_radps=nodes[:, 5], steer_rad=nodes[:, 7],
-                      steer_rate_radps=last(u[:, 0]), throttle=nodes[:, 8],
-                      brake=nodes[:, 9], gear=gear_nodes.astype(np.int64))
+        fields = dict(
+            vx_mps=vx,
+            vy_mps=vy,
+            speed_mps=np.hypot(vx, vy),
+            yaw_rate_radps=nodes[:, 4],
+            omega_rear_radps=nodes[:, 5],
+            steer_rad=nodes[:, 7],
+            steer_rate_radps=last(u[:, 0]),
+            throttle=nodes[:, 8],
+            brake=nodes[:, 9],
+            gear=gear_nodes.astype(np.int64),
+        )
     else:
         v = nodes[:, 2]
-        fields = dict(vx_mps=v, vy_mps=zeros, speed_mps=v, yaw_rate_radps=zeros,
-                      omega_rear_radps=zeros, steer_rad=zeros, steer_rate_radps=zeros,
-                      throttle=zeros, brake=zeros, gear=np.zeros(s_nodes.size, np.int64))
+        fields = dict(
+            vx_mps=v,
+            vy_mps=zeros,
+            speed_mps=v,
+            yaw_rate_radps=zeros,
+            omega_rear_radps=zeros,
+            steer_rad=zeros,
+            steer_rate_radps=zeros,
+            throttle=zeros,
+            brake=zeros,
+            gear=np.zeros(s_nodes.size, np.int64),
+        )
     lap = float(t_nodes[-1]) if converged and np.all(np.isfinite(t_nodes)) else None
-    return OptimalLap(track_name=track.name, model=model, converged=lap is not None,
-                      status=status, lap_time_s=lap, qss_lap_time_s=qss_lap, iterations=iters,
-                      solve_time_s=solve_time, num_intervals=layout.n_int, s_m=s_nodes,
-                      time_s=t_nodes, n_m=nodes[:, 0], heading_error_rad=nodes[:, 1],
-                      options=dict(options), **fields)
+    return OptimalLap(
+        track_name=track.name,
+        model=model,
+        converged=lap is not None,
+        status=status,
+        lap_time_s=lap,
+        qss_lap_time_s=qss_lap,
+        iterations=iters,
+        solve_time_s=solve_time,
+        num_intervals=layout.n_int,
+        s_m=s_nodes,
+        time_s=t_nodes,
+        n_m=nodes[:, 0],
+        heading_error_rad=nodes[:, 1],
+        options=dict(options),
+        **fields,
+    )
 
 
 def _scale_vector(prob, layout):
     ys, us = prob.ys, prob.us
-    return np.concatenate([ys, np.tile(np.concatenate([us, np.tile(ys, NUM_STAGES)]),
-                                       layout.n_int)])
+    return np.concatenate(
+        [ys, np.tile(np.concatenate([us, np.tile(ys, NUM_STAGES)]), layout.n_int)]
+    )

@@ -32,9 +32,15 @@ class TrackingWeights:
     control_scale: tuple = (0.01, 0.01, 0.01)
 
 
-def resimulate(lap: OptimalLap, track: Track, params: VehicleParams | None = None, *,
-               until_s_m: float | None = None, physics_hz: float = PHYSICS_HZ,
-               tracking: TrackingWeights | bool | None = None):
+def resimulate(
+    lap: OptimalLap,
+    track: Track,
+    params: VehicleParams | None = None,
+    *,
+    until_s_m: float | None = None,
+    physics_hz: float = PHYSICS_HZ,
+    tracking: TrackingWeights | bool | None = None,
+):
     """Drive the OCP's controls through the environment's physics (float64).
 
     Open loop (``tracking=None``, the default): steer, throttle and brake interpolated in time
@@ -64,8 +70,10 @@ def resimulate(lap: OptimalLap, track: Track, params: VehicleParams | None = Non
     if tracking is True:
         tracking = TrackingWeights()
     if tracking not in (None, False) and not isinstance(tracking, TrackingWeights):
-        raise TypeError(f"resimulate: tracking must be None, a bool or TrackingWeights, "
-                        f"not {type(tracking).__name__}")
+        raise TypeError(
+            f"resimulate: tracking must be None, a bool or TrackingWeights, "
+            f"not {type(tracking).__name__}"
+        )
     tracking = tracking or None
     params = VehicleParams() if params is None else params
     target = float(track.length_m if until_s_m is None else until_s_m)
@@ -93,8 +101,7 @@ def resimulate(lap: OptimalLap, track: Track, params: VehicleParams | None = Non
             def body(st, c):
                 steer, throttle, brake, correction = control(st, c)
                 st = dynamics.substep(st, steer, throttle, brake, p64, td, dt)
-                return st, jnp.stack([st.s_m, st.n_m, jnp.hypot(st.vx_mps, st.vy_mps),
-                                      correction])
+                return st, jnp.stack([st.s_m, st.n_m, jnp.hypot(st.vx_mps, st.vy_mps), correction])
 
             return jax.lax.scan(body, state, plan)
 
@@ -108,10 +115,15 @@ def resimulate(lap: OptimalLap, track: Track, params: VehicleParams | None = Non
         i = int(hit[0])
         time_at = float(tt[i - 1] + (target - s[i - 1]) / (s[i] - s[i - 1]) * dt)
     n = np.concatenate([[0.0], rec[:, 1]])
-    return dict(time_s=time_at, t=tt, s_m=s, n_m=n,
-                speed_mps=np.concatenate([[v0], rec[:, 2]]),
-                line_error_m=n - np.interp(s, lap.s_m, lap.n_m),
-                steer_correction_rad=np.concatenate([[0.0], rec[:, 3]]))
+    return dict(
+        time_s=time_at,
+        t=tt,
+        s_m=s,
+        n_m=n,
+        speed_mps=np.concatenate([[v0], rec[:, 2]]),
+        line_error_m=n - np.interp(s, lap.s_m, lap.n_m),
+        steer_correction_rad=np.concatenate([[0.0], rec[:, 3]]),
+    )
 
 
 def _lqr_control(params: VehicleParams):
@@ -122,8 +134,12 @@ def _lqr_control(params: VehicleParams):
         x_ref, u_ref, gain = plan
         x = jnp.concatenate([st.vector(), st.steer_rad[None]])
         u = u_ref - gain @ (x - x_ref)
-        return (jnp.clip(u[0], -max_steer, max_steer), jnp.clip(u[1], 0.0, 1.0),
-                jnp.clip(u[2], 0.0, 1.0), u[0] - u_ref[0])
+        return (
+            jnp.clip(u[0], -max_steer, max_steer),
+            jnp.clip(u[1], 0.0, 1.0),
+            jnp.clip(u[2], 0.0, 1.0),
+            u[0] - u_ref[0],
+        )
 
     return control
 
@@ -134,15 +150,28 @@ def _reference_on_clock(lap: OptimalLap, params: VehicleParams, dt: float, num_s
     from_gear, timer) at each substep's start as the environment runs it along that speed."""
     t = np.arange(num_steps + 1) * dt
     at = lambda x, tq=t: np.interp(tq, lap.time_s, x)
-    x_ref = np.stack([at(lap.s_m), at(lap.n_m), at(lap.heading_error_rad), at(lap.vx_mps),
-                      at(lap.vy_mps), at(lap.yaw_rate_radps), at(lap.omega_rear_radps),
-                      np.zeros_like(t), at(lap.steer_rad)], axis=1)
+    x_ref = np.stack(
+        [
+            at(lap.s_m),
+            at(lap.n_m),
+            at(lap.heading_error_rad),
+            at(lap.vx_mps),
+            at(lap.vy_mps),
+            at(lap.yaw_rate_radps),
+            at(lap.omega_rear_radps),
+            np.zeros_like(t),
+            at(lap.steer_rad),
+        ],
+        axis=1,
+    )
     # The load-transfer state lags the body's longitudinal acceleration vx' - vy r.
     ax = np.gradient(x_ref[:, 3], dt) - x_ref[:, 4] * x_ref[:, 5]
     x_ref[:, 7] = _lag(ax, dt, float(params.chassis.load_transfer_lag_s))
     tk = t[:-1]
-    u_ref = np.stack([at(lap.steer_rad, tk + dt), at(lap.throttle, tk + 0.5 * dt),
-                      at(lap.brake, tk + 0.5 * dt)], axis=1)
+    u_ref = np.stack(
+        [at(lap.steer_rad, tk + dt), at(lap.throttle, tk + 0.5 * dt), at(lap.brake, tk + 0.5 * dt)],
+        axis=1,
+    )
     g0 = dynamics.initial_state(float(lap.vx_mps[0]), params, dtype=jnp.float64).gear
     box = gearbox_along(x_ref[:, 3], g0, params, dt)
     return x_ref, u_ref, tuple(np.asarray(b) for b in box)
@@ -162,14 +191,20 @@ def _tvlqr_gains(x_ref, u_ref, box, params, td, dt, weights: TrackingWeights):
     environment's substep linearised along the reference."""
 
     def step(x, u, gear, from_gear, timer):
-        st = dynamics.VehicleState(*(x[i] for i in range(len(_TRACK_STATES))), gear=gear,
-                                   shift_timer_s=timer, shift_from_gear=from_gear)
+        st = dynamics.VehicleState(
+            *(x[i] for i in range(len(_TRACK_STATES))),
+            gear=gear,
+            shift_timer_s=timer,
+            shift_from_gear=from_gear,
+        )
         nxt = dynamics.substep(st, u[0], u[1], u[2], params, td, dt)
         return jnp.concatenate([nxt.vector(), nxt.steer_rad[None]])
 
     jac = jax.jit(jax.vmap(jax.jacfwd(step, argnums=(0, 1))))
-    a_mat, b_mat = (np.asarray(m) for m in jac(jnp.asarray(x_ref[:-1]), jnp.asarray(u_ref),
-                                               *(jnp.asarray(b) for b in box)))
+    a_mat, b_mat = (
+        np.asarray(m)
+        for m in jac(jnp.asarray(x_ref[:-1]), jnp.asarray(u_ref), *(jnp.asarray(b) for b in box))
+    )
     q = np.diag(1.0 / np.asarray(weights.state_scale, float) ** 2)
     r = np.diag(1.0 / np.asarray(weights.control_scale, float) ** 2)
     p_mat = q.copy()

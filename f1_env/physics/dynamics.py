@@ -44,8 +44,16 @@ V_BRAKE_MPS = 0.5
 OMEGA_BRAKE_RADPS = 1.0
 MIN_AXLE_LOAD_N = 50.0
 
-STATE_FIELDS = ("s_m", "n_m", "heading_error_rad", "vx_mps", "vy_mps", "yaw_rate_radps",
-                "omega_rear_radps", "ax_lag_mps2")
+STATE_FIELDS = (
+    "s_m",
+    "n_m",
+    "heading_error_rad",
+    "vx_mps",
+    "vy_mps",
+    "yaw_rate_radps",
+    "omega_rear_radps",
+    "ax_lag_mps2",
+)
 NUM_CONTINUOUS = len(STATE_FIELDS)
 
 
@@ -74,8 +82,9 @@ class VehicleState:
         return dataclasses.replace(self, **{f: x[i] for i, f in enumerate(STATE_FIELDS)})
 
 
-def initial_state(speed_mps, params, *, s_m=0.0, n_m=0.0, heading_error_rad=0.0,
-                  dtype=None) -> VehicleState:
+def initial_state(
+    speed_mps, params, *, s_m=0.0, n_m=0.0, heading_error_rad=0.0, dtype=None
+) -> VehicleState:
     """A car rolling straight at ``speed_mps`` (wheels rolling freely) in a gear that suits it."""
     dtype = dtype or jnp.asarray(0.0).dtype
     f = lambda x: jnp.asarray(x, dtype)
@@ -86,10 +95,19 @@ def initial_state(speed_mps, params, *, s_m=0.0, n_m=0.0, heading_error_rad=0.0,
     # when accelerating through this speed.
     gear = jnp.minimum(jnp.sum(rpm >= pt.upshift_rpm), pt.gear_ratios.shape[-1] - 1)
     return VehicleState(
-        s_m=f(s_m), n_m=f(n_m), heading_error_rad=f(heading_error_rad), vx_mps=f(speed_mps),
-        vy_mps=f(0.0), yaw_rate_radps=f(0.0), omega_rear_radps=omega, ax_lag_mps2=f(0.0),
-        steer_rad=f(0.0), gear=gear.astype(jnp.int32), shift_timer_s=f(0.0),
-        shift_from_gear=gear.astype(jnp.int32))
+        s_m=f(s_m),
+        n_m=f(n_m),
+        heading_error_rad=f(heading_error_rad),
+        vx_mps=f(speed_mps),
+        vy_mps=f(0.0),
+        yaw_rate_radps=f(0.0),
+        omega_rear_radps=omega,
+        ax_lag_mps2=f(0.0),
+        steer_rad=f(0.0),
+        gear=gear.astype(jnp.int32),
+        shift_timer_s=f(0.0),
+        shift_from_gear=gear.astype(jnp.int32),
+    )
 
 
 def axle_loads_n(vx_mps, ax_mps2, params):
@@ -148,13 +166,26 @@ def forces(x, steer_rad, throttle, brake, gear, in_shift, params, *, unsaturated
 
     t_drive = ptm.drive_torque_nm(omega, gear, throttle, in_shift, pt)
     return dict(
-        fz_front_n=fz_f, fz_rear_n=fz_r, alpha_front_rad=alpha_f, alpha_rear_rad=alpha_r,
-        slip_ratio_rear=kappa_r, fx_front_n=fx_f, fy_front_n=fy_f, fx_rear_n=fx_r,
-        fy_rear_n=fy_r, drag_n=drag, drive_torque_nm=t_drive, brake_torque_rear_nm=t_brake_r,
-        ax_mps2=fx_body / ch.mass_kg, ay_mps2=fy_body / ch.mass_kg, mz_nm=mz,
+        fz_front_n=fz_f,
+        fz_rear_n=fz_r,
+        alpha_front_rad=alpha_f,
+        alpha_rear_rad=alpha_r,
+        slip_ratio_rear=kappa_r,
+        fx_front_n=fx_f,
+        fy_front_n=fy_f,
+        fx_rear_n=fx_r,
+        fy_rear_n=fy_r,
+        drag_n=drag,
+        drive_torque_nm=t_drive,
+        brake_torque_rear_nm=t_brake_r,
+        ax_mps2=fx_body / ch.mass_kg,
+        ay_mps2=fy_body / ch.mass_kg,
+        mz_nm=mz,
         # Before the friction ellipse: the demand that eq. (6) caps (the minimum-time lap keeps
         # it within the ellipse, f1_env.optimal).
-        fx_front_raw_n=fx_f_raw, fy_front_raw_n=fy_f_raw, fx_rear_raw_n=fx_r_raw,
+        fx_front_raw_n=fx_f_raw,
+        fy_front_raw_n=fy_f_raw,
+        fx_rear_raw_n=fx_r_raw,
         fy_rear_raw_n=fy_r_raw,
     )
 
@@ -168,8 +199,19 @@ def rotating_inertia_kgm2(gear, params, inertia_ratio2=None):
     return pt.rear_wheel_inertia_kgm2 + pt.engine_inertia_kgm2 * inertia_ratio2
 
 
-def derivatives(x, steer_rad, throttle, brake, gear, in_shift, params, td, *,
-                inertia_ratio2=None, unsaturated=False):
+def derivatives(
+    x,
+    steer_rad,
+    throttle,
+    brake,
+    gear,
+    in_shift,
+    params,
+    td,
+    *,
+    inertia_ratio2=None,
+    unsaturated=False,
+):
     """Time derivative of the continuous state (eq. (3), wheel spin, Frenet kinematics).
 
     The engine drives through ``gear``, its torque cut by a shift's ``in_shift`` (the cut's mean
@@ -235,13 +277,16 @@ def step_matrix_blocks(x, steer_rad, brake, gear, params, *, in_shift=0.0, inert
     dfxf_dvx = -t_brake_f / rw * sech2(vx / V_BRAKE_MPS) / V_BRAKE_MPS * jnp.cos(steer_rad)
     ddrag_dvx = ae.air_density_kgpm3 * ae.drag_area_m2 * jnp.abs(vx)
     inertia = rotating_inertia_kgm2(gear, params, inertia_ratio2)
-    _, dt_dw = jax.jvp(lambda w: ptm.drive_torque_nm(w, gear, 1.0, in_shift, pt), (omega,),
-                       (jnp.ones_like(omega),))
+    _, dt_dw = jax.jvp(
+        lambda w: ptm.drive_torque_nm(w, gear, 1.0, in_shift, pt), (omega,), (jnp.ones_like(omega),)
+    )
     dbrake_dw = t_brake_r * sech2(omega / OMEGA_BRAKE_RADPS) / OMEGA_BRAKE_RADPS
     tau = ch.load_transfer_lag_s
     row_vx = jnp.stack([(dfxf_dvx + dfx_dvx - ddrag_dvx) / m, dfx_dw / m, dfx_dax / m])
-    row_w = jnp.stack([-rw * dfx_dvx, jnp.minimum(dt_dw, 0.0)
-                       - dbrake_dw - rw * dfx_dw, -rw * dfx_dax]) / inertia
+    row_w = (
+        jnp.stack([-rw * dfx_dvx, jnp.minimum(dt_dw, 0.0) - dbrake_dw - rw * dfx_dw, -rw * dfx_dax])
+        / inertia
+    )
     row_ax = row_vx / tau - jnp.stack([0.0, 0.0, 1.0 / tau]).astype(row_vx.dtype)
     long = jnp.stack([row_vx, row_w, row_ax])
 
@@ -253,11 +298,17 @@ def step_matrix_blocks(x, steer_rad, brake, gear, params, *, in_shift=0.0, inert
     ur = (vy - b * r) / vxd
     gf = 1.0 / (1.0 + uf * uf) / vxd
     gr = 1.0 / (1.0 + ur * ur) / vxd
-    lat = jnp.stack([
-        jnp.stack([-(cf * gf + cr * gr) / m, (-cf * a * gf + cr * b * gr) / m - vx]),
-        jnp.stack([(-a * cf * gf + b * cr * gr) / ch.yaw_inertia_kgm2,
-                   (-a * a * cf * gf - b * b * cr * gr) / ch.yaw_inertia_kgm2]),
-    ])
+    lat = jnp.stack(
+        [
+            jnp.stack([-(cf * gf + cr * gr) / m, (-cf * a * gf + cr * b * gr) / m - vx]),
+            jnp.stack(
+                [
+                    (-a * cf * gf + b * cr * gr) / ch.yaw_inertia_kgm2,
+                    (-a * a * cf * gf - b * b * cr * gr) / ch.yaw_inertia_kgm2,
+                ]
+            ),
+        ]
+    )
     return long, lat
 
 
@@ -266,11 +317,19 @@ def _inv3(w):
     c01 = w[1, 2] * w[2, 0] - w[1, 0] * w[2, 2]
     c02 = w[1, 0] * w[2, 1] - w[1, 1] * w[2, 0]
     det = w[0, 0] * c00 + w[0, 1] * c01 + w[0, 2] * c02
-    adj = jnp.stack([
-        jnp.stack([c00, w[0, 2] * w[2, 1] - w[0, 1] * w[2, 2], w[0, 1] * w[1, 2] - w[0, 2] * w[1, 1]]),
-        jnp.stack([c01, w[0, 0] * w[2, 2] - w[0, 2] * w[2, 0], w[0, 2] * w[1, 0] - w[0, 0] * w[1, 2]]),
-        jnp.stack([c02, w[0, 1] * w[2, 0] - w[0, 0] * w[2, 1], w[0, 0] * w[1, 1] - w[0, 1] * w[1, 0]]),
-    ])
+    adj = jnp.stack(
+        [
+            jnp.stack(
+                [c00, w[0, 2] * w[2, 1] - w[0, 1] * w[2, 2], w[0, 1] * w[1, 2] - w[0, 2] * w[1, 1]]
+            ),
+            jnp.stack(
+                [c01, w[0, 0] * w[2, 2] - w[0, 2] * w[2, 0], w[0, 2] * w[1, 0] - w[0, 0] * w[1, 2]]
+            ),
+            jnp.stack(
+                [c02, w[0, 1] * w[2, 0] - w[0, 0] * w[2, 1], w[0, 0] * w[1, 1] - w[0, 1] * w[1, 0]]
+            ),
+        ]
+    )
     return adj / det
 
 
@@ -305,19 +364,32 @@ def substep(state: VehicleState, steer_cmd_rad, throttle, brake, params, td, dt_
     steer_cmd = jnp.clip(steer_cmd_rad, -st.max_angle_rad, st.max_angle_rad)
     max_move = st.max_rate_radps * dt_s
     steer = state.steer_rad + jnp.clip(steer_cmd - state.steer_rad, -max_move, max_move)
-    gear, in_shift, ratio2 = ptm.shift_state(state.gear, state.shift_from_gear,
-                                             state.shift_timer_s, dt_s, params.powertrain)
+    gear, in_shift, ratio2 = ptm.shift_state(
+        state.gear, state.shift_from_gear, state.shift_timer_s, dt_s, params.powertrain
+    )
 
-    fun = lambda x: derivatives(x, steer, throttle, brake, gear, in_shift, params, td,
-                                inertia_ratio2=ratio2)
+    fun = lambda x: derivatives(
+        x, steer, throttle, brake, gear, in_shift, params, td, inertia_ratio2=ratio2
+    )
     x0 = state.vector()
-    x = ros2_step(fun, x0, dt_s, step_matrix_blocks(x0, steer, brake, gear, params,
-                                                    in_shift=in_shift, inertia_ratio2=ratio2))
-    gear, from_gear, timer = ptm.gearbox_update(state.gear, state.shift_from_gear,
-                                                state.shift_timer_s, x0[3], x[3], dt_s,
-                                                params.powertrain)
-    return dataclasses.replace(state.with_vector(x), steer_rad=steer, gear=gear,
-                               shift_from_gear=from_gear, shift_timer_s=timer)
+    x = ros2_step(
+        fun,
+        x0,
+        dt_s,
+        step_matrix_blocks(
+            x0, steer, brake, gear, params, in_shift=in_shift, inertia_ratio2=ratio2
+        ),
+    )
+    gear, from_gear, timer = ptm.gearbox_update(
+        state.gear, state.shift_from_gear, state.shift_timer_s, x0[3], x[3], dt_s, params.powertrain
+    )
+    return dataclasses.replace(
+        state.with_vector(x),
+        steer_rad=steer,
+        gear=gear,
+        shift_from_gear=from_gear,
+        shift_timer_s=timer,
+    )
 
 
 def advance(state: VehicleState, steer_cmd_rad, throttle, brake, params, td, dt_s, num_substeps):
@@ -334,14 +406,14 @@ def slip_ratio_rear(state: VehicleState, params):
     """Rear slip ratio, eq. (2) (with the low-speed regularisation of :func:`forces`)."""
     vx = state.vx_mps
     return (state.omega_rear_radps * params.powertrain.wheel_radius_m - vx) / jnp.sqrt(
-        vx * vx + V_LOW_MPS * V_LOW_MPS)
+        vx * vx + V_LOW_MPS * V_LOW_MPS
+    )
 
 
 def engaged_gear(state: VehicleState, params):
     """The gear the engine drives through now: a shift's old gear until its cut is at full
     depth, then the gear selected."""
-    return ptm.drive_gear(state.gear, state.shift_from_gear, state.shift_timer_s,
-                          params.powertrain)
+    return ptm.drive_gear(state.gear, state.shift_from_gear, state.shift_timer_s, params.powertrain)
 
 
 def engine_speed_rpm(state: VehicleState, params):
@@ -359,8 +431,15 @@ def outputs(state: VehicleState, throttle, brake, params, td):
     in_shift = ptm.torque_cut(pt.shift_time_s + pt.shift_ramp_s - state.shift_timer_s, pt)
     in_shift = jnp.where(state.shift_timer_s > 0.0, in_shift, 0.0)
     kappa = td.curvature(state.s_m)
-    f = forces(state.vector(), state.steer_rad, throttle, brake, engaged_gear(state, params),
-               in_shift, params)
+    f = forces(
+        state.vector(),
+        state.steer_rad,
+        throttle,
+        brake,
+        engaged_gear(state, params),
+        in_shift,
+        params,
+    )
     f["engine_rpm"] = engine_speed_rpm(state, params)
     f["curvature_1pm"] = kappa
     f["speed_mps"] = jnp.hypot(state.vx_mps, state.vy_mps)

@@ -99,11 +99,18 @@ def _coerce_fields(obj) -> None:
                 object.__setattr__(obj, f.name, value)
             continue
         original = getattr(obj, f.name)
-        what = (f"a {type(original).__name__} with non-numeric items"
-                if isinstance(original, (list, tuple)) else f"an array of {value.dtype}"
-                if isinstance(value, (np.ndarray, jax.Array)) else type(value).__name__)
-        kind = "a 1-D array (or list) of numbers" if f.name in _ARRAY_FIELDS else (
-            "a number (int, float, or a NumPy/JAX array of them)")
+        what = (
+            f"a {type(original).__name__} with non-numeric items"
+            if isinstance(original, (list, tuple))
+            else f"an array of {value.dtype}"
+            if isinstance(value, (np.ndarray, jax.Array))
+            else type(value).__name__
+        )
+        kind = (
+            "a 1-D array (or list) of numbers"
+            if f.name in _ARRAY_FIELDS
+            else ("a number (int, float, or a NumPy/JAX array of them)")
+        )
         raise TypeError(f"{owner}.{f.name} = {original!r}: must be {kind}, got {what}")
 
 
@@ -128,8 +135,16 @@ class Chassis:
     def __post_init__(self):
         if _skip(self):
             return
-        _positive("Chassis", self, "mass_kg", "yaw_inertia_kgm2", "cog_to_front_m",
-                  "cog_to_rear_m", "load_transfer_lag_s", "gravity_mps2")
+        _positive(
+            "Chassis",
+            self,
+            "mass_kg",
+            "yaw_inertia_kgm2",
+            "cog_to_front_m",
+            "cog_to_rear_m",
+            "load_transfer_lag_s",
+            "gravity_mps2",
+        )
         _check("Chassis", "cog_height_m", self.cog_height_m, lambda a: a >= 0, ">= 0")
 
     @property
@@ -153,8 +168,9 @@ class Aero:
         _positive("Aero", self, "air_density_kgpm3")
         _check("Aero", "downforce_area_m2", self.downforce_area_m2, lambda a: a >= 0, ">= 0")
         _check("Aero", "drag_area_m2", self.drag_area_m2, lambda a: a >= 0, ">= 0")
-        _check("Aero", "balance_front", self.balance_front, lambda a: (a >= 0) & (a <= 1),
-               "in [0, 1]")
+        _check(
+            "Aero", "balance_front", self.balance_front, lambda a: (a >= 0) & (a <= 1), "in [0, 1]"
+        )
 
 
 @_register
@@ -231,38 +247,68 @@ class Powertrain:
         trq = np.asarray(self.engine_torque_nm, float)
         ratios = np.asarray(self.gear_ratios, float)
         if rpm.ndim < 1 or trq.shape != rpm.shape or rpm.shape[-1] < 2:
-            raise ValueError(f"Powertrain.engine_torque_nm has shape {trq.shape} but "
-                             f"Powertrain.engine_rpm has shape {rpm.shape}: need two equal 1-D "
-                             f"arrays of at least 2 breakpoints")
-        _check("Powertrain", "engine_rpm", rpm,
-               lambda a: np.all(np.diff(a, axis=-1) > 0) and np.all(a > 0), "positive and strictly increasing")
+            raise ValueError(
+                f"Powertrain.engine_torque_nm has shape {trq.shape} but "
+                f"Powertrain.engine_rpm has shape {rpm.shape}: need two equal 1-D "
+                f"arrays of at least 2 breakpoints"
+            )
+        _check(
+            "Powertrain",
+            "engine_rpm",
+            rpm,
+            lambda a: np.all(np.diff(a, axis=-1) > 0) and np.all(a > 0),
+            "positive and strictly increasing",
+        )
         _check("Powertrain", "engine_torque_nm", trq, lambda a: np.all(a >= 0), ">= 0")
         if ratios.ndim < 1 or ratios.shape[-1] < 1:
             raise ValueError(f"Powertrain.gear_ratios = {self.gear_ratios!r} must be a 1-D array")
-        _check("Powertrain", "gear_ratios", ratios,
-               lambda a: np.all(a > 0) and np.all(np.diff(a, axis=-1) < 0),
-               "positive and strictly decreasing (1st gear first)")
-        _positive("Powertrain", self, "upshift_rpm", "downshift_rpm", "rev_limit_rpm",
-                  "rev_limit_band_rpm", "idle_rpm", "wheel_radius_m", "rear_wheel_inertia_kgm2")
-        _check("Powertrain", "engine_inertia_kgm2", self.engine_inertia_kgm2, lambda a: a >= 0,
-               ">= 0")
+        _check(
+            "Powertrain",
+            "gear_ratios",
+            ratios,
+            lambda a: np.all(a > 0) and np.all(np.diff(a, axis=-1) < 0),
+            "positive and strictly decreasing (1st gear first)",
+        )
+        _positive(
+            "Powertrain",
+            self,
+            "upshift_rpm",
+            "downshift_rpm",
+            "rev_limit_rpm",
+            "rev_limit_band_rpm",
+            "idle_rpm",
+            "wheel_radius_m",
+            "rear_wheel_inertia_kgm2",
+        )
+        _check(
+            "Powertrain", "engine_inertia_kgm2", self.engine_inertia_kgm2, lambda a: a >= 0, ">= 0"
+        )
         _check("Powertrain", "shift_time_s", self.shift_time_s, lambda a: a >= 0, ">= 0")
-        _check("Powertrain", "shift_ramp_s", self.shift_ramp_s,
-               lambda a: (a >= 0) & (a <= self.shift_time_s), "in [0, shift_time_s]")
-        _check("Powertrain", "efficiency", self.efficiency, lambda a: (a > 0) & (a <= 1),
-               "in (0, 1]")
+        _check(
+            "Powertrain",
+            "shift_ramp_s",
+            self.shift_ramp_s,
+            lambda a: (a >= 0) & (a <= self.shift_time_s),
+            "in [0, shift_time_s]",
+        )
+        _check(
+            "Powertrain", "efficiency", self.efficiency, lambda a: (a > 0) & (a <= 1), "in (0, 1]"
+        )
         if np.ndim(self.upshift_rpm) or np.ndim(self.downshift_rpm) or ratios.ndim != 1:
             return  # a batch of parameter sets: the per-set checks above still ran element-wise
         if float(self.downshift_rpm) >= float(self.upshift_rpm):
-            raise ValueError(f"Powertrain.downshift_rpm = {self.downshift_rpm!r} must be below "
-                             f"Powertrain.upshift_rpm = {self.upshift_rpm!r}")
+            raise ValueError(
+                f"Powertrain.downshift_rpm = {self.downshift_rpm!r} must be below "
+                f"Powertrain.upshift_rpm = {self.upshift_rpm!r}"
+            )
         for g in range(1, ratios.size):
             after_up = float(self.upshift_rpm) * ratios[g] / ratios[g - 1]
             if after_up <= float(self.downshift_rpm):
                 raise ValueError(
                     f"Powertrain.gear_ratios = {self.gear_ratios!r}: an upshift from gear {g} at "
                     f"{float(self.upshift_rpm):.0f} rpm lands at {after_up:.0f} rpm, below "
-                    f"downshift_rpm = {float(self.downshift_rpm):.0f}, so the gearbox would hunt")
+                    f"downshift_rpm = {float(self.downshift_rpm):.0f}, so the gearbox would hunt"
+                )
 
     @property
     def num_gears(self) -> int:
@@ -286,8 +332,7 @@ class Brakes:
         if _skip(self):
             return
         _positive("Brakes", self, "peak_torque_front_nm", "peak_torque_rear_nm")
-        _check("Brakes", "bias_front", self.bias_front, lambda a: (a >= 0) & (a <= 1),
-               "in [0, 1]")
+        _check("Brakes", "bias_front", self.bias_front, lambda a: (a >= 0) & (a <= 1), "in [0, 1]")
 
 
 @_register
@@ -301,8 +346,13 @@ class Steering:
     def __post_init__(self):
         if _skip(self):
             return
-        _check("Steering", "max_angle_rad", self.max_angle_rad,
-               lambda a: (a > 0) & (a < math.pi / 2), "in (0, pi/2)")
+        _check(
+            "Steering",
+            "max_angle_rad",
+            self.max_angle_rad,
+            lambda a: (a > 0) & (a < math.pi / 2),
+            "in (0, pi/2)",
+        )
         _positive("Steering", self, "max_rate_radps")
 
 
@@ -327,8 +377,9 @@ class VehicleParams:
         for group, cls in _GROUPS.items():
             value = getattr(self, group)
             if not isinstance(value, cls):
-                raise TypeError(f"VehicleParams.{group} must be a {cls.__name__}, got "
-                                f"{type(value).__name__}")
+                raise TypeError(
+                    f"VehicleParams.{group} must be a {cls.__name__}, got {type(value).__name__}"
+                )
 
     def replace(self, **changes: Any) -> VehicleParams:
         """Return a copy with ``group.field`` entries changed (validated like the constructor)."""
@@ -336,8 +387,9 @@ class VehicleParams:
         for key, value in changes.items():
             group, _, field = key.partition(".")
             if group not in _GROUPS or not field:
-                raise ValueError(f"unknown parameter {key!r}: use 'group.field' with group in "
-                                 f"{sorted(_GROUPS)}")
+                raise ValueError(
+                    f"unknown parameter {key!r}: use 'group.field' with group in {sorted(_GROUPS)}"
+                )
             names = {f.name for f in dataclasses.fields(_GROUPS[group])}
             if field not in names:
                 raise ValueError(f"unknown parameter {key!r}: {group} has {sorted(names)}")
@@ -360,5 +412,11 @@ class VehicleParams:
         return out
 
 
-_GROUPS = {"chassis": Chassis, "aero": Aero, "tyre": Tyre, "powertrain": Powertrain,
-           "brakes": Brakes, "steering": Steering}
+_GROUPS = {
+    "chassis": Chassis,
+    "aero": Aero,
+    "tyre": Tyre,
+    "powertrain": Powertrain,
+    "brakes": Brakes,
+    "steering": Steering,
+}

@@ -51,8 +51,12 @@ def pchip(xq, x, y):
     h = x[i + 1] - x[i]
     t = (xq - x[i]) / h
     t2, t3 = t * t, t * t * t
-    return ((2 * t3 - 3 * t2 + 1) * y[i] + (t3 - 2 * t2 + t) * h * d[i]
-            + (-2 * t3 + 3 * t2) * y[i + 1] + (t3 - t2) * h * d[i + 1])
+    return (
+        (2 * t3 - 3 * t2 + 1) * y[i]
+        + (t3 - 2 * t2 + t) * h * d[i]
+        + (-2 * t3 + 3 * t2) * y[i + 1]
+        + (t3 - t2) * h * d[i + 1]
+    )
 
 
 def engine_rpm(omega_wheel_radps, gear, pt):
@@ -67,16 +71,21 @@ def engine_torque_nm(rpm, throttle, pt):
     torque ramps to zero over ``rev_limit_band_rpm``.
     """
     full = pchip(jnp.maximum(rpm, pt.idle_rpm), pt.engine_rpm, pt.engine_torque_nm)
-    limiter = jnp.clip((pt.rev_limit_rpm + pt.rev_limit_band_rpm - rpm) / pt.rev_limit_band_rpm,
-                       0.0, 1.0)
+    limiter = jnp.clip(
+        (pt.rev_limit_rpm + pt.rev_limit_band_rpm - rpm) / pt.rev_limit_band_rpm, 0.0, 1.0
+    )
     return full * throttle * limiter
 
 
 def drive_torque_nm(omega_wheel_radps, gear, throttle, in_shift, pt):
     """Drive torque at the rear axle [N m]: engine torque x ratio x efficiency, zero in a shift."""
     rpm = engine_rpm(omega_wheel_radps, gear, pt)
-    return engine_torque_nm(rpm, throttle, pt) * jnp.asarray(pt.gear_ratios)[gear] * pt.efficiency * (
-        1.0 - in_shift)
+    return (
+        engine_torque_nm(rpm, throttle, pt)
+        * jnp.asarray(pt.gear_ratios)[gear]
+        * pt.efficiency
+        * (1.0 - in_shift)
+    )
 
 
 def gearbox_update(gear, from_gear, shift_timer_s, speed_start_mps, speed_end_mps, dt_s, pt):
@@ -105,8 +114,11 @@ def gearbox_update(gear, from_gear, shift_timer_s, speed_start_mps, speed_end_mp
     down = free & (rpm1 <= pt.downshift_rpm) & (gear > 0)
     # Fraction of the substep after the crossing (1: crossed at its start or before).
     rise, fall = jnp.maximum(rpm1 - rpm0, 1e-9), jnp.maximum(rpm0 - rpm1, 1e-9)
-    after = jnp.where(up, jnp.clip((rpm1 - pt.upshift_rpm) / rise, 0.0, 1.0),
-                      jnp.clip((pt.downshift_rpm - rpm1) / fall, 0.0, 1.0))
+    after = jnp.where(
+        up,
+        jnp.clip((rpm1 - pt.upshift_rpm) / rise, 0.0, 1.0),
+        jnp.clip((pt.downshift_rpm - rpm1) / fall, 0.0, 1.0),
+    )
     from_gear = jnp.where(free, gear, from_gear)
     gear = gear + up.astype(gear.dtype) - down.astype(gear.dtype)
     reaction = jnp.maximum(SHIFT_REACTION_S, dt_s)
@@ -137,8 +149,7 @@ def shift_state(gear, from_gear, shift_timer_s, dt_s, pt):
     """
     span = _cut_span_s(pt)
     start = shift_timer_s - span  # from the substep's start
-    in_shift = (_torque_cut_integral(dt_s - start, pt)
-                - _torque_cut_integral(-start, pt)) / dt_s
+    in_shift = (_torque_cut_integral(dt_s - start, pt) - _torque_cut_integral(-start, pt)) / dt_s
     driving = drive_gear(gear, from_gear, shift_timer_s, pt)
     handed = (_ramp_area(dt_s - start, span) - _ramp_area(-start, span)) / dt_s
     shifting = shift_timer_s > 0.0  # (exact zeros, not rounding, when no shift is in progress)

@@ -305,8 +305,9 @@ def accel_limit_mps2(v, kappa, params, model="axle", gear_blend_rpm=0.0):
     grip = jnp.minimum(rear, front)
     engine = traction_force_n(v, params, gear_blend_rpm)
     fx = jnp.minimum(grip, engine)
-    fx = jnp.minimum(grip, _traction_with_slip(v, fx, fz_r0 + (fx - body) * k, params,
-                                               gear_blend_rpm))
+    fx = jnp.minimum(
+        grip, _traction_with_slip(v, fx, fz_r0 + (fx - body) * k, params, gear_blend_rpm)
+    )
     lateral_ok = (fy_f <= mu * fz_f0) & (fy_r <= mu * fz_r0)
     return jnp.where(lateral_ok, (fx - resist) / m, -(resist + fy_r) / m)
 
@@ -337,8 +338,9 @@ def decel_limit_mps2(v, kappa, params, model="axle"):
 
 def top_speed_mps(params, model="axle", gear_blend_rpm=0.0):
     """Straight-line top speed [m/s]: where the engine force in the scheduled gear meets drag."""
-    return cornering_limit_mps(jnp.zeros(1), params, model, v_hi=200.0,
-                               gear_blend_rpm=gear_blend_rpm)[0]
+    return cornering_limit_mps(
+        jnp.zeros(1), params, model, v_hi=200.0, gear_blend_rpm=gear_blend_rpm
+    )[0]
 
 
 def cornering_limit_mps(kappa, params, model="axle", v_hi=200.0, gear_blend_rpm=0.0):
@@ -366,8 +368,9 @@ def cornering_limit_mps(kappa, params, model="axle", v_hi=200.0, gear_blend_rpm=
     slope = jnp.ones_like(v)
     for _ in range(_NEWTON_STEPS):
         val, slope = jax.jvp(g_fixed, (v,), (jnp.ones_like(v),))
-        step = jnp.where(jnp.abs(slope) > 1e-6, val / jnp.where(jnp.abs(slope) > 1e-6, slope, 1.0),
-                         0.0)
+        step = jnp.where(
+            jnp.abs(slope) > 1e-6, val / jnp.where(jnp.abs(slope) > 1e-6, slope, 1.0), 0.0
+        )
         v = jnp.clip(v - step, lo - 1e-3, hi + 1e-3)
     live = g(v)
     ok = jnp.abs(slope) > 1e-6
@@ -416,8 +419,9 @@ def _forward(v0, kappa, vmax, ds, accel):
     return jnp.concatenate([v0[None], vs])
 
 
-def profile_arrays(kappa, ds, params, *, closed, start_speed_mps=None, model="axle",
-                   gear_blend_rpm=0.0):
+def profile_arrays(
+    kappa, ds, params, *, closed, start_speed_mps=None, model="axle", gear_blend_rpm=0.0
+):
     """Reference speed (N,) on a uniform grid of curvature ``kappa`` (N,) with spacing ``ds``.
 
     For closed tracks ``kappa[0] == kappa[-1]`` (the same point). ``gear_blend_rpm``: see
@@ -457,8 +461,9 @@ def _check(track, params):
         raise ValueError(f"track {track.name!r} is open and has no start_speed_mps")
 
 
-def speed_profile(track, params=None, *, model="axle", dtype=None,
-                  gear_blend_rpm=0.0) -> SpeedProfile:
+def speed_profile(
+    track, params=None, *, model="axle", dtype=None, gear_blend_rpm=0.0
+) -> SpeedProfile:
     """The QSS reference of ``params`` (default car) on ``track``.
 
     Args:
@@ -508,18 +513,34 @@ def _lap_time_impl(kappa, ds, params, closed, start, model, gear_blend_rpm):
     return _profile_impl(kappa, ds, params, closed, start, model, gear_blend_rpm).lap_time_s
 
 
-_lap_time_and_grad = jax.jit(jax.value_and_grad(_lap_time_impl, argnums=2),
-                             static_argnames=("closed", "start", "model", "gear_blend_rpm"))
+_lap_time_and_grad = jax.jit(
+    jax.value_and_grad(_lap_time_impl, argnums=2),
+    static_argnames=("closed", "start", "model", "gear_blend_rpm"),
+)
 
 
 def _profile_impl(kappa, ds, params, closed, start, model, gear_blend_rpm=0.0):
-    speed, vmax = profile_arrays(kappa, ds, params, closed=closed, start_speed_mps=start,
-                                 model=model, gear_blend_rpm=gear_blend_rpm)
+    speed, vmax = profile_arrays(
+        kappa,
+        ds,
+        params,
+        closed=closed,
+        start_speed_mps=start,
+        model=model,
+        gear_blend_rpm=gear_blend_rpm,
+    )
     time = _times(speed, ds)
     dv2 = jnp.gradient(speed * speed, ds)
     s = jnp.arange(kappa.shape[0], dtype=kappa.dtype) * ds
-    return SpeedProfile(s_m=s, speed_mps=speed, time_s=time, accel_mps2=0.5 * dv2,
-                        limit_mps=vmax, lap_time_s=time[-1], closed=closed)
+    return SpeedProfile(
+        s_m=s,
+        speed_mps=speed,
+        time_s=time,
+        accel_mps2=0.5 * dv2,
+        limit_mps=vmax,
+        lap_time_s=time[-1],
+        closed=closed,
+    )
 
 
 _profile = jax.jit(_profile_impl, static_argnames=("closed", "model", "gear_blend_rpm"))

@@ -86,9 +86,13 @@ def with_values(params: VehicleParams, values: dict[str, float]) -> VehicleParam
     return params.replace(**fields)
 
 
-def central_differences(fn: Callable[[VehicleParams], jax.Array], params: VehicleParams,
-                        names=None, rel_steps=(1e-4,), abs_step: float = 1e-6
-                        ) -> dict[str, list[float]]:
+def central_differences(
+    fn: Callable[[VehicleParams], jax.Array],
+    params: VehicleParams,
+    names=None,
+    rel_steps=(1e-4,),
+    abs_step: float = 1e-6,
+) -> dict[str, list[float]]:
     """Central finite differences ``(fn(p + h) - fn(p - h)) / 2h`` for each named element, one
     per relative step: ``{name: [fd at rel_steps[0], ...]}``.
 
@@ -120,5 +124,7 @@ def central_differences(fn: Callable[[VehicleParams], jax.Array], params: Vehicl
     values = np.asarray(jax.jit(jax.vmap(fn))(stacked), dtype=float)
     fd = (values[0::2] - values[1::2]) / (2.0 * np.asarray(steps))
     n = len(elements)
-    return {name: [float(fd[k * n + j]) for k in range(len(rel_steps))]
-            for j, (name, _, _) in enumerate(elements)}
+    return {
+        name: [float(fd[k * n + j]) for k in range(len(rel_steps))]
+        for j, (name, _, _) in enumerate(elements)
+    }

@@ -12,5 +12,12 @@ from f1_env.track.geometry import (
     Track,
 )
 
-__all__ = ["CLOSURE_TOL_HEADING_RAD", "CLOSURE_TOL_POSITION_M", "CSV_COLUMNS", "MAX_CSV_COORD_M",
-           "MAX_CSV_POINTS", "MIN_CSV_POINTS", "Track"]
+__all__ = [
+    "CLOSURE_TOL_HEADING_RAD",
+    "CLOSURE_TOL_POSITION_M",
+    "CSV_COLUMNS",
+    "MAX_CSV_COORD_M",
+    "MAX_CSV_POINTS",
+    "MIN_CSV_POINTS",
+    "Track",
+]

@@ -76,9 +76,9 @@ HALF_WIDTH_M = 6.0
 
 SEED_SECTOR_CORNERS = (
     # (s_enter, s_apex_start, s_apex_end, s_exit, R_signed) [m]
-    (350.0, 430.0, 520.0, 600.0, +150.0),     # C1 fast left
-    (800.0, 840.0, 900.0, 950.0, +40.0),      # C2a chicane in
-    (980.0, 1010.0, 1040.0, 1080.0, -40.0),   # C2b chicane out
+    (350.0, 430.0, 520.0, 600.0, +150.0),  # C1 fast left
+    (800.0, 840.0, 900.0, 950.0, +40.0),  # C2a chicane in
+    (980.0, 1010.0, 1040.0, 1080.0, -40.0),  # C2b chicane out
     (1300.0, 1360.0, 1440.0, 1500.0, -25.0),  # C3 hairpin (right)
     (1900.0, 1990.0, 2200.0, 2300.0, +200.0),  # C4 sweeper (left)
 )
@@ -86,48 +86,66 @@ SEED_SECTOR_LENGTH_M = 3100.0
 SEED_SECTOR_START_SPEED_MPS = 60.0
 
 GP_CIRCUIT_CORNERS = (
-    (900.0, 940.0, 995.0, 1035.0, 60.0),        # T1 medium left
-    (1255.0, 1275.0, 1280.0, 1300.0, -40.0),    # T2 chicane right
-    (1330.0, 1350.0, 1355.0, 1375.0, 40.0),     # T3 chicane left
-    (1695.0, 1755.0, 2085.0, 2145.0, 250.0),    # T4 fast sweeper left
-    (2645.0, 2685.0, 2710.0, 2750.0, 300.0),    # T5 kink left
-    (2830.0, 2870.0, 2895.0, 2935.0, -300.0),   # T6 kink right
-    (3485.0, 3515.0, 3548.0, 3578.0, 20.0),     # T7 hairpin left
-    (3688.0, 3728.0, 3798.0, 3838.0, -70.0),    # T8 medium right
-    (3898.0, 3958.0, 4078.0, 4138.0, -350.0),   # T9 sweeper right
-    (4168.0, 4228.0, 4348.0, 4408.0, 350.0),    # T10 sweeper left
-    (4581.611239439376, 4631.611239439376, 4721.611239439376, 4771.611239439376,
-     89.66998303008798),                         # T11 medium left (solved)
+    (900.0, 940.0, 995.0, 1035.0, 60.0),  # T1 medium left
+    (1255.0, 1275.0, 1280.0, 1300.0, -40.0),  # T2 chicane right
+    (1330.0, 1350.0, 1355.0, 1375.0, 40.0),  # T3 chicane left
+    (1695.0, 1755.0, 2085.0, 2145.0, 250.0),  # T4 fast sweeper left
+    (2645.0, 2685.0, 2710.0, 2750.0, 300.0),  # T5 kink left
+    (2830.0, 2870.0, 2895.0, 2935.0, -300.0),  # T6 kink right
+    (3485.0, 3515.0, 3548.0, 3578.0, 20.0),  # T7 hairpin left
+    (3688.0, 3728.0, 3798.0, 3838.0, -70.0),  # T8 medium right
+    (3898.0, 3958.0, 4078.0, 4138.0, -350.0),  # T9 sweeper right
+    (4168.0, 4228.0, 4348.0, 4408.0, 350.0),  # T10 sweeper left
+    (
+        4581.611239439376,
+        4631.611239439376,
+        4721.611239439376,
+        4771.611239439376,
+        89.66998303008798,
+    ),  # T11 medium left (solved)
 )
 GP_CIRCUIT_LENGTH_M = 5182.064166370379  # solved
 
 SHORT_CIRCUIT_CORNERS = (
-    (250.0, 275.0, 305.0, 330.0, -35.0),        # T1 slow right
-    (480.0, 500.0, 520.0, 540.0, 50.0),         # T2 medium left
-    (620.0, 640.0, 660.0, 680.0, -50.0),        # T3 medium right
-    (830.0, 860.0, 910.0, 940.0, -60.0),        # T4 medium right
-    (1140.0, 1165.0, 1195.0, 1220.0, -18.0),    # T5 hairpin right
-    (1340.0, 1365.0, 1405.0, 1430.0, 25.0),     # T6 slow left
-    (1870.0, 1900.0, 1940.0, 1970.0, -45.0),    # T7 medium right
-    (2253.7200880005385, 2283.7200880005385, 2323.7200880005385, 2353.7200880005385,
-     -51.19532709905629),                        # T8 medium right (solved)
+    (250.0, 275.0, 305.0, 330.0, -35.0),  # T1 slow right
+    (480.0, 500.0, 520.0, 540.0, 50.0),  # T2 medium left
+    (620.0, 640.0, 660.0, 680.0, -50.0),  # T3 medium right
+    (830.0, 860.0, 910.0, 940.0, -60.0),  # T4 medium right
+    (1140.0, 1165.0, 1195.0, 1220.0, -18.0),  # T5 hairpin right
+    (1340.0, 1365.0, 1405.0, 1430.0, 25.0),  # T6 slow left
+    (1870.0, 1900.0, 1940.0, 1970.0, -45.0),  # T7 medium right
+    (
+        2253.7200880005385,
+        2283.7200880005385,
+        2323.7200880005385,
+        2353.7200880005385,
+        -51.19532709905629,
+    ),  # T8 medium right (solved)
 )
 SHORT_CIRCUIT_LENGTH_M = 2458.9870357103428  # solved
 
 
 def _seed_sector() -> Track:
-    return Track.from_corners(SEED_SECTOR_CORNERS, SEED_SECTOR_LENGTH_M, HALF_WIDTH_M, False,
-                              name="seed_sector", start_speed_mps=SEED_SECTOR_START_SPEED_MPS)
+    return Track.from_corners(
+        SEED_SECTOR_CORNERS,
+        SEED_SECTOR_LENGTH_M,
+        HALF_WIDTH_M,
+        False,
+        name="seed_sector",
+        start_speed_mps=SEED_SECTOR_START_SPEED_MPS,
+    )
 
 
 def _gp_circuit() -> Track:
-    return Track.from_corners(GP_CIRCUIT_CORNERS, GP_CIRCUIT_LENGTH_M, HALF_WIDTH_M, True,
-                              name="gp_circuit")
+    return Track.from_corners(
+        GP_CIRCUIT_CORNERS, GP_CIRCUIT_LENGTH_M, HALF_WIDTH_M, True, name="gp_circuit"
+    )
 
 
 def _short_circuit() -> Track:
-    return Track.from_corners(SHORT_CIRCUIT_CORNERS, SHORT_CIRCUIT_LENGTH_M, HALF_WIDTH_M, True,
-                              name="short_circuit")
+    return Track.from_corners(
+        SHORT_CIRCUIT_CORNERS, SHORT_CIRCUIT_LENGTH_M, HALF_WIDTH_M, True, name="short_circuit"
+    )
 
 
 _BUILDERS = {

@@ -14,8 +14,9 @@ FloatArray = NDArray[np.float64]
 SEAM_TOL = 1.0e-6
 
 
-def finite_scalar(value: object, field: str, *, positive: bool = False,
-                   non_negative: bool = False) -> float:
+def finite_scalar(
+    value: object, field: str, *, positive: bool = False, non_negative: bool = False
+) -> float:
     if np.ndim(value) != 0:
         raise ValueError(f"{field}: expected a scalar, got shape {np.shape(value)}")
     try:
@@ -65,8 +66,9 @@ def uniform_grid(length_m: float, ds_m: float) -> FloatArray:
     return np.linspace(0.0, length_m, n)
 
 
-def width_on_grid(value: ArrayLike, field: str, sample_s: FloatArray | None,
-                   grid_s: FloatArray, closed: bool) -> FloatArray:
+def width_on_grid(
+    value: ArrayLike, field: str, sample_s: FloatArray | None, grid_s: FloatArray, closed: bool
+) -> FloatArray:
     """A half width [m], scalar or one value per sample, as an array on the grid."""
     if np.ndim(value) == 0:
         w = finite_scalar(value, field, positive=True)
@@ -74,25 +76,33 @@ def width_on_grid(value: ArrayLike, field: str, sample_s: FloatArray | None,
     a = finite_1d(value, field)
     n_expected = grid_s.size if sample_s is None else sample_s.size
     if a.size != n_expected:
-        what = ("grid point, N = round(length_m / ds_m) + 1" if sample_s is None
-                else "sample of s_m")
-        raise ValueError(f"{field}: expected a scalar or {n_expected} values (one per {what}), "
-                         f"got {a.size}")
+        what = "grid point, N = round(length_m / ds_m) + 1" if sample_s is None else "sample of s_m"
+        raise ValueError(
+            f"{field}: expected a scalar or {n_expected} values (one per {what}), got {a.size}"
+        )
     bad = np.flatnonzero(a <= 0.0)
     if bad.size:
         raise ValueError(f"{field}: must be > 0, got {float(a[bad[0]])!r} at index {bad[0]}")
     if closed and abs(a[-1] - a[0]) > SEAM_TOL:
-        raise ValueError(f"{field}: on a closed track the first and last values are the same "
-                         f"point, but they differ: {float(a[0])!r} and {float(a[-1])!r}")
+        raise ValueError(
+            f"{field}: on a closed track the first and last values are the same "
+            f"point, but they differ: {float(a[0])!r} and {float(a[-1])!r}"
+        )
     return a.copy() if sample_s is None else np.interp(grid_s, sample_s, a)
 
 
-def resolve_widths(half_width_m: ArrayLike | None, left: ArrayLike | None,
-                    right: ArrayLike | None, sample_s: FloatArray | None,
-                    grid_s: FloatArray, closed: bool) -> tuple[FloatArray, FloatArray]:
+def resolve_widths(
+    half_width_m: ArrayLike | None,
+    left: ArrayLike | None,
+    right: ArrayLike | None,
+    sample_s: FloatArray | None,
+    grid_s: FloatArray,
+    closed: bool,
+) -> tuple[FloatArray, FloatArray]:
     if half_width_m is None and (left is None or right is None):
-        raise ValueError("half_width_m: required unless both half_width_left_m and "
-                         "half_width_right_m are given")
+        raise ValueError(
+            "half_width_m: required unless both half_width_left_m and half_width_right_m are given"
+        )
     if left is None:
         left_grid = width_on_grid(half_width_m, "half_width_m", sample_s, grid_s, closed)
     else:

@@ -32,8 +32,10 @@ def read_csv_lines(path: Path) -> list[str]:
                 if len(lines) > 1 and not ln.lstrip().startswith("#"):
                     data += 1
                     if data > MAX_CSV_POINTS:
-                        raise ValueError(f"{path}: more than {MAX_CSV_POINTS} centreline points; "
-                                         f"resample the centreline more coarsely")
+                        raise ValueError(
+                            f"{path}: more than {MAX_CSV_POINTS} centreline points; "
+                            f"resample the centreline more coarsely"
+                        )
     except UnicodeDecodeError as err:
         raise ValueError(f"{path}: not UTF-8 text (byte {err.start}: {err.reason})") from None
     return lines
@@ -43,18 +45,23 @@ def warn_about_geometry(path, s_m, curvature_1pm, w_left, w_right, xy) -> None:
     """Warn (naming where) if an edge folds over itself, where a half width exceeds the
     radius of a corner turning to that side, or if the centreline crosses itself (legal on a
     figure-of-eight with a bridge, but the env has no notion of levels)."""
-    for side, width, turn in (("left", w_left, curvature_1pm), ("right", w_right,
-                                                                 -curvature_1pm)):
+    for side, width, turn in (("left", w_left, curvature_1pm), ("right", w_right, -curvature_1pm)):
         folds = np.flatnonzero(width * turn >= 1.0)
         if folds.size:
             i = folds[np.argmax(width[folds] * turn[folds])]
-            warnings.warn(f"{path}: the {side} edge folds over itself at s = {s_m[i]:.0f} m "
-                          f"(half width {width[i]:.2f} m > corner radius {1 / turn[i]:.2f} m; "
-                          f"{folds.size} grid points)", stacklevel=3)
+            warnings.warn(
+                f"{path}: the {side} edge folds over itself at s = {s_m[i]:.0f} m "
+                f"(half width {width[i]:.2f} m > corner radius {1 / turn[i]:.2f} m; "
+                f"{folds.size} grid points)",
+                stacklevel=3,
+            )
     crossing = _first_crossing(xy[:, 0], xy[:, 1], s_m)
     if crossing is not None:
-        warnings.warn(f"{path}: the centreline crosses itself at s = {crossing[0]:.0f} m and "
-                      f"s = {crossing[1]:.0f} m", stacklevel=3)
+        warnings.warn(
+            f"{path}: the centreline crosses itself at s = {crossing[0]:.0f} m and "
+            f"s = {crossing[1]:.0f} m",
+            stacklevel=3,
+        )
 
 
 def _first_crossing(x, y, s_m, max_segments: int = 3000):

@@ -54,8 +54,9 @@ class PiecewiseLinearCurvature:
         return x_nodes[idx], y_nodes[idx]
 
 
-def corner_segments(corners: Sequence[Sequence[float]], length_m: float
-                     ) -> PiecewiseLinearCurvature:
+def corner_segments(
+    corners: Sequence[Sequence[float]], length_m: float
+) -> PiecewiseLinearCurvature:
     """Validate a corner table and turn it into piecewise-linear curvature segments."""
     try:
         rows = list(corners)
@@ -68,23 +69,31 @@ def corner_segments(corners: Sequence[Sequence[float]], length_m: float
         try:
             values = [float(v) for v in row]
         except (TypeError, ValueError):
-            raise ValueError(f"{field}: expected 5 numbers (s_enter, s_apex_start, s_apex_end, "
-                             f"s_exit, R_signed), got {row!r}") from None
+            raise ValueError(
+                f"{field}: expected 5 numbers (s_enter, s_apex_start, s_apex_end, "
+                f"s_exit, R_signed), got {row!r}"
+            ) from None
         if len(values) != 5:
-            raise ValueError(f"{field}: expected 5 numbers (s_enter, s_apex_start, s_apex_end, "
-                             f"s_exit, R_signed), got {len(values)}: {row!r}")
+            raise ValueError(
+                f"{field}: expected 5 numbers (s_enter, s_apex_start, s_apex_end, "
+                f"s_exit, R_signed), got {len(values)}: {row!r}"
+            )
         if not all(math.isfinite(v) for v in values):
             raise ValueError(f"{field}: all values must be finite, got {row!r}")
         s_e, s_as, s_ae, s_x, radius = values
         if not (s_e <= s_as <= s_ae <= s_x) or not s_e < s_x:
-            raise ValueError(f"{field}: need s_enter <= s_apex_start <= s_apex_end <= s_exit "
-                             f"and s_enter < s_exit, got {row!r}")
+            raise ValueError(
+                f"{field}: need s_enter <= s_apex_start <= s_apex_end <= s_exit "
+                f"and s_enter < s_exit, got {row!r}"
+            )
         if radius == 0.0:
             raise ValueError(f"{field}: R_signed must be non-zero, got {radius!r}")
         if s_e < s_prev:
             what = "0" if i == 0 else f"previous s_exit {s_prev!r}"
-            raise ValueError(f"{field}: s_enter {s_e!r} is before {what} (corners must be "
-                             f"sorted, must not overlap and must lie in [0, length_m])")
+            raise ValueError(
+                f"{field}: s_enter {s_e!r} is before {what} (corners must be "
+                f"sorted, must not overlap and must lie in [0, length_m])"
+            )
         if s_x > length_m:
             raise ValueError(f"{field}: s_exit {s_x!r} is beyond length_m {length_m!r}")
         k = 1.0 / radius

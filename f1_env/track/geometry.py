@@ -101,17 +101,33 @@ class Track:
             ``None`` (they start flying at the reference speed).
     """
 
-    def __init__(self, *, name: str, closed: bool, s_m: FloatArray, curvature_1pm: FloatArray,
-                 half_width_left_m: FloatArray, half_width_right_m: FloatArray,
-                 x_m: FloatArray, y_m: FloatArray, heading_rad: FloatArray,
-                 start_speed_mps: float | None, require_single_turn: bool = True):
+    def __init__(
+        self,
+        *,
+        name: str,
+        closed: bool,
+        s_m: FloatArray,
+        curvature_1pm: FloatArray,
+        half_width_left_m: FloatArray,
+        half_width_right_m: FloatArray,
+        x_m: FloatArray,
+        y_m: FloatArray,
+        heading_rad: FloatArray,
+        start_speed_mps: float | None,
+        require_single_turn: bool = True,
+    ):
         """Low-level constructor on an already uniform grid; use the ``from_*`` classmethods."""
         self.name = check_name(name)
         self.closed = check_bool(closed, "closed")
-        arrays = {"s_m": s_m, "curvature_1pm": curvature_1pm,
-                  "half_width_left_m": half_width_left_m,
-                  "half_width_right_m": half_width_right_m,
-                  "x_m": x_m, "y_m": y_m, "heading_rad": heading_rad}
+        arrays = {
+            "s_m": s_m,
+            "curvature_1pm": curvature_1pm,
+            "half_width_left_m": half_width_left_m,
+            "half_width_right_m": half_width_right_m,
+            "x_m": x_m,
+            "y_m": y_m,
+            "heading_rad": heading_rad,
+        }
         checked = {k: finite_1d(v, k) for k, v in arrays.items()}
         n = checked["s_m"].size
         for k, v in checked.items():
@@ -124,8 +140,10 @@ class Track:
         self.length_m = float(self.s_m[-1])
         self.ds_m = self.length_m / (n - 1)
         if self.s_m[0] != 0.0 or self.length_m <= 0.0:
-            raise ValueError(f"s_m: must run from 0 to a positive length, got "
-                             f"[{float(self.s_m[0])!r}, {self.length_m!r}]")
+            raise ValueError(
+                f"s_m: must run from 0 to a positive length, got "
+                f"[{float(self.s_m[0])!r}, {self.length_m!r}]"
+            )
         if np.max(np.abs(np.diff(self.s_m) - self.ds_m)) > 1e-9 * max(1.0, self.length_m):
             raise ValueError("s_m: must be a uniform grid")
         for k in ("half_width_left_m", "half_width_right_m"):
@@ -136,26 +154,38 @@ class Track:
 
         if self.closed:
             if start_speed_mps is not None:
-                raise ValueError(f"start_speed_mps: closed tracks start flying at the reference "
-                                 f"speed; pass None, got {start_speed_mps!r}")
+                raise ValueError(
+                    f"start_speed_mps: closed tracks start flying at the reference "
+                    f"speed; pass None, got {start_speed_mps!r}"
+                )
             self.start_speed_mps = None
             self._check_seam()
             self._check_closure(require_single_turn)
         else:
             if start_speed_mps is None:
-                raise ValueError("start_speed_mps: required for an open track (the speed at "
-                                 "s = 0 at the start)")
-            self.start_speed_mps = finite_scalar(start_speed_mps, "start_speed_mps",
-                                                  non_negative=True)
+                raise ValueError(
+                    "start_speed_mps: required for an open track (the speed at s = 0 at the start)"
+                )
+            self.start_speed_mps = finite_scalar(
+                start_speed_mps, "start_speed_mps", non_negative=True
+            )
 
     # ---- constructors ----------------------------------------------------------------------
 
     @classmethod
-    def from_corners(cls, corners: Sequence[Sequence[float]], length_m: float,
-                     half_width_m: ArrayLike | None, closed: bool, *, name: str = "custom",
-                     start_speed_mps: float | None = None, ds_m: float = 1.0,
-                     half_width_left_m: ArrayLike | None = None,
-                     half_width_right_m: ArrayLike | None = None) -> Track:
+    def from_corners(
+        cls,
+        corners: Sequence[Sequence[float]],
+        length_m: float,
+        half_width_m: ArrayLike | None,
+        closed: bool,
+        *,
+        name: str = "custom",
+        start_speed_mps: float | None = None,
+        ds_m: float = 1.0,
+        half_width_left_m: ArrayLike | None = None,
+        half_width_right_m: ArrayLike | None = None,
+    ) -> Track:
         """Track from a corner table (docs/physics.md#track-geometry).
 
         Args:
@@ -176,15 +206,33 @@ class Track:
         """
         length = finite_scalar(length_m, "length_m", positive=True)
         curv = corner_segments(corners, length)
-        return cls._from_piecewise(curv, length, half_width_m, half_width_left_m,
-                                   half_width_right_m, None, closed, name, start_speed_mps, ds_m)
+        return cls._from_piecewise(
+            curv,
+            length,
+            half_width_m,
+            half_width_left_m,
+            half_width_right_m,
+            None,
+            closed,
+            name,
+            start_speed_mps,
+            ds_m,
+        )
 
     @classmethod
-    def from_curvature(cls, s_m: ArrayLike, curvature_1pm: ArrayLike,
-                       half_width_m: ArrayLike | None, closed: bool, *, name: str = "custom",
-                       start_speed_mps: float | None = None, ds_m: float = 1.0,
-                       half_width_left_m: ArrayLike | None = None,
-                       half_width_right_m: ArrayLike | None = None) -> Track:
+    def from_curvature(
+        cls,
+        s_m: ArrayLike,
+        curvature_1pm: ArrayLike,
+        half_width_m: ArrayLike | None,
+        closed: bool,
+        *,
+        name: str = "custom",
+        start_speed_mps: float | None = None,
+        ds_m: float = 1.0,
+        half_width_left_m: ArrayLike | None = None,
+        half_width_right_m: ArrayLike | None = None,
+    ) -> Track:
         """Track from curvature samples, linearly interpolated between them.
 
         Args:
@@ -201,8 +249,9 @@ class Track:
         s = finite_1d(s_m, "s_m")
         k = finite_1d(curvature_1pm, "curvature_1pm")
         if k.size != s.size:
-            raise ValueError(f"curvature_1pm: expected {s.size} values (one per s_m sample), "
-                             f"got {k.size}")
+            raise ValueError(
+                f"curvature_1pm: expected {s.size} values (one per s_m sample), got {k.size}"
+            )
         if s.size < 2:
             raise ValueError(f"s_m: need at least 2 samples, got {s.size}")
         if s[0] != 0.0:
@@ -210,24 +259,54 @@ class Track:
         step = np.diff(s)
         bad = np.flatnonzero(step <= 0.0)
         if bad.size:
-            raise ValueError(f"s_m: must be strictly increasing, got {float(s[bad[0]])!r} then "
-                             f"{float(s[bad[0] + 1])!r} at index {bad[0] + 1}")
+            raise ValueError(
+                f"s_m: must be strictly increasing, got {float(s[bad[0]])!r} then "
+                f"{float(s[bad[0] + 1])!r} at index {bad[0] + 1}"
+            )
         curv = PiecewiseLinearCurvature(s[:-1], s[1:], k[:-1], k[1:])
-        return cls._from_piecewise(curv, float(s[-1]), half_width_m, half_width_left_m,
-                                   half_width_right_m, s, closed, name, start_speed_mps, ds_m)
+        return cls._from_piecewise(
+            curv,
+            float(s[-1]),
+            half_width_m,
+            half_width_left_m,
+            half_width_right_m,
+            s,
+            closed,
+            name,
+            start_speed_mps,
+            ds_m,
+        )
 
     @classmethod
-    def _from_piecewise(cls, curv: PiecewiseLinearCurvature, length_m: float,
-                        half_width_m: ArrayLike | None, left: ArrayLike | None,
-                        right: ArrayLike | None, sample_s: FloatArray | None, closed: bool,
-                        name: str, start_speed_mps: float | None, ds_m: float) -> Track:
+    def _from_piecewise(
+        cls,
+        curv: PiecewiseLinearCurvature,
+        length_m: float,
+        half_width_m: ArrayLike | None,
+        left: ArrayLike | None,
+        right: ArrayLike | None,
+        sample_s: FloatArray | None,
+        closed: bool,
+        name: str,
+        start_speed_mps: float | None,
+        ds_m: float,
+    ) -> Track:
         grid = uniform_grid(length_m, ds_m)
         closed = check_bool(closed, "closed")
         w_left, w_right = resolve_widths(half_width_m, left, right, sample_s, grid, closed)
         x, y = curv.positions(grid)
-        return cls(name=name, closed=closed, s_m=grid, curvature_1pm=curv.curvature(grid),
-                   half_width_left_m=w_left, half_width_right_m=w_right, x_m=x, y_m=y,
-                   heading_rad=curv.heading(grid), start_speed_mps=start_speed_mps)
+        return cls(
+            name=name,
+            closed=closed,
+            s_m=grid,
+            curvature_1pm=curv.curvature(grid),
+            half_width_left_m=w_left,
+            half_width_right_m=w_right,
+            x_m=x,
+            y_m=y,
+            heading_rad=curv.heading(grid),
+            start_speed_mps=start_speed_mps,
+        )
 
     @classmethod
     def from_csv(cls, path: str | Path, *, name: str | None = None, ds_m: float = 1.0) -> Track:
@@ -256,54 +335,66 @@ class Track:
         columns = [c.strip() for c in lines[0].lstrip("#").split(",")]
         for col in CSV_COLUMNS:
             if col not in columns:
-                raise ValueError(f"{path}: missing column {col!r} in header {lines[0]!r} "
-                                 f"(need {', '.join(CSV_COLUMNS)})")
+                raise ValueError(
+                    f"{path}: missing column {col!r} in header {lines[0]!r} "
+                    f"(need {', '.join(CSV_COLUMNS)})"
+                )
         rows = [ln for ln in lines[1:] if not ln.lstrip().startswith("#")]
         try:
             data = np.loadtxt(rows, delimiter=",", ndmin=2, dtype=np.float64)
         except ValueError as err:
             raise ValueError(f"{path}: unreadable data: {err}") from None
         if data.size and data.shape[1] != len(columns):
-            raise ValueError(f"{path}: header has {len(columns)} columns, data has "
-                             f"{data.shape[1]}")
+            raise ValueError(f"{path}: header has {len(columns)} columns, data has {data.shape[1]}")
         col = {c: data[:, columns.index(c)] if data.size else np.empty(0) for c in CSV_COLUMNS}
         for c, v in col.items():
             bad = np.flatnonzero(~np.isfinite(v))
             if bad.size:
-                raise ValueError(f"{path}: column {c!r} must be finite, got {float(v[bad[0]])!r} in "
-                                 f"data row {bad[0]}")
+                raise ValueError(
+                    f"{path}: column {c!r} must be finite, got {float(v[bad[0]])!r} in "
+                    f"data row {bad[0]}"
+                )
         for c in ("x_m", "y_m"):
             bad = np.flatnonzero(np.abs(col[c]) > MAX_CSV_COORD_M)
             if bad.size:
-                raise ValueError(f"{path}: column {c!r} must be within +-{MAX_CSV_COORD_M:g} m, "
-                                 f"got {float(col[c][bad[0]])!r} in data row {bad[0]}")
+                raise ValueError(
+                    f"{path}: column {c!r} must be within +-{MAX_CSV_COORD_M:g} m, "
+                    f"got {float(col[c][bad[0]])!r} in data row {bad[0]}"
+                )
         xy = np.stack([col["x_m"], col["y_m"]], axis=1)
         widths = np.stack([col["w_tr_left_m"], col["w_tr_right_m"]], axis=1)
         if len(xy) >= 2 and np.array_equal(xy[0], xy[-1]):
             xy, widths = xy[:-1], widths[:-1]
         if len(xy) < MIN_CSV_POINTS:
-            raise ValueError(f"{path}: x_m, y_m: need at least {MIN_CSV_POINTS} distinct "
-                             f"centreline points, got {len(xy)}")
+            raise ValueError(
+                f"{path}: x_m, y_m: need at least {MIN_CSV_POINTS} distinct "
+                f"centreline points, got {len(xy)}"
+            )
         for c, i in (("w_tr_left_m", 0), ("w_tr_right_m", 1)):
             bad = np.flatnonzero(widths[:, i] <= 0.0)
             if bad.size:
-                raise ValueError(f"{path}: column {c!r} must be > 0, got "
-                                 f"{float(widths[bad[0], i])!r} in data row {bad[0]}")
+                raise ValueError(
+                    f"{path}: column {c!r} must be > 0, got "
+                    f"{float(widths[bad[0], i])!r} in data row {bad[0]}"
+                )
 
         loop = np.vstack([xy, xy[:1]])
         chord = np.hypot(*np.diff(loop, axis=0).T)
         bad = np.flatnonzero(chord <= 0.0)
         if bad.size:
-            raise ValueError(f"{path}: x_m, y_m: data rows {bad[0]} and "
-                             f"{(bad[0] + 1) % len(xy)} are the same point")
+            raise ValueError(
+                f"{path}: x_m, y_m: data rows {bad[0]} and "
+                f"{(bad[0] + 1) % len(xy)} are the same point"
+            )
         t_knots = np.concatenate([[0.0], np.cumsum(chord)])
         spline = CubicSpline(t_knots, loop, axis=0, bc_type="periodic")
         d1, d2 = spline.derivative(1), spline.derivative(2)
 
         # Arc length S(t) by Gauss-Legendre on 8 sub-intervals per knot interval.
         sub = 8
-        t_fine = np.interp(np.arange(sub * (len(t_knots) - 1) + 1) / sub,
-                           np.arange(len(t_knots)), t_knots)
+        t_fine = np.interp(
+            np.arange(sub * (len(t_knots) - 1) + 1) / sub, np.arange(len(t_knots)), t_knots
+        )
         a, b = t_fine[:-1], t_fine[1:]
         half = 0.5 * (b - a)
         tq = (0.5 * (a + b))[:, None] + half[:, None] * _GL_X[None, :]
@@ -318,8 +409,10 @@ class Track:
         pos, v, acc = spline(t), d1(t), d2(t)
         back = np.flatnonzero(np.sum(v[:-1] * v[1:], axis=1) <= 0.0)
         if back.size:  # a cusp: e.g. collinear points, the loop closing back along itself
-            raise ValueError(f"{path}: x_m, y_m: the centreline turns back on itself at s = "
-                             f"{grid[back[0]]:.0f} m (points collinear or out of order?)")
+            raise ValueError(
+                f"{path}: x_m, y_m: the centreline turns back on itself at s = "
+                f"{grid[back[0]]:.0f} m (points collinear or out of order?)"
+            )
         curvature = (v[:, 0] * acc[:, 1] - v[:, 1] * acc[:, 0]) / np.hypot(v[:, 0], v[:, 1]) ** 3
         heading = np.unwrap(np.arctan2(v[:, 1], v[:, 0]))
         s_knots = s_fine[::sub]
@@ -327,10 +420,19 @@ class Track:
         w_left = np.interp(grid, s_knots, w_loop[:, 0])
         w_right = np.interp(grid, s_knots, w_loop[:, 1])
         warn_about_geometry(path, grid, curvature, w_left, w_right, pos)
-        return cls(name=path.stem if name is None else name, closed=True, s_m=grid,
-                   curvature_1pm=curvature, half_width_left_m=w_left,
-                   half_width_right_m=w_right, x_m=pos[:, 0], y_m=pos[:, 1],
-                   heading_rad=heading, start_speed_mps=None, require_single_turn=False)
+        return cls(
+            name=path.stem if name is None else name,
+            closed=True,
+            s_m=grid,
+            curvature_1pm=curvature,
+            half_width_left_m=w_left,
+            half_width_right_m=w_right,
+            x_m=pos[:, 0],
+            y_m=pos[:, 1],
+            heading_rad=heading,
+            start_speed_mps=None,
+            require_single_turn=False,
+        )
 
     # ---- checks ----------------------------------------------------------------------------
 
@@ -347,20 +449,26 @@ class Track:
     def _check_closure(self, require_single_turn: bool) -> None:
         gap, heading_gap = self.closure_error()
         turn = float(self.heading_rad[-1] - self.heading_rad[0])
-        if (gap >= CLOSURE_TOL_POSITION_M or heading_gap >= CLOSURE_TOL_HEADING_RAD
-                or (require_single_turn and abs(round(turn / (2.0 * math.pi))) != 1)):
+        if (
+            gap >= CLOSURE_TOL_POSITION_M
+            or heading_gap >= CLOSURE_TOL_HEADING_RAD
+            or (require_single_turn and abs(round(turn / (2.0 * math.pi))) != 1)
+        ):
             raise ValueError(
                 f"closed: track {self.name!r} does not close: position gap {gap:.6g} m, heading "
                 f"gap {1e3 * heading_gap:.6g} mrad, total heading change {turn:.6g} rad "
                 f"(limits {CLOSURE_TOL_POSITION_M} m, {1e3 * CLOSURE_TOL_HEADING_RAD:g} mrad"
-                + (", total heading change ±2*pi)" if require_single_turn else ")"))
+                + (", total heading change ±2*pi)" if require_single_turn else ")")
+            )
 
     def _check_seam(self) -> None:
         for k in ("curvature_1pm", "half_width_left_m", "half_width_right_m"):
             a = getattr(self, k)
             if abs(a[-1] - a[0]) > SEAM_TOL:
-                raise ValueError(f"{k}: on a closed track s = 0 and s = L are the same point, "
-                                 f"but the values differ: {float(a[0])!r} and {float(a[-1])!r}")
+                raise ValueError(
+                    f"{k}: on a closed track s = 0 and s = L are the same point, "
+                    f"but the values differ: {float(a[0])!r} and {float(a[-1])!r}"
+                )
 
     # ---- queries ---------------------------------------------------------------------------
 
@@ -380,8 +488,10 @@ class Track:
     def half_widths(self, s: ArrayLike) -> tuple[FloatArray | float, FloatArray | float]:
         """(left, right) half widths [m] at arc length s [m]."""
         s = self._wrap(s)
-        return (_like(np.interp(s, self.s_m, self.half_width_left_m), s),
-                _like(np.interp(s, self.s_m, self.half_width_right_m), s))
+        return (
+            _like(np.interp(s, self.s_m, self.half_width_left_m), s),
+            _like(np.interp(s, self.s_m, self.half_width_right_m), s),
+        )
 
     def centerline(self, s: ArrayLike) -> tuple[FloatArray | float, ...]:
         """(x [m], y [m], heading [rad]) of the centreline at arc length s [m].
@@ -408,8 +518,9 @@ class Track:
         psi = hermite(psi0, psi1, self.curvature_1pm[i], self.curvature_1pm[i + 1])
         return _like(x, s), _like(y, s), _like(psi, s)
 
-    def to_world(self, s: ArrayLike, n: ArrayLike, heading_error: ArrayLike
-                 ) -> tuple[FloatArray | float, ...]:
+    def to_world(
+        self, s: ArrayLike, n: ArrayLike, heading_error: ArrayLike
+    ) -> tuple[FloatArray | float, ...]:
         """World pose (X [m], Y [m], yaw [rad]) of a Frenet pose.
 
         Args:
@@ -427,8 +538,10 @@ class Track:
 
     def __repr__(self) -> str:
         kind = "closed" if self.closed else f"open, start {self.start_speed_mps:g} m/s"
-        return (f"Track({self.name!r}, {self.length_m:.1f} m, {kind}, "
-                f"{self.s_m.size} points, ds={self.ds_m:.4g} m)")
+        return (
+            f"Track({self.name!r}, {self.length_m:.1f} m, {kind}, "
+            f"{self.s_m.size} points, ds={self.ds_m:.4g} m)"
+        )
 
 
 def _like(values: FloatArray, ref: ArrayLike) -> FloatArray | float:

@@ -40,8 +40,15 @@ def bar(total: int | None = None, desc: str = "", unit: str = "it"):
         from tqdm import tqdm
     except ModuleNotFoundError:
         return _Silent()
-    return tqdm(total=total, desc=desc, unit=unit, leave=False, file=sys.stderr,
-                dynamic_ncols=True, disable=None if setting != "1" else False)
+    return tqdm(
+        total=total,
+        desc=desc,
+        unit=unit,
+        leave=False,
+        file=sys.stderr,
+        dynamic_ncols=True,
+        disable=None if setting != "1" else False,
+    )
 
 
 def write(msg: str) -> None:

@@ -124,8 +124,16 @@ def _sector_lines(ax, length_m: float, *, labels: bool = True) -> None:
         ax.axvline(length_m * k / NUM_SECTORS, color="#999999", lw=0.8, ls=":", zorder=0)
     if labels:
         for k in range(NUM_SECTORS):
-            ax.text((k + 0.5) / NUM_SECTORS, 1.01, f"S{k + 1}", transform=ax.transAxes,
-                    ha="center", va="bottom", fontsize=8, color="#666666")
+            ax.text(
+                (k + 0.5) / NUM_SECTORS,
+                1.01,
+                f"S{k + 1}",
+                transform=ax.transAxes,
+                ha="center",
+                va="bottom",
+                fontsize=8,
+                color="#666666",
+            )
 
 
 def _mark_end(ax, traj, x, y, colour) -> None:
@@ -176,7 +184,8 @@ def gg_envelope(v_mps: float, params, *, points: int = 4000, max_lateral_g: floa
     upper = np.asarray(qss.accel_limit_mps2(v, k, params), float)
     lower = -np.asarray(qss.decel_limit_mps2(v, k, params), float)
     coast = -np.asarray(qss.cornering_resistance_n(v, k, params), float) / float(
-        params.chassis.mass_kg)
+        params.chassis.mass_kg
+    )
     feasible = (upper >= coast - 1e-6) & (upper >= lower)
     if not feasible[0]:
         raise ValueError(f"no feasible acceleration at {v_mps} m/s on a straight")
@@ -188,8 +197,15 @@ def gg_envelope(v_mps: float, params, *, points: int = 4000, max_lateral_g: floa
     return curve_ay, curve_ax
 
 
-def gg_diagram(path, runs: Mapping, params, *, speeds_kmh: Sequence[float] = (100.0, 200.0, 300.0),
-               colours: Mapping[str, str] | None = None, title: str | None = None) -> str:
+def gg_diagram(
+    path,
+    runs: Mapping,
+    params,
+    *,
+    speeds_kmh: Sequence[float] = (100.0, 200.0, 300.0),
+    colours: Mapping[str, str] | None = None,
+    title: str | None = None,
+) -> str:
     """a_x against a_y [g] of every run, over the car's g-g-V envelope at ``speeds_kmh``."""
     colours = _colours(runs, colours)
     g = float(params.chassis.gravity_mps2)
@@ -197,11 +213,26 @@ def gg_diagram(path, runs: Mapping, params, *, speeds_kmh: Sequence[float] = (10
         ax = fig.add_subplot()
         for i, kmh in enumerate(speeds_kmh):
             ey, ex = gg_envelope(kmh / KMH_PER_MPS, params)
-            ax.plot(ey / g, ex / g, color=_ENVELOPE_COLOURS[i % len(_ENVELOPE_COLOURS)], lw=1.6,
-                    ls=("--", "-.", "-")[i % 3], label=f"car limit at {kmh:.0f} km/h", zorder=2)
+            ax.plot(
+                ey / g,
+                ex / g,
+                color=_ENVELOPE_COLOURS[i % len(_ENVELOPE_COLOURS)],
+                lw=1.6,
+                ls=("--", "-.", "-")[i % 3],
+                label=f"car limit at {kmh:.0f} km/h",
+                zorder=2,
+            )
         for name, traj in runs.items():
-            ax.scatter(np.asarray(traj.ay_mps2)[1:] / g, np.asarray(traj.ax_mps2)[1:] / g, s=4,
-                       alpha=0.35, color=colours[name], lw=0, zorder=3, rasterized=True)
+            ax.scatter(
+                np.asarray(traj.ay_mps2)[1:] / g,
+                np.asarray(traj.ax_mps2)[1:] / g,
+                s=4,
+                alpha=0.35,
+                color=colours[name],
+                lw=0,
+                zorder=3,
+                rasterized=True,
+            )
             ax.scatter([], [], s=20, color=colours[name], label=_label(name, traj))
         ax.axhline(0.0, color="#555555", lw=0.7, zorder=1)
         ax.axvline(0.0, color="#555555", lw=0.7, zorder=1)
@@ -217,17 +248,30 @@ def gg_diagram(path, runs: Mapping, params, *, speeds_kmh: Sequence[float] = (10
 # Traces against distance
 
 
-def speed_vs_distance(path, track, runs: Mapping, profile=None, *,
-                      colours: Mapping[str, str] | None = None, title: str | None = None) -> str:
+def speed_vs_distance(
+    path,
+    track,
+    runs: Mapping,
+    profile=None,
+    *,
+    colours: Mapping[str, str] | None = None,
+    title: str | None = None,
+) -> str:
     """Speed [km/h] against distance of every run, and of the QSS reference ``profile``
     (:class:`f1_env.qss.SpeedProfile`) when given."""
     colours = _colours(runs, colours)
     with _figure(figsize=(11, 4.8)) as fig:
         ax = fig.add_subplot()
         if profile is not None:
-            ax.plot(np.asarray(profile.s_m), np.asarray(profile.speed_mps) * KMH_PER_MPS,
-                    color=REFERENCE_COLOUR, ls="--", lw=1.2,
-                    label=f"QSS reference ({float(profile.lap_time_s):.3f} s)", zorder=4)
+            ax.plot(
+                np.asarray(profile.s_m),
+                np.asarray(profile.speed_mps) * KMH_PER_MPS,
+                color=REFERENCE_COLOUR,
+                ls="--",
+                lw=1.2,
+                label=f"QSS reference ({float(profile.lap_time_s):.3f} s)",
+                zorder=4,
+            )
         for name, traj in runs.items():
             s, v = _progress(traj), np.asarray(traj.speed_mps) * KMH_PER_MPS
             ax.plot(s, v, color=colours[name], lw=1.5, label=_label(name, traj), zorder=3)
@@ -241,8 +285,15 @@ def speed_vs_distance(path, track, runs: Mapping, profile=None, *,
         return _save(fig, path)
 
 
-def controls_vs_distance(path, track, runs: Mapping, *, max_steer_rad: float | None = None,
-                         colours: Mapping[str, str] | None = None, title: str | None = None) -> str:
+def controls_vs_distance(
+    path,
+    track,
+    runs: Mapping,
+    *,
+    max_steer_rad: float | None = None,
+    colours: Mapping[str, str] | None = None,
+    title: str | None = None,
+) -> str:
     """Steer angle [deg], throttle and brake [%] against distance (``max_steer_rad``: the
     steering lock, drawn as dashed lines)."""
     colours = _colours(runs, colours)
@@ -250,14 +301,18 @@ def controls_vs_distance(path, track, runs: Mapping, *, max_steer_rad: float | N
         axes = fig.subplots(3, 1, sharex=True)
         for name, traj in runs.items():
             s, c = _progress(traj)[1:], colours[name]
-            axes[0].plot(s, np.degrees(np.asarray(traj.steer_rad)[1:]), color=c, lw=1.1,
-                         label=_label(name, traj))
+            axes[0].plot(
+                s,
+                np.degrees(np.asarray(traj.steer_rad)[1:]),
+                color=c,
+                lw=1.1,
+                label=_label(name, traj),
+            )
             axes[1].plot(s, 100.0 * np.asarray(traj.throttle)[1:], color=c, lw=1.1)
             axes[2].plot(s, 100.0 * np.asarray(traj.brake)[1:], color=c, lw=1.1)
         if max_steer_rad is not None:
             for sign in (1, -1):
-                axes[0].axhline(sign * np.degrees(max_steer_rad), color="#999999", lw=0.9,
-                                ls="--")
+                axes[0].axhline(sign * np.degrees(max_steer_rad), color="#999999", lw=0.9, ls="--")
         axes[0].set_ylabel("steer angle [deg]\n(+ left)")
         axes[1].set_ylabel("throttle [%]")
         axes[2].set_ylabel("brake [%]")
@@ -272,8 +327,14 @@ def controls_vs_distance(path, track, runs: Mapping, *, max_steer_rad: float | N
         return _save(fig, path)
 
 
-def gear_rpm_vs_distance(path, track, runs: Mapping, *, colours: Mapping[str, str] | None = None,
-                         title: str | None = None) -> str:
+def gear_rpm_vs_distance(
+    path,
+    track,
+    runs: Mapping,
+    *,
+    colours: Mapping[str, str] | None = None,
+    title: str | None = None,
+) -> str:
     """Engaged gear and engine speed [rpm] against distance."""
     colours = _colours(runs, colours)
     with _figure(figsize=(11, 5.6)) as fig:
@@ -283,8 +344,7 @@ def gear_rpm_vs_distance(path, track, runs: Mapping, *, colours: Mapping[str, st
             s, c = _progress(traj), colours[name]
             gear = np.asarray(traj.gear)
             top_gear = max(top_gear, int(gear.max()))
-            axes[0].plot(s, gear, color=c, lw=1.4, drawstyle="steps-post",
-                         label=_label(name, traj))
+            axes[0].plot(s, gear, color=c, lw=1.4, drawstyle="steps-post", label=_label(name, traj))
             axes[1].plot(s, np.asarray(traj.engine_rpm), color=c, lw=1.1)
         axes[0].set_yticks(range(1, top_gear + 1))
         axes[0].set_ylim(0.5, top_gear + 0.5)
@@ -306,9 +366,16 @@ def _time_at(traj, s_grid: np.ndarray) -> np.ndarray:
     return np.interp(s_grid, s[keep], t[keep])
 
 
-def time_delta_vs_distance(path, track, runs: Mapping, baseline: str, profile=None, *,
-                           colours: Mapping[str, str] | None = None,
-                           title: str | None = None) -> str:
+def time_delta_vs_distance(
+    path,
+    track,
+    runs: Mapping,
+    baseline: str,
+    profile=None,
+    *,
+    colours: Mapping[str, str] | None = None,
+    title: str | None = None,
+) -> str:
     """Time of every run minus the time of ``runs[baseline]`` at the same distance [s]
     (positive: behind the baseline), and of the QSS reference ``profile`` when given."""
     colours = _colours(runs, colours)
@@ -318,13 +385,18 @@ def time_delta_vs_distance(path, track, runs: Mapping, baseline: str, profile=No
     base_end = float(_progress(base)[-1])
     with _figure(figsize=(11, 4.6)) as fig:
         ax = fig.add_subplot()
-        ax.axhline(0.0, color=colours[baseline], lw=1.5, label=f"{_label(baseline, base)} "
-                   "= 0")
+        ax.axhline(0.0, color=colours[baseline], lw=1.5, label=f"{_label(baseline, base)} = 0")
         if profile is not None:
             s = np.linspace(0.0, base_end, 2000)
             ref = np.interp(s, np.asarray(profile.s_m), np.asarray(profile.time_s))
-            ax.plot(s, ref - _time_at(base, s), color=REFERENCE_COLOUR, ls="--", lw=1.2,
-                    label=f"QSS reference ({float(profile.lap_time_s):.3f} s)")
+            ax.plot(
+                s,
+                ref - _time_at(base, s),
+                color=REFERENCE_COLOUR,
+                ls="--",
+                lw=1.2,
+                label=f"QSS reference ({float(profile.lap_time_s):.3f} s)",
+            )
         for name, traj in runs.items():
             if name == baseline:
                 continue
@@ -356,8 +428,13 @@ def _edges(track):
 
 def _draw_track(ax, track, edges) -> None:
     xl, yl, xr, yr = edges
-    ax.fill(np.concatenate([xl, xr[::-1]]), np.concatenate([yl, yr[::-1]]), color=_TRACK_FILL,
-            lw=0, zorder=0)
+    ax.fill(
+        np.concatenate([xl, xr[::-1]]),
+        np.concatenate([yl, yr[::-1]]),
+        color=_TRACK_FILL,
+        lw=0,
+        zorder=0,
+    )
     for x, y in ((xl, yl), (xr, yr)):
         ax.plot(x, y, color=_TRACK_EDGE, lw=0.8, zorder=1)
     # Start (and finish, on a circuit) line across the road.
@@ -369,8 +446,9 @@ def _draw_track(ax, track, edges) -> None:
     ax.set_ylabel("y [m]")
 
 
-def corner_windows(track, count: int = 3, *, min_curvature_1pm: float = 1.0 / 400.0,
-                   merge_gap_m: float = 60.0) -> list[tuple[float, float, float]]:
+def corner_windows(
+    track, count: int = 3, *, min_curvature_1pm: float = 1.0 / 400.0, merge_gap_m: float = 60.0
+) -> list[tuple[float, float, float]]:
     """The ``count`` tightest corners as ``(s_start, s_end, min_radius)`` [m], in track order.
 
     A corner is a stretch with ``|kappa| >= min_curvature_1pm``; stretches less than
@@ -400,8 +478,15 @@ def corner_windows(track, count: int = 3, *, min_curvature_1pm: float = 1.0 / 40
     return sorted((float(a), float(b), float(1.0 / k)) for k, a, b in best)
 
 
-def racing_line(path, track, runs: Mapping, *, zooms: int = 3,
-                colours: Mapping[str, str] | None = None, title: str | None = None) -> str:
+def racing_line(
+    path,
+    track,
+    runs: Mapping,
+    *,
+    zooms: int = 3,
+    colours: Mapping[str, str] | None = None,
+    title: str | None = None,
+) -> str:
     """The line driven over the track: one map per run coloured by speed [km/h] (top), and
     the ``zooms`` tightest corners with every run's line in its driver colour (bottom)."""
     colours = _colours(runs, colours)
@@ -412,8 +497,7 @@ def racing_line(path, track, runs: Mapping, *, zooms: int = 3,
     map_rows = int(np.ceil(n_maps / map_cols))
     cols = max(map_cols, len(windows), 1)
     speeds = np.concatenate([np.asarray(t.speed_mps) for t in runs.values()]) * KMH_PER_MPS
-    norm = Normalize(np.floor(speeds.min() / 10) * 10,
-                                       np.ceil(speeds.max() / 10) * 10)
+    norm = Normalize(np.floor(speeds.min() / 10) * 10, np.ceil(speeds.max() / 10) * 10)
     height = 5.2 * map_rows / max(1, map_cols / 1.6) + (3.6 if windows else 0.0)
     with _figure(figsize=(12, max(6.0, height))) as fig:
         rows = map_rows + (1 if windows else 0)
@@ -426,40 +510,60 @@ def racing_line(path, track, runs: Mapping, *, zooms: int = 3,
             _draw_track(ax, track, edges)
             xy = np.stack([np.asarray(traj.x_m), np.asarray(traj.y_m)], axis=1)
             seg = np.stack([xy[:-1], xy[1:]], axis=1)
-            lc = LineCollection(seg, cmap=_SPEED_CMAP, norm=norm, lw=2.2, zorder=3,
-                                capstyle="round")
+            lc = LineCollection(
+                seg, cmap=_SPEED_CMAP, norm=norm, lw=2.2, zorder=3, capstyle="round"
+            )
             kmh = np.asarray(traj.speed_mps, float) * KMH_PER_MPS
             lc.set_array(0.5 * (kmh[:-1] + kmh[1:]))
             ax.add_collection(lc)
             _mark_end(ax, traj, xy[:, 0], xy[:, 1], "black")
             for j, (a, b, _) in enumerate(windows):
                 box = _window_box(track, a, b)
-                ax.add_patch(Rectangle(
-                    (box[0], box[2]), box[1] - box[0], box[3] - box[2], fill=False,
-                    ec="#444444", lw=0.8, ls="--", zorder=4))
-                ax.text(box[0], box[3], f" {j + 1}", ha="left", va="bottom", fontsize=9,
-                        color="#444444", zorder=4)
+                ax.add_patch(
+                    Rectangle(
+                        (box[0], box[2]),
+                        box[1] - box[0],
+                        box[3] - box[2],
+                        fill=False,
+                        ec="#444444",
+                        lw=0.8,
+                        ls="--",
+                        zorder=4,
+                    )
+                )
+                ax.text(
+                    box[0],
+                    box[3],
+                    f" {j + 1}",
+                    ha="left",
+                    va="bottom",
+                    fontsize=9,
+                    color="#444444",
+                    zorder=4,
+                )
             ax.set_title(_label(name, traj), color=colours[name], fontsize=10)
         if lc is not None:
-            fig.colorbar(lc, ax=map_axes, label="speed [km/h]", shrink=0.8, pad=0.01,
-                         location="right")
+            fig.colorbar(
+                lc, ax=map_axes, label="speed [km/h]", shrink=0.8, pad=0.01, location="right"
+            )
         if windows:
             bottom = grid[map_rows].subgridspec(1, cols)
             for j, (a, b, radius) in enumerate(windows):
                 ax = fig.add_subplot(bottom[0, j])
                 _draw_track(ax, track, edges)
                 for name, traj in runs.items():
-                    ax.plot(traj.x_m, traj.y_m, color=colours[name], lw=1.6, zorder=3,
-                            label=name)
+                    ax.plot(traj.x_m, traj.y_m, color=colours[name], lw=1.6, zorder=3, label=name)
                 box = _window_box(track, a, b)
                 ax.set_aspect("equal", adjustable="box")
                 ax.set_xlim(box[0], box[1])
                 ax.set_ylim(box[2], box[3])
-                ax.set_title(f"{j + 1}: s = {a:.0f}-{b:.0f} m, min radius {radius:.0f} m",
-                             fontsize=9.5, fontweight="normal")
+                ax.set_title(
+                    f"{j + 1}: s = {a:.0f}-{b:.0f} m, min radius {radius:.0f} m",
+                    fontsize=9.5,
+                    fontweight="normal",
+                )
             if len(runs) > 1:
-                handles = [Line2D([], [], color=colours[n], lw=2)
-                           for n in runs]
+                handles = [Line2D([], [], color=colours[n], lw=2) for n in runs]
                 fig.legend(handles, list(runs), loc="outside lower center", ncol=len(runs))
         fig.suptitle(title or f"Racing line - {track.name}", fontweight="bold")
         return _save(fig, path)

@@ -64,7 +64,6 @@ _INSET_COLOUR_TRAIL = (255, 200, 0, 255)
 _INSET_COLOUR_CAR = (230, 20, 20, 255)
 
 
-
 # --------------------------------------------------------------------------------------------------
 # 2-D overlays (Pillow)
 # --------------------------------------------------------------------------------------------------
@@ -87,16 +86,19 @@ class _Minimap:
         lo, hi = xy.min(axis=0), xy.max(axis=0)
         span = np.maximum(hi - lo, 1.0)
         self.scale_px_per_m = min((max_w - 2 * pad) / span[0], (max_h - 2 * pad) / span[1])
-        self.size = (int(math.ceil(span[0] * self.scale_px_per_m)) + 2 * pad,
-                     int(math.ceil(span[1] * self.scale_px_per_m)) + 2 * pad)
+        self.size = (
+            int(math.ceil(span[0] * self.scale_px_per_m)) + 2 * pad,
+            int(math.ceil(span[1] * self.scale_px_per_m)) + 2 * pad,
+        )
         self._pad, self._lo, self._hi = pad, lo, hi
         self.dot_r_px = max(3, frame_w // 128)
         self.trail_w_px = max(2, frame_w // 200)
 
         img = Image.new("RGBA", self.size, (0, 0, 0, 0))
         d = ImageDraw.Draw(img)
-        d.rounded_rectangle([0, 0, self.size[0] - 1, self.size[1] - 1], radius=pad,
-                            fill=(10, 12, 16, 150))
+        d.rounded_rectangle(
+            [0, 0, self.size[0] - 1, self.size[1] - 1], radius=pad, fill=(10, 12, 16, 150)
+        )
         pts = self.to_px(xy)
         road_px = float(np.mean(line.half_width_left_m + line.half_width_right_m))
         road_px = max(3, int(round(road_px * self.scale_px_per_m)))
@@ -105,8 +107,12 @@ class _Minimap:
         # Start/finish tick across the road.
         h0 = line.heading_rad[0]
         n = np.array([-math.sin(h0), math.cos(h0)])
-        tick = np.array([xy[0] + 0.5 * n * (road_px + 6) / self.scale_px_per_m,
-                         xy[0] - 0.5 * n * (road_px + 6) / self.scale_px_per_m])
+        tick = np.array(
+            [
+                xy[0] + 0.5 * n * (road_px + 6) / self.scale_px_per_m,
+                xy[0] - 0.5 * n * (road_px + 6) / self.scale_px_per_m,
+            ]
+        )
         d.line(self.to_px(tick), fill=(255, 255, 255, 255), width=2)
         self._base = img
 
@@ -128,10 +134,14 @@ class _Minimap:
             pts = [tuple(p) for p in px[keep].tolist()]
             if len(pts) >= 2:
                 d.line(pts, fill=_INSET_COLOUR_TRAIL, width=self.trail_w_px, joint="curve")
-        (u, v), = self.to_px(np.asarray(car_xy))
+        ((u, v),) = self.to_px(np.asarray(car_xy))
         r = self.dot_r_px
-        d.ellipse([u - r, v - r, u + r, v + r], fill=_INSET_COLOUR_CAR,
-                  outline=(255, 255, 255, 255), width=1)
+        d.ellipse(
+            [u - r, v - r, u + r, v + r],
+            fill=_INSET_COLOUR_CAR,
+            outline=(255, 255, 255, 255),
+            width=1,
+        )
         return img
 
 
@@ -220,8 +230,11 @@ class TrackScene:
         car_body = mujoco.mj_name2id(self._model, mujoco.mjtObj.mjOBJ_BODY, "car")
         self._car_mocap = int(self._model.body_mocapid[car_body])
         self._steer_qpos = [
-            int(self._model.jnt_qposadr[mujoco.mj_name2id(self._model, mujoco.mjtObj.mjOBJ_JOINT,
-                                                           f"steer_{w}")])
+            int(
+                self._model.jnt_qposadr[
+                    mujoco.mj_name2id(self._model, mujoco.mjtObj.mjOBJ_JOINT, f"steer_{w}")
+                ]
+            )
             for w in ("fl", "fr")
         ]
         self._camera = mujoco.MjvCamera()
@@ -289,8 +302,9 @@ class TrackScene:
         # Camera 12 m behind and 4.5 m above the car, looking at a point 10 m ahead of it.
         c, s = math.cos(cam_yaw), math.sin(cam_yaw)
         eye = np.array([x_m - CAMERA_BACK_M * c, y_m - CAMERA_BACK_M * s, CAMERA_UP_M])
-        target = np.array([x_m + CAMERA_LOOK_AHEAD_M * c, y_m + CAMERA_LOOK_AHEAD_M * s,
-                           CAMERA_LOOK_HEIGHT_M])
+        target = np.array(
+            [x_m + CAMERA_LOOK_AHEAD_M * c, y_m + CAMERA_LOOK_AHEAD_M * s, CAMERA_LOOK_HEIGHT_M]
+        )
         view = target - eye
         dist = float(np.linalg.norm(view))
         self._camera.lookat[:] = target
@@ -419,8 +433,15 @@ def trajectory_frames(
                 if gears is not None:
                     overlay["gear"] = str(int(round(gears[last[k]])))
                 trail = np.vstack([xy[: last[k] + 1], [[xf[k], yf[k]]]]) if inset else None
-                yield scene.frame(xf[k], yf[k], yawf[k], steerf[k], trail_xy=trail,
-                                  overlay=overlay, camera_yaw_rad=cam_yaw[k])
+                yield scene.frame(
+                    xf[k],
+                    yf[k],
+                    yawf[k],
+                    steerf[k],
+                    trail_xy=trail,
+                    overlay=overlay,
+                    camera_yaw_rad=cam_yaw[k],
+                )
 
     return generate()
 
@@ -446,10 +467,24 @@ def render_trajectory(
 
     A frame at 640x480 is 0.9 MB; for long videos stream ``trajectory_frames`` into ``write_mp4``.
     """
-    return list(trajectory_frames(
-        track, t_s, x_m, y_m, yaw_rad, steer_rad, speed_mps, gear, fps=fps,
-        time_scale=time_scale, width=width, height=height, inset=inset, max_frames=max_frames,
-    ))
+    return list(
+        trajectory_frames(
+            track,
+            t_s,
+            x_m,
+            y_m,
+            yaw_rad,
+            steer_rad,
+            speed_mps,
+            gear,
+            fps=fps,
+            time_scale=time_scale,
+            width=width,
+            height=height,
+            inset=inset,
+            max_frames=max_frames,
+        )
+    )
 
 
 # --------------------------------------------------------------------------------------------------
@@ -494,10 +529,16 @@ def write_mp4(path: str | os.PathLike, frames: Iterable[np.ndarray], fps: float 
                 if f.shape[0] % 2 or f.shape[1] % 2:
                     f = np.pad(f, ((0, f.shape[0] % 2), (0, f.shape[1] % 2), (0, 0)), mode="edge")
                 if writer is None:
-                    writer = imageio.get_writer(str(tmp), format="FFMPEG", fps=float(fps),
-                                                codec="libx264", pixelformat="yuv420p",
-                                                macro_block_size=2, quality=8,
-                                                ffmpeg_log_level="error")
+                    writer = imageio.get_writer(
+                        str(tmp),
+                        format="FFMPEG",
+                        fps=float(fps),
+                        codec="libx264",
+                        pixelformat="yuv420p",
+                        macro_block_size=2,
+                        quality=8,
+                        ffmpeg_log_level="error",
+                    )
                 writer.append_data(f)
                 n += 1
         finally:
@@ -517,16 +558,37 @@ def save_png(path: str | os.PathLike, frame: np.ndarray) -> str:
     return path
 
 
-def write_lap_video(path: str | os.PathLike, track, trajectory, *, fps: float = 30.0,
-                    time_scale: float = 1.0, width: int = 640, height: int = 480,
-                    inset: bool = True, max_frames: int | None = None) -> str:
+def write_lap_video(
+    path: str | os.PathLike,
+    track,
+    trajectory,
+    *,
+    fps: float = 30.0,
+    time_scale: float = 1.0,
+    width: int = 640,
+    height: int = 480,
+    inset: bool = True,
+    max_frames: int | None = None,
+) -> str:
     """Render a recorded :class:`f1_env.simulate.Trajectory` on ``track`` to an MP4 at ``path``.
 
     ``time_scale > 1`` compresses time (2.0: a 50 s lap plays in 25 s). Returns the path.
     """
     tj = trajectory
-    frames = trajectory_frames(track, tj.time_s, tj.x_m, tj.y_m, tj.yaw_rad,
-                               steer_rad=tj.steer_rad, speed_mps=tj.speed_mps, gear=tj.gear,
-                               fps=fps, time_scale=time_scale, width=width, height=height,
-                               inset=inset, max_frames=max_frames)
+    frames = trajectory_frames(
+        track,
+        tj.time_s,
+        tj.x_m,
+        tj.y_m,
+        tj.yaw_rad,
+        steer_rad=tj.steer_rad,
+        speed_mps=tj.speed_mps,
+        gear=tj.gear,
+        fps=fps,
+        time_scale=time_scale,
+        width=width,
+        height=height,
+        inset=inset,
+        max_frames=max_frames,
+    )
     return write_mp4(path, frames, fps=fps)

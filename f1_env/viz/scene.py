@@ -51,7 +51,6 @@ _FOG_START_M = 350.0
 _FOG_END_M = 1500.0
 
 
-
 # --------------------------------------------------------------------------------------------------
 # Track geometry (pure numpy)
 # --------------------------------------------------------------------------------------------------
@@ -114,8 +113,15 @@ class Centreline:
         s = np.linspace(0.0, self.s_m[-1], n)
         f = lambda a: np.interp(s, self.s_m, a)  # noqa: E731
         return Centreline(
-            s, f(self.x_m), f(self.y_m), f(self.heading_rad), f(self.half_width_left_m),
-            f(self.half_width_right_m), self.length_m, self.closed, self.name,
+            s,
+            f(self.x_m),
+            f(self.y_m),
+            f(self.heading_rad),
+            f(self.half_width_left_m),
+            f(self.half_width_right_m),
+            self.length_m,
+            self.closed,
+            self.name,
         )
 
     def offset_xy(self, lateral_m: np.ndarray) -> np.ndarray:
@@ -162,8 +168,9 @@ def _cross_quads(x_m, y_m, heading_rad, along_m, lo_m, hi_m) -> np.ndarray:
     n = np.array([-t[1], t[0]])
     c = np.array([x_m, y_m])
     a0, a1 = along_m
-    return np.stack([c + a0 * t + lo_m * n, c + a1 * t + lo_m * n,
-                     c + a1 * t + hi_m * n, c + a0 * t + hi_m * n])
+    return np.stack(
+        [c + a0 * t + lo_m * n, c + a1 * t + lo_m * n, c + a1 * t + hi_m * n, c + a0 * t + hi_m * n]
+    )
 
 
 def _mesh_xml(name: str, quads: np.ndarray, z_m: float) -> str:
@@ -200,8 +207,9 @@ def _chequer_quads(line: Centreline, i: int) -> tuple[np.ndarray, np.ndarray]:
     black, white = [], []
     for row, along in enumerate(((-CHEQUER_M, 0.0), (0.0, CHEQUER_M))):
         for col in range(n_cols):
-            q = _cross_quads(line.x_m[i], line.y_m[i], line.heading_rad[i], along,
-                             edges[col], edges[col + 1])
+            q = _cross_quads(
+                line.x_m[i], line.y_m[i], line.heading_rad[i], along, edges[col], edges[col + 1]
+            )
             (black if (row + col) % 2 == 0 else white).append(q)
     return np.array(black), np.array(white)
 
@@ -262,10 +270,12 @@ _CAR_CAPSULES = [
 ]
 for _side in (1.0, -1.0):
     for _ax, _x0 in ((FRONT_AXLE_M, 1.55), (-REAR_AXLE_M, -1.05)):
-        _CAR_CAPSULES.append(((_x0, 0.28 * _side, 0.45), (_ax, 0.65 * _side, 0.40), 0.022,
-                              "carbon"))
-        _CAR_CAPSULES.append(((_x0 - 0.25, 0.28 * _side, 0.18), (_ax, 0.65 * _side, 0.26), 0.022,
-                              "carbon"))
+        _CAR_CAPSULES.append(
+            ((_x0, 0.28 * _side, 0.45), (_ax, 0.65 * _side, 0.40), 0.022, "carbon")
+        )
+        _CAR_CAPSULES.append(
+            ((_x0 - 0.25, 0.28 * _side, 0.18), (_ax, 0.65 * _side, 0.26), 0.022, "carbon")
+        )
 del _side, _ax, _x0
 
 
@@ -289,11 +299,14 @@ def _wheel_xml(name: str, x_m: float, y_m: float, width_m: float, steered: bool)
 def _car_xml() -> str:
     parts = ['<body name="car" mocap="true">']
     for kind, size, pos, euler, mat in _CAR_GEOMS:
-        parts.append(f'<geom type="{kind}" size="{_fmt(size)}" pos="{_fmt(pos)}" '
-                     f'euler="{_fmt(euler)}" material="{mat}"/>')
+        parts.append(
+            f'<geom type="{kind}" size="{_fmt(size)}" pos="{_fmt(pos)}" '
+            f'euler="{_fmt(euler)}" material="{mat}"/>'
+        )
     for a, b, r, mat in _CAR_CAPSULES:
-        parts.append(f'<geom type="capsule" fromto="{_fmt(a)} {_fmt(b)}" size="{r:g}" '
-                     f'material="{mat}"/>')
+        parts.append(
+            f'<geom type="capsule" fromto="{_fmt(a)} {_fmt(b)}" size="{r:g}" material="{mat}"/>'
+        )
     ty = 0.5 * TRACK_WIDTH_M
     parts.append(_wheel_xml("fl", FRONT_AXLE_M, ty, FRONT_TYRE_WIDTH_M, True))
     parts.append(_wheel_xml("fr", FRONT_AXLE_M, -ty, FRONT_TYRE_WIDTH_M, True))
@@ -302,8 +315,10 @@ def _car_xml() -> str:
     # Blob shadow instead of MuJoCo's shadow map: the map costs 2-3x the frame time in software
     # GL and shows acne on a scene this large. Two nested translucent sheets give a soft edge.
     for hx, hy, z, a in ((2.65, 1.08, 0.055, 0.16), (2.35, 0.88, 0.056, 0.22)):
-        parts.append(f'<geom type="ellipsoid" size="{hx:g} {hy:g} 0.0005" pos="0.15 0 {z:g}" '
-                     f'rgba="0 0 0 {a:g}"/>')
+        parts.append(
+            f'<geom type="ellipsoid" size="{hx:g} {hy:g} 0.0005" pos="0.15 0 {z:g}" '
+            f'rgba="0 0 0 {a:g}"/>'
+        )
     parts.append("</body>")
     return "\n".join(parts)
 
@@ -311,21 +326,26 @@ def _car_xml() -> str:
 def scene_xml(line: Centreline, width: int, height: int) -> str:
     wl, wr = line.half_width_left_m, line.half_width_right_m
     road = _band_quads(line, -wr, wl)
-    edge_lines = np.concatenate([
-        _band_quads(line, wl - EDGE_LINE_WIDTH_M, wl),
-        _band_quads(line, -wr, -wr + EDGE_LINE_WIDTH_M),
-    ])
+    edge_lines = np.concatenate(
+        [
+            _band_quads(line, wl - EDGE_LINE_WIDTH_M, wl),
+            _band_quads(line, -wr, -wr + EDGE_LINE_WIDTH_M),
+        ]
+    )
     kerb_red, kerb_white = _kerb_quads(line)
     chq_black, chq_white = _chequer_quads(line, 0)
     if not line.closed:
         b, w = _chequer_quads(line, len(line.s_m) - 1)
         chq_black, chq_white = np.concatenate([chq_black, b]), np.concatenate([chq_white, w])
 
-    meshes = [("road", road, ROAD_Z_M, "asphalt"), ("edge_lines", edge_lines, LINE_Z_M, "paint"),
-              ("kerb_red", kerb_red, LINE_Z_M, "kerb_red"),
-              ("kerb_white", kerb_white, LINE_Z_M, "paint"),
-              ("start_black", chq_black, START_Z_M, "chequer_black"),
-              ("start_white", chq_white, START_Z_M, "paint")]
+    meshes = [
+        ("road", road, ROAD_Z_M, "asphalt"),
+        ("edge_lines", edge_lines, LINE_Z_M, "paint"),
+        ("kerb_red", kerb_red, LINE_Z_M, "kerb_red"),
+        ("kerb_white", kerb_white, LINE_Z_M, "paint"),
+        ("start_black", chq_black, START_Z_M, "chequer_black"),
+        ("start_white", chq_white, START_Z_M, "paint"),
+    ]
     meshes = [m for m in meshes if len(m[1])]
 
     pts = np.concatenate([line.offset_xy(wl + KERB_WIDTH_M), line.offset_xy(-wr - KERB_WIDTH_M)])
