@@ -196,7 +196,7 @@ def policy_apply(policy: dict, obs, *, activation: str = "tanh"):
     return jnp.clip(mlp_apply(policy["pi"], x, activation), -1.0, 1.0)
 
 
-@functools.cache
+@functools.lru_cache(maxsize=None)
 def policy_apply_for(activation: str):
     """:func:`policy_apply` with its activation bound (one object per activation, so that
     :func:`f1_env.rollout.rollout` compiles once per architecture)."""
