@@ -261,6 +261,7 @@ def test_make_after_import(wrapped_env):
 
 
 @pytest.mark.filterwarnings("ignore:os.fork")
+@pytest.mark.slow
 def test_make_with_module_prefix_in_fresh_interpreter():
     code = (
         "import sys, gymnasium\n"
@@ -305,6 +306,7 @@ def test_pickle_and_deepcopy_step_identically(env):
         np.testing.assert_array_equal(c_ends, ends)
 
 
+@pytest.mark.slow
 def test_same_seed_same_trajectory(rand_env):
     actions = random_actions(3, (200,))
     first = rollout(rand_env, actions, seed=42)
@@ -549,6 +551,7 @@ def test_unsupported_autoreset_modes_are_rejected(mode):
         F1LapVectorEnv(2, autoreset_mode=mode)
 
 
+@pytest.mark.slow
 def test_next_step_autoreset_matches_single_envs(next_step_env, single_rand_env):
     seed, steps = 300, 160
     actions = random_actions(20, (steps, SMALL_BATCH))
@@ -624,6 +627,7 @@ def test_gymnasium_vector_observation_wrappers_accept_the_native_env():
 
 
 @pytest.mark.parametrize("mode", ["vector_entry_point", "sync"])
+@pytest.mark.slow
 def test_make_vec_max_episode_steps_truncates(mode):
     venv = gymnasium.make_vec("F1Lap-v0", num_envs=2, vectorization_mode=mode, max_episode_steps=7)
     venv.reset(seed=0)
@@ -871,6 +875,7 @@ def test_invalid_kwargs_fail_fast_with_one_line_naming_the_argument(kwargs):
     assert "\n" not in msg and msg.startswith(f"{next(iter(kwargs))} = "), msg
 
 
+@pytest.mark.slow
 def test_single_gear_car_has_finite_observations():
     params = f1_env.VehicleParams().replace(**{"powertrain.gear_ratios": np.array([5.0])})
     env = F1LapEnv(params=params, start_speed_mps=30.0)
@@ -942,6 +947,7 @@ def test_sb3_vec_env_rejects_what_the_other_envs_reject():
 # stable-baselines3
 
 
+@pytest.mark.slow
 def test_sb3_vec_env_trains_ppo_and_reports_terminal_observation():
     torch = pytest.importorskip("torch")
     from stable_baselines3 import PPO
@@ -1025,6 +1031,7 @@ def test_render_trajectory_of_a_simulated_lap_to_mp4(qss_traj, env, tmp_path):
 
 
 @pytest.mark.filterwarnings("ignore:os.fork")
+@pytest.mark.slow
 def test_record_video_plays_an_episode_in_real_time(tmp_path):
     pytest.importorskip("mujoco")
     pytest.importorskip("moviepy")

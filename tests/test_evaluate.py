@@ -316,6 +316,7 @@ def _corrupt_model(tmp_path):
         ("bad OCP mesh", ["--optimal-ds", "100"], "--optimal-ds"),
     ],
 )
+@pytest.mark.slow
 def test_bad_input_exits_2_with_one_line(tmp_path, case, args, message):
     (tmp_path / "a_file").write_text("a file, not a folder")
     corrupt = _corrupt_model(tmp_path)

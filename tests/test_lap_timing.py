@@ -43,6 +43,7 @@ def _float32_lengths(n: int, seed: int = 0) -> np.ndarray:
 
 
 @pytest.mark.parametrize("laps", [1, 2, 3])
+@pytest.mark.slow
 def test_one_step_across_the_finish_records_the_last_split_for_any_length(circle_params, laps):
     ep = dataclasses.replace(circle_params, laps=laps)
     lengths = _float32_lengths(4000, seed=laps)

@@ -655,6 +655,7 @@ def test_qss_profile_within_limit(name, params):
     assert np.isfinite(float(prof.lap_time_s)) and float(prof.lap_time_s) > 0.0
 
 
+@pytest.mark.slow
 def test_point_mass_is_faster_than_the_axle_model(qss_laps):
     print("\nQSS lap [s]: track | axle | point mass | difference")
     for name, r in qss_laps.items():
@@ -732,6 +733,7 @@ def test_advance_jit_and_vmap(params):
     assert float(batched.vx_mps[2]) < 70.0 < float(batched.vx_mps[2]) + 2.0  # braking
 
 
+@pytest.mark.slow
 def test_grad_of_a_substep_wrt_every_parameter(params):
     td = TrackData.from_track(tracks.get("gp_circuit"))
     p32 = params.astype(jnp.float32)

@@ -108,6 +108,7 @@ def test_config_rejects_bad_values():
 # --- Export -----------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_exported_sb3_policy_acts_exactly_as_the_jax_policy():
     from f1_env.env import F1LapEnv
 
@@ -142,6 +143,7 @@ def test_exported_sb3_policy_acts_exactly_as_the_jax_policy():
 # --- Training episodes in the core ------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_start_anywhere_spreads_starts_at_the_reference_speed():
     track = tracks.get("seed_sector")
     params = core.make_params(track, start="anywhere")
@@ -171,6 +173,7 @@ def steer_left(_, obs):
 
 
 @pytest.mark.parametrize("forfeit", ["to_go", "gain", "none"])
+@pytest.mark.slow
 def test_crash_forfeit_modes(forfeit):
     track = tracks.get("seed_sector")
     params = core.make_params(track, crash_forfeit=forfeit, crash_penalty_s=5.0)
@@ -186,6 +189,7 @@ def test_crash_forfeit_modes(forfeit):
     assert crash == pytest.approx(expected[forfeit], rel=1e-5)
 
 
+@pytest.mark.slow
 def test_gain_forfeit_takes_back_the_time_gained_before_a_crash():
     """The QSS driver's steering with full throttle and no braking: the car is ahead of the
     reference when it runs off at the first braking zone; the crash costs exactly that lead
