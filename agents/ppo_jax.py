@@ -31,7 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from f1_env import core, rollout
+from f1_env.envs import core, rollout
 
 ACTION_SIZE = 3
 # Added to the running variance before scaling: the observations are designed to be O(1), so
@@ -400,7 +400,8 @@ def shard_envs(states: TrainState) -> TrainState:
     n_envs = states.obs.shape[1]
     if len(devices) < 2 or n_envs % len(devices):
         return states
-    from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
+    from jax.sharding import Mesh, NamedSharding
+    from jax.sharding import PartitionSpec as P
 
     mesh = Mesh(np.asarray(devices), ("envs",))
     by_env = NamedSharding(mesh, P(None, "envs"))

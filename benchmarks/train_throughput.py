@@ -31,7 +31,7 @@ def sb3_rate(steps: int, net_arch=None) -> float:
     from stable_baselines3 import PPO
 
     from agents import training
-    from f1_env.sb3 import F1LapSB3VecEnv
+    from f1_env.envs.sb3 import F1LapSB3VecEnv
 
     torch.set_num_threads(1)
     cfg = training.load_hyperparams(ROOT / "agents" / "hyperparams.yaml", "ppo")
@@ -54,7 +54,8 @@ def jax_rate(calls: int, seeds: int = 1) -> float:
     import jax
 
     from agents import jax_run, ppo_jax
-    from f1_env import core, tracks
+    from f1_env.envs import core
+    from f1_env.track import builtin as tracks
 
     cfg, env_kwargs, _ = jax_run.load_config(ROOT / "agents" / "ppo_jax.yaml")
     params = core.make_params(tracks.get("seed_sector"), **env_kwargs)
@@ -82,14 +83,24 @@ def main(argv=None) -> None:
     rows = []
     base = sb3_rate(args.sb3_steps)
     rows.append(("SB3 PPO, F1LapSB3VecEnv, hyperparams.yaml (8 envs, 256x256)", base))
-    rows.append(("SB3 PPO, F1LapSB3VecEnv, 8 envs, 64x64",
-                 sb3_rate(args.sb3_steps, dict(pi=[64, 64], vf=[64, 64]))))
+    rows.append(
+        (
+            "SB3 PPO, F1LapSB3VecEnv, 8 envs, 64x64",
+            sb3_rate(args.sb3_steps, dict(pi=[64, 64], vf=[64, 64])),
+        )
+    )
     rows.append(("JAX PPO, ppo_jax.yaml (1 024 envs, 64x64), 1 seed", jax_rate(args.jax_calls)))
     if args.seeds > 1:
-        rows.append((f"JAX PPO, ppo_jax.yaml, {args.seeds} seeds in one program (all seeds)",
-                     jax_rate(args.jax_calls, args.seeds)))
-    print(f"PPO training throughput on seed_sector ({jax.devices()[0].platform}, "
-          f"jax {jax.__version__})")
+        rows.append(
+            (
+                f"JAX PPO, ppo_jax.yaml, {args.seeds} seeds in one program (all seeds)",
+                jax_rate(args.jax_calls, args.seeds),
+            )
+        )
+    print(
+        f"PPO training throughput on seed_sector ({jax.devices()[0].platform}, "
+        f"jax {jax.__version__})"
+    )
     print(f"{'':70s} {'env-steps/s':>12s} {'x SB3':>8s}")
     for name, rate in rows:
         print(f"{name:70s} {rate:12,.0f} {rate / base:8.1f}")

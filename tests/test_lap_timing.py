@@ -27,8 +27,9 @@ from f1_env.track import Track
 def _circle(radius_m: float) -> Track:
     length = 2 * math.pi * radius_m
     s = np.linspace(0.0, length, 9)
-    return Track.from_curvature(s, np.full(s.shape, 1 / radius_m), 8.0, True,
-                                name=f"circle_{radius_m:g}")
+    return Track.from_curvature(
+        s, np.full(s.shape, 1 / radius_m), 8.0, True, name=f"circle_{radius_m:g}"
+    )
 
 
 @pytest.fixture(scope="module")
@@ -42,6 +43,7 @@ def _float32_lengths(n: int, seed: int = 0) -> np.ndarray:
 
 
 @pytest.mark.parametrize("laps", [1, 2, 3])
+@pytest.mark.slow
 def test_one_step_across_the_finish_records_the_last_split_for_any_length(circle_params, laps):
     ep = dataclasses.replace(circle_params, laps=laps)
     lengths = _float32_lengths(4000, seed=laps)
@@ -59,8 +61,9 @@ def test_one_step_across_the_finish_records_the_last_split_for_any_length(circle
         before = jnp.arange(1, n, dtype=length.dtype)  # splits of the sectors already run
         splits = state0.split_times_s.at[:-1].set(before)
         veh = dataclasses.replace(state0.vehicle, s_m=finish - 0.3)  # 0.3 m to go at ~60 m/s
-        state = dataclasses.replace(state0, vehicle=veh, split_times_s=splits,
-                                    time_s=jnp.asarray(float(n), length.dtype))
+        state = dataclasses.replace(
+            state0, vehicle=veh, split_times_s=splits, time_s=jnp.asarray(float(n), length.dtype)
+        )
         _, new, _, term, _, info = core.step(None, state, jnp.array([0.0, 1.0, -1.0]), params)
         return new.split_times_s, term, info["reason"], info["time_s"]
 
@@ -75,6 +78,7 @@ def test_one_step_across_the_finish_records_the_last_split_for_any_length(circle
 
 
 @pytest.mark.parametrize("radius_m", [60.0, 61.7, 95.0])
+@pytest.mark.slow
 def test_qss_driver_laps_of_a_circle_have_a_lap_time_and_three_sectors(radius_m):
     track = _circle(radius_m)
     traj = f1_env.simulate_lap(track, QSSDriver(track))
@@ -106,6 +110,7 @@ def _stadium(straight_m, radius_m, step_m=5.0):
 
 
 @pytest.mark.parametrize("straight_m,radius_m", [(400.0, 60.0), (733.0, 85.0), (1210.0, 110.0)])
+@pytest.mark.slow
 def test_closed_csv_tracks_complete_with_a_lap_time_in_the_env(tmp_path, straight_m, radius_m):
     track = Track.from_csv(_closed_csv(tmp_path / "stadium.csv", _stadium(straight_m, radius_m)))
     env = F1LapEnv(track=track)

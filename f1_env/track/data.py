@@ -25,7 +25,7 @@ class TrackData:
     closed: bool = dataclasses.field(metadata=dict(static=True))
 
     @classmethod
-    def from_track(cls, track, dtype=None) -> "TrackData":
+    def from_track(cls, track, dtype=None) -> TrackData:
         dtype = dtype or jnp.asarray(0.0).dtype
         as_ = lambda a: jnp.asarray(np.asarray(a, dtype=np.float64), dtype)
         return cls(
@@ -36,6 +36,11 @@ class TrackData:
             length_m=as_(track.length_m),
             closed=bool(track.closed),
         )
+
+    def curvature(self, s_m):
+        """Centreline curvature [1/m] at progress ``s_m``: the lookup the physics calls
+        (:mod:`f1_env.physics.dynamics` takes any object with this method)."""
+        return curvature(self, s_m)
 
 
 def local_s(td: TrackData, s_m):

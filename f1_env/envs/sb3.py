@@ -1,6 +1,6 @@
 """stable-baselines3 ``VecEnv`` over the batched F1Lap-v0 (one ``vmap``-ed step for all envs).
 
-    from f1_env.sb3 import F1LapSB3VecEnv
+    from f1_env.envs.sb3 import F1LapSB3VecEnv
     venv = F1LapSB3VecEnv(num_envs=8, track="seed_sector", seed=0)
     model = PPO("MlpPolicy", venv)
 
@@ -15,20 +15,20 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
-from gymnasium.vector import AutoresetMode
-
-from f1_env import core
-from f1_env.env import F1LapVectorEnv, _check_action, info_at
+from f1_env.envs import core
+from f1_env.envs.gym_env import _check_action
+from f1_env.envs.vector_env import F1LapVectorEnv, info_at
 
 
 class F1LapSB3VecEnv(VecEnv):
     def __init__(self, num_envs: int = 8, seed: int | None = None, **env_kwargs: Any):
-        self.venv = F1LapVectorEnv(num_envs, autoreset_mode=AutoresetMode.SAME_STEP,
-                                   **env_kwargs)
-        super().__init__(num_envs, self.venv.single_observation_space,
-                         self.venv.single_action_space)
+        self.venv = F1LapVectorEnv(num_envs, autoreset_mode=AutoresetMode.SAME_STEP, **env_kwargs)
+        super().__init__(
+            num_envs, self.venv.single_observation_space, self.venv.single_action_space
+        )
         self._seed = seed
         self._actions = None
         self._returns = np.zeros(num_envs)
@@ -59,7 +59,8 @@ class F1LapSB3VecEnv(VecEnv):
                 "terminal_observation": info["final_obs"][i],
                 "TimeLimit.truncated": bool(truncated[i] and not terminated[i]),
                 "episode": {"r": float(self._returns[i]), "l": int(self._lengths[i])},
-                "reason": core.REASONS[int(info["reason"][i])], **end,
+                "reason": core.REASONS[int(info["reason"][i])],
+                **end,
             }
             self._returns[i] = 0.0
             self._lengths[i] = 0
