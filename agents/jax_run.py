@@ -116,7 +116,8 @@ def load_checkpoint(path: Path):
     return meta, leaves
 
 
-def plot_curves(records: list[SeedRecord], qss_lap_s: float, path: Path, title: str) -> None:
+def plot_curves(records: list[SeedRecord], qss_driver_lap_s: float, path: Path,
+                title: str) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -139,15 +140,15 @@ def plot_curves(records: list[SeedRecord], qss_lap_s: float, path: Path, title: 
                               label=f"seed {rec.seed}: distance reached")
             axes[1, col].plot(x, lap, marker=".", label=f"seed {rec.seed}")
     for col, xlabel in enumerate(("env steps [millions]", "wall time [min]")):
-        axes[1, col].axhline(qss_lap_s, color="k", ls="--", lw=1, label="QSS driver ref.")
-        axes[1, col].axhline(1.03 * qss_lap_s, color="0.5", ls=":", lw=1, label="+3 %")
+        axes[1, col].axhline(qss_driver_lap_s, color="k", ls="--", lw=1, label="QSS driver")
+        axes[1, col].axhline(1.03 * qss_driver_lap_s, color="0.5", ls=":", lw=1,
+                             label="QSS driver +3 %")
         axes[1, col].set_xlabel(xlabel)
         axes[0, col].grid(alpha=0.3)
         axes[1, col].grid(alpha=0.3)
     axes[0, 0].set_ylabel("laps completed, distance [%]")
     axes[1, 0].set_ylabel("mean lap time [s]")
-    lo = qss_lap_s * 0.97
-    axes[1, 0].set_ylim(lo, qss_lap_s * 1.25)
+    axes[1, 0].set_ylim(qss_driver_lap_s * 0.95, qss_driver_lap_s * 1.2)
     if any(rec.evaluations for rec in records):
         axes[0, 0].legend(loc="lower right", fontsize=8)
     axes[1, 1].legend(loc="upper right", fontsize=8)
@@ -231,13 +232,15 @@ def run(*, track_name: str, config_path: Path, out: Path, seeds: list[int],
 
     writers = [SummaryWriter(str(out / "tb" / f"seed_{s}")) for s in seeds]
     qss_lap = float(eval_params.ref_lap_time_s)
+    qss_driver_lap = qss_driver_lap_time(track, eval_params)
     started = time.time()
     wall_offset = 0.0 if meta is None else float(meta.get("wall_time_s", 0.0))
     record: dict[str, Any] = dict(
         backend=BACKEND, algo="ppo", env_id=ENV_ID, track=track_name, seeds=list(seeds),
         args=args_record, out=str(out), total_timesteps=int(total_updates * cfg.batch_size),
         config=str(config_path), hyperparams=dataclasses.asdict(cfg), env_kwargs=env_kwargs,
-        qss_lap_time_s=qss_lap, versions=versions, devices=[str(d) for d in jax.devices()],
+        qss_lap_time_s=qss_lap, qss_driver_lap_time_s=qss_driver_lap, versions=versions,
+        devices=[str(d) for d in jax.devices()],
         started=datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
         resumed_from=None if resume is None else str(resume), status="running")
 
@@ -272,10 +275,10 @@ def run(*, track_name: str, config_path: Path, out: Path, seeds: list[int],
                                             for r in records])
             write_json_atomic(summary, out / "run.json")
         for rec in records:
-            plot_curves([rec], qss_lap, rec.folder / "learning_curve.png",
+            plot_curves([rec], qss_driver_lap, rec.folder / "learning_curve.png",
                         f"PPO (JAX) from a fresh policy on {track_name}, seed {rec.seed}")
         if len(records) > 1:
-            plot_curves(records, qss_lap, out / "learning_curve.png",
+            plot_curves(records, qss_driver_lap, out / "learning_curve.png",
                         f"PPO (JAX) from a fresh policy on {track_name}, "
                         f"{len(records)} seeds")
 
@@ -339,6 +342,21 @@ def run(*, track_name: str, config_path: Path, out: Path, seeds: list[int],
         w.close()
     spaces_env.close()
     return record
+
+
+def qss_driver_lap_time(track, eval_params) -> float:
+    """The QSS driver's lap from the standard start (the benchmark the curves are drawn
+    against), one :func:`f1_env.rollout.rollout`."""
+    import jax
+
+    from agents.qss_driver import QSSDriver
+    from f1_env import core, rollout
+
+    params = dataclasses.replace(eval_params, randomize_start=False)
+    driver = QSSDriver(track, params.vehicle)
+    _, final, _ = rollout.rollout(rollout.parameterless(driver.jax_policy), None,
+                                  jax.random.PRNGKey(0), params, rollout.max_steps(params))
+    return float(final.time_s) if int(final.reason) == core.LAP_COMPLETED else math.nan
 
 
 def load_config_from_meta(meta: dict):

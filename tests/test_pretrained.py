@@ -4,12 +4,16 @@ import json
 
 import pytest
 
-from agents.learned import ALGOS, load_driver, pretrained_path
+from agents.learned import ALGOS, load_driver, pretrained_path, shipped_names
 from f1_env import tracks
 from f1_env.simulate import simulate_lap
 
 
-@pytest.mark.parametrize("algo", ALGOS)
+def test_every_algorithm_and_the_scratch_driver_ship():
+    assert set(ALGOS) | {"ppo_scratch"} <= set(shipped_names())
+
+
+@pytest.mark.parametrize("algo", shipped_names())
 @pytest.mark.slow
 def test_shipped_driver_reproduces_its_recorded_run(algo):
     path = pretrained_path(algo)
