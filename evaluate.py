@@ -48,8 +48,6 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # before anything imports mujoco (the renderer)
 
-import sys  # noqa: E402
-
 from agents.evaluation import (  # noqa: E402, F401  (the script's names, as before)
     BASELINE,
     DEFAULT_OUT,
@@ -57,6 +55,7 @@ from agents.evaluation import (  # noqa: E402, F401  (the script's names, as bef
     EvalArgs,
     UsageError,
     _write_text,
+    console_main,
     main,
     parse_args,
     resolve_policies,
@@ -73,11 +72,4 @@ from f1_env.evaluation.metrics import (  # noqa: E402, F401
 from f1_env.evaluation.report import PLOT_FILES, print_summary, report_markdown  # noqa: E402, F401
 
 if __name__ == "__main__":
-    status = main()
-    if status in (130, 143):
-        # Skip the interpreter's teardown: JAX's and MuJoCo's native threads may be mid-call
-        # after an interrupt, and tearing down under them can crash the process.
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(status)
-    sys.exit(status)
+    console_main()

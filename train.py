@@ -32,13 +32,7 @@ exits with code 2 and a one-line message, before anything is written.
 
 from __future__ import annotations
 
-import sys
-
-from agents.train_cli import Args, UsageError, main, parse_args  # noqa: F401  (as before)
+from agents.train_cli import Args, UsageError, console_main, main, parse_args  # noqa: F401
 
 if __name__ == "__main__":
-    try:
-        sys.exit(main())
-    except UsageError as exc:
-        print(f"train.py: error: {exc}", file=sys.stderr)
-        sys.exit(2)
+    console_main()

@@ -552,3 +552,16 @@ def main(argv=None) -> int:
         return 143
     finally:
         signal.signal(signal.SIGTERM, previous)
+
+
+def console_main() -> None:
+    """``evaluate.py`` and the ``f1lap-evaluate`` console script: run, then exit with the
+    status. After an interrupt the interpreter's teardown is skipped: JAX's and MuJoCo's
+    native threads may be mid-call, and tearing down under them can crash the process."""
+    os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering, before mujoco loads
+    status = main()
+    if status in (130, 143):
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(status)
+    sys.exit(status)

@@ -1,4 +1,4 @@
-# Hyperparameters of train.py, keyed by algorithm then env id (rl-baselines3-zoo layout).
+# Hyperparameters of train.py, keyed by algorithm then env id.
 #
 # Run keys: n_envs (batched envs, one vmap-ed JAX step), n_timesteps (default budget [env
 # steps]), reward_scale (training reward = env reward x scale; the saved model is unaffected),

@@ -533,3 +533,12 @@ def main(argv: list[str] | None = None) -> int:
     venv.close()
     eval_env.close()
     return 0
+
+
+def console_main() -> None:
+    """``train.py`` and the ``f1lap-train`` console script: bad input exits 2 with one line."""
+    try:
+        sys.exit(main())
+    except UsageError as exc:
+        print(f"train.py: error: {exc}", file=sys.stderr)
+        sys.exit(2)

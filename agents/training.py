@@ -1,7 +1,8 @@
 """Pieces of the training pipeline (``train.py``): hyperparameters, reward scaling, evaluation,
 checkpoints and atomic file writes.
 
-Hyperparameters live in a YAML file keyed by algorithm, then env id (rl-baselines3-zoo style)::
+Hyperparameters live in a YAML file keyed by algorithm, then env id (not rl-baselines3-zoo's format:
+its own keys and schedules differ)::
 
     ppo:
       F1Lap-v0:

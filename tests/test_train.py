@@ -304,3 +304,28 @@ def test_ship_bad_input_exits_2_and_leaves_the_shipped_drivers(args, message):
     assert proc.returncode == 2, (args, proc.stdout, proc.stderr)
     assert message in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
     assert {p.name: p.read_bytes() for p in PRETRAINED_DIR.glob("*.json")} == shipped
+
+
+@pytest.mark.parametrize(
+    "script, args, message",
+    [
+        ("f1lap-train", ["--algo", "sac", "--backend", "jax"], "trains ppo only"),
+        ("f1lap-evaluate", ["--track", "nowhere"], "unknown track"),
+    ],
+)
+def test_console_scripts_run_the_clis(tmp_path, script, args, message):
+    from importlib.metadata import entry_points
+
+    assert script in {ep.name for ep in entry_points(group="console_scripts")}
+    exe = Path(sys.executable).parent / script
+    proc = subprocess.run(
+        [str(exe), *args, "--out", str(tmp_path / "out")],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=tmp_path,
+    )
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], proc.stderr
+    assert not (tmp_path / "out").exists()
