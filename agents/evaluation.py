@@ -24,6 +24,7 @@ from f1_env.envs import core
 from f1_env.envs.simulate import Trajectory, simulate_lap
 from f1_env.evaluation.metrics import (
     add_gaps,
+    corner_deltas,
     driver_summary,
     episode_metrics,
     optimal_failure,
@@ -44,6 +45,7 @@ DEFAULT_OUT = Path("results")
 DEFAULT_TRACK = "seed_sector"
 BASELINE = "qss"
 OPTIMAL = "optimal (OCP)"  # the minimum-time lap in the plots (no driver name has spaces)
+CORNER_COUNT = 12  # corners in the report's corner table: every corner, up to the 12 tightest
 
 
 class UsageError(Exception):
@@ -456,6 +458,13 @@ def evaluate_track(
     with_optimal = dict(runs)
     if optimal_s is not None:
         with_optimal[OPTIMAL] = optimal_trajectory(opt_lap, track)
+    corners = corner_deltas(
+        track,
+        runs,
+        names[BASELINE],
+        plots.corner_windows(track, CORNER_COUNT),
+        with_optimal.get(OPTIMAL),
+    )
 
     t0 = time.perf_counter()
     colours = plots.driver_colours(list(with_optimal))
@@ -491,6 +500,7 @@ def evaluate_track(
         "plots": dict(PLOT_FILES),
         "optimal": opt,
         "drivers": summaries,
+        "corners": corners,
     }
     _write_text(folder / "metrics.json", json.dumps(metrics, indent=2) + "\n")
     _write_text(folder / "report.md", report_markdown(metrics))

@@ -6,7 +6,9 @@ each seed's deterministic policy is evaluated in JAX from the same randomized st
 far (completion rate, then lap time) is exported as a standard SB3 ``PPO`` zip. The run folder
 (one sub-folder ``seed_<k>/`` per seed when there are several)::
 
-    best_model.zip  final_model.zip   SB3 PPO models (observation normalisation folded in)
+    best_model.zip  final_model.zip   SB3 PPO models (observation normalisation folded in;
+                                      with driver: qss, command policies of the QSS driver,
+                                      marked so that agents.learned drives with them)
     checkpoint.npz                    the whole training state (for --resume)
     curve.csv  learning_curve.png     evaluations against env steps and wall time
     tb/                               TensorBoard scalars
@@ -173,7 +175,7 @@ def _write_curve_csv(rec: SeedRecord) -> None:
 def run(*, track_name: str, config_path: Path, out: Path, seeds: list[int],
         timesteps: int | None, eval_freq: int, eval_episodes: int, eval_seed: int,
         checkpoint_freq: int, resume: Path | None, args_record: dict, versions: dict,
-        verbose: int = 1, num_envs: int | None = None) -> dict:
+        verbose: int = 1, num_envs: int | None = None, init: Path | None = None) -> dict:
     """Train, evaluate and record; returns the run record. Raises :class:`RunError` on bad
     input before anything is written."""
     cfg, env_kwargs, n_timesteps = load_config(config_path)
@@ -190,6 +192,16 @@ def run(*, track_name: str, config_path: Path, out: Path, seeds: list[int],
         if meta["seeds"] != list(seeds):
             raise RunError(f"{resume} was trained with --seeds {' '.join(map(str, meta['seeds']))}")
         cfg = load_config_from_meta(meta)
+    initial, init_paths = None, None
+    if init is not None:
+        if resume is not None:
+            raise RunError("--init and --resume exclude each other (a checkpoint is already "
+                           "trained)")
+        initial, init_paths, layout = load_initial(init, seeds)
+        if cfg.normalize_obs:
+            raise RunError(f"{config_path}: normalize_obs must be false with --init (the "
+                           f"initial policy acts on raw observations)")
+        cfg = dataclasses.replace(cfg, **layout)
     import jax
 
     from agents import ppo_jax
@@ -202,10 +214,10 @@ def run(*, track_name: str, config_path: Path, out: Path, seeds: list[int],
     except (TypeError, ValueError) as exc:
         raise RunError(f"{config_path}: bad env_kwargs ({exc})") from None
     eval_params = core.make_params(track, randomize_start=True)
-    total_updates = max(1, math.ceil(total / cfg.batch_size))
+    total_updates = max(1, math.ceil(total / cfg.env_steps_per_update))
     start_update = 0 if meta is None else int(meta["updates"])
     if start_update >= total_updates:
-        raise RunError(f"{resume} already has {start_update * cfg.batch_size} steps; "
+        raise RunError(f"{resume} already has {start_update * cfg.env_steps_per_update} steps; "
                        f"--timesteps {total} leaves nothing to train")
     folders = ([out] if len(seeds) == 1 else [out / f"seed_{s}" for s in seeds])
     records = [SeedRecord(s, f) for s, f in zip(seeds, folders)]
@@ -219,10 +231,10 @@ def run(*, track_name: str, config_path: Path, out: Path, seeds: list[int],
     from f1_env.envs.gym_env import F1LapEnv
 
     spaces_env = F1LapEnv(track_name)  # the observation and action spaces of the export
-    init = ppo_jax.make_init(cfg, env_params, total_updates)
+    init_fn = ppo_jax.make_init(cfg, env_params, total_updates, initial)
     chunk = ppo_jax.make_train_chunk(cfg, env_params, total_updates, len(seeds))
     evaluate = ppo_jax.make_evaluate(cfg, eval_params, eval_episodes, eval_seed)
-    state = init(jax.vmap(jax.random.PRNGKey)(np.asarray(seeds)))
+    state = init_fn(jax.vmap(jax.random.PRNGKey)(np.asarray(seeds)))
     if meta is not None:
         treedef = jax.tree_util.tree_structure(state)
         state = jax.tree_util.tree_unflatten(treedef, [jax.numpy.asarray(x) for x in leaves])
@@ -237,12 +249,17 @@ def run(*, track_name: str, config_path: Path, out: Path, seeds: list[int],
     wall_offset = 0.0 if meta is None else float(meta.get("wall_time_s", 0.0))
     record: dict[str, Any] = dict(
         backend=BACKEND, algo="ppo", env_id=ENV_ID, track=track_name, seeds=list(seeds),
-        args=args_record, out=str(out), total_timesteps=int(total_updates * cfg.batch_size),
+        args=args_record, out=str(out),
+        total_timesteps=int(total_updates * cfg.env_steps_per_update),
         config=str(config_path), hyperparams=dataclasses.asdict(cfg), env_kwargs=env_kwargs,
         qss_lap_time_s=qss_lap, qss_driver_lap_time_s=qss_driver_lap, versions=versions,
         devices=[str(d) for d in jax.devices()],
         started=datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
-        resumed_from=None if resume is None else str(resume), status="running")
+        resumed_from=None if resume is None else str(resume),
+        initial_policy=None if init_paths is None else [str(p) for p in init_paths],
+        status="running")
+    origin = ("a fresh policy" if init_paths is None
+              else f"{init_paths[0].name if len(set(init_paths)) == 1 else 'trained policies'}")
 
     def wall():
         return wall_offset + time.time() - started
@@ -251,6 +268,8 @@ def run(*, track_name: str, config_path: Path, out: Path, seeds: list[int],
         net = ppo_jax.unstack(state.net, rec_i)
         stats = ppo_jax.unstack(state.stats, rec_i)
         model = ppo_jax.to_sb3(net, stats, cfg, spaces_env)
+        if cfg.driver != "none":
+            model.f1lap_driver = cfg.driver  # saved in the zip's data; see agents.learned
         path = records[rec_i].folder / name
         with replacing(path, ".zip") as tmp:
             model.save(tmp)
@@ -258,8 +277,8 @@ def run(*, track_name: str, config_path: Path, out: Path, seeds: list[int],
     def write_records(status: str):
         record["status"] = status
         record["wall_time_s"] = round(wall(), 1)
-        record["timesteps"] = int(update * cfg.batch_size)
-        record["steps_per_s_per_seed"] = round((update - start_update) * cfg.batch_size
+        record["timesteps"] = int(update * cfg.env_steps_per_update)
+        record["steps_per_s_per_seed"] = round((update - start_update) * cfg.env_steps_per_update
                                                / max(time.time() - started, 1e-9), 1)
         record["env_steps_per_s"] = record["steps_per_s_per_seed"] * len(seeds)
         for rec in records:
@@ -276,10 +295,10 @@ def run(*, track_name: str, config_path: Path, out: Path, seeds: list[int],
             write_json_atomic(summary, out / "run.json")
         for rec in records:
             plot_curves([rec], qss_driver_lap, rec.folder / "learning_curve.png",
-                        f"PPO (JAX) from a fresh policy on {track_name}, seed {rec.seed}")
+                        f"PPO (JAX) from {origin} on {track_name}, seed {rec.seed}")
         if len(records) > 1:
             plot_curves(records, qss_driver_lap, out / "learning_curve.png",
-                        f"PPO (JAX) from a fresh policy on {track_name}, "
+                        f"PPO (JAX) from {origin} on {track_name}, "
                         f"{len(records)} seeds")
 
     def checkpoint():
@@ -290,12 +309,13 @@ def run(*, track_name: str, config_path: Path, out: Path, seeds: list[int],
         save_checkpoint(out / "checkpoint.npz", state, meta_out)
 
     update = start_update
-    steps_per_chunk = cfg.updates_per_call * cfg.batch_size
-    next_eval = update * cfg.batch_size + max(eval_freq, 1)
-    next_ckpt = update * cfg.batch_size + (checkpoint_freq or math.inf)
+    steps_per_chunk = cfg.updates_per_call * cfg.env_steps_per_update
+    next_eval = update * cfg.env_steps_per_update + max(eval_freq, 1)
+    next_ckpt = update * cfg.env_steps_per_update + (checkpoint_freq or math.inf)
     if verbose:
         print(f"jax PPO on {track_name}: seeds {seeds}, {cfg.num_envs} envs x {cfg.num_steps} "
-              f"steps per update, {total_updates * cfg.batch_size} steps per seed -> {out}",
+              f"decisions per update, {total_updates * cfg.env_steps_per_update} env steps per "
+              f"seed -> {out}",
               flush=True)
     write_records("running")
     interrupted = False
@@ -303,7 +323,7 @@ def run(*, track_name: str, config_path: Path, out: Path, seeds: list[int],
         while update < total_updates:
             state, metrics = chunk(state)
             update += cfg.updates_per_call
-            steps = update * cfg.batch_size
+            steps = update * cfg.env_steps_per_update
             metrics = jax.device_get(metrics)
             for i, w in enumerate(writers):
                 for k, v in metrics.items():
@@ -342,6 +362,40 @@ def run(*, track_name: str, config_path: Path, out: Path, seeds: list[int],
         w.close()
     spaces_env.close()
     return record
+
+
+def load_initial(path: Path, seeds: list[int]):
+    """The initial networks of ``--init``: an SB3 PPO zip for every seed, or a JAX run
+    folder whose ``seed_<k>/best_model.zip`` (or ``best_model.zip`` for one seed) starts seed
+    ``k``. Returns ``(initial, paths, layout)`` for :func:`agents.ppo_jax.make_init`."""
+    from stable_baselines3 import PPO
+
+    from agents import ppo_jax
+
+    path = Path(path)
+    if path.is_dir():
+        per_seed = [path / f"seed_{s}" / "best_model.zip" for s in seeds]
+        paths = (per_seed if all(p.is_file() for p in per_seed)
+                 else [path / "best_model.zip"] * len(seeds))
+    else:
+        paths = [path] * len(seeds)
+    initial, layouts = [], []
+    for p in paths:
+        if not p.is_file():
+            raise RunError(f"--init {path}: no SB3 PPO model at {p}")
+        try:
+            model = PPO.load(p, device="cpu")
+        except Exception as exc:  # noqa: BLE001 - any failure to read is the same bad input
+            raise RunError(f"--init {p}: not an SB3 PPO model ({type(exc).__name__})") from None
+        try:
+            net, stats, layout = ppo_jax.from_sb3(model)
+        except ValueError as exc:
+            raise RunError(f"--init {p}: {exc}") from None
+        initial.append((net, stats))
+        layouts.append(layout)
+    if any(lay != layouts[0] for lay in layouts):
+        raise RunError(f"--init {path}: the seeds' models have different layouts")
+    return initial, paths, layouts[0]
 
 
 def qss_driver_lap_time(track, eval_params) -> float:

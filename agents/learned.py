@@ -6,6 +6,8 @@ import json
 import zipfile
 from pathlib import Path
 
+import numpy as np
+
 from agents.qss_driver import QSSDriver
 
 PRETRAINED_DIR = Path(__file__).resolve().parent / "pretrained"
@@ -37,15 +39,39 @@ def _algo_of(path: Path) -> str:
 
 
 class LearnedDriver:
-    """A stable-baselines3 model behind the same ``predict`` protocol as :class:`QSSDriver`."""
+    """A stable-baselines3 model behind the same ``predict`` protocol as :class:`QSSDriver`.
 
-    def __init__(self, model, name: str, path: Path):
+    A model whose data says ``f1lap_driver = "qss"`` (``train.py --backend jax`` with
+    ``driver: qss``) is a command policy: its actions are commands to the QSS driver
+    (:func:`agents.qss_driver.commanded_action`), and the driver's actions are what this
+    class returns, so it drives like any other."""
+
+    def __init__(self, model, name: str, path: Path, params=None):
         self.model, self.name, self.path = model, name, path
+        self.commands = getattr(model, "f1lap_driver", "none") == "qss"
+        if self.commands:
+            import jax
+
+            from agents.qss_driver import commanded_action
+            from f1_env.physics.params import VehicleParams
+
+            vehicle = VehicleParams() if params is None else params
+            self._drive = jax.jit(jax.vmap(lambda o, u: commanded_action(o, u, vehicle)))
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
-        return self.model.predict(
+        action, state = self.model.predict(
             observation, state=state, episode_start=episode_start, deterministic=deterministic
         )
+        if not self.commands:
+            return action, state
+        obs = np.asarray(observation, np.float32)
+        single = obs.ndim == 1
+        out = self._drive(
+            obs.reshape(-1, obs.shape[-1]),
+            np.asarray(action, np.float32).reshape(-1, action.shape[-1]),
+        )
+        out = np.asarray(out, np.float32)
+        return (out[0] if single else out), state
 
 
 def load_model(path, algo: str | None = None):
@@ -88,11 +114,11 @@ def load_driver(spec: str, track, params=None):
                 f"no shipped {spec.upper()} driver at {path}; train one with "
                 f"'python train.py --algo {spec}'"
             )
-        return LearnedDriver(load_model(path, spec), spec, path)
+        return LearnedDriver(load_model(path, spec), spec, path, params)
     if spec in shipped_names():
         path = pretrained_path(spec)
-        return LearnedDriver(load_model(path), spec, path)
+        return LearnedDriver(load_model(path), spec, path, params)
     path = Path(spec)
     if path.suffix != ".zip" and not path.exists():
         raise DriverLoadError(f"unknown driver {spec!r}: use qss, ppo, sac or a model .zip path")
-    return LearnedDriver(load_model(path), path.stem, path)
+    return LearnedDriver(load_model(path), path.stem, path, params)

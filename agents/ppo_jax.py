@@ -37,6 +37,7 @@ ACTION_SIZE = 3
 # Added to the running variance before scaling: the observations are designed to be O(1), so
 # a feature that is (nearly) constant in training is never amplified more than 10x.
 OBS_VAR_EPS = 1e-2
+DRIVERS = ("none", "qss")
 ACTIVATIONS = {"tanh": jnp.tanh, "relu": jax.nn.relu, "elu": jax.nn.elu, "silu": jax.nn.silu}
 
 
@@ -70,15 +71,32 @@ class PPOConfig:
     # once, while over an episode the shaping adds up to the change of Phi alone, so the
     # width stays free to use. 0 disables it.
     lateral_shaping_s: float = 0.0
+    # The first vf_warmup_updates PPO iterations train the value function only (the policy
+    # and its std held): a policy started from a trained one (train.py --init) then meets
+    # advantages from a critic that has learnt its returns, not from a random one.
+    vf_warmup_updates: int = 0
+    # "none": the policy's action is the env's (steer, throttle, brake). "qss": the action is
+    # a command to the QSS driver (agents.qss_driver.commanded_action: lateral target, speed
+    # factor, steering offset), and the driver's action is the env's. The command policy
+    # starts at the plain QSS driver (zero command) and explores by moving its targets.
+    driver: str = "none"
+    # Each action is held for action_repeat env steps (the rewards summed; gamma, lambda and
+    # episode_steps count decisions). With driver: qss a command held for 0.2 s moves the car
+    # measurably, where white noise at 50 Hz is averaged out by the driver's feedback.
+    action_repeat: int = 1
 
     @property
     def batch_size(self) -> int:
         return self.num_envs * self.num_steps
 
+    @property
+    def env_steps_per_update(self) -> int:
+        return self.batch_size * self.action_repeat
+
     def check(self) -> None:
         """Raise ValueError naming the first bad field."""
         positive_ints = ("num_envs", "num_steps", "num_epochs", "num_minibatches",
-                         "episode_steps", "updates_per_call")
+                         "episode_steps", "updates_per_call", "action_repeat")
         for name in positive_ints:
             v = getattr(self, name)
             if not (isinstance(v, int) and not isinstance(v, bool) and v >= 1):
@@ -95,10 +113,15 @@ class PPOConfig:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and 0.0 < v <= 1.0):
                 raise ValueError(f"{name} = {v!r}: must be in (0, 1]")
+        if not (isinstance(self.vf_warmup_updates, int) and self.vf_warmup_updates >= 0):
+            raise ValueError(f"vf_warmup_updates = {self.vf_warmup_updates!r}: must be an "
+                             f"integer >= 0")
         for name in ("vf_coef", "ent_coef", "lateral_shaping_s"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ValueError(f"{name} = {v!r}: must be a number >= 0")
+        if self.driver not in DRIVERS:
+            raise ValueError(f"driver = {self.driver!r}: one of {list(DRIVERS)}")
         if self.activation not in ACTIVATIONS:
             raise ValueError(f"activation = {self.activation!r}: one of {sorted(ACTIVATIONS)}")
         for name in ("pi_hidden", "vf_hidden"):
@@ -289,8 +312,8 @@ def _env_step(cfg: PPOConfig, env_params: core.EnvParams, net, stats, carry, key
     noise = jax.random.normal(k_act, mean.shape)
     action = mean + jnp.exp(net["log_std"]) * noise
     logp = gaussian_log_prob(mean, net["log_std"], action)
-    obs2, state2, reward, term, trunc, info = jax.vmap(
-        core.step, (None, 0, 0, None))(None, env_state, action, env_params)
+    obs2, state2, reward, term, trunc, info = repeated_step(cfg, env_params, env_state, obs,
+                                                           action)
     episode_t = episode_t + 1
     trunc = trunc | (~term & (episode_t >= cfg.episode_steps))
     done = term | trunc
@@ -309,6 +332,48 @@ def _env_step(cfg: PPOConfig, env_params: core.EnvParams, net, stats, carry, key
                       completed=(info["reason"] == core.LAP_COMPLETED) & term,
                       crashed=term & (info["reason"] != core.LAP_COMPLETED))
     return (env_state, obs_next, episode_t), transition
+
+
+def repeated_step(cfg: PPOConfig, env_params: core.EnvParams, env_state, obs, action):
+    """``action`` held for ``cfg.action_repeat`` steps of every env (batched): the rewards
+    summed, an env that ends on the way frozen there. Returns what ``core.step`` returns."""
+    step = jax.vmap(core.step, (None, 0, 0, None))
+    if cfg.action_repeat == 1:
+        return step(None, env_state, to_env_action(cfg, env_params, obs, action), env_params)
+
+    def body(carry, _):
+        state, o, total, ended = carry
+        o2, s2, r, term, trunc, info = step(None, state, to_env_action(cfg, env_params, o,
+                                                                       action), env_params)
+        keep = lambda new, old: jnp.where(ended.reshape(ended.shape + (1,) * (new.ndim - 1)),
+                                          old, new)
+        s2 = jax.tree_util.tree_map(keep, s2, state)
+        o2 = keep(o2, o)
+        total = total + jnp.where(ended, 0.0, r)
+        return (s2, o2, total, ended | term | trunc), (term & ~ended, trunc & ~ended,
+                                                       info["reason"], ended)
+
+    zeros = jnp.zeros(obs.shape[0])
+    (state2, obs2, reward, _), (term, trunc, reason, was_ended) = jax.lax.scan(
+        body, (env_state, obs, zeros, jnp.zeros(obs.shape[0], bool)), None,
+        length=cfg.action_repeat)
+    first = lambda x: jnp.any(x, axis=0)
+    # The reason of the step that ended the episode (the last step's when none did).
+    ends = term | trunc
+    which = jnp.where(first(ends), jnp.argmax(ends, axis=0), cfg.action_repeat - 1)
+    reason = jnp.take_along_axis(reason, which[None], axis=0)[0]
+    del was_ended
+    return obs2, state2, reward, first(term), first(trunc), {"reason": reason}
+
+
+def to_env_action(cfg: PPOConfig, env_params: core.EnvParams, obs, action):
+    """The env's action for the policy's ``action`` (batched): itself, or with
+    ``driver: qss`` the QSS driver's action under that command."""
+    if cfg.driver == "none":
+        return action
+    from agents.qss_driver import commanded_action
+
+    return jax.vmap(lambda o, u: commanded_action(o, u, env_params.vehicle))(obs, action)
 
 
 _N_INDEX = core.OBS_NAMES.index("n")
@@ -342,6 +407,11 @@ def update_step(cfg: PPOConfig, env_params: core.EnvParams, total_updates: int,
         def minibatch(carry, batch):
             net, opt_state = carry
             (_, aux), grads = jax.value_and_grad(ppo_loss, has_aux=True)(net, batch, cfg)
+            if cfg.vf_warmup_updates:
+                hold = ts.update < cfg.vf_warmup_updates
+                held = jax.tree_util.tree_map(lambda g: jnp.where(hold, 0.0, g),
+                                              {"pi": grads["pi"], "log_std": grads["log_std"]})
+                grads = {**grads, **held}
             updates, opt_state = optimizer.update(grads, opt_state, net)
             return (optax.apply_updates(net, updates), opt_state), aux
 
@@ -378,16 +448,31 @@ def make_train_chunk(cfg: PPOConfig, env_params: core.EnvParams, total_updates: 
     return jax.jit(jax.vmap(chunk), donate_argnums=0)
 
 
-def make_init(cfg: PPOConfig, env_params: core.EnvParams, total_updates: int):
+def make_init(cfg: PPOConfig, env_params: core.EnvParams, total_updates: int,
+              initial: list[tuple[dict, ObsStats]] | None = None):
     """``init(keys) -> states``: one training state per key, stacked on a leading seed axis.
+    ``initial`` (one ``(net, stats)`` per key, e.g. from :func:`from_sb3`) replaces the fresh
+    networks; the log std stays ``cfg.log_std_init`` (the config sets the exploration).
 
     Each seed is initialised by its own call of one jitted program and the results are
     stacked: the ``vmap`` of the whole initialisation over 3 seeds of >= 512 envs never
     returned on the CPU (XLA 0.10.2, 2 cores), while each seed alone takes seconds."""
     one = jax.jit(lambda k: init_state(k, cfg, env_params, total_updates))
+    optimizer = make_optimizer(cfg, total_updates)
+
+    def start_from(ts: TrainState, net: dict, stats: ObsStats) -> TrainState:
+        net = dict(jax.tree_util.tree_map(jnp.asarray, net), log_std=ts.net["log_std"])
+        if jax.tree_util.tree_structure(net) != jax.tree_util.tree_structure(ts.net) or any(
+                a.shape != b.shape for a, b in zip(jax.tree_util.tree_leaves(net),
+                                                   jax.tree_util.tree_leaves(ts.net))):
+            raise ValueError("the initial networks' layout differs from the config's "
+                             f"(pi_hidden {list(cfg.pi_hidden)}, vf_hidden {list(cfg.vf_hidden)})")
+        return ts._replace(net=net, opt_state=optimizer.init(net), stats=stats)
 
     def init(keys):
         states = [one(k) for k in keys]
+        if initial is not None:
+            states = [start_from(ts, *init_i) for ts, init_i in zip(states, initial)]
         return jax.tree_util.tree_map(lambda *x: jnp.stack(x), *states)
 
     return init
@@ -423,6 +508,11 @@ def make_evaluate(cfg: PPOConfig, eval_params: core.EnvParams, episodes: int, se
     keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(episodes) + seed)
     steps = rollout.max_steps(eval_params)
     apply = policy_apply_for(cfg.activation)
+    if cfg.driver != "none":
+        command = apply
+
+        def apply(policy, obs):
+            return to_env_action(cfg, eval_params, obs[None], command(policy, obs)[None])[0]
 
     def one_seed(net, stats):
         policy = acting_policy(net, stats)
@@ -484,6 +574,43 @@ def to_sb3(net: dict, stats: ObsStats, cfg: PPOConfig, env, sb3_kwargs: dict | N
                 lin.bias.copy_(torch.as_tensor(layer["b"], dtype=torch.float32))
         pol.log_std.copy_(torch.as_tensor(net["log_std"], dtype=torch.float32))
     return model
+
+
+def from_sb3(model) -> tuple[dict, ObsStats, dict]:
+    """``(net, stats, layout)`` of an SB3 ``PPO`` ``MlpPolicy`` (the inverse of
+    :func:`to_sb3`): its weights as this module's networks, identity normalisation (the
+    model acts on raw observations) and ``layout`` (pi_hidden, vf_hidden, activation) for
+    the config. Raises ValueError for another kind of model."""
+    import torch
+
+    policy = getattr(model, "policy", None)
+    extractor = getattr(policy, "mlp_extractor", None)
+    if extractor is None or not hasattr(policy, "action_net"):
+        raise ValueError(f"{type(model).__name__}: not an SB3 PPO MlpPolicy model")
+    names = {nn_cls.__name__: key for key, nn_cls in
+             (("tanh", torch.nn.Tanh), ("relu", torch.nn.ReLU), ("elu", torch.nn.ELU),
+              ("silu", torch.nn.SiLU))}
+
+    def layers(body, head):
+        linears = [m for m in body if isinstance(m, torch.nn.Linear)] + [head]
+        acts = {type(m).__name__ for m in body if not isinstance(m, torch.nn.Linear)}
+        return ([{"w": jnp.asarray(m.weight.detach().numpy().T),
+                  "b": jnp.asarray(m.bias.detach().numpy())} for m in linears], acts)
+
+    pi, pi_acts = layers(extractor.policy_net, policy.action_net)
+    vf, vf_acts = layers(extractor.value_net, policy.value_net)
+    acts = pi_acts | vf_acts
+    if len(acts) != 1 or next(iter(acts)) not in names:
+        raise ValueError(f"unsupported activation(s) {sorted(acts)} in the SB3 policy")
+    if pi[0]["w"].shape[0] != core.OBS_SIZE or pi[-1]["w"].shape[1] != ACTION_SIZE:
+        raise ValueError("the SB3 policy's observation or action size is not F1Lap-v0's")
+    log_std = jnp.asarray(policy.log_std.detach().numpy())
+    n = core.OBS_SIZE
+    stats = ObsStats(jnp.asarray(1e6), jnp.zeros(n), jnp.full(n, 1.0 - OBS_VAR_EPS))
+    layout = dict(pi_hidden=tuple(int(l["w"].shape[1]) for l in pi[:-1]),
+                  vf_hidden=tuple(int(l["w"].shape[1]) for l in vf[:-1]),
+                  activation=names[next(iter(acts))])
+    return {"pi": pi, "vf": vf, "log_std": log_std}, stats, layout
 
 
 def unstack(tree, i: int):

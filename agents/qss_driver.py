@@ -73,69 +73,7 @@ class QSSDriver:
         self._predict = jax.jit(jax.vmap(self.jax_policy))
 
     def jax_policy(self, obs):
-        p, g = self.params, self.gains
-        ch, pt = p.chassis, p.powertrain
-        o = obs
-        vx = o[_IDX["vx"]] * core.SPEED_SCALE_MPS
-        v = jnp.maximum(vx, 1.0)
-        n = o[_IDX["n"]] * 6.0
-        xi = o[_IDX["heading_error"]] * (jnp.pi / 4)
-        r = o[_IDX["yaw_rate"]] * core.YAW_RATE_SCALE_RADPS
-        vy = o[_IDX["vy"]] * core.LATERAL_SPEED_SCALE_MPS
-        slip = o[_IDX["slip_ratio_rear"]] * core.SLIP_SCALE
-        curv_d = jnp.asarray(core.CURVATURE_PREVIEW_M, obs.dtype)
-        ref_d = jnp.asarray(core.SPEED_PREVIEW_M, obs.dtype)
-        curv = o[jnp.asarray(_CURV_IDX)] * core.CURVATURE_SCALE_1PM
-        ref = o[jnp.asarray(_REF_IDX)] * core.SPEED_SCALE_MPS
-
-        # --- speed
-        d_a = v * g.accel_preview_s
-        h = 2.0
-        v_lo = jnp.interp(d_a, ref_d, ref)
-        v_hi = jnp.interp(d_a + h, ref_d, ref)
-        a_ff = (v_hi * v_hi - v_lo * v_lo) / (2.0 * h)
-        v_tgt = jnp.interp(v * g.speed_preview_s, ref_d, ref)
-        a_cmd = a_ff + g.speed_gain_1ps * (v_tgt - vx)
-        # Never ask for more than the car can give here (the envelope the reference is built on).
-        kappa_now = curv[0]
-        a_cmd = jnp.clip(
-            a_cmd,
-            -g.grip_use_brake * qss.decel_limit_mps2(v, kappa_now, p),
-            g.grip_use_accel * jnp.maximum(qss.accel_limit_mps2(v, kappa_now, p), 0.0),
-        )
-        force = ch.mass_kg * a_cmd + qss.cornering_resistance_n(vx, kappa_now, p)
-        v_pos = jnp.maximum(vx, 0.5)
-        traction = qss.traction_with_slip_n(v_pos, qss.traction_force_n(v_pos, p), p)
-        traction = jnp.maximum(traction, 1.0)
-        brake_full = ptm.max_brake_torque_nm(p.brakes) / pt.wheel_radius_m
-        throttle = jnp.clip(force / traction, 0.0, 1.0)
-        kappa_peak = peak_slip(p.tyre.b_long, p.tyre.c_long, p.tyre.e_long)
-        fade = (slip - g.slip_start * kappa_peak) / ((g.slip_end - g.slip_start) * kappa_peak)
-        throttle = throttle * jnp.clip(1.0 - fade, 0.0, 1.0)
-        # Rear axle near its lateral peak: lift, or the drive force pushes it into a slide.
-        alpha_r_signed = jnp.arctan((ch.cog_to_rear_m * r - vy) / v)
-        alpha_r = jnp.abs(alpha_r_signed)
-        alpha_peak = peak_slip(p.tyre.b_lat, p.tyre.c_lat, p.tyre.e_lat)
-        slide = (alpha_r - g.rear_slip_start * alpha_peak) / (
-            (g.rear_slip_end - g.rear_slip_start) * alpha_peak
-        )
-        throttle = throttle * jnp.clip(1.0 - slide, 0.0, 1.0)
-        brake = jnp.clip(-force / brake_full, 0.0, 1.0)
-
-        # --- steering
-        kappa_ff = jnp.interp(v * g.steer_preview_s, curv_d, curv)
-        ld = jnp.clip(v * g.pursuit_time_s, g.pursuit_min_m, g.pursuit_max_m)
-        kappa_cmd = kappa_ff - 2.0 * (n + ld * jnp.sin(xi)) / (ld * ld)
-        wheelbase = ch.cog_to_front_m + ch.cog_to_rear_m
-        kappa_yaw = kappa_cmd + g.yaw_gain * (kappa_cmd - r / v)
-        steer = jnp.arctan(wheelbase * kappa_yaw) + g.yaw_gain_s * (v * kappa_cmd - r)
-        # Counter-steer when the rear axle slides: take front grip away to stop the rotation.
-        excess = jnp.maximum(alpha_r - g.rear_slip_start * alpha_peak, 0.0)
-        steer = steer - g.countersteer_gain * jnp.sign(alpha_r_signed) * excess
-        steer_norm = steer / p.steering.max_angle_rad
-        return jnp.clip(
-            jnp.stack([steer_norm, 2.0 * throttle - 1.0, 2.0 * brake - 1.0]), -1.0, 1.0
-        ).astype(obs.dtype)
+        return commanded_action(obs, None, self.params, self.gains)
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
         """SB3-style: ``(action, state)``; accepts one observation or a batch."""
@@ -143,3 +81,89 @@ class QSSDriver:
         single = obs.ndim == 1
         act = np.asarray(self._predict(obs[None] if single else obs), dtype=np.float32)
         return (act[0] if single else act), state
+
+
+# A command (u_line, u_speed, u_steer) in [-1, 1]^3 moves the driver's targets by at most:
+COMMAND_LINE_M = 6.0  # lateral target n* = u_line x 6 m (the observation's scale of n)
+COMMAND_SPEED = 0.1  # speed target x (1 + 0.1 u_speed)
+COMMAND_STEER = 0.1  # added steering, fraction of the full lock
+
+
+def commanded_action(obs, command, params: VehicleParams, gains: DriverGains | None = None):
+    """The QSS driver's action when told to hold the lateral offset ``n*`` and to drive at
+    a multiple of the reference speed, plus a small steering offset (``command``, see
+    ``COMMAND_*``; ``None`` is the plain driver, on the centreline at the reference speed).
+
+    This is what a policy that commands the driver acts through (``agents.ppo_jax``,
+    ``driver: qss``): the driver keeps the car stable while the command sets the line and
+    the pace, so exploration at 300 km/h moves targets, not the wheel."""
+    p, g = params, gains or DriverGains()
+    ch, pt = p.chassis, p.powertrain
+    if command is None:
+        n_target, speed_factor, steer_add = 0.0, 1.0, 0.0
+    else:
+        u = jnp.clip(command, -1.0, 1.0)
+        n_target = COMMAND_LINE_M * u[0]
+        speed_factor = 1.0 + COMMAND_SPEED * u[1]
+        steer_add = COMMAND_STEER * u[2]
+    o = obs
+    vx = o[_IDX["vx"]] * core.SPEED_SCALE_MPS
+    v = jnp.maximum(vx, 1.0)
+    n = o[_IDX["n"]] * 6.0 - n_target
+    xi = o[_IDX["heading_error"]] * (jnp.pi / 4)
+    r = o[_IDX["yaw_rate"]] * core.YAW_RATE_SCALE_RADPS
+    vy = o[_IDX["vy"]] * core.LATERAL_SPEED_SCALE_MPS
+    slip = o[_IDX["slip_ratio_rear"]] * core.SLIP_SCALE
+    curv_d = jnp.asarray(core.CURVATURE_PREVIEW_M, obs.dtype)
+    ref_d = jnp.asarray(core.SPEED_PREVIEW_M, obs.dtype)
+    curv = o[jnp.asarray(_CURV_IDX)] * core.CURVATURE_SCALE_1PM
+    ref = o[jnp.asarray(_REF_IDX)] * (core.SPEED_SCALE_MPS * speed_factor)
+
+    # --- speed
+    d_a = v * g.accel_preview_s
+    h = 2.0
+    v_lo = jnp.interp(d_a, ref_d, ref)
+    v_hi = jnp.interp(d_a + h, ref_d, ref)
+    a_ff = (v_hi * v_hi - v_lo * v_lo) / (2.0 * h)
+    v_tgt = jnp.interp(v * g.speed_preview_s, ref_d, ref)
+    a_cmd = a_ff + g.speed_gain_1ps * (v_tgt - vx)
+    # Never ask for more than the car can give here (the envelope the reference is built on).
+    kappa_now = curv[0]
+    a_cmd = jnp.clip(
+        a_cmd,
+        -g.grip_use_brake * qss.decel_limit_mps2(v, kappa_now, p),
+        g.grip_use_accel * jnp.maximum(qss.accel_limit_mps2(v, kappa_now, p), 0.0),
+    )
+    force = ch.mass_kg * a_cmd + qss.cornering_resistance_n(vx, kappa_now, p)
+    v_pos = jnp.maximum(vx, 0.5)
+    traction = qss.traction_with_slip_n(v_pos, qss.traction_force_n(v_pos, p), p)
+    traction = jnp.maximum(traction, 1.0)
+    brake_full = ptm.max_brake_torque_nm(p.brakes) / pt.wheel_radius_m
+    throttle = jnp.clip(force / traction, 0.0, 1.0)
+    kappa_peak = peak_slip(p.tyre.b_long, p.tyre.c_long, p.tyre.e_long)
+    fade = (slip - g.slip_start * kappa_peak) / ((g.slip_end - g.slip_start) * kappa_peak)
+    throttle = throttle * jnp.clip(1.0 - fade, 0.0, 1.0)
+    # Rear axle near its lateral peak: lift, or the drive force pushes it into a slide.
+    alpha_r_signed = jnp.arctan((ch.cog_to_rear_m * r - vy) / v)
+    alpha_r = jnp.abs(alpha_r_signed)
+    alpha_peak = peak_slip(p.tyre.b_lat, p.tyre.c_lat, p.tyre.e_lat)
+    slide = (alpha_r - g.rear_slip_start * alpha_peak) / (
+        (g.rear_slip_end - g.rear_slip_start) * alpha_peak
+    )
+    throttle = throttle * jnp.clip(1.0 - slide, 0.0, 1.0)
+    brake = jnp.clip(-force / brake_full, 0.0, 1.0)
+
+    # --- steering
+    kappa_ff = jnp.interp(v * g.steer_preview_s, curv_d, curv)
+    ld = jnp.clip(v * g.pursuit_time_s, g.pursuit_min_m, g.pursuit_max_m)
+    kappa_cmd = kappa_ff - 2.0 * (n + ld * jnp.sin(xi)) / (ld * ld)
+    wheelbase = ch.cog_to_front_m + ch.cog_to_rear_m
+    kappa_yaw = kappa_cmd + g.yaw_gain * (kappa_cmd - r / v)
+    steer = jnp.arctan(wheelbase * kappa_yaw) + g.yaw_gain_s * (v * kappa_cmd - r)
+    # Counter-steer when the rear axle slides: take front grip away to stop the rotation.
+    excess = jnp.maximum(alpha_r - g.rear_slip_start * alpha_peak, 0.0)
+    steer = steer - g.countersteer_gain * jnp.sign(alpha_r_signed) * excess
+    steer_norm = steer / p.steering.max_angle_rad + steer_add
+    return jnp.clip(
+        jnp.stack([steer_norm, 2.0 * throttle - 1.0, 2.0 * brake - 1.0]), -1.0, 1.0
+    ).astype(obs.dtype)

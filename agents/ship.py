@@ -40,13 +40,15 @@ def standard_lap(track, model) -> dict:
 
 def evaluation(track_name: str, model, episodes: int) -> dict:
     """The record's ``evaluation``: the standard-start lap and ``episodes`` randomized starts."""
+    from agents.learned import LearnedDriver
     from agents.training import evaluate_laps
     from f1_env.envs.gym_env import F1LapEnv
     from f1_env.track import builtin as tracks
 
     track = tracks.get(track_name)
     lap = standard_lap(track, model)
-    ev = evaluate_laps(model, F1LapEnv(track, randomize_start=True), episodes, seed=0)
+    driver = LearnedDriver(model, "shipped", Path())  # a command policy drives the QSS driver
+    ev = evaluate_laps(driver, F1LapEnv(track, randomize_start=True), episodes, seed=0)
     lap["randomized_starts"] = {
         "seeds": list(range(episodes)),
         "completion_rate": ev.completion_rate,

@@ -96,6 +96,14 @@ class Args:
     dagger_episodes: int = dataclasses.field(
         default=32, metadata={"help": "randomized-start episodes recorded per DAgger round"}
     )
+    init: Path | None = dataclasses.field(
+        default=None,
+        metadata={
+            "help": "jax backend: start from this SB3 PPO zip instead of a fresh policy, or "
+            "from a jax run folder (each seed from its seed_<k>/best_model.zip); default "
+            "config agents/ppo_jax_finetune.yaml"
+        },
+    )
     resume: Path | None = dataclasses.field(
         default=None,
         metadata={
@@ -180,8 +188,11 @@ def _check_args(args: Args) -> None:
             raise UsageError(f"--backend jax trains ppo only; use --backend sb3 for {args.algo}")
         if args.warm_start != "none":
             raise UsageError(
-                "--warm-start is for --backend sb3; the jax backend trains from a fresh policy"
+                "--warm-start is for --backend sb3; the jax backend starts from a fresh "
+                "policy or from a trained one (--init PATH)"
             )
+        if args.init is not None and not args.init.exists():
+            raise UsageError(f"--init {args.init}: no such file or folder")
         if args.resume is not None and args.resume.suffix != ".npz":
             raise UsageError(
                 f"--resume {args.resume}: --backend jax resumes from the "
@@ -193,6 +204,8 @@ def _check_args(args: Args) -> None:
     else:
         if args.seeds is not None:
             raise UsageError("--seeds is for --backend jax; --backend sb3 takes one --seed")
+        if args.init is not None:
+            raise UsageError("--init is for --backend jax (--backend sb3: --warm-start qss)")
         if args.resume is not None and args.resume.suffix == ".npz":
             raise UsageError(f"--resume {args.resume}: a jax-backend checkpoint; use --backend jax")
     if args.warm_start != "none" and args.resume is not None:
@@ -332,6 +345,7 @@ def _main_jax(args: Args) -> int:
             versions=_versions(),
             verbose=args.verbose,
             num_envs=args.n_envs,
+            init=args.init,
         )
     except jax_run.RunError as exc:
         raise UsageError(str(exc)) from None
@@ -342,7 +356,8 @@ def _main_jax(args: Args) -> int:
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     if args.config is None and args.backend == "jax":
-        args.config = ROOT / "agents" / "ppo_jax.yaml"
+        name = "ppo_jax.yaml" if args.init is None else "ppo_jax_finetune.yaml"
+        args.config = ROOT / "agents" / name
     if args.config is None:
         name = "finetune.yaml" if args.warm_start == "qss" else "hyperparams.yaml"
         args.config = ROOT / "agents" / name

@@ -140,6 +140,81 @@ def test_exported_sb3_policy_acts_exactly_as_the_jax_policy():
     env.close()
 
 
+@pytest.mark.slow
+def test_from_sb3_inverts_the_export():
+    """A policy exported to SB3 and read back acts as before, on raw observations."""
+    from f1_env.env import F1LapEnv
+
+    cfg = ppo_jax.PPOConfig(pi_hidden=(32, 16), vf_hidden=(8,))
+    net = ppo_jax.init_network(jax.random.PRNGKey(5), cfg)
+    net = jax.tree_util.tree_map(
+        lambda x: x + 0.3 * jax.random.normal(jax.random.PRNGKey(x.size + 1), x.shape), net
+    )
+    rng = np.random.default_rng(1)
+    raw = jnp.asarray(rng.normal(0.2, 1.5, (1000, core.OBS_SIZE)).astype(np.float32))
+    stats = ppo_jax.obs_stats_update(ppo_jax.obs_stats_init(), raw[:300])
+    env = F1LapEnv("seed_sector")
+    back, back_stats, layout = ppo_jax.from_sb3(ppo_jax.to_sb3(net, stats, cfg, env))
+    env.close()
+    assert layout == dict(pi_hidden=(32, 16), vf_hidden=(8,), activation="tanh")
+    act = jax.vmap(lambda o, p: ppo_jax.policy_apply(p, o), (0, None))
+    before = act(raw, ppo_jax.acting_policy(net, stats))
+    after = act(raw, ppo_jax.acting_policy(back, back_stats))
+    np.testing.assert_allclose(np.asarray(after), np.asarray(before), atol=2e-5)
+    np.testing.assert_allclose(np.asarray(back["log_std"]), np.asarray(net["log_std"]), rtol=1e-6)
+    with pytest.raises(ValueError, match="not an SB3 PPO"):
+        ppo_jax.from_sb3(object())
+
+
+@pytest.mark.slow
+def test_value_warmup_holds_the_policy_then_releases_it():
+    cfg = ppo_jax.PPOConfig(
+        num_envs=32, num_steps=16, num_minibatches=2, updates_per_call=2, vf_warmup_updates=2
+    )
+    params = core.make_params(tracks.get("seed_sector"), start="anywhere", randomize_start=True)
+    state = ppo_jax.make_init(cfg, params, 4)(jax.vmap(jax.random.PRNGKey)(jnp.arange(1)))
+    chunk = ppo_jax.make_train_chunk(cfg, params, 4, 1)
+    pi0, vf0, std0 = (
+        jax.tree_util.tree_map(np.asarray, state.net[k]) for k in ("pi", "vf", "log_std")
+    )
+    state, _ = chunk(state)  # updates 0 and 1: the critic only
+    same = lambda a, b: all(
+        np.array_equal(x, y)
+        for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b))
+    )
+    assert same(state.net["pi"], pi0) and same(state.net["log_std"], std0)
+    assert not same(state.net["vf"], vf0)
+    state, _ = chunk(state)  # updates 2 and 3: everything
+    assert not same(state.net["pi"], pi0)
+
+
+@pytest.mark.slow
+def test_repeated_action_equals_that_many_steps_and_freezes_at_the_end():
+    params = core.make_params(tracks.get("seed_sector"), start="anywhere", randomize_start=True)
+    obs, state = jax.vmap(core.reset, (0, None))(jax.random.split(jax.random.PRNGKey(2), 4), params)
+    # Envs 0-1 coast straight on; envs 2-3 steer hard left at speed and leave the road.
+    action = jnp.asarray([[0.0, 0.2, -1.0]] * 2 + [[1.0, 1.0, -1.0]] * 2)
+    k = 40
+    cfg = ppo_jax.PPOConfig(action_repeat=k)
+    o2, s2, r, term, trunc, info = ppo_jax.repeated_step(cfg, params, state, obs, action)
+    step = jax.vmap(core.step, (None, 0, 0, None))
+    o, st, total = obs, state, np.zeros(4)
+    ended = np.zeros(4, bool)
+    for _ in range(k):
+        on = ~ended
+        o_n, st_n, r_n, te, tr, inf = step(None, st, action, params)
+        total += np.where(on, np.asarray(r_n), 0.0)
+        pick = lambda a, b: jnp.where(on.reshape((4,) + (1,) * (a.ndim - 1)), a, b)
+        st = jax.tree_util.tree_map(pick, st_n, st)
+        o = pick(o_n, o)
+        ended |= np.asarray(te | tr)
+    np.testing.assert_allclose(np.asarray(r), total, rtol=1e-4, atol=1e-6)  # float32 sums
+    np.testing.assert_allclose(np.asarray(o2), np.asarray(o), rtol=1e-6, atol=1e-7)
+    assert np.asarray(term).tolist() == [False, False, True, True]
+    assert all(int(x) in (core.OFF_TRACK, core.SPUN) for x in np.asarray(info["reason"])[2:])
+    assert not np.asarray(trunc).any()
+
+
 # --- Training episodes in the core ------------------------------------------------------
 
 
@@ -387,6 +462,10 @@ def test_jax_resume_continues_the_run(jax_run, tmp_path):
         (["--backend", "jax", "--resume", "RUN/final_model.zip"], "SB3 checkpoint"),
         (["--backend", "sb3", "--resume", "RUN/checkpoint.npz"], "jax-backend checkpoint"),
         (["--backend", "jax", "--resume", "BAD/checkpoint.npz"], "not a jax-backend checkpoint"),
+        (["--backend", "sb3", "--init", "RUN/final_model.zip"], "--init is for --backend jax"),
+        (["--backend", "jax", "--init", "BAD/missing.zip"], "no such file or folder"),
+        (["--backend", "jax", "--init", "BAD/checkpoint.npz"], "not an SB3 PPO model"),
+        (["--backend", "jax", "--init", "BAD"], "no SB3 PPO model at"),
     ],
 )
 @pytest.mark.slow
@@ -410,6 +489,50 @@ def test_jax_backend_bad_input_exits_2_with_one_line(jax_run, tmp_path, args, me
     assert not out.exists()
 
 
+@pytest.mark.slow
+def test_jax_run_goes_on_from_each_seeds_best_model(jax_run, tmp_path):
+    """--init with a run folder starts each seed from its own best model: the first
+    evaluation, during the critic's warm-up, is that model's."""
+    cfg = tmp_path / "ft.yaml"
+    text = (ROOT / "agents" / "ppo_jax_finetune.yaml").read_text()
+    cfg.write_text(text.replace("vf_warmup_updates: 40", "vf_warmup_updates: 20"))
+    out = tmp_path / "ft"
+    proc = run_script(
+        "train.py",
+        "--algo",
+        "ppo",
+        "--backend",
+        "jax",
+        "--seeds",
+        0,
+        1,
+        "--init",
+        jax_run,
+        "--config",
+        cfg,
+        "--n-envs",
+        16,
+        "--timesteps",
+        16 * 32 * 20,
+        "--eval-freq",
+        1,
+        "--eval-episodes",
+        2,
+        "--out",
+        out,
+        "--verbose",
+        0,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    for seed in (0, 1):
+        rec = json.loads((out / f"seed_{seed}" / "run.json").read_text())
+        assert rec["initial_policy"][seed].endswith(f"seed_{seed}/best_model.zip")
+        first = json.loads((jax_run / f"seed_{seed}" / "run.json").read_text())["best_evaluation"]
+        ev = rec["evaluations"][0]
+        assert ev["completion_rate"] == first["completion_rate"]
+        assert ev["mean_progress"] == pytest.approx(first["mean_progress"], abs=1e-4)
+
+
 def test_lateral_shaping_is_the_potential_difference():
     cfg = ppo_jax.PPOConfig(lateral_shaping_s=2.0, gamma=0.9)
     i = core.OBS_NAMES.index("n")
@@ -418,3 +541,58 @@ def test_lateral_shaping_is_the_potential_difference():
     np.testing.assert_allclose(np.asarray(phi), [-2.0 * 0.25, -2.0 * 0.0625])
     path = jnp.zeros((6, core.OBS_SIZE)).at[:, i].set(0.4)
     assert float(ppo_jax.lateral_potential(path, ppo_jax.PPOConfig()).sum()) == 0.0
+
+
+# --- Command policies of the QSS driver (driver: qss) -----------------------------------
+
+
+def test_zero_command_is_the_qss_driver_and_commands_move_its_targets():
+    from agents.qss_driver import COMMAND_LINE_M, QSSDriver, commanded_action
+
+    track = tracks.get("seed_sector")
+    params = core.make_params(track, start="anywhere", randomize_start=True)
+    obs, _ = jax.vmap(core.reset, (0, None))(jax.random.split(jax.random.PRNGKey(4), 64), params)
+    driver = QSSDriver(track)
+    plain = jax.vmap(driver.jax_policy)(obs)
+    cmd = lambda u: jax.vmap(lambda o: commanded_action(o, jnp.asarray(u), driver.params))(obs)
+    np.testing.assert_array_equal(np.asarray(cmd([0.0, 0.0, 0.0])), np.asarray(plain))
+    # A target 1 m to the left is the plain driver seen from a car 1 m further right.
+    i = core.OBS_NAMES.index("n")
+    shifted = obs.at[:, i].add(-1.0 / 6.0)
+    np.testing.assert_allclose(
+        np.asarray(cmd([1.0 / COMMAND_LINE_M, 0.0, 0.0])),
+        np.asarray(jax.vmap(driver.jax_policy)(shifted)),
+        atol=1e-6,
+    )
+    steer = np.asarray(cmd([0.0, 0.0, 1.0]))[:, 0] - np.asarray(plain)[:, 0]
+    unclipped = np.abs(np.asarray(plain)[:, 0]) < 0.85
+    np.testing.assert_allclose(steer[unclipped], 0.1, atol=1e-6)
+
+
+@pytest.mark.slow
+def test_command_policy_run_exports_a_driver_that_drives_the_qss_driver(tmp_path):
+    from agents.learned import load_driver
+    from agents.qss_driver import commanded_action
+
+    out = tmp_path / "cmd"
+    proc = run_script(
+        "train.py", "--algo", "ppo", "--backend", "jax", "--config",
+        ROOT / "agents" / "ppo_jax_commands.yaml", "--n-envs", 16, "--timesteps",
+        16 * 32 * 10 * 20, "--eval-freq", 1, "--eval-episodes", 2, "--out", out,
+        "--verbose", 0,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    rec = json.loads((out / "run.json").read_text())
+    assert rec["hyperparams"]["driver"] == "qss" and rec["timesteps"] == 16 * 32 * 10 * 20
+    track = tracks.get("seed_sector")
+    driver = load_driver(str(out / "best_model.zip"), track)
+    assert driver.commands
+    params = core.make_params(track, start="anywhere", randomize_start=True)
+    obs, _ = jax.vmap(core.reset, (0, None))(jax.random.split(jax.random.PRNGKey(5), 50), params)
+    obs = np.asarray(obs)
+    command, _ = driver.model.predict(obs, deterministic=True)
+    expected = jax.vmap(lambda o, u: commanded_action(o, u, params.vehicle))(obs, command)
+    action, _ = driver.predict(obs)
+    np.testing.assert_allclose(action, np.asarray(expected), atol=1e-6)
+    one, _ = driver.predict(obs[3])
+    np.testing.assert_allclose(one, action[3], atol=1e-6)

@@ -52,6 +52,23 @@ class Trajectory:
         return float(np.sum(self.reward))
 
 
+def progress_m(traj) -> np.ndarray:
+    """Distance along the centreline [m] of a recorded run, made non-decreasing (a car may
+    creep backwards)."""
+    return np.maximum.accumulate(np.asarray(traj.s_m, float))
+
+
+def at_distance(traj, s_grid, values=None) -> np.ndarray:
+    """``values`` (default: ``traj.time_s``), one per sample of ``traj``, at the distances
+    ``s_grid`` [m], interpolated linearly on :func:`progress_m`. Samples that gain no distance
+    are skipped (the first one reaching a distance is kept); outside the distance covered the
+    first or last value is returned."""
+    s = progress_m(traj)
+    v = np.asarray(traj.time_s if values is None else values, float)
+    keep = np.concatenate([[True], np.diff(s) > 0])  # strictly increasing for interpolation
+    return np.interp(np.asarray(s_grid, float), s[keep], v[keep])
+
+
 def lap_results(split_times_s, laps: int):
     """(lap_times, sector_times) from the split times of an episode (-1 = not reached)."""
     splits = [float(t) for t in np.asarray(split_times_s) if t >= 0]

@@ -13,7 +13,18 @@ Top level:
     gap_to_qss_reference_pct, model, ds_m, num_intervals, iterations, solve_time_s}`` (times
     ``null`` unless ``converged``; ``solve_time_s`` is that of the solve that made the cached
     result),
-    ``drivers``: driver name -> the entry below, in evaluation order.
+    ``drivers``: driver name -> the entry below, in evaluation order,
+    ``corners``: corner by corner (every corner :func:`f1_env.viz.plots.corner_windows` finds,
+    up to the 12 tightest), the first episode of every driver against the QSS driver and the
+    optimal lap (:func:`corner_deltas`): ``{baseline, pad_before_m, pad_after_m, windows,
+    totals}``; each of ``windows`` is ``{corner (1-based), s_start_m, s_end_m (the window),
+    corner_start_m, corner_end_m (where the curvature is), min_radius_m, half_width_left_m,
+    half_width_right_m (narrowest in the window), drivers: name -> {time_s,
+    delta_to_baseline_s, delta_to_optimal_s, min_speed_mps, n_min_m, n_max_m}, optimal: {time_s,
+    min_speed_mps, n_min_m, n_max_m} or null}``; ``totals``: ``{drivers: name -> {time_s,
+    delta_to_baseline_s, delta_to_optimal_s}, optimal: {time_s} or null}``, sums over the
+    windows. ``n`` is the lateral offset from the centreline (+ left); a value is
+    ``null`` where a run did not cover the window (or there is no optimal lap).
 Per driver (summary over its episodes; ``null`` where no lap was completed):
     ``policy`` (the ``--policy`` value), ``episodes``,
     ``completion_rate`` (fraction of episodes that finished the lap),
@@ -41,14 +52,18 @@ SI units throughout (``_s``, ``_m``, ``_mps``); report.md shows km/h.
 
 from __future__ import annotations
 
+from typing import Mapping, Sequence
+
 import numpy as np
 
 from f1_env.envs import core
-from f1_env.envs.simulate import Trajectory
+from f1_env.envs.simulate import Trajectory, at_distance, progress_m
 
 FULL_PEDAL = 0.99  # a pedal at or above this counts as on its upper rail
 STEER_SATURATED = 0.99  # |steer| at or above this fraction of the lock counts as saturated
 STEER_DEADBAND = 0.01  # steer within this fraction of the lock around zero has no sign
+CORNER_PAD_BEFORE_M = 80.0  # a corner's window starts this far before its curvature (braking)
+CORNER_PAD_AFTER_M = 40.0  # ... and ends this far after it (traction out of the corner)
 
 
 def _mean(x) -> float | None:
@@ -229,4 +244,148 @@ def reference_metrics(track, profile) -> dict:
         "sector_times_s": [float(x) for x in np.diff(times)],
         "top_speed_mps": float(speed.max()),
         "min_speed_mps": float(speed.min()),
+    }
+
+
+def corner_spans(
+    corners: Sequence[tuple[float, float, float]],
+    length_m: float,
+    before_m: float = CORNER_PAD_BEFORE_M,
+    after_m: float = CORNER_PAD_AFTER_M,
+) -> list[tuple[float, float]]:
+    """The window ``(s_start, s_end)`` [m] of each corner ``(s_start, s_end, min_radius)``.
+
+    A window runs from ``before_m`` before the corner's curvature (its braking zone) to
+    ``after_m`` after it, clipped to ``[0, length_m]`` (no window crosses the start line).
+    Where the windows of two neighbours would overlap, the straight between them is split in
+    the ratio ``after_m : before_m``, so the windows touch and none counts a stretch twice.
+    ``corners`` must be in track order and not overlap.
+    """
+    spans = []
+    for k, (a, b, _) in enumerate(corners):
+        lo, hi = max(0.0, a - before_m), min(float(length_m), b + after_m)
+        if k > 0:
+            prev_end = corners[k - 1][1]
+            if a - prev_end < before_m + after_m:
+                lo = prev_end + (a - prev_end) * after_m / (before_m + after_m)
+        if k + 1 < len(corners):
+            nxt = corners[k + 1][0]
+            if nxt - b < before_m + after_m:
+                hi = b + (nxt - b) * after_m / (before_m + after_m)
+        spans.append((float(lo), float(hi)))
+    return spans
+
+
+def _in_window(traj, a: float, b: float) -> dict | None:
+    """Time, minimum speed and lateral range of ``traj`` over ``[a, b]``, or ``None`` when the
+    run does not cover the window."""
+    s = progress_m(traj)
+    if s[0] > a + 1e-9 or s[-1] < b - 1e-9:
+        return None
+    inside = (s > a) & (s < b)
+    t0, t1 = at_distance(traj, [a, b])
+    n = np.concatenate([at_distance(traj, [a, b], traj.n_m), np.asarray(traj.n_m, float)[inside]])
+    v = np.concatenate(
+        [at_distance(traj, [a, b], traj.speed_mps), np.asarray(traj.speed_mps, float)[inside]]
+    )
+    return {
+        "time_s": float(t1 - t0),
+        "min_speed_mps": float(v.min()),
+        "n_min_m": float(n.min()),
+        "n_max_m": float(n.max()),
+    }
+
+
+def _sub(x, y):
+    return None if x is None or y is None else x - y
+
+
+def corner_deltas(
+    track,
+    runs: Mapping[str, Trajectory],
+    baseline: str,
+    corners: Sequence[tuple[float, float, float]],
+    optimal: Trajectory | None = None,
+    *,
+    before_m: float = CORNER_PAD_BEFORE_M,
+    after_m: float = CORNER_PAD_AFTER_M,
+) -> dict:
+    """Where each run gains or loses time, corner by corner, and how much width it uses there.
+
+    Args:
+        track: the track (``length_m``, ``s_m`` and ``half_widths``).
+        runs: driver name -> a recorded run (the first episode, from the standard start).
+        baseline: the name in ``runs`` the deltas are taken to (the QSS driver).
+        corners: ``(s_start, s_end, min_radius)`` [m] in track order, as
+            :func:`f1_env.viz.plots.corner_windows` finds them; each gets the window of
+            :func:`corner_spans`.
+        optimal: the minimum-time lap as a run (:func:`optimal_trajectory`), if solved.
+
+    Returns:
+        The ``corners`` entry of metrics.json (module docstring). A driver's time in a window
+        is its time at the window's end minus that at its start, both interpolated on the
+        distance covered; ``delta_to_*`` is that time minus the baseline's (the optimal lap's)
+        in the same window, negative where the driver is faster. The totals are the sums over
+        the windows (``None`` where any term is).
+    """
+    if baseline not in runs:
+        raise ValueError(f"baseline {baseline!r} is not one of the runs: {', '.join(runs)}")
+    spans = corner_spans(corners, track.length_m, before_m, after_m)
+    s_track = np.asarray(track.s_m, float)
+    windows = []
+    for k, ((a, b), (c0, c1, radius)) in enumerate(zip(spans, corners)):
+        s = np.concatenate([[a, b], s_track[(s_track > a) & (s_track < b)]])
+        left, right = track.half_widths(s)
+        per = {name: _in_window(traj, a, b) for name, traj in runs.items()}
+        opt = _in_window(optimal, a, b) if optimal is not None else None
+        base = per[baseline]["time_s"] if per[baseline] is not None else None
+        opt_t = opt["time_s"] if opt is not None else None
+        drivers = {}
+        for name, w in per.items():
+            t = w["time_s"] if w is not None else None
+            drivers[name] = {
+                "time_s": t,
+                "delta_to_baseline_s": _sub(t, base),
+                "delta_to_optimal_s": _sub(t, opt_t),
+                **{
+                    key: (w[key] if w is not None else None)
+                    for key in ("min_speed_mps", "n_min_m", "n_max_m")
+                },
+            }
+        windows.append(
+            {
+                "corner": k + 1,
+                "s_start_m": a,
+                "s_end_m": b,
+                "corner_start_m": float(c0),
+                "corner_end_m": float(c1),
+                "min_radius_m": float(radius),
+                "half_width_left_m": float(np.min(left)),
+                "half_width_right_m": float(np.min(right)),
+                "drivers": drivers,
+                "optimal": opt,
+            }
+        )
+
+    def total(values):
+        values = list(values)
+        return None if not values or any(v is None for v in values) else float(sum(values))
+
+    opt_total = total(w["optimal"]["time_s"] if w["optimal"] else None for w in windows)
+    totals = {
+        "drivers": {
+            name: {
+                key: total(w["drivers"][name][key] for w in windows)
+                for key in ("time_s", "delta_to_baseline_s", "delta_to_optimal_s")
+            }
+            for name in runs
+        },
+        "optimal": None if opt_total is None else {"time_s": opt_total},
+    }
+    return {
+        "baseline": baseline,
+        "pad_before_m": float(before_m),
+        "pad_after_m": float(after_m),
+        "windows": windows,
+        "totals": totals,
     }

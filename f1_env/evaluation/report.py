@@ -29,6 +29,80 @@ def unfinished(d: dict) -> str:
     return ", ".join(f"{r.replace('_', ' ')} x{reasons.count(r)}" for r in dict.fromkeys(reasons))
 
 
+def _m(x: float) -> str:
+    return f"{round(x, 1) or 0.0:+.1f}"  # no "-0.0"
+
+
+def _n_range(w) -> str:
+    return "-" if w is None or w["n_min_m"] is None else f"{_m(w['n_min_m'])}..{_m(w['n_max_m'])}"
+
+
+def _corner_table(c: dict, learned: list[str], optimal: bool) -> list[str]:
+    base = c["baseline"]
+    head = ["Corner", "Road [m]", f"{base}: n used [m]"]
+    if optimal:
+        head += [f"{base}: Δ to optimum [s]", "optimum: n used [m]"]
+    for name in learned:
+        head += [f"{name}: Δ to QSS driver [s]"]
+        head += [f"{name}: Δ to optimum [s]"] if optimal else []
+        head += [f"{name}: n used [m]"]
+    lines = ["| " + " | ".join(head) + " |", "|---|" + "---:|" * (len(head) - 1)]
+    delta = lambda x: _f(x, "{:+.3f}")
+    for w in c["windows"]:
+        d = w["drivers"]
+        row = [
+            f"T{w['corner']} {w['s_start_m']:.0f}-{w['s_end_m']:.0f} m, "
+            f"R {w['min_radius_m']:.0f} m",
+            f"{_m(-w['half_width_right_m'])}..{_m(w['half_width_left_m'])}",
+            _n_range(d[base]),
+        ]
+        if optimal:
+            row += [delta(d[base]["delta_to_optimal_s"]), _n_range(w["optimal"])]
+        for name in learned:
+            row += [delta(d[name]["delta_to_baseline_s"])]
+            row += [delta(d[name]["delta_to_optimal_s"])] if optimal else []
+            row += [_n_range(d[name])]
+        lines.append("| " + " | ".join(row) + " |")
+    t = c["totals"]["drivers"]
+    row = ["**Total**", "", ""]
+    if optimal:
+        row += [delta(t[base]["delta_to_optimal_s"]), ""]
+    for name in learned:
+        row += [delta(t[name]["delta_to_baseline_s"])]
+        row += [delta(t[name]["delta_to_optimal_s"])] if optimal else []
+        row += [""]
+    lines.append("| " + " | ".join(row) + " |")
+    return lines
+
+
+def corners_markdown(c: dict) -> list[str]:
+    """The "Corners" section of report.md from the ``corners`` entry of metrics.json."""
+    lines = ["## Corners", ""]
+    if not c["windows"]:
+        return lines + ["No corners found on this track.", ""]
+    base = c["baseline"]
+    optimal = any(w["optimal"] is not None for w in c["windows"])
+    learned = [name for name in c["windows"][0]["drivers"] if name != base]
+    lines += [
+        f"Where each driver gains or loses time (first episode, standard start). A corner's "
+        f"window runs from {c['pad_before_m']:g} m before its curvature (the braking zone) to "
+        f"{c['pad_after_m']:g} m after it (where two corners are closer, the straight between "
+        f"them is shared in that proportion). Δ is a driver's time through the window minus "
+        f"that of the QSS driver ({base}){' or of the optimal lap' if optimal else ''} through "
+        f"the same window: negative = faster. n used: the range of the car's lateral offset "
+        f"from the centreline in the window, + left; Road: the narrowest road there, right "
+        f"edge..left edge. Total: the sum over the corners; '-' where a run did not cover a "
+        f"window.",
+        "",
+    ]
+    groups = [learned] if len(learned) <= 2 else [[name] for name in learned]
+    for group in groups:
+        if len(groups) > 1:
+            lines += [f"### {group[0]}", ""]
+        lines += _corner_table(c, group, optimal) + [""]
+    return lines
+
+
 def report_markdown(m: dict) -> str:
     ref = m["qss_reference"]
     kmh = 3.6
@@ -116,6 +190,8 @@ def report_markdown(m: dict) -> str:
                 f"({opt['status']}); no gaps to the optimum.",
                 "",
             ]
+    if m.get("corners") is not None:
+        lines += corners_markdown(m["corners"])
     videos = [(n, d["video"]) for n, d in m["drivers"].items() if d["video"]]
     if videos:
         lines += ["## Videos (first episode)", ""]

@@ -116,7 +116,9 @@ def _save(fig: Figure, path) -> str:
 
 def _progress(traj) -> np.ndarray:
     """Distance along the centreline [m], made non-decreasing (a car may creep backwards)."""
-    return np.maximum.accumulate(np.asarray(traj.s_m, float))
+    from f1_env.envs.simulate import progress_m
+
+    return progress_m(traj)
 
 
 def _sector_lines(ax, length_m: float, *, labels: bool = True) -> None:
@@ -360,10 +362,9 @@ def gear_rpm_vs_distance(
 
 
 def _time_at(traj, s_grid: np.ndarray) -> np.ndarray:
-    s = _progress(traj)
-    t = np.asarray(traj.time_s, float)
-    keep = np.concatenate([[True], np.diff(s) > 0])  # strictly increasing for interpolation
-    return np.interp(s_grid, s[keep], t[keep])
+    from f1_env.envs.simulate import at_distance
+
+    return at_distance(traj, s_grid)
 
 
 def time_delta_vs_distance(
