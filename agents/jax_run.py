@@ -150,7 +150,11 @@ def plot_curves(records: list[SeedRecord], qss_driver_lap_s: float, path: Path,
         axes[1, col].grid(alpha=0.3)
     axes[0, 0].set_ylabel("laps completed, distance [%]")
     axes[1, 0].set_ylabel("mean lap time [s]")
-    axes[1, 0].set_ylim(qss_driver_lap_s * 0.95, qss_driver_lap_s * 1.2)
+    laps = [e["mean_lap_time_s"] for r in records for e in r.evaluations
+            if e["mean_lap_time_s"] is not None]
+    low = min([qss_driver_lap_s, *laps]) * 0.985
+    high = min(max([qss_driver_lap_s * 1.04, *laps]) * 1.01, qss_driver_lap_s * 1.2)
+    axes[1, 0].set_ylim(low, high)
     if any(rec.evaluations for rec in records):
         axes[0, 0].legend(loc="lower right", fontsize=8)
     axes[1, 1].legend(loc="upper right", fontsize=8)
@@ -258,8 +262,13 @@ def run(*, track_name: str, config_path: Path, out: Path, seeds: list[int],
         resumed_from=None if resume is None else str(resume),
         initial_policy=None if init_paths is None else [str(p) for p in init_paths],
         status="running")
-    origin = ("a fresh policy" if init_paths is None
-              else f"{init_paths[0].name if len(set(init_paths)) == 1 else 'trained policies'}")
+    if init_paths is None:
+        origin = "from a fresh policy"
+    else:
+        origin = "from " + (init_paths[0].name if len(set(init_paths)) == 1
+                            else "trained policies")
+    if cfg.driver == "qss":
+        origin = "commanding the QSS driver, " + origin.replace("fresh", "fresh command")
 
     def wall():
         return wall_offset + time.time() - started
@@ -295,10 +304,10 @@ def run(*, track_name: str, config_path: Path, out: Path, seeds: list[int],
             write_json_atomic(summary, out / "run.json")
         for rec in records:
             plot_curves([rec], qss_driver_lap, rec.folder / "learning_curve.png",
-                        f"PPO (JAX) from {origin} on {track_name}, seed {rec.seed}")
+                        f"PPO (JAX) {origin} on {track_name}, seed {rec.seed}")
         if len(records) > 1:
             plot_curves(records, qss_driver_lap, out / "learning_curve.png",
-                        f"PPO (JAX) from {origin} on {track_name}, "
+                        f"PPO (JAX) {origin} on {track_name}, "
                         f"{len(records)} seeds")
 
     def checkpoint():

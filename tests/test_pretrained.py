@@ -25,7 +25,25 @@ def test_shipped_driver_reproduces_its_recorded_run(algo):
     assert run.reason == rec["reason"]
     assert run.completed == rec["completed"]
     if rec["completed"]:
-        assert run.lap_time_s == pytest.approx(rec["lap_time_s"], abs=0.1)
+        assert run.lap_time_s == pytest.approx(rec["lap_time_s"], abs=0.02)
     else:
         assert run.s_m[-1] == pytest.approx(rec["distance_m"], abs=1.0)
         assert run.time_s[-1] == pytest.approx(rec["time_s"], abs=0.1)
+
+
+@pytest.mark.slow
+def test_shipped_drivers_rank_as_the_readme_says():
+    """PPO (commanding the QSS driver) <= 0.98 x the QSS driver < the QSS driver < PPO from a
+    fresh policy, on fresh laps from the standard start; and PPO's gain over the QSS driver
+    is RL's: its warm start is the QSS driver itself."""
+    track = tracks.get("seed_sector")
+    lap = {}
+    for name in ("qss", "ppo", "ppo_scratch"):
+        run = simulate_lap(track, load_driver(name, track))
+        assert run.completed, name
+        lap[name] = run.lap_time_s
+    assert lap["ppo"] <= 0.98 * lap["qss"] < lap["qss"] < lap["ppo_scratch"], lap
+    meta = json.loads(pretrained_path("ppo").with_suffix(".json").read_text())
+    warm = meta["warm_start"]["standard_start_lap_time_s"]
+    assert warm == pytest.approx(lap["qss"], abs=0.02)
+    assert warm - meta["evaluation"]["lap_time_s"] >= 0.5 * (lap["qss"] - lap["ppo"])
