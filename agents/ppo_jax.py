@@ -13,6 +13,11 @@ a state-independent log std, actions clipped by the env), so a trained policy is
 standard SB3 ``PPO`` zip (:func:`export_sb3`): the running observation normalisation is folded
 into the first layers, so the exported model acts on the env's raw observations.
 
+With ``driver: qss`` the policy commands the QSS driver instead of the controls (the
+driver's lateral target, speed target and a steering offset; see
+:func:`agents.qss_driver.commanded_action`), and ``action_repeat`` holds each action for
+several env steps. :func:`from_sb3` reads a trained SB3 ``PPO`` back, to go on from it.
+
 Episodes for training end as the env ends them (lap completed, crash, time limit) or after
 ``episode_steps`` steps. Time limits and ``episode_steps`` are truncations: the return is
 bootstrapped with the value of the state reached (``r + gamma V(s')``), so reaching the time

@@ -16,6 +16,10 @@ ppo:
       crash_forfeit: gain
       crash_penalty_s: 10.0
       randomize_start: true
+      # The whole car on the road (its centre 1 m inside the edges), the optimal lap's bound;
+      # the env's own rule (centre up to 1 m beyond an edge) let the policy run 5.6 s of the
+      # lap with its centre off the road and gain width the optimal lap is not given.
+      off_track_margin_m: -1.0
     driver: qss
     action_repeat: 10        # a command holds for 0.2 s
     num_envs: 512

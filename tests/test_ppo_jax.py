@@ -290,6 +290,30 @@ def test_make_params_rejects_bad_training_options():
     for bad in ("no", True, None):
         with pytest.raises(ValueError, match="crash_forfeit"):
             core.make_params(track, crash_forfeit=bad)
+    for bad in (-3.5, float("nan"), "1"):
+        with pytest.raises(ValueError, match="off_track_margin_m"):
+            core.make_params(track, off_track_margin_m=bad)
+
+
+def drift_left(_, obs):
+    return jnp.array([0.08, 0.2, -1.0])
+
+
+@pytest.mark.parametrize("margin", [1.0, -1.0])
+@pytest.mark.slow
+def test_off_track_margin_sets_where_the_road_ends(margin):
+    """Drifting off the left edge ends the episode when the centre is ``margin`` beyond the
+    edge (negative: inside it), not before."""
+    track = tracks.get("seed_sector")
+    params = core.make_params(track, off_track_margin_m=margin)
+    _, final, recs = rollout.rollout(drift_left, None, jax.random.PRNGKey(0), params, 600)
+    assert core.REASONS[int(final.reason)] == "off_track"
+    valid = np.asarray(recs["valid"])
+    n = np.asarray(recs["state"].vehicle.n_m)[valid]
+    s = np.asarray(recs["state"].vehicle.s_m)[valid]
+    left = np.interp(s, np.asarray(track.s_m), np.asarray(track.half_width_left_m))
+    assert n[-1] > left[-1] + margin
+    assert np.all(n[:-1] <= left[:-1] + margin)
 
 
 # --- Training ---------------------------------------------------------------------------

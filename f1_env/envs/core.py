@@ -105,6 +105,9 @@ def _is_number(value) -> bool:
     return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
 
 
+MAX_INSIDE_MARGIN_M = 3.0  # the most negative off_track_margin_m
+
+
 def make_params(
     track,
     vehicle: VehicleParams | None = None,
@@ -125,6 +128,11 @@ def make_params(
     crash_forfeit="to_go",
 ) -> EnvParams:
     """Build :class:`EnvParams` for ``track`` (a :class:`f1_env.track.Track`).
+
+    ``off_track_margin_m``: the episode ends off track when the car's centre is more than
+    this beyond an edge (1 m, the car's half width: the inner wheels still on the edge line);
+    a negative margin keeps the centre that far inside (-1 m: the whole car on the road, the
+    optimal lap's bound).
 
     ``start_speed_mps`` defaults to the track's standing speed (open tracks) or the QSS
     reference speed at s = 0 (closed tracks, a flying start).
@@ -179,12 +187,20 @@ def make_params(
             f"max_lap_time_factor = {max_lap_time_factor!r}: must be in [1, "
             f"{MAX_LAP_TIME_FACTOR:g}]"
         )
-    for name, value in (
-        ("off_track_margin_m", off_track_margin_m),
-        ("crash_penalty_s", crash_penalty_s),
+    if not (
+        _is_number(off_track_margin_m)
+        and math.isfinite(off_track_margin_m)
+        and off_track_margin_m >= -MAX_INSIDE_MARGIN_M
     ):
-        if not (_is_number(value) and math.isfinite(value) and value >= 0):
-            raise ValueError(f"{name} = {value!r}: must be a number >= 0")
+        raise ValueError(
+            f"off_track_margin_m = {off_track_margin_m!r}: must be a number >= "
+            f"{-MAX_INSIDE_MARGIN_M:g} (negative: the car's centre must stay that far inside "
+            f"the edges)"
+        )
+    if not (
+        _is_number(crash_penalty_s) and math.isfinite(crash_penalty_s) and crash_penalty_s >= 0
+    ):
+        raise ValueError(f"crash_penalty_s = {crash_penalty_s!r}: must be a number >= 0")
     noise = np.asarray(start_noise, dtype=object).ravel()
     if not (
         noise.size == 3
