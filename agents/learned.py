@@ -41,28 +41,31 @@ def _algo_of(path: Path) -> str:
 class LearnedDriver:
     """A stable-baselines3 model behind the same ``predict`` protocol as :class:`QSSDriver`.
 
-    A model whose data says ``f1lap_driver = "qss"`` (``train.py --backend jax`` with
-    ``driver: qss``) is a command policy: its actions are commands to the QSS driver
-    (:func:`agents.qss_driver.commanded_action`), and the driver's actions are what this
-    class returns, so it drives like any other."""
+    A model whose data names an action map (``f1lap_driver``, see :mod:`agents.actions`:
+    ``"qss"`` for a command policy of the QSS driver, ``"scaled_steer"``) acts through it,
+    so it drives like any other."""
 
     def __init__(self, model, name: str, path: Path, params=None):
         self.model, self.name, self.path = model, name, path
-        self.commands = getattr(model, "f1lap_driver", "none") == "qss"
-        if self.commands:
+        self.action_map = getattr(model, "f1lap_driver", "none")
+        self.commands = self.action_map == "qss"
+        if self.action_map != "none":
             import jax
 
-            from agents.qss_driver import commanded_action
+            from agents.actions import MAPS, env_action
             from f1_env.physics.params import VehicleParams
 
+            if self.action_map not in MAPS:
+                raise DriverLoadError(f"{path}: unknown action map {self.action_map!r}")
             vehicle = VehicleParams() if params is None else params
-            self._drive = jax.jit(jax.vmap(lambda o, u: commanded_action(o, u, vehicle)))
+            kind = self.action_map
+            self._drive = jax.jit(jax.vmap(lambda o, u: env_action(kind, o, u, vehicle)))
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
         action, state = self.model.predict(
             observation, state=state, episode_start=episode_start, deterministic=deterministic
         )
-        if not self.commands:
+        if self.action_map == "none":
             return action, state
         obs = np.asarray(observation, np.float32)
         single = obs.ndim == 1

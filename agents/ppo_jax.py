@@ -42,7 +42,7 @@ ACTION_SIZE = 3
 # Added to the running variance before scaling: the observations are designed to be O(1), so
 # a feature that is (nearly) constant in training is never amplified more than 10x.
 OBS_VAR_EPS = 1e-2
-DRIVERS = ("none", "qss")
+DRIVERS = ("none", "qss", "scaled_steer")  # agents.actions.MAPS
 ACTIVATIONS = {"tanh": jnp.tanh, "relu": jax.nn.relu, "elu": jax.nn.elu, "silu": jax.nn.silu}
 
 
@@ -84,6 +84,7 @@ class PPOConfig:
     # a command to the QSS driver (agents.qss_driver.commanded_action: lateral target, speed
     # factor, steering offset), and the driver's action is the env's. The command policy
     # starts at the plain QSS driver (zero command) and explores by moving its targets.
+    # "scaled_steer": the steering action is scaled by min(1, 25 m/s / v) (agents.actions).
     driver: str = "none"
     # Each action is held for action_repeat env steps (the rewards summed; gamma, lambda and
     # episode_steps count decisions). With driver: qss a command held for 0.2 s moves the car
@@ -372,13 +373,13 @@ def repeated_step(cfg: PPOConfig, env_params: core.EnvParams, env_state, obs, ac
 
 
 def to_env_action(cfg: PPOConfig, env_params: core.EnvParams, obs, action):
-    """The env's action for the policy's ``action`` (batched): itself, or with
-    ``driver: qss`` the QSS driver's action under that command."""
+    """The env's action for the policy's ``action`` (batched), by the map ``cfg.driver``
+    (:mod:`agents.actions`)."""
     if cfg.driver == "none":
         return action
-    from agents.qss_driver import commanded_action
+    from agents.actions import env_action
 
-    return jax.vmap(lambda o, u: commanded_action(o, u, env_params.vehicle))(obs, action)
+    return jax.vmap(lambda o, u: env_action(cfg.driver, o, u, env_params.vehicle))(obs, action)
 
 
 _N_INDEX = core.OBS_NAMES.index("n")

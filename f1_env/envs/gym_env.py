@@ -351,9 +351,9 @@ class F1LapEnv(gym.Env):
         beyond float32) are a ``ValueError`` naming the argument;
       * new options for training, off by default: ``start="anywhere"`` and
         ``crash_forfeit="gain"`` / ``"none"``.
-      * ``core.make_params(off_track_margin_m=...)`` may be negative (the car's centre must stay that far inside
-        the edges; -1 m keeps the whole car on the road, the optimal lap's bound); the
-        default stays 1 m.
+      * ``core.make_params(off_track_margin_m=...)`` may be negative (the car's centre must
+        stay that far inside the edges; -1 m keeps the whole car on the road, the optimal
+        lap's bound); the default stays 1 m.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 50.0}  # per env: control_hz
