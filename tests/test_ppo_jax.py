@@ -620,3 +620,16 @@ def test_command_policy_run_exports_a_driver_that_drives_the_qss_driver(tmp_path
     np.testing.assert_allclose(action, np.asarray(expected), atol=1e-6)
     one, _ = driver.predict(obs[3])
     np.testing.assert_allclose(one, action[3], atol=1e-6)
+
+
+def test_scaled_steer_scales_the_steering_with_speed_only():
+    from agents.actions import FULL_LOCK_SPEED_MPS, env_action
+
+    i = core.OBS_NAMES.index("vx")
+    action = jnp.asarray([0.8, 0.3, -0.6])
+    for v, scale in ((10.0, 1.0), (FULL_LOCK_SPEED_MPS, 1.0), (50.0, 0.5), (100.0, 0.25)):
+        obs = jnp.zeros(core.OBS_SIZE).at[i].set(v / core.SPEED_SCALE_MPS)
+        out = np.asarray(env_action("scaled_steer", obs, action, None))
+        np.testing.assert_allclose(out, [0.8 * scale, 0.3, -0.6], rtol=1e-6)
+    with pytest.raises(ValueError, match="unknown action map"):
+        env_action("mirror", jnp.zeros(core.OBS_SIZE), action, None)
