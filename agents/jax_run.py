@@ -400,6 +400,7 @@ def load_initial(path: Path, seeds: list[int]):
             net, stats, layout = ppo_jax.from_sb3(model)
         except ValueError as exc:
             raise RunError(f"--init {p}: {exc}") from None
+        layout["driver"] = getattr(model, "f1lap_driver", "none")  # the model's action map
         initial.append((net, stats))
         layouts.append(layout)
     if any(lay != layouts[0] for lay in layouts):

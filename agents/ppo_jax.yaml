@@ -22,6 +22,10 @@ ppo:
       # above the reference's mean speed and crashing in ~40 % of the 20 s episodes.
       crash_penalty_s: 10.0
       randomize_start: true
+    # Steering scaled by min(1, 25 m/s / v) (agents.actions): the whole lock at hairpin
+    # speeds, +-6 deg at 80 m/s. With the plain steering (std 0.08 of the lock everywhere) 3
+    # seeds first lapped at 13, 34 and 44 M steps and plateaued 6-14 % off the QSS driver.
+    driver: scaled_steer
     num_envs: 1024
     num_steps: 32            # 32 768 samples per update
     num_epochs: 4
@@ -39,9 +43,9 @@ ppo:
     pi_hidden: [64, 64]
     vf_hidden: [64, 64]
     activation: tanh
-    # std 0.08 of the steering range (1.6 deg) and 0.37 of the pedals: at 300 km/h wider
-    # steering noise alone throws the car off.
-    log_std_init: [-2.5, -1.0, -1.0]
+    # std 0.14 of the (scaled) steering range: 2.7 deg at hairpin speeds, 0.8 deg at 80 m/s;
+    # 0.37 of the pedals.
+    log_std_init: [-2.0, -1.0, -1.0]
     initial_action: [0.0, 0.0, -1.0]   # brake released (pedal a -> (a + 1) / 2)
     reward_scale: 1.0
     episode_steps: 1000      # 20 s
