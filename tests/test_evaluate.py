@@ -364,6 +364,12 @@ def test_an_interrupted_run_exits_with_one_line_and_leaves_nothing(tmp_path, sig
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        # A test runner started in the background inherits SIGINT ignored, and so would the
+        # child: give it the default handlers, as a run from a terminal has.
+        preexec_fn=lambda: (
+            signal.signal(signal.SIGINT, signal.SIG_DFL),
+            signal.signal(signal.SIGTERM, signal.SIG_DFL),
+        ),
     )
     deadline = time.monotonic() + 240
     while not list(work.glob(".out.tmp-*")):  # the run has started its work
