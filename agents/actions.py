@@ -29,7 +29,7 @@ def env_action(driver: str, obs, action, vehicle):
     """The env's action for one observation and policy action under the map ``driver``."""
     if driver == "none":
         return action
-    if driver == "qss":
+    if driver == "qss":  # imported here: agents.qss_driver is not needed by the other maps
         from agents.qss_driver import commanded_action
 
         return commanded_action(obs, action, vehicle)

@@ -36,13 +36,13 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from agents.actions import MAPS as DRIVERS
 from f1_env.envs import core, rollout
 
 ACTION_SIZE = 3
 # Added to the running variance before scaling: the observations are designed to be O(1), so
 # a feature that is (nearly) constant in training is never amplified more than 10x.
 OBS_VAR_EPS = 1e-2
-DRIVERS = ("none", "qss", "scaled_steer")  # agents.actions.MAPS
 ACTIVATIONS = {"tanh": jnp.tanh, "relu": jax.nn.relu, "elu": jax.nn.elu, "silu": jax.nn.silu}
 
 
@@ -357,10 +357,10 @@ def repeated_step(cfg: PPOConfig, env_params: core.EnvParams, env_state, obs, ac
         o2 = keep(o2, o)
         total = total + jnp.where(ended, 0.0, r)
         return (s2, o2, total, ended | term | trunc), (term & ~ended, trunc & ~ended,
-                                                       info["reason"], ended)
+                                                       info["reason"])
 
     zeros = jnp.zeros(obs.shape[0])
-    (state2, obs2, reward, _), (term, trunc, reason, was_ended) = jax.lax.scan(
+    (state2, obs2, reward, _), (term, trunc, reason) = jax.lax.scan(
         body, (env_state, obs, zeros, jnp.zeros(obs.shape[0], bool)), None,
         length=cfg.action_repeat)
     first = lambda x: jnp.any(x, axis=0)
@@ -368,7 +368,6 @@ def repeated_step(cfg: PPOConfig, env_params: core.EnvParams, env_state, obs, ac
     ends = term | trunc
     which = jnp.where(first(ends), jnp.argmax(ends, axis=0), cfg.action_repeat - 1)
     reason = jnp.take_along_axis(reason, which[None], axis=0)[0]
-    del was_ended
     return obs2, state2, reward, first(term), first(trunc), {"reason": reason}
 
 
