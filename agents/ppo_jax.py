@@ -101,27 +101,41 @@ class PPOConfig:
 
     def check(self) -> None:
         """Raise ValueError naming the first bad field."""
-        positive_ints = ("num_envs", "num_steps", "num_epochs", "num_minibatches",
-                         "episode_steps", "updates_per_call", "action_repeat")
+        positive_ints = (
+            "num_envs",
+            "num_steps",
+            "num_epochs",
+            "num_minibatches",
+            "episode_steps",
+            "updates_per_call",
+            "action_repeat",
+        )
         for name in positive_ints:
             v = getattr(self, name)
             if not (isinstance(v, int) and not isinstance(v, bool) and v >= 1):
                 raise ValueError(f"{name} = {v!r}: must be an integer >= 1")
         if self.batch_size % self.num_minibatches:
-            raise ValueError(f"num_envs x num_steps = {self.batch_size} is not divisible by "
-                             f"num_minibatches = {self.num_minibatches}")
+            raise ValueError(
+                f"num_envs x num_steps = {self.batch_size} is not divisible by "
+                f"num_minibatches = {self.num_minibatches}"
+            )
         for name in ("learning_rate", "clip_eps", "max_grad_norm", "reward_scale"):
             v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and not isinstance(v, bool)
-                    and math.isfinite(v) and v > 0):
+            if not (
+                isinstance(v, (int, float))
+                and not isinstance(v, bool)
+                and math.isfinite(v)
+                and v > 0
+            ):
                 raise ValueError(f"{name} = {v!r}: must be a positive number")
         for name in ("gamma", "gae_lambda"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and 0.0 < v <= 1.0):
                 raise ValueError(f"{name} = {v!r}: must be in (0, 1]")
         if not (isinstance(self.vf_warmup_updates, int) and self.vf_warmup_updates >= 0):
-            raise ValueError(f"vf_warmup_updates = {self.vf_warmup_updates!r}: must be an "
-                             f"integer >= 0")
+            raise ValueError(
+                f"vf_warmup_updates = {self.vf_warmup_updates!r}: must be an integer >= 0"
+            )
         for name in ("vf_coef", "ent_coef", "lateral_shaping_s"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
@@ -225,7 +239,7 @@ def policy_apply(policy: dict, obs, *, activation: str = "tanh"):
     return jnp.clip(mlp_apply(policy["pi"], x, activation), -1.0, 1.0)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def policy_apply_for(activation: str):
     """:func:`policy_apply` with its activation bound (one object per activation, so that
     :func:`f1_env.rollout.rollout` compiles once per architecture)."""
@@ -268,8 +282,9 @@ def ppo_loss(net, batch, cfg: PPOConfig):
     loss = pg_loss + cfg.vf_coef * v_loss - cfg.ent_coef * entropy
     approx_kl = jnp.mean((ratio - 1.0) - (logp - batch["logp"]))
     clip_frac = jnp.mean(jnp.abs(ratio - 1.0) > cfg.clip_eps)
-    return loss, dict(pg_loss=pg_loss, v_loss=v_loss, entropy=entropy, approx_kl=approx_kl,
-                      clip_frac=clip_frac)
+    return loss, dict(
+        pg_loss=pg_loss, v_loss=v_loss, entropy=entropy, approx_kl=approx_kl, clip_frac=clip_frac
+    )
 
 
 # --- Training state and one update ------------------------------------------------------
@@ -288,23 +303,34 @@ class TrainState(NamedTuple):
 
 def make_optimizer(cfg: PPOConfig, total_updates: int):
     n_grad = max(total_updates, 1) * cfg.num_epochs * cfg.num_minibatches
-    lr = (optax.linear_schedule(cfg.learning_rate, 0.0, n_grad) if cfg.anneal_lr
-          else cfg.learning_rate)
-    return optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm),
-                       optax.adam(lr, eps=1e-5))
+    lr = (
+        optax.linear_schedule(cfg.learning_rate, 0.0, n_grad)
+        if cfg.anneal_lr
+        else cfg.learning_rate
+    )
+    return optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.adam(lr, eps=1e-5))
 
 
 def init_state(key, cfg: PPOConfig, env_params: core.EnvParams, total_updates: int):
     k_net, k_env, key = jax.random.split(key, 3)
     net = init_network(k_net, cfg)
     opt_state = make_optimizer(cfg, total_updates).init(net)
-    obs, env_state = jax.vmap(core.reset, (0, None))(
-        jax.random.split(k_env, cfg.num_envs), env_params)
+    obs, env_state = jax.vmap(core.reset, (0, core.params_axis(env_params)))(
+        jax.random.split(k_env, cfg.num_envs), env_params
+    )
     stats = obs_stats_init()
     if cfg.normalize_obs:
         stats = obs_stats_update(stats, obs)
-    return TrainState(net, opt_state, stats, env_state, obs,
-                      jnp.zeros(cfg.num_envs, jnp.int32), key, jnp.zeros((), jnp.int32))
+    return TrainState(
+        net,
+        opt_state,
+        stats,
+        env_state,
+        obs,
+        jnp.zeros(cfg.num_envs, jnp.int32),
+        key,
+        jnp.zeros((), jnp.int32),
+    )
 
 
 def _env_step(cfg: PPOConfig, env_params: core.EnvParams, net, stats, carry, key):
@@ -318,51 +344,64 @@ def _env_step(cfg: PPOConfig, env_params: core.EnvParams, net, stats, carry, key
     noise = jax.random.normal(k_act, mean.shape)
     action = mean + jnp.exp(net["log_std"]) * noise
     logp = gaussian_log_prob(mean, net["log_std"], action)
-    obs2, state2, reward, term, trunc, info = repeated_step(cfg, env_params, env_state, obs,
-                                                           action)
+    obs2, state2, reward, term, trunc, info = repeated_step(cfg, env_params, env_state, obs, action)
     episode_t = episode_t + 1
     trunc = trunc | (~term & (episode_t >= cfg.episode_steps))
     done = term | trunc
     next_value = mlp_apply(net["vf"], (obs2 - offset) / scale, cfg.activation)[..., 0]
     shaping = cfg.gamma * lateral_potential(obs2, cfg) - lateral_potential(obs, cfg)
-    obs_r, state_r = jax.vmap(core.reset, (0, None))(
-        jax.random.split(k_reset, obs.shape[0]), env_params)
+    obs_r, state_r = jax.vmap(core.reset, (0, core.params_axis(env_params)))(
+        jax.random.split(k_reset, obs.shape[0]), env_params
+    )
     pick = lambda new, old: jnp.where(done.reshape(done.shape + (1,) * (new.ndim - 1)), new, old)
     env_state = jax.tree_util.tree_map(pick, state_r, state2)
     obs_next = pick(obs_r, obs2)
     episode_t = jnp.where(done, 0, episode_t)
-    transition = dict(obs=x, raw_obs=obs, action=action, logp=logp, value=value,
-                      next_value=next_value, reward=(reward + shaping) * cfg.reward_scale,
-                      env_reward=reward,
-                      terminal=term.astype(jnp.float32), done=done.astype(jnp.float32),
-                      completed=(info["reason"] == core.LAP_COMPLETED) & term,
-                      crashed=term & (info["reason"] != core.LAP_COMPLETED))
+    transition = dict(
+        obs=x,
+        raw_obs=obs,
+        action=action,
+        logp=logp,
+        value=value,
+        next_value=next_value,
+        reward=(reward + shaping) * cfg.reward_scale,
+        env_reward=reward,
+        terminal=term.astype(jnp.float32),
+        done=done.astype(jnp.float32),
+        completed=(info["reason"] == core.LAP_COMPLETED) & term,
+        crashed=term & (info["reason"] != core.LAP_COMPLETED),
+    )
     return (env_state, obs_next, episode_t), transition
 
 
 def repeated_step(cfg: PPOConfig, env_params: core.EnvParams, env_state, obs, action):
     """``action`` held for ``cfg.action_repeat`` steps of every env (batched): the rewards
     summed, an env that ends on the way frozen there. Returns what ``core.step`` returns."""
-    step = jax.vmap(core.step, (None, 0, 0, None))
+    step = jax.vmap(core.step, (None, 0, 0, core.params_axis(env_params)))
     if cfg.action_repeat == 1:
         return step(None, env_state, to_env_action(cfg, env_params, obs, action), env_params)
 
     def body(carry, _):
         state, o, total, ended = carry
-        o2, s2, r, term, trunc, info = step(None, state, to_env_action(cfg, env_params, o,
-                                                                       action), env_params)
-        keep = lambda new, old: jnp.where(ended.reshape(ended.shape + (1,) * (new.ndim - 1)),
-                                          old, new)
+        o2, s2, r, term, trunc, info = step(
+            None, state, to_env_action(cfg, env_params, o, action), env_params
+        )
+        keep = lambda new, old: jnp.where(
+            ended.reshape(ended.shape + (1,) * (new.ndim - 1)), old, new
+        )
         s2 = jax.tree_util.tree_map(keep, s2, state)
         o2 = keep(o2, o)
         total = total + jnp.where(ended, 0.0, r)
-        return (s2, o2, total, ended | term | trunc), (term & ~ended, trunc & ~ended,
-                                                       info["reason"])
+        return (s2, o2, total, ended | term | trunc), (
+            term & ~ended,
+            trunc & ~ended,
+            info["reason"],
+        )
 
     zeros = jnp.zeros(obs.shape[0])
     (state2, obs2, reward, _), (term, trunc, reason) = jax.lax.scan(
-        body, (env_state, obs, zeros, jnp.zeros(obs.shape[0], bool)), None,
-        length=cfg.action_repeat)
+        body, (env_state, obs, zeros, jnp.zeros(obs.shape[0], bool)), None, length=cfg.action_repeat
+    )
     first = lambda x: jnp.any(x, axis=0)
     # The reason of the step that ended the episode (the last step's when none did).
     ends = term | trunc
@@ -378,7 +417,9 @@ def to_env_action(cfg: PPOConfig, env_params: core.EnvParams, obs, action):
         return action
     from agents.actions import env_action
 
-    return jax.vmap(lambda o, u: env_action(cfg.driver, o, u, env_params.vehicle))(obs, action)
+    return jax.vmap(
+        lambda o, u, v: env_action(cfg.driver, o, u, v), (0, 0, core.params_axis(env_params))
+    )(obs, action, env_params.vehicle)
 
 
 _N_INDEX = core.OBS_NAMES.index("n")
@@ -389,16 +430,25 @@ def lateral_potential(obs, cfg: PPOConfig):
     return -cfg.lateral_shaping_s * obs[..., _N_INDEX] ** 2
 
 
-def update_step(cfg: PPOConfig, env_params: core.EnvParams, total_updates: int,
-                ts: TrainState, _=None):
+def update_step(
+    cfg: PPOConfig, env_params: core.EnvParams, total_updates: int, ts: TrainState, _=None
+):
     """One PPO iteration: collect ``num_steps`` x ``num_envs``, then the epochs of updates."""
     optimizer = make_optimizer(cfg, total_updates)
     key, k_roll, k_perm = jax.random.split(ts.key, 3)
     step = functools.partial(_env_step, cfg, env_params, ts.net, ts.stats)
     (env_state, obs, episode_t), traj = jax.lax.scan(
-        step, (ts.env_state, ts.obs, ts.episode_t), jax.random.split(k_roll, cfg.num_steps))
-    adv, target = gae(traj["reward"], traj["value"], traj["next_value"], traj["terminal"],
-                      traj["done"], cfg.gamma, cfg.gae_lambda)
+        step, (ts.env_state, ts.obs, ts.episode_t), jax.random.split(k_roll, cfg.num_steps)
+    )
+    adv, target = gae(
+        traj["reward"],
+        traj["value"],
+        traj["next_value"],
+        traj["terminal"],
+        traj["done"],
+        cfg.gamma,
+        cfg.gae_lambda,
+    )
     flat = lambda x: x.reshape((cfg.batch_size,) + x.shape[2:])
     data = {k: flat(traj[k]) for k in ("obs", "action", "logp")}
     data.update(adv=flat(adv), target=flat(target))
@@ -407,23 +457,27 @@ def update_step(cfg: PPOConfig, env_params: core.EnvParams, total_updates: int,
         net, opt_state = carry
         perm = jax.random.permutation(k, cfg.batch_size)
         mb = jax.tree_util.tree_map(
-            lambda x: x[perm].reshape((cfg.num_minibatches, -1) + x.shape[1:]), data)
+            lambda x: x[perm].reshape((cfg.num_minibatches, -1) + x.shape[1:]), data
+        )
 
         def minibatch(carry, batch):
             net, opt_state = carry
             (_, aux), grads = jax.value_and_grad(ppo_loss, has_aux=True)(net, batch, cfg)
             if cfg.vf_warmup_updates:
                 hold = ts.update < cfg.vf_warmup_updates
-                held = jax.tree_util.tree_map(lambda g: jnp.where(hold, 0.0, g),
-                                              {"pi": grads["pi"], "log_std": grads["log_std"]})
+                held = jax.tree_util.tree_map(
+                    lambda g: jnp.where(hold, 0.0, g),
+                    {"pi": grads["pi"], "log_std": grads["log_std"]},
+                )
                 grads = {**grads, **held}
             updates, opt_state = optimizer.update(grads, opt_state, net)
             return (optax.apply_updates(net, updates), opt_state), aux
 
         return jax.lax.scan(minibatch, (net, opt_state), mb)
 
-    (net, opt_state), aux = jax.lax.scan(epoch, (ts.net, ts.opt_state),
-                                         jax.random.split(k_perm, cfg.num_epochs))
+    (net, opt_state), aux = jax.lax.scan(
+        epoch, (ts.net, ts.opt_state), jax.random.split(k_perm, cfg.num_epochs)
+    )
     stats = ts.stats
     if cfg.normalize_obs:
         stats = obs_stats_update(stats, flat(traj["raw_obs"]))
@@ -436,25 +490,35 @@ def update_step(cfg: PPOConfig, env_params: core.EnvParams, total_updates: int,
         crash_frac=traj["crashed"].sum() / episodes,
         speed_mps=(traj["raw_obs"][..., 0] * core.SPEED_SCALE_MPS).mean(),
         value=traj["value"].mean(),
-        std=jnp.exp(net["log_std"]).mean())
+        std=jnp.exp(net["log_std"]).mean(),
+    )
     new = TrainState(net, opt_state, stats, env_state, obs, episode_t, key, ts.update + 1)
     return new, metrics
 
 
-def make_train_chunk(cfg: PPOConfig, env_params: core.EnvParams, total_updates: int,
-                     num_seeds: int):
+def make_train_chunk(
+    cfg: PPOConfig, env_params: core.EnvParams, total_updates: int, num_seeds: int
+):
     """``chunk(states) -> (states, metrics)``: ``cfg.updates_per_call`` PPO iterations for
     every seed (leading axis), jitted (the input states are donated)."""
 
     def chunk(ts):
-        return jax.lax.scan(functools.partial(update_step, cfg, env_params, total_updates), ts,
-                            None, length=cfg.updates_per_call)
+        return jax.lax.scan(
+            functools.partial(update_step, cfg, env_params, total_updates),
+            ts,
+            None,
+            length=cfg.updates_per_call,
+        )
 
     return jax.jit(jax.vmap(chunk), donate_argnums=0)
 
 
-def make_init(cfg: PPOConfig, env_params: core.EnvParams, total_updates: int,
-              initial: list[tuple[dict, ObsStats]] | None = None):
+def make_init(
+    cfg: PPOConfig,
+    env_params: core.EnvParams,
+    total_updates: int,
+    initial: list[tuple[dict, ObsStats]] | None = None,
+):
     """``init(keys) -> states``: one training state per key, stacked on a leading seed axis.
     ``initial`` (one ``(net, stats)`` per key, e.g. from :func:`from_sb3`) replaces the fresh
     networks; the log std stays ``cfg.log_std_init`` (the config sets the exploration).
@@ -468,10 +532,13 @@ def make_init(cfg: PPOConfig, env_params: core.EnvParams, total_updates: int,
     def start_from(ts: TrainState, net: dict, stats: ObsStats) -> TrainState:
         net = dict(jax.tree_util.tree_map(jnp.asarray, net), log_std=ts.net["log_std"])
         if jax.tree_util.tree_structure(net) != jax.tree_util.tree_structure(ts.net) or any(
-                a.shape != b.shape for a, b in zip(jax.tree_util.tree_leaves(net),
-                                                   jax.tree_util.tree_leaves(ts.net))):
-            raise ValueError("the initial networks' layout differs from the config's "
-                             f"(pi_hidden {list(cfg.pi_hidden)}, vf_hidden {list(cfg.vf_hidden)})")
+            a.shape != b.shape
+            for a, b in zip(jax.tree_util.tree_leaves(net), jax.tree_util.tree_leaves(ts.net))
+        ):
+            raise ValueError(
+                "the initial networks' layout differs from the config's "
+                f"(pi_hidden {list(cfg.pi_hidden)}, vf_hidden {list(cfg.vf_hidden)})"
+            )
         return ts._replace(net=net, opt_state=optimizer.init(net), stats=stats)
 
     def init(keys):
@@ -546,9 +613,12 @@ def sb3_policy_kwargs(cfg: PPOConfig) -> dict:
     import torch.nn as nn
 
     act = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU, "silu": nn.SiLU}[cfg.activation]
-    return dict(net_arch=dict(pi=list(cfg.pi_hidden), vf=list(cfg.vf_hidden)),
-                activation_fn=act, log_std_init=float(np.mean(cfg.log_std_init)),
-                ortho_init=True)
+    return dict(
+        net_arch=dict(pi=list(cfg.pi_hidden), vf=list(cfg.vf_hidden)),
+        activation_fn=act,
+        log_std_init=float(np.mean(cfg.log_std_init)),
+        ortho_init=True,
+    )
 
 
 def to_sb3(net: dict, stats: ObsStats, cfg: PPOConfig, env, sb3_kwargs: dict | None = None):
@@ -559,16 +629,26 @@ def to_sb3(net: dict, stats: ObsStats, cfg: PPOConfig, env, sb3_kwargs: dict | N
 
     offset, scale = (np.asarray(x, np.float64) for x in obs_scale(stats))
     net = jax.tree_util.tree_map(lambda x: np.asarray(x, np.float64), net)
-    model = PPO("MlpPolicy", env, device="cpu", policy_kwargs=sb3_policy_kwargs(cfg),
-                gamma=cfg.gamma, gae_lambda=cfg.gae_lambda, clip_range=cfg.clip_eps,
-                ent_coef=cfg.ent_coef, vf_coef=cfg.vf_coef, max_grad_norm=cfg.max_grad_norm,
-                n_epochs=cfg.num_epochs, learning_rate=cfg.learning_rate,
-                **(sb3_kwargs or {}))
+    model = PPO(
+        "MlpPolicy",
+        env,
+        device="cpu",
+        policy_kwargs=sb3_policy_kwargs(cfg),
+        gamma=cfg.gamma,
+        gae_lambda=cfg.gae_lambda,
+        clip_range=cfg.clip_eps,
+        ent_coef=cfg.ent_coef,
+        vf_coef=cfg.vf_coef,
+        max_grad_norm=cfg.max_grad_norm,
+        n_epochs=cfg.num_epochs,
+        learning_rate=cfg.learning_rate,
+        **(sb3_kwargs or {}),
+    )
     pol = model.policy
-    pairs = [(pol.mlp_extractor.policy_net, pol.action_net, folded_layers(net["pi"], offset,
-                                                                          scale)),
-             (pol.mlp_extractor.value_net, pol.value_net, folded_layers(net["vf"], offset,
-                                                                        scale))]
+    pairs = [
+        (pol.mlp_extractor.policy_net, pol.action_net, folded_layers(net["pi"], offset, scale)),
+        (pol.mlp_extractor.value_net, pol.value_net, folded_layers(net["vf"], offset, scale)),
+    ]
     with torch.no_grad():
         for body, head, layers in pairs:
             linears = [m for m in body if isinstance(m, torch.nn.Linear)] + [head]
@@ -592,15 +672,29 @@ def from_sb3(model) -> tuple[dict, ObsStats, dict]:
     extractor = getattr(policy, "mlp_extractor", None)
     if extractor is None or not hasattr(policy, "action_net"):
         raise ValueError(f"{type(model).__name__}: not an SB3 PPO MlpPolicy model")
-    names = {nn_cls.__name__: key for key, nn_cls in
-             (("tanh", torch.nn.Tanh), ("relu", torch.nn.ReLU), ("elu", torch.nn.ELU),
-              ("silu", torch.nn.SiLU))}
+    names = {
+        nn_cls.__name__: key
+        for key, nn_cls in (
+            ("tanh", torch.nn.Tanh),
+            ("relu", torch.nn.ReLU),
+            ("elu", torch.nn.ELU),
+            ("silu", torch.nn.SiLU),
+        )
+    }
 
     def layers(body, head):
         linears = [m for m in body if isinstance(m, torch.nn.Linear)] + [head]
         acts = {type(m).__name__ for m in body if not isinstance(m, torch.nn.Linear)}
-        return ([{"w": jnp.asarray(m.weight.detach().numpy().T),
-                  "b": jnp.asarray(m.bias.detach().numpy())} for m in linears], acts)
+        return (
+            [
+                {
+                    "w": jnp.asarray(m.weight.detach().numpy().T),
+                    "b": jnp.asarray(m.bias.detach().numpy()),
+                }
+                for m in linears
+            ],
+            acts,
+        )
 
     pi, pi_acts = layers(extractor.policy_net, policy.action_net)
     vf, vf_acts = layers(extractor.value_net, policy.value_net)
@@ -612,9 +706,11 @@ def from_sb3(model) -> tuple[dict, ObsStats, dict]:
     log_std = jnp.asarray(policy.log_std.detach().numpy())
     n = core.OBS_SIZE
     stats = ObsStats(jnp.asarray(1e6), jnp.zeros(n), jnp.full(n, 1.0 - OBS_VAR_EPS))
-    layout = dict(pi_hidden=tuple(int(l["w"].shape[1]) for l in pi[:-1]),
-                  vf_hidden=tuple(int(l["w"].shape[1]) for l in vf[:-1]),
-                  activation=names[next(iter(acts))])
+    layout = dict(
+        pi_hidden=tuple(int(l["w"].shape[1]) for l in pi[:-1]),
+        vf_hidden=tuple(int(l["w"].shape[1]) for l in vf[:-1]),
+        activation=names[next(iter(acts))],
+    )
     return {"pi": pi, "vf": vf, "log_std": log_std}, stats, layout
 
 

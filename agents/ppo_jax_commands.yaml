@@ -5,8 +5,8 @@
 # and a steering offset of 0.1 u_steer of the lock. The fresh command policy outputs zero: it
 # starts as the QSS driver on the centreline (50.25 s on seed_sector) and RL moves the line
 # and the pace. Exploration noise moves targets, which the driver's feedback filters, so it
-# does not throw the car off at 300 km/h. The driver is part of the env for training; a
-# standard SB3 driver is distilled from the result (agents/distill.py).
+# does not throw the car off at 300 km/h. The exported SB3 model records its action map
+# (f1lap_driver: qss), and agents.learned drives the QSS driver with its commands.
 
 ppo:
   F1Lap-v0:

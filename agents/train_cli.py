@@ -78,7 +78,7 @@ class Args:
         metadata={
             "help": "hyperparameter YAML, keyed by algorithm then env id (default: "
             "agents/hyperparams.yaml, agents/finetune.yaml with --warm-start qss, "
-            "agents/ppo_jax.yaml with --backend jax)"
+            "agents/ppo_jax.yaml or agents/sac_jax.yaml with --backend jax)"
         },
     )
     warm_start: str = dataclasses.field(
@@ -184,8 +184,10 @@ def _check_args(args: Args) -> None:
     if args.track not in tracks.names():
         raise UsageError(f"unknown track {args.track!r}; known: {', '.join(tracks.names())}")
     if args.backend == "jax":
-        if args.algo != "ppo":
-            raise UsageError(f"--backend jax trains ppo only; use --backend sb3 for {args.algo}")
+        if args.init is not None and args.algo != "ppo":
+            raise UsageError(
+                f"--init is for --algo ppo; the jax {args.algo.upper()} starts from a fresh policy"
+            )
         if args.warm_start != "none":
             raise UsageError(
                 "--warm-start is for --backend sb3; the jax backend starts from a fresh "
@@ -327,7 +329,7 @@ def _main_jax(args: Args) -> int:
 
     seeds = args.seeds or [args.seed]
     tag = f"seed{seeds[0]}" if len(seeds) == 1 else "seeds" + "-".join(map(str, seeds))
-    out = args.out or ROOT / "runs" / f"ppo_jax_{args.track}_{tag}"
+    out = args.out or ROOT / "runs" / f"{args.algo}_jax_{args.track}_{tag}"
     _check_writable(out)
     try:
         jax_run.run(
@@ -346,6 +348,7 @@ def _main_jax(args: Args) -> int:
             verbose=args.verbose,
             num_envs=args.n_envs,
             init=args.init,
+            algo=args.algo,
         )
     except jax_run.RunError as exc:
         raise UsageError(str(exc)) from None
@@ -356,7 +359,11 @@ def _main_jax(args: Args) -> int:
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     if args.config is None and args.backend == "jax":
-        name = "ppo_jax.yaml" if args.init is None else "ppo_jax_finetune.yaml"
+        from agents.jax_run import DEFAULT_CONFIGS
+
+        name = DEFAULT_CONFIGS[args.algo]
+        if args.init is not None:
+            name = "ppo_jax_finetune.yaml"
         args.config = ROOT / "agents" / name
     if args.config is None:
         name = "finetune.yaml" if args.warm_start == "qss" else "hyperparams.yaml"

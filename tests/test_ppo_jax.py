@@ -486,7 +486,7 @@ def test_jax_resume_continues_the_run(jax_run, tmp_path):
         (["--backend", "tpu"], "invalid choice: 'tpu'"),
         (["--backend", "jax", "--seeds", "0", "one"], "invalid int value: 'one'"),
         (["--backend", "jax", "--seeds", "1", "1"], "repeated seed"),
-        (["--backend", "jax", "--algo", "sac"], "trains ppo only"),
+        (["--backend", "jax", "--algo", "sac", "--init", "RUN"], "--init is for --algo ppo"),
         (["--backend", "jax", "--warm-start", "qss"], "--warm-start is for --backend sb3"),
         (["--backend", "sb3", "--seeds", "0", "1"], "--seeds is for --backend jax"),
         (["--backend", "jax", "--resume", "RUN/final_model.zip"], "SB3 checkpoint"),

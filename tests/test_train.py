@@ -309,7 +309,11 @@ def test_ship_bad_input_exits_2_and_leaves_the_shipped_drivers(args, message):
 @pytest.mark.parametrize(
     "script, args, message",
     [
-        ("f1lap-train", ["--algo", "sac", "--backend", "jax"], "trains ppo only"),
+        (
+            "f1lap-train",
+            ["--algo", "sac", "--backend", "jax", "--init", "."],
+            "--init is for --algo ppo",
+        ),
         ("f1lap-evaluate", ["--track", "nowhere"], "unknown track"),
     ],
 )

@@ -126,8 +126,13 @@ def make_params(
     dtype=None,
     start="line",
     crash_forfeit="to_go",
+    track_data=None,
 ) -> EnvParams:
     """Build :class:`EnvParams` for ``track`` (a :class:`f1_env.track.Track`).
+
+    ``profile`` and ``track_data`` replace the QSS reference and the lookup arrays computed
+    from ``track`` (:func:`make_params_set` passes those of a set of tracks on one grid
+    size).
 
     ``off_track_margin_m``: the episode ends off track when the car's centre is more than
     this beyond an edge (1 m, the car's half width: the inner wheels still on the edge line);
@@ -231,7 +236,7 @@ def make_params(
     ref_lap = float(profile.lap_time_s)
     return EnvParams(
         vehicle=vehicle,
-        track=TrackData.from_track(track, dtype),
+        track=TrackData.from_track(track, dtype) if track_data is None else track_data,
         ref_speed_mps=f(profile.speed_mps),
         ref_time_s=f(profile.time_s),
         ref_lap_time_s=f(ref_lap),
@@ -249,6 +254,61 @@ def make_params(
         start=start,
         crash_forfeit=crash_forfeit,
     )
+
+
+def make_params_set(
+    tracks, vehicle: VehicleParams | None = None, *, n_points=None, dtype=None, **options
+) -> EnvParams:
+    """:class:`EnvParams` of a set of tracks, stacked: every array has a leading axis of one
+    entry per track, so that ``jax.vmap(step, (None, 0, 0, 0))`` runs env ``k`` on track
+    ``k`` (see :func:`params_axis`).
+
+    The tracks (all circuits, or all open) are resampled to grids of one size, ``n_points``
+    (default: the largest track's), so that they stack; their QSS references are computed
+    together on those grids in one vmapped program
+    (:func:`f1_env.reference.qss.speed_profile_set`). ``options`` are those of
+    :func:`make_params`, the same for every track.
+    """
+    tracks = list(tracks)
+    if not tracks:
+        raise ValueError("tracks: need at least one track")
+    if len({t.closed for t in tracks}) != 1:
+        raise ValueError("tracks: circuits and open tracks cannot share a set")
+    n = max(t.s_m.size for t in tracks) if n_points is None else n_points
+    if not (isinstance(n, (int, np.integer)) and not isinstance(n, bool) and n >= 2):
+        raise ValueError(f"n_points = {n_points!r}: must be an integer >= 2")
+    vehicle = VehicleParams() if vehicle is None else vehicle
+    dtype = dtype or jnp.asarray(0.0).dtype
+    datas = [
+        td if td.curvature_1pm.shape[0] == n else trackdata.resample(td, int(n))
+        for td in (TrackData.from_track(t, dtype) for t in tracks)
+    ]
+    closed = tracks[0].closed
+    starts = None if closed else [t.start_speed_mps for t in tracks]
+    profiles = qss.speed_profile_set(
+        jnp.stack([d.curvature_1pm for d in datas]),
+        jnp.stack([d.ds_m for d in datas]),
+        vehicle,
+        closed=closed,
+        start_speeds_mps=starts,
+    )
+    params = [
+        make_params(t, vehicle, dtype=dtype, track_data=d,
+                    profile=jax.tree_util.tree_map(lambda x, k=k: x[k], profiles), **options)
+        for k, (t, d) in enumerate(zip(tracks, datas))
+    ]  # fmt: skip
+    return jax.tree_util.tree_map(lambda *x: jnp.stack(x), *params)
+
+
+def params_axis(params: EnvParams):
+    """0 for stacked params (:func:`make_params_set`, one entry per env), None for one
+    track's: the ``in_axes`` of ``params`` in a ``vmap`` over envs."""
+    return 0 if jnp.ndim(params.ref_lap_time_s) == 1 else None
+
+
+def params_of(params: EnvParams, k: int) -> EnvParams:
+    """Track ``k``'s params from stacked ones."""
+    return jax.tree_util.tree_map(lambda x: x[k], params)
 
 
 # ----------------------------------------------------------------------------------------------

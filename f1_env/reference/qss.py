@@ -55,6 +55,7 @@ brake-torque limit, no rear-only traction), with the same engine map and drag.
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -481,6 +482,42 @@ def speed_profile(
     ds = jnp.asarray(track.ds_m, dtype)
     start = None if track.closed else float(track.start_speed_mps)
     return _profile(kappa, ds, params, track.closed, start, model, float(gear_blend_rpm))
+
+
+def speed_profile_set(
+    kappa, ds_m, params=None, *, closed, start_speeds_mps=None, model="axle"
+) -> SpeedProfile:
+    """The QSS references of a set of tracks on grids of one size, in one vmapped program.
+
+    Args:
+      kappa: curvature (K, N) of K tracks on uniform grids of N points each.
+      ds_m: grid spacings (K,).
+      params: :class:`f1_env.VehicleParams`; default ``VehicleParams()``.
+      closed: whether the tracks are circuits (all alike).
+      start_speeds_mps: (K,) standing speeds of open tracks; None for circuits.
+    Returns a :class:`SpeedProfile` whose arrays have a leading axis of size K; track k's
+    is :func:`speed_profile` of a track with that grid.
+    """
+    params = VehicleParams() if params is None else params
+    if not isinstance(params, VehicleParams):
+        raise TypeError(f"params must be a VehicleParams, got {type(params).__name__}")
+    kappa = jnp.asarray(kappa)
+    ds = jnp.asarray(ds_m, kappa.dtype)
+    if closed:
+        return _profile_set(kappa, ds, params, True, None, model)
+    if start_speeds_mps is None:
+        raise ValueError("start_speeds_mps: required for open tracks")
+    return _profile_set(kappa, ds, params, False, jnp.asarray(start_speeds_mps, kappa.dtype), model)
+
+
+@functools.partial(jax.jit, static_argnames=("closed", "model"))
+def _profile_set(kappa, ds, params, closed, starts, model):
+    def one(k, d, st):
+        return _profile_impl(k, d, params, closed, st, model)
+
+    if closed:
+        return jax.vmap(lambda k, d: one(k, d, None))(kappa, ds)
+    return jax.vmap(one)(kappa, ds, starts)
 
 
 def lap_time(track, params=None, *, model="axle", gear_blend_rpm=GEAR_BLEND_RPM) -> jax.Array:

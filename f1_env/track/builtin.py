@@ -68,8 +68,16 @@ from __future__ import annotations
 import functools
 
 from f1_env.track.geometry import Track
+from f1_env.track.procedural import random_track  # f1_env.tracks.random_track
 
-__all__ = ["GP_CIRCUIT_CORNERS", "SEED_SECTOR_CORNERS", "SHORT_CIRCUIT_CORNERS", "get", "names"]
+__all__ = [
+    "GP_CIRCUIT_CORNERS",
+    "SEED_SECTOR_CORNERS",
+    "SHORT_CIRCUIT_CORNERS",
+    "get",
+    "names",
+    "random_track",
+]
 
 HALF_WIDTH_M = 6.0
 """Half width [m] of every built-in track (12 m wide)."""

@@ -67,3 +67,18 @@ def curvature(td: TrackData, s_m):
 def half_widths(td: TrackData, s_m):
     """(left, right) half-widths [m] at progress ``s_m``."""
     return sample(td, td.half_width_left_m, s_m), sample(td, td.half_width_right_m, s_m)
+
+
+def resample(td: TrackData, n_points: int) -> TrackData:
+    """``td`` on a uniform grid of ``n_points`` points over the same length: curvature and
+    half-widths are :func:`sample`-d there, so lookups at the new grid points return what
+    they returned before."""
+    s = jnp.linspace(0.0, td.length_m, n_points, dtype=td.curvature_1pm.dtype)
+    return TrackData(
+        curvature_1pm=sample(td, td.curvature_1pm, s),
+        half_width_left_m=sample(td, td.half_width_left_m, s),
+        half_width_right_m=sample(td, td.half_width_right_m, s),
+        ds_m=td.length_m / (n_points - 1),
+        length_m=td.length_m,
+        closed=td.closed,
+    )

@@ -1,0 +1,37 @@
+# Hyperparameters of train.py --backend jax --algo sac (agents/sac_jax.py): SAC whose policy
+# commands the QSS driver, as agents/ppo_jax_commands.yaml does for PPO (driver: qss; see
+# agents.qss_driver.commanded_action). Its action (u_line, u_speed, u_steer) in (-1, 1)^3
+# sets the driver's lateral target n* = 6 m u_line, its speed target (1 + 0.1 u_speed) x the
+# reference and a steering offset of 0.1 u_steer of the lock. The fresh actor's mean is zero:
+# it starts as the QSS driver on the centreline (50.25 s on seed_sector).
+
+sac:
+  F1Lap-v0:
+    n_timesteps: 20000000
+    env_kwargs:
+      start: anywhere
+      crash_forfeit: gain
+      crash_penalty_s: 10.0
+      randomize_start: true
+      off_track_margin_m: -1.0   # the whole car on the road, as for the PPO command policy
+    driver: qss
+    action_repeat: 10        # a command holds for 0.2 s
+    num_envs: 64             # transitions per iteration
+    gradient_steps: 8        # one update per 8 transitions
+    batch_size: 256
+    buffer_size: 262144
+    learning_starts: 8192
+    learning_rate: 3.0e-4
+    gamma: 0.98              # per 0.2 s decision, a 10 s horizon
+    tau: 0.005
+    init_alpha: 0.01
+    target_entropy: -6.0     # std ~0.05 of each command (before the tanh)
+    reward_scale: 10.0
+    max_grad_norm: 10.0
+    pi_hidden: [256, 256]
+    qf_hidden: [256, 256]
+    log_std_init: [-2.0, -2.0, -3.0]
+    initial_action: [0.0, 0.0, 0.0]
+    episode_steps: 100       # decisions: 20 s
+    normalize_obs: true
+    updates_per_call: 200

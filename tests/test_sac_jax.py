@@ -1,0 +1,233 @@
+"""The JAX SAC backend: the squashed Gaussian and the soft Bellman target against independent
+derivations, the replay buffer, the critics' warm-up, the SB3 export, and ``train.py
+--backend jax --algo sac`` end to end on a tiny budget."""
+
+import dataclasses
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from agents import sac_jax
+from f1_env import core, tracks
+from tests.test_ppo_jax import ROOT, run_script
+
+TINY = sac_jax.SACConfig(num_envs=8, gradient_steps=2, batch_size=16, buffer_size=64,
+                         learning_starts=16, pi_hidden=(16, 16), qf_hidden=(16, 16),
+                         updates_per_call=4)  # fmt: skip
+
+
+def perturbed(net, scale=0.3):
+    """Non-trivial weights (the fresh heads are nearly zero)."""
+    return jax.tree_util.tree_map(
+        lambda x: x + scale * jax.random.normal(jax.random.PRNGKey(x.size), x.shape), net
+    )
+
+
+def test_squashed_gaussian_log_prob_matches_torch_distributions():
+    import torch
+    from torch.distributions import Normal, TanhTransform, TransformedDistribution
+
+    net = perturbed(sac_jax.init_networks(jax.random.PRNGKey(0), TINY))
+    x = jax.random.normal(jax.random.PRNGKey(1), (200, core.OBS_SIZE))
+    key = jax.random.PRNGKey(2)
+    action, logp = sac_jax.sample_action(net["actor"], x, key)
+    mean, log_std = sac_jax.actor_dist(net["actor"], x)
+    dist = TransformedDistribution(
+        Normal(torch.tensor(np.asarray(mean)), torch.tensor(np.exp(np.asarray(log_std)))),
+        [TanhTransform()],
+    )
+    a = torch.as_tensor(np.asarray(action), dtype=torch.float64).clamp(-1 + 1e-6, 1 - 1e-6)
+    expected = dist.log_prob(a.float()).sum(-1).numpy()
+    keep = np.abs(np.asarray(action)).max(-1) < 0.99  # torch's atanh loses digits at +-1
+    assert keep.sum() > 100
+    np.testing.assert_allclose(np.asarray(logp)[keep], expected[keep], rtol=2e-3, atol=2e-3)
+    assert np.all(np.abs(np.asarray(action)) < 1.0)
+
+
+def test_critic_loss_is_the_soft_bellman_error_of_a_hand_computed_batch():
+    cfg = dataclasses.replace(TINY, gamma=0.9)
+    net = perturbed(sac_jax.init_networks(jax.random.PRNGKey(3), cfg))
+    net["log_alpha"] = jnp.log(0.2)
+    rng = np.random.default_rng(0)
+    batch = dict(obs=jnp.asarray(rng.normal(size=(4, core.OBS_SIZE)), jnp.float32),
+                 action=jnp.asarray(rng.uniform(-1, 1, (4, 3)), jnp.float32),
+                 reward=jnp.array([1.0, -0.5, 0.0, 2.0]),
+                 next_obs=jnp.asarray(rng.normal(size=(4, core.OBS_SIZE)), jnp.float32),
+                 terminal=jnp.array([0.0, 1.0, 0.0, 0.0]))  # fmt: skip
+    key = jax.random.PRNGKey(4)
+    loss, q1 = sac_jax.critic_loss(net, batch, key, cfg)
+
+    def relu_mlp(layers, x):  # a NumPy re-derivation of the MLPs
+        for i, layer in enumerate(layers):
+            x = x @ np.asarray(layer["w"]) + np.asarray(layer["b"])
+            x = np.maximum(x, 0) if i < len(layers) - 1 else x
+        return x[:, 0]
+
+    a_next, logp_next = (
+        np.asarray(v) for v in sac_jax.sample_action(net["actor"], batch["next_obs"], key)
+    )
+    xa_next = np.concatenate([np.asarray(batch["next_obs"]), a_next], 1)
+    q_next = np.minimum(*(relu_mlp(t, xa_next) for t in net["targets"]))
+    target = np.asarray(batch["reward"]) + 0.9 * (1 - np.asarray(batch["terminal"])) * (
+        q_next - 0.2 * logp_next
+    )
+    xa = np.concatenate([np.asarray(batch["obs"]), np.asarray(batch["action"])], 1)
+    q = [relu_mlp(c, xa) for c in net["critics"]]
+    expected = 0.5 * sum(np.mean((qi - target) ** 2) for qi in q)
+    np.testing.assert_allclose(float(loss), expected, rtol=1e-5)
+    np.testing.assert_allclose(np.asarray(q1), q[0], rtol=1e-5, atol=1e-6)
+
+
+def test_config_rejects_bad_values():
+    for kw, name in [
+        (dict(buffer_size=100, num_envs=64), "buffer_size"),
+        (dict(learning_starts=10**7), "learning_starts"),
+        (dict(tau=0.0), "tau"),
+        (dict(critic_warmup_updates=-1), "critic_warmup_updates"),
+        (dict(driver="autopilot"), "driver"),
+        (dict(qf_hidden=()), "qf_hidden"),
+    ]:
+        with pytest.raises(ValueError, match=name):
+            dataclasses.replace(sac_jax.SACConfig(), **kw).check()
+
+
+# --- Training state ---------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def params():
+    return core.make_params(tracks.get("seed_sector"), start="anywhere", randomize_start=True)
+
+
+def test_fresh_actor_is_the_qss_driver_with_its_noise(params):
+    cfg = sac_jax.SACConfig(log_std_init=(-2.0, -2.0, -3.0))
+    net = sac_jax.init_networks(jax.random.PRNGKey(0), cfg)
+    obs, _ = jax.vmap(core.reset, (0, None))(jax.random.split(jax.random.PRNGKey(1), 64), params)
+    mean, log_std = sac_jax.actor_dist(net["actor"], obs)
+    assert np.abs(np.asarray(mean)).max() < 0.05  # a zero command: the QSS driver
+    np.testing.assert_allclose(np.asarray(log_std).mean(0), [-2.0, -2.0, -3.0], atol=0.05)
+
+
+def test_buffer_wraps_and_critic_warmup_holds_the_actor(params):
+    cfg = dataclasses.replace(TINY, critic_warmup_updates=6)
+    states = sac_jax.make_init(cfg, params)(jax.vmap(jax.random.PRNGKey)(jnp.arange(1)))
+    actor0 = jax.tree_util.tree_map(np.asarray, states.net["actor"])
+    critics0 = jax.tree_util.tree_map(np.asarray, states.net["critics"])
+    chunk = sac_jax.make_train_chunk(cfg, params)
+    states, m = chunk(states)  # 4 iterations, 32 transitions: collect only (16 to start)
+    assert int(states.buffer.filled[0]) == 32 and np.isnan(m["critic_loss"]).all()
+    assert all(np.array_equal(a, b) for a, b in zip(jax.tree_util.tree_leaves(actor0),
+                                                    jax.tree_util.tree_leaves(
+                                                        states.net["actor"])))  # fmt: skip
+    states, m = chunk(states)  # iterations 4-7: updates, the actor held for 4 and 5
+    assert int(states.buffer.filled[0]) == 64 and int(states.buffer.pos[0]) == 0  # wrapped
+    assert np.isfinite(m["critic_loss"]).all()
+    assert not np.array_equal(np.asarray(states.net["critics"][0][0]["w"]), critics0[0][0]["w"])
+    moved = np.asarray(states.net["actor"]["mu"]["w"]) - actor0["mu"]["w"]
+    assert np.abs(moved).max() > 0  # released at iteration 6
+    states, _ = chunk(states)
+    assert int(states.buffer.filled[0]) == 64 and int(states.buffer.pos[0]) == 32
+    # The buffer's last writes are the transitions the envs just made: next_obs is the
+    # observation each env reached (before any reset), from an observation it was in.
+    assert np.isfinite(np.asarray(states.buffer.next_obs)).all()
+
+
+@pytest.mark.slow
+def test_exported_sb3_sac_acts_and_values_exactly_as_the_jax_networks(tmp_path):
+    import torch
+    from stable_baselines3 import SAC
+
+    from f1_env.env import F1LapEnv
+
+    cfg = dataclasses.replace(TINY, pi_hidden=(32, 32), qf_hidden=(24, 24))
+    net = perturbed(sac_jax.init_networks(jax.random.PRNGKey(5), cfg))
+    rng = np.random.default_rng(1)
+    raw = rng.normal(0.3, 2.0, (1000, core.OBS_SIZE)).astype(np.float32)
+    from agents.ppo_jax import obs_scale, obs_stats_init, obs_stats_update
+
+    stats = obs_stats_update(obs_stats_init(), jnp.asarray(raw[:500]))
+    env = F1LapEnv("seed_sector")
+    path = tmp_path / "sac.zip"
+    sac_jax.to_sb3(net, stats, cfg, env).save(path)
+    model = SAC.load(path, device="cpu")
+    sb3_actions, _ = model.predict(raw, deterministic=True)
+    policy = sac_jax.acting_policy(net, stats)
+    jax_actions = jax.vmap(lambda o: sac_jax.policy_apply(policy, o))(jnp.asarray(raw))
+    np.testing.assert_allclose(sb3_actions, np.asarray(jax_actions), atol=2e-5)
+    assert np.abs(np.asarray(jax_actions)).max() > 0.5  # the test sees real actions
+    actions = rng.uniform(-1, 1, (50, 3)).astype(np.float32)
+    offset, scale = obs_scale(stats)
+    x = (jnp.asarray(raw[:50]) - offset) / scale
+    for critic, key in ((model.critic, "critics"), (model.critic_target, "targets")):
+        with torch.no_grad():
+            q_sb3 = [q.numpy()[:, 0] for q in critic(torch.as_tensor(raw[:50]),
+                                                      torch.as_tensor(actions))]  # fmt: skip
+        q_jax = sac_jax.q_values(net[key], x, jnp.asarray(actions))
+        for a, b in zip(q_sb3, q_jax):
+            np.testing.assert_allclose(a, np.asarray(b), rtol=1e-4, atol=1e-4)
+    assert float(model.log_ent_coef.detach()[0]) == pytest.approx(float(net["log_alpha"]))
+    env.close()
+
+
+# --- train.py end to end ----------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def sac_run(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("sacrun")
+    config = folder / "sac_tiny.yaml"
+    config.write_text(
+        (ROOT / "agents" / "sac_jax.yaml")
+        .read_text()
+        .replace("buffer_size: 262144", "buffer_size: 1024")
+        .replace("learning_starts: 8192", "learning_starts: 128")
+        .replace("updates_per_call: 200", "updates_per_call: 8")
+        .replace("critic_warmup_updates: 2500", "critic_warmup_updates: 4")
+    )
+    out = folder / "sac"
+    proc = run_script(
+        "train.py", "--algo", "sac", "--backend", "jax", "--config", config, "--seeds", 0, 1,
+        "--n-envs", 16, "--timesteps", 16 * 10 * 8 * 3, "--eval-freq", 1, "--eval-episodes", 2,
+        "--checkpoint-freq", 10**6, "--out", out, "--verbose", 0,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return out, config
+
+
+@pytest.mark.slow
+def test_sac_run_writes_sb3_sac_models_that_drive_the_qss_driver(sac_run):
+    from stable_baselines3 import SAC
+
+    from agents.learned import load_driver
+
+    out, _ = sac_run
+    for seed in (0, 1):
+        rec = json.loads((out / f"seed_{seed}" / "run.json").read_text())
+        assert rec["backend"] == "jax" and rec["algo"] == "sac" and rec["status"] == "finished"
+        assert rec["timesteps"] == 16 * 10 * 8 * 3 and len(rec["evaluations"]) == 3
+        assert (out / f"seed_{seed}" / "learning_curve.png").stat().st_size > 0
+        SAC.load(out / f"seed_{seed}" / "final_model.zip", device="cpu")
+    driver = load_driver(str(out / "seed_0" / "best_model.zip"), tracks.get("seed_sector"))
+    assert driver.commands and type(driver.model).__name__ == "SAC"
+    assert (out / "checkpoint.npz").stat().st_size > 0
+
+
+@pytest.mark.slow
+def test_sac_run_resumes_and_rejects_the_other_algorithms_checkpoint(sac_run, tmp_path):
+    out, config = sac_run
+    resumed = tmp_path / "resumed"
+    common = ["--backend", "jax", "--config", config, "--seeds", 0, 1, "--n-envs", 16,
+              "--eval-freq", 1, "--eval-episodes", 2, "--verbose", 0]  # fmt: skip
+    proc = run_script("train.py", "--algo", "sac", *common, "--timesteps", 16 * 10 * 8 * 4,
+                      "--resume", out / "checkpoint.npz", "--out", resumed)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    rec = json.loads((resumed / "seed_0" / "run.json").read_text())
+    assert rec["timesteps"] == 16 * 10 * 8 * 4 and len(rec["evaluations"]) == 4
+    bad = tmp_path / "bad"
+    proc = run_script("train.py", "--algo", "ppo", *common[:2], "--seeds", 0, 1, "--timesteps",
+                      1000, "--resume", out / "checkpoint.npz", "--out", bad)  # fmt: skip
+    assert proc.returncode == 2 and "checkpoint of a jax sac run" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and not bad.exists()

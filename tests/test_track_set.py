@@ -1,0 +1,100 @@
+"""A batch of different tracks in one program: core.make_params_set stacks the params of a
+set of tracks, and env k of a vmapped step runs track k exactly as it runs alone."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from f1_env import core, tracks
+from f1_env.reference import qss
+from f1_env.track import data as trackdata
+from f1_env.track.procedural import random_track
+
+N_POINTS = 6001
+
+
+@pytest.fixture(scope="module")
+def circuits():
+    return [random_track(seed, n_points=N_POINTS) for seed in (3, 11, 12, 40)]
+
+
+@pytest.fixture(scope="module")
+def stacked(circuits):
+    return core.make_params_set(circuits, start="anywhere", randomize_start=True)
+
+
+def test_stacked_params_are_each_tracks_own(circuits, stacked):
+    assert core.params_axis(stacked) == 0 and stacked.ref_lap_time_s.shape == (4,)
+    for k, track in enumerate(circuits):
+        alone = core.make_params(track, start="anywhere", randomize_start=True)
+        assert core.params_axis(alone) is None
+        mine = core.params_of(stacked, k)
+        for a, b in zip(jax.tree_util.tree_leaves(alone), jax.tree_util.tree_leaves(mine)):
+            # The set's QSS runs vmapped: float32 sums in another order.
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=2e-5, atol=2e-4)
+
+
+def test_n_different_tracks_step_as_each_alone(circuits, stacked):
+    keys = jax.random.split(jax.random.PRNGKey(0), len(circuits))
+    rng = np.random.default_rng(1)
+    actions = jnp.asarray(
+        np.clip(rng.normal([0.0, 0.6, -1.0], [0.05, 0.3, 0.1], (100, 4, 3)), -1, 1), jnp.float32
+    )
+    step = jax.jit(jax.vmap(core.step, (None, 0, 0, 0)))
+    obs, state = jax.vmap(core.reset, (0, 0))(keys, stacked)
+    for t in range(100):
+        obs, state, reward, *_ = step(None, state, actions[t], stacked)
+    one = jax.jit(core.step)
+    for k, track in enumerate(circuits):
+        alone = core.make_params(track, start="anywhere", randomize_start=True)
+        o, s = core.reset(keys[k], alone)
+        for t in range(100):
+            o, s, r, *_ = one(None, s, actions[t, k], alone)
+        np.testing.assert_allclose(np.asarray(o), np.asarray(obs[k]), atol=1e-4)
+        np.testing.assert_allclose(float(s.vehicle.s_m), float(state.vehicle.s_m[k]), rtol=1e-5)
+        assert float(r) == pytest.approx(float(reward[k]), abs=1e-4)
+    # Different tracks: the envs did not all see the same road.
+    assert len({round(float(x), 1) for x in state.vehicle.s_m}) == len(circuits)
+
+
+def test_set_qss_matches_each_tracks_profile(circuits):
+    kappa = jnp.stack([jnp.asarray(t.curvature_1pm, jnp.float32) for t in circuits])
+    ds = jnp.asarray([t.ds_m for t in circuits], jnp.float32)
+    profiles = qss.speed_profile_set(kappa, ds, closed=True)
+    for k, track in enumerate(circuits):
+        lap = float(qss.speed_profile(track).lap_time_s)
+        assert float(profiles.lap_time_s[k]) == pytest.approx(lap, rel=1e-5)
+
+
+def test_resampled_lookups_agree_at_the_new_grid_points():
+    track = tracks.get("gp_circuit")
+    td = trackdata.TrackData.from_track(track, jnp.float64 if jax.config.x64_enabled else None)
+    fine = trackdata.resample(td, 2 * track.s_m.size - 1)
+    s = jnp.linspace(0.0, float(td.length_m), 2 * track.s_m.size - 1)
+    np.testing.assert_allclose(
+        np.asarray(trackdata.curvature(fine, s)), np.asarray(trackdata.curvature(td, s)), atol=1e-6
+    )
+
+
+def test_a_set_mixes_tracks_of_other_sizes_on_one_grid():
+    circuits = [tracks.get("gp_circuit"), tracks.get("short_circuit")]
+    params = core.make_params_set(circuits)
+    assert params.track.curvature_1pm.shape == (2, tracks.get("gp_circuit").s_m.size)
+    for k, track in enumerate(circuits):  # the short circuit on a finer grid: the same lap
+        lap = float(core.make_params(track).ref_lap_time_s)
+        assert float(params.ref_lap_time_s[k]) == pytest.approx(lap, rel=2e-3)
+
+
+@pytest.mark.parametrize(
+    "args, kwargs, message",
+    [
+        ([], {}, "at least one track"),
+        (["seed_sector", "gp_circuit"], {}, "circuits and open tracks"),
+        (["gp_circuit"], {"n_points": 1}, "n_points"),
+        (["gp_circuit"], {"laps": 0}, "laps"),
+    ],
+)
+def test_bad_sets_are_named(args, kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        core.make_params_set([tracks.get(n) for n in args], **kwargs)
