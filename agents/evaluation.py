@@ -112,8 +112,7 @@ def parse_args(argv=None) -> EvalArgs:
         action="append",
         default=[],
         metavar="NAME",
-        help=f"track name, repeatable (default: {DEFAULT_TRACK}; known: "
-        f"{', '.join(tracks.names())})",
+        help=f"track name, repeatable (default: {DEFAULT_TRACK}; known: {tracks.known_text()})",
     )
     p.add_argument(
         "--episodes",
@@ -510,8 +509,8 @@ def evaluate_track(
 def run(args: EvalArgs) -> int:
     t_start = time.perf_counter()
     for name in args.tracks:
-        if name not in tracks.names():
-            raise UsageError(f"--track {name!r}: unknown track; known: {', '.join(tracks.names())}")
+        if not tracks.is_known(name):
+            raise UsageError(f"--track {name!r}: unknown track; known: {tracks.known_text()}")
     track_objs = [tracks.get(name) for name in dict.fromkeys(args.tracks)]
     specs, note = resolve_policies(args.policies)
     staging = make_staging(args.out)

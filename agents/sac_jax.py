@@ -74,6 +74,7 @@ class SACConfig:
     learning_starts: int = 10_000  # transitions collected before the first update
     learning_rate: float = 3e-4  # critics and entropy coefficient
     actor_learning_rate: float | None = None  # None: learning_rate
+    anneal_actor_lr: bool = False  # the actor's rate decays linearly to 0 over the run
     gamma: float = 0.98  # per decision
     tau: float = 0.005  # Polyak factor of the target critics
     init_alpha: float = 0.1  # initial entropy coefficient
@@ -397,9 +398,16 @@ def critic_loss(net, batch, key, cfg: SACConfig):
 
 
 def update_step(
-    cfg: SACConfig, env_params: core.EnvParams, ts: TrainState, _=None, *, train: bool = True
+    cfg: SACConfig,
+    env_params: core.EnvParams,
+    ts: TrainState,
+    _=None,
+    *,
+    train: bool = True,
+    total_updates: int = 0,
 ):
-    """One iteration: a decision of every env, then ``gradient_steps`` SAC updates."""
+    """One iteration: a decision of every env, then ``gradient_steps`` SAC updates
+    (``total_updates``: the run's iterations, for ``anneal_actor_lr``)."""
     optim = make_optimizers(cfg)
     key, k_collect, k_train = jax.random.split(ts.key, 3)
     ts, info = _collect(cfg, env_params, ts._replace(key=key), k_collect)
@@ -438,6 +446,9 @@ def update_step(
             hold = ts.update < cfg.critic_warmup_updates
             g_a, g_alpha = jax.tree_util.tree_map(lambda g: jnp.where(hold, 0.0, g), (g_a, g_alpha))
         upd, os_a = optim["actor"].update(g_a, opt_state["actor"], net["actor"])
+        if cfg.anneal_actor_lr and total_updates:  # linear decay to 0 over the run
+            frac = jnp.clip(1.0 - ts.update / total_updates, 0.0, 1.0)
+            upd = jax.tree_util.tree_map(lambda u: frac * u, upd)
         actor = optax.apply_updates(net["actor"], upd)
         upd, os_al = optim["log_alpha"].update(g_alpha, opt_state["log_alpha"], net["log_alpha"])
         log_alpha = optax.apply_updates(net["log_alpha"], upd)
@@ -477,10 +488,12 @@ def make_train_chunk(
     """``chunk(states) -> (states, metrics)``: ``cfg.updates_per_call`` iterations for every
     seed (leading axis), jitted (the input states are donated). While the buffers hold fewer
     than ``learning_starts`` transitions the chunk only collects."""
-    del total_updates, num_seeds
+    del num_seeds
 
     def run(ts, train):
-        step = functools.partial(update_step, cfg, env_params, train=train)
+        step = functools.partial(
+            update_step, cfg, env_params, train=train, total_updates=total_updates
+        )
         return jax.lax.scan(step, ts, None, length=cfg.updates_per_call)
 
     collect = jax.jit(jax.vmap(lambda ts: run(ts, False)), donate_argnums=0)

@@ -15,23 +15,32 @@ sac:
       randomize_start: true
       off_track_margin_m: -1.0   # the whole car on the road, as for the PPO command policy
     driver: qss
-    action_repeat: 10        # a command holds for 0.2 s
+    # A command holds for 0.4 s. At 0.2 s (gamma 0.98, 100-decision episodes) the lap got
+    # slower after the critics' warm-up and stayed above the QSS driver's for 6 M steps.
+    action_repeat: 20
     num_envs: 64             # transitions per iteration
     gradient_steps: 8        # one update per 8 transitions
-    batch_size: 256
+    batch_size: 512
     buffer_size: 262144
     learning_starts: 8192
-    learning_rate: 3.0e-4
-    gamma: 0.98              # per 0.2 s decision, a 10 s horizon
+    learning_rate: 3.0e-4    # critics and entropy coefficient
+    actor_learning_rate: 1.0e-4
+    anneal_actor_lr: true
+    gamma: 0.95              # per 0.4 s decision: an 8 s horizon
     tau: 0.005
     init_alpha: 0.01
     target_entropy: -6.0     # std ~0.05 of each command (before the tanh)
     reward_scale: 10.0
     max_grad_norm: 10.0
-    pi_hidden: [256, 256]
-    qf_hidden: [256, 256]
+    # 64-wide actor, 128-wide critics: with 256x256 networks (SB3's default) training ran
+    # at 7.7 k env steps/s here, against 21 k.
+    pi_hidden: [64, 64]
+    qf_hidden: [128, 128]
     log_std_init: [-2.0, -2.0, -3.0]
     initial_action: [0.0, 0.0, 0.0]
-    episode_steps: 100       # decisions: 20 s
+    # 2 500 iterations (3.2 M env steps) of critic-only updates: an actor trained on the
+    # young critics drove the car off its line (laps 1-2 s slower, then crashes).
+    critic_warmup_updates: 2500
+    episode_steps: 50        # decisions: 20 s
     normalize_obs: true
     updates_per_call: 200

@@ -48,8 +48,8 @@ class Args:
     track: str = dataclasses.field(
         default="seed_sector",
         metadata={
-            "help": "built-in track name: seed_sector, gp_circuit, short_circuit "
-            "(f1_env.tracks.names())"
+            "help": "track name: seed_sector, gp_circuit, short_circuit, a real circuit "
+            "(f1_env.tracks.circuit_names()) or random_<seed>"
         },
     )
     timesteps: int | None = dataclasses.field(
@@ -181,8 +181,8 @@ def parse_args(argv: list[str] | None = None) -> Args:
 def _check_args(args: Args) -> None:
     from f1_env.track import builtin as tracks
 
-    if args.track not in tracks.names():
-        raise UsageError(f"unknown track {args.track!r}; known: {', '.join(tracks.names())}")
+    if not tracks.is_known(args.track):
+        raise UsageError(f"unknown track {args.track!r}; known: {tracks.known_text()}")
     if args.backend == "jax":
         if args.init is not None and args.algo != "ppo":
             raise UsageError(

@@ -803,7 +803,7 @@ def test_step_before_reset_needs_reset():
         F1LapVectorEnv(2).step(np.zeros((2, 3), np.float32))
 
 
-@pytest.mark.parametrize("track", ["monza", "", 3, None])
+@pytest.mark.parametrize("track", ["nordschleife", "random_", "random_-1", "", 3, None])
 def test_unknown_track_raises_value_error_listing_known_names(track):
     names = ".*".join(TRACKS)
     with pytest.raises(ValueError, match=names):

@@ -190,7 +190,7 @@ def sac_run(tmp_path_factory):
     out = folder / "sac"
     proc = run_script(
         "train.py", "--algo", "sac", "--backend", "jax", "--config", config, "--seeds", 0, 1,
-        "--n-envs", 16, "--timesteps", 16 * 10 * 8 * 3, "--eval-freq", 1, "--eval-episodes", 2,
+        "--n-envs", 16, "--timesteps", 16 * 20 * 8 * 3, "--eval-freq", 1, "--eval-episodes", 2,
         "--checkpoint-freq", 10**6, "--out", out, "--verbose", 0,
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr[-3000:]
@@ -207,7 +207,7 @@ def test_sac_run_writes_sb3_sac_models_that_drive_the_qss_driver(sac_run):
     for seed in (0, 1):
         rec = json.loads((out / f"seed_{seed}" / "run.json").read_text())
         assert rec["backend"] == "jax" and rec["algo"] == "sac" and rec["status"] == "finished"
-        assert rec["timesteps"] == 16 * 10 * 8 * 3 and len(rec["evaluations"]) == 3
+        assert rec["timesteps"] == 16 * 20 * 8 * 3 and len(rec["evaluations"]) == 3
         assert (out / f"seed_{seed}" / "learning_curve.png").stat().st_size > 0
         SAC.load(out / f"seed_{seed}" / "final_model.zip", device="cpu")
     driver = load_driver(str(out / "seed_0" / "best_model.zip"), tracks.get("seed_sector"))
@@ -221,11 +221,11 @@ def test_sac_run_resumes_and_rejects_the_other_algorithms_checkpoint(sac_run, tm
     resumed = tmp_path / "resumed"
     common = ["--backend", "jax", "--config", config, "--seeds", 0, 1, "--n-envs", 16,
               "--eval-freq", 1, "--eval-episodes", 2, "--verbose", 0]  # fmt: skip
-    proc = run_script("train.py", "--algo", "sac", *common, "--timesteps", 16 * 10 * 8 * 4,
+    proc = run_script("train.py", "--algo", "sac", *common, "--timesteps", 16 * 20 * 8 * 4,
                       "--resume", out / "checkpoint.npz", "--out", resumed)  # fmt: skip
     assert proc.returncode == 0, proc.stderr[-3000:]
     rec = json.loads((resumed / "seed_0" / "run.json").read_text())
-    assert rec["timesteps"] == 16 * 10 * 8 * 4 and len(rec["evaluations"]) == 4
+    assert rec["timesteps"] == 16 * 20 * 8 * 4 and len(rec["evaluations"]) == 4
     bad = tmp_path / "bad"
     proc = run_script("train.py", "--algo", "ppo", *common[:2], "--seeds", 0, 1, "--timesteps",
                       1000, "--resume", out / "checkpoint.npz", "--out", bad)  # fmt: skip

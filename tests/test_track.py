@@ -208,7 +208,7 @@ def test_per_side_widths():
 
 def test_from_csv_recovers_ellipse_length_curvature_and_widths():
     a, b = ELLIPSE_A_M, ELLIPSE_B_M
-    track = Track.from_csv(ELLIPSE_CSV)
+    track = Track.from_csv(ELLIPSE_CSV, smoothing_m=0)  # exact points: the interpolating spline
     assert track.name == "ellipse_300x200" and track.closed
     assert track.start_speed_mps is None
     perimeter = 4 * a * ellipe(1 - (b / a) ** 2)
@@ -311,12 +311,17 @@ def test_scalar_in_scalar_out_array_in_array_out():
 
 
 def test_names_and_cache():
-    assert set(tracks.names()) == {"seed_sector", "gp_circuit", "short_circuit"}
+    assert tracks.names() == ["seed_sector", "gp_circuit", "short_circuit"]
+    circuits = ["monza", "spa", "silverstone", "suzuka", "budapest", "spielberg"]
+    assert tracks.circuit_names() == circuits
+    assert tracks.all_names() == tracks.names() + circuits
+    assert tracks.is_known("random_12") and not tracks.is_known("random_x")
+    assert tracks.get("random_12").length_m == tracks.random_track(12).length_m
     assert tracks.get("gp_circuit") is tracks.get("gp_circuit")
     with pytest.raises(ValueError):  # cached arrays are read-only
         tracks.get("gp_circuit").curvature_1pm[0] = 1.0
     with pytest.raises(ValueError, match="gp_circuit"):
-        tracks.get("monza")
+        tracks.get("nordschleife")
 
 
 def test_seed_sector():

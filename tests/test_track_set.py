@@ -98,3 +98,39 @@ def test_a_set_mixes_tracks_of_other_sizes_on_one_grid():
 def test_bad_sets_are_named(args, kwargs, message):
     with pytest.raises(ValueError, match=message):
         core.make_params_set([tracks.get(n) for n in args], **kwargs)
+
+
+@pytest.mark.slow
+def test_a_jax_run_trains_on_procedural_circuits_and_evaluates_on_another_track(tmp_path):
+    import json
+
+    from tests.test_ppo_jax import ROOT, run_script
+
+    out = tmp_path / "any"
+    proc = run_script(
+        "train.py", "--algo", "ppo", "--backend", "jax", "--config",
+        ROOT / "agents" / "ppo_jax_any_track.yaml", "--track", "short_circuit", "--n-envs", 8,
+        "--timesteps", 8 * 32 * 10 * 20, "--eval-freq", 1, "--eval-episodes", 1, "--out", out,
+        "--verbose", 0,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    rec = json.loads((out / "run.json").read_text())
+    assert rec["env_kwargs"]["train_tracks"]["random"] == 512 and rec["track"] == "short_circuit"
+    assert rec["evaluations"][-1]["completion_rate"] == 1.0  # the QSS driver's commands
+
+
+@pytest.mark.parametrize(
+    "spec, message",
+    [
+        ("[1, 2]", "train_tracks needs 'random: N'"),
+        ("{random: 0}", "train_tracks random = 0"),
+        ("{random: 4, seeds: 3}", "unknown key(s) seeds in train_tracks"),
+    ],
+)
+def test_bad_train_tracks_are_named(tmp_path, spec, message):
+    from agents import jax_run
+
+    path = tmp_path / "cfg.yaml"
+    path.write_text(f"ppo:\n  F1Lap-v0:\n    train_tracks: {spec}\n")
+    with pytest.raises(jax_run.RunError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        jax_run.load_config(path)

@@ -52,7 +52,7 @@ def _resolve_track(track) -> Track:
     if isinstance(track, str):
         return tracks.get(track)
     raise ValueError(
-        f"track = {track!r}: pass a built-in name ({', '.join(tracks.names())}) or an f1_env.Track"
+        f"track = {track!r}: pass a built-in name ({tracks.known_text()}) or an f1_env.Track"
     )
 
 
@@ -315,7 +315,8 @@ class F1LapEnv(gym.Env):
     max_lap_time_factor=2.0, params=None, render_mode=None, start="line",
     crash_forfeit="to_go")``
 
-    * ``track``: a built-in name (``f1_env.tracks.names()``) or an :class:`f1_env.Track`.
+    * ``track``: a built-in name (``f1_env.tracks.all_names()``, or ``"random_<seed>"`` for
+      the procedural circuit of that seed) or an :class:`f1_env.Track`.
     * ``laps``: laps per episode (closed tracks only).
     * ``start_speed_mps``: override the start speed [m/s].
     * ``control_hz``, ``physics_hz``: action rate in [1, 1000] Hz and physics substep rate up

@@ -2,8 +2,8 @@
 
 Corner rows are ``(s_enter, s_apex_start, s_apex_end, s_exit, R_signed)`` [m] as in the seed's
 corner table (docs/physics.md#track-geometry: clothoid in, constant-radius arc, clothoid out;
-R > 0 is a left-hander); everything between corners is straight. All tracks are 12 m wide
-(half width 6 m each side).
+R > 0 is a left-hander); everything between corners is straight. The synthetic tracks are
+12 m wide (half width 6 m each side); the real circuits (below) have their surveyed widths.
 
 ``seed_sector`` -- the seed's sector, open, 3 100 m, standing start at s = 0 with 60 m/s:
 
@@ -61,11 +61,32 @@ three numbers were solved (``scipy.optimize.fsolve``, from the analytic heading 
 last corner (which moves the last corner, hence its non-round positions) and the final straight
 (hence the non-round length). The solved values are hard-coded below at full float precision;
 nothing is solved at import. Closure achieved (1 m grid): below 1e-12 m and 1e-15 rad.
+
+Real circuits -- closed, clockwise (Suzuka: a figure of eight), read from the centreline CSVs
+of the TUM racetrack-database (github.com/TUMFTM/racetrack-database, LGPL-3.0) shipped
+unmodified in ``f1_env/track/circuits/`` (its ``LICENSE`` and ``SOURCE.md``) by
+:meth:`Track.from_csv` with its default smoothing (docs/tracks.md#real-circuits):
+
+    ===========  ==========  ===============  =================================
+    name         length      official length  source file
+    ===========  ==========  ===============  =================================
+    monza        5.781 km    5.793 km         ``circuits/Monza.csv``
+    spa          6.996 km    7.004 km         ``circuits/Spa.csv``
+    silverstone  5.880 km    5.891 km         ``circuits/Silverstone.csv``
+    suzuka       5.796 km    5.807 km         ``circuits/Suzuka.csv``
+    budapest     4.372 km    4.381 km         ``circuits/Budapest.csv`` (Hungaroring)
+    spielberg    4.309 km    4.318 km         ``circuits/Spielberg.csv`` (Red Bull Ring)
+    ===========  ==========  ===============  =================================
+
+Suzuka's centreline crosses itself on the bridge; the warning :meth:`Track.from_csv` gives for
+that is not repeated for the built-in track.
 """
 
 from __future__ import annotations
 
 import functools
+import warnings
+from pathlib import Path
 
 from f1_env.track.geometry import Track
 from f1_env.track.procedural import random_track  # f1_env.tracks.random_track
@@ -74,13 +95,18 @@ __all__ = [
     "GP_CIRCUIT_CORNERS",
     "SEED_SECTOR_CORNERS",
     "SHORT_CIRCUIT_CORNERS",
+    "all_names",
+    "circuit_names",
     "get",
+    "is_known",
+    "known_text",
     "names",
     "random_track",
 ]
 
 HALF_WIDTH_M = 6.0
-"""Half width [m] of every built-in track (12 m wide)."""
+"""Half width [m] of every synthetic built-in track (12 m wide; the real circuits have their
+surveyed widths)."""
 
 SEED_SECTOR_CORNERS = (
     # (s_enter, s_apex_start, s_apex_end, s_exit, R_signed) [m]
@@ -156,25 +182,79 @@ def _short_circuit() -> Track:
     )
 
 
-_BUILDERS = {
+_CIRCUITS_DIR = Path(__file__).with_name("circuits")
+_CIRCUIT_FILES = {  # built-in name: TUM racetrack-database centreline in _CIRCUITS_DIR
+    "monza": "Monza.csv",
+    "spa": "Spa.csv",
+    "silverstone": "Silverstone.csv",
+    "suzuka": "Suzuka.csv",
+    "budapest": "Budapest.csv",
+    "spielberg": "Spielberg.csv",
+}
+
+
+def _real_circuit(name: str) -> Track:
+    with warnings.catch_warnings():
+        if name == "suzuka":  # the figure of eight crosses itself on a bridge
+            warnings.filterwarnings("ignore", ".*the centreline crosses itself", UserWarning)
+        return Track.from_csv(_CIRCUITS_DIR / _CIRCUIT_FILES[name], name=name)
+
+
+_SYNTHETIC = {
     "seed_sector": _seed_sector,
     "gp_circuit": _gp_circuit,
     "short_circuit": _short_circuit,
 }
+_BUILDERS = {
+    **_SYNTHETIC,
+    **{name: functools.partial(_real_circuit, name) for name in _CIRCUIT_FILES},
+}
+RANDOM_PREFIX = "random_"  # get("random_<seed>") is random_track(seed)
 
 
 def names() -> list[str]:
-    """Names of the built-in tracks."""
+    """Names of the synthetic built-in tracks: the benchmark set every table and validation
+    runs on (``seed_sector``, ``gp_circuit``, ``short_circuit``)."""
+    return list(_SYNTHETIC)
+
+
+def circuit_names() -> list[str]:
+    """Names of the built-in real circuits (TUM racetrack-database centrelines)."""
+    return list(_CIRCUIT_FILES)
+
+
+def all_names() -> list[str]:
+    """Every built-in track: :func:`names` then :func:`circuit_names`."""
     return list(_BUILDERS)
 
 
+def _random_seed(name) -> int | None:
+    if isinstance(name, str) and name.startswith(RANDOM_PREFIX):
+        digits = name[len(RANDOM_PREFIX) :]
+        if digits.isdigit() and digits.isascii():
+            return int(digits)
+    return None
+
+
+def is_known(name) -> bool:
+    """Whether :func:`get` knows ``name``: a built-in track or ``"random_<seed>"``."""
+    return (isinstance(name, str) and name in _BUILDERS) or _random_seed(name) is not None
+
+
+def known_text() -> str:
+    """The names :func:`get` takes, for error messages."""
+    return f"{', '.join(_BUILDERS)}, or {RANDOM_PREFIX}<seed> (a procedural circuit)"
+
+
 def get(name: str) -> Track:
-    """The built-in track ``name`` (built once, then cached; its arrays are read-only)."""
-    if not isinstance(name, str) or name not in _BUILDERS:
-        raise ValueError(f"name: unknown track {name!r}; known: {', '.join(_BUILDERS)}")
+    """The built-in track ``name`` (built once, then cached; its arrays are read-only);
+    ``"random_<seed>"`` is :func:`random_track` of that seed."""
+    if not is_known(name):
+        raise ValueError(f"name: unknown track {name!r}; known: {known_text()}")
     return _build(name)
 
 
 @functools.cache
 def _build(name: str) -> Track:
-    return _BUILDERS[name]()
+    seed = _random_seed(name)
+    return random_track(seed) if seed is not None else _BUILDERS[name]()

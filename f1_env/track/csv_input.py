@@ -1,9 +1,11 @@
 """Reading TUM racetrack-database CSV files for :meth:`f1_env.track.geometry.Track.from_csv`:
-the rows, and the warnings for geometry that folds over itself."""
+the rows, the smoothing spline through the surveyed points, and the warnings for geometry that
+folds over itself."""
 
 from __future__ import annotations
 
 import math
+import numbers
 import warnings
 from pathlib import Path
 
@@ -16,6 +18,9 @@ MAX_CSV_POINTS = 100_000
 MAX_CSV_COORD_M = 1.0e6
 """Largest coordinate magnitude [m] in a CSV track."""
 CSV_COLUMNS = ("x_m", "y_m", "w_tr_right_m", "w_tr_left_m")
+CSV_SMOOTHING_M = 0.5
+"""Default RMS distance [m] of a CSV track's centreline from its surveyed points
+(docs/tracks.md#real-circuits)."""
 
 
 def read_csv_lines(path: Path) -> list[str]:
@@ -39,6 +44,42 @@ def read_csv_lines(path: Path) -> list[str]:
     except UnicodeDecodeError as err:
         raise ValueError(f"{path}: not UTF-8 text (byte {err.start}: {err.reason})") from None
     return lines
+
+
+def check_smoothing(value: object) -> float:
+    """``smoothing_m`` as a float >= 0 (None -> 0, the interpolating spline)."""
+    if value is None:
+        return 0.0
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise ValueError(f"smoothing_m: expected a number of metres >= 0 or None, got {value!r}")
+    x = float(value)
+    if not math.isfinite(x) or x < 0.0:
+        raise ValueError(f"smoothing_m: must be finite and >= 0, got {x!r}")
+    return x
+
+
+def smoothing_spline(path: Path, loop, t_knots, smoothing_m: float):
+    """The periodic cubic smoothing spline of the closed polyline ``loop`` (shape (m + 1, 2),
+    the first point repeated at the end) against the chord-length parameter ``t_knots``: a
+    :class:`scipy.interpolate.BSpline` of x, y (values of shape (..., 2)) on [0, t_knots[-1]]
+    whose residual sum of squares at the m points is ``m * smoothing_m**2`` (FITPACK
+    ``percur``, through ``splprep(per=1)``)."""
+    from scipy.interpolate import BSpline, splprep
+
+    m = len(loop) - 1
+    (tck, _), _, ier, msg = splprep(
+        loop.T, u=t_knots, per=1, s=m * smoothing_m**2, full_output=1, quiet=1
+    )
+    if ier == -2:  # no interior knots left: the closed curve has shrunk to a point
+        raise ValueError(
+            f"{path}: smoothing_m: {smoothing_m!r} m is too large for this centreline "
+            f"(the smoothing spline collapses to a point)"
+        )
+    if ier > 0:
+        reason = " ".join(str(msg).split())
+        raise ValueError(f"{path}: smoothing_m: the smoothing spline fit failed ({reason})")
+    t, c, k = tck
+    return BSpline(t, np.stack(c, axis=1), k)
 
 
 def warn_about_geometry(path, s_m, curvature_1pm, w_left, w_right, xy) -> None:

@@ -16,7 +16,8 @@ Three ways to build one:
 
 * :meth:`Track.from_corners` -- the seed's corner table (clothoid in, arc, clothoid out).
 * :meth:`Track.from_curvature` -- curvature samples, linearly interpolated.
-* :meth:`Track.from_csv` -- a TUM racetrack-database CSV (``x_m, y_m, w_tr_right_m, w_tr_left_m``).
+* :meth:`Track.from_csv` -- a TUM racetrack-database CSV (``x_m, y_m, w_tr_right_m, w_tr_left_m``),
+  smoothed by default (``smoothing_m``).
 
 For the first two the curvature is piecewise linear in ``s``, so the heading is integrated
 analytically (piecewise quadratic) and the position by 6-point Gauss-Legendre quadrature on every
@@ -45,10 +46,13 @@ from f1_env.track.checks import (
 )
 from f1_env.track.csv_input import (  # the CSV limits are part of this module's interface
     CSV_COLUMNS,
+    CSV_SMOOTHING_M,
     MAX_CSV_COORD_M,
     MAX_CSV_POINTS,
     MIN_CSV_POINTS,
+    check_smoothing,
     read_csv_lines,
+    smoothing_spline,
     warn_about_geometry,
 )
 from f1_env.track.curvature import PiecewiseLinearCurvature, corner_segments
@@ -57,6 +61,7 @@ __all__ = [
     "CLOSURE_TOL_HEADING_RAD",
     "CLOSURE_TOL_POSITION_M",
     "CSV_COLUMNS",
+    "CSV_SMOOTHING_M",
     "MAX_CSV_COORD_M",
     "MAX_CSV_POINTS",
     "MIN_CSV_POINTS",
@@ -309,7 +314,14 @@ class Track:
         )
 
     @classmethod
-    def from_csv(cls, path: str | Path, *, name: str | None = None, ds_m: float = 1.0) -> Track:
+    def from_csv(
+        cls,
+        path: str | Path,
+        *,
+        name: str | None = None,
+        ds_m: float = 1.0,
+        smoothing_m: float | None = CSV_SMOOTHING_M,
+    ) -> Track:
         """Closed track from a TUM racetrack-database CSV.
 
         The file has a header line (optionally starting with ``#``) naming the columns
@@ -321,14 +333,25 @@ class Track:
         in arc length; curvature and heading come from its derivatives, the world centreline is
         the spline itself, and the widths are interpolated linearly and periodically in s.
 
+        Surveyed centrelines are noisy, and a spline through every point turns that noise into
+        curvature (radii of 5-6 m in corners of 11 m, spikes in fast corners). By default the
+        spline is therefore a periodic smoothing spline (FITPACK's ``splprep(per=1)``, same
+        chord-length parameter) whose residual sum of squares at the m points is
+        ``m * smoothing_m**2``: it passes at an RMS distance of about ``smoothing_m`` from them
+        (docs/tracks.md#real-circuits). ``smoothing_m=0`` (or None) is the interpolating spline
+        through every point; use it for exact geometry, such as points computed on a curve.
+
         Args:
             path: CSV file.
             name: track name; default: the file stem.
             ds_m: requested grid spacing [m].
+            smoothing_m: RMS distance [m] of the centreline from the CSV points, >= 0; 0 or
+                None for the interpolating spline.
         """
         from scipy.interpolate import CubicSpline
 
         path = Path(path)
+        smoothing = check_smoothing(smoothing_m)
         lines = read_csv_lines(path)
         if not lines:
             raise ValueError(f"{path}: empty file")
@@ -387,7 +410,10 @@ class Track:
                 f"{(bad[0] + 1) % len(xy)} are the same point"
             )
         t_knots = np.concatenate([[0.0], np.cumsum(chord)])
-        spline = CubicSpline(t_knots, loop, axis=0, bc_type="periodic")
+        if smoothing == 0.0:
+            spline = CubicSpline(t_knots, loop, axis=0, bc_type="periodic")
+        else:
+            spline = smoothing_spline(path, loop, t_knots, smoothing)
         d1, d2 = spline.derivative(1), spline.derivative(2)
 
         # Arc length S(t) by Gauss-Legendre on 8 sub-intervals per knot interval.

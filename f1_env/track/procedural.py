@@ -2,10 +2,10 @@
 
 A circuit is drawn from its seed in four steps (docs/tracks.md#procedural-circuits):
 
-1. **A star-shaped polygon**: 7-12 vertices at jittered angles around a centre, each at its
-   own distance from it. Vertices sorted by angle make a simple counter-clockwise polygon;
-   its exterior angles sum to exactly 2 pi. A vertex nearer the centre than its neighbours
-   turns right.
+1. **A star-shaped polygon**: 9-16 vertices at angles spaced by gamma-distributed gaps
+   around a centre, each at its own distance from it. Vertices sorted by angle make a simple
+   counter-clockwise polygon; its exterior angles sum to exactly 2 pi. A vertex nearer the
+   centre than its neighbours turns right.
 2. **A corner at every vertex**: the polygon's turn at the vertex, taken on an arc of radius
    R between two clothoid ramps (a row of :meth:`Track.from_corners`' corner table). The
    sharper the turn, the tighter the radius drawn: hairpins of 15-30 m for turns over
