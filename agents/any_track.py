@@ -19,11 +19,11 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.learned import PRETRAINED_DIR
+from agents.learned import GENERALIST_FILE, PRETRAINED_DIR
 
 DEFAULT_TRACKS = ("seed_sector", "gp_circuit", "short_circuit", "monza", "spa", "silverstone",
                   "suzuka", "budapest", "spielberg")  # fmt: skip
-GENERALIST = PRETRAINED_DIR / "ppo_any_track.zip"
+GENERALIST = PRETRAINED_DIR / GENERALIST_FILE
 
 
 def _policies(model_path: Path):

@@ -105,7 +105,8 @@ def parse_args(argv=None) -> EvalArgs:
         action="append",
         default=[],
         metavar="SPEC",
-        help="qss, ppo, sac or a model .zip path; repeatable (default: qss and the shipped ppo)",
+        help="qss, ppo, sac, ppo_scratch, any (trained on procedural circuits) or a model .zip "
+        "path; repeatable (default: qss and the shipped ppo)",
     )
     p.add_argument(
         "--track",

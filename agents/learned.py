@@ -12,6 +12,8 @@ from agents.qss_driver import QSSDriver
 
 PRETRAINED_DIR = Path(__file__).resolve().parent / "pretrained"
 ALGOS = ("ppo", "sac")
+GENERALIST = "any"  # load_driver("any"): the driver trained on procedural circuits only
+GENERALIST_FILE = "ppo_any_track.zip"
 
 
 class DriverLoadError(ValueError):
@@ -104,12 +106,18 @@ def shipped_names() -> list[str]:
 
 def load_driver(spec: str, track, params=None):
     """``"qss"`` -> :class:`QSSDriver`; ``"ppo"``/``"sac"`` (or another shipped name, e.g.
-    ``"ppo_scratch"``) -> the shipped driver for seed_sector; anything else is read as a model
+    ``"ppo_scratch"``) -> the shipped driver for seed_sector; ``"any"`` -> the shipped driver
+    trained on procedural circuits (``ppo_any_track.zip``); anything else is read as a model
     file path."""
     if spec == "qss":
         driver = QSSDriver(track, params)
         driver.name = "qss"
         return driver
+    if spec == GENERALIST:
+        path = PRETRAINED_DIR / GENERALIST_FILE
+        if not path.is_file():
+            raise DriverLoadError(f"no shipped any-track driver at {path}")
+        return LearnedDriver(load_model(path, "ppo"), "ppo_any_track", path, params)
     if spec in ALGOS:
         path = pretrained_path(spec)
         if not path.is_file():

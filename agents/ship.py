@@ -83,6 +83,11 @@ def main(argv=None) -> int:
         help="shipped name (default: ALGO); the files are NAME_TRACK.zip/.json",
     )
     ap.add_argument(
+        "--stem",
+        default=None,
+        help="file name of the shipped model and record instead of NAME_TRACK (e.g. ppo_any_track)",
+    )
+    ap.add_argument(
         "--refresh",
         action="store_true",
         help="re-evaluate the shipped drivers instead (no RUN_DIR)",
@@ -92,8 +97,9 @@ def main(argv=None) -> int:
         ap.error("give RUN_DIR or --refresh (one of them)")
     if a.episodes < 1:
         ap.error(f"--episodes must be >= 1, got {a.episodes}")
-    if a.name is not None and not (a.name.replace("_", "").isalnum() and a.name.islower()):
-        ap.error(f"--name {a.name!r}: lower-case letters, digits and '_' only")
+    for flag, value in (("--name", a.name), ("--stem", a.stem)):
+        if value is not None and not (value.replace("_", "").isalnum() and value.islower()):
+            ap.error(f"{flag} {value!r}: lower-case letters, digits and '_' only")
     if a.refresh:
         return refresh(a.episodes)
     run = json.loads((a.run_dir / "run.json").read_text())
@@ -105,7 +111,7 @@ def main(argv=None) -> int:
     record = {
         "algo": algo,
         "track": track_name,
-        "model": f"{name}_{track_name}.zip",
+        "model": f"{a.stem or f'{name}_{track_name}'}.zip",
         "training": {
             "summary": a.summary,
             "seed": run["seed"],
