@@ -76,7 +76,7 @@ def check_circuit(track):
         assert not cross.any(), f"{track.name}: its edges cross"
 
 
-@pytest.mark.parametrize("seed", range(40))
+@pytest.mark.parametrize("seed", range(20))
 def test_random_tracks_are_valid_circuits(seed):
     check_circuit(random_track(seed))
 

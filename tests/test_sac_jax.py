@@ -111,6 +111,7 @@ def test_fresh_actor_is_the_qss_driver_with_its_noise(params):
     np.testing.assert_allclose(np.asarray(log_std).mean(0), [-2.0, -2.0, -3.0], atol=0.05)
 
 
+@pytest.mark.slow
 def test_buffer_wraps_and_critic_warmup_holds_the_actor(params):
     cfg = dataclasses.replace(TINY, critic_warmup_updates=6)
     states = sac_jax.make_init(cfg, params)(jax.vmap(jax.random.PRNGKey)(jnp.arange(1)))

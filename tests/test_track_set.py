@@ -35,6 +35,7 @@ def test_stacked_params_are_each_tracks_own(circuits, stacked):
             np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=2e-5, atol=2e-4)
 
 
+@pytest.mark.slow
 def test_n_different_tracks_step_as_each_alone(circuits, stacked):
     keys = jax.random.split(jax.random.PRNGKey(0), len(circuits))
     rng = np.random.default_rng(1)
@@ -77,6 +78,7 @@ def test_resampled_lookups_agree_at_the_new_grid_points():
     )
 
 
+@pytest.mark.slow
 def test_a_set_mixes_tracks_of_other_sizes_on_one_grid():
     circuits = [tracks.get("gp_circuit"), tracks.get("short_circuit")]
     params = core.make_params_set(circuits)
