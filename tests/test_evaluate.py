@@ -307,7 +307,7 @@ def _corrupt_model(tmp_path):
     "case, args, message",
     [
         ("unknown policy", ["--policy", "nonsense"], "unknown driver"),
-        ("unknown track", ["--track", "monza"], "unknown track"),
+        ("unknown track", ["--track", "nordschleife"], "unknown track"),
         ("missing model", ["--policy", "{tmp}/missing.zip"], "not found"),
         ("corrupt model", ["--policy", "{corrupt}"], "not a stable-baselines3 model"),
         ("unwritable out", ["--out", "{tmp}/a_file/out"], "--out"),

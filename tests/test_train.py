@@ -245,7 +245,7 @@ def test_fit_brings_the_policy_to_the_driver(algo, demos):
     "case, args, message",
     [
         ("unknown algorithm", ["--algo", "dqn"], "invalid choice"),
-        ("unknown track", ["--algo", "ppo", "--track", "monza"], "unknown track"),
+        ("unknown track", ["--algo", "ppo", "--track", "nordschleife"], "unknown track"),
         ("unknown yaml key", ["--algo", "ppo", "--config", "{bad_yaml}"], "unknown key(s) n_epoch"),
         ("broken yaml", ["--algo", "ppo", "--config", "{broken_yaml}"], "not valid YAML"),
         ("missing config", ["--algo", "ppo", "--config", "{tmp}/none.yaml"], "cannot read"),
