@@ -350,12 +350,7 @@ def _env_step(cfg: PPOConfig, env_params: core.EnvParams, net, stats, carry, key
     done = term | trunc
     next_value = mlp_apply(net["vf"], (obs2 - offset) / scale, cfg.activation)[..., 0]
     shaping = cfg.gamma * lateral_potential(obs2, cfg) - lateral_potential(obs, cfg)
-    obs_r, state_r = jax.vmap(core.reset, (0, core.params_axis(env_params)))(
-        jax.random.split(k_reset, obs.shape[0]), env_params
-    )
-    pick = lambda new, old: jnp.where(done.reshape(done.shape + (1,) * (new.ndim - 1)), new, old)
-    env_state = jax.tree_util.tree_map(pick, state_r, state2)
-    obs_next = pick(obs_r, obs2)
+    env_state, obs_next = auto_reset(k_reset, env_params, done, state2, obs2)
     episode_t = jnp.where(done, 0, episode_t)
     transition = dict(
         obs=x,
@@ -372,6 +367,15 @@ def _env_step(cfg: PPOConfig, env_params: core.EnvParams, net, stats, carry, key
         crashed=term & (info["reason"] != core.LAP_COMPLETED),
     )
     return (env_state, obs_next, episode_t), transition
+
+
+def auto_reset(key, env_params: core.EnvParams, done, state, obs):
+    """``(state, obs)`` of a batch with every env that is ``done`` reset (its own key)."""
+    obs_r, state_r = jax.vmap(core.reset, (0, core.params_axis(env_params)))(
+        jax.random.split(key, obs.shape[0]), env_params
+    )
+    pick = lambda new, old: jnp.where(done.reshape(done.shape + (1,) * (new.ndim - 1)), new, old)
+    return jax.tree_util.tree_map(pick, state_r, state), pick(obs_r, obs)
 
 
 def repeated_step(cfg: PPOConfig, env_params: core.EnvParams, env_state, obs, action):
@@ -577,17 +581,23 @@ def make_evaluate(cfg: PPOConfig, eval_params: core.EnvParams, episodes: int, se
     (seeds, episodes): the
     deterministic policy of every seed from the same ``episodes`` randomized starts (reset
     keys ``PRNGKey(seed + j)``), each a whole run through :func:`f1_env.rollout.run`."""
+    return evaluator(cfg, eval_params, episodes, seed, policy_apply_for(cfg.activation),
+                     acting_policy)  # fmt: skip
+
+
+def evaluator(cfg, eval_params: core.EnvParams, episodes: int, seed: int, command, acting):
+    """:func:`make_evaluate` for any algorithm: ``command(policy, obs)`` is its deterministic
+    action, ``acting(net, stats)`` its policy pytree; ``cfg.driver`` maps the action."""
     keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(episodes) + seed)
     steps = rollout.max_steps(eval_params)
-    apply = policy_apply_for(cfg.activation)
+    apply = command
     if cfg.driver != "none":
-        command = apply
 
         def apply(policy, obs):
             return to_env_action(cfg, eval_params, obs[None], command(policy, obs)[None])[0]
 
     def one_seed(net, stats):
-        policy = acting_policy(net, stats)
+        policy = acting(net, stats)
         _, final, _ = jax.vmap(lambda k: rollout.run(apply, policy, k, eval_params, steps))(keys)
         completed, lap = rollout.summary(final)
         progress = jnp.clip(final.vehicle.s_m / core.race_length_m(eval_params), 0.0, 1.0)

@@ -37,15 +37,16 @@ import optax
 from agents.actions import MAPS as DRIVERS
 from agents.ppo_jax import (
     ObsStats,
+    auto_reset,
+    evaluator,
     folded_layers,
     obs_scale,
     obs_stats_init,
     obs_stats_update,
     repeated_step,
-    to_env_action,
     unstack,
 )
-from f1_env.envs import core, rollout
+from f1_env.envs import core
 
 ACTION_SIZE = 3
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0  # SB3's clamp of the actor's log std
@@ -360,11 +361,7 @@ def _collect(cfg: SACConfig, env_params: core.EnvParams, ts: TrainState, key):
         stats = jax.tree_util.tree_map(
             lambda a, o: jnp.where(b.filled < cfg.learning_starts, a, o), new, stats
         )
-    obs_r, state_r = jax.vmap(core.reset, (0, core.params_axis(env_params)))(
-        jax.random.split(k_reset, cfg.num_envs), env_params
-    )
-    pick = lambda new, old: jnp.where(done.reshape(done.shape + (1,) * (new.ndim - 1)), new, old)
-    env_state = jax.tree_util.tree_map(pick, state_r, state2)
+    env_state, obs_next = auto_reset(k_reset, env_params, done, state2, obs2)
     info = dict(
         reward=reward,
         done=done.astype(jnp.float32),
@@ -377,7 +374,7 @@ def _collect(cfg: SACConfig, env_params: core.EnvParams, ts: TrainState, key):
         stats=stats,
         buffer=buffer,
         env_state=env_state,
-        obs=pick(obs_r, obs2),
+        obs=obs_next,
         episode_t=jnp.where(done, 0, episode_t),
     )
     return ts, info
@@ -532,20 +529,7 @@ def shard_envs(states: TrainState) -> TrainState:
 def make_evaluate(cfg: SACConfig, eval_params: core.EnvParams, episodes: int, seed: int):
     """``evaluate(nets, stats) -> (completed, lap time [s] or NaN, progress [-])``, each
     (seeds, episodes), as :func:`agents.ppo_jax.make_evaluate`."""
-    keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(episodes) + seed)
-    steps = rollout.max_steps(eval_params)
-
-    def apply(policy, obs):
-        return to_env_action(cfg, eval_params, obs[None], policy_apply(policy, obs)[None])[0]
-
-    def one_seed(net, stats):
-        policy = acting_policy(net, stats)
-        _, final, _ = jax.vmap(lambda k: rollout.run(apply, policy, k, eval_params, steps))(keys)
-        completed, lap = rollout.summary(final)
-        progress = jnp.clip(final.vehicle.s_m / core.race_length_m(eval_params), 0.0, 1.0)
-        return completed, lap, progress
-
-    return jax.jit(jax.vmap(one_seed))
+    return evaluator(cfg, eval_params, episodes, seed, policy_apply, acting_policy)
 
 
 # --- Export to stable-baselines3 ---------------------------------------------------------
