@@ -41,6 +41,7 @@ TRAIN_TRACK_KEYS = {
     "random": "number of procedural circuits (f1_env.tracks.random_track)",
     "first_seed": "seed of the first of them",
     "n_points": "grid points of each (one size for all)",
+    "widths": "uniform (one half width a lap) or varying (per side, along the lap)",
 }
 ALGOS = ("ppo", "sac")
 DEFAULT_CONFIGS = {"ppo": "ppo_jax.yaml", "sac": "sac_jax.yaml"}
@@ -105,7 +106,8 @@ def _train_tracks(spec, path) -> dict:
     """The ``train_tracks:`` entry: train on procedural circuits instead of ``--track``."""
     if not isinstance(spec, dict) or "random" not in spec:
         raise RunError(
-            f"{path}: train_tracks needs 'random: N' (and optionally first_seed, n_points)"
+            f"{path}: train_tracks needs 'random: N' (and optionally first_seed, n_points, "
+            "widths)"
         )
     unknown = sorted(set(spec) - set(TRAIN_TRACK_KEYS))
     if unknown:
@@ -117,7 +119,14 @@ def _train_tracks(spec, path) -> dict:
         random=spec["random"],
         first_seed=spec.get("first_seed", 1_000_000),
         n_points=spec.get("n_points", 7001),
+        widths=spec.get("widths", "uniform"),
     )
+    from f1_env.track.procedural import WIDTH_STYLES
+
+    if out["widths"] not in WIDTH_STYLES:
+        raise RunError(
+            f"{path}: train_tracks widths = {out['widths']!r}: one of {', '.join(WIDTH_STYLES)}"
+        )
     for key, low in (("random", 1), ("first_seed", 0), ("n_points", 1000)):
         v = out[key]
         if not (isinstance(v, int) and not isinstance(v, bool) and v >= low):
@@ -137,7 +146,10 @@ def make_train_params(env_kwargs: dict, track, num_envs: int):
         return core.make_params(track, **kwargs)
     count = min(spec["random"], num_envs)  # circuits beyond num_envs would go unused
     circuits = [
-        random_track(spec["first_seed"] + i, n_points=spec["n_points"]) for i in range(count)
+        random_track(
+            spec["first_seed"] + i, n_points=spec["n_points"], widths=spec.get("widths", "uniform")
+        )
+        for i in range(count)
     ]
     params = core.make_params_set(circuits, **kwargs)
     import jax

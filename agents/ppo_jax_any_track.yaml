@@ -19,6 +19,10 @@ ppo:
       random: 512           # circuits f1_env.tracks.random_track(1000000 + i), one per env
       first_seed: 1000000
       n_points: 7001
+      # Each side's half width wanders along the lap within 3.5-8 m, as on real circuits: with
+      # one width a lap the edge observations are tied to each other and a real circuit's
+      # asymmetric, changing road is outside everything the policy has seen.
+      widths: varying
     env_kwargs:
       start: anywhere
       crash_forfeit: gain

@@ -52,7 +52,7 @@ def runs(mask):
     return out + ([n] if n else [])
 
 
-def check_circuit(track):
+def check_circuit(track, width_range=(5.0, 8.0)):
     assert track.closed
     gap = math.hypot(track.x_m[-1] - track.x_m[0], track.y_m[-1] - track.y_m[0])
     assert gap < CLOSURE_TOL_POSITION_M
@@ -60,7 +60,8 @@ def check_circuit(track):
     assert 3000.0 <= track.length_m <= 7000.0
     k = np.abs(track.curvature_1pm[:-1])
     w = np.maximum(track.half_width_left_m, track.half_width_right_m)
-    assert 5.0 <= w.min() and w.max() <= 8.0
+    sides = np.concatenate([track.half_width_left_m, track.half_width_right_m])
+    assert width_range[0] <= sides.min() and sides.max() <= width_range[1]
     assert 1.0 / k.max() >= 15.0 - 1e-6  # no corner tighter than a 15 m hairpin
     assert np.all(k * w[:-1] < 1.0)  # the inner edge never folds over itself
     # Every corner (a run of curvature) reaches at least the curvature of a 400 m sweeper.
@@ -107,6 +108,37 @@ def test_a_seed_gives_the_same_circuit_and_seeds_differ():
     assert tracks.random_track is random_track
 
 
+@pytest.mark.parametrize("seed", range(10))
+def test_varying_widths_give_valid_circuits_with_real_roads(seed):
+    track = random_track(seed, widths="varying")
+    check_circuit(track, width_range=(3.5, 8.0))
+    left, right = track.half_width_left_m, track.half_width_right_m
+    # The road changes along the lap, each side on its own, smoothly (no step of 1 cm in 1 m)
+    # and continuously across the start line.
+    assert np.ptp(left) > 0.5 and np.ptp(right) > 0.5
+    assert np.abs(left - right).max() > 0.5
+    for side in (left, right):
+        assert np.abs(np.diff(side)).max() / track.ds_m < 0.05
+        assert side[0] == pytest.approx(side[-1], abs=1e-9)
+    again = random_track(seed, widths="varying")
+    np.testing.assert_array_equal(again.half_width_left_m, left)
+    # The layout is the uniform-width circuit's, where the edges leave it room.
+    uniform = random_track(seed)
+    if uniform.length_m == track.length_m:
+        np.testing.assert_array_equal(uniform.curvature_1pm, track.curvature_1pm)
+
+
+def test_varying_widths_span_narrow_and_wide_roads():
+    varying = [random_track(seed, widths="varying") for seed in range(20)]
+    sides = np.concatenate([np.concatenate([t.half_width_left_m, t.half_width_right_m])
+                            for t in varying])  # fmt: skip
+    same_layout = sum(t.length_m == random_track(i).length_m for i, t in enumerate(varying))
+    assert same_layout >= 15
+    # Real circuits run from about 3.5 m a side (Monza's and Budapest's tightest) to 8 m.
+    assert sides.min() < 4.0 and sides.max() > 7.5
+    assert 0.05 < np.mean(sides < 5.0) < 0.6
+
+
 def test_random_track_reference_lap_is_finite():
     from f1_env.reference import qss
 
@@ -125,6 +157,8 @@ def test_random_track_reference_lap_is_finite():
         (dict(seed=1.5), "seed: expected an integer >= 0"),
         (dict(seed="3"), "seed: expected an integer >= 0"),
         (dict(seed=0, half_width_m=0.5), "half_width_m"),
+        (dict(seed=0, widths="wide"), "widths = 'wide': one of uniform, varying"),
+        (dict(seed=0, widths="varying", half_width_m=6.0), "not with widths='varying'"),
     ],
 )
 def test_bad_input_is_named(kwargs, message):

@@ -118,6 +118,7 @@ def test_a_jax_run_trains_on_procedural_circuits_and_evaluates_on_another_track(
     assert proc.returncode == 0, proc.stderr[-3000:]
     rec = json.loads((out / "run.json").read_text())
     assert rec["env_kwargs"]["train_tracks"]["random"] == 512 and rec["track"] == "short_circuit"
+    assert rec["env_kwargs"]["train_tracks"]["widths"] == "varying"
     assert rec["evaluations"][-1]["completion_rate"] == 1.0  # the QSS driver's commands
 
 
@@ -127,6 +128,7 @@ def test_a_jax_run_trains_on_procedural_circuits_and_evaluates_on_another_track(
         ("[1, 2]", "train_tracks needs 'random: N'"),
         ("{random: 0}", "train_tracks random = 0"),
         ("{random: 4, seeds: 3}", "unknown key(s) seeds in train_tracks"),
+        ("{random: 4, widths: wide}", "train_tracks widths = 'wide': one of uniform, varying"),
     ],
 )
 def test_bad_train_tracks_are_named(tmp_path, spec, message):

@@ -40,6 +40,9 @@ RADIUS_RANGE_M = (15.0, 400.0)
 MAX_STRAIGHT_M = 1200.0
 MIN_STRAIGHT_M = 40.0
 HALF_WIDTH_RANGE_M = (5.0, 8.0)
+# widths="varying": each side's half width wanders along the lap within this range [m]
+VARYING_WIDTH_RANGE_M = (3.5, 8.0)
+WIDTH_STYLES = ("uniform", "varying")
 CLEARANCE_M = 10.0  # least gap between the edges of two parts of the road that are not neighbours
 MAX_DRAWS = 500
 MIN_TURN_DEG = 4.0  # the gentlest corner: 28 m of a 400 m arc
@@ -206,6 +209,20 @@ def _close(segments) -> list[tuple[str, dict]]:
     return out
 
 
+def varying_half_widths(s_m: np.ndarray, length_m: float, rng) -> np.ndarray:
+    """One side's half width [m] on the grid ``s_m`` of a closed lap of ``length_m``: a base
+    width plus three sinusoids whose periods divide the lap (so the width is smooth across the
+    start line), wavelengths 250 m to half the lap, clipped to :data:`VARYING_WIDTH_RANGE_M`."""
+    lo, hi = VARYING_WIDTH_RANGE_M
+    width = np.full(s_m.shape, rng.uniform(lo + 0.5, hi - 1.0))
+    for _ in range(3):
+        cycles = int(rng.integers(2, max(3, int(length_m // 250.0)) + 1))
+        amplitude = rng.uniform(0.2, 1.0)
+        phase = rng.uniform(0.0, 2.0 * np.pi)
+        width += amplitude * np.sin(2.0 * np.pi * cycles * s_m / length_m + phase)
+    return np.clip(width, lo, hi)
+
+
 def _check_circuit(track: Track, straights: list[float]) -> None:
     from scipy.spatial import cKDTree
 
@@ -214,7 +231,7 @@ def _check_circuit(track: Track, straights: list[float]) -> None:
         raise _Reject
     if max(straights) > MAX_STRAIGHT_M or min(straights) < MIN_STRAIGHT_M - 1e-6:
         raise _Reject
-    w = float(np.max(track.half_width_left_m))
+    w = float(max(np.max(track.half_width_left_m), np.max(track.half_width_right_m)))
     reach = 2 * w + CLEARANCE_M  # two centrelines nearer than this: their edges are too close
     pts = np.stack([track.x_m[:-1], track.y_m[:-1]], 1)
     pairs = cKDTree(pts).query_pairs(reach, output_type="ndarray")
@@ -232,6 +249,7 @@ def random_track(
     ds_m: float = 1.0,
     half_width_m: float | None = None,
     n_points: int | None = None,
+    widths: str = "uniform",
 ) -> Track:
     """A closed, simple circuit of F1 character drawn from ``seed`` (an integer >= 0).
 
@@ -240,6 +258,11 @@ def random_track(
     same circuit. ``name`` defaults to ``"random_<seed>"``; ``ds_m`` is the grid spacing as in
     :meth:`Track.from_corners`, or ``n_points`` (>= 1000) sets the number of grid points
     instead (for a set of tracks on grids of one size, :func:`f1_env.core.make_params_set`).
+
+    ``widths="varying"`` gives the road the widths of a real circuit instead of one half width
+    for the whole lap: each side's half width wanders smoothly along the lap within 3.5-8 m,
+    the two sides independently (:func:`varying_half_widths`). The layout is the seed's
+    uniform-width layout unless the wider edges make it fail the clearance check.
     """
     try:
         seed = operator.index(seed)
@@ -257,15 +280,28 @@ def random_track(
         )
     if n_points is not None and not (isinstance(n_points, int) and n_points >= 1000):
         raise ValueError(f"n_points = {n_points!r}: an integer >= 1000")
+    if widths not in WIDTH_STYLES:
+        raise ValueError(f"widths = {widths!r}: one of {', '.join(WIDTH_STYLES)}")
+    if widths == "varying" and half_width_m is not None:
+        raise ValueError("half_width_m sets one width for the whole lap: not with widths='varying'")
     rng = np.random.default_rng(seed)
-    for _ in range(MAX_DRAWS):
+    for draw in range(MAX_DRAWS):
         width = rng.uniform(*HALF_WIDTH_RANGE_M) if half_width_m is None else half_width_m
         try:
             segments = _close(_layout(rng))
             rows, length = _corner_table(segments)
             step = ds_m if n_points is None else length / (n_points - 1)
+            sides = {}
+            if widths == "varying":
+                count = int(round(length / step)) + 1
+                s_m = np.linspace(0.0, length, count)
+                side_rng = np.random.default_rng([seed, draw])  # the layout's stream is untouched
+                sides = dict(
+                    half_width_left_m=varying_half_widths(s_m, length, side_rng),
+                    half_width_right_m=varying_half_widths(s_m, length, side_rng),
+                )
             track = Track.from_corners(
-                rows, length, width, True, name=name or f"random_{seed}", ds_m=step
+                rows, length, width, True, name=name or f"random_{seed}", ds_m=step, **sides
             )
             straights = [
                 seg["length"]
