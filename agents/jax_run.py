@@ -106,8 +106,7 @@ def _train_tracks(spec, path) -> dict:
     """The ``train_tracks:`` entry: train on procedural circuits instead of ``--track``."""
     if not isinstance(spec, dict) or "random" not in spec:
         raise RunError(
-            f"{path}: train_tracks needs 'random: N' (and optionally first_seed, n_points, "
-            "widths)"
+            f"{path}: train_tracks needs 'random: N' (and optionally first_seed, n_points, widths)"
         )
     unknown = sorted(set(spec) - set(TRAIN_TRACK_KEYS))
     if unknown:
