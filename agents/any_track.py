@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from agents.learned import GENERALIST_FILE, PRETRAINED_DIR
+from f1_env.util import jax_cache
 
 DEFAULT_TRACKS = ("seed_sector", "gp_circuit", "short_circuit", "monza", "spa", "silverstone",
                   "suzuka", "budapest", "spielberg")  # fmt: skip
@@ -180,4 +181,5 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
+    jax_cache.enable()
     sys.exit(main())

@@ -35,7 +35,7 @@ from f1_env.evaluation.metrics import (
 from f1_env.evaluation.report import PLOT_FILES, print_summary, report_markdown
 from f1_env.physics.params import VehicleParams
 from f1_env.track import builtin as tracks
-from f1_env.util import progress
+from f1_env.util import jax_cache, progress
 from f1_env.util.atomic import replacing
 
 DESCRIPTION = (
@@ -569,6 +569,7 @@ def console_main() -> None:
     status. After an interrupt the interpreter's teardown is skipped: JAX's and MuJoCo's
     native threads may be mid-call, and tearing down under them can crash the process."""
     os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering, before mujoco loads
+    jax_cache.enable()
     status = main()
     if status in (130, 143):
         sys.stdout.flush()

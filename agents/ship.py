@@ -18,6 +18,7 @@ import sys
 from pathlib import Path
 
 from agents.learned import PRETRAINED_DIR, load_model
+from f1_env.util import jax_cache
 from f1_env.util.atomic import replacing
 
 
@@ -136,4 +137,5 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
+    jax_cache.enable()
     sys.exit(main())

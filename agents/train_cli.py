@@ -559,6 +559,9 @@ def main(argv: list[str] | None = None) -> int:
 
 def console_main() -> None:
     """``train.py`` and the ``f1lap-train`` console script: bad input exits 2 with one line."""
+    from f1_env.util import jax_cache
+
+    jax_cache.enable()
     try:
         sys.exit(main())
     except UsageError as exc:

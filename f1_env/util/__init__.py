@@ -1,3 +1,4 @@
 """Small helpers with no physics: atomic file writes (:mod:`.atomic`), progress bars
-(:mod:`.progress`). Any layer may import them; they import nothing from :mod:`f1_env`.
+(:mod:`.progress`), the command-line tools' compilation cache (:mod:`.jax_cache`). Any layer
+may import them; they import nothing from :mod:`f1_env`.
 """

@@ -1,0 +1,50 @@
+"""A persistent JAX compilation cache for the command-line tools.
+
+Compiling a lap's rollout takes 10-20 s on a laptop CPU, loading it from JAX's persistent
+cache a fraction of a second, so ``train.py``, ``evaluate.py`` and the ``agents`` tools call
+:func:`enable` before they compile anything: the second run of a command starts in seconds.
+The library itself never turns the cache on (it is the application's choice).
+
+The folder is ``jax/`` in F1Lap's cache folder (``$F1LAP_CACHE_DIR``, else
+``~/.cache/f1lap``, where the optimal laps are cached too), or ``F1LAP_JAX_CACHE`` if set;
+``F1LAP_JAX_CACHE=off`` turns the cache off. A folder set with JAX's own
+``JAX_COMPILATION_CACHE_DIR`` is left as it is. The cache keeps at most
+:data:`MAX_SIZE_BYTES`, least recently used entries going first.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+ENV_VAR = "F1LAP_JAX_CACHE"
+OFF = ("0", "off", "no", "false", "none")
+MAX_SIZE_BYTES = 2 * 1024**3
+MIN_COMPILE_S = 0.5  # programs that compile faster than this are not worth a file
+
+
+def default_folder() -> Path:
+    root = os.environ.get("F1LAP_CACHE_DIR")
+    return (Path(root).expanduser() if root else Path.home() / ".cache" / "f1lap") / "jax"
+
+
+def enable() -> Path | None:
+    """Turn JAX's persistent compilation cache on; returns its folder, or ``None`` when it is
+    off (``F1LAP_JAX_CACHE=off``) or its folder cannot be created (then nothing changes)."""
+    value = os.environ.get(ENV_VAR, "").strip()
+    if value.lower() in OFF:
+        return None
+    import jax
+
+    own = jax.config.jax_compilation_cache_dir
+    if own:
+        return Path(own)
+    folder = Path(value).expanduser() if value else default_folder()
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return None
+    jax.config.update("jax_compilation_cache_dir", str(folder))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", MIN_COMPILE_S)
+    jax.config.update("jax_compilation_cache_max_size", MAX_SIZE_BYTES)
+    return folder
