@@ -1,8 +1,8 @@
 """``python -m agents.any_track [MODEL]``: a driver against the QSS driver on many tracks.
 
 For each named track (built-in and real circuits) and each of ``--random`` procedural
-circuits (seeds ``--first-seed`` ...; the generalist's training circuits start at 1 000 000,
-so seeds below are held out), both drivers run the same ``--starts`` randomized starts
+circuits (seeds ``--first-seed`` ..., roads of ``--widths``; the generalist's training
+circuits start at 1 000 000, so seeds below are held out), both drivers run the same ``--starts`` randomized starts
 (reset keys 0 .. starts-1), deterministic, whole laps in JAX (:func:`f1_env.rollout.run`;
 the procedural circuits all in one vmapped program). Prints a table and writes it to
 ``--out`` as JSON. ``MODEL`` is an SB3 PPO zip of the JAX backend (a command policy, or on
@@ -77,7 +77,9 @@ def _row(name, length_m, done_q, lap_q, done_m, lap_m) -> dict:
                 gap=None if (q is None or m is None) else m / q - 1.0)  # fmt: skip
 
 
-def evaluate(model_path: Path, track_names, random_seeds, starts: int) -> dict:
+def evaluate(
+    model_path: Path, track_names, random_seeds, starts: int, widths: str = "uniform"
+) -> dict:
     import jax
 
     from f1_env import core, rollout, tracks
@@ -95,7 +97,7 @@ def evaluate(model_path: Path, track_names, random_seeds, starts: int) -> dict:
         print(_line(rows[-1]), flush=True)
     random_rows = []
     if random_seeds:
-        circuits = [random_track(s, n_points=7001) for s in random_seeds]
+        circuits = [random_track(s, n_points=7001, widths=widths) for s in random_seeds]
         params = core.make_params_set(circuits, randomize_start=True)
         steps = max(rollout.max_steps(core.params_of(params, k)) for k in range(len(circuits)))
         res = {k: _laps(*pol[k], params, keys, steps, True) for k in pol}
@@ -113,6 +115,7 @@ def evaluate(model_path: Path, track_names, random_seeds, starts: int) -> dict:
     return dict(
         model=str(model_path),
         starts=starts,
+        random_widths=widths,
         tracks=rows,
         random=_random_summary(random_rows, starts),
         random_tracks=random_rows,
@@ -150,6 +153,8 @@ def main(argv=None) -> int:
                     "built-in and real circuits)")  # fmt: skip
     ap.add_argument("--random", type=int, default=100, help="procedural circuits (default 100)")
     ap.add_argument("--first-seed", type=int, default=0)
+    ap.add_argument("--widths", choices=("uniform", "varying"), default="uniform",
+                    help="the procedural circuits' roads (random_track's widths)")  # fmt: skip
     ap.add_argument("--starts", type=int, default=10, help="randomized starts per track")
     ap.add_argument("--out", type=Path, default=None, help="write the table as JSON here")
     a = ap.parse_args(argv)
@@ -163,11 +168,12 @@ def main(argv=None) -> int:
     unknown = [n for n in names if not tracks.is_known(n)]
     if unknown:
         ap.error(f"unknown track(s) {', '.join(unknown)}; known: {tracks.known_text()}")
-    out = evaluate(a.model, names, list(range(a.first_seed, a.first_seed + a.random)), a.starts)
+    seeds = list(range(a.first_seed, a.first_seed + a.random))
+    out = evaluate(a.model, names, seeds, a.starts, a.widths)
     summary = out["random"]
     if summary:
         print(
-            f"{summary['circuits']} procedural circuits (seeds {a.first_seed}-"
+            f"{summary['circuits']} procedural circuits ({a.widths} widths, seeds {a.first_seed}-"
             f"{a.first_seed + a.random - 1}): model {summary['model_all_completed']} and QSS "
             f"driver {summary['qss_driver_all_completed']} complete every start; gap to the QSS "
             f"driver median {100 * summary['median_gap']:+.2f} %, worst "
