@@ -2,11 +2,12 @@
 
 For each named track (built-in and real circuits) and each of ``--random`` procedural
 circuits (seeds ``--first-seed`` ..., roads of ``--widths``; the generalist's training
-circuits start at 1 000 000, so seeds below are held out), both drivers run the same ``--starts`` randomized starts
-(reset keys 0 .. starts-1), deterministic, whole laps in JAX (:func:`f1_env.rollout.run`;
-the procedural circuits all in one vmapped program). Prints a table and writes it to
-``--out`` as JSON. ``MODEL`` is an SB3 PPO zip of the JAX backend (a command policy, or on
-the raw controls); default: the shipped ``agents/pretrained/ppo_any_track.zip``.
+circuits start at 1 000 000, so seeds below are held out), both drivers run the same
+``--starts`` randomized starts (reset keys 0 .. starts-1), deterministic, whole laps in JAX
+(:func:`f1_env.rollout.run`; the procedural circuits all in one vmapped program). Prints a
+table and writes it to ``--out`` as JSON. ``MODEL`` is an SB3 PPO zip of the JAX backend (a
+command policy, or on the raw controls); default: the shipped
+``agents/pretrained/ppo_any_track.zip``.
 """
 
 from __future__ import annotations
