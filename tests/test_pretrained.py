@@ -54,8 +54,9 @@ def test_shipped_drivers_rank_as_the_readme_says():
 
 @pytest.mark.slow
 def test_any_track_driver_reproduces_its_record_on_tracks_it_never_trained_on():
-    """The driver trained on procedural circuits only: its recorded lap on gp_circuit, and a
-    completed lap on short_circuit as its record's table says."""
+    """The driver trained on procedural circuits only: its recorded lap on gp_circuit, and
+    completed laps on short_circuit and on Budapest (a real circuit's road, asymmetric and of
+    changing width) as its record's table says."""
     from agents.learned import PRETRAINED_DIR
 
     meta = json.loads((PRETRAINED_DIR / "ppo_any_track.json").read_text())
@@ -68,3 +69,7 @@ def test_any_track_driver_reproduces_its_record_on_tracks_it_never_trained_on():
     row = next(r for r in meta["tracks"]["named"] if r["track"] == "short_circuit")
     assert row["model"]["completed"] == 10
     assert simulate_lap(short, load_driver("any", short)).completed
+    budapest = tracks.get("budapest")
+    row = next(r for r in meta["tracks"]["named"] if r["track"] == "budapest")
+    assert row["model"]["completed"] == 10 and row["gap"] < 0.05
+    assert simulate_lap(budapest, load_driver("any", budapest)).completed
