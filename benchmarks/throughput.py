@@ -12,10 +12,7 @@ Prints one table:
   down);
 * batched F1Lap-v0 env-steps/s (``gymnasium.make_vec(..., vectorization_mode=
   "vector_entry_point")``, random actions, same-step autoreset) at N = 64, 1024, 8192, the
-  warm-up steps (the first compiles) excluded; target: >= 300 000 at N = 8192; and at
-  N = 8192 with gentle actions (a little steering, part throttle: episodes of a few hundred
-  steps, so a few dozen resets a step as in training), with the env's sparse resets (only
-  the sub-envs that ended) against resetting the whole batch every step;
+  warm-up steps (the first compiles) excluded; target: >= 300 000 at N = 8192;
 * the functional core alone at N = 8192 (``jit(vmap(core.step))`` inside one ``lax.scan``,
   no Python per step): the ceiling the adapters can reach;
 * stable-baselines3 PPO training throughput (torch on 1 thread, 8 envs, ``n_steps=256``)
@@ -140,23 +137,10 @@ def floor_rate(seconds: float) -> float:
     return calls / (time.perf_counter() - t0)
 
 
-def batched_rate(
-    num_envs: int, seconds: float, seed: int = 0, gentle: bool = False
-) -> tuple[float, float]:
-    """(env-steps/s, episodes ended per step) of the batched F1Lap-v0: random actions, or
-    ``gentle`` ones (steering within +-0.05, throttle 0.2-0.4, no brake)."""
-    venv = gym.make_vec(
-        "F1Lap-v0",
-        num_envs=num_envs,
-        vectorization_mode="vector_entry_point",
-        randomize_start=gentle,
-    )
-    rng = np.random.default_rng(seed)
-    actions = rng.uniform(-1, 1, (16, num_envs, 3)).astype(np.float32)
-    if gentle:
-        actions[..., 0] *= 0.05
-        actions[..., 1] = 0.3 + 0.1 * actions[..., 1]
-        actions[..., 2] = -1.0
+def batched_rate(num_envs: int, seconds: float, seed: int = 0) -> tuple[float, float]:
+    """(env-steps/s, episodes ended per step) of the batched F1Lap-v0, random actions."""
+    venv = gym.make_vec("F1Lap-v0", num_envs=num_envs, vectorization_mode="vector_entry_point")
+    actions = np.random.default_rng(seed).uniform(-1, 1, (16, num_envs, 3)).astype(np.float32)
     venv.reset(seed=seed)
     # Warm-up: the first step compiles; random-action episodes start ending after some 30
     # steps, so time the steady state, resets included.
@@ -291,27 +275,6 @@ def main(argv=None) -> None:
         print(f"  {rows[-1][0]}: {rows[-1][1]}", flush=True)
 
     n = BATCH_TARGET[0]
-    from f1_env.envs import vector_env
-
-    sparse = vector_env.SPARSE_RESETS
-    gentle = {}
-    for label, limit in (("sparse resets", sparse), ("whole-batch resets", n)):
-        vector_env.SPARSE_RESETS = limit
-        gentle[label], ended = batched_rate(n, budget.batch_s, gentle=True)
-        rows.append(
-            (
-                f"batched F1Lap-v0  N={n}  gentle actions, {label}  env-steps/s "
-                f"({ended:.1f} resets/step)",
-                fmt(gentle[label]),
-                "",
-                "",
-            )
-        )
-        print(f"  {rows[-1][0]}: {rows[-1][1]}", flush=True)
-    vector_env.SPARSE_RESETS = sparse
-    a, b = gentle.values()
-    rows.append((f"batched N={n}  sparse / whole-batch resets", f"{a / b:.2f}", "", ""))
-
     rate = core_rate(n, budget.core_steps)
     rows.append((f"core only  jit(vmap(step)) in lax.scan  N={n}", fmt(rate), "", ""))
     print(f"  {rows[-1][0]}: {rows[-1][1]}", flush=True)

@@ -596,45 +596,6 @@ def test_next_step_autoreset_matches_single_envs(next_step_env, single_rand_env)
     assert resets >= 2
 
 
-@pytest.mark.parametrize(
-    "mode, pool",
-    [
-        (AutoresetMode.NEXT_STEP, False),
-        pytest.param(AutoresetMode.SAME_STEP, False, marks=pytest.mark.slow),
-        pytest.param(AutoresetMode.NEXT_STEP, True, marks=pytest.mark.slow),
-    ],
-)
-def test_sparse_resets_match_resetting_the_whole_batch(monkeypatch, mode, pool):
-    """A step resets only the sub-envs whose episodes ended, gathered into a small batch (more
-    at once reset the whole batch): the same steps as resetting all and keeping those."""
-    from f1_env.envs import vector_env
-
-    n, steps = 6, 120
-    actions = random_actions(7, (steps, n), low=-0.2, high=0.2)
-    actions[:, :, 1:] = [1.0, -1.0]  # full throttle
-    for i in range(n):  # sub-env i steers off the road from step 6 i: ends one at a time
-        actions[6 * i :, i, 0] = 1.0
-    kwargs = dict(randomize_start=True, autoreset_mode=mode, max_episode_steps=40)
-    if pool:
-        kwargs["track"] = ["short_circuit", "gp_circuit"]
-    runs = []
-    for sparse in (2, n):  # n: the batch is never larger, so every step resets it whole
-        monkeypatch.setattr(vector_env, "SPARSE_RESETS", sparse)
-        venv = F1LapVectorEnv(n, **kwargs)
-        obs, _ = venv.reset(seed=11)
-        rec, ends = [], []
-        for a in actions:
-            obs, rew, term, trunc, info = venv.step(a)
-            rec.append(np.concatenate([obs.ravel(), rew, term, trunc, info["reason"]]))
-            ends.append(int(np.sum(term | trunc)))
-        runs.append((np.array(rec), ends))
-        venv.close()
-    np.testing.assert_allclose(runs[0][0], runs[1][0], rtol=1e-5, atol=1e-5)
-    ends = runs[0][1]
-    # Both paths ran: steps after which one or two sub-envs reset, and steps with more.
-    assert any(1 <= e <= 2 for e in ends) and any(e > 2 for e in ends), ends
-
-
 def test_info_is_a_dict_of_arrays_with_masks(next_step_env):
     next_step_env.reset(seed=1)
     _, rew, _, _, info = next_step_env.step(np.zeros((SMALL_BATCH, 3), np.float32))

@@ -30,10 +30,6 @@ from f1_env.envs.gym_env import (  # the adapters' shared helpers
     _reward_names,
 )
 
-# A step resets at most this many sub-envs by gathering them (a reset of the whole batch when
-# more end at once): an episode of ~2 500 steps ends in ~3 of 8 192 sub-envs a step.
-SPARSE_RESETS = 64
-
 
 class F1LapVectorEnv(VectorEnv):
     """``num_envs`` F1Lap-v0 environments stepped by one ``vmap``-ed, jitted step.
@@ -178,12 +174,14 @@ class F1LapVectorEnv(VectorEnv):
                     jnp.where(cut, float(core.TIME_LIMIT), pack[:, col["reason"]])
                 )
             done = (pack[:, col["terminated"]] + pack[:, col["truncated"]]) > 0.5
+            fresh, obs0 = reset_b(next_keys, *ks[1:])
             if same_step:
                 swap = done
             else:  # the sub-envs that ended last step start again; this step's result is void
                 swap = pending
                 pack = jnp.where(pending[:, None], 0.0, pack)
-            state2, obs2 = _swap_in_resets(reset_b, swap, new, obs, next_keys, ks[1:])
+            state2 = jnp.where(swap[:, None], fresh, new)
+            obs2 = jnp.where(swap[:, None], obs0, obs)
             splits = jax.vmap(lambda v: flat.unpack(v).split_times_s)(new)
             return state2, jnp.concatenate([obs2, obs, pack, splits.astype(obs.dtype)], axis=1)
 
@@ -312,28 +310,6 @@ class F1LapVectorEnv(VectorEnv):
 
     def close_extras(self, **kwargs):
         self._state = None
-
-
-def _swap_in_resets(reset_b, swap, state, obs, keys, tracks):
-    """``state`` and ``obs`` with the rows of ``swap`` replaced by fresh starts from ``keys``
-    (and ``tracks``, a pool's track indices). Only the swapped rows are reset, gathered into a
-    batch of :data:`SPARSE_RESETS` (the usual case); more at once reset the whole batch."""
-    n = swap.shape[0]
-    if n <= SPARSE_RESETS:
-        fresh, obs0 = reset_b(keys, *tracks)
-        return jnp.where(swap[:, None], fresh, state), jnp.where(swap[:, None], obs0, obs)
-
-    def every(_):
-        fresh, obs0 = reset_b(keys, *tracks)
-        return jnp.where(swap[:, None], fresh, state), jnp.where(swap[:, None], obs0, obs)
-
-    def few(_):
-        rows = jnp.nonzero(swap, size=SPARSE_RESETS, fill_value=n)[0]  # n: no row (dropped)
-        take = jnp.minimum(rows, n - 1)
-        fresh, obs0 = reset_b(keys[take], *(t[take] for t in tracks))
-        return state.at[rows].set(fresh, mode="drop"), obs.at[rows].set(obs0, mode="drop")
-
-    return jax.lax.cond(jnp.sum(swap) <= SPARSE_RESETS, few, every, None)
 
 
 def _batched_episode_info(splits, reasons, done, env_params) -> dict[str, np.ndarray]:
