@@ -1,8 +1,9 @@
 """A persistent JAX compilation cache for the command-line tools.
 
-Compiling a lap's rollout takes 10-20 s on a laptop CPU, loading it from JAX's persistent
-cache a fraction of a second, so ``train.py``, ``evaluate.py`` and the ``agents`` tools call
-:func:`enable` before they compile anything: the second run of a command starts in seconds.
+A script that compiles one QSS-driver lap of ``seed_sector`` took 23 s the first time and
+3.6 s with the program in JAX's persistent cache, so ``train.py``, ``evaluate.py`` and the
+``agents`` tools call :func:`enable` before they compile anything (``evaluate.py --policy qss
+--policy ppo --episodes 2 --no-video --no-optimal``: 41 s the first time, 30 s after).
 The library itself never turns the cache on (it is the application's choice).
 
 The folder is ``jax/`` in F1Lap's cache folder (``$F1LAP_CACHE_DIR``, else
