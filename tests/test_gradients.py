@@ -238,7 +238,7 @@ def test_parameter_names_cover_every_leaf():
 
     names = sensitivity.parameter_names()
     leaves = jax.tree_util.tree_leaves(VehicleParams())
-    assert len(names) == sum(int(np.size(x)) for x in leaves) == 64
+    assert len(names) == sum(int(np.size(x)) for x in leaves) == 68
     assert "powertrain.gear_ratios[6]" in names and "aero.drag_area_m2" in names
 
 

@@ -885,3 +885,79 @@ def test_a_sub_record_of_the_wrong_type_raises():
 
     with pytest.raises(TypeError, match=r"^VehicleParams.tyre must be a Tyre, got Aero$"):
         VehicleParams(tyre=Aero())
+
+
+# ----------------------------------------------------------------------------------------------
+# Load-sensitive tyres and lateral load transfer (tyre.peak_mu)
+# ----------------------------------------------------------------------------------------------
+
+
+def _two_tyre_grip(fz_axle, d, mu, p, fz0_axle):
+    """The axle's peak force from its two tyres, each with Pacejka's peak
+    mu (1 + p (F - F0) / F0) at its own load F = Fz/2 +- d (F0 = Fz0/2)."""
+    f0 = 0.5 * fz0_axle
+    total = 0.0
+    for load in (0.5 * fz_axle + d, 0.5 * fz_axle - d):
+        total = total + mu * (1.0 + p * (load - f0) / f0) * load
+    return total
+
+
+def test_peak_mu_is_the_two_tyres_peak_forces():
+    from f1_env.physics.tyre import peak_mu
+
+    ty = dataclasses.replace(
+        VehicleParams().tyre, mu=1.9, load_sensitivity=-0.15, nominal_load_n=8000.0
+    )
+    rng = np.random.default_rng(3)
+    fz = rng.uniform(2000.0, 30000.0, 500)
+    d = rng.uniform(0.0, 0.45, 500) * fz
+    got = np.asarray(peak_mu(jnp.asarray(fz), ty, jnp.asarray(d))) * fz
+    ref = _two_tyre_grip(fz, d, 1.9, -0.15, 8000.0)
+    np.testing.assert_allclose(got, ref, rtol=1e-5)
+    # At the nominal load without transfer: mu; the transfer costs grip; so does load.
+    assert float(peak_mu(8000.0, ty)) == pytest.approx(1.9, rel=1e-6)
+    assert float(peak_mu(8000.0, ty, 2000.0)) < 1.9
+    assert float(peak_mu(16000.0, ty)) == pytest.approx(1.9 * (1 - 0.15), rel=1e-6)
+    # The default tyre has no load sensitivity: mu at every load and transfer.
+    base = VehicleParams().tyre
+    np.testing.assert_array_equal(
+        np.asarray(peak_mu(jnp.asarray(fz), base, jnp.asarray(d))), np.float32(base.mu)
+    )
+
+
+def test_load_sensitive_forces_peak_at_the_two_tyre_grip():
+    """dynamics.forces with a load-sensitive tyre: the lateral force over slip angle peaks at
+    the two-tyre grip of each axle, with the transfer m (vx r) h / track."""
+    p = VehicleParams()
+    p = dataclasses.replace(
+        p,
+        tyre=dataclasses.replace(p.tyre, load_sensitivity=-0.2, nominal_load_n=6000.0),
+        chassis=dataclasses.replace(p.chassis, track_width_m=1.5, lateral_transfer_front=0.4),
+    )
+    vx, r = 50.0, 0.6  # a_y = 30 m/s^2
+    steer = np.radians(np.linspace(0.0, 12.0, 4001))
+    x = jnp.zeros((8,)).at[3].set(vx).at[5].set(r).at[6].set(vx / 0.33)
+    fy = np.asarray(
+        jax.vmap(lambda dl: dynamics.forces(x, dl + 0.0, 0.0, 0.0, 3, 0.0, p)["fy_front_n"])(
+            jnp.asarray(steer, jnp.float32)
+        )
+    )
+    f = dynamics.forces(x, 0.0, 0.0, 0.0, 3, 0.0, p)
+    ch = p.chassis
+    d_front = 0.4 * ch.mass_kg * vx * r * ch.cog_height_m / 1.5
+    ref = _two_tyre_grip(float(f["fz_front_n"]), d_front, p.tyre.mu, -0.2, 6000.0)
+    assert float(f["grip_front_n"]) == pytest.approx(ref, rel=1e-5)
+    # The steer sweep passes the peak (vy, r fixed): its largest force is the axle's grip.
+    assert fy.max() == pytest.approx(ref, rel=1e-4)
+    # The transfer costs grip: less than both tyres at the mean load.
+    assert ref < _two_tyre_grip(float(f["fz_front_n"]), 0.0, p.tyre.mu, -0.2, 6000.0) - 100.0
+
+
+def test_tyre_load_sensitivity_is_checked():
+    ty = VehicleParams().tyre
+    with pytest.raises(ValueError, match="Tyre.load_sensitivity"):
+        dataclasses.replace(ty, load_sensitivity=0.1)
+    with pytest.raises(ValueError, match="Tyre.nominal_load_n"):
+        dataclasses.replace(ty, nominal_load_n=0.0)
+    with pytest.raises(ValueError, match="Chassis.lateral_transfer_front"):
+        dataclasses.replace(VehicleParams().chassis, lateral_transfer_front=1.5)

@@ -10,11 +10,12 @@ import numpy as np
 from f1_env.physics import dynamics
 from f1_env.physics import powertrain as ptm
 from f1_env.physics.params import VehicleParams
+from f1_env.physics.tyre import peak_mu
 from f1_env.track import data as trackdata
 from f1_env.track.data import TrackData
 
 MODELS = ("axle", "point_mass")
-CACHE_VERSION = {"axle": 8, "point_mass": 6}  # bump when a formulation changes
+CACHE_VERSION = {"axle": 10, "point_mass": 7}  # bump when a formulation changes
 # Default mesh spacing [m] per model: the point mass's controls are piecewise constant (its
 # lap time converges to first order in the spacing), so it needs a finer mesh than the axle
 # model (whose pedals and steer are states) to be within 0.1 % of the mesh halved.
@@ -75,14 +76,17 @@ def time_derivatives(y, u, s_m, gear, in_shift, params: VehicleParams, td: Track
     return jnp.concatenate([dx[1:], u[:3]]), dx[0]
 
 
-STORE_POWER_SMOOTHING_W = 500.0  # width of the smooth max(., 0) in store_power_w
+# Width of the smooth max(., 0) in store_power_w: 1.7 % of the MGU-K's 120 kW. 500 W made the
+# energy row so sharp that IPOPT wandered when the energy bound bound (a 1.1 km sector at 0.5 MJ:
+# 500 iterations without converging, 132 at 2 kW); it counts 1 kW where nothing is drawn.
+STORE_POWER_SMOOTHING_W = 2000.0
 
 
 def store_power_w(y, u, gear, in_shift, params: VehicleParams):
     """Power [W] the MGU-K draws from the energy store at the OCP state ``y`` with deployment
     ``u[3]``: what it delivers (its torque x the engine speed, less a shift's cut) beyond what
     the MGU-K gets from the MGU-H directly (``mguh_recovery`` x the ICE's power), never below
-    zero (a smooth max, ``STORE_POWER_SMOOTHING_W`` wide, which counts a quarter of that width
+    zero (a smooth max, ``STORE_POWER_SMOOTHING_W`` wide, which counts half of that width
     where the two are equal: the MGU-H's surplus charges the store, and what the store then
     gives the MGU-K is still counted)."""
     pt = params.powertrain
@@ -133,7 +137,7 @@ def _point_mass_path(y, u, params: VehicleParams, drs=None):
     v = y[2]
     m = params.chassis.mass_kg
     fz_f, fz_r = dynamics.axle_loads_n(v, 0.0, params, drs)
-    grip = params.tyre.mu * (fz_f + fz_r) / m
+    grip = (peak_mu(fz_f, params.tyre) * fz_f + peak_mu(fz_r, params.tyre) * fz_r) / m
     circle = (u[0] * u[0] + u[1] * u[1]) / (grip * grip) - 1.0
     engine = (m * u[0] - engine_envelope_n(v, params)) / (m * 10.0)
     return jnp.stack([circle, engine])

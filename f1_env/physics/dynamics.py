@@ -35,7 +35,7 @@ import jax
 import jax.numpy as jnp
 
 from f1_env.physics import powertrain as ptm
-from f1_env.physics.tyre import friction_ellipse, linear_tyre, magic_formula
+from f1_env.physics.tyre import friction_ellipse, linear_tyre, magic_formula, peak_mu
 
 # Regularising speeds [m/s] / wheel speed [rad/s] for the low-speed limit of eqs. (1)-(2) and
 # for the sign of the brake torques (smooth, so the Jacobian stays informative).
@@ -128,6 +128,16 @@ def axle_loads_n(vx_mps, ax_mps2, params, drs=None):
     return front, rear
 
 
+def lateral_transfer_n(ay_mps2, params):
+    """Lateral load transfer (front, rear) [N] at lateral acceleration ``ay_mps2``: the load
+    ``m a_y h / track`` moves to the outer tyres, ``lateral_transfer_front`` of it on the front
+    axle. The bicycle's axle keeps its total load; the transfer matters only through the
+    load-sensitive peak friction (:func:`f1_env.physics.tyre.peak_mu`)."""
+    ch = params.chassis
+    total = ch.mass_kg * ay_mps2 * ch.cog_height_m / ch.track_width_m
+    return ch.lateral_transfer_front * total, (1.0 - ch.lateral_transfer_front) * total
+
+
 def drag_n(vx_mps, params, drs=None):
     """Aerodynamic drag [N]; ``drs`` as in :func:`axle_loads_n` (open: ``drs_drag_reduction``
     less)."""
@@ -185,14 +195,17 @@ def forces(
 
     t_brake_f, t_brake_r = ptm.brake_torques_nm(brake, params.brakes)
     fx_f_raw = -t_brake_f / pt.wheel_radius_m * jnp.tanh(vx / V_BRAKE_MPS)
-    fy_f_raw = tyre(alpha_f, fz_f, ty.mu, ty.b_lat, ty.c_lat, ty.e_lat)
-    fx_r_raw = tyre(kappa_r, fz_r, ty.mu, ty.b_long, ty.c_long, ty.e_long)
-    fy_r_raw = tyre(alpha_r, fz_r, ty.mu, ty.b_lat, ty.c_lat, ty.e_lat)
+    # The lateral load transfer follows the centripetal acceleration vx r (steady cornering).
+    d_f, d_r = lateral_transfer_n(vx * r, params)
+    mu_f, mu_r = peak_mu(fz_f, ty, d_f), peak_mu(fz_r, ty, d_r)
+    fy_f_raw = tyre(alpha_f, fz_f, mu_f, ty.b_lat, ty.c_lat, ty.e_lat)
+    fx_r_raw = tyre(kappa_r, fz_r, mu_r, ty.b_long, ty.c_long, ty.e_long)
+    fy_r_raw = tyre(alpha_r, fz_r, mu_r, ty.b_lat, ty.c_lat, ty.e_lat)
     if unsaturated:
         fx_f, fy_f, fx_r, fy_r = fx_f_raw, fy_f_raw, fx_r_raw, fy_r_raw
     else:
-        fx_f, fy_f = friction_ellipse(fx_f_raw, fy_f_raw, fz_f, ty.mu)  # eq. (6)
-        fx_r, fy_r = friction_ellipse(fx_r_raw, fy_r_raw, fz_r, ty.mu)
+        fx_f, fy_f = friction_ellipse(fx_f_raw, fy_f_raw, fz_f, mu_f)  # eq. (6)
+        fx_r, fy_r = friction_ellipse(fx_r_raw, fy_r_raw, fz_r, mu_r)
 
     cd, sd = jnp.cos(steer_rad), jnp.sin(steer_rad)
     drag = drag_n(vx, params, drs)
@@ -223,6 +236,9 @@ def forces(
         fy_front_raw_n=fy_f_raw,
         fx_rear_raw_n=fx_r_raw,
         fy_rear_raw_n=fy_r_raw,
+        # The friction ellipses' radii, mu(Fz) Fz (tyre.peak_mu).
+        grip_front_n=mu_f * fz_f,
+        grip_rear_n=mu_r * fz_r,
     )
 
 
@@ -322,7 +338,9 @@ def step_matrix_entries(x, steer_rad, brake, gear, params, *, in_shift=0.0, iner
     vxd = jnp.sqrt(vx * vx + V_LOW_MPS * V_LOW_MPS)
 
     # Longitudinal: F_xr = C_x kappa with kappa = (omega r_w - vx) / vxd.
-    slope_x = ty.b_long * ty.c_long * ty.mu
+    # The load-sensitive peak friction at the current loads; its slope in Fz is left out.
+    mu_f, mu_r = peak_mu(fz_f, ty), peak_mu(fz_r, ty)
+    slope_x = ty.b_long * ty.c_long * mu_r
     cx = slope_x * fz_r
     kappa = (omega * rw - vx) / vxd
     dk_dw = rw / vxd
@@ -350,9 +368,9 @@ def step_matrix_entries(x, steer_rad, brake, gear, params, *, in_shift=0.0, iner
     long = (row_vx, row_w, row_ax)
 
     # Lateral: F_y = C alpha, eq. (1) linearised in vy and r.
-    slope_y = ty.b_lat * ty.c_lat * ty.mu
-    cf = slope_y * fz_f * jnp.cos(steer_rad)
-    cr = slope_y * fz_r
+    slope_y = ty.b_lat * ty.c_lat
+    cf = slope_y * mu_f * fz_f * jnp.cos(steer_rad)
+    cr = slope_y * mu_r * fz_r
     uf = (vy + a * r) / vxd
     ur = (vy - b * r) / vxd
     gf = 1.0 / (1.0 + uf * uf) / vxd

@@ -131,6 +131,11 @@ class Chassis:
     cog_height_m: float = 0.32  # longitudinal load transfer m*a_x*h/L
     load_transfer_lag_s: float = 0.05  # first-order lag on a_x for the load transfer
     gravity_mps2: float = G_MPS2
+    # Lateral load transfer m a_y h / track, split front/rear: it costs grip only with a load-
+    # sensitive tyre (Tyre.load_sensitivity < 0; tyre.peak_mu), the axle's two tyres sharing
+    # its load unequally.
+    track_width_m: float = 1.6
+    lateral_transfer_front: float = 0.5
 
     def __post_init__(self):
         if _skip(self):
@@ -144,8 +149,16 @@ class Chassis:
             "cog_to_rear_m",
             "load_transfer_lag_s",
             "gravity_mps2",
+            "track_width_m",
         )
         _check("Chassis", "cog_height_m", self.cog_height_m, lambda a: a >= 0, ">= 0")
+        _check(
+            "Chassis",
+            "lateral_transfer_front",
+            self.lateral_transfer_front,
+            lambda a: (a >= 0) & (a <= 1),
+            "in [0, 1]",
+        )
 
     @property
     def wheelbase_m(self):
@@ -190,7 +203,7 @@ class Aero:
 @_register
 @dataclasses.dataclass(frozen=True, eq=False)
 class Tyre:
-    """Pacejka magic formula, eq. (5), with D = mu * Fz; one axle = one tyre.
+    """Pacejka magic formula, eq. (5), with D = mu(Fz) * Fz; one axle = one tyre.
 
     Peak positions with these coefficients (E = 0): lateral at tan(pi/(2 C_y)) / B_y = 6.5 deg,
     longitudinal at tan(pi/(2 C_x)) / B_x = 0.100 slip ratio. Past the peak the force falls
@@ -205,11 +218,23 @@ class Tyre:
     b_lat: float = 16.64
     c_lat: float = 1.45
     e_lat: float = 0.0
+    # Load sensitivity (Pacejka's p_Dy2): the peak friction at axle load Fz is
+    # mu (1 + load_sensitivity (Fz - nominal_load_n) / nominal_load_n) (tyre.peak_mu). 0: mu at
+    # every load, as in eq. (5).
+    load_sensitivity: float = 0.0
+    nominal_load_n: float = 8000.0
 
     def __post_init__(self):
         if _skip(self):
             return
-        _positive("Tyre", self, "mu", "b_long", "c_long", "b_lat", "c_lat")
+        _positive("Tyre", self, "mu", "b_long", "c_long", "b_lat", "c_lat", "nominal_load_n")
+        _check(
+            "Tyre",
+            "load_sensitivity",
+            self.load_sensitivity,
+            lambda a: (a > -0.5) & (a <= 0.0),
+            "in (-0.5, 0] (grip per unit load falls with load)",
+        )
         for n in ("c_long", "c_lat"):
             _check("Tyre", n, getattr(self, n), lambda a: a < 2, "< 2 (a peaked curve)")
         for n in ("e_long", "e_lat"):

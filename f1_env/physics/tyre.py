@@ -19,6 +19,27 @@ def magic_formula(slip, fz_n, mu, b, c, e):
     return mu * fz_n * jnp.sin(c * jnp.arctan(bs - e * (bs - jnp.arctan(bs))))
 
 
+MIN_GRIP_SHARE = 0.1  # floor of peak_mu's load factor: grip never vanishes at absurd loads
+
+
+def peak_mu(fz_n, tyre, transfer_n=0.0):
+    """Peak friction coefficient of an axle at load ``fz_n`` [N]: its two tyres' peak forces
+    over ``fz_n``.
+
+    Each tyre follows Pacejka's load sensitivity, ``mu (1 + p_Dy2 dfz)`` with
+    ``dfz = (F - F0) / F0`` (``Tyre.load_sensitivity`` = p_Dy2; ``F0`` = half of
+    ``Tyre.nominal_load_n``, the axle's nominal load). Cornering moves ``transfer_n`` of load
+    from the inner to the outer tyre; with loads ``Fz/2 +- d`` the pair delivers
+    ``mu(Fz) Fz + 4 mu p_Dy2 d^2 / Fz0``: less than one tyre at the mean load (docs/physics.md,
+    #tyre-load-sensitivity). With ``load_sensitivity = 0`` it is ``mu`` at every load and any
+    transfer. The load factor is floored at ``MIN_GRIP_SHARE``.
+    """
+    p, fz0 = tyre.load_sensitivity, tyre.nominal_load_n
+    d = jnp.minimum(jnp.abs(transfer_n), 0.5 * fz_n)  # at most the inner tyre's whole load
+    factor = 1.0 + p * (fz_n - fz0) / fz0 + 4.0 * p * d * d / (fz0 * fz_n)
+    return tyre.mu * jnp.maximum(factor, MIN_GRIP_SHARE)
+
+
 def peak_slip(b, c, e):
     """Slip at which eq. (5) peaks, where ``C atan(phi) = pi/2`` (closed form for E = 0).
 

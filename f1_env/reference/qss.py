@@ -61,8 +61,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from f1_env.physics import dynamics
 from f1_env.physics import powertrain as ptm
 from f1_env.physics.params import VehicleParams
+from f1_env.physics.tyre import peak_mu
 from f1_env.track import conditions
 
 MODELS = ("axle", "point_mass")
@@ -157,6 +159,35 @@ def traction_force_n(v, params, blend_rpm=0.0):
     return f_g + past * (f_next - f_g)
 
 
+def _grip_n(fz_f, fz_r, tyre):
+    """The point mass's friction-circle radius [N]: both axles' peak forces."""
+    return peak_mu(fz_f, tyre) * fz_f + peak_mu(fz_r, tyre) * fz_r
+
+
+_TRANSFER_PASSES = 2  # fixed-point passes of the load-sensitive friction under load transfer
+
+
+def _transfer_iterate(limits, fz_f0, fz_r0, shift0, k, tyre, lateral):
+    """``limits(mu_f, mu_r)``, the largest longitudinal force F, with each axle's peak friction
+    taken at its load under that force's transfer: the front carries ``fz_f0 + shift0 - k F``
+    and the rear ``fz_r0 - shift0 + k F``, with ``shift0`` the transfer without F.
+
+    ``lateral``: the (front, rear) lateral load transfer of the cornering.
+
+    Without load sensitivity one pass is exact. With it the friction follows the load, a
+    fixed point found from the static loads in a few passes (the transfer moves the friction
+    by a few per cent, and F by less).
+    """
+    d_f, d_r = lateral
+    force = limits(peak_mu(fz_f0, tyre, d_f), peak_mu(fz_r0, tyre, d_r))
+    for _ in range(_TRANSFER_PASSES):
+        shift = shift0 - k * jnp.minimum(force, 1e6)
+        mu_f = peak_mu(jnp.maximum(fz_f0 + shift, 1.0), tyre, d_f)
+        mu_r = peak_mu(jnp.maximum(fz_r0 - shift, 1.0), tyre, d_r)
+        force = limits(mu_f, mu_r)
+    return force
+
+
 def _axle_force_limit(c, a0, k, fy, mu):
     """Largest F >= 0 with ``(c F)^2 + fy^2 <= mu^2 (a0 + k F)^2`` (inf when unbounded).
 
@@ -244,15 +275,20 @@ def _cornering_terms(v, kappa, params, drs=None):
     come from inverting eq. (5) at each axle's lateral utilisation.
     """
     ch, ty = params.chassis, params.tyre
-    m, mu = ch.mass_kg, ty.mu
+    m = ch.mass_kg
     wheelbase = ch.cog_to_front_m + ch.cog_to_rear_m
     fz_f0, fz_r0, drag, _ = _loads(v, params, drs)
     k_abs = jnp.abs(kappa)
     ay = v * v * k_abs
     fy_f = m * ay * ch.cog_to_rear_m / wheelbase
     fy_r = m * ay * ch.cog_to_front_m / wheelbase
-    alpha_f = _slip_for_utilisation(fy_f / (mu * fz_f0), ty.b_lat, ty.c_lat, ty.e_lat)
-    alpha_r = _slip_for_utilisation(fy_r / (mu * fz_r0), ty.b_lat, ty.c_lat, ty.e_lat)
+    d_f, d_r = dynamics.lateral_transfer_n(ay, params)
+    alpha_f = _slip_for_utilisation(
+        fy_f / (peak_mu(fz_f0, ty, d_f) * fz_f0), ty.b_lat, ty.c_lat, ty.e_lat
+    )
+    alpha_r = _slip_for_utilisation(
+        fy_r / (peak_mu(fz_r0, ty, d_r) * fz_r0), ty.b_lat, ty.c_lat, ty.e_lat
+    )
     delta = wheelbase * k_abs + alpha_f - alpha_r
     crab_body = m * ay * (jnp.tan(alpha_r) - ch.cog_to_rear_m * k_abs)
     crab_steer = fy_f * jnp.sin(delta)
@@ -279,7 +315,9 @@ def _traction_with_slip(v, force, fz_r, params, blend_rpm):
     by the slip ratio the tyre needs, and the engine runs at that speed. At a steady wheel
     speed the road force is the wheel torque / radius; the slip power is lost in the tyre."""
     ty = params.tyre
-    slip = _slip_for_utilisation(force / (ty.mu * fz_r), ty.b_long, ty.c_long, ty.e_long)
+    slip = _slip_for_utilisation(
+        force / (peak_mu(fz_r, ty) * fz_r), ty.b_long, ty.c_long, ty.e_long
+    )
     return traction_force_n(v * (1.0 + slip), params, blend_rpm)
 
 
@@ -291,12 +329,12 @@ def accel_limit_mps2(v, kappa, params, model="axle", gear_blend_rpm=0.0, drs=Non
     the DRS flap is open (0-1; None: shut).
     """
     ch, ty = params.chassis, params.tyre
-    m, mu = ch.mass_kg, ty.mu
+    m = ch.mass_kg
     if model == "point_mass":
-        _, _, drag, fz_total = _loads(v, params, drs)
+        fz_f0, fz_r0, drag, _ = _loads(v, params, drs)
         ay = v * v * jnp.abs(kappa)
         engine = traction_force_n(v, params, gear_blend_rpm)
-        grip = mu * fz_total
+        grip = _grip_n(fz_f0, fz_r0, ty)
         fx = _sqrt_pos(grip * grip - (m * ay) ** 2)
         fx = jnp.where(m * ay <= grip, jnp.minimum(fx, engine), 0.0)
         return (fx - drag) / m
@@ -307,29 +345,35 @@ def accel_limit_mps2(v, kappa, params, model="axle", gear_blend_rpm=0.0, drs=Non
     body = drag + crab_steer
     wheelbase = ch.cog_to_front_m + ch.cog_to_rear_m
     k = ch.cog_height_m / wheelbase
-    # Rear traction: its load is fz_r0 + (F - body) k.
-    rear = _axle_force_limit(1.0, fz_r0 - body * k, k, fy_r, mu)
-    # The front axle, unloaded by the transfer, must keep its lateral share.
-    front_room = (mu * fz_f0 - fy_f) / jnp.maximum(mu * k, 1e-12)
-    front = jnp.where(fy_f <= mu * fz_f0, body + front_room, 0.0)
-    grip = jnp.minimum(rear, front)
+    lateral = dynamics.lateral_transfer_n(v * v * jnp.abs(kappa), params)
+    mu_f0, mu_r0 = peak_mu(fz_f0, ty, lateral[0]), peak_mu(fz_r0, ty, lateral[1])
+
+    def limits(mu_f, mu_r):
+        # Rear traction: its load is fz_r0 + (F - body) k.
+        rear = _axle_force_limit(1.0, fz_r0 - body * k, k, fy_r, mu_r)
+        # The front axle, unloaded by the transfer, must keep its lateral share.
+        front_room = (mu_f * fz_f0 - fy_f) / jnp.maximum(mu_f * k, 1e-12)
+        front = jnp.where(fy_f <= mu_f * fz_f0, body + front_room, 0.0)
+        return jnp.minimum(rear, front)
+
+    grip = _transfer_iterate(limits, fz_f0, fz_r0, body * k, k, ty, lateral)
     engine = traction_force_n(v, params, gear_blend_rpm)
     fx = jnp.minimum(grip, engine)
     fx = jnp.minimum(
         grip, _traction_with_slip(v, fx, fz_r0 + (fx - body) * k, params, gear_blend_rpm)
     )
-    lateral_ok = (fy_f <= mu * fz_f0) & (fy_r <= mu * fz_r0)
+    lateral_ok = (fy_f <= mu_f0 * fz_f0) & (fy_r <= mu_r0 * fz_r0)
     return jnp.where(lateral_ok, (fx - resist) / m, -(resist + fy_r) / m)
 
 
 def decel_limit_mps2(v, kappa, params, model="axle"):
     """Largest deceleration [m/s^2, positive] at speed ``v`` on curvature ``kappa``."""
     ch, ty = params.chassis, params.tyre
-    m, mu = ch.mass_kg, ty.mu
+    m = ch.mass_kg
     if model == "point_mass":
-        _, _, drag, fz_total = _loads(v, params)
+        fz_f0, fz_r0, drag, _ = _loads(v, params)
         ay = v * v * jnp.abs(kappa)
-        grip = mu * fz_total
+        grip = _grip_n(fz_f0, fz_r0, ty)
         fx = _sqrt_pos(grip * grip - (m * ay) ** 2)
         return (fx + drag) / m
     fz_f0, fz_r0, drag, fy_f, fy_r, crab_body, crab_steer = _cornering_terms(v, kappa, params)
@@ -338,11 +382,16 @@ def decel_limit_mps2(v, kappa, params, model="axle"):
     wheelbase = ch.cog_to_front_m + ch.cog_to_rear_m
     k = ch.cog_height_m / wheelbase
     bias = params.brakes.bias_front
-    # Braking force F at the road moves (F + body) k of load to the front.
-    front = _axle_force_limit(bias, fz_f0 + body * k, k, fy_f, mu)
-    rear = _axle_force_limit(1.0 - bias, fz_r0 - body * k, -k, fy_r, mu)
+
+    def limits(mu_f, mu_r):
+        # Braking force F at the road moves (F + body) k of load to the front.
+        front = _axle_force_limit(bias, fz_f0 + body * k, k, fy_f, mu_f)
+        rear = _axle_force_limit(1.0 - bias, fz_r0 - body * k, -k, fy_r, mu_r)
+        return jnp.minimum(front, rear)
+
     torque = ptm.max_brake_torque_nm(params.brakes) / params.powertrain.wheel_radius_m
-    fb = jnp.minimum(jnp.minimum(front, rear), torque)
+    lateral = dynamics.lateral_transfer_n(v * v * jnp.abs(kappa), params)
+    fb = jnp.minimum(_transfer_iterate(limits, fz_f0, fz_r0, body * k, -k, ty, lateral), torque)
     return (fb + resist) / m
 
 
