@@ -5,14 +5,18 @@ lap's convergence on every built-in real circuit.
     python benchmarks/real_circuits.py --all          # + every circuit, 2022 car and default car
     python benchmarks/real_circuits.py --track monza  # one circuit
     python benchmarks/real_circuits.py --no-cache     # solve again
+    python benchmarks/real_circuits.py --tyres        # QSS reference, load-sensitive tyres
 
 **Validation** (default): on each 2022 circuit whose surveyed layout is the one raced and whose
 qualifying was dry (``f1_env.track.calendar``, ``comparable``), the preset of its set-up
 (``VehicleParams.preset("f1_2022_quali")``, low downforce at Monza and Spa) on the circuit
 with that day's air and DRS zones (``tracks.get(name, conditions="2022")``): the optimal lap
-(:func:`f1_env.ocp.min_time_lap`, 5 m mesh, the whole car on the road), the QSS reference on
-the centreline and the QSS driver tracking it, each against the pole. The layout notes of the
-circuits left out are printed below the table.
+(:func:`f1_env.ocp.min_time_lap` on its default mesh, 10 m on a surveyed track, the whole car
+on the road), the QSS reference on the centreline and the QSS driver tracking it, each against
+the pole. The layout notes of the circuits left out are printed below the table.
+
+**Tyres** (``--tyres``): the QSS reference of the preset with the load-sensitive tyres of the
+sources in docs/quali_car.md (``Tyre.load_sensitivity``) instead of its one friction value.
 
 **Convergence** (``--all``): the optimal lap of the 2022 car (2022 conditions where the circuit
 held a 2022 race) and of the default car (no conditions) on every built-in real circuit: IPOPT's
@@ -47,12 +51,20 @@ def main(argv=None) -> int:
     p.add_argument("--no-cache", action="store_true", help="solve again, do not read the cache")
     p.add_argument("--no-driver", action="store_true", help="skip the QSS driver's laps")
     p.add_argument("--out", type=Path, default=None, help="write tables and JSON here")
+    p.add_argument(
+        "--tyres",
+        action="store_true",
+        help="only the QSS reference with load-sensitive tyres of the sources (~2 min)",
+    )
     a = p.parse_args(argv)
     for name in a.track:
         if name not in tracks.circuit_names():
             p.error(f"--track {name!r}: not a built-in real circuit ({tracks.circuit_names()})")
     cache = not a.no_cache
     chosen = a.track or [n for n, c in CONDITIONS_2022.items() if c.comparable]
+    if a.tyres:
+        print(_tyre_table([n for n in chosen if n in CONDITIONS_2022]))
+        return 0
     rows = [_validation_row(n, cache, not a.no_driver) for n in chosen if n in CONDITIONS_2022]
     text = [_validation_table(rows), _left_out()]
     record = {"validation": rows}
@@ -166,6 +178,55 @@ def _validation_table(rows):
             f"{len(rows)} circuits, within 4 % on {sum(g <= 4.0 for g in gaps)}; "
             f"mean |gap| {np.mean(gaps):.2f} %."
         )
+    return "\n".join(lines)
+
+
+def _per_tyre_line(mu_1, load_1_n, mu_2, load_2_n, nominal_n=4000.0):
+    """Tyre fields for one tyre's peak friction falling linearly from ``mu_1`` at ``load_1_n``
+    to ``mu_2`` at ``load_2_n``: ``mu`` at ``nominal_n`` per tyre, Pacejka's p_Dy2 there, and
+    the axle's nominal load (two tyres)."""
+    slope = (mu_2 - mu_1) / (load_2_n - load_1_n)
+    mu = mu_1 + slope * (nominal_n - load_1_n)
+    return dict(mu=mu, load_sensitivity=slope * nominal_n / mu, nominal_load_n=2.0 * nominal_n)
+
+
+# Load-sensitive tyres of the sources in docs/quali_car.md#tyres (per tyre, lateral).
+TYRES = {
+    "constant mu 1.8 (the preset)": None,
+    "mu 1.8 at 4 kN, p_Dy2 -0.15 (median slope)": dict(
+        mu=1.8, load_sensitivity=-0.15, nominal_load_n=8000.0
+    ),
+    "Perantoni & Limebeer 2014: 1.80 at 2 kN, 1.45 at 6 kN": _per_tyre_line(1.80, 2e3, 1.45, 6e3),
+    "fastest-lap, Melbourne 2022 fit: 2.19 at 2 kN, 1.59 at 8 kN": _per_tyre_line(
+        2.19, 2e3, 1.59, 8e3
+    ),
+}
+
+
+def _tyre_table(names):
+    """The QSS reference of the preset on each circuit with each tyre of ``TYRES`` (the
+    lateral load transfer over the preset's 1.6 m track, half of it on each axle)."""
+    labels = list(TYRES)
+    lines = [
+        "| circuit | pole | " + " | ".join(labels) + " |",
+        "|---|---:|" + "---:|" * len(labels),
+    ]
+    for name in names:
+        cond = CONDITIONS_2022[name]
+        track = tracks.get(name, conditions="2022")
+        base = VehicleParams.preset(cond.preset)
+        cells = []
+        for label in labels:
+            fields = TYRES[label]
+            params = (
+                base
+                if fields is None
+                else base.replace(**{f"tyre.{k}": v for k, v in fields.items()})
+            )
+            t = float(qss.speed_profile(track, params).lap_time_s)
+            cells.append(f"{t:.3f} s ({_pct(_gap(t, cond.pole_s))})")
+        lines.append(f"| {name} | {cond.pole_s:.3f} s | " + " | ".join(cells) + " |")
+        print(lines[-1], flush=True)
     return "\n".join(lines)
 
 

@@ -258,11 +258,6 @@ def cache(tmp_path_factory):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    reason="known problem: on this 1.1 km sector at 10 m the 2022 car's solve runs out of "
-    "IPOPT iterations since exact tracks' curvature is no longer averaged (it passed before)",
-    strict=False,
-)
 def test_the_optimal_lap_keeps_to_its_mguk_energy(cache):
     track = Track.from_corners(
         [c for c in tracks.SEED_SECTOR_CORNERS if c[3] <= 1100.0],
@@ -289,7 +284,7 @@ def test_the_optimal_lap_keeps_to_its_mguk_energy(cache):
 
 @pytest.mark.slow
 def test_optimal_lap_of_the_2022_car_at_spielberg_is_near_the_2022_pole(cache):
-    # The shortest comparable circuit on a 10 m mesh; benchmarks/real_circuits.py solves 5 m.
+    # The shortest comparable circuit, on the 10 m mesh that benchmarks/real_circuits.py solves.
     cond = CONDITIONS_2022["spielberg"]
     track = tracks.get("spielberg", conditions="2022")
     lap = optimal.min_time_lap(track, VehicleParams.preset(cond.preset), ds_m=10.0, cache=cache)

@@ -36,14 +36,18 @@ copy of it) and ``s_dot = (vx cos xi - vy sin xi) / (1 - n kappa)`` its first co
   (``in_shift`` of ``derivatives``, which scales the drive torque by ``1 - in_shift``; the
   engine's inertia is taken through the collocation point's gear). The OCP is re-solved,
   warm-started (IPOPT's warm start from the last solution and its multipliers), until the
-  schedule of its own solution makes the same shifts, each within 15 m or 1.5 mesh intervals
+  schedule of its own solution makes the same shifts, each within 15 m or 2 mesh intervals
   (:func:`.gears.same_shifts`: a shift between collocation points can otherwise cycle by a
   point or two from round to round for ever, and near the top of a gear that moves the lap by
   milliseconds), at most ``gear_iterations`` solves; whether it got there is
-  ``options["gear_schedule_consistent"]``. On a mesh of more than 400 intervals the solve
-  starts from the lap on a mesh twice as coarse, with its gear schedule (mesh continuation).
-  A schedule from a slower lap can hold a gear into the rev limiter, where IPOPT may stall: the
-  stalled iterate's schedule is then tried instead.
+  ``options["gear_schedule_consistent"]``. When the iteration cycles between two schedules
+  (each lap implying the other's, a shift a little beyond the tolerance either way), the next
+  round is solved with the schedule of the mean of the two laps. On a mesh of more than 400
+  intervals the solve starts from the lap on a mesh twice as coarse, with its gear schedule
+  (mesh continuation), and IPOPT's barrier starts small (``mu_init`` 1e-3) so as not to push
+  that close guess away from the bounds it touches. A schedule from a slower lap can hold a
+  gear into the rev limiter, where IPOPT may stall: the stalled iterate's schedule is then
+  tried instead.
 * **Track width**: ``-(w_right - edge_margin) <= n <= w_left - edge_margin`` at every collocation
   point (``edge_margin_m`` = half the car's width: the whole car stays on track), and never more
   than 0.8 of the radius towards the centre of a bend (only a surveyed edge that folds over

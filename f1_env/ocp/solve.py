@@ -192,6 +192,7 @@ def _bounds_and_guess(
 
 CENTRE_MARGIN = 0.8  # the line keeps within this share of the radius on the inside
 CONTINUATION_INTERVALS = 400  # meshes finer than this start from one twice as coarse
+FROM_COARSE_IPOPT = {"mu_init": 1e-3, "bound_push": 1e-5, "bound_frac": 1e-5}
 COARSE_GEAR_ITERATIONS = 2  # gear schedules on a coarse mesh (a start for the finer one)
 MESH_CURVATURE_WINDOW_M = 10.0  # the OCP's curvature is averaged over this length
 
@@ -310,7 +311,9 @@ def min_time_lap(
       params: :class:`f1_env.VehicleParams` (validated when built); default ``VehicleParams()``.
       model: ``"axle"`` (the environment's bicycle) or ``"point_mass"`` (g-g circle).
       ds_m: mesh spacing [m] (the number of intervals is ``ceil(L / ds_m)``); default
-        ``DEFAULT_DS_M[model]`` (5 m axle, 2.5 m point mass).
+        ``DEFAULT_DS_M[model]`` (5 m axle, 2.5 m point mass), and for the axle model on a
+        surveyed track (``Track.surveyed``) the ``MESH_CURVATURE_WINDOW_M`` (10 m) over which
+        its curvature is averaged.
       edge_margin_m: the car's centre keeps this far inside both edges [m] (half its width).
       grip_margin: the tyres use at most ``1 - grip_margin`` of each axle's friction ellipse (the
         cap of eq. (6) has a kink on the ellipse; a larger margin gives a lap whose controls
@@ -339,6 +342,11 @@ def min_time_lap(
         params = conditions.vehicle_on(track, params)  # the track's air density, if it has one
     if ds_m is None:
         ds_m = DEFAULT_DS_M.get(model, DEFAULT_DS_M["axle"])  # an unknown model fails below
+        if model == "axle" and getattr(track, "surveyed", False):
+            # A surveyed centreline's curvature is averaged over MESH_CURVATURE_WINDOW_M: a
+            # finer mesh resolves little more of the track (the 2022 car at Spielberg and
+            # Budapest: 10 m laps 0.02 % and 0.11 % off the 5 m mesh's).
+            ds_m = max(ds_m, MESH_CURVATURE_WINDOW_M)
     _check_inputs(track, params, model, ds_m, edge_margin_m, start_speed_mps)
     if not (isinstance(grip_margin, (int, float)) and 0.0 < grip_margin < 0.5):
         raise ValueError(f"grip_margin = {grip_margin!r}: must be in (0, 0.5)")
@@ -491,11 +499,19 @@ def _solve(track, params, options, max_cpu_time_s, verbose, extra_ipopt, coarse=
         "warm_start_mult_bound_push": 1e-6,
         "mu_init": 1e-4,
     }
+    # A lap solved on the coarser mesh is a close guess: the barrier starts small so that it
+    # is not pushed away from the bounds it touches (there are no multipliers to carry over).
+    from_coarse = {**ipopt, **FROM_COARSE_IPOPT, **extra_ipopt}
     schedule, best = None, None
     status, consistent = "not_started", model != "axle"
     rounds = max(options["gear_iterations"], 1) if model == "axle" else 1
     # Hessian evaluations count IPOPT iterations for the progress bar.
     with progress.bar(desc=f"optimal lap {track.name}, IPOPT", unit="it") as pbar:
+        # A shift lies between collocation points (Radau: 1/3 and 1 of an interval), so its
+        # point can move by an interval either way from round to round: two intervals apart
+        # (Sakhir, 10 m: a shift cycling 16.7 m between two schedules, the lap by 3 ms).
+        tolerance = max(SHIFT_TOLERANCE_M, 2.0 * h)
+        used, traces = [], []  # the schedules solved with; the laps they gave
         for k in range(rounds + 1):
             new_schedule = (
                 gear_schedule(s_nodes, t_nodes, speed_nodes, gear0, p64)
@@ -503,13 +519,22 @@ def _solve(track, params, options, max_cpu_time_s, verbose, extra_ipopt, coarse=
                 else (np.zeros((n_int, NUM_STAGES), np.int32), np.zeros(n_int))
             )
             if schedule is not None and same_shifts(
-                new_schedule[0], schedule[0], s_stage, max(SHIFT_TOLERANCE_M, 1.5 * h)
+                new_schedule[0], schedule[0], s_stage, tolerance
             ):
                 consistent = True  # the solution implies the schedule it was solved with
                 break
             if k == rounds:
                 break
+            if len(traces) >= 2 and same_shifts(new_schedule[0], used[-2][0], s_stage, tolerance):
+                # The iteration cycles between two schedules, each lap implying the other's
+                # (a shift a little beyond the tolerance either way): solve with the schedule
+                # of the mean of the two laps, between them.
+                (t_a, v_a), (t_b, v_b) = traces[-2], traces[-1]
+                new_schedule = gear_schedule(
+                    s_nodes, 0.5 * (t_a + t_b), 0.5 * (v_a + v_b), gear0, p64
+                )
             schedule = new_schedule
+            used.append(schedule)
             prob = Problem(
                 model,
                 layout,
@@ -532,7 +557,9 @@ def _solve(track, params, options, max_cpu_time_s, verbose, extra_ipopt, coarse=
                 hi / scale,
                 lbg,
                 ubg,
-                ipopt if lam_x is None else {**ipopt, **warm, **extra_ipopt},
+                (from_coarse if coarse is not None and k == 0 else ipopt)
+                if lam_x is None
+                else {**ipopt, **warm, **extra_ipopt},
                 lam,
                 on_iteration=lambda: pbar.update(1),
                 lam_x0=lam_x,
@@ -568,6 +595,7 @@ def _solve(track, params, options, max_cpu_time_s, verbose, extra_ipopt, coarse=
             t_nodes = np.concatenate([[0.0], np.cumsum(dt)])
             u, ys = layout.stage_states(z)
             speed_nodes = np.concatenate([[b["x0"][2]], ys[:, -1, 2]])
+            traces.append((t_nodes, speed_nodes))
     z, prob, schedule, converged, status = best
     return _result(
         track,
