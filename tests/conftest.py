@@ -5,8 +5,12 @@ and in the ``train.py`` / ``evaluate.py`` subprocesses they start; with the cach
 compiles once per machine. The folder is ``.pytest_cache/jax`` in the repository, unless
 ``F1LAP_JAX_CACHE`` names another (or ``off``)."""
 
+import gc
 import os
 from pathlib import Path
+
+import jax
+import pytest
 
 from f1_env.util import jax_cache
 
@@ -14,3 +18,14 @@ os.environ.setdefault(
     jax_cache.ENV_VAR, str(Path(__file__).resolve().parents[1] / ".pytest_cache" / "jax")
 )
 jax_cache.enable()
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _release_compiled_programs():
+    """Drop JAX's in-memory caches of compiled programs after each test file. A worker that
+    kept every program of the files it ran grew past 8 GB, and such a worker aborted in XLA
+    while serialising a program for the persistent cache; a program that a later file needs
+    again comes back from the persistent cache."""
+    yield
+    jax.clear_caches()
+    gc.collect()
