@@ -11,7 +11,10 @@ Prints, each the best of 5 x 1 000 calls (``np.asarray`` of the output, as ``env
   ``env.step`` runs it, and its ratio to the plain one;
 * ``env.step`` itself (the chunked step plus the Python around it);
 * the census of the compiled program: kernels (fusions and other thunks) in the entry
-  computation and in the body of the substep loop, which runs ``num_substeps`` times.
+  computation and in the body of the substep loop, which runs ``num_substeps`` times;
+* the cost of an element of ``sin``, ``cos`` and ``atan`` on a batch of 8 192 float32 values,
+  ``jax.numpy``'s (the C library's, one element at a time) against
+  :mod:`f1_env.physics.mathfn`'s (vectorised), with a multiply-add for reference.
 
 What it shows, on this machine: XLA's CPU runtime runs a program as a sequence of thunks
 (one per fusion, dot, copy, loop), about 75 in the entry and about 60 per substep for
@@ -39,6 +42,7 @@ import numpy as np
 import f1_env  # noqa: F401  (registers F1Lap-v0)
 from f1_env.envs import core
 from f1_env.envs.gym_env import _Flat, _one_env_params, _packed_step
+from f1_env.physics import mathfn
 from f1_env.track import builtin as tracks
 
 CALLS, REPEATS = 1000, 5
@@ -84,6 +88,27 @@ def census(fn, *args) -> dict[str, int]:
     return out
 
 
+def math_ns(fn, n: int = 8192, chain: int = 16) -> float:
+    """Best time per element [ns] of ``fn`` over ``n`` float32 values, ``chain`` applications
+    in one jitted call."""
+    x = jax.numpy.asarray(np.random.default_rng(0).uniform(-2.0, 2.0, n).astype(np.float32))
+
+    def run(x):
+        for _ in range(chain):
+            x = fn(x) * 0.5 + 0.3
+        return x
+
+    run = jax.jit(run)
+    run(x).block_until_ready()
+    times = []
+    for _ in range(REPEATS):
+        t0 = time.perf_counter()
+        for _ in range(20):
+            run(x).block_until_ready()
+        times.append((time.perf_counter() - t0) / 20)
+    return min(times) * 1e9 / (n * chain)
+
+
 def main() -> None:
     load = "/".join(f"{x:.1f}" for x in os.getloadavg())
     print(f"{os.cpu_count()} CPUs, load avg {load} | jax {jax.__version__}")
@@ -121,6 +146,15 @@ def main() -> None:
         f"  kernels: entry {kernels.get('entry', 0)}, substep loop body "
         f"{kernels.get('loop body', 0)} x {n_sub} substeps"
     )
+    jnp = jax.numpy
+    print("  per element of 8 192 float32 values, jax.numpy / f1_env.physics.mathfn:")
+    print(f"    {'multiply-add':<10} {math_ns(lambda x: x * 1.1 + 0.1):6.2f} ns")
+    for name, ref, fast in (
+        ("sin", jnp.sin, mathfn.sin),
+        ("cos", jnp.cos, mathfn.cos),
+        ("atan", jnp.arctan, mathfn.atan),
+    ):
+        print(f"    {name:<10} {math_ns(ref):6.2f} ns / {math_ns(fast):6.2f} ns")
 
 
 if __name__ == "__main__":

@@ -961,3 +961,46 @@ def test_tyre_load_sensitivity_is_checked():
         dataclasses.replace(ty, nominal_load_n=0.0)
     with pytest.raises(ValueError, match="Chassis.lateral_transfer_front"):
         dataclasses.replace(VehicleParams().chassis, lateral_transfer_front=1.5)
+
+
+# --- the physics' sin, cos and atan (f1_env.physics.mathfn) ---------------------------------
+
+
+def test_float32_sin_cos_atan_are_as_accurate_as_numpys():
+    """Against float64 numpy, over angles a spinning car and slips a locked wheel can reach:
+    within 2x numpy's own float32 error (its C library's, correctly rounded: half an ulp)."""
+    from f1_env.physics import mathfn
+
+    x = np.linspace(-50.0, 50.0, 400_001).astype(np.float32)
+    wide = np.geomspace(1e-6, 1e30, 20_001).astype(np.float32)
+    for fn, ref in ((mathfn.sin, np.sin), (mathfn.cos, np.cos), (mathfn.atan, np.arctan)):
+        for grid in (x, np.concatenate([-wide, wide]) if fn is mathfn.atan else x):
+            got = np.asarray(jax.jit(fn)(grid)).astype(np.float64)
+            exact = ref(grid.astype(np.float64))
+            own = np.abs(ref(grid).astype(np.float64) - exact).max()
+            assert np.abs(got - exact).max() <= max(2.0 * own, 1.5e-7), fn.__name__
+    assert float(mathfn.atan(jnp.float32(np.inf))) == pytest.approx(np.pi / 2)
+    assert np.isnan(float(mathfn.sin(jnp.float32(np.nan))))
+
+
+def test_sin_cos_atan_derivatives_are_the_exact_ones():
+    from f1_env.physics import mathfn
+
+    x = jnp.linspace(-6.0, 6.0, 101, dtype=jnp.float32)
+    g = lambda f: np.asarray(jax.vmap(jax.grad(f))(x))
+    np.testing.assert_allclose(g(mathfn.sin), np.cos(np.asarray(x)), atol=2e-7)
+    np.testing.assert_allclose(g(mathfn.cos), -np.sin(np.asarray(x)), atol=2e-7)
+    np.testing.assert_allclose(g(mathfn.atan), 1.0 / (1.0 + np.asarray(x) ** 2), rtol=1e-6)
+    # Second derivatives through the custom rules: (atan)'' = -2x / (1 + x^2)^2.
+    h = np.asarray(jax.vmap(jax.grad(jax.grad(mathfn.atan)))(x))
+    np.testing.assert_allclose(h, -2 * np.asarray(x) / (1 + np.asarray(x) ** 2) ** 2, atol=1e-6)
+
+
+def test_float64_sin_cos_atan_are_jax_numpys():
+    from f1_env.physics import mathfn
+
+    x = np.linspace(-3.0, 3.0, 13)
+    with jax.enable_x64(True):
+        for fn, ref in ((mathfn.sin, jnp.sin), (mathfn.cos, jnp.cos), (mathfn.atan, jnp.arctan)):
+            xs = jnp.asarray(x, jnp.float64)
+            np.testing.assert_array_equal(np.asarray(fn(xs)), np.asarray(ref(xs)))

@@ -34,6 +34,7 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
+from f1_env.physics import mathfn
 from f1_env.physics import powertrain as ptm
 from f1_env.physics.tyre import friction_ellipse, linear_tyre, magic_formula, peak_mu
 
@@ -189,8 +190,8 @@ def forces(
     fz_r = jnp.maximum(fz_r, MIN_AXLE_LOAD_N)
 
     vx_den = jnp.sqrt(vx * vx + V_LOW_MPS * V_LOW_MPS)
-    alpha_f = steer_rad - jnp.arctan((vy + a * r) / vx_den)  # eq. (1)
-    alpha_r = -jnp.arctan((vy - b * r) / vx_den)
+    alpha_f = steer_rad - mathfn.atan((vy + a * r) / vx_den)  # eq. (1)
+    alpha_r = -mathfn.atan((vy - b * r) / vx_den)
     kappa_r = (omega * pt.wheel_radius_m - vx) / vx_den  # eq. (2)
 
     t_brake_f, t_brake_r = ptm.brake_torques_nm(brake, params.brakes)
@@ -207,7 +208,7 @@ def forces(
         fx_f, fy_f = friction_ellipse(fx_f_raw, fy_f_raw, fz_f, mu_f)  # eq. (6)
         fx_r, fy_r = friction_ellipse(fx_r_raw, fy_r_raw, fz_r, mu_r)
 
-    cd, sd = jnp.cos(steer_rad), jnp.sin(steer_rad)
+    cd, sd = mathfn.cos(steer_rad), mathfn.sin(steer_rad)
     drag = drag_n(vx, params, drs)
     fx_body = fx_f * cd - fy_f * sd + fx_r - drag  # eq. (3)
     fy_body = fx_f * sd + fy_f * cd + fy_r
@@ -299,8 +300,9 @@ def derivative_terms(
     dax = (f["ax_mps2"] - ax_lag) / ch.load_transfer_lag_s
 
     # Curvilinear kinematics: progress, offset and heading error relative to the centreline.
-    ds = (vx * jnp.cos(xi) - vy * jnp.sin(xi)) / jnp.maximum(1.0 - n * kappa, 0.05)
-    dn = vx * jnp.sin(xi) + vy * jnp.cos(xi)
+    cos_xi, sin_xi = mathfn.cos(xi), mathfn.sin(xi)
+    ds = (vx * cos_xi - vy * sin_xi) / jnp.maximum(1.0 - n * kappa, 0.05)
+    dn = vx * sin_xi + vy * cos_xi
     dxi = r - kappa * ds
     return ds, dn, dxi, dvx, dvy, dr, domega, dax
 
@@ -351,7 +353,7 @@ def step_matrix_entries(x, steer_rad, brake, gear, params, *, in_shift=0.0, iner
     dfx_dax = slope_x * kappa * m * ch.cog_height_m / wheelbase
     t_brake_f, t_brake_r = ptm.brake_torques_nm(brake, params.brakes)
     sech2 = lambda z: 1.0 - jnp.tanh(z) ** 2
-    dfxf_dvx = -t_brake_f / rw * sech2(vx / V_BRAKE_MPS) / V_BRAKE_MPS * jnp.cos(steer_rad)
+    dfxf_dvx = -t_brake_f / rw * sech2(vx / V_BRAKE_MPS) / V_BRAKE_MPS * mathfn.cos(steer_rad)
     ddrag_dvx = ae.air_density_kgpm3 * ae.drag_area_m2 * jnp.abs(vx)
     inertia = rotating_inertia_kgm2(gear, params, inertia_ratio2)
     _, dt_dw = jax.jvp(
@@ -369,7 +371,7 @@ def step_matrix_entries(x, steer_rad, brake, gear, params, *, in_shift=0.0, iner
 
     # Lateral: F_y = C alpha, eq. (1) linearised in vy and r.
     slope_y = ty.b_lat * ty.c_lat
-    cf = slope_y * mu_f * fz_f * jnp.cos(steer_rad)
+    cf = slope_y * mu_f * fz_f * mathfn.cos(steer_rad)
     cr = slope_y * mu_r * fz_r
     uf = (vy + a * r) / vxd
     ur = (vy - b * r) / vxd
@@ -404,13 +406,14 @@ def _inv3(w):
         (c01, w[0][0] * w[2][2] - w[0][2] * w[2][0], w[0][2] * w[1][0] - w[0][0] * w[1][2]),
         (c02, w[0][1] * w[2][0] - w[0][0] * w[2][1], w[0][0] * w[1][1] - w[0][1] * w[1][0]),
     )
-    return tuple(tuple(e / det for e in row) for row in adj)
+    inv = 1.0 / det  # one division: XLA keeps every divide with several users a kernel
+    return tuple(tuple(e * inv for e in row) for row in adj)
 
 
 def _inv2(w):
     """Inverse of a 2x2 matrix given as nested tuples of rows."""
-    det = w[0][0] * w[1][1] - w[0][1] * w[1][0]
-    return ((w[1][1] / det, -w[0][1] / det), (-w[1][0] / det, w[0][0] / det))
+    inv = 1.0 / (w[0][0] * w[1][1] - w[0][1] * w[1][0])
+    return ((w[1][1] * inv, -w[0][1] * inv), (-w[1][0] * inv, w[0][0] * inv))
 
 
 def _identity_minus(scale, block):

@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
+from f1_env.physics import mathfn
+
 
 def magic_formula(slip, fz_n, mu, b, c, e):
-    """Eq. (5): ``F = D sin(C atan(B s - E (B s - atan(B s))))`` with ``D = mu * Fz``.
+    """Eq. (5): ``F = D sin(C atan(B s - E (B s - atan(B s))))`` with ``D = mu * Fz`` (``sin``
+    and ``atan`` of :mod:`f1_env.physics.mathfn`).
 
     Args:
       slip: slip ratio [-] (longitudinal) or slip angle [rad] (lateral).
@@ -16,7 +19,7 @@ def magic_formula(slip, fz_n, mu, b, c, e):
       Force [N], with the sign of ``slip``.
     """
     bs = b * slip
-    return mu * fz_n * jnp.sin(c * jnp.arctan(bs - e * (bs - jnp.arctan(bs))))
+    return mu * fz_n * mathfn.sin(c * mathfn.atan(bs - e * (bs - mathfn.atan(bs))))
 
 
 MIN_GRIP_SHARE = 0.1  # floor of peak_mu's load factor: grip never vanishes at absurd loads
