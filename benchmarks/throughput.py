@@ -12,7 +12,7 @@ Prints one table:
   down);
 * batched F1Lap-v0 env-steps/s (``gymnasium.make_vec(..., vectorization_mode=
   "vector_entry_point")``, random actions, same-step autoreset) at N = 64, 1024, 8192, the
-  warm-up steps (the first compiles) excluded; target: >= 300 000 at N = 8192;
+  warm-up steps (the first compiles) excluded; target: >= 600 000 at N = 8192;
 * the functional core alone at N = 8192 (``jit(vmap(core.step))`` inside one ``lax.scan``,
   no Python per step): the ceiling the adapters can reach;
 * stable-baselines3 PPO training throughput (torch on 1 thread, 8 envs, ``n_steps=256``)
@@ -44,7 +44,7 @@ from f1_env.envs import core
 
 SINGLE_TARGET_ENV = "HalfCheetah-v5"
 BATCH_SIZES = (64, 1024, 8192)
-BATCH_TARGET = (8192, 300_000.0)  # (N, env-steps/s)
+BATCH_TARGET = (8192, 600_000.0)  # (N, env-steps/s)
 WARMUP_S = 0.5  # single env: stepping before the clock starts (and >= 2 episode ends)
 BATCH_WARMUP_STEPS = 60  # batched: steps before the clock starts (the first compiles)
 

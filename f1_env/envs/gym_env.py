@@ -320,6 +320,12 @@ def _pooled(stacked, flat: _Flat):
     return step, reset
 
 
+NON_FINITE_ERROR = (
+    "the physics state became non-finite (NaN/inf); the episode was ended and the last finite "
+    "state kept"
+)
+
+
 def _episode_info(split_times_s, reason_code, env_params) -> dict[str, Any]:
     """End-of-episode info from the sector split times and the termination reason."""
     laps_t, sectors = lap_results(np.asarray(split_times_s), env_params.laps)
@@ -333,10 +339,7 @@ def _episode_info(split_times_s, reason_code, env_params) -> dict[str, Any]:
         "qss_lap_time_s": float(env_params.ref_lap_time_s),
     }
     if reason == "non_finite":
-        info["error"] = (
-            "the physics state became non-finite (NaN/inf); the episode was ended "
-            "and the last finite state kept"
-        )
+        info["error"] = NON_FINITE_ERROR
     return info
 
 

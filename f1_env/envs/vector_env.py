@@ -17,9 +17,9 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from f1_env.envs import core
 from f1_env.envs.gym_env import (  # the adapters' shared helpers
     _PACK,
+    NON_FINITE_ERROR,
     _check_action,
     _env_kwargs,
-    _episode_info,
     _Flat,
     _key_data,
     _packed_reset,
@@ -134,6 +134,10 @@ class F1LapVectorEnv(VectorEnv):
         )
         self.render_mode = None
         self._reward_names = _reward_names(self.env_params)
+        # The QSS lap time [s] of each track (of the pool), as host floats.
+        self._qss_lap_s = np.array(
+            [float(p.ref_lap_time_s) for p in (self._pool_params or [self.env_params])]
+        )
         self._build()
         self._state = None
         self._rngs = None
@@ -224,8 +228,8 @@ class F1LapVectorEnv(VectorEnv):
     def _qss(self) -> np.ndarray:
         """Each sub-env's QSS reference lap time [s]."""
         if self._pool_params is None:
-            return np.full(self.num_envs, float(self.env_params.ref_lap_time_s))
-        return np.array([float(self._pool_params[k].ref_lap_time_s) for k in self._track_k])
+            return np.full(self.num_envs, self._qss_lap_s[0])
+        return self._qss_lap_s[self._track_k]
 
     def reset(self, *, seed=None, options=None):
         seeds = _check_seeds(seed, self.num_envs)
@@ -282,8 +286,7 @@ class F1LapVectorEnv(VectorEnv):
         if pending.any():
             self._renew(pending)
         if done.any():
-            each = [self._pool_params[k] for k in self._track_k] if pool else self.env_params
-            end = _batched_episode_info(splits, reasons, done, each)
+            end = _batched_episode_info(splits, reasons, done, self._qss())
             if self.autoreset_mode == AutoresetMode.SAME_STEP:
                 if pool:
                     end.update(track_index=np.where(done, self._track_k, 0), _track_index=done)
@@ -312,9 +315,12 @@ class F1LapVectorEnv(VectorEnv):
         self._state = None
 
 
-def _batched_episode_info(splits, reasons, done, env_params) -> dict[str, np.ndarray]:
-    """End-of-episode info of the sub-envs in ``done`` as Gymnasium's dict of masked arrays;
-    ``env_params`` is the track's params, or a list of each sub-env's (a pool)."""
+def _batched_episode_info(splits, reasons, done, qss_lap_s) -> dict[str, np.ndarray]:
+    """End-of-episode info of the sub-envs in ``done`` as Gymnasium's dict of masked arrays:
+    the single env's (:func:`f1_env.envs.gym_env._episode_info`) for each, from the split
+    times ``splits`` (N, laps x sectors), the reason codes and each sub-env's QSS lap time.
+    Plain Python over the ended sub-envs (a batch of 8 192 random drivers ends ~130 episodes
+    a step; per episode, numpy on a handful of values cost more than the vmapped step)."""
     n = len(done)
     completed = np.zeros(n, bool)
     lap_time = np.full(n, np.nan)
@@ -322,15 +328,21 @@ def _batched_episode_info(splits, reasons, done, env_params) -> dict[str, np.nda
     sectors = np.full(n, None, dtype=object)
     errors = np.full(n, None, dtype=object)
     qss = np.full(n, np.nan)
-    for i in np.flatnonzero(done):
-        e = _episode_info(
-            splits[i], reasons[i], env_params[i] if isinstance(env_params, list) else env_params
-        )
-        completed[i] = e["lap_completed"]
-        lap_time[i] = np.nan if e["lap_time_s"] is None else e["lap_time_s"]
-        lap_times[i], sectors[i] = e["lap_times_s"], e["sector_times_s"]
-        errors[i] = e.get("error")
-        qss[i] = e["qss_lap_time_s"]
+    idx = np.flatnonzero(done)
+    per_lap = core.NUM_SECTORS
+    finished, non_finite = core.REASONS.index("lap_completed"), core.REASONS.index("non_finite")
+    rows = np.asarray(splits, np.float64)[idx].tolist()
+    for i, row, reason in zip(idx.tolist(), rows, np.asarray(reasons)[idx].tolist()):
+        reached = [t for t in row if t >= 0]  # as lap_results: (lap times, sector times)
+        ends = reached[per_lap - 1 :: per_lap]
+        sectors[i] = [b - a for a, b in zip([0.0] + reached[:-1], reached)]
+        lap_times[i] = [b - a for a, b in zip([0.0] + ends[:-1], ends)]
+        completed[i] = reason == finished
+        if completed[i] and lap_times[i]:
+            lap_time[i] = lap_times[i][0]
+        if reason == non_finite:
+            errors[i] = NON_FINITE_ERROR
+    qss[idx] = np.asarray(qss_lap_s, np.float64)[idx]
     has_error = errors != None  # noqa: E711  (elementwise over an object array)
     return {
         "lap_completed": completed,
