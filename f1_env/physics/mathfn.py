@@ -1,23 +1,24 @@
 """``sin``, ``cos`` and ``atan`` that XLA's CPU compiler vectorises, for the physics.
 
-XLA's CPU backend evaluates ``jnp.sin``, ``jnp.cos`` and ``jnp.arctan`` in float32 one element
-at a time (``benchmarks/step_profile.py``, 8 192 values on this 2-core machine: 2.7, 3.5 and
-7.0 ns an element against 0.9 ns for a multiply-add; 1.8, 1.8 and 2.1 ns here), and one step
-of the car calls them about 160 times (the magic formula's two arctangents and sine on three
-tyres, the slip angles and the curvilinear kinematics, in each of ROS2's two stages of four
-substeps). On a batch they took half of the step's time. The functions here are the float32 algorithms of the Cephes
-library (S. L. Moshier, *Methods and Programs for Mathematical Functions*, 1989: ``atanf``,
-``sinf``, ``cosf``), a range reduction and a short polynomial written in ``jax.numpy``'s
-elementwise operations, which XLA fuses and vectorises: the same accuracy as the C library's
-float32 functions (max error against float64 ``numpy``: 1.4e-7 for ``atan``, 7.7e-8 for
-``sin`` and ``cos`` over [-50, 50], ``tests/test_physics.py``), for every path of the physics
-alike (one env, the batch, the gradients).
+On the CPU, XLA's float32 ``jnp.sin``, ``jnp.cos`` and ``jnp.arctan`` cost several times other
+elementwise work (``benchmarks/step_profile.py``, 8 192 values on a 2-core machine: 2.7, 3.5
+and 7.0 ns an element against 0.9 ns for a multiply-add; 1.8, 1.8 and 2.1 ns for the functions
+here), and one step of the car calls them about 160 times (the magic formula's two arctangents
+and sine on three tyres, the slip angles and the curvilinear kinematics, in each of ROS2's two
+stages of four substeps). On a batch of cars they took half of the step's time.
+
+The functions here are the float32 algorithms of the Cephes library (S. L. Moshier, *Methods
+and Programs for Mathematical Functions*, 1989: ``atanf``, ``sinf``, ``cosf``), a range
+reduction and a short polynomial in ``jax.numpy``'s elementwise operations, which XLA fuses
+and vectorises. They are as accurate as the C library's float32 functions (within 1.5e-7 of
+float64 ``numpy`` over [-50, 50] rad, and for ``atan`` up to 1e30, ``tests/test_physics.py``),
+and every path of the physics uses them (one env, the batch, the gradients).
 
 Float64 inputs go to ``jax.numpy``'s functions unchanged (the minimum-time lap and the float64
 checks keep their full precision). Derivatives are the exact ones of the functions
 (``1 / (1 + x^2)``, ``cos``, ``-sin``) through ``jax.custom_jvp``, so ``grad`` never sees the
-branches of the range reduction. ``sin`` and ``cos`` reduce by a three-part pi/4 (Cody and
-Waite), exact to ``|x|`` of about 8 000 rad; the car's angles stay within a few radians.
+branches of the range reduction. ``sin`` and ``cos`` reduce by pi/4 in three parts (Cody and
+Waite); the car's angles stay within a few radians.
 """
 
 from __future__ import annotations
@@ -63,8 +64,7 @@ def _atan32(x):
     offset = jnp.where(big, np.pi / 2, jnp.where(mid, np.pi / 4, 0.0)).astype(ax.dtype)
     z = reduced * reduced
     poly = (
-        ((8.05374449538e-2 * z - 1.38776856032e-1) * z + 1.99777106478e-1) * z
-        - 3.33329491539e-1
+        ((8.05374449538e-2 * z - 1.38776856032e-1) * z + 1.99777106478e-1) * z - 3.33329491539e-1
     ) * z * reduced + reduced
     return jnp.where(x < 0, -1.0, 1.0) * (offset + poly)
 
