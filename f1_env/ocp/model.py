@@ -10,7 +10,7 @@ import numpy as np
 from f1_env.physics import dynamics
 from f1_env.physics import powertrain as ptm
 from f1_env.physics.params import VehicleParams
-from f1_env.physics.tyre import peak_mu
+from f1_env.physics.tyre import axles_grip_n
 from f1_env.track import data as trackdata
 from f1_env.track.data import TrackData
 
@@ -137,7 +137,7 @@ def _point_mass_path(y, u, params: VehicleParams, drs=None):
     v = y[2]
     m = params.chassis.mass_kg
     fz_f, fz_r = dynamics.axle_loads_n(v, 0.0, params, drs)
-    grip = (peak_mu(fz_f, params.tyre) * fz_f + peak_mu(fz_r, params.tyre) * fz_r) / m
+    grip = axles_grip_n(fz_f, fz_r, params.tyre) / m
     circle = (u[0] * u[0] + u[1] * u[1]) / (grip * grip) - 1.0
     engine = (m * u[0] - engine_envelope_n(v, params)) / (m * 10.0)
     return jnp.stack([circle, engine])

@@ -43,6 +43,12 @@ def peak_mu(fz_n, tyre, transfer_n=0.0):
     return tyre.mu * jnp.maximum(factor, MIN_GRIP_SHARE)
 
 
+def axles_grip_n(fz_front_n, fz_rear_n, tyre):
+    """Both axles' peak forces [N] at their loads, without lateral transfer: the radius of a
+    point mass's friction circle (the QSS reference's and the optimal lap's point mass)."""
+    return peak_mu(fz_front_n, tyre) * fz_front_n + peak_mu(fz_rear_n, tyre) * fz_rear_n
+
+
 def peak_slip(b, c, e):
     """Slip at which eq. (5) peaks, where ``C atan(phi) = pi/2`` (closed form for E = 0).
 

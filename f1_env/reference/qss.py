@@ -64,7 +64,7 @@ import numpy as np
 from f1_env.physics import dynamics
 from f1_env.physics import powertrain as ptm
 from f1_env.physics.params import VehicleParams
-from f1_env.physics.tyre import peak_mu
+from f1_env.physics.tyre import axles_grip_n, peak_mu
 from f1_env.track import conditions
 
 MODELS = ("axle", "point_mass")
@@ -157,11 +157,6 @@ def traction_force_n(v, params, blend_rpm=0.0):
     f_g = ptm.wheel_force_curve_n(v, g, pt)
     f_next = ptm.wheel_force_curve_n(v, jnp.minimum(g + 1, n - 1), pt)
     return f_g + past * (f_next - f_g)
-
-
-def _grip_n(fz_f, fz_r, tyre):
-    """The point mass's friction-circle radius [N]: both axles' peak forces."""
-    return peak_mu(fz_f, tyre) * fz_f + peak_mu(fz_r, tyre) * fz_r
 
 
 _TRANSFER_PASSES = 2  # fixed-point passes of the load-sensitive friction under load transfer
@@ -334,7 +329,7 @@ def accel_limit_mps2(v, kappa, params, model="axle", gear_blend_rpm=0.0, drs=Non
         fz_f0, fz_r0, drag, _ = _loads(v, params, drs)
         ay = v * v * jnp.abs(kappa)
         engine = traction_force_n(v, params, gear_blend_rpm)
-        grip = _grip_n(fz_f0, fz_r0, ty)
+        grip = axles_grip_n(fz_f0, fz_r0, ty)
         fx = _sqrt_pos(grip * grip - (m * ay) ** 2)
         fx = jnp.where(m * ay <= grip, jnp.minimum(fx, engine), 0.0)
         return (fx - drag) / m
@@ -373,7 +368,7 @@ def decel_limit_mps2(v, kappa, params, model="axle"):
     if model == "point_mass":
         fz_f0, fz_r0, drag, _ = _loads(v, params)
         ay = v * v * jnp.abs(kappa)
-        grip = _grip_n(fz_f0, fz_r0, ty)
+        grip = axles_grip_n(fz_f0, fz_r0, ty)
         fx = _sqrt_pos(grip * grip - (m * ay) ** 2)
         return (fx + drag) / m
     fz_f0, fz_r0, drag, fy_f, fy_r, crab_body, crab_steer = _cornering_terms(v, kappa, params)
