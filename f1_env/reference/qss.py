@@ -54,6 +54,7 @@ brake-torque limit, no rear-only traction), with the same engine map and drag.
 
 from __future__ import annotations
 
+import contextvars
 import dataclasses
 import functools
 
@@ -71,6 +72,28 @@ MODELS = ("axle", "point_mass")
 _BISECTION_STEPS = 48
 _NEWTON_STEPS = 3
 GEAR_BLEND_RPM = 100.0  # upshift band [rpm] of the differentiable lap time (lap_time)
+
+# Exact shortcuts for the profile of parameters whose values are known when it is traced
+# (:func:`speed_profile`, :func:`speed_profile_set`): "load_free" (``Tyre.load_sensitivity``
+# is 0: one pass of the load-transfer fixed point is the fixed point) and "linear_curvature"
+# (the tyre curves' E are 0: eq. (5)'s inverse needs no Newton step). Each leaves every value
+# as it is and removes work from the program: the default car's profile compiles in half the
+# time. Traced parameters (``jax.grad``) take the general path, whose derivatives these
+# shortcuts would change.
+_SHORTCUTS: contextvars.ContextVar[frozenset] = contextvars.ContextVar(
+    "qss_shortcuts", default=frozenset()
+)
+
+
+def _shortcuts_for(params) -> tuple[str, ...]:
+    """The shortcuts that are exact for ``params`` (none if its tyre's values are traced)."""
+    ty = params.tyre
+    try:
+        load_free = float(ty.load_sensitivity) == 0.0
+        linear = float(ty.e_lat) == 0.0 and float(ty.e_long) == 0.0
+    except (TypeError, jax.errors.ConcretizationTypeError):
+        return ()
+    return tuple(n for n, ok in (("linear_curvature", linear), ("load_free", load_free)) if ok)
 
 
 @jax.tree_util.register_dataclass
@@ -175,6 +198,8 @@ def _transfer_iterate(limits, fz_f0, fz_r0, shift0, k, tyre, lateral):
     """
     d_f, d_r = lateral
     force = limits(peak_mu(fz_f0, tyre, d_f), peak_mu(fz_r0, tyre, d_r))
+    if "load_free" in _SHORTCUTS.get():
+        return force
     for _ in range(_TRANSFER_PASSES):
         shift = shift0 - k * jnp.minimum(force, 1e6)
         mu_f = peak_mu(jnp.maximum(fz_f0 + shift, 1.0), tyre, d_f)
@@ -257,6 +282,8 @@ def _solve_curvature_jvp(primals, tangents):
 def _slip_for_utilisation(u, b, c, e):
     """Slip at which eq. (5) delivers the fraction ``u`` in [0, 1] of its peak (rising side)."""
     target = jnp.tan(_arcsin_clipped(u) / c)
+    if "linear_curvature" in _SHORTCUTS.get():
+        return target / b
     return _solve_curvature(target, e) / b
 
 
@@ -560,7 +587,10 @@ def speed_profile(
     ds = jnp.asarray(track.ds_m, dtype)
     start = None if track.closed else float(track.start_speed_mps)
     drs = _drs_grid(track, dtype)
-    return _profile(kappa, ds, params, track.closed, start, model, float(gear_blend_rpm), drs)
+    blend = float(gear_blend_rpm)
+    return _profile(
+        kappa, ds, params, track.closed, start, model, blend, drs, _shortcuts_for(params)
+    )
 
 
 def _drs_grid(track, dtype):
@@ -587,17 +617,19 @@ def speed_profile_set(
         raise TypeError(f"params must be a VehicleParams, got {type(params).__name__}")
     kappa = jnp.asarray(kappa)
     ds = jnp.asarray(ds_m, kappa.dtype)
+    fast = _shortcuts_for(params)
     if closed:
-        return _profile_set(kappa, ds, params, True, None, model)
+        return _profile_set(kappa, ds, params, True, None, model, fast)
     if start_speeds_mps is None:
         raise ValueError("start_speeds_mps: required for open tracks")
-    return _profile_set(kappa, ds, params, False, jnp.asarray(start_speeds_mps, kappa.dtype), model)
+    starts = jnp.asarray(start_speeds_mps, kappa.dtype)
+    return _profile_set(kappa, ds, params, False, starts, model, fast)
 
 
-@functools.partial(jax.jit, static_argnames=("closed", "model"))
-def _profile_set(kappa, ds, params, closed, starts, model):
+@functools.partial(jax.jit, static_argnames=("closed", "model", "shortcuts"))
+def _profile_set(kappa, ds, params, closed, starts, model, shortcuts=()):
     def one(k, d, st):
-        return _profile_impl(k, d, params, closed, st, model)
+        return _profile_impl(k, d, params, closed, st, model, shortcuts=shortcuts)
 
     if closed:
         return jax.vmap(lambda k, d: one(k, d, None))(kappa, ds)
@@ -650,17 +682,23 @@ _lap_time_and_grad = jax.jit(
 )
 
 
-def _profile_impl(kappa, ds, params, closed, start, model, gear_blend_rpm=0.0, drs=None):
-    speed, vmax = profile_arrays(
-        kappa,
-        ds,
-        params,
-        closed=closed,
-        start_speed_mps=start,
-        model=model,
-        gear_blend_rpm=gear_blend_rpm,
-        drs=drs,
-    )
+def _profile_impl(
+    kappa, ds, params, closed, start, model, gear_blend_rpm=0.0, drs=None, shortcuts=()
+):
+    token = _SHORTCUTS.set(frozenset(shortcuts))  # read while this traces (see _SHORTCUTS)
+    try:
+        speed, vmax = profile_arrays(
+            kappa,
+            ds,
+            params,
+            closed=closed,
+            start_speed_mps=start,
+            model=model,
+            gear_blend_rpm=gear_blend_rpm,
+            drs=drs,
+        )
+    finally:
+        _SHORTCUTS.reset(token)
     time = _times(speed, ds)
     dv2 = jnp.gradient(speed * speed, ds)
     s = jnp.arange(kappa.shape[0], dtype=kappa.dtype) * ds
@@ -675,4 +713,6 @@ def _profile_impl(kappa, ds, params, closed, start, model, gear_blend_rpm=0.0, d
     )
 
 
-_profile = jax.jit(_profile_impl, static_argnames=("closed", "model", "gear_blend_rpm"))
+_profile = jax.jit(
+    _profile_impl, static_argnames=("closed", "model", "gear_blend_rpm", "shortcuts")
+)
