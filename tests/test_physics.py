@@ -655,6 +655,26 @@ def test_qss_profile_within_limit(name, params):
     assert np.isfinite(float(prof.lap_time_s)) and float(prof.lap_time_s) > 0.0
 
 
+def test_qss_shortcuts_keep_the_profile_of_the_general_path():
+    """A load-free tyre with E = 0 traces the profile with its exact shortcuts (one pass of the
+    load-transfer fixed point, no Newton step on eq. (5)); the general path, which traced or
+    load-sensitive parameters take, gives the same profile to float32 rounding."""
+    track = tracks.get("short_circuit")
+    p = VehicleParams()
+    assert qss._shortcuts_for(p) == ("linear_curvature", "load_free")
+    sensitive = p.replace(**{"tyre.load_sensitivity": -0.15})
+    assert qss._shortcuts_for(sensitive) == ("linear_curvature",)
+    assert qss._shortcuts_for(p.replace(**{"tyre.e_lat": 0.5})) == ("load_free",)
+    fast = qss.speed_profile(track, p)
+    kappa = jnp.asarray(track.curvature_1pm, jnp.float32)
+    general = qss._profile(
+        kappa, jnp.float32(track.ds_m), p, True, None, "axle", 0.0, None, shortcuts=()
+    )
+    np.testing.assert_allclose(fast.speed_mps, general.speed_mps, rtol=2e-6, atol=0)
+    np.testing.assert_allclose(fast.limit_mps, general.limit_mps, rtol=2e-5, atol=0)
+    assert abs(float(fast.lap_time_s) - float(general.lap_time_s)) < 1e-5
+
+
 @pytest.mark.slow
 def test_point_mass_is_faster_than_the_axle_model(qss_laps):
     print("\nQSS lap [s]: track | axle | point mass | difference")
