@@ -191,7 +191,11 @@ class F1LapVectorEnv(VectorEnv):
             # The sub-envs that ended last step start again; this step's result is void. Only
             # they are reset: a few per cent of the batch on most steps.
             pack = jnp.where(pending[:, None], 0.0, pack)
-            if reset_idx.shape[0]:
+            if reset_idx.shape[0] == pending.shape[0]:  # every row: select by the mask
+                fresh, obs0 = reset_b(reset_keys, *ks[1:])
+                new = jnp.where(pending[:, None], fresh, new)
+                obs = jnp.where(pending[:, None], obs0, obs)
+            elif reset_idx.shape[0]:
                 fresh, obs0 = reset_b(reset_keys, *ks[1:])
                 new = new.at[reset_idx].set(fresh, mode="drop")
                 obs = obs.at[reset_idx].set(obs0, mode="drop")
@@ -272,11 +276,16 @@ class F1LapVectorEnv(VectorEnv):
             reset_keys, reset_tracks = self._next_keys, self._next_track_k
         else:  # the rows to reset, padded to a few sizes (one compiled step each)
             idx = np.flatnonzero(pending)
-            reset_idx = np.full(_reset_rows(idx.size, self.num_envs), self.num_envs, np.int32)
-            reset_idx[: idx.size] = idx
-            rows = np.minimum(reset_idx, self.num_envs - 1)
-            reset_keys = self._next_keys[rows]
-            reset_tracks = self._next_track_k[rows] if pool else None
+            n_rows = _reset_rows(idx.size, self.num_envs)
+            if n_rows == self.num_envs:
+                reset_idx = np.zeros(n_rows, np.int32)  # (unused: the mask selects)
+                reset_keys, reset_tracks = self._next_keys, self._next_track_k
+            else:
+                reset_idx = np.full(n_rows, self.num_envs, np.int32)
+                reset_idx[: idx.size] = idx
+                rows = np.minimum(reset_idx, self.num_envs - 1)
+                reset_keys = self._next_keys[rows]
+                reset_tracks = self._next_track_k[rows] if pool else None
         ks = (jnp.asarray(self._track_k), jnp.asarray(reset_tracks)) if pool else ()
         self._state, out = self._step_b(
             self._state,
@@ -339,12 +348,21 @@ class F1LapVectorEnv(VectorEnv):
         self._state = None
 
 
+# Batches from this size reset only the rows that ended (gathered and scattered back); smaller
+# ones reset every row and select, which costs less than the gather at their size (measured
+# here: 64 envs step 1.3x faster, 1 024 1.1x slower that way).
+COMPACT_RESETS_FROM = 512
+
+
 def _reset_rows(count: int, num_envs: int) -> int:
     """How many rows a step resets for ``count`` sub-envs that ended: 0, or the smallest of
-    ``num_envs``, ``num_envs / 4``, ``num_envs / 16``, ... that holds them."""
+    ``num_envs``, ``num_envs / 4``, ``num_envs / 16``, ... that holds them (``num_envs`` below
+    :data:`COMPACT_RESETS_FROM`)."""
     if count == 0:
         return 0
     rows = num_envs
+    if num_envs < COMPACT_RESETS_FROM:
+        return rows
     while rows // 4 >= count:
         rows //= 4
     return rows
