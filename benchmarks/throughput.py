@@ -11,8 +11,8 @@ Prints one table:
   trivial jitted call with the same buffers (``benchmarks/step_profile.py`` breaks the step
   down);
 * batched F1Lap-v0 env-steps/s (``gymnasium.make_vec(..., vectorization_mode=
-  "vector_entry_point")``, random actions, its default next-step autoreset) at N = 64, 1024, 8192, the
-  warm-up steps (the first compiles) excluded; target: >= 600 000 at N = 8192;
+  "vector_entry_point")``, random actions, its default next-step autoreset) at N = 64, 1024,
+  8192, the warm-up steps (the first compiles) excluded; target: >= 600 000 at N = 8192;
 * the functional core alone at N = 8192 (``jit(vmap(core.step))`` inside one ``lax.scan``,
   no Python per step): the ceiling the adapters can reach;
 * stable-baselines3 PPO training throughput (torch on 1 thread, 8 envs, ``n_steps=256``)

@@ -596,40 +596,6 @@ def test_next_step_autoreset_matches_single_envs(next_step_env, single_rand_env)
     assert resets >= 2
 
 
-@pytest.mark.parametrize(
-    "track",
-    ["seed_sector", pytest.param(["gp_circuit", "short_circuit"], marks=pytest.mark.slow)],
-)
-def test_resetting_only_the_ended_rows_matches_resetting_every_row(track, monkeypatch):
-    """Large batches (``COMPACT_RESETS_FROM``) reset only the sub-envs that ended, gathered into
-    a few rows; small ones reset every row and select. Both give the same steps."""
-    from f1_env.envs import vector_env
-
-    n, steps = 16, 120
-    actions = random_actions(21, (steps, n))
-    runs = []
-    for threshold in (10**9, 1):  # every row; then only the ended rows (buckets 1, 4, 16)
-        monkeypatch.setattr(vector_env, "COMPACT_RESETS_FROM", threshold)
-        venv = gymnasium.make_vec("F1Lap-v0", num_envs=n, track=track, randomize_start=True)
-        rec = [venv.reset(seed=5)[0]]
-        for k in range(steps):
-            obs, rew, term, trunc, info = venv.step(actions[k])
-            rec.append((obs, rew, term, trunc, info.get("track_index")))
-        venv.close()
-        runs.append(rec)
-    whole, compact = runs
-    np.testing.assert_allclose(compact[0], whole[0], rtol=1e-5, atol=1e-5)
-    resets = 0
-    for k, (a, b) in enumerate(zip(whole[1:], compact[1:])):
-        np.testing.assert_allclose(b[0], a[0], rtol=1e-5, atol=1e-5, err_msg=f"step {k}")
-        np.testing.assert_allclose(b[1], a[1], rtol=1e-5, atol=1e-5, err_msg=f"step {k}")
-        assert np.array_equal(b[2], a[2]) and np.array_equal(b[3], a[3]), f"step {k}"
-        if a[4] is not None:
-            assert np.array_equal(b[4], a[4]), f"step {k}"
-        resets += int(np.count_nonzero(a[2] | a[3]))
-    assert resets >= n  # ends, one or several at a time
-
-
 def test_info_is_a_dict_of_arrays_with_masks(next_step_env):
     next_step_env.reset(seed=1)
     _, rew, _, _, info = next_step_env.step(np.zeros((SMALL_BATCH, 3), np.float32))

@@ -162,11 +162,7 @@ class F1LapVectorEnv(VectorEnv):
             out = jax.vmap(reset_one)(keys, *k)
             return out[:, n_obs:], out[:, :n_obs]
 
-        def step_b(state, action, pending, reset_idx, reset_keys, *ks):
-            """One step of every sub-env, then the resets: in ``SAME_STEP`` mode of the sub-envs
-            that ended (``reset_keys`` holds every sub-env's next key), in ``NEXT_STEP`` mode
-            of the rows ``reset_idx`` (those that ended last step, padded with ``num_envs``,
-            which is dropped; ``reset_keys`` their keys). ks: () or (tracks, reset tracks)."""
+        def step_b(state, action, next_keys, pending, *ks):  # ks: () or (tracks, next tracks)
             out = jax.vmap(step_one)(state, action, *ks[:1])
             obs, new = out[:, :n_obs], out[:, n_obs : n_obs + n_state]
             pack = out[:, n_obs + n_state :]
@@ -181,25 +177,17 @@ class F1LapVectorEnv(VectorEnv):
                 pack = pack.at[:, col["reason"]].set(
                     jnp.where(cut, float(core.TIME_LIMIT), pack[:, col["reason"]])
                 )
-            splits = jax.vmap(lambda v: flat.unpack(v).split_times_s)(new).astype(obs.dtype)
+            done = (pack[:, col["terminated"]] + pack[:, col["truncated"]]) > 0.5
+            fresh, obs0 = reset_b(next_keys, *ks[1:])
             if same_step:
-                done = (pack[:, col["terminated"]] + pack[:, col["truncated"]]) > 0.5
-                fresh, obs0 = reset_b(reset_keys, *ks[1:])
-                state2 = jnp.where(done[:, None], fresh, new)
-                obs2 = jnp.where(done[:, None], obs0, obs)
-                return state2, jnp.concatenate([obs2, obs, pack, splits], axis=1)
-            # The sub-envs that ended last step start again; this step's result is void. Only
-            # they are reset: a few per cent of the batch on most steps.
-            pack = jnp.where(pending[:, None], 0.0, pack)
-            if reset_idx.shape[0] == pending.shape[0]:  # every row: select by the mask
-                fresh, obs0 = reset_b(reset_keys, *ks[1:])
-                new = jnp.where(pending[:, None], fresh, new)
-                obs = jnp.where(pending[:, None], obs0, obs)
-            elif reset_idx.shape[0]:
-                fresh, obs0 = reset_b(reset_keys, *ks[1:])
-                new = new.at[reset_idx].set(fresh, mode="drop")
-                obs = obs.at[reset_idx].set(obs0, mode="drop")
-            return new, jnp.concatenate([obs, pack, splits], axis=1)
+                swap = done
+            else:  # the sub-envs that ended last step start again; this step's result is void
+                swap = pending
+                pack = jnp.where(pending[:, None], 0.0, pack)
+            state2 = jnp.where(swap[:, None], fresh, new)
+            obs2 = jnp.where(swap[:, None], obs0, obs)
+            splits = jax.vmap(lambda v: flat.unpack(v).split_times_s)(new)
+            return state2, jnp.concatenate([obs2, obs, pack, splits.astype(obs.dtype)], axis=1)
 
         self._reset_b = jax.jit(reset_b)
         self._step_b = jax.jit(step_b)
@@ -271,38 +259,17 @@ class F1LapVectorEnv(VectorEnv):
         a = _check_action(actions, self.num_envs)
         pending = self._pending.copy()
         pool = self._pool_params is not None
-        if self.autoreset_mode == AutoresetMode.SAME_STEP:
-            reset_idx = np.zeros(0, np.int32)
-            reset_keys, reset_tracks = self._next_keys, self._next_track_k
-        else:  # the rows to reset, padded to a few sizes (one compiled step each)
-            idx = np.flatnonzero(pending)
-            n_rows = _reset_rows(idx.size, self.num_envs)
-            if n_rows == self.num_envs:
-                reset_idx = np.zeros(n_rows, np.int32)  # (unused: the mask selects)
-                reset_keys, reset_tracks = self._next_keys, self._next_track_k
-            else:
-                reset_idx = np.full(n_rows, self.num_envs, np.int32)
-                reset_idx[: idx.size] = idx
-                rows = np.minimum(reset_idx, self.num_envs - 1)
-                reset_keys = self._next_keys[rows]
-                reset_tracks = self._next_track_k[rows] if pool else None
-        ks = (jnp.asarray(self._track_k), jnp.asarray(reset_tracks)) if pool else ()
+        ks = (jnp.asarray(self._track_k), jnp.asarray(self._next_track_k)) if pool else ()
         self._state, out = self._step_b(
-            self._state,
-            a,
-            jnp.asarray(pending),
-            jnp.asarray(reset_idx),
-            jnp.asarray(reset_keys),
-            *ks,
+            self._state, a, jnp.asarray(self._next_keys), jnp.asarray(pending), *ks
         )
         out = np.asarray(out)
         n_obs, n_pack, n_parts = core.OBS_SIZE, len(_PACK), len(self._reward_names)
         obs = out[:, :n_obs]
-        if self.autoreset_mode == AutoresetMode.SAME_STEP:
-            final_obs, out = out[:, n_obs : 2 * n_obs], out[:, n_obs:]
-        pack = out[:, n_obs : n_obs + n_pack].astype(np.float64)
-        parts = out[:, n_obs + n_pack : n_obs + n_pack + n_parts].astype(np.float64)
-        splits = out[:, n_obs + n_pack + n_parts :]
+        final_obs = out[:, n_obs : 2 * n_obs]
+        pack = out[:, 2 * n_obs : 2 * n_obs + n_pack].astype(np.float64)
+        parts = out[:, 2 * n_obs + n_pack : 2 * n_obs + n_pack + n_parts].astype(np.float64)
+        splits = out[:, 2 * n_obs + n_pack + n_parts :]
         vals = {k: pack[:, i] for i, k in enumerate(_PACK)}
         rewards = vals["reward"].copy()
         terminated = vals["terminated"] > 0.5
@@ -346,26 +313,6 @@ class F1LapVectorEnv(VectorEnv):
 
     def close_extras(self, **kwargs):
         self._state = None
-
-
-# Batches from this size reset only the rows that ended (gathered and scattered back); smaller
-# ones reset every row and select, which costs less than the gather at their size (measured
-# here: 64 envs step 1.3x faster, 1 024 1.1x slower that way).
-COMPACT_RESETS_FROM = 512
-
-
-def _reset_rows(count: int, num_envs: int) -> int:
-    """How many rows a step resets for ``count`` sub-envs that ended: 0, or the smallest of
-    ``num_envs``, ``num_envs / 4``, ``num_envs / 16``, ... that holds them (``num_envs`` below
-    :data:`COMPACT_RESETS_FROM`)."""
-    if count == 0:
-        return 0
-    rows = num_envs
-    if num_envs < COMPACT_RESETS_FROM:
-        return rows
-    while rows // 4 >= count:
-        rows //= 4
-    return rows
 
 
 def _batched_episode_info(splits, reasons, done, qss_lap_s) -> dict[str, np.ndarray]:
