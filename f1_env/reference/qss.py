@@ -91,7 +91,7 @@ def _shortcuts_for(params) -> tuple[str, ...]:
     try:
         load_free = float(ty.load_sensitivity) == 0.0
         linear = float(ty.e_lat) == 0.0 and float(ty.e_long) == 0.0
-    except (TypeError, jax.errors.ConcretizationTypeError):
+    except TypeError:  # a traced value (jax.errors.ConcretizationTypeError) or an array
         return ()
     return tuple(n for n, ok in (("linear_curvature", linear), ("load_free", load_free)) if ok)
 
