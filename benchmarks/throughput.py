@@ -7,7 +7,9 @@ Prints one table:
 
 * single-env ``env.step`` steps/s (random actions, reset when an episode ends) for F1Lap-v0,
   ``Pendulum-v1`` and ``HalfCheetah-v5``, all made with ``gymnasium.make`` and stepped by the
-  same loop; target: F1Lap-v0 at least as fast as HalfCheetah-v5; and the per-call floor, a
+  same loop; target: F1Lap-v0 at least as fast as HalfCheetah-v5; F1Lap-v0 again with JAX's
+  asynchronous CPU dispatch (``F1LAP_CPU_ASYNC_DISPATCH=1``, in a child process), against
+  the inline dispatch F1Lap sets (:mod:`f1_env.util.jax_runtime`); and the per-call floor, a
   trivial jitted call with the same buffers (``benchmarks/step_profile.py`` breaks the step
   down);
 * batched F1Lap-v0 env-steps/s (``gymnasium.make_vec(..., vectorization_mode=
@@ -30,6 +32,8 @@ import dataclasses
 import os
 import platform
 import re
+import subprocess
+import sys
 import tempfile
 import time
 import warnings
@@ -41,6 +45,7 @@ import numpy as np
 
 import f1_env  # noqa: F401  (registers F1Lap-v0)
 from f1_env.envs import core
+from f1_env.util import jax_runtime
 
 SINGLE_TARGET_ENV = "HalfCheetah-v5"
 BATCH_SIZES = (64, 1024, 8192)
@@ -119,6 +124,24 @@ def single_env_rate(env_id: str, seconds: float, seed: int = 0) -> float:
     rate = steps / (time.perf_counter() - t0)
     env.close()
     return rate
+
+
+def async_single_env_rate(seconds: float) -> float:
+    """``single_env_rate("F1Lap-v0")`` in a child interpreter with JAX's asynchronous CPU
+    dispatch kept (``F1LAP_CPU_ASYNC_DISPATCH=1``; :mod:`f1_env.util.jax_runtime`): the mode
+    is fixed when JAX starts, so it needs a process of its own."""
+    code = (
+        "import sys; sys.path.insert(0, sys.argv[1]); import throughput; "
+        "print(throughput.single_env_rate('F1Lap-v0', float(sys.argv[2])))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code, str(Path(__file__).parent), str(seconds)],
+        env={**os.environ, jax_runtime.ENV_VAR: "1"},
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    return float(out.stdout.strip().splitlines()[-1])
 
 
 def floor_rate(seconds: float) -> float:
@@ -247,6 +270,9 @@ def main(argv=None) -> None:
         single[env_id] = single_env_rate(env_id, budget.single_s)
         rows.append((f"single env  {env_id}  env.step/s", fmt(single[env_id]), "", ""))
         print(f"  {rows[-1][0]}: {rows[-1][1]}", flush=True)
+    rate = async_single_env_rate(budget.single_s)
+    rows.append(("single env  F1Lap-v0, JAX's async CPU dispatch  env.step/s", fmt(rate), "", ""))
+    print(f"  {rows[-1][0]}: {rows[-1][1]}", flush=True)
     floor = floor_rate(budget.single_s)
     rows.append(("trivial jitted call (the per-call floor)  calls/s", fmt(floor), "", ""))
     print(f"  {rows[-1][0]}: {rows[-1][1]}", flush=True)

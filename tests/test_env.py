@@ -758,6 +758,8 @@ def test_env_in_a_process_forked_after_jax_started_refuses_at_once():
     [
         [np.nan, 0.0, 0.0],
         [0.0, np.inf, 0.0],
+        np.array([0.0, np.nan, 0.0], np.float32),  # the action space's own type, not finite
+        np.array([0.0, 0.0, -np.inf], np.float32),
         [0.0, 0.0, -np.inf],  # not finite
         [0.0, 0.0],
         [0.0, 0.0, 0.0, 0.0],
@@ -794,6 +796,21 @@ def test_out_of_range_actions_are_clipped(env):
         np.testing.assert_array_equal(a, b)
     prev = [core.OBS_NAMES.index(n) for n in ("prev_steer", "prev_throttle", "prev_brake")]
     assert np.all(np.abs(first[0][:, prev]) <= 1.0)
+
+
+def test_an_action_steps_alike_as_float32_float64_or_a_list(env):
+    raw = random_actions(12, (40,), low=-2.0, high=2.0)
+    first = rollout(env, raw, seed=0)
+    for other in ([a.astype(np.float64) for a in raw], [a.tolist() for a in raw]):
+        for a, b in zip(first, rollout(env, other, seed=0)):
+            np.testing.assert_array_equal(a, b)
+
+
+def test_step_leaves_the_action_it_is_given_alone(env):
+    env.reset(seed=0)
+    action = np.array([0.3, 2.0, -1.0], np.float32)
+    env.step(action)
+    np.testing.assert_array_equal(action, np.array([0.3, 2.0, -1.0], np.float32))
 
 
 def test_step_before_reset_needs_reset():

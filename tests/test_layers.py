@@ -92,3 +92,34 @@ def test_the_top_level_names_still_resolve():
     assert agents.QSSDriver.__module__ == "agents.qss_driver"
     with pytest.raises(AttributeError):
         f1_env.no_such_name  # noqa: B018
+
+
+def _async_dispatch_after(code: str, env_value: str | None):
+    """(returncode, last line of output) of ``code`` then a print of JAX's CPU async-dispatch
+    option, in a fresh interpreter with ``F1LAP_CPU_ASYNC_DISPATCH`` set to ``env_value``."""
+    import os
+
+    env = {k: v for k, v in os.environ.items() if k != "F1LAP_CPU_ASYNC_DISPATCH"}
+    if env_value is not None:
+        env["F1LAP_CPU_ASYNC_DISPATCH"] = env_value
+    probe = f"{code}\nimport jax\nprint(jax.config.values['jax_cpu_enable_async_dispatch'])"
+    out = subprocess.run(
+        [sys.executable, "-c", probe], capture_output=True, text=True, timeout=120, env=env
+    )
+    return out.returncode, (out.stdout + out.stderr).strip().splitlines()[-1]
+
+
+@pytest.mark.parametrize("code", ["import f1_env.physics", "import f1_env.track"])
+def test_the_physics_runs_cpu_computations_inline_unless_asked_not_to(code):
+    assert _async_dispatch_after("import jax", None) == (0, "True")  # JAX's own default
+    assert _async_dispatch_after(code, None) == (0, "False")
+    assert _async_dispatch_after(code, "0") == (0, "False")
+    assert _async_dispatch_after(code, "1") == (0, "True")
+
+
+def test_a_bad_async_dispatch_setting_is_named():
+    code, line = _async_dispatch_after("import f1_env.physics", "sometimes")
+    assert code != 0
+    assert line.startswith("ValueError: F1LAP_CPU_ASYNC_DISPATCH must be one of") and (
+        "'sometimes'" in line
+    )

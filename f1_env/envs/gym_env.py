@@ -104,12 +104,23 @@ def _resolve_pool(track, track_pool=None) -> list[Track]:
     return pool
 
 
+def _is_plain_action(action) -> bool:
+    """Whether ``action`` is a finite float32 array of shape (3,): the action space's own
+    type, checked here in a fraction of the general path's time (one env steps at ~20 us)."""
+    if type(action) is not np.ndarray or action.dtype != np.float32 or action.shape != (3,):
+        return False
+    a0, a1, a2 = action.tolist()
+    return math.isfinite(a0) and math.isfinite(a1) and math.isfinite(a2)
+
+
 def _check_action(action, batch: int | None = None) -> np.ndarray:
     """The action as float32 of shape (3,) (or (batch, 3)), clipped to [-1, 1].
 
     Finiteness is judged on the values as given (1e300 is finite, and clipped like 4.0)
     before the cast to float32, where it would overflow to inf.
     """
+    if batch is None and _is_plain_action(action):
+        return action.copy()  # the jitted step clips it, as below
     shape = (3,) if batch is None else (batch, 3)
     try:
         raw = np.asarray(action)
@@ -525,6 +536,8 @@ class F1LapEnv(gym.Env):
             -core.OBS_BOUND, core.OBS_BOUND, (core.OBS_SIZE,), np.float32
         )
         self._reward_names = sorted(k for k in self._info_keys() if k.startswith("reward_"))
+        # The info entries of a step, in the order the packed step writes them.
+        self._info_names = (*_PACK[3:], *self._reward_names)
         self._qss_lap = float(self.env_params.ref_lap_time_s)
         self._build()
         self._state = None
@@ -608,23 +621,20 @@ class F1LapEnv(gym.Env):
             raise gym.error.ResetNeeded("the episode has ended; call reset() before step()")
         a = _check_action(action)
         out = np.asarray(self._step_fn(self._state, a, *self._track_arg()))
-        n_obs, n_state = core.OBS_SIZE, self._flat.size
-        obs = out[:n_obs]
-        self._state = out[n_obs : n_obs + n_state]
-        pack = out[n_obs + n_state : n_obs + n_state + len(_PACK)].astype(np.float64)
-        parts = out[n_obs + n_state + len(_PACK) :]
-        vals = dict(zip(_PACK, pack.tolist()))
-        terminated, truncated = bool(vals["terminated"]), bool(vals["truncated"])
-        info = {k: v for k, v in vals.items() if k not in ("reward", "terminated", "truncated")}
+        state_end = core.OBS_SIZE + self._flat.size
+        obs, self._state = out[: core.OBS_SIZE], out[core.OBS_SIZE : state_end]
+        # The _PACK scalars and the reward parts, as Python floats (one conversion).
+        reward, term, trunc, *rest = out[state_end:].tolist()
+        terminated, truncated = term != 0.0, trunc != 0.0
+        info = dict(zip(self._info_names, rest))
         info["gear"] = int(info["gear"])
         info["reason"] = core.REASONS[int(info["reason"])]
-        info.update(zip(self._reward_names, np.asarray(parts, dtype=np.float64).tolist()))
         if terminated or truncated:
             self._done = True
             splits = self._flat.field(self._state, "split_times_s")
             reason = int(self._flat.field(self._state, "reason")[0])
             info.update(_episode_info(splits, reason, self.env_params))
-        return obs.astype(np.float32), vals["reward"], terminated, truncated, info
+        return obs.astype(np.float32), reward, terminated, truncated, info
 
     def world_pose(self):
         """(x, y, yaw, steer) of the car in world coordinates [m, m, rad, rad]."""
