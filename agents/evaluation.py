@@ -524,6 +524,7 @@ def run(args: EvalArgs) -> int:
         for track in track_objs:
             folder = staging / track.name if len(track_objs) > 1 else staging
             results.append(evaluate_track(track, specs, learned, args, folder, vehicle))
+        _raise_if_signalled()
         moved = commit(staging, args.out)
     finally:
         shutil.rmtree(staging, ignore_errors=True)
@@ -541,14 +542,31 @@ class Terminated(BaseException):
     folder is removed) and no ``except Exception`` swallows it."""
 
 
-def _on_sigterm(signum, frame):
-    raise Terminated()
+_SIGNALLED: list[int] = []  # the SIGINTs and SIGTERMs this run has received
+
+
+def _on_signal(signum, frame):
+    _SIGNALLED.append(signum)
+    raise KeyboardInterrupt() if signum == signal.SIGINT else Terminated()
+
+
+def _raise_if_signalled() -> None:
+    """Raise for a signal whose exception was lost: Python discards an exception raised
+    while a garbage-collector callback runs (JAX registers one), and a signal handled just
+    then would otherwise let the run go on and write its results."""
+    if _SIGNALLED:
+        raise KeyboardInterrupt() if _SIGNALLED[0] == signal.SIGINT else Terminated()
 
 
 def main(argv=None) -> int:
     """Exit status: 0 done, 2 bad input, 130 interrupted (SIGINT), 143 terminated (SIGTERM);
     an interrupted or terminated run prints one line and leaves ``--out`` as it was."""
-    previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    _SIGNALLED.clear()
+    previous = signal.signal(signal.SIGTERM, _on_signal)
+    # SIGINT is handled the same way unless it is ignored (a run started in the background).
+    previous_int = signal.getsignal(signal.SIGINT)
+    if previous_int is signal.default_int_handler:
+        signal.signal(signal.SIGINT, _on_signal)
     try:
         return run(parse_args(argv))
     except UsageError as exc:
@@ -562,6 +580,8 @@ def main(argv=None) -> int:
         return 143
     finally:
         signal.signal(signal.SIGTERM, previous)
+        if previous_int is signal.default_int_handler:
+            signal.signal(signal.SIGINT, previous_int)
 
 
 def console_main() -> None:

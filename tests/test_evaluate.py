@@ -393,3 +393,38 @@ def test_text_files_are_written_under_a_fresh_temporary_name(tmp_path):
     evaluate._write_text(target, "{}\n")
     assert target.read_text() == "{}\n"
     assert sorted(p.name for p in tmp_path.iterdir()) == [".metrics.json.tmp", "metrics.json"]
+
+
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
+@pytest.mark.parametrize("sig, status", [("SIGINT", 130), ("SIGTERM", 143)])
+def test_a_signal_whose_exception_a_gc_callback_swallowed_still_ends_the_run(
+    tmp_path, monkeypatch, capsys, sig, status
+):
+    """Python discards an exception raised while a garbage-collector callback runs: a signal
+    handled just then must still end the run, with its status and nothing written."""
+    import gc
+    import signal
+
+    from agents import evaluation
+
+    def swallowing_callback(phase, info):
+        if phase == "start":
+            gc.callbacks.remove(swallowing_callback)
+            evaluation._on_signal(getattr(signal, sig), None)  # raises; the gc discards it
+
+    def fake_track(track, specs, learned, args, folder, vehicle):
+        gc.callbacks.append(swallowing_callback)
+        gc.collect()
+        assert swallowing_callback not in gc.callbacks  # the callback ran, and raised
+        (folder / "metrics.json").write_text("{}")
+        return {}
+
+    monkeypatch.setattr(evaluation, "evaluate_track", fake_track)
+    monkeypatch.setattr(evaluation, "load_learned", lambda specs, track: {})
+    out = tmp_path / "out"
+    code = evaluation.main(["--policy", "qss", "--no-video", "--out", str(out)])
+    assert code == status
+    assert not out.exists() and not list(tmp_path.glob(".out.tmp-*"))
+    assert (
+        capsys.readouterr().err.strip().endswith("interrupted" if sig == "SIGINT" else "terminated")
+    )
