@@ -111,6 +111,11 @@ def test_the_flap_opens_in_a_zone_and_shuts_under_braking():
     td = TrackData.from_track(track)
     assert float(dynamics.drs_open(td, 300.0, 0.0)) == 1.0
     assert float(dynamics.drs_open(td, 300.0, 1.0)) == 0.0
+    # The rules shut it when the driver brakes: shut from 5 % pedal, a smoothstep below.
+    assert float(dynamics.drs_open(td, 300.0, 0.05)) == 0.0
+    assert float(dynamics.drs_open(td, 300.0, 0.3)) == 0.0
+    assert float(dynamics.drs_open(td, 300.0, 0.025)) == pytest.approx(0.5, abs=1e-6)
+    assert float(dynamics.drs_open(td, 300.0, 0.01)) == pytest.approx(1 - 0.2**2 * 2.6, abs=1e-6)
     assert float(dynamics.drs_open(td, 700.0, 0.0)) == 0.0
     # The ramps at the ends: half open 10 m in.
     assert float(dynamics.drs_open(td, 110.0, 0.0)) == pytest.approx(0.5, abs=1e-6)
@@ -292,3 +297,20 @@ def test_optimal_lap_of_the_2022_car_at_spielberg_is_near_the_2022_pole(cache):
     assert lap.options["gear_schedule_consistent"]
     assert abs(lap.lap_time_s - cond.pole_s) / cond.pole_s < 0.04
     assert lap.options["mguk_energy_j"] <= 4.0e6 * 1.001
+
+
+@pytest.mark.slow
+def test_the_qss_driver_laps_spielberg_with_the_2022_car_and_its_drs_zones():
+    # Its second DRS zone ends under braking into turn 3: a flap left part open under braking
+    # (closing in proportion to the pedal) took the driver off the road there.
+    from agents.qss_driver import QSSDriver
+    from f1_env.envs.simulate import simulate_lap
+
+    cond = CONDITIONS_2022["spielberg"]
+    track = tracks.get("spielberg", conditions="2022")
+    assert len(track.drs_zones) >= 2
+    params = VehicleParams.preset(cond.preset)
+    run = simulate_lap(track, QSSDriver(track, params), params)
+    assert run.completed
+    reference = float(qss.speed_profile(track, params).lap_time_s)
+    assert reference < float(run.lap_time_s) < 1.05 * reference

@@ -147,17 +147,23 @@ def drag_n(vx_mps, params, drs=None):
     return 0.5 * ae.air_density_kgpm3 * area * vx_mps * jnp.abs(vx_mps)
 
 
+DRS_SHUT_BRAKE = 0.05  # brake pedal from which the DRS flap is shut [0-1]
+
+
 def drs_open(td, s_m, brake):
     """How far the DRS flap is open at progress ``s_m``: the track's DRS zone there (0-1, see
-    :func:`f1_env.track.data.drs_zone`) while the brake pedal is released, closing as it is
-    pressed. None when the track has no DRS zones (the flap stays shut)."""
+    :func:`f1_env.track.data.drs_zone`) while the brake pedal is released, shut once the pedal
+    reaches ``DRS_SHUT_BRAKE`` (the rules close it when the driver brakes), with a smoothstep
+    between (C1, for the minimum-time lap's solver). None when the track has no DRS zones
+    (the flap stays shut)."""
     zone = getattr(td, "drs_zone", None)
     if zone is None:
         return None
     z = zone(s_m)
     if z is None:
         return None
-    return z * (1.0 - jnp.clip(brake, 0.0, 1.0))
+    b = jnp.clip(brake / DRS_SHUT_BRAKE, 0.0, 1.0)
+    return z * (1.0 - b * b * (3.0 - 2.0 * b))
 
 
 def forces(
