@@ -105,8 +105,8 @@ def _resolve_pool(track, track_pool=None) -> list[Track]:
 
 
 def _is_plain_action(action) -> bool:
-    """Whether ``action`` is a finite float32 array of shape (3,): the action space's own
-    type, checked here in a fraction of the general path's time (one env steps at ~20 us)."""
+    """Whether ``action`` is a finite float32 array of shape (3,), the action space's own
+    type: checked in a fraction of the general path's time."""
     if type(action) is not np.ndarray or action.dtype != np.float32 or action.shape != (3,):
         return False
     a0, a1, a2 = action.tolist()

@@ -162,8 +162,7 @@ def drs_open(td, s_m, brake):
     z = zone(s_m)
     if z is None:
         return None
-    b = jnp.clip(brake / DRS_SHUT_BRAKE, 0.0, 1.0)
-    return z * (1.0 - b * b * (3.0 - 2.0 * b))
+    return z * (1.0 - mathfn.smoothstep(brake / DRS_SHUT_BRAKE))
 
 
 def forces(

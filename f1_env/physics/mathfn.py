@@ -1,4 +1,5 @@
-"""``sin``, ``cos`` and ``atan`` that XLA's CPU compiler vectorises, for the physics.
+"""``sin``, ``cos`` and ``atan`` that XLA's CPU compiler vectorises, for the physics; and the
+C1 :func:`smoothstep` the physics and the QSS reference blend with.
 
 On the CPU, XLA's float32 ``jnp.sin``, ``jnp.cos`` and ``jnp.arctan`` cost several times other
 elementwise work (``benchmarks/step_profile.py``, 8 192 values on a 2-core machine: 2.7, 3.5
@@ -132,3 +133,9 @@ def _sin_jvp(primals, tangents):
 def _cos_jvp(primals, tangents):
     (x,), (t,) = primals, tangents
     return cos(x), -sin(x) * t
+
+
+def smoothstep(t):
+    """0 for ``t <= 0``, 1 for ``t >= 1``, the C1 cubic ``3 t^2 - 2 t^3`` in between."""
+    t = jnp.clip(t, 0.0, 1.0)
+    return t * t * (3.0 - 2.0 * t)

@@ -62,7 +62,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from f1_env.physics import dynamics
+from f1_env.physics import dynamics, mathfn
 from f1_env.physics import powertrain as ptm
 from f1_env.physics.params import VehicleParams
 from f1_env.physics.tyre import axles_grip_n, peak_mu
@@ -146,12 +146,6 @@ def _loads(v, params, drs=None):
     return front, rear, q * drag_area, total
 
 
-def _smoothstep(x):
-    """0 for ``x <= -1/2``, 1 for ``x >= 1/2``, the C1 cubic ``3 t^2 - 2 t^3`` in between."""
-    t = jnp.clip(x + 0.5, 0.0, 1.0)
-    return t * t * (3.0 - 2.0 * t)
-
-
 def traction_force_n(v, params, blend_rpm=0.0):
     """Full-throttle force at the road [N] in the gear the shift schedule holds at speed ``v``.
 
@@ -176,7 +170,7 @@ def traction_force_n(v, params, blend_rpm=0.0):
     # sharing the force with g + 1. Adjacent gears are far more than a band apart in rpm.
     g = jnp.minimum(jnp.sum(rpm >= pt.upshift_rpm + 0.5 * blend_rpm, axis=-1), n - 1)
     rpm_g = jnp.take_along_axis(rpm, g[..., None], axis=-1)[..., 0]
-    past = jnp.where(g < n - 1, _smoothstep((rpm_g - pt.upshift_rpm) / blend_rpm), 0.0)
+    past = jnp.where(g < n - 1, mathfn.smoothstep((rpm_g - pt.upshift_rpm) / blend_rpm + 0.5), 0.0)
     f_g = ptm.wheel_force_curve_n(v, g, pt)
     f_next = ptm.wheel_force_curve_n(v, jnp.minimum(g + 1, n - 1), pt)
     return f_g + past * (f_next - f_g)
