@@ -7,24 +7,30 @@ Prints, each the best of 5 x 1 000 calls (``np.asarray`` of the output, as ``env
 * the per-call floor: a trivial jitted call with the same input and output buffers;
 * the jitted packed step on ``seed_sector`` with the lookup arrays as they are (3 101 points,
   12 kB each), as the batched paths run it;
-* the same step with the lookup arrays in 512-byte chunks (``ChunkedArray``), as
-  ``env.step`` runs it, and its ratio to the plain one;
-* ``env.step`` itself (the chunked step plus the Python around it);
-* the census of the compiled program: kernels (fusions and other thunks) in the entry
+* the same step with the lookup arrays in 512-byte chunks (``ChunkedArray``), and its ratio
+  to the plain one;
+* that step rewritten by :func:`f1_env.util.few_kernels.few_kernels`, as ``env.step`` runs
+  it, and the ratio of the two chunked steps' times over the floor;
+* ``env.step`` itself (the rewritten step plus the Python around it);
+* the census of both compiled programs: kernels (fusions and other thunks) in the entry
   computation and in the body of the substep loop, which runs ``num_substeps`` times;
 * the cost of an element of ``sin``, ``cos`` and ``atan`` on a batch of 8 192 float32 values,
   ``jax.numpy``'s (the C library's, one element at a time) against
   :mod:`f1_env.physics.mathfn`'s (vectorised), with a multiply-add for reference.
 
 What it shows, on this machine: XLA's CPU runtime runs a program as a sequence of thunks
-(one per fusion, dot, copy, loop), about 75 in the entry and about 60 per substep for
-this step, ~330 a call. A thunk executor runs them on its thread pool, in parallel where the
-data flow allows, unless every buffer the thunks touch is at most 512 bytes (or there are at
-most 8 thunks), when it runs them in sequence on the calling thread. The track's lookup
+(one per fusion, dot, copy, loop), about 90 in the entry and about 80 per substep for the
+step as traced, ~400 a call. A thunk executor runs them on its thread pool, in parallel where
+the data flow allows, unless every buffer the thunks touch is at most 512 bytes (or there are
+at most 8 thunks), when it runs them in sequence on the calling thread. The track's lookup
 arrays (3 101 points x 4 bytes per array) make the plain step parallel, and the hand-offs
 between threads cost more than the arithmetic; with the arrays in chunks of 128 values the
 step runs sequentially. Neither XLA flag nor JAX option sets these thresholds (they are
-constants of the runtime), and unrolling the substep loop gives more thunks, not fewer.
+constants of the runtime), and unrolling the substep loop gives more thunks, not fewer. Most
+of the ~400 kernels are XLA's fusion rules at work on a scalar program (a divide read by
+several values ends a kernel; each of the loop's state values is a kernel of its own that
+recomputes the loop body's arithmetic); ``few_kernels`` rewrites those and leaves about 40 +
+4 x 16.
 
 A benchmark, not a test: it asserts nothing; the load average is printed with the numbers.
 """
@@ -44,6 +50,7 @@ from f1_env.envs import core
 from f1_env.envs.gym_env import _Flat, _one_env_params, _packed_step
 from f1_env.physics import mathfn
 from f1_env.track import builtin as tracks
+from f1_env.util.few_kernels import few_kernels
 
 CALLS, REPEATS = 1000, 5
 
@@ -60,12 +67,13 @@ def best_us(fn) -> float:
     return min(times)
 
 
-def packed_step(params, chunked: bool):
+def packed_step(params, chunked: bool, rewritten: bool = False):
     """(jitted packed step, state vector, action) of a fresh episode with ``params``, its
-    lookup arrays plain or in chunks."""
+    lookup arrays plain or in chunks, the program as traced or rewritten by ``few_kernels``."""
     flat = _Flat(params)
     _, state = core.reset(jax.random.PRNGKey(0), params)
     fn = _packed_step(_one_env_params(params) if chunked else params, flat)
+    fn = few_kernels(fn) if rewritten else fn
     return jax.jit(fn), flat.pack(state), np.asarray([0.0, 0.5, -1.0], np.float32)
 
 
@@ -120,6 +128,8 @@ def main() -> None:
     plain = best_us(lambda: np.asarray(step(state, action)))
     c_step, c_state, c_action = packed_step(params, chunked=True)
     chunked = best_us(lambda: np.asarray(c_step(c_state, c_action)))
+    f_step, f_state, f_action = packed_step(params, chunked=True, rewritten=True)
+    fewer = best_us(lambda: np.asarray(f_step(f_state, f_action)))
 
     env = gym.make("F1Lap-v0")
     env.reset(seed=0)
@@ -131,21 +141,27 @@ def main() -> None:
 
     full = best_us(env_step)
     kernels = census(c_step, c_state, c_action)
+    f_kernels = census(f_step, f_state, f_action)
     rows = [
         ("trivial jitted call (the floor)", floor),
         (f"jitted step, seed_sector, plain lookup arrays ({track.s_m.size} points)", plain),
-        ("jitted step, lookup arrays in 512-byte chunks (env.step's)", chunked),
-        ("env.step (chunked jitted step + Python)", full),
+        ("jitted step, lookup arrays in 512-byte chunks", chunked),
+        ("the same rewritten by few_kernels (env.step's)", fewer),
+        ("env.step (the rewritten jitted step + Python)", full),
     ]
     for name, us in rows:
         print(f"  {name:<64} {us:8.1f} us")
     print(f"  {'plain / chunked':<64} {plain / chunked:8.2f}")
-    print(f"  {'env.step: Python around the jitted step':<64} {full - chunked:8.1f} us")
-    n_sub = int(params.num_substeps)
     print(
-        f"  kernels: entry {kernels.get('entry', 0)}, substep loop body "
-        f"{kernels.get('loop body', 0)} x {n_sub} substeps"
+        f"  {'chunked / rewritten, over the floor':<64} {(chunked - floor) / (fewer - floor):8.2f}"
     )
+    print(f"  {'env.step: Python around the jitted step':<64} {full - fewer:8.1f} us")
+    n_sub = int(params.num_substeps)
+    for name, k in (("chunked", kernels), ("rewritten", f_kernels)):
+        print(
+            f"  kernels, {name}: entry {k.get('entry', 0)}, substep loop body "
+            f"{k.get('loop body', 0)} x {n_sub} substeps"
+        )
     jnp = jax.numpy
     print("  per element of 8 192 float32 values, jax.numpy / f1_env.physics.mathfn:")
     print(f"    {'multiply-add':<10} {math_ns(lambda x: x * 1.1 + 0.1):6.2f} ns")

@@ -1,0 +1,319 @@
+"""A scalar JAX program rewritten so that XLA's CPU compiler fuses it into a few kernels.
+
+XLA's CPU runtime runs a compiled program as a sequence of kernels (thunks: one per fusion,
+copy, loop), and each one costs a fixed ~0.1 us however little it computes. One env's step is
+a scalar program: its kernels are small and their count, not their arithmetic, sets its time.
+Three rules of XLA's fusion make most of them:
+
+* an "expensive" operation (a float divide, a square root) read by several
+  others is not duplicated into its readers: it ends a kernel of its own;
+* a loop's state (the substeps' ``lax.scan``) is a tuple of buffers, each written by a kernel
+  of its own, whose arithmetic is the whole loop body's for every one of them;
+* a ``concatenate`` of many parts (the step's one output vector) is not fused with its parts.
+
+:func:`few_kernels` traces a function to its jaxpr and evaluates it again, into the caller's
+trace, with each of these rewritten:
+
+* float32 ``a / b`` becomes ``a * reciprocal(b)``, and ``sqrt`` and ``rsqrt`` Newton
+  iterations from a bit-pattern guess: only multiplies, adds and selects, which XLA
+  duplicates into every reader and LLVM then computes once. Each is within 2.5 units in the
+  last place of the exact value where IEEE arithmetic is within 0.5, so a step's values move
+  by that much;
+* a ``lax.scan``'s carry becomes one vector per dtype, written by one kernel;
+* a ``concatenate`` of four or more short vectors becomes a select over padded parts, one
+  elementwise kernel.
+
+On ``F1Lap-v0``'s step this takes the kernels from about 90 + 4 x 79 to about 50 + 4 x 21 and
+the jitted call's time over the per-call floor by about half (``benchmarks/step_profile.py``).
+Everything else (float64, integers, other primitives) is bound as it was. The rewrite is for
+forward evaluation, as the single env's step uses it: ``custom_jvp`` rules are inlined
+(their primal), so differentiate the function itself, not its rewrite. The batched paths do
+not use it: a vectorised divide is cheap, and their kernels are few and wide already.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+from jax.extend import core as jcore
+
+_F32 = np.dtype(np.float32)
+# A first guess of 1/x from the bit pattern (relative error at most 12 %; each Newton step
+# squares it: 1.5 %, 2e-4, 4e-8), and of 1/sqrt(x) (at most 3.4 %, then 1.7e-3, 4.5e-6, 3e-11).
+_RCP_MAGIC, _RSQRT_MAGIC = 0x7EF311C7, 0x5F375A86
+# Cephes' expf: ln 2 in two parts, log2(e), the polynomial's coefficients (highest first).
+_LN2_HI, _LN2_LO, _LOG2E = 0.693359375, -2.12194440e-4, 1.44269504088896341
+_EXP_P = (
+    1.9875691500e-4,
+    1.3981999507e-3,
+    8.3334519073e-3,
+    4.1665795894e-2,
+    1.6666665459e-1,
+    5.0000001201e-1,
+)
+# Cephes' tanhf: the odd polynomial of |x| <= 0.625 (highest first); tanh is 1 in float32
+# from |x| = 9.
+_TANH_SMALL, _TANH_ONE = 0.625, 9.0
+_TANH_P = (
+    -5.70498872745e-3,
+    2.06390887954e-2,
+    -5.37397155531e-2,
+    1.33314422036e-1,
+    -3.33332819422e-1,
+)
+_MAX_CONCAT_PART, _MIN_CONCAT_PARTS = 64, 4
+
+
+def reciprocal(x):
+    """1/x in float32 from multiplies and adds: 1/(+-0) = +-inf, 1/(+-inf) = +-0, NaN stays."""
+    ax = jnp.abs(x)
+    r = lax.bitcast_convert_type(
+        jnp.int32(_RCP_MAGIC) - lax.bitcast_convert_type(ax, jnp.int32), jnp.float32
+    )
+    for _ in range(3):
+        r = r * (2.0 - ax * r)
+    r = jnp.where(ax == 0, jnp.inf, jnp.where(ax == jnp.inf, 0.0, r))
+    sign = lax.bitcast_convert_type(x, jnp.int32) & jnp.int32(-(2**31))
+    return lax.bitcast_convert_type(lax.bitcast_convert_type(r, jnp.int32) | sign, jnp.float32)
+
+
+def rsqrt(x):
+    """1/sqrt(x) in float32 from multiplies and adds: inf at 0, 0 at inf, NaN below 0."""
+    y = lax.bitcast_convert_type(
+        jnp.int32(_RSQRT_MAGIC) - (lax.bitcast_convert_type(x, jnp.int32) >> 1), jnp.float32
+    )
+    for _ in range(3):
+        y = y * (1.5 - 0.5 * x * y * y)
+    y = jnp.where(x == 0, jnp.inf, jnp.where(x == jnp.inf, 0.0, y))
+    return jnp.where(x < 0, jnp.nan, y)
+
+
+def sqrt(x):
+    """sqrt(x) in float32 from multiplies and adds (x rsqrt(x)): exact at 0 and inf."""
+    return jnp.where((x == 0) | (x == jnp.inf), x, x * rsqrt(x))
+
+
+def exp(x):
+    """exp(x) in float32 from multiplies and adds (Cephes' ``expf``: x = n ln 2 + r, a degree-6
+    polynomial of r, 2**n from its bit pattern), for x in [-87, 88]."""
+    n = jnp.floor(_LOG2E * x + 0.5)
+    r = (x - n * _LN2_HI) - n * _LN2_LO
+    p = jnp.float32(_EXP_P[0])
+    for c in _EXP_P[1:]:
+        p = p * r + c
+    y = p * (r * r) + r + 1.0
+    scale = lax.bitcast_convert_type((n.astype(jnp.int32) + 127) << 23, jnp.float32)
+    return y * scale
+
+
+def tanh(x):
+    """tanh(x) in float32 from multiplies and adds (Cephes' ``tanhf``): an odd polynomial
+    below |x| = 0.625, 1 - 2 / (exp(2|x|) + 1) above, 1 from |x| = 9 on."""
+    ax = jnp.minimum(jnp.abs(x), _TANH_ONE)
+    z = x * x
+    p = jnp.float32(_TANH_P[0])
+    for c in _TANH_P[1:]:
+        p = p * z + c
+    small = p * z * x + x
+    large = jnp.where(ax >= _TANH_ONE, 1.0, 1.0 - 2.0 * reciprocal(exp(ax + ax) + 1.0))
+    return jnp.where(ax <= _TANH_SMALL, small, jnp.where(x < 0, -large, large))
+
+
+def _assemble(parts, dtype):
+    """The concatenation of 1-D ``parts`` as one elementwise select: a part of one element
+    broadcast (the same value at every index, which LLVM computes once, outside the loop over
+    the elements), a longer part padded to the whole length."""
+    size = sum(int(np.shape(p)[0]) for p in parts)
+    index = lax.iota(jnp.int32, size)
+    out, start = jnp.zeros((size,), dtype), 0
+    for p in parts:
+        n, p = int(np.shape(p)[0]), p.astype(dtype)
+        if n == 1:
+            out = jnp.where(index == start, jnp.broadcast_to(p[0], (size,)), out)
+        else:
+            padded = lax.pad(p, jnp.zeros((), dtype), [(start, size - start - n, 0)])
+            out = jnp.where((index >= start) & (index < start + n), padded, out)
+        start += n
+    return out
+
+
+def _is_f32(var) -> bool:
+    return getattr(var.aval, "dtype", None) == _F32
+
+
+_ELEMENTWISE = {
+    "div": lambda a, b: a * reciprocal(b),
+    "sqrt": sqrt,
+    "rsqrt": rsqrt,
+    "tanh": tanh,
+}
+
+
+def _power_of_two_divisor(eqn) -> int | None:
+    """k where an int32 ``div``/``rem`` divides by the literal 2**k (k >= 1), else None."""
+    x, d = eqn.invars
+    if x.aval.dtype != np.int32 or not isinstance(d, jcore.Literal):
+        return None
+    value = int(np.asarray(d.val))
+    if value < 2 or value & (value - 1) or np.ndim(d.val):
+        return None
+    return value.bit_length() - 1
+
+
+def _shift_divide(name, x, k):
+    """int32 x / 2**k truncated toward zero (``lax.div``) or its remainder (``lax.rem``, the
+    sign of x), with shifts: XLA counts an integer divide as expensive too."""
+    q = (x + ((x >> 31) & ((1 << k) - 1))) >> k
+    return q if name == "div" else x - (q << k)
+
+
+def _rewrite_concatenate(eqn, args):
+    out = eqn.outvars[0].aval
+    if (
+        len(out.shape) == 1
+        and len(args) >= _MIN_CONCAT_PARTS
+        and all(np.ndim(a) == 1 and np.shape(a)[0] <= _MAX_CONCAT_PART for a in args)
+        and all(v.aval.dtype == out.dtype for v in eqn.invars)
+        and np.issubdtype(out.dtype, np.number)
+    ):
+        return [_assemble(args, out.dtype)]
+    return None
+
+
+_BITS32 = (np.dtype(np.float32), np.dtype(np.int32), np.dtype(np.uint32), np.dtype(np.bool_))
+
+
+def _to_bits(x):
+    """A 32-bit (or bool) array as float32 bits, exactly: a bitcast, bool as int32 0 / 1."""
+    x = x.astype(jnp.int32) if x.dtype == np.bool_ else x
+    return x if x.dtype == _F32 else lax.bitcast_convert_type(x, jnp.float32)
+
+
+def _from_bits(x, dtype):
+    if dtype == _F32:
+        return x
+    if dtype == np.bool_:
+        return lax.bitcast_convert_type(x, jnp.int32) != 0
+    return lax.bitcast_convert_type(x, dtype)
+
+
+def _rewrite_scan(eqn, args):
+    """The scan with its carry one float32 vector (its 32-bit leaves by their bits), written
+    by one elementwise kernel; None where a leaf is of another dtype."""
+    p = eqn.params
+    n_consts, n_carry = p["num_consts"], p["num_carry"]
+    consts, carry = args[:n_consts], args[n_consts : n_consts + n_carry]
+    xs = args[n_consts + n_carry :]
+    shapes = [(np.shape(c), np.dtype(jnp.result_type(c))) for c in carry]
+    if not all(d in _BITS32 for _, d in shapes):
+        return None
+
+    def pack(values):
+        return _assemble([jnp.ravel(_to_bits(v)) for v in values], _F32)
+
+    def unpack(packed):
+        start, out = 0, []
+        for shape, d in shapes:
+            n = int(np.prod(shape, dtype=int))
+            out.append(_from_bits(packed[start : start + n], d).reshape(shape))
+            start += n
+        return out
+
+    body = p["jaxpr"]
+
+    def step(packed, x):
+        res = _eval(body.jaxpr, body.consts, *consts, *unpack(packed), *x)
+        return pack(res[:n_carry]), res[n_carry:]
+
+    final, ys = lax.scan(
+        step, pack(carry), tuple(xs), length=p["length"], reverse=p["reverse"], unroll=p["unroll"]
+    )
+    return unpack(final) + list(ys)
+
+
+_REDUCERS = {
+    "reduce_sum": lax.add,
+    "reduce_max": lax.max,
+    "reduce_min": lax.min,
+    "reduce_and": lax.bitwise_and,
+    "reduce_or": lax.bitwise_or,
+}
+
+
+def _rewrite_reduce(eqn, args):
+    """A reduction of a short vector to a scalar as a chain of binary operations, left to
+    right (XLA counts a reduction as expensive; the chain fuses into its readers)."""
+    (x,) = args
+    if np.ndim(x) != 1 or tuple(eqn.params["axes"]) != (0,) or not 1 <= np.shape(x)[0] <= 64:
+        return None
+    op = _REDUCERS[eqn.primitive.name]
+    out = x[0]
+    for i in range(1, np.shape(x)[0]):
+        out = op(out, x[i])
+    return [out.astype(eqn.outvars[0].aval.dtype)]
+
+
+def _rewritten_closed(closed):
+    avals = [jax.ShapeDtypeStruct(v.aval.shape, v.aval.dtype) for v in closed.jaxpr.invars]
+    return jax.make_jaxpr(lambda *a: _eval(closed.jaxpr, closed.consts, *a))(*avals)
+
+
+def _eval(jaxpr, consts, *args):
+    env = {}
+
+    def read(v):
+        return v.val if isinstance(v, jcore.Literal) else env[v]
+
+    for v, c in zip(jaxpr.constvars, consts):
+        env[v] = c
+    for v, a in zip(jaxpr.invars, args):
+        env[v] = a
+    for eqn in jaxpr.eqns:
+        args_ = [read(v) for v in eqn.invars]
+        name, out = eqn.primitive.name, None
+        if name in _ELEMENTWISE and all(_is_f32(v) for v in eqn.invars + eqn.outvars):
+            out = [_ELEMENTWISE[name](*args_)]
+        elif name == "integer_pow" and eqn.params["y"] < 0 and _is_f32(eqn.outvars[0]):
+            out = [reciprocal(lax.integer_pow(args_[0], -eqn.params["y"]))]
+        elif name == "stack" and _is_f32(eqn.outvars[0]) and eqn.params["axis"] == 0:
+            if all(np.ndim(a) == 0 for a in args_) and eqn.outvars[0].aval.shape[0] >= 2:
+                out = [_assemble([jnp.reshape(a, (1,)) for a in args_], _F32)]
+        elif name in ("div", "rem") and (k := _power_of_two_divisor(eqn)) is not None:
+            out = [_shift_divide(name, args_[0], k)]
+        elif name in ("jit", "pjit", "closed_call", "core_call"):
+            sub = eqn.params.get("jaxpr", eqn.params.get("call_jaxpr"))
+            out = _eval(sub.jaxpr, sub.consts, *args_)
+        elif name == "custom_jvp_call":
+            sub = eqn.params["call_jaxpr"]
+            out = _eval(sub.jaxpr, sub.consts, *args_)
+        elif name == "scan":
+            out = _rewrite_scan(eqn, args_)
+        elif name == "concatenate":
+            out = _rewrite_concatenate(eqn, args_)
+        elif name in _REDUCERS:
+            out = _rewrite_reduce(eqn, args_)
+        elif name == "cond":
+            branches = tuple(_rewritten_closed(b) for b in eqn.params["branches"])
+            out = eqn.primitive.bind(*args_, **dict(eqn.params, branches=branches))
+        if out is None:
+            out = eqn.primitive.bind(*args_, **eqn.params)
+            if not eqn.primitive.multiple_results:
+                out = [out]
+        for v, o in zip(eqn.outvars, out):
+            env[v] = o
+    return [read(v) for v in jaxpr.outvars]
+
+
+def few_kernels(fn):
+    """``fn`` (array arguments -> array or tuple of arrays) with the rewrites above, to be
+    jitted: ``jax.jit(few_kernels(fn))``. Its jaxpr is traced anew at each trace of the
+    wrapper, for the shapes it is called with."""
+
+    def rewritten(*args):
+        closed, shape = jax.make_jaxpr(fn, return_shape=True)(*args)
+        out = _eval(closed.jaxpr, closed.consts, *args)
+        return jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(shape), out)
+
+    return rewritten
