@@ -58,24 +58,10 @@ def test_special_values_are_those_of_ieee_arithmetic():
     )
 
 
-def test_division_by_a_power_of_two_by_shifts_is_lax_div_and_rem():
-    x = np.concatenate(
-        [
-            np.arange(-300, 300),
-            np.random.default_rng(0).integers(-(2**31), 2**31 - 1, 10_000),
-            [-(2**31), 2**31 - 1],
-        ]
-    ).astype(np.int32)
-    for k in (1, 3, 7, 12):
-        for name, ref in (("div", lax.div), ("rem", lax.rem)):
-            np.testing.assert_array_equal(
-                fk._shift_divide(name, jnp.asarray(x), k), ref(jnp.asarray(x), jnp.int32(2**k))
-            )
-
-
 def _program(x, n, flag):
-    """A little of everything the rewrite touches: a loop whose carry mixes dtypes, divides,
-    square roots, tanh, integer division by 2**k, a short reduction, stack and concatenate."""
+    """A little of everything the rewrite touches, and some it leaves: a loop whose carry
+    mixes dtypes, divides, square roots, tanh, a negative power, integer division,
+    reductions, stack and concatenate."""
 
     def body(carry, _):
         y, i, b = carry
@@ -101,16 +87,18 @@ def test_a_rewritten_program_computes_what_the_program_does():
 
 
 def test_the_exact_rewrites_keep_every_bit():
-    """Packing a loop's carry, assembling a concatenation, unrolling a short reduction and
-    shifting for a division by 2**k change how XLA fuses, not one value."""
+    """Packing a loop's carry (float32, int32 and bool leaves) and assembling a stack of
+    scalars change how XLA fuses, not one value."""
 
     def fn(x, n):
         def body(c, _):
-            y, i = c
-            return (y * 0.75 + jnp.sum(y) * 0.01, i // 2 + i % 4 + 3), jnp.min(y)
+            y, i, b = c
+            y = jnp.where(b, y * 0.75, y) + jnp.sum(y) * 0.01
+            return (y, i // 2 + i % 4 + 3, jnp.logical_not(b)), jnp.min(y)
 
-        (y, i), ys = lax.scan(body, (x, n), None, length=4)
-        return jnp.concatenate([y, ys, jnp.stack([jnp.max(y), y[1], y[2], jnp.float32(i)])])
+        (y, i, b), ys = lax.scan(body, (x, n, jnp.bool_(True)), None, length=4)
+        stacked = jnp.stack([jnp.max(y), y[1], y[2], jnp.float32(i), b.astype(jnp.float32)])
+        return jnp.concatenate([y, ys, stacked])
 
     args = (jnp.linspace(-2.0, 5.0, 6, dtype=jnp.float32), jnp.int32(-77))
     np.testing.assert_array_equal(jax.jit(fk.few_kernels(fn))(*args), jax.jit(fn)(*args))

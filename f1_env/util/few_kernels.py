@@ -1,34 +1,37 @@
-"""A scalar JAX program rewritten so that XLA's CPU compiler fuses it into a few kernels.
+"""A scalar JAX program rewritten so that XLA's CPU compiler fuses it into fewer kernels.
 
 XLA's CPU runtime runs a compiled program as a sequence of kernels (thunks: one per fusion,
-copy, loop), and each one costs a fixed ~0.1 us however little it computes. One env's step is
-a scalar program: its kernels are small and their count, not their arithmetic, sets its time.
-Three rules of XLA's fusion make most of them:
+copy, loop), and each costs a fixed ~0.1 us however little it computes. One env's step is a
+scalar program whose kernels are many and small. Three of XLA's fusion rules make most of
+them, and the third also multiplies the arithmetic:
 
-* an "expensive" operation (a float divide, a square root) read by several
+* an "expensive" operation (a float divide, a square root, a ``tanh``) read by several
   others is not duplicated into its readers: it ends a kernel of its own;
+* a ``stack`` of scalars (the step's info values) is a ``concatenate`` that XLA does not fuse
+  with its parts: each part is a kernel;
 * a loop's state (the substeps' ``lax.scan``) is a tuple of buffers, each written by a kernel
-  of its own, whose arithmetic is the whole loop body's for every one of them;
-* a ``concatenate`` of many parts (the step's one output vector) is not fused with its parts.
+  of its own that recomputes as much of the loop body as that value needs: the car's forces
+  once for every state variable.
 
 :func:`few_kernels` traces a function to its jaxpr and evaluates it again, into the caller's
-trace, with each of these rewritten:
+trace, with these rewritten:
 
-* float32 ``a / b`` becomes ``a * reciprocal(b)``, and ``sqrt`` and ``rsqrt`` Newton
-  iterations from a bit-pattern guess: only multiplies, adds and selects, which XLA
-  duplicates into every reader and LLVM then computes once. Each is within 2.5 units in the
-  last place of the exact value where IEEE arithmetic is within 0.5, so a step's values move
-  by that much;
-* a ``lax.scan``'s carry becomes one vector per dtype, written by one kernel;
-* a ``concatenate`` of four or more short vectors becomes a select over padded parts, one
-  elementwise kernel.
+* float32 ``a / b`` becomes ``a * reciprocal(b)`` (and ``x ** -n`` ``reciprocal(x ** n)``),
+  ``sqrt`` and ``rsqrt`` Newton iterations from a bit-pattern guess, ``tanh`` Cephes'
+  ``tanhf`` with the exponential and the divide so written: only multiplies, adds, selects
+  and bit operations, which XLA fuses into every reader and LLVM computes once. Each is within
+  2.5 units in the last place of the exact value (``tests/test_few_kernels.py``), where
+  IEEE arithmetic is within 0.5, so a step's values move by about that much;
+* a ``lax.scan``'s carry becomes one float32 vector (each 32-bit leaf by its bits), and a
+  ``stack`` of float32 scalars one vector, each built by one elementwise select.
 
-On ``F1Lap-v0``'s step this takes the kernels from about 90 + 4 x 79 to about 50 + 4 x 21 and
-the jitted call's time over the per-call floor by about half (``benchmarks/step_profile.py``).
+On ``F1Lap-v0``'s step this takes the kernels a call from 90 + 4 x 79 to 59 + 4 x 17, the
+arithmetic of a substep from about 17 000 to 6 000 operations, and the jitted call's time
+over the per-call floor down by about a third to a half (``benchmarks/step_profile.py``).
 Everything else (float64, integers, other primitives) is bound as it was. The rewrite is for
 forward evaluation, as the single env's step uses it: ``custom_jvp`` rules are inlined
 (their primal), so differentiate the function itself, not its rewrite. The batched paths do
-not use it: a vectorised divide is cheap, and their kernels are few and wide already.
+not use it: there every kernel works on a whole batch, and a vectorised divide is cheap.
 """
 
 from __future__ import annotations
@@ -63,7 +66,6 @@ _TANH_P = (
     1.33314422036e-1,
     -3.33332819422e-1,
 )
-_MAX_CONCAT_PART, _MIN_CONCAT_PARTS = 64, 4
 
 
 def reciprocal(x):
@@ -121,21 +123,16 @@ def tanh(x):
     return jnp.where(ax <= _TANH_SMALL, small, jnp.where(x < 0, -large, large))
 
 
-def _assemble(parts, dtype):
-    """The concatenation of 1-D ``parts`` as one elementwise select: a part of one element
-    broadcast (the same value at every index, which LLVM computes once, outside the loop over
-    the elements), a longer part padded to the whole length."""
-    size = sum(int(np.shape(p)[0]) for p in parts)
-    index = lax.iota(jnp.int32, size)
-    out, start = jnp.zeros((size,), dtype), 0
-    for p in parts:
-        n, p = int(np.shape(p)[0]), p.astype(dtype)
-        if n == 1:
-            out = jnp.where(index == start, jnp.broadcast_to(p[0], (size,)), out)
-        else:
-            padded = lax.pad(p, jnp.zeros((), dtype), [(start, size - start - n, 0)])
-            out = jnp.where((index >= start) & (index < start + n), padded, out)
-        start += n
+def _assemble(scalars, dtype):
+    """The vector of ``scalars`` (arrays of one element) as one elementwise select: each value
+    broadcast, the same at every index, which LLVM computes once, outside the loop over the
+    elements (a ``concatenate`` would be a kernel for each)."""
+    index = lax.iota(jnp.int32, len(scalars))
+    out = jnp.zeros((len(scalars),), dtype)
+    for i, x in enumerate(scalars):
+        out = jnp.where(
+            index == i, jnp.broadcast_to(jnp.reshape(x, ()).astype(dtype), out.shape), out
+        )
     return out
 
 
@@ -149,37 +146,6 @@ _ELEMENTWISE = {
     "rsqrt": rsqrt,
     "tanh": tanh,
 }
-
-
-def _power_of_two_divisor(eqn) -> int | None:
-    """k where an int32 ``div``/``rem`` divides by the literal 2**k (k >= 1), else None."""
-    x, d = eqn.invars
-    if x.aval.dtype != np.int32 or not isinstance(d, jcore.Literal):
-        return None
-    value = int(np.asarray(d.val))
-    if value < 2 or value & (value - 1) or np.ndim(d.val):
-        return None
-    return value.bit_length() - 1
-
-
-def _shift_divide(name, x, k):
-    """int32 x / 2**k truncated toward zero (``lax.div``) or its remainder (``lax.rem``, the
-    sign of x), with shifts: XLA counts an integer divide as expensive too."""
-    q = (x + ((x >> 31) & ((1 << k) - 1))) >> k
-    return q if name == "div" else x - (q << k)
-
-
-def _rewrite_concatenate(eqn, args):
-    out = eqn.outvars[0].aval
-    if (
-        len(out.shape) == 1
-        and len(args) >= _MIN_CONCAT_PARTS
-        and all(np.ndim(a) == 1 and np.shape(a)[0] <= _MAX_CONCAT_PART for a in args)
-        and all(v.aval.dtype == out.dtype for v in eqn.invars)
-        and np.issubdtype(out.dtype, np.number)
-    ):
-        return [_assemble(args, out.dtype)]
-    return None
 
 
 _BITS32 = (np.dtype(np.float32), np.dtype(np.int32), np.dtype(np.uint32), np.dtype(np.bool_))
@@ -211,7 +177,7 @@ def _rewrite_scan(eqn, args):
         return None
 
     def pack(values):
-        return _assemble([jnp.ravel(_to_bits(v)) for v in values], _F32)
+        return _assemble([x for v in values for x in jnp.ravel(_to_bits(v))], _F32)
 
     def unpack(packed):
         start, out = 0, []
@@ -231,28 +197,6 @@ def _rewrite_scan(eqn, args):
         step, pack(carry), tuple(xs), length=p["length"], reverse=p["reverse"], unroll=p["unroll"]
     )
     return unpack(final) + list(ys)
-
-
-_REDUCERS = {
-    "reduce_sum": lax.add,
-    "reduce_max": lax.max,
-    "reduce_min": lax.min,
-    "reduce_and": lax.bitwise_and,
-    "reduce_or": lax.bitwise_or,
-}
-
-
-def _rewrite_reduce(eqn, args):
-    """A reduction of a short vector to a scalar as a chain of binary operations, left to
-    right (XLA counts a reduction as expensive; the chain fuses into its readers)."""
-    (x,) = args
-    if np.ndim(x) != 1 or tuple(eqn.params["axes"]) != (0,) or not 1 <= np.shape(x)[0] <= 64:
-        return None
-    op = _REDUCERS[eqn.primitive.name]
-    out = x[0]
-    for i in range(1, np.shape(x)[0]):
-        out = op(out, x[i])
-    return [out.astype(eqn.outvars[0].aval.dtype)]
 
 
 def _rewritten_closed(closed):
@@ -279,9 +223,7 @@ def _eval(jaxpr, consts, *args):
             out = [reciprocal(lax.integer_pow(args_[0], -eqn.params["y"]))]
         elif name == "stack" and _is_f32(eqn.outvars[0]) and eqn.params["axis"] == 0:
             if all(np.ndim(a) == 0 for a in args_) and eqn.outvars[0].aval.shape[0] >= 2:
-                out = [_assemble([jnp.reshape(a, (1,)) for a in args_], _F32)]
-        elif name in ("div", "rem") and (k := _power_of_two_divisor(eqn)) is not None:
-            out = [_shift_divide(name, args_[0], k)]
+                out = [_assemble(args_, _F32)]
         elif name in ("jit", "pjit", "closed_call", "core_call"):
             sub = eqn.params.get("jaxpr", eqn.params.get("call_jaxpr"))
             out = _eval(sub.jaxpr, sub.consts, *args_)
@@ -290,10 +232,6 @@ def _eval(jaxpr, consts, *args):
             out = _eval(sub.jaxpr, sub.consts, *args_)
         elif name == "scan":
             out = _rewrite_scan(eqn, args_)
-        elif name == "concatenate":
-            out = _rewrite_concatenate(eqn, args_)
-        elif name in _REDUCERS:
-            out = _rewrite_reduce(eqn, args_)
         elif name == "cond":
             branches = tuple(_rewritten_closed(b) for b in eqn.params["branches"])
             out = eqn.primitive.bind(*args_, **dict(eqn.params, branches=branches))
