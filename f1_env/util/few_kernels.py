@@ -29,9 +29,16 @@ On ``F1Lap-v0``'s step this takes the kernels a call from 90 + 4 x 79 to 59 + 4 
 arithmetic of a substep from about 17 000 to 6 000 operations, and the jitted call's time
 over the per-call floor down by about a third to a half (``benchmarks/step_profile.py``).
 Everything else (float64, integers, other primitives) is bound as it was. The rewrite is for
-forward evaluation, as the single env's step uses it: ``custom_jvp`` rules are inlined
-(their primal), so differentiate the function itself, not its rewrite. The batched paths do
-not use it: there every kernel works on a whole batch, and a vectorised divide is cheap.
+forward evaluation: ``custom_jvp`` rules are inlined (their primal), so differentiate the
+function itself, not its rewrite.
+
+``env.step`` does not use it yet. ``a * reciprocal(b)`` is not correctly rounded, so a
+quotient that IEEE division gives exactly (``x / x``, a distance over the lap length at the
+line) can land one ulp below, and a ``floor`` of it one integer lower: with the rewrite, a
+spun car's end-of-episode penalty on ``gp_circuit`` came out -4.27 s where the program as
+traced gives -78.61 s (``tests/test_env.py::test_batch_env_matches_single_envs_across_autoresets``).
+A correctly rounded divide (a residual from an exact product, then one correction) is the
+next step before the single env can use it.
 """
 
 from __future__ import annotations
