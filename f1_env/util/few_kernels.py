@@ -153,8 +153,6 @@ _ELEMENTWISE = {
     "rsqrt": rsqrt,
     "tanh": tanh,
 }
-
-
 _BITS32 = (np.dtype(np.float32), np.dtype(np.int32), np.dtype(np.uint32), np.dtype(np.bool_))
 
 
@@ -206,11 +204,6 @@ def _rewrite_scan(eqn, args):
     return unpack(final) + list(ys)
 
 
-def _rewritten_closed(closed):
-    avals = [jax.ShapeDtypeStruct(v.aval.shape, v.aval.dtype) for v in closed.jaxpr.invars]
-    return jax.make_jaxpr(lambda *a: _eval(closed.jaxpr, closed.consts, *a))(*avals)
-
-
 def _eval(jaxpr, consts, *args):
     env = {}
 
@@ -231,17 +224,11 @@ def _eval(jaxpr, consts, *args):
         elif name == "stack" and _is_f32(eqn.outvars[0]) and eqn.params["axis"] == 0:
             if all(np.ndim(a) == 0 for a in args_) and eqn.outvars[0].aval.shape[0] >= 2:
                 out = [_assemble(args_, _F32)]
-        elif name in ("jit", "pjit", "closed_call", "core_call"):
-            sub = eqn.params.get("jaxpr", eqn.params.get("call_jaxpr"))
-            out = _eval(sub.jaxpr, sub.consts, *args_)
-        elif name == "custom_jvp_call":
-            sub = eqn.params["call_jaxpr"]
+        elif name in ("jit", "custom_jvp_call"):  # inlined: XLA inlines them too
+            sub = eqn.params["jaxpr" if name == "jit" else "call_jaxpr"]
             out = _eval(sub.jaxpr, sub.consts, *args_)
         elif name == "scan":
             out = _rewrite_scan(eqn, args_)
-        elif name == "cond":
-            branches = tuple(_rewritten_closed(b) for b in eqn.params["branches"])
-            out = eqn.primitive.bind(*args_, **dict(eqn.params, branches=branches))
         if out is None:
             out = eqn.primitive.bind(*args_, **eqn.params)
             if not eqn.primitive.multiple_results:
