@@ -9,9 +9,9 @@ Prints, each the best of 5 x 1 000 calls (``np.asarray`` of the output, as ``env
   12 kB each), as the batched paths run it;
 * the same step with the lookup arrays in 512-byte chunks (``ChunkedArray``), and its ratio
   to the plain one;
-* that step rewritten by :func:`f1_env.util.few_kernels.few_kernels` (which ``env.step`` does
-  not use yet: see that module), and the ratio of the two chunked steps' times over the floor;
-* ``env.step`` itself (the chunked step plus the Python around it);
+* that step rewritten by :func:`f1_env.util.few_kernels.few_kernels`, as ``env.step`` runs
+  it, and the ratio of the two chunked steps' times over the floor;
+* ``env.step`` itself (the rewritten step plus the Python around it);
 * the census of both compiled programs: kernels (fusions and other thunks) in the entry
   computation and in the body of the substep loop, which runs ``num_substeps`` times;
 * the cost of an element of ``sin``, ``cos`` and ``atan`` on a batch of 8 192 float32 values,
@@ -146,8 +146,8 @@ def main() -> None:
         ("trivial jitted call (the floor)", floor),
         (f"jitted step, seed_sector, plain lookup arrays ({track.s_m.size} points)", plain),
         ("jitted step, lookup arrays in 512-byte chunks", chunked),
-        ("the same rewritten by few_kernels", fewer),
-        ("env.step (the chunked jitted step + Python)", full),
+        ("the same rewritten by few_kernels (env.step's)", fewer),
+        ("env.step (the rewritten jitted step + Python)", full),
     ]
     for name, us in rows:
         print(f"  {name:<64} {us:8.1f} us")
@@ -155,7 +155,7 @@ def main() -> None:
     print(
         f"  {'chunked / rewritten, over the floor':<64} {(chunked - floor) / (fewer - floor):8.2f}"
     )
-    print(f"  {'env.step: Python around the jitted step':<64} {full - chunked:8.1f} us")
+    print(f"  {'env.step: Python around the jitted step':<64} {full - fewer:8.1f} us")
     n_sub = int(params.num_substeps)
     for name, k in (("chunked", kernels), ("rewritten", f_kernels)):
         print(

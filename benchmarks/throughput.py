@@ -1,13 +1,15 @@
 """Throughput of F1Lap-v0 on this machine, against Gymnasium's own environments.
 
-    python benchmarks/throughput.py            # about 2.5 minutes on 2 idle cores
+    python benchmarks/throughput.py            # about 4.5 minutes on 2 idle cores
     python benchmarks/throughput.py --quick    # about 1.5 minutes (mostly JAX compiles)
 
 Prints one table:
 
 * single-env ``env.step`` steps/s (random actions, reset when an episode ends) for F1Lap-v0,
+  F1Lap-v0 with its step as traced (without :mod:`f1_env.util.few_kernels`' rewrite),
   ``Pendulum-v1`` and ``HalfCheetah-v5``, all made with ``gymnasium.make`` and stepped by the
-  same loop; target: F1Lap-v0 at least as fast as HalfCheetah-v5; F1Lap-v0 again with JAX's
+  same loop, the best of three interleaved rounds each; target: F1Lap-v0 at least as fast as
+  HalfCheetah-v5; F1Lap-v0 again with JAX's
   asynchronous CPU dispatch (``F1LAP_CPU_ASYNC_DISPATCH=1``, in a child process), against
   the inline dispatch F1Lap sets (:mod:`f1_env.util.jax_runtime`); and the per-call floor, a
   trivial jitted call with the same buffers (``benchmarks/step_profile.py`` breaks the step
@@ -44,7 +46,7 @@ import jax
 import numpy as np
 
 import f1_env  # noqa: F401  (registers F1Lap-v0)
-from f1_env.envs import core
+from f1_env.envs import core, gym_env
 from f1_env.util import jax_runtime
 
 SINGLE_TARGET_ENV = "HalfCheetah-v5"
@@ -58,15 +60,25 @@ BATCH_WARMUP_STEPS = 60  # batched: steps before the clock starts (the first com
 class Budget:
     """How long each measurement runs."""
 
-    single_s: float  # wall time of stepping per single env
+    single_s: float  # wall time of stepping per single env and round
+    single_rounds: int  # interleaved rounds of the single envs
     batch_s: float  # wall time of stepping per batch size
     core_steps: int  # scan length of the functional-core run
     ppo_warmup_steps: int  # timesteps of the warm-up learn (compiles, allocates)
     ppo_steps: int  # timesteps of the timed learn
 
 
-FULL = Budget(single_s=3.0, batch_s=3.0, core_steps=200, ppo_warmup_steps=2048, ppo_steps=10_240)
-QUICK = Budget(single_s=1.0, batch_s=1.0, core_steps=50, ppo_warmup_steps=2048, ppo_steps=4096)
+FULL = Budget(
+    single_s=3.0,
+    single_rounds=3,
+    batch_s=3.0,
+    core_steps=200,
+    ppo_warmup_steps=2048,
+    ppo_steps=10_240,
+)
+QUICK = Budget(
+    single_s=1.0, single_rounds=1, batch_s=1.0, core_steps=50, ppo_warmup_steps=2048, ppo_steps=4096
+)
 
 
 def make_env(env_id: str) -> gym.Env:
@@ -124,6 +136,19 @@ def single_env_rate(env_id: str, seconds: float, seed: int = 0) -> float:
     rate = steps / (time.perf_counter() - t0)
     env.close()
     return rate
+
+
+AS_TRACED = "F1Lap-v0, its step as traced (no few_kernels)"
+
+
+def as_traced_single_env_rate(seconds: float) -> float:
+    """``single_env_rate("F1Lap-v0")`` with the env's jitted step built from the program as
+    traced, without :func:`f1_env.util.few_kernels.few_kernels`: what the rewrite gains."""
+    rewrite, gym_env.few_kernels = gym_env.few_kernels, lambda fn: fn
+    try:
+        return single_env_rate("F1Lap-v0", seconds)
+    finally:
+        gym_env.few_kernels = rewrite
 
 
 def async_single_env_rate(seconds: float) -> float:
@@ -265,10 +290,19 @@ def main(argv=None) -> None:
 
     rows: list[tuple[str, str, str, str]] = []  # (measure, value, target, status)
 
-    single = {}
-    for env_id in ("F1Lap-v0", "Pendulum-v1", SINGLE_TARGET_ENV):
-        single[env_id] = single_env_rate(env_id, budget.single_s)
-        rows.append((f"single env  {env_id}  env.step/s", fmt(single[env_id]), "", ""))
+    # The single envs in interleaved rounds, the best round of each: the machine's load
+    # changes over a run and each env sees the same spread of it.
+    single: dict[str, float] = {}
+    names = ("F1Lap-v0", AS_TRACED, "Pendulum-v1", SINGLE_TARGET_ENV)
+    for _ in range(budget.single_rounds):
+        for name in names:
+            if name == AS_TRACED:
+                rate = as_traced_single_env_rate(budget.single_s)
+            else:
+                rate = single_env_rate(name, budget.single_s)
+            single[name] = max(single.get(name, 0.0), rate)
+    for name in names:
+        rows.append((f"single env  {name}  env.step/s", fmt(single[name]), "", ""))
         print(f"  {rows[-1][0]}: {rows[-1][1]}", flush=True)
     rate = async_single_env_rate(budget.single_s)
     rows.append(("single env  F1Lap-v0, JAX's async CPU dispatch  env.step/s", fmt(rate), "", ""))

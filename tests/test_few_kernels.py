@@ -58,6 +58,52 @@ def test_special_values_are_those_of_ieee_arithmetic():
     )
 
 
+def _log_uniform(rng, n, lo, hi):
+    """n float32 values of random sign, log-uniform in magnitude between 10**lo and 10**hi."""
+    return (10.0 ** rng.uniform(lo, hi, n) * rng.choice([-1.0, 1.0], n)).astype(np.float32)
+
+
+def test_the_divide_is_correctly_rounded_as_xla_division_is():
+    """Bit for bit XLA's own float32 division wherever |a|, |b| < 1e34 and 1e-30 < |a/b| <
+    1e34; and exact quotients stay exact, which a * reciprocal(b) gets wrong a third of the
+    time."""
+    rng = np.random.default_rng(0)
+    ieee, fast = jax.jit(lambda a, b: a / b), jax.jit(fk.divide)
+    a, b = _log_uniform(rng, 1_000_000, -24, 24), _log_uniform(rng, 1_000_000, -24, 24)
+    ref, got = np.asarray(ieee(a, b)), np.asarray(fast(a, b))
+    inside = (np.abs(ref) > 1e-30) & (np.abs(ref) < 1e34)
+    assert inside.mean() > 0.8
+    bad = inside & (got != ref)
+    assert not bad.any(), f"{bad.sum()} differ, e.g. {a[bad][0]!r} / {b[bad][0]!r}"
+
+    k = rng.integers(-(2**20), 2**20, 1_000_000).astype(np.float32)
+    b = np.abs(_log_uniform(rng, k.size, -12, 12))
+    a = k * b
+    exact = a / b == k
+    assert exact.mean() > 0.8
+    np.testing.assert_array_equal(np.asarray(fast(a, b))[exact], k[exact])
+    naive = np.asarray(jax.jit(lambda a, b: a * fk.reciprocal(b))(a, b))[exact]
+    assert (naive != k[exact]).mean() > 0.1  # the reason for the correction
+    x = np.abs(_log_uniform(rng, 100_000, -30, 30))
+    np.testing.assert_array_equal(np.asarray(fast(x, x)), np.ones_like(x))
+
+
+def test_the_divide_of_special_values_is_xla_division():
+    """Zeros, infinities, NaN, the float32 extremes (subnormals are flushed, as XLA's CPU
+    code flushes them): every pair as XLA divides it, except outside the domain where the
+    divide is correctly rounded, where it is within two ulps."""
+    v = np.asarray([0.0, -0.0, np.inf, -np.inf, np.nan, 1.0, -3.0, 1e30, 3e38, 1e-37], np.float32)
+    a, b = (x.ravel() for x in np.meshgrid(v, v))
+    ref = np.asarray(jax.jit(lambda a, b: a / b)(a, b))
+    got = np.asarray(jax.jit(fk.divide)(a, b))
+    same = (got == ref) | (np.isnan(got) & np.isnan(ref))
+    q = np.abs(ref)
+    outside = (np.abs(a) >= 1e34) | (np.abs(b) >= 1e34) | (q <= 1e-30) | (q >= 1e34)
+    finite = np.isfinite(ref) & np.isfinite(got)
+    near = outside & finite & (_ulps(np.where(finite, got, 0), np.where(finite, ref, 1)) <= 2.0)
+    assert (same | near).all(), list(zip(a[~same], b[~same], got[~same], ref[~same]))
+
+
 def _program(x, n, flag):
     """A little of everything the rewrite touches, and some it leaves: a loop whose carry
     mixes dtypes, divides, square roots, tanh, a negative power, integer division,

@@ -26,6 +26,7 @@ from f1_env.physics.params import VehicleParams
 from f1_env.track import builtin as tracks
 from f1_env.track import data as trackdata
 from f1_env.track.geometry import Track
+from f1_env.util.few_kernels import few_kernels
 
 # Scalars returned by the jitted step in one array (one device-to-host copy per step).
 _PACK = (
@@ -554,13 +555,13 @@ class F1LapEnv(gym.Env):
         if self._stacked is not None:  # a pool: one program for all its tracks
             self._flat = _Flat(self._pool_params[0])
             step, reset = _pooled(self._stacked, self._flat)
-            self._reset_fn, self._step_fn = jax.jit(reset), jax.jit(step)
+            self._reset_fn, self._step_fn = jax.jit(reset), jax.jit(few_kernels(step))
             return
         ep = self.env_params
         self._flat = _Flat(ep)
         one = _one_env_params(ep)
         self._reset_fn = jax.jit(_packed_reset(one, self._flat))
-        self._step_fn = jax.jit(_packed_step(one, self._flat))
+        self._step_fn = jax.jit(few_kernels(_packed_step(one, self._flat)))
 
     def _track_arg(self) -> tuple:
         """The jitted functions' last arguments: the current track's index for a pool."""

@@ -16,29 +16,33 @@ them, and the third also multiplies the arithmetic:
 :func:`few_kernels` traces a function to its jaxpr and evaluates it again, into the caller's
 trace, with these rewritten:
 
-* float32 ``a / b`` becomes ``a * reciprocal(b)`` (and ``x ** -n`` ``reciprocal(x ** n)``),
+* float32 ``a / b`` becomes :func:`divide` (and ``x ** -n`` ``reciprocal(x ** n)``),
   ``sqrt`` and ``rsqrt`` Newton iterations from a bit-pattern guess, ``tanh`` Cephes'
   ``tanhf`` with the exponential and the divide so written: only multiplies, adds, selects
-  and bit operations, which XLA fuses into every reader and LLVM computes once. Each is within
-  2.5 units in the last place of the exact value (``tests/test_few_kernels.py``), where
-  IEEE arithmetic is within 0.5, so a step's values move by about that much;
+  and bit operations, which XLA fuses into every reader and LLVM computes once. The divide
+  is correctly rounded; the others are within 2.5 units in the last place of the exact value
+  (``tests/test_few_kernels.py``), where IEEE arithmetic is within 0.5, so a step's values
+  move by about that much;
 * a ``lax.scan``'s carry becomes one float32 vector (each 32-bit leaf by its bits), and a
-  ``stack`` of float32 scalars one vector, each built by one elementwise select.
+  ``stack`` of float32 scalars one vector, each built by one elementwise select whose masks
+  are constants (masks computed in the program would be kernels of their own, hoisted out
+  of the loop).
 
-On ``F1Lap-v0``'s step this takes the kernels a call from 90 + 4 x 79 to 59 + 4 x 17, the
+On ``F1Lap-v0``'s step this takes the kernels a call from 90 + 4 x 79 to 44 + 4 x 17, the
 arithmetic of a substep from about 17 000 to 6 000 operations, and the jitted call's time
 over the per-call floor down by about a third to a half (``benchmarks/step_profile.py``).
 Everything else (float64, integers, other primitives) is bound as it was. The rewrite is for
 forward evaluation: ``custom_jvp`` rules are inlined (their primal), so differentiate the
 function itself, not its rewrite.
 
-``env.step`` does not use it yet. ``a * reciprocal(b)`` is not correctly rounded, so a
-quotient that IEEE division gives exactly (``x / x``, a distance over the lap length at the
-line) can land one ulp below, and a ``floor`` of it one integer lower: with the rewrite, a
-spun car's end-of-episode penalty on ``gp_circuit`` came out -4.27 s where the program as
-traced gives -78.61 s (``tests/test_env.py::test_batch_env_matches_single_envs_across_autoresets``).
-A correctly rounded divide (a residual from an exact product, then one correction) is the
-next step before the single env can use it.
+Where it is used: ``F1LapEnv``'s jitted step (one track, and a pool). The batch, the lap
+simulator, the training loops and the gradients run the program as traced: in a batch each
+kernel works on many envs and a vector divide is cheap.
+
+The divide is correctly rounded (:func:`divide`: a residual from an exact product, then one
+correction), as IEEE division is: a quotient that is exact (``x / x``, a distance over the
+lap length at the line) stays exact, so a ``floor`` of it lands where the program as traced
+puts it.
 """
 
 from __future__ import annotations
@@ -53,6 +57,9 @@ _F32 = np.dtype(np.float32)
 # A first guess of 1/x from the bit pattern (relative error at most 12 %; each Newton step
 # squares it: 1.5 %, 2e-4, 4e-8), and of 1/sqrt(x) (at most 3.4 %, then 1.7e-3, 4.5e-6, 3e-11).
 _RCP_MAGIC, _RSQRT_MAGIC = 0x7EF311C7, 0x5F375A86
+# Veltkamp's splitting constant for float32's 24-bit significand: 2**12 + 1.
+_SPLIT = 4097.0
+_HUGE = 2.0**126
 # Cephes' expf: ln 2 in two parts, log2(e), the polynomial's coefficients (highest first).
 _LN2_HI, _LN2_LO, _LOG2E = 0.693359375, -2.12194440e-4, 1.44269504088896341
 _EXP_P = (
@@ -86,6 +93,37 @@ def reciprocal(x):
     r = jnp.where(ax == 0, jnp.inf, jnp.where(ax == jnp.inf, 0.0, r))
     sign = lax.bitcast_convert_type(x, jnp.int32) & jnp.int32(-(2**31))
     return lax.bitcast_convert_type(lax.bitcast_convert_type(r, jnp.int32) | sign, jnp.float32)
+
+
+def _split(x):
+    """Veltkamp's split of float32 ``x`` into ``hi + lo``, each of at most 12 significant
+    bits, so that a product of two halves is exact."""
+    c = _SPLIT * x
+    hi = c - (c - x)
+    return hi, x - hi
+
+
+def divide(a, b):
+    """a / b in float32 from multiplies and adds, correctly rounded as IEEE division is.
+
+    ``q = a * reciprocal(b)`` is within about two ulps; the residual ``a - q b`` is computed
+    exactly (``q b`` as Dekker's two-term product), and ``q + residual / b`` rounds to the
+    nearest float32. Where an intermediate overflows (``|a|`` or ``|b|`` above about 8e34)
+    or ``b`` is zero or infinite, the uncorrected ``q`` is kept: there it is IEEE's result
+    (zeros, infinities, NaN) or within two ulps of it. Correctly rounded wherever ``|a|`` and
+    ``|b|`` are below 1e34 and ``|a / b|`` is between 1e-30 and 1e34
+    (``tests/test_few_kernels.py``)."""
+    # 1/b is subnormal, which XLA's CPU code flushes to zero, from |b| = 2**126: scale both.
+    scale = jnp.where(jnp.abs(b) >= _HUGE, jnp.float32(1 / 16), jnp.float32(1))
+    a, b = a * scale, b * scale
+    r = reciprocal(b)
+    q = a * r
+    p = q * b
+    qh, ql = _split(q)
+    bh, bl = _split(b)
+    p_err = ((qh * bh - p) + qh * bl + ql * bh) + ql * bl
+    corrected = q + ((a - p) - p_err) * r
+    return jnp.where(jnp.isfinite(corrected), corrected, q)
 
 
 def rsqrt(x):
@@ -134,7 +172,7 @@ def _assemble(scalars, dtype):
     """The vector of ``scalars`` (arrays of one element) as one elementwise select: each value
     broadcast, the same at every index, which LLVM computes once, outside the loop over the
     elements (a ``concatenate`` would be a kernel for each)."""
-    index = lax.iota(jnp.int32, len(scalars))
+    index = np.arange(len(scalars))
     out = jnp.zeros((len(scalars),), dtype)
     for i, x in enumerate(scalars):
         out = jnp.where(
@@ -148,7 +186,7 @@ def _is_f32(var) -> bool:
 
 
 _ELEMENTWISE = {
-    "div": lambda a, b: a * reciprocal(b),
+    "div": divide,
     "sqrt": sqrt,
     "rsqrt": rsqrt,
     "tanh": tanh,
