@@ -29,8 +29,8 @@ step runs sequentially. Neither XLA flag nor JAX option sets these thresholds (t
 constants of the runtime), and unrolling the substep loop gives more thunks, not fewer. Most
 of the ~400 kernels are XLA's fusion rules at work on a scalar program (a divide read by
 several values ends a kernel; each of the loop's state values is a kernel of its own that
-recomputes the loop body's arithmetic); ``few_kernels`` rewrites those and leaves about 40 +
-4 x 16.
+recomputes the loop body's arithmetic); ``few_kernels`` rewrites those and leaves 44 +
+4 x 17 (``env.step`` runs the rewritten step).
 
 A benchmark, not a test: it asserts nothing; the load average is printed with the numbers.
 """
