@@ -10,6 +10,8 @@ measure the same spread of it):
 * the jitted packed step of ``seed_sector`` as traced, and rewritten by
   :func:`f1_env.util.few_kernels.few_kernels` (``np.asarray`` of the output, as ``env.step``
   does);
+* the rewritten step's parts: the next state alone, and with the observation (the rest of
+  the full step is the reward and the info), which says what each costs;
 * ``env.step`` of ``gymnasium.make("F1Lap-v0")``, and of the same env built with its step as
   traced (without ``few_kernels``), with a fixed action (no resets);
 * ``env.step`` of ``gymnasium.make("HalfCheetah-v5")`` with a zero action.
@@ -49,11 +51,23 @@ def main(rounds: int = 60) -> None:
     _, state = core.reset(jax.random.PRNGKey(0), params)
     s = np.asarray(flat.pack(state))
     a = np.asarray([0.0, 0.5, -1.0], np.float32)
-    fn = gym_env._packed_step(gym_env._one_env_params(params), flat)
+    one = gym_env._one_env_params(params)
+    fn = gym_env._packed_step(one, flat)
+
+    def next_state(state_vec, action):
+        _, state, *_ = core.step(None, flat.unpack(state_vec), action, one)
+        return flat.pack(state)
+
+    def obs_and_state(state_vec, action):
+        obs, state, *_ = core.step(None, flat.unpack(state_vec), action, one)
+        return jax.numpy.concatenate([obs, flat.pack(state)])
+
     jitted = {
         "trivial jitted call (the floor)": jax.jit(lambda s, a: s.sum() + a),
         "jitted step as traced": jax.jit(fn),
         "jitted step, few_kernels": jax.jit(few_kernels(fn)),
+        "  its next state alone": jax.jit(few_kernels(next_state)),
+        "  its observation and next state": jax.jit(few_kernels(obs_and_state)),
     }
     runs = {name: (lambda f=f: np.asarray(f(s, a))) for name, f in jitted.items()}
 
