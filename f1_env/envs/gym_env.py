@@ -561,6 +561,8 @@ class F1LapEnv(gym.Env):
         self._flat = _Flat(ep)
         one = _one_env_params(ep)
         self._reset_fn = jax.jit(_packed_reset(one, self._flat))
+        # The step's float32 divides, square roots and loop carry in forms XLA fuses into
+        # fewer kernels (f1_env/util/few_kernels.py): one env's step is kernel-bound.
         self._step_fn = jax.jit(few_kernels(_packed_step(one, self._flat)))
 
     def _track_arg(self) -> tuple:
