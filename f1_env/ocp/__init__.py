@@ -42,7 +42,14 @@ copy of it) and ``s_dot = (vx cos xi - vy sin xi) / (1 - n kappa)`` its first co
   milliseconds), at most ``gear_iterations`` solves; whether it got there is
   ``options["gear_schedule_consistent"]``. When the iteration cycles between two schedules
   (each lap implying the other's, a shift a little beyond the tolerance either way), the next
-  round is solved with the schedule of the mean of the two laps. On a mesh of more than 400
+  round is solved with the schedule of the mean of the two laps. When the rounds are spent,
+  a lap that grazes a shift speed (a top speed at an upshift speed, an apex at a downshift
+  speed, an upshift near top speed, where the car gains speed slowly) may still make the
+  shift in one round and not the next, or tens of metres apart, for a change of its speed the
+  mesh does not resolve: its schedule counts as its own when it lies, point by point and
+  within the same tolerance along the track, between the schedules of the lap's speeds 0.5 %
+  lower and 0.5 % higher (:func:`.gears.within_shift_speeds`), and
+  ``options["gear_shift_speed_grazed"]`` says so. On a mesh of more than 400
   intervals the solve starts from the lap on a mesh twice as coarse, with its gear schedule
   (mesh continuation), and IPOPT's barrier starts small (``mu_init`` 1e-3) so as not to push
   that close guess away from the bounds it touches. A schedule from a slower lap can hold a

@@ -80,3 +80,46 @@ def same_shifts(a, b, s_points, tolerance_m: float = SHIFT_TOLERANCE_M) -> bool:
         return False
     s = np.asarray(s_points).reshape(-1)
     return bool(np.all(np.abs(s[at_a] - s[at_b]) <= tolerance_m))
+
+
+# A lap that grazes a shift speed (a top speed at an upshift speed, an apex at a downshift
+# speed, an upshift near top speed, where the car gains speed slowly) shifts there or not, or
+# metres apart, for a change of its speed smaller than the mesh resolves: within this
+# fraction of its speed the schedule is the lap's own (within_shift_speeds).
+SHIFT_SPEED_TOLERANCE = 0.005
+
+
+def within_shift_speeds(
+    gear_pts,
+    s_nodes,
+    time_nodes,
+    speed_nodes,
+    gear0,
+    params,
+    s_points,
+    tolerance_m: float = SHIFT_TOLERANCE_M,
+    speed_tolerance: float = SHIFT_SPEED_TOLERANCE,
+) -> bool:
+    """Whether the schedule ``gear_pts`` (n_int, 2) lies, point by point, between the
+    schedules of the lap ``(time_nodes, speed_nodes)`` with its speeds ``speed_tolerance``
+    lower and higher: no lower than the gearbox's gear on the slower speeds, nor higher than
+    its gear on the faster ones, each within ``tolerance_m`` along the track (``s_points``:
+    the collocation points' progress, n_int x 2).
+
+    Slower speeds shift up later and down earlier, so the two schedules bracket every
+    schedule a lap within ``speed_tolerance`` of this one implies: a shift the lap grazes may
+    come and go, or move along a stretch where the speed stays that close to the shift
+    speed, and the schedule is still the lap's own to that tolerance. A shift that the lap
+    misses by more is not bracketed.
+    """
+    v = np.asarray(speed_nodes, float)
+    slower = gear_schedule(s_nodes, time_nodes, v * (1.0 - speed_tolerance), gear0, params)[0]
+    faster = gear_schedule(s_nodes, time_nodes, v * (1.0 + speed_tolerance), gear0, params)[0]
+    s = np.asarray(s_points).reshape(-1)
+    g = np.asarray(gear_pts).reshape(-1)
+    lower, upper = slower.reshape(-1), faster.reshape(-1)
+    first = np.searchsorted(s, s - tolerance_m, side="left")
+    last = np.searchsorted(s, s + tolerance_m, side="right")
+    lowest = np.array([lower[a:b].min() for a, b in zip(first, last)])
+    highest = np.array([upper[a:b].max() for a, b in zip(first, last)])
+    return bool(np.all((lowest <= g) & (g <= highest)))

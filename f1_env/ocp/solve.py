@@ -13,7 +13,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from f1_env.ocp.cache import cache_dir, cache_key, cache_load, cache_store
-from f1_env.ocp.gears import SHIFT_TOLERANCE_M, gear_schedule, same_shifts
+from f1_env.ocp.gears import (
+    SHIFT_TOLERANCE_M,
+    gear_schedule,
+    same_shifts,
+    within_shift_speeds,
+)
 from f1_env.ocp.ipopt import solve_nlp
 from f1_env.ocp.model import (
     DEFAULT_DS_M,
@@ -503,7 +508,7 @@ def _solve(track, params, options, max_cpu_time_s, verbose, extra_ipopt, coarse=
     # is not pushed away from the bounds it touches (there are no multipliers to carry over).
     from_coarse = {**ipopt, **FROM_COARSE_IPOPT, **extra_ipopt}
     schedule, best = None, None
-    status, consistent = "not_started", model != "axle"
+    status, consistent, grazed = "not_started", model != "axle", False
     rounds = max(options["gear_iterations"], 1) if model == "axle" else 1
     # Hessian evaluations count IPOPT iterations for the progress bar.
     with progress.bar(desc=f"optimal lap {track.name}, IPOPT", unit="it") as pbar:
@@ -524,6 +529,17 @@ def _solve(track, params, options, max_cpu_time_s, verbose, extra_ipopt, coarse=
                 consistent = True  # the solution implies the schedule it was solved with
                 break
             if k == rounds:
+                # The rounds are spent. A lap that grazes a shift speed can move the shift by
+                # more than the tolerance, or make it in one round and not the next, for a
+                # change of its speed the mesh does not resolve (Suzuka and Sakhir with more
+                # drag: a short burst into 8th; the upshift to 8th near top speed, moving 40 m;
+                # a downshift at an apex at its shift speed, 60 m). Within half a per cent of
+                # the lap's speeds, the schedule is still its own.
+                if schedule is not None and model == "axle":
+                    grazed = within_shift_speeds(
+                        schedule[0], s_nodes, t_nodes, speed_nodes, gear0, p64, s_stage, tolerance
+                    )
+                    consistent = grazed
                 break
             if len(traces) >= 2 and same_shifts(new_schedule[0], used[-2][0], s_stage, tolerance):
                 # The iteration cycles between two schedules, each lap implying the other's
@@ -611,7 +627,11 @@ def _solve(track, params, options, max_cpu_time_s, verbose, extra_ipopt, coarse=
         qss_lap,
         total_iter,
         total_time,
-        dict(options, gear_schedule_consistent=bool(consistent and converged)),
+        dict(
+            options,
+            gear_schedule_consistent=bool(consistent and converged),
+            gear_shift_speed_grazed=bool(grazed and converged),
+        ),
     )
 
 
