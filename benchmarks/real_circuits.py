@@ -120,6 +120,7 @@ def _solve_fields(lap, wall):
         converged=bool(lap.converged),
         status=lap.status,
         gear_schedule_consistent=bool(lap.options.get("gear_schedule_consistent", False)),
+        gear_shift_speed_grazed=bool(lap.options.get("gear_shift_speed_grazed", False)),
         iterations=int(lap.iterations),
         solve_time_s=round(float(lap.solve_time_s), 1),
         wall_s=round(wall, 1),
@@ -155,12 +156,20 @@ def _validation_line(r):
     )
 
 
+def _gears(row):
+    """Whether the gear schedule is the lap's own: to the tolerance along the track, or only
+    within 0.5 % of the lap's speeds where it grazes a shift speed (``ocp.gears``)."""
+    if not row["gear_schedule_consistent"]:
+        return "no"
+    return "yes, within 0.5 % of a shift speed" if row["gear_shift_speed_grazed"] else "yes"
+
+
 def _validation_table(rows):
     head = (
         "| circuit (2022 GP) | set-up | air [kg/m^3] | pole 2022 | optimal lap | gap | "
         "QSS reference | gap | QSS driver | gap | top speed | pole's trap | MGU-K energy | "
-        "solve |\n"
-        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
+        "IPOPT | consistent gears | solve |\n"
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---|---:|"
     )
     lines = [head]
     for r in rows:
@@ -170,8 +179,9 @@ def _validation_table(rows):
             f"{p:.3f} s | {_fmt(r['optimal_s'])} s | {_pct(_gap(r['optimal_s'], p))} | "
             f"{_fmt(r['qss_reference_s'])} s | {_pct(_gap(r['qss_reference_s'], p))} | "
             f"{_fmt(r['qss_driver_s'])} s | {_pct(_gap(r['qss_driver_s'], p))} | "
-            f"{r['top_speed_kph']:.0f} km/h | {_fmt(r['pole_trap_kph'], 1)} | "
-            f"{_fmt(r['mguk_energy_mj'], 2)} MJ | "
+            f"{r['top_speed_kph']:.0f} km/h | {_fmt(r['pole_trap_kph'], 1)}"
+            f"{'' if r['pole_trap_kph'] is None else ' km/h'} | "
+            f"{_fmt(r['mguk_energy_mj'], 2)} MJ | {r['status']} | {_gears(r)} | "
             f"{r['solve_time_s']:.0f} s |"
         )
     gaps = [abs(_gap(r["optimal_s"], r["pole_s"])) for r in rows if r["optimal_s"] is not None]

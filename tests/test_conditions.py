@@ -127,20 +127,36 @@ def test_the_flap_opens_in_a_zone_and_shuts_under_braking():
 
 
 def test_drs_top_speed_is_the_power_limited_one():
-    # At the top speed of both, the 8th gear runs in the fuel-flow-limited band (10 500 rpm
-    # and up), where the ICE and the MGU-K deliver constant power: drag power = wheel power,
-    # so v = (2 P / (rho CdA))^(1/3) shut and with the flap open.
+    # At the top speed the car runs in 8th (past 7th's upshift speed) and drag power = wheel
+    # power: with the flap open in the fuel-flow-limited band (10 500 rpm and up), where the
+    # ICE and the MGU-K deliver constant power, so v = (2 P / (rho CdA))^(1/3); with it shut
+    # below that band, where the fuel flow (and the power) falls with the revs.
     ae, pt = QUALI.aero, QUALI.powertrain
-    power = pt.efficiency * (presets.ice_power_w(11_000.0) + pt.mguk_power_w)
+    to_rpm = lambda v, gear: v / pt.wheel_radius_m * pt.gear_ratios[gear] * ptm.RPM_PER_RADPS
+
+    def balance(area):  # bisection on wheel power - drag power, in 8th
+        lo, hi = 50.0, 120.0
+        for _ in range(80):
+            v = 0.5 * (lo + hi)
+            wheel = pt.efficiency * (presets.ice_power_w(to_rpm(v, -1)) + pt.mguk_power_w)
+            lo, hi = (v, hi) if wheel > 0.5 * ae.air_density_kgpm3 * area * v**3 else (lo, v)
+        return v
+
+    flat = pt.efficiency * (presets.ice_power_w(11_000.0) + pt.mguk_power_w)
     for drs, area in ((None, ae.drag_area_m2), (1.0, ae.drag_area_m2 * 0.8)):
-        expected = (2.0 * power / (ae.air_density_kgpm3 * area)) ** (1.0 / 3.0)
+        expected = balance(area)
         kappa, flap = jnp.zeros(1), None if drs is None else jnp.ones(1)
         # The point mass has no wheel slip: the power balance, to the engine map's PCHIP
         # interpolation between its breakpoints (500 rpm apart) of the 1 / rpm torque.
         got = float(qss.cornering_limit_mps(kappa, QUALI, "point_mass", drs=flap)[0])
         assert got == pytest.approx(expected, rel=5e-4)
-        rpm = got / pt.wheel_radius_m * pt.gear_ratios[-1] * ptm.RPM_PER_RADPS
-        assert presets.FUEL_FLOW_RPM < rpm < pt.rev_limit_rpm
+        assert to_rpm(got, -2) > pt.upshift_rpm and to_rpm(got, -1) < pt.rev_limit_rpm
+        if drs is None:
+            assert to_rpm(got, -1) < presets.FUEL_FLOW_RPM
+        else:
+            assert to_rpm(got, -1) > presets.FUEL_FLOW_RPM
+            flat_speed = (2.0 * flat / (ae.air_density_kgpm3 * area)) ** (1.0 / 3.0)
+            assert got == pytest.approx(flat_speed, rel=5e-4)
         # The bicycle loses the power its slipping rear tyre turns into heat (0.3 %).
         axle = float(qss.cornering_limit_mps(kappa, QUALI, drs=flap)[0])
         assert 0.99 * expected < axle < expected
