@@ -531,10 +531,10 @@ def _solve(track, params, options, max_cpu_time_s, verbose, extra_ipopt, coarse=
             if k == rounds:
                 # The rounds are spent. A lap that grazes a shift speed can move the shift by
                 # more than the tolerance, or make it in one round and not the next, for a
-                # change of its speed the mesh does not resolve (Suzuka and Sakhir with more
-                # drag: a short burst into 8th; the upshift to 8th near top speed, moving 40 m;
-                # a downshift at an apex at its shift speed, 60 m). Within half a per cent of
-                # the lap's speeds, the schedule is still its own.
+                # change of its speed the mesh does not resolve (the 2022 car at Suzuka and
+                # Sakhir: a short burst into 8th; the upshift to 8th near top speed, moving
+                # 40 m; a downshift at an apex at its shift speed, 60 m). Within half a per cent
+                # of the lap's speeds, the schedule is still its own.
                 if schedule is not None and model == "axle":
                     grazed = within_shift_speeds(
                         schedule[0], s_nodes, t_nodes, speed_nodes, gear0, p64, s_stage, tolerance
