@@ -558,10 +558,21 @@ def _raise_if_signalled() -> None:
         raise KeyboardInterrupt() if _SIGNALLED[0] == signal.SIGINT else Terminated()
 
 
+def _quiet_lost_signal(unraisable) -> None:
+    """``sys.unraisablehook`` during a run: the interrupt that a garbage-collector callback
+    lost is raised again (:func:`_raise_if_signalled`), so Python's report of it ("Exception
+    ignored in ...", with a traceback) would only garble the one line the run prints; any
+    other unraisable exception is reported as usual."""
+    if _SIGNALLED and isinstance(unraisable.exc_value, (KeyboardInterrupt, Terminated)):
+        return
+    sys.__unraisablehook__(unraisable)
+
+
 def main(argv=None) -> int:
     """Exit status: 0 done, 2 bad input, 130 interrupted (SIGINT), 143 terminated (SIGTERM);
     an interrupted or terminated run prints one line and leaves ``--out`` as it was."""
     _SIGNALLED.clear()
+    previous_hook, sys.unraisablehook = sys.unraisablehook, _quiet_lost_signal
     previous = signal.signal(signal.SIGTERM, _on_signal)
     # SIGINT is handled the same way unless it is ignored (a run started in the background).
     previous_int = signal.getsignal(signal.SIGINT)
@@ -582,6 +593,7 @@ def main(argv=None) -> int:
         signal.signal(signal.SIGTERM, previous)
         if previous_int is signal.default_int_handler:
             signal.signal(signal.SIGINT, previous_int)
+        sys.unraisablehook = previous_hook
 
 
 def console_main() -> None:

@@ -335,6 +335,31 @@ def test_bad_input_exits_2_with_one_line(tmp_path, case, args, message):
     assert sorted(p.name for p in tmp_path.iterdir()) == before  # nothing written
 
 
+def test_an_interrupt_lost_in_a_gc_callback_is_not_reported_but_others_are(capsys, monkeypatch):
+    # A signal handled while a garbage-collector callback runs (JAX registers one) raises
+    # there, and Python reports the lost exception as "Exception ignored in ..." with a
+    # traceback; the run raises it again itself, so the report is silenced, and only it.
+    from agents import evaluation
+
+    class Finaliser:  # an object whose finaliser raises: Python's unraisable path
+        def __init__(self, exc):
+            self.exc = exc
+
+        def __del__(self):
+            raise self.exc
+
+    monkeypatch.setattr(sys, "unraisablehook", evaluation._quiet_lost_signal)
+    monkeypatch.setattr(evaluation, "_SIGNALLED", [2])
+    Finaliser(KeyboardInterrupt())
+    Finaliser(evaluation.Terminated())
+    assert capsys.readouterr().err == ""
+    Finaliser(ValueError("not a signal"))
+    assert "ValueError: not a signal" in capsys.readouterr().err
+    monkeypatch.setattr(evaluation, "_SIGNALLED", [])
+    Finaliser(KeyboardInterrupt())  # no signal came: not the run's own
+    assert "KeyboardInterrupt" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize(
     "sig, status, word", [("SIGINT", 130, "interrupted"), ("SIGTERM", 143, "terminated")]
 )
