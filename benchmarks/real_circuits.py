@@ -39,6 +39,7 @@ from agents.qss_driver import QSSDriver
 from f1_env import VehicleParams
 from f1_env import ocp as optimal
 from f1_env.envs.simulate import simulate_lap
+from f1_env.ocp.gears import SHIFT_SPEED_TOLERANCE
 from f1_env.reference import qss
 from f1_env.track import builtin as tracks
 from f1_env.track.calendar import CONDITIONS_2022
@@ -158,10 +159,12 @@ def _validation_line(r):
 
 def _gears(row):
     """Whether the gear schedule is the lap's own: to the tolerance along the track, or only
-    within 0.5 % of the lap's speeds where it grazes a shift speed (``ocp.gears``)."""
+    within ``SHIFT_SPEED_TOLERANCE`` of the lap's speeds where it grazes a shift speed."""
     if not row["gear_schedule_consistent"]:
         return "no"
-    return "yes, within 0.5 % of a shift speed" if row["gear_shift_speed_grazed"] else "yes"
+    if not row["gear_shift_speed_grazed"]:
+        return "yes"
+    return f"yes, within {100 * SHIFT_SPEED_TOLERANCE:.1f} % of a shift speed"
 
 
 def _validation_table(rows):
