@@ -12,13 +12,14 @@ import math
 import os
 import re
 import shutil
-import signal
 import sys
 import tempfile
 import time
 import warnings
 from pathlib import Path
 
+from agents import interrupts
+from agents.interrupts import Terminated
 from agents.learned import DriverLoadError, load_driver, pretrained_path
 from f1_env.envs import core
 from f1_env.envs.simulate import Trajectory, simulate_lap
@@ -524,7 +525,7 @@ def run(args: EvalArgs) -> int:
         for track in track_objs:
             folder = staging / track.name if len(track_objs) > 1 else staging
             results.append(evaluate_track(track, specs, learned, args, folder, vehicle))
-        _raise_if_signalled()
+        interrupts.raise_if_signalled()
         moved = commit(staging, args.out)
     finally:
         shutil.rmtree(staging, ignore_errors=True)
@@ -537,49 +538,12 @@ def run(args: EvalArgs) -> int:
     return 0
 
 
-class Terminated(BaseException):
-    """SIGTERM, raised like KeyboardInterrupt so that every ``finally`` runs (the staging
-    folder is removed) and no ``except Exception`` swallows it."""
-
-
-_SIGNALLED: list[int] = []  # the SIGINTs and SIGTERMs this run has received
-
-
-def _on_signal(signum, frame):
-    _SIGNALLED.append(signum)
-    raise KeyboardInterrupt() if signum == signal.SIGINT else Terminated()
-
-
-def _raise_if_signalled() -> None:
-    """Raise for a signal whose exception was lost: Python discards an exception raised
-    while a garbage-collector callback runs (JAX registers one), and a signal handled just
-    then would otherwise let the run go on and write its results."""
-    if _SIGNALLED:
-        raise KeyboardInterrupt() if _SIGNALLED[0] == signal.SIGINT else Terminated()
-
-
-def _quiet_lost_signal(unraisable) -> None:
-    """``sys.unraisablehook`` during a run: the interrupt that a garbage-collector callback
-    lost is raised again (:func:`_raise_if_signalled`), so Python's report of it ("Exception
-    ignored in ...", with a traceback) would only garble the one line the run prints; any
-    other unraisable exception is reported as usual."""
-    if _SIGNALLED and isinstance(unraisable.exc_value, (KeyboardInterrupt, Terminated)):
-        return
-    sys.__unraisablehook__(unraisable)
-
-
 def main(argv=None) -> int:
     """Exit status: 0 done, 2 bad input, 130 interrupted (SIGINT), 143 terminated (SIGTERM);
     an interrupted or terminated run prints one line and leaves ``--out`` as it was."""
-    _SIGNALLED.clear()
-    previous_hook, sys.unraisablehook = sys.unraisablehook, _quiet_lost_signal
-    previous = signal.signal(signal.SIGTERM, _on_signal)
-    # SIGINT is handled the same way unless it is ignored (a run started in the background).
-    previous_int = signal.getsignal(signal.SIGINT)
-    if previous_int is signal.default_int_handler:
-        signal.signal(signal.SIGINT, _on_signal)
     try:
-        return run(parse_args(argv))
+        with interrupts.signals_raised():
+            return run(parse_args(argv))
     except UsageError as exc:
         print(f"evaluate.py: error: {exc}", file=sys.stderr)
         return 2
@@ -589,11 +553,6 @@ def main(argv=None) -> int:
     except Terminated:
         print("evaluate.py: terminated", file=sys.stderr)
         return 143
-    finally:
-        signal.signal(signal.SIGTERM, previous)
-        if previous_int is signal.default_int_handler:
-            signal.signal(signal.SIGINT, previous_int)
-        sys.unraisablehook = previous_hook
 
 
 def console_main() -> None:

@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from agents import interrupts
 from agents.training import write_json as write_json_atomic
 from f1_env.atomic import replacing
 
@@ -305,7 +306,9 @@ def run(
     algo: str = "ppo",
 ) -> dict:
     """Train, evaluate and record; returns the run record. Raises :class:`RunError` on bad
-    input before anything is written."""
+    input before anything is written. A KeyboardInterrupt or
+    :class:`agents.interrupts.Terminated` during training is raised again once the seeds'
+    models, the checkpoint and the record ("interrupted" or "terminated") are written."""
     learner = algo_module(algo)
     cfg, env_kwargs, n_timesteps = load_config(config_path, algo)
     if num_envs is not None:
@@ -503,9 +506,10 @@ def run(
             flush=True,
         )
     write_records("running")
-    interrupted = False
+    stopped = None  # the KeyboardInterrupt or Terminated that ended the loop
     try:
         while update < total_updates:
+            interrupts.raise_if_signalled()
             state, metrics = chunk(state)
             update += cfg.updates_per_call
             steps = update * cfg.env_steps_per_update
@@ -544,15 +548,20 @@ def run(
             if steps >= next_ckpt:
                 next_ckpt = steps + checkpoint_freq
                 checkpoint()
-    except KeyboardInterrupt:
-        interrupted = True
+    except (KeyboardInterrupt, interrupts.Terminated) as exc:
+        stopped = exc
     for i in range(len(records)):
         export(i, "final_model.zip")
     checkpoint()
-    write_records("interrupted" if interrupted else "finished")
+    if stopped is None:
+        write_records("finished")
+    else:
+        write_records("interrupted" if isinstance(stopped, KeyboardInterrupt) else "terminated")
     for w in writers:
         w.close()
     spaces_env.close()
+    if stopped is not None:
+        raise stopped  # saved: the caller exits with the signal's status
     return record
 
 

@@ -18,6 +18,8 @@ import typing
 from pathlib import Path
 from typing import Any
 
+from agents import interrupts
+
 ROOT = Path(__file__).resolve().parents[1]  # the repository (runs/, agents/*.yaml)
 DESCRIPTION = "Train a PPO or SAC driver on F1Lap-v0."
 
@@ -357,6 +359,21 @@ def _main_jax(args: Args) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Exit status: 0 done, 2 bad input (:class:`UsageError` from :func:`console_main`), 130
+    interrupted (SIGINT), 143 terminated (SIGTERM); an SB3 run stopped while it learns saves a
+    checkpoint first, a JAX run its seeds' models and checkpoint."""
+    try:
+        with interrupts.signals_raised():
+            return _main(argv)
+    except KeyboardInterrupt:
+        print("train.py: interrupted", file=sys.stderr)
+        return 130
+    except interrupts.Terminated:
+        print("train.py: terminated", file=sys.stderr)
+        return 143
+
+
+def _main(argv: list[str] | None) -> int:
     args = parse_args(argv)
     if args.config is None and args.backend == "jax":
         from agents.jax_run import DEFAULT_CONFIGS
@@ -512,7 +529,7 @@ def main(argv: list[str] | None = None) -> int:
         verbose=args.verbose,
         at_start=warm_start is not None,
     )
-    callbacks = [training.LapStatsCallback(), evaluator]
+    callbacks = [training.RaiseIfSignalled(), training.LapStatsCallback(), evaluator]
     if cfg.critic_warmup_steps and args.resume is None:
         callbacks.append(training.CriticWarmup(cfg.critic_warmup_steps, verbose=args.verbose))
     if args.checkpoint_freq:
@@ -537,12 +554,13 @@ def main(argv: list[str] | None = None) -> int:
                 reset_num_timesteps=args.resume is None,
                 progress_bar=args.progress_bar,
             )
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, interrupts.Terminated) as exc:
+        word = "interrupted" if isinstance(exc, KeyboardInterrupt) else "terminated"
         path = training.PeriodicCheckpoint(1, out / "checkpoints", run_name)
         path.init_callback(model)
-        print(f"interrupted; saved {path.save()}", file=sys.stderr, flush=True)
-        write_record("interrupted")
-        return 130
+        print(f"{word}; saved {path.save()}", file=sys.stderr, flush=True)
+        write_record(word)
+        return 130 if word == "interrupted" else 143
     if evaluator.last is None or evaluator.last.timesteps != model.num_timesteps:
         evaluator.evaluate()
     training.save_model(model, out / "final_model.zip")

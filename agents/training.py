@@ -38,6 +38,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
+from agents import interrupts
 from f1_env.util.atomic import replacing
 
 ENV_ID = "F1Lap-v0"
@@ -444,6 +445,15 @@ class CriticWarmup(BaseCallback):
     def _on_training_end(self) -> None:
         if self._frozen:
             self._set(True)
+
+
+class RaiseIfSignalled(BaseCallback):
+    """Stop learning at the next step after a SIGINT or SIGTERM whose exception a
+    garbage-collector callback swallowed (:func:`agents.interrupts.raise_if_signalled`)."""
+
+    def _on_step(self) -> bool:
+        interrupts.raise_if_signalled()
+        return True
 
 
 class LapStatsCallback(BaseCallback):

@@ -6,6 +6,7 @@ lap's convergence on every built-in real circuit.
     python benchmarks/real_circuits.py --track monza  # one circuit
     python benchmarks/real_circuits.py --no-cache     # solve again
     python benchmarks/real_circuits.py --tyres        # QSS reference, load-sensitive tyres
+    python benchmarks/real_circuits.py --edge-margin -0.6  # the track-limits rule's width
 
 **Validation** (default): on each 2022 circuit whose surveyed layout is the one raced and whose
 qualifying was dry (``f1_env.track.calendar``, ``comparable``), the preset of its set-up
@@ -14,6 +15,9 @@ with that day's air and DRS zones (``tracks.get(name, conditions="2022")``): the
 (:func:`f1_env.ocp.min_time_lap` on its default mesh, 10 m on a surveyed track, the whole car
 on the road), the QSS reference on the centreline and the QSS driver tracking it, each against
 the pole. The layout notes of the circuits left out are printed below the table.
+``--edge-margin M`` solves the optimal laps with the car's centre ``M`` metres inside the
+surveyed edges instead (negative: past them; ``-0.6`` is the track-limits rule's, a car with
+one tyre on the line, :data:`f1_env.ocp.solve.TRACK_LIMITS_MARGIN_M`).
 
 **Tyres** (``--tyres``): the QSS reference of the preset with the load-sensitive tyres of the
 sources in docs/quali_car.md (``Tyre.load_sensitivity``) instead of its one friction value.
@@ -57,6 +61,13 @@ def main(argv=None) -> int:
         action="store_true",
         help="only the QSS reference with load-sensitive tyres of the sources (~2 min)",
     )
+    p.add_argument(
+        "--edge-margin",
+        type=float,
+        default=None,
+        metavar="M",
+        help="optimal laps with the car's centre M m inside the edges (default: half its width)",
+    )
     a = p.parse_args(argv)
     for name in a.track:
         if name not in tracks.circuit_names():
@@ -66,7 +77,11 @@ def main(argv=None) -> int:
     if a.tyres:
         print(_tyre_table([n for n in chosen if n in CONDITIONS_2022]))
         return 0
-    rows = [_validation_row(n, cache, not a.no_driver) for n in chosen if n in CONDITIONS_2022]
+    rows = [
+        _validation_row(n, cache, not a.no_driver, a.edge_margin)
+        for n in chosen
+        if n in CONDITIONS_2022
+    ]
     text = [_validation_table(rows), _left_out()]
     record = {"validation": rows}
     if a.all or (a.track and any(n not in CONDITIONS_2022 for n in a.track)):
@@ -83,17 +98,18 @@ def main(argv=None) -> int:
     return 1 if failed else 0
 
 
-def _solve(track, params, cache):
+def _solve(track, params, cache, edge_margin_m=None):
     t0 = time.perf_counter()
-    lap = optimal.min_time_lap(track, params, cache=cache)
+    margin = {} if edge_margin_m is None else dict(edge_margin_m=edge_margin_m)
+    lap = optimal.min_time_lap(track, params, cache=cache, **margin)
     return lap, time.perf_counter() - t0
 
 
-def _validation_row(name, cache, driver):
+def _validation_row(name, cache, driver, edge_margin_m=None):
     cond = CONDITIONS_2022[name]
     params = VehicleParams.preset(cond.preset)
     track = tracks.get(name, conditions="2022")
-    lap, wall = _solve(track, params, cache)
+    lap, wall = _solve(track, params, cache, edge_margin_m)
     ref = float(qss.speed_profile(track, params).lap_time_s)
     drv = None
     if driver:
@@ -108,6 +124,7 @@ def _validation_row(name, cache, driver):
         pole_s=cond.pole_s,
         pole_trap_kph=cond.trap_kph,
         optimal_s=lap.lap_time_s,
+        edge_margin_m=lap.options["edge_margin_m"],
         qss_reference_s=ref,
         qss_driver_s=drv,
         **_solve_fields(lap, wall),
@@ -194,6 +211,9 @@ def _validation_table(rows):
             f"{len(rows)} circuits, within 4 % on {sum(g <= 4.0 for g in gaps)}; "
             f"mean |gap| {np.mean(gaps):.2f} %."
         )
+    for m in sorted({r["edge_margin_m"] for r in rows}):
+        where = f"keeps {m:g} m inside" if m >= 0 else f"may go {-m:g} m past"
+        lines.append(f"The optimal laps' car centre {where} the surveyed edges.")
     return "\n".join(lines)
 
 

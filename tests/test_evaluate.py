@@ -339,7 +339,7 @@ def test_an_interrupt_lost_in_a_gc_callback_is_not_reported_but_others_are(capsy
     # A signal handled while a garbage-collector callback runs (JAX registers one) raises
     # there, and Python reports the lost exception as "Exception ignored in ..." with a
     # traceback; the run raises it again itself, so the report is silenced, and only it.
-    from agents import evaluation
+    from agents import interrupts
 
     class Finaliser:  # an object whose finaliser raises: Python's unraisable path
         def __init__(self, exc):
@@ -348,14 +348,14 @@ def test_an_interrupt_lost_in_a_gc_callback_is_not_reported_but_others_are(capsy
         def __del__(self):
             raise self.exc
 
-    monkeypatch.setattr(sys, "unraisablehook", evaluation._quiet_lost_signal)
-    monkeypatch.setattr(evaluation, "_SIGNALLED", [2])
+    monkeypatch.setattr(sys, "unraisablehook", interrupts.quiet_lost_signal)
+    monkeypatch.setattr(interrupts, "SIGNALLED", [2])
     Finaliser(KeyboardInterrupt())
-    Finaliser(evaluation.Terminated())
+    Finaliser(interrupts.Terminated())
     assert capsys.readouterr().err == ""
     Finaliser(ValueError("not a signal"))
     assert "ValueError: not a signal" in capsys.readouterr().err
-    monkeypatch.setattr(evaluation, "_SIGNALLED", [])
+    monkeypatch.setattr(interrupts, "SIGNALLED", [])
     Finaliser(KeyboardInterrupt())  # no signal came: not the run's own
     assert "KeyboardInterrupt" in capsys.readouterr().err
 
@@ -430,12 +430,12 @@ def test_a_signal_whose_exception_a_gc_callback_swallowed_still_ends_the_run(
     import gc
     import signal
 
-    from agents import evaluation
+    from agents import evaluation, interrupts
 
     def swallowing_callback(phase, info):
         if phase == "start":
             gc.callbacks.remove(swallowing_callback)
-            evaluation._on_signal(getattr(signal, sig), None)  # raises; the gc discards it
+            interrupts.on_signal(getattr(signal, sig), None)  # raises; the gc discards it
 
     def fake_track(track, specs, learned, args, folder, vehicle):
         gc.callbacks.append(swallowing_callback)

@@ -163,6 +163,21 @@ def test_ocp_beats_the_qss_reference_on_every_built_in_track(cache):
 
 
 @pytest.mark.slow
+def test_the_track_limits_margin_lets_the_centre_past_the_edges(chicane, chicane_laps, cache):
+    """A negative margin widens the road the lap may use: the lap goes past the surveyed
+    edge by up to the margin, never further, and is faster for it."""
+    from f1_env.ocp.solve import TRACK_LIMITS_MARGIN_M
+
+    lap = optimal.min_time_lap(
+        chicane, ds_m=COARSE_DS_M, edge_margin_m=TRACK_LIMITS_MARGIN_M, cache=cache
+    )
+    assert lap.converged, lap.status
+    widest = float(np.max(np.abs(lap.n_m)))
+    assert tracks.HALF_WIDTH_M < widest <= tracks.HALF_WIDTH_M - TRACK_LIMITS_MARGIN_M + 1e-6
+    assert lap.lap_time_s < chicane_laps[COARSE_DS_M].lap_time_s
+
+
+@pytest.mark.slow
 def test_point_mass_variant_beats_its_qss_and_the_axle_model(chicane, chicane_laps, cache):
     pm = optimal.min_time_lap(chicane, model="point_mass", ds_m=COARSE_DS_M, cache=cache)
     assert pm.converged, pm.status
@@ -251,7 +266,8 @@ def test_parameters_outside_physical_ranges_are_rejected():
     for kwargs, match in (
         (dict(model="kart"), "model"),
         (dict(ds_m=0.0), "ds_m"),
-        (dict(edge_margin_m=-1.0), "edge_margin_m"),
+        (dict(edge_margin_m=-1.5), "edge_margin_m"),
+        (dict(edge_margin_m=float("nan")), "edge_margin_m"),
         (dict(start_speed_mps=500.0), "start_speed_mps"),
     ):
         with pytest.raises(ValueError, match=match):

@@ -333,3 +333,44 @@ def test_console_scripts_run_the_clis(tmp_path, script, args, message):
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and message in lines[0], proc.stderr
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
+@pytest.mark.parametrize(
+    "sig, status, word", [("SIGINT", 130, "interrupted"), ("SIGTERM", 143, "terminated")]
+)
+def test_a_signal_a_gc_callback_swallowed_still_stops_training_and_saves(
+    tmp_path, monkeypatch, capsys, sig, status, word
+):
+    """Python discards an exception raised while a garbage-collector callback runs (JAX
+    registers one): a signal handled just then must still stop training at the next step,
+    with a checkpoint, the record's status and the signal's exit status."""
+    import gc
+    import signal
+
+    from agents import interrupts, train_cli, training
+
+    def swallowing_callback(phase, info):
+        if phase == "start":
+            gc.callbacks.remove(swallowing_callback)
+            interrupts.on_signal(getattr(signal, sig), None)  # raises; the gc discards it
+
+    on_step = training.LapStatsCallback._on_step
+
+    def lap_stats_then_signal(self):
+        if self.num_timesteps == 64:
+            gc.callbacks.append(swallowing_callback)
+            gc.collect()
+            assert swallowing_callback not in gc.callbacks  # the callback ran, and raised
+        return on_step(self)
+
+    monkeypatch.setattr(training.LapStatsCallback, "_on_step", lap_stats_then_signal)
+    out = tmp_path / "run"
+    args = ["--algo", "ppo", "--track", "short_circuit", "--timesteps", "2048"]
+    args += ["--n-envs", "2", "--eval-freq", "0", "--eval-episodes", "1", "--out", str(out)]
+    code = train_cli.main(args + ["--checkpoint-freq", "0", "--no-progress-bar", "--verbose", "0"])
+    assert code == status
+    rec = json.loads((out / "run.json").read_text())
+    assert rec["status"] == word and rec["timesteps"] < 2048
+    saved = list((out / "checkpoints").glob("*_steps.zip"))
+    assert len(saved) == 1 and f"{word}; saved" in capsys.readouterr().err

@@ -56,7 +56,9 @@ copy of it) and ``s_dot = (vx cos xi - vy sin xi) / (1 - n kappa)`` its first co
   gear into the rev limiter, where IPOPT may stall: the stalled iterate's schedule is then
   tried instead.
 * **Track width**: ``-(w_right - edge_margin) <= n <= w_left - edge_margin`` at every collocation
-  point (``edge_margin_m`` = half the car's width: the whole car stays on track), and never more
+  point (``edge_margin_m`` = half the car's width: the whole car stays on track; negative, down
+  to -1 m, lets the centre past the edges: ``solve.TRACK_LIMITS_MARGIN_M`` is the track-limits
+  rule's, a car with one tyre on the line), and never more
   than 0.8 of the radius towards the centre of a bend (only a surveyed edge that folds over
   itself in a hairpin reaches that). A surveyed centreline's curvature (``Track.surveyed``) is
   averaged over 10 m (:func:`.solve.mesh_curvature`): a survey's kinks are shorter than the

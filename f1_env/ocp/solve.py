@@ -63,9 +63,12 @@ def _check_inputs(track, params, model, ds_m, edge_margin_m, start_speed_mps):
     if not (
         isinstance(edge_margin_m, (int, float))
         and math.isfinite(edge_margin_m)
-        and edge_margin_m >= 0.0
+        and edge_margin_m >= EDGE_MARGIN_MIN_M
     ):
-        raise ValueError(f"edge_margin_m = {edge_margin_m!r}: must be >= 0 m")
+        raise ValueError(
+            f"edge_margin_m = {edge_margin_m!r}: must be >= {EDGE_MARGIN_MIN_M} m (a car "
+            "whose centre is further past an edge has left the track)"
+        )
     usable = (
         np.asarray(track.half_width_left_m)
         + np.asarray(track.half_width_right_m)
@@ -196,6 +199,12 @@ def _bounds_and_guess(
 
 
 CENTRE_MARGIN = 0.8  # the line keeps within this share of the radius on the inside
+# A car has left the track when no part of it touches the track, whose edges are the white
+# lines (FIA International Sporting Code, Appendix L, chapter IV, art. 2 b). A 2022 car is
+# 2.0 m wide over its wheels and its rear tyres 0.405 m wide: with the inner edge of an
+# outer rear tyre on the line, its centre is 1.0 - 0.405 = 0.6 m past it.
+TRACK_LIMITS_MARGIN_M = -0.6
+EDGE_MARGIN_MIN_M = -1.0  # past this, no part of a 2 m car is left on the track
 CONTINUATION_INTERVALS = 400  # meshes finer than this start from one twice as coarse
 FROM_COARSE_IPOPT = {"mu_init": 1e-3, "bound_push": 1e-5, "bound_frac": 1e-5}
 COARSE_GEAR_ITERATIONS = 2  # gear schedules on a coarse mesh (a start for the finer one)
@@ -319,7 +328,10 @@ def min_time_lap(
         ``DEFAULT_DS_M[model]`` (5 m axle, 2.5 m point mass), and for the axle model on a
         surveyed track (``Track.surveyed``) the ``MESH_CURVATURE_WINDOW_M`` (10 m) over which
         its curvature is averaged.
-      edge_margin_m: the car's centre keeps this far inside both edges [m] (half its width).
+      edge_margin_m: the car's centre keeps this far inside both edges [m]; the default is
+        half its width (the whole car on the road). Negative lets the centre past the edges,
+        down to ``EDGE_MARGIN_MIN_M``: the track-limits rule keeps a car on the track while a
+        tyre still touches the line, its centre about ``TRACK_LIMITS_MARGIN_M`` past it.
       grip_margin: the tyres use at most ``1 - grip_margin`` of each axle's friction ellipse (the
         cap of eq. (6) has a kink on the ellipse; a larger margin gives a lap whose controls
         replay open-loop more robustly, at a small cost in time).
