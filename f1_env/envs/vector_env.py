@@ -187,7 +187,9 @@ class F1LapVectorEnv(VectorEnv):
             state2 = jnp.where(swap[:, None], fresh, new)
             obs2 = jnp.where(swap[:, None], obs0, obs)
             splits = jax.vmap(lambda v: flat.unpack(v).split_times_s)(new)
-            return state2, jnp.concatenate([obs2, obs, pack, splits.astype(obs.dtype)], axis=1)
+            # The episode's last observation is returned only where it is read (same-step).
+            final = [obs] if same_step else []
+            return state2, jnp.concatenate([obs2, *final, pack, splits.astype(obs.dtype)], axis=1)
 
         self._reset_b = jax.jit(reset_b)
         self._step_b = jax.jit(step_b)
@@ -265,11 +267,13 @@ class F1LapVectorEnv(VectorEnv):
         )
         out = np.asarray(out)
         n_obs, n_pack, n_parts = core.OBS_SIZE, len(_PACK), len(self._reward_names)
+        same_step = self.autoreset_mode == AutoresetMode.SAME_STEP
         obs = out[:, :n_obs]
-        final_obs = out[:, n_obs : 2 * n_obs]
-        pack = out[:, 2 * n_obs : 2 * n_obs + n_pack].astype(np.float64)
-        parts = out[:, 2 * n_obs + n_pack : 2 * n_obs + n_pack + n_parts].astype(np.float64)
-        splits = out[:, 2 * n_obs + n_pack + n_parts :]
+        final_obs = out[:, n_obs : 2 * n_obs] if same_step else None
+        at = 2 * n_obs if same_step else n_obs
+        pack = out[:, at : at + n_pack].astype(np.float64)
+        parts = out[:, at + n_pack : at + n_pack + n_parts].astype(np.float64)
+        splits = out[:, at + n_pack + n_parts :]
         vals = {k: pack[:, i] for i, k in enumerate(_PACK)}
         rewards = vals["reward"].copy()
         terminated = vals["terminated"] > 0.5
@@ -287,7 +291,7 @@ class F1LapVectorEnv(VectorEnv):
             self._renew(pending)
         if done.any():
             end = _batched_episode_info(splits, reasons, done, self._qss())
-            if self.autoreset_mode == AutoresetMode.SAME_STEP:
+            if same_step:
                 if pool:
                     end.update(track_index=np.where(done, self._track_k, 0), _track_index=done)
                 self._renew(done)
