@@ -14,6 +14,9 @@ Prints, each the best of 5 x 1 000 calls (``np.asarray`` of the output, as ``env
 * ``env.step`` itself (the rewritten step plus the Python around it);
 * the census of both compiled programs: kernels (fusions and other thunks) in the entry
   computation and in the body of the substep loop, which runs ``num_substeps`` times;
+* what one kernel costs: jitted chains of 1 and 65 reductions of a 4-value vector (each a
+  kernel of its own, the arithmetic nil), the difference over 64; and each step's time over
+  the floor over its kernels (a call's kernels, the substep loop's counted once a substep);
 * the cost of an element of ``sin``, ``cos`` and ``atan`` on a batch of 8 192 float32 values,
   ``jax.numpy``'s (the C library's, one element at a time) against
   :mod:`f1_env.physics.mathfn`'s (vectorised), with a multiply-add for reference.
@@ -31,6 +34,20 @@ of the ~400 kernels are XLA's fusion rules at work on a scalar program (a divide
 several values ends a kernel; each of the loop's state values is a kernel of its own that
 recomputes the loop body's arithmetic); ``few_kernels`` rewrites those and leaves 44 +
 4 x 17 (``env.step`` runs the rewritten step).
+
+A kernel costs 0.2-1 us here however little it computes (a chain of reductions: 0.7-0.8 us
+each; the chunked step over the floor: 0.2-0.3 us a kernel), so the rewritten step's ~110
+kernels are much of its time over the floor. Fewer kernels are not always faster, and the
+ways to fewer that were measured lose:
+
+* the output's ``concatenate`` written as one elementwise kernel (each piece padded to the
+  output's length, picked by constant masks) takes the entry from 44 kernels to 25, and the
+  call 1.17x slower (median of 60 interleaved rounds): the fused output evaluates its parts
+  for each of its 76 elements;
+* the substeps unrolled after the rewrite grew the compiler past 18 GB of memory: every
+  substep's values are read by many of the next, and XLA's fusion duplicates them into each;
+* XLA's older whole-program CPU runtime (``--xla_cpu_use_thunk_runtime=false``) is no longer
+  supported by this jaxlib, and the flag is ignored.
 
 A benchmark, not a test: it asserts nothing; the load average is printed with the numbers.
 """
@@ -94,6 +111,26 @@ def census(fn, *args) -> dict[str, int]:
         ops = re.findall(r"= \S+ (fusion|dot|copy|while|concatenate|dynamic-slice|gather)\(", block)
         out[name] = len(ops)
     return out
+
+
+def kernel_us(long: int = 65) -> tuple[float, int]:
+    """(time of one kernel [us], kernels in the long chain): the best times of a chain of
+    ``long`` reductions and of one, each reduction a kernel, the difference per kernel."""
+    x = np.ones(4, np.float32)
+
+    def chain(n):
+        def run(x):
+            for i in range(n):
+                x = x + jax.numpy.sum(x * (i + 1.0)) * 1e-3  # a reduction ends a kernel
+            return x
+
+        return jax.jit(run)
+
+    short, many = chain(1), chain(long)
+    fusions = len(re.findall(r" fusion\(", many.lower(x).compile().as_text()))
+    t_short = best_us(lambda: np.asarray(short(x)))
+    t_long = best_us(lambda: np.asarray(many(x)))
+    return (t_long - t_short) / (long - 1), fusions
 
 
 def math_ns(fn, n: int = 8192, chain: int = 16) -> float:
@@ -162,6 +199,15 @@ def main() -> None:
             f"  kernels, {name}: entry {k.get('entry', 0)}, substep loop body "
             f"{k.get('loop body', 0)} x {n_sub} substeps"
         )
+    per_kernel, n_kernels = kernel_us()
+    print(
+        f"  {'one kernel (a chain of reductions, ' + str(n_kernels) + ' kernels)':<64} "
+        f"{per_kernel:8.2f} us"
+    )
+    for name, k, us in (("chunked", kernels, chunked), ("rewritten", f_kernels, fewer)):
+        n = k.get("entry", 0) + n_sub * k.get("loop body", 0)
+        label = f"the {name} step over the floor, per kernel"
+        print(f"  {label:<64} {(us - floor) / n:8.2f} us")
     jnp = jax.numpy
     print("  per element of 8 192 float32 values, jax.numpy / f1_env.physics.mathfn:")
     print(f"    {'multiply-add':<10} {math_ns(lambda x: x * 1.1 + 0.1):6.2f} ns")

@@ -1,9 +1,10 @@
 """A scalar JAX program rewritten so that XLA's CPU compiler fuses it into fewer kernels.
 
 XLA's CPU runtime runs a compiled program as a sequence of kernels (thunks: one per fusion,
-copy, loop), and each costs a fixed ~0.1 us however little it computes. One env's step is a
-scalar program whose kernels are many and small. Three of XLA's fusion rules make most of
-them, and the third also multiplies the arithmetic:
+copy, loop), and each costs 0.2-1 us on a 2-core machine however little it computes
+(``benchmarks/step_profile.py``). One env's step is a scalar program whose kernels are many
+and small. Three of XLA's fusion rules make most of them, and the third also multiplies the
+arithmetic:
 
 * an "expensive" operation (a float divide, a square root, a ``tanh``) read by several
   others is not duplicated into its readers: it ends a kernel of its own;
