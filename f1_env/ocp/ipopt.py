@@ -10,6 +10,11 @@ from f1_env.ocp.nlp import Problem
 
 
 def _casadi_function(name, sp_in, sp_out, fun):
+    """A CasADi function of numpy arrays: ``fun`` takes each input's values (dense, or a
+    sparse input's nonzeros) and returns each output's (a sparse output's nonzeros in
+    CasADi's column-major order). It reads and writes CasADi's own buffers
+    (``eval_buffer``): building a ``DM`` of the values instead cost 2 ms a call, 16 s of a
+    176 s solve (Spa, 40 m mesh)."""
     import casadi as ca
 
     class _Cb(ca.Callback):
@@ -29,14 +34,18 @@ def _casadi_function(name, sp_in, sp_out, fun):
         def get_sparsity_out(self, i):
             return sp_out[i]
 
-        def eval(self, args):
-            outs = fun(*[np.asarray(a.full()).ravel() if a.numel() else np.zeros(0) for a in args])
-            return [
-                ca.DM(sp, np.asarray(v, float).ravel())
-                if not sp.is_dense()
-                else ca.DM(np.asarray(v, float).reshape(sp.shape, order="F"))
-                for sp, v in zip(sp_out, outs)
+        def has_eval_buffer(self):
+            return True
+
+        def eval_buffer(self, arg, res):
+            ins = [
+                np.zeros(sp.nnz()) if a is None or not sp.nnz() else np.frombuffer(a, float).copy()
+                for sp, a in zip(sp_in, arg)
             ]
+            for r, v in zip(res, fun(*ins)):
+                if r is not None:  # CasADi asks for each output it needs
+                    np.frombuffer(r, float)[:] = np.asarray(v, float).reshape(-1)
+            return 0
 
     return _Cb()
 
@@ -52,9 +61,13 @@ def solve_nlp(
     lam_g0=None,
     on_iteration=None,
     lam_x0=None,
+    stall_iterations=None,
 ):
     """One IPOPT solve; ``on_iteration()`` is called at each Hessian evaluation (one per
-    IPOPT iteration). Returns ``(z, lam_g, stats, seconds, lam_x)``."""
+    IPOPT iteration). With ``stall_iterations`` the solve stops (``User_Requested_Stop``)
+    when the constraint violation has stayed above 90 % of its best, and above
+    :attr:`Stall.FEASIBLE`, for that many iterations (:class:`Stall`). Returns ``(z, lam_g,
+    stats, seconds, lam_x)``."""
     import casadi as ca
 
     def hess_lag(z, p, lf, lg):
@@ -94,6 +107,17 @@ def solve_nlp(
         "error_on_fail": False,
         "ipopt": dict(ipopt_options),
     }
+    if stall_iterations:
+        stall = Stall(int(stall_iterations), np.asarray(lbg, float), np.asarray(ubg, float))
+        sp_out = ca.nlpsol_out()  # the iterate, as the solver's outputs
+        shapes = dict(x=sx, f=s1, g=sg, lam_x=sx, lam_g=sg, lam_p=sp0)
+        fns["stall"] = _casadi_function(
+            "ocp_stall",
+            [shapes[k] for k in sp_out],
+            [s1],
+            lambda *a: [float(stall(dict(zip(sp_out, a))["g"]))],
+        )
+        opts["iteration_callback"] = fns["stall"]
     solver = ca.nlpsol("ocp", "ipopt", nlp, opts)
     kw = dict(x0=z0, lbx=lbz, ubx=ubz, lbg=lbg, ubg=ubg)
     if lam_g0 is not None:
@@ -112,3 +136,31 @@ def solve_nlp(
         elapsed,
         np.asarray(sol["lam_x"]).ravel(),
     )
+
+
+class Stall:
+    """Whether an IPOPT solve has stalled: its constraint violation ``max(lbg - g, g - ubg,
+    0)`` has stayed above 90 % of its best before the last ``window`` iterations, and above
+    :attr:`FEASIBLE`, for all of them (near a solution the violation wanders at 1e-10 to
+    1e-6 while the optimality error falls: not a stall).
+
+    A gear schedule that holds the car in a gear into the rev limiter makes IPOPT cycle so,
+    far from a solution: Spa, 2022 car, 40 m mesh, the schedule of the QSS lap, IPOPT's
+    primal infeasibility down to 0.15 in 20 iterations, then between 0.07 and 2 until its
+    500th. The iterate is still a good guess of the speeds, so the solve is better stopped
+    there and the schedule renewed from it (that lap: 244 iterations in all instead of 652,
+    the same schedule and lap in the end)."""
+
+    FEASIBLE = 1e-3  # in the scaled constraints: a defect of a thousandth of a state's scale
+
+    def __init__(self, window: int, lbg, ubg):
+        self.window, self.lbg, self.ubg = window, lbg, ubg
+        self.history: list[float] = []
+
+    def __call__(self, g) -> bool:
+        g = np.asarray(g, float)
+        viol = float(max(np.max(self.lbg - g, initial=0.0), np.max(g - self.ubg, initial=0.0)))
+        self.history.append(viol)
+        h, w = self.history, self.window
+        recent = min(h[-w:]) if len(h) > w else 0.0
+        return recent > self.FEASIBLE and recent > 0.9 * min(h[:-w])

@@ -184,6 +184,7 @@ class Problem:
         self.ng = ly.n_int * ly.ng_int + self.ni
         self._sparsity()
         self._cache = {}
+        self._chunks = None
 
     # ---- per-point evaluation in chunks of _BATCH
     def _points(self, z):
@@ -194,12 +195,17 @@ class Problem:
         return np.concatenate([v, np.repeat(v[-1:], self.pad, axis=0)])
 
     def _run(self, kernel, v, extra=None):
+        if self._chunks is None:  # the points' fixed data, on the device once per problem
+            self._chunks = [
+                {k: jnp.asarray(a[i : i + _BATCH]) for k, a in self.pts.items()}
+                for i in range(0, v.shape[0], _BATCH)
+            ]
         outs = []
-        for i in range(0, v.shape[0], _BATCH):
-            d = {k: jnp.asarray(a[i : i + _BATCH]) for k, a in self.pts.items()}
+        for c, d in enumerate(self._chunks):
+            i = c * _BATCH
             if extra is not None:
-                d["rho"] = jnp.asarray(extra[i : i + _BATCH])
-            outs.append(np.asarray(kernel(jnp.asarray(v[i : i + _BATCH]), d, self.params, self.td)))
+                d = dict(d, rho=extra[i : i + _BATCH])
+            outs.append(np.asarray(kernel(v[i : i + _BATCH], d, self.params, self.td)))
         return np.concatenate(outs)[: self.n_pts]
 
     def _values(self, z):

@@ -205,6 +205,9 @@ CENTRE_MARGIN = 0.8  # the line keeps within this share of the radius on the ins
 # outer rear tyre on the line, its centre is 1.0 - 0.405 = 0.6 m past it.
 TRACK_LIMITS_MARGIN_M = -0.6
 EDGE_MARGIN_MIN_M = -1.0  # past this, no part of a 2 m car is left on the track
+# An axle-model solve stops after this many iterations without progress to a feasible point
+# (ipopt.Stall), and the next gear schedule is made from where it stopped.
+STALL_ITERATIONS = 50
 CONTINUATION_INTERVALS = 400  # meshes finer than this start from one twice as coarse
 FROM_COARSE_IPOPT = {"mu_init": 1e-3, "bound_push": 1e-5, "bound_frac": 1e-5}
 COARSE_GEAR_ITERATIONS = 2  # gear schedules on a coarse mesh (a start for the finer one)
@@ -519,7 +522,7 @@ def _solve(track, params, options, max_cpu_time_s, verbose, extra_ipopt, coarse=
     # A lap solved on the coarser mesh is a close guess: the barrier starts small so that it
     # is not pushed away from the bounds it touches (there are no multipliers to carry over).
     from_coarse = {**ipopt, **FROM_COARSE_IPOPT, **extra_ipopt}
-    schedule, best = None, None
+    schedule, best, stalled = None, None, False
     status, consistent, grazed = "not_started", model != "axle", False
     rounds = max(options["gear_iterations"], 1) if model == "axle" else 1
     # Hessian evaluations count IPOPT iterations for the progress bar.
@@ -591,10 +594,14 @@ def _solve(track, params, options, max_cpu_time_s, verbose, extra_ipopt, coarse=
                 lam,
                 on_iteration=lambda: pbar.update(1),
                 lam_x0=lam_x,
+                stall_iterations=STALL_ITERATIONS if model == "axle" and not stalled else None,
             )
             total_time += elapsed
             total_iter += int(stats.get("iter_count", 0))
             status = str(stats.get("return_status", "unknown"))
+            if status == "User_Requested_Stop":  # by the stall test of solve_nlp
+                status = f"Stalled ({STALL_ITERATIONS} iterations without progress)"
+                stalled = True  # once: the next schedules' solves run to the end
             converged = bool(stats.get("success", False)) and status in (
                 "Solve_Succeeded",
                 "Solved_To_Acceptable_Level",
