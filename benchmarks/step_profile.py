@@ -127,7 +127,7 @@ def kernel_us(long: int = 65) -> tuple[float, int]:
         return jax.jit(run)
 
     short, many = chain(1), chain(long)
-    fusions = len(re.findall(r" fusion\(", many.lower(x).compile().as_text()))
+    fusions = census(many, x)["entry"]
     t_short = best_us(lambda: np.asarray(short(x)))
     t_long = best_us(lambda: np.asarray(many(x)))
     return (t_long - t_short) / (long - 1), fusions
