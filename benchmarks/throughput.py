@@ -47,7 +47,7 @@ import numpy as np
 
 import f1_env  # noqa: F401  (registers F1Lap-v0)
 from f1_env.envs import core, gym_env
-from f1_env.util import jax_runtime
+from f1_env.util import fusion, jax_runtime
 
 SINGLE_TARGET_ENV = "HalfCheetah-v5"
 BATCH_SIZES = (64, 1024, 8192)
@@ -213,13 +213,14 @@ def core_rate(num_envs: int, steps: int, seed: int = 0) -> float:
     keys = jax.random.split(jax.random.PRNGKey(seed), num_envs)
 
     @jax.jit
-    def run(keys, actions):
+    def run(keys, actions, one):
         _, state = jax.vmap(core.reset, in_axes=(0, None))(keys, params)
 
         def body(state, a):
-            obs, state, reward, *_ = jax.vmap(core.step, in_axes=(None, 0, 0, None))(
-                None, state, a, params
-            )
+            with fusion.computed_once(one):  # as the batched env's step
+                obs, state, reward, *_ = jax.vmap(core.step, in_axes=(None, 0, 0, None))(
+                    None, state, a, params
+                )
             return state, reward.sum() + obs[:, 0].sum()
 
         return jax.lax.scan(body, state, actions)[1].sum()
@@ -227,9 +228,10 @@ def core_rate(num_envs: int, steps: int, seed: int = 0) -> float:
     actions = jax.random.uniform(
         jax.random.PRNGKey(seed + 1), (steps, num_envs, 3), minval=-1.0, maxval=1.0
     )
-    run(keys, actions).block_until_ready()  # compile
+    one = np.float32(1.0)
+    run(keys, actions, one).block_until_ready()  # compile
     t0 = time.perf_counter()
-    run(keys, actions).block_until_ready()
+    run(keys, actions, one).block_until_ready()
     return steps * num_envs / (time.perf_counter() - t0)
 
 

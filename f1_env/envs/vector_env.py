@@ -29,6 +29,9 @@ from f1_env.envs.gym_env import (  # the adapters' shared helpers
     _refuse_forked_jax,
     _reward_names,
 )
+from f1_env.util import fusion
+
+_ONE = np.float32(1.0)  # the batched step's runtime 1.0 (f1_env/util/fusion.py)
 
 
 class F1LapVectorEnv(VectorEnv):
@@ -162,8 +165,9 @@ class F1LapVectorEnv(VectorEnv):
             out = jax.vmap(reset_one)(keys, *k)
             return out[:, n_obs:], out[:, :n_obs]
 
-        def step_b(state, action, next_keys, pending, *ks):  # ks: () or (tracks, next tracks)
-            out = jax.vmap(step_one)(state, action, *ks[:1])
+        def step_b(state, action, next_keys, pending, one, *ks):  # ks: () or (tracks, next)
+            with fusion.computed_once(one):  # one: a runtime 1.0 (f1_env/util/fusion.py)
+                out = jax.vmap(step_one)(state, action, *ks[:1])
             obs, new = out[:, :n_obs], out[:, n_obs : n_obs + n_state]
             pack = out[:, n_obs + n_state :]
             if limit is not None:  # Gymnasium's TimeLimit, inside the batch
@@ -263,7 +267,7 @@ class F1LapVectorEnv(VectorEnv):
         pool = self._pool_params is not None
         ks = (jnp.asarray(self._track_k), jnp.asarray(self._next_track_k)) if pool else ()
         self._state, out = self._step_b(
-            self._state, a, jnp.asarray(self._next_keys), jnp.asarray(pending), *ks
+            self._state, a, jnp.asarray(self._next_keys), jnp.asarray(pending), _ONE, *ks
         )
         out = np.asarray(out)
         n_obs, n_pack, n_parts = core.OBS_SIZE, len(_PACK), len(self._reward_names)

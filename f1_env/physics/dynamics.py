@@ -37,6 +37,7 @@ import jax.numpy as jnp
 from f1_env.physics import mathfn
 from f1_env.physics import powertrain as ptm
 from f1_env.physics.tyre import friction_ellipse, linear_tyre, magic_formula, peak_mu
+from f1_env.util.fusion import once
 
 # Regularising speeds [m/s] / wheel speed [rad/s] for the low-speed limit of eqs. (1)-(2) and
 # for the sign of the brake torques (smooth, so the Jacobian stays informative).
@@ -451,8 +452,9 @@ def ros2_step(fun, x, h, blocks):
         # state order: s, n, xi, vx, vy, r, omega, ax_lag
         return (rhs[0], rhs[1], rhs[2], lo[0], la[0], la[1], lo[1], lo[2])
 
-    k1 = solve(fun(x))
-    f2 = fun(tuple(xi + h * ki for xi, ki in zip(x, k1)))
+    # Each stage is read by every later one: in a batch, computed once (util.fusion).
+    k1 = once(solve(once(fun(x))))
+    f2 = once(fun(tuple(xi + h * ki for xi, ki in zip(x, k1))))
     k2 = solve(tuple(fi - 2.0 * ki for fi, ki in zip(f2, k1)))
     return tuple(xi + h * (1.5 * a + 0.5 * b) for xi, a, b in zip(x, k1, k2))
 
