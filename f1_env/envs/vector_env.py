@@ -20,12 +20,7 @@ from f1_env.envs.gym_env import (  # the adapters' shared helpers
     NON_FINITE_ERROR,
     _check_action,
     _env_kwargs,
-    _Flat,
-    _key_data,
-    _packed_reset,
-    _packed_step,
     _pool_params,
-    _pooled,
     _refuse_forked_jax,
     _reward_names,
 )
@@ -149,31 +144,35 @@ class F1LapVectorEnv(VectorEnv):
 
     def _build(self):
         ep = self.env_params
-        if self._pool_params is None:
-            self._flat = flat = _Flat(ep)
-            step_one = _packed_step(ep, flat)
-            reset_one = _packed_reset(ep, flat)
-        else:  # a pool: the functions take each sub-env's track index last (ks below)
-            self._flat = flat = _Flat(self._pool_params[0])
-            step_one, reset_one = _pooled(ep, flat)
-        n_obs, n_state = core.OBS_SIZE, flat.size
+        pool = self._pool_params is not None
+        # One sub-env's step and reset; a pool's take the sub-env's track index last (ks below).
+        # The state stays on the device as EnvState, each field one array of the batch.
+        of = (lambda k: core.params_of(ep, k)) if pool else (lambda: ep)
+
+        def step_one(state, action, *k):
+            obs, state, reward, term, trunc, info = core.step(None, state, action, of(*k))
+            vals = dict(info, reward=reward, terminated=term, truncated=trunc)
+            names = list(_PACK) + [k for k in sorted(info) if k.startswith("reward_")]
+            return obs, state, jnp.stack([jnp.asarray(vals[k], obs.dtype) for k in names])
+
+        def reset_one(key, *k):
+            obs, state = core.reset(key, of(*k))
+            return state, obs
+
         col = {k: i for i, k in enumerate(_PACK)}
         limit = self.max_episode_steps
         same_step = self.autoreset_mode == AutoresetMode.SAME_STEP
+        rows = lambda mask, leaf: mask.reshape(mask.shape + (1,) * (leaf.ndim - 1))
 
         def reset_b(keys, *k):
-            out = jax.vmap(reset_one)(keys, *k)
-            return out[:, n_obs:], out[:, :n_obs]
+            return jax.vmap(reset_one)(keys, *k)
 
         def step_b(state, action, next_keys, pending, one, *ks):  # ks: () or (tracks, next)
             with fusion.computed_once(one):  # one: a runtime 1.0 (f1_env/util/fusion.py)
-                out = jax.vmap(step_one)(state, action, *ks[:1])
-            obs, new = out[:, :n_obs], out[:, n_obs : n_obs + n_state]
-            pack = out[:, n_obs + n_state :]
+                obs, new, pack = jax.vmap(step_one)(state, action, *ks[:1])
             if limit is not None:  # Gymnasium's TimeLimit, inside the batch
-                steps = jax.vmap(lambda v: flat.unpack(v).steps)(new)
                 cut = (pack[:, col["terminated"]] + pack[:, col["truncated"]] < 0.5) & (
-                    steps >= limit
+                    new.steps >= limit
                 )
                 pack = pack.at[:, col["truncated"]].set(
                     jnp.where(cut, 1.0, pack[:, col["truncated"]])
@@ -188,12 +187,13 @@ class F1LapVectorEnv(VectorEnv):
             else:  # the sub-envs that ended last step start again; this step's result is void
                 swap = pending
                 pack = jnp.where(pending[:, None], 0.0, pack)
-            state2 = jnp.where(swap[:, None], fresh, new)
-            obs2 = jnp.where(swap[:, None], obs0, obs)
-            splits = jax.vmap(lambda v: flat.unpack(v).split_times_s)(new)
+            pick = lambda a, b: jnp.where(rows(swap, a), a, b)
+            state2 = jax.tree_util.tree_map(pick, fresh, new)
+            obs2 = pick(obs0, obs)
+            splits = new.split_times_s.astype(obs.dtype)
             # The episode's last observation is returned only where it is read (same-step).
             final = [obs] if same_step else []
-            return state2, jnp.concatenate([obs2, *final, pack, splits.astype(obs.dtype)], axis=1)
+            return state2, jnp.concatenate([obs2, *final, pack, splits], axis=1)
 
         self._reset_b = jax.jit(reset_b)
         self._step_b = jax.jit(step_b)
@@ -201,20 +201,25 @@ class F1LapVectorEnv(VectorEnv):
     # Pickling and deepcopy: drop the compiled functions, rebuild them.
     def __getstate__(self):
         d = dict(self.__dict__)
-        for k in ("_reset_b", "_step_b", "_flat"):
+        for k in ("_reset_b", "_step_b"):
             d.pop(k, None)
         if d.get("_state") is not None:
-            d["_state"] = np.asarray(d["_state"])
+            d["_state"] = jax.tree_util.tree_map(np.asarray, d["_state"])
         return d
 
     def __setstate__(self, d):
         self.__dict__.update(d)
         self._build()
         if self._state is not None:
-            self._state = jnp.asarray(self._state)
+            self._state = jax.tree_util.tree_map(jnp.asarray, self._state)
 
     def _draw_keys(self, idx):
-        return np.stack([_key_data(self._rngs[i]) for i in idx])
+        """The next reset key of each sub-env in ``idx``: :func:`_key_data` of its own rng,
+        (``f1_env.envs.gym_env``), the seeds drawn one by one and the keys built in one
+        array."""
+        keys = np.zeros((len(idx), 2), np.uint32)
+        keys[:, 1] = [int(self._rngs[i].integers(2**31 - 1)) for i in idx]
+        return keys
 
     def _draw_tracks(self, idx) -> np.ndarray:
         """A pool track index for the next reset of each sub-env in ``idx``, from its own rng
@@ -327,31 +332,44 @@ def _batched_episode_info(splits, reasons, done, qss_lap_s) -> dict[str, np.ndar
     """End-of-episode info of the sub-envs in ``done`` as Gymnasium's dict of masked arrays:
     the single env's (:func:`f1_env.envs.gym_env._episode_info`) for each, from the split
     times ``splits`` (N, laps x sectors), the reason codes and each sub-env's QSS lap time.
-    Plain Python over the ended sub-envs (a batch of 8 192 random drivers ends ~130 episodes
-    a step; per episode, numpy on a handful of values cost more than the vmapped step)."""
+    The differences in numpy over all the ended sub-envs at once, then a list per sub-env (a
+    batch of 8 192 random drivers ends ~120 episodes a step)."""
     n = len(done)
     completed = np.zeros(n, bool)
     lap_time = np.full(n, np.nan)
-    lap_times = np.full(n, None, dtype=object)
-    sectors = np.full(n, None, dtype=object)
-    errors = np.full(n, None, dtype=object)
+    lap_times = np.empty(n, dtype=object)  # None-filled
+    sectors = np.empty(n, dtype=object)
+    errors = np.empty(n, dtype=object)
+    has_error = np.zeros(n, bool)
     qss = np.full(n, np.nan)
     idx = np.flatnonzero(done)
     per_lap = core.NUM_SECTORS
     finished, non_finite = core.REASONS.index("lap_completed"), core.REASONS.index("non_finite")
-    rows = np.asarray(splits, np.float64)[idx].tolist()
-    for i, row, reason in zip(idx.tolist(), rows, np.asarray(reasons)[idx].tolist()):
-        reached = [t for t in row if t >= 0]  # as lap_results: (lap times, sector times)
-        ends = reached[per_lap - 1 :: per_lap]
-        sectors[i] = [b - a for a, b in zip([0.0] + reached[:-1], reached)]
-        lap_times[i] = [b - a for a, b in zip([0.0] + ends[:-1], ends)]
-        completed[i] = reason == finished
-        if completed[i] and lap_times[i]:
-            lap_time[i] = lap_times[i][0]
-        if reason == non_finite:
-            errors[i] = NON_FINITE_ERROR
+    rows = np.asarray(splits, np.float64)[idx]
+    reached = rows >= 0
+    counts = reached.sum(axis=1)
+    # A sub-env reaches its splits in order, so those reached are the first ``count`` of its
+    # row (as lap_results reads them); the differences are taken in float64, as there.
+    if np.array_equal(reached, np.arange(rows.shape[1]) < counts[:, None]):
+        cut = lambda a: np.diff(a, axis=1, prepend=0.0).tolist()
+        sector_rows = cut(rows)
+        lap_rows = cut(rows[:, per_lap - 1 :: per_lap])
+        for j, (i, n) in enumerate(zip(idx.tolist(), counts.tolist())):
+            sectors[i] = sector_rows[j][:n]
+            lap_times[i] = lap_rows[j][: n // per_lap]
+    else:  # not a prefix (never seen): each row as lap_results reads it
+        for i, row in zip(idx.tolist(), rows.tolist()):
+            got = [t for t in row if t >= 0]
+            ends = got[per_lap - 1 :: per_lap]
+            sectors[i] = [b - a for a, b in zip([0.0] + got[:-1], got)]
+            lap_times[i] = [b - a for a, b in zip([0.0] + ends[:-1], ends)]
+    codes = np.asarray(reasons)[idx]
+    completed[idx] = codes == finished
+    first_lap = np.array([t[0] if t else np.nan for t in lap_times[idx]], np.float64)
+    lap_time[idx] = np.where(completed[idx], first_lap, np.nan)
+    has_error[idx[codes == non_finite]] = True
+    errors[has_error] = NON_FINITE_ERROR
     qss[idx] = np.asarray(qss_lap_s, np.float64)[idx]
-    has_error = errors != None  # noqa: E711  (elementwise over an object array)
     return {
         "lap_completed": completed,
         "_lap_completed": done,
