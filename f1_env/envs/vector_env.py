@@ -214,9 +214,9 @@ class F1LapVectorEnv(VectorEnv):
             self._state = jax.tree_util.tree_map(jnp.asarray, self._state)
 
     def _draw_keys(self, idx):
-        """The next reset key of each sub-env in ``idx``: :func:`_key_data` of its own rng,
-        (``f1_env.envs.gym_env``), the seeds drawn one by one and the keys built in one
-        array."""
+        """The next reset key of each sub-env in ``idx``, from its own rng as the single env
+        draws it (``f1_env.envs.gym_env._key_data``): the seeds drawn one by one, the keys
+        built in one array."""
         keys = np.zeros((len(idx), 2), np.uint32)
         keys[:, 1] = [int(self._rngs[i].integers(2**31 - 1)) for i in idx]
         return keys
