@@ -228,10 +228,9 @@ def core_rate(num_envs: int, steps: int, seed: int = 0) -> float:
     actions = jax.random.uniform(
         jax.random.PRNGKey(seed + 1), (steps, num_envs, 3), minval=-1.0, maxval=1.0
     )
-    one = np.float32(1.0)
-    run(keys, actions, one).block_until_ready()  # compile
+    run(keys, actions, fusion.ONE).block_until_ready()  # compile
     t0 = time.perf_counter()
-    run(keys, actions, one).block_until_ready()
+    run(keys, actions, fusion.ONE).block_until_ready()
     return steps * num_envs / (time.perf_counter() - t0)
 
 

@@ -24,9 +24,8 @@ from f1_env.envs.gym_env import (  # the adapters' shared helpers
     _refuse_forked_jax,
     _reward_names,
 )
+from f1_env.envs.simulate import lap_results
 from f1_env.util import fusion
-
-_ONE = np.float32(1.0)  # the batched step's runtime 1.0 (f1_env/util/fusion.py)
 
 
 class F1LapVectorEnv(VectorEnv):
@@ -272,7 +271,7 @@ class F1LapVectorEnv(VectorEnv):
         pool = self._pool_params is not None
         ks = (jnp.asarray(self._track_k), jnp.asarray(self._next_track_k)) if pool else ()
         self._state, out = self._step_b(
-            self._state, a, jnp.asarray(self._next_keys), jnp.asarray(pending), _ONE, *ks
+            self._state, a, jnp.asarray(self._next_keys), jnp.asarray(pending), fusion.ONE, *ks
         )
         out = np.asarray(out)
         n_obs, n_pack, n_parts = core.OBS_SIZE, len(_PACK), len(self._reward_names)
@@ -357,12 +356,9 @@ def _batched_episode_info(splits, reasons, done, qss_lap_s) -> dict[str, np.ndar
         for j, (i, n) in enumerate(zip(idx.tolist(), counts.tolist())):
             sectors[i] = sector_rows[j][:n]
             lap_times[i] = lap_rows[j][: n // per_lap]
-    else:  # not a prefix (never seen): each row as lap_results reads it
-        for i, row in zip(idx.tolist(), rows.tolist()):
-            got = [t for t in row if t >= 0]
-            ends = got[per_lap - 1 :: per_lap]
-            sectors[i] = [b - a for a, b in zip([0.0] + got[:-1], got)]
-            lap_times[i] = [b - a for a, b in zip([0.0] + ends[:-1], ends)]
+    else:  # not a prefix (never seen): each row by lap_results itself
+        for i, row in zip(idx.tolist(), rows):
+            lap_times[i], sectors[i] = lap_results(row, 0)
     codes = np.asarray(reasons)[idx]
     completed[idx] = codes == finished
     first_lap = np.array([t[0] if t else np.nan for t in lap_times[idx]], np.float64)

@@ -23,7 +23,7 @@ removes it before fusion, and the kernels come out the same.
 
 Use::
 
-    def batched_step(state, action, one):  # jitted; one = jnp.float32(1.0), an argument
+    def batched_step(state, action, one):  # jitted; called with one = fusion.ONE
         with fusion.computed_once(one):
             return jax.vmap(step)(state, action)
 
@@ -37,6 +37,10 @@ import contextlib
 
 import jax
 import jax.numpy as jnp
+import numpy as np
+
+ONE = np.float32(1.0)
+"""The runtime 1.0 to pass to a program that uses :func:`computed_once`."""
 
 _ONE: list = []  # the runtime 1.0 of each open computed_once, innermost last
 
