@@ -318,6 +318,33 @@ def _one_env_params(env_params):
     )
 
 
+STEP_BACKENDS = ("auto", "numba", "xla")
+
+
+def _numba_step(env_params, flat: _Flat, required: bool):
+    """One env's packed step compiled by :mod:`f1_env.util.jaxpr_numba` from the same JAX
+    program (one machine-code function instead of XLA's few hundred kernels), or ``None``
+    when Numba is missing or the program has an operation it cannot write (unless
+    ``required``: then the error)."""
+    try:
+        from f1_env.util import jaxpr_numba
+
+        return jaxpr_numba.compile_numba(
+            _packed_step(env_params, flat),
+            np.zeros(flat.size, np.float32),
+            np.zeros(3, np.float32),
+        )
+    except ImportError as err:
+        if required:
+            raise gym.error.DependencyNotInstalled(
+                f"step_backend = 'numba' needs numba: pip install numba ({err})"
+            ) from None
+    except NotImplementedError:
+        if required:
+            raise
+    return None
+
+
 def _pooled(stacked, flat: _Flat):
     """The packed (step, reset) of a pool: ``_packed_step`` / ``_packed_reset`` with the track
     index ``k`` as a last argument, taking track ``k``'s params of ``stacked`` inside the
@@ -503,10 +530,16 @@ class F1LapEnv(gym.Env):
         start="line",
         crash_forfeit="to_go",
         track_pool=None,
+        step_backend="auto",
     ):
         _refuse_forked_jax()
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode = {render_mode!r}: must be 'rgb_array' or None")
+        if step_backend not in STEP_BACKENDS:
+            raise ValueError(
+                f"step_backend = {step_backend!r}: must be one of {', '.join(STEP_BACKENDS)}"
+            )
+        self._backend_choice = step_backend
         self._pool, self.params, env_params = _env_kwargs(
             track,
             laps,
@@ -553,17 +586,29 @@ class F1LapEnv(gym.Env):
 
     def _build(self):
         if self._stacked is not None:  # a pool: one program for all its tracks
+            if self._backend_choice == "numba":
+                raise ValueError(
+                    "step_backend = 'numba': a pool of tracks steps with XLA only "
+                    "(step_backend='auto' or 'xla')"
+                )
             self._flat = _Flat(self._pool_params[0])
             step, reset = _pooled(self._stacked, self._flat)
             self._reset_fn, self._step_fn = jax.jit(reset), jax.jit(few_kernels(step))
+            self.step_backend = "xla"
             return
         ep = self.env_params
         self._flat = _Flat(ep)
         one = _one_env_params(ep)
         self._reset_fn = jax.jit(_packed_reset(one, self._flat))
+        if self._backend_choice != "xla":
+            self._step_fn = _numba_step(ep, self._flat, self._backend_choice == "numba")
+            if self._step_fn is not None:
+                self.step_backend = "numba"
+                return
         # The step's float32 divides, square roots and loop carry in forms XLA fuses into
         # fewer kernels (f1_env/util/few_kernels.py): one env's step is kernel-bound.
         self._step_fn = jax.jit(few_kernels(_packed_step(one, self._flat)))
+        self.step_backend = "xla"
 
     def _track_arg(self) -> tuple:
         """The jitted functions' last arguments: the current track's index for a pool."""

@@ -1,0 +1,789 @@
+"""Compile a small JAX program to one Numba function: a jaxpr lowered to scalar Python code.
+
+One env's step is a few thousand scalar operations. XLA's CPU runtime runs it as a few hundred
+kernels, one call each, and their calls cost more than the arithmetic
+(``benchmarks/step_profile.py``). :func:`compile_numba` traces the same JAX function, writes
+each operation of its jaxpr as one scalar statement (an array of ``n`` values becomes ``n``
+variables), and compiles the whole program with Numba into one machine-code function. The
+model stays written once, in JAX: this is a second compiler for its program, like XLA, not a
+second copy of it.
+
+What it takes: a function of 1-D float32 arrays returning one 1-D array, whose jaxpr uses the
+primitives in ``_ELEMENTWISE`` and ``_STRUCTURAL`` (elementwise arithmetic, comparisons,
+selects, casts, slices and concatenations, lookups into constant arrays by a traced index,
+nested ``jit`` / ``custom_jvp_call`` and a ``scan`` without per-step inputs). Anything else
+raises :class:`Unsupported`, naming the primitive. Arrays closed over by the function are
+constants of the compiled code.
+
+The float32 arithmetic is IEEE, operation for operation, as in XLA, except where the two
+compilers differ: ``tanh`` (XLA's rational approximation against the C library's), sums of
+more than two floats (XLA may reorder them), the fused multiply-adds XLA may form, and
+subnormal numbers (XLA's CPU code flushes them to zero; the kernel keeps them). The results
+then differ in the last bits; ``tests/test_jaxpr_numba.py`` checks the rest bit for bit
+against XLA and the env's step to float32 rounding.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import itertools
+import os
+import re
+import sys
+import types as types_mod
+from pathlib import Path
+from typing import Callable
+
+import jax
+import numpy as np
+from jax.extend import core as jcore
+
+from f1_env.util.atomic import replacing
+
+BIG = 64  # an array with more elements than this stays an array (a lookup table), not scalars
+
+
+class Unsupported(NotImplementedError):
+    """The program uses a primitive (or a form of one) that :func:`compile_numba` cannot write."""
+
+
+class _Val:
+    """A jaxpr value in the generated code: ``names``, an object array of the shape holding
+    one scalar expression per element, and ``table``, the name of a global array holding the
+    same values (constants only; set for lookups by a traced index)."""
+
+    def __init__(self, names: np.ndarray, dtype, table: str | None = None):
+        self.names = names
+        self.dtype = np.dtype(dtype)
+        self.table = table
+
+    @property
+    def shape(self):
+        return self.names.shape
+
+
+def _fmt_const(x, dtype) -> str:
+    dtype = np.dtype(dtype)
+    if dtype == np.bool_:
+        return "True" if bool(x) else "False"
+    if dtype.kind in "iu":
+        return f"np.{dtype.name}({int(x)})"
+    if dtype == np.float32:
+        v = float(np.float32(x))
+        if np.isnan(v):
+            return "_NAN32"
+        if np.isinf(v):
+            return "_INF32" if v > 0 else "(-_INF32)"
+        return f"np.float32({v!r})"
+    raise Unsupported(f"constant of dtype {dtype}")
+
+
+class _Writer:
+    def __init__(self):
+        self.lines: list[str] = []
+        self.tables: list[np.ndarray] = []
+        self.p_values: list[np.ndarray] = []
+        self.p_size = 0
+        self._ids = itertools.count()
+        self.indent = 1
+        self.scopes: list[dict[str, str]] = [{}]  # expression -> variable, per loop body
+        self.consts: dict[str, np.generic] = {}  # constant name -> its value
+        self._by_value: dict[tuple, str] = {}
+
+    def constant(self, x, dtype) -> str:
+        """The name of a module-level constant holding ``x`` as ``dtype``."""
+        dtype = np.dtype(dtype)
+        if dtype == np.float64:
+            raise Unsupported("float64 constants (the compiler writes float32 programs)")
+        v = np.asarray(x).astype(dtype)[()]
+        key = (dtype.str, v.tobytes())
+        if key not in self._by_value:
+            name = f"K{len(self._by_value)}"
+            self._by_value[key] = name
+            self.consts[name] = v
+        return self._by_value[key]
+
+    def constants_source(self) -> str:
+        return "".join(f"{n} = {_fmt_const(v, v.dtype)}\n" for n, v in self.consts.items())
+
+    def name(self, prefix="v"):
+        return f"{prefix}{next(self._ids)}"
+
+    def emit(self, line: str):
+        self.lines.append("    " * self.indent + line)
+
+    def assign(self, expr: str) -> str:
+        """A new variable holding ``expr``, or the one that holds it already: every
+        expression is pure, so equal expressions in scope are one variable."""
+        for scope in reversed(self.scopes):
+            if expr in scope:
+                return scope[expr]
+        n = self.name()
+        self.emit(f"{n} = {expr}")
+        self.scopes[-1][expr] = n
+        return n
+
+    def fresh(self, expr: str) -> str:
+        """A new variable holding ``expr`` (for loop-carried variables)."""
+        n = self.name()
+        self.emit(f"{n} = {expr}")
+        return n
+
+    def const(self, value: np.ndarray) -> _Val:
+        """A value written into the code (a literal of the program, or a shape's iota)."""
+        value = np.asarray(value)
+        if value.size > BIG:
+            raise Unsupported(f"a literal array of {value.size} elements")
+        flat = [self.constant(x, value.dtype) for x in value.reshape(-1)]
+        names = np.array(flat, dtype=object).reshape(value.shape)
+        return _Val(names, value.dtype)
+
+    def runtime(self, value: np.ndarray) -> _Val:
+        """A constant array of the program, passed at run time: an array of over ``BIG``
+        elements as an argument of its own (a table), a smaller float32 one in the
+        argument ``P`` (so that one compiled kernel serves every track and car)."""
+        value = np.asarray(value)
+        if value.dtype != np.float32:
+            return self.const(value)
+        if value.size > BIG:
+            g = f"T{len(self.tables)}"
+            self.tables.append(np.ascontiguousarray(value.reshape(-1)))
+            return _Val(np.full(value.shape, None, object), value.dtype, table=g)
+        off = self.p_size
+        self.p_values.append(value.reshape(-1))
+        self.p_size += value.size
+        names = np.array([self.assign(f"P[{off + j}]") for j in range(value.size)], object).reshape(
+            value.shape
+        )
+        return _Val(
+            names, value.dtype, table=f"P[{off}:{off + value.size}]" if value.ndim else None
+        )
+
+
+# ---- elementwise primitives: (args, out dtype, in dtype) -> expression
+def _int_wrap(expr, dtype):
+    return f"np.{np.dtype(dtype).name}({expr})" if np.dtype(dtype).kind in "iu" else expr
+
+
+def _binop(op):
+    def f(a, b, dt, idt):
+        return _int_wrap(f"({a} {op} {b})", dt)
+
+    return f
+
+
+def _div(a, b, dt, idt):
+    if np.dtype(dt).kind in "iu":
+        return f"_idiv({a}, {b})"
+    return f"({a} / {b})"
+
+
+def _bool_or_int(op_bool, op_int):
+    def f(a, b, dt, idt):
+        if np.dtype(dt) == np.bool_:
+            return f"({a} {op_bool} {b})"
+        return _int_wrap(f"({a} {op_int} {b})", dt)
+
+    return f
+
+
+def _not(a, dt, idt):
+    return f"(not {a})" if np.dtype(dt) == np.bool_ else _int_wrap(f"(~{a})", dt)
+
+
+def _minmax(fn):
+    def f(a, b, dt, idt):
+        if np.dtype(dt).kind == "f":
+            return f"_f{fn}({a}, {b})"
+        return f"{fn}({a}, {b})"
+
+    return f
+
+
+def _convert(a, dt, idt):
+    dt, idt = np.dtype(dt), np.dtype(idt)
+    if dt == idt:
+        return a
+    if dt == np.bool_:
+        return f"({a} != 0)"
+    if dt.kind == "f":
+        return f"np.{dt.name}({a})"
+    if dt.kind in "iu" and idt.kind == "f":
+        return f"_f2i_{dt.name}({a})"
+    if dt.kind in "iu":
+        return f"np.{dt.name}({a})"
+    raise Unsupported(f"convert_element_type {idt} -> {dt}")
+
+
+def _bitcast(a, dt, idt):
+    dt, idt = np.dtype(dt), np.dtype(idt)
+    if (idt, dt) == (np.dtype(np.float32), np.dtype(np.int32)):
+        return f"_bits_f2i({a})"
+    if (idt, dt) == (np.dtype(np.int32), np.dtype(np.float32)):
+        return f"_bits_i2f({a})"
+    raise Unsupported(f"bitcast_convert_type {idt} -> {dt}")
+
+
+def _integer_pow(y):
+    def f(a, dt, idt):
+        if y == 0:
+            return _fmt_const(1, dt)
+        n = abs(y)
+        # binary exponentiation, as XLA expands integer_pow
+        acc, base, e = None, a, n
+        while e:
+            if e & 1:
+                acc = base if acc is None else f"({acc} * {base})"
+            e >>= 1
+            if e:
+                base = f"({base} * {base})"
+        if y < 0:
+            return f"({_fmt_const(1, dt)} / {acc})"
+        return _int_wrap(acc, dt)
+
+    return f
+
+
+_ELEMENTWISE: dict[str, Callable] = {
+    "add": _binop("+"),
+    "add_any": _binop("+"),
+    "sub": _binop("-"),
+    "mul": _binop("*"),
+    "div": _div,
+    "rem": lambda a, b, dt, idt: (
+        f"np.fmod({a}, {b})" if np.dtype(dt).kind == "f" else f"_irem({a}, {b})"
+    ),
+    "max": _minmax("max"),
+    "min": _minmax("min"),
+    "lt": lambda a, b, dt, idt: f"({a} < {b})",
+    "le": lambda a, b, dt, idt: f"({a} <= {b})",
+    "gt": lambda a, b, dt, idt: f"({a} > {b})",
+    "ge": lambda a, b, dt, idt: f"({a} >= {b})",
+    "eq": lambda a, b, dt, idt: f"({a} == {b})",
+    "ne": lambda a, b, dt, idt: f"({a} != {b})",
+    "and": _bool_or_int("&", "&"),
+    "or": _bool_or_int("|", "|"),
+    "not": _not,
+    "neg": lambda a, dt, idt: _int_wrap(f"(-{a})", dt),
+    "abs": lambda a, dt, idt: _int_wrap(f"abs({a})", dt),
+    "sign": lambda a, dt, idt: f"_fsign({a})" if np.dtype(dt).kind == "f" else f"_isign({a})",
+    "floor": lambda a, dt, idt: f"np.float32(np.floor({a}))",
+    "ceil": lambda a, dt, idt: f"np.float32(np.ceil({a}))",
+    "sqrt": lambda a, dt, idt: f"np.sqrt({a})",
+    "tanh": lambda a, dt, idt: f"np.tanh({a})",
+    "exp": lambda a, dt, idt: f"np.exp({a})",
+    "log": lambda a, dt, idt: f"np.log({a})",
+    "square": lambda a, dt, idt: _int_wrap(f"({a} * {a})", dt),
+    "is_finite": lambda a, dt, idt: f"np.isfinite({a})",
+    "convert_element_type": _convert,
+    "bitcast_convert_type": _bitcast,
+}
+
+
+def _fold_max(a, b):
+    if a.dtype.kind != "f":
+        return max(a, b)
+    if a != a or a > b:
+        return a
+    if b != b or b > a:
+        return b
+    return b if np.signbit(a) else a
+
+
+def _fold_min(a, b):
+    if a.dtype.kind != "f":
+        return min(a, b)
+    if a != a or a < b:
+        return a
+    if b != b or b < a:
+        return b
+    return a if np.signbit(a) else b
+
+
+def _fold_convert(a):
+    return a  # the caller casts to the output dtype; float -> int is not folded
+
+
+# Operations evaluated while writing when all their operands are constants: NumPy's scalar
+# arithmetic on the same dtypes is the same IEEE arithmetic. The cast to the output dtype
+# follows in Writer.constant. None: not folded.
+_FOLD: dict[str, Callable] = {
+    "add": lambda a, b: a + b,
+    "add_any": lambda a, b: a + b,
+    "sub": lambda a, b: a - b,
+    "mul": lambda a, b: a * b,
+    "div": lambda a, b: a / b if a.dtype.kind == "f" else None,
+    "max": _fold_max,
+    "min": _fold_min,
+    "neg": lambda a: -a,
+    "abs": lambda a: abs(a),
+    "lt": lambda a, b: a < b,
+    "le": lambda a, b: a <= b,
+    "gt": lambda a, b: a > b,
+    "ge": lambda a, b: a >= b,
+    "eq": lambda a, b: a == b,
+    "ne": lambda a, b: a != b,
+    "and": lambda a, b: a & b,
+    "or": lambda a, b: a | b,
+    "not": lambda a: (not a) if a.dtype == np.bool_ else ~a,
+    "square": lambda a: a * a,
+    "sqrt": lambda a: np.sqrt(a),
+    "floor": lambda a: np.floor(a),
+    "is_finite": lambda a: np.isfinite(a),
+    "convert_element_type": lambda a: None if a.dtype.kind == "f" else a,
+}
+_NAME = re.compile(r"^[A-Za-z_]\w*$")
+_FLOAT_ONLY = {"floor", "ceil", "sqrt", "tanh", "exp", "log", "is_finite"}
+
+
+class _Compiler:
+    def __init__(self):
+        self.w = _Writer()
+
+    # -- values
+    def read(self, env, v) -> _Val:
+        if isinstance(v, jcore.Literal):
+            return self.w.const(np.asarray(v.val, dtype=v.aval.dtype))
+        return env[v]
+
+    def scalars(self, val: _Val) -> np.ndarray:
+        if val.table is not None and val.names.size and val.names.reshape(-1)[0] is None:
+            raise Unsupported(
+                f"an array of {val.names.size} elements used elementwise (only lookups into "
+                f"arrays of over {BIG} elements are written)"
+            )
+        return val.names
+
+    # -- the program
+    def jaxpr(self, jaxpr, consts, args):
+        env = {}
+        for v, c in zip(jaxpr.constvars, consts):
+            env[v] = self.w.runtime(np.asarray(c))
+        for v, a in zip(jaxpr.invars, args):
+            env[v] = a
+        for eqn in jaxpr.eqns:
+            ins = [self.read(env, v) for v in eqn.invars]
+            outs = self.eqn(eqn, ins)
+            for v, o in zip(eqn.outvars, outs):
+                if not isinstance(v, jcore.DropVar):
+                    env[v] = o
+        return [self.read(env, v) for v in jaxpr.outvars]
+
+    def eqn(self, eqn, ins):
+        name = eqn.primitive.name
+        p = eqn.params
+        out_avals = [v.aval for v in eqn.outvars]
+        if name in _ELEMENTWISE:
+            return [self.elementwise(_ELEMENTWISE[name], name, ins, out_avals[0])]
+        if name == "integer_pow":
+            return [self.elementwise(_integer_pow(p["y"]), name, ins, out_avals[0])]
+        method = getattr(self, "p_" + name, None)
+        if method is None:
+            raise Unsupported(f"primitive {name!r}")
+        return method(ins, p, out_avals)
+
+    def elementwise(self, fn, name, ins, aval):
+        idt = ins[0].dtype
+        if name in _FLOAT_ONLY and idt != np.float32:
+            raise Unsupported(f"{name} of {idt}")
+        if idt == np.float64:
+            raise Unsupported("float64 arithmetic")
+        shape = aval.shape
+        arrs = [np.broadcast_to(self.scalars(x), shape) for x in ins]
+        out = np.empty(shape, object)
+        w = self.w
+        fold = _FOLD.get(name)
+        for idx in np.ndindex(*shape):
+            args = [a[idx] for a in arrs]
+            if fold is not None and all(a in w.consts for a in args):
+                with np.errstate(all="ignore"):
+                    value = fold(*(w.consts[a] for a in args))
+                if value is not None:
+                    out[idx] = w.constant(value, aval.dtype)
+                    continue
+            out[idx] = self.bind(fn(*args, aval.dtype, idt))
+        return _Val(out, aval.dtype)
+
+    def bind(self, expr: str) -> str:
+        """A name for ``expr``: itself when it is one already."""
+        return expr if _NAME.match(expr) else self.w.assign(expr)
+
+    # -- structural primitives: rearrange the element names, no code
+    def _same(self, ins, names, aval):
+        return [_Val(np.asarray(names, object).reshape(aval.shape), aval.dtype)]
+
+    def p_reshape(self, ins, p, avals):
+        return self._same(ins, self.scalars(ins[0]).reshape(-1), avals[0])
+
+    p_squeeze = p_reshape
+
+    def p_expand_dims(self, ins, p, avals):
+        return self.p_reshape(ins, p, avals)
+
+    def p_broadcast_in_dim(self, ins, p, avals):
+        x = self.scalars(ins[0])
+        shape, dims = p["shape"], p["broadcast_dimensions"]
+        expanded = [1] * len(shape)
+        for i, d in enumerate(dims):
+            expanded[d] = x.shape[i]
+        return self._same(ins, np.broadcast_to(x.reshape(expanded), shape), avals[0])
+
+    def p_slice(self, ins, p, avals):
+        x = self.scalars(ins[0])
+        strides = p["strides"] or (1,) * x.ndim
+        sl = tuple(
+            slice(a, b, s) for a, b, s in zip(p["start_indices"], p["limit_indices"], strides)
+        )
+        return self._same(ins, x[sl], avals[0])
+
+    def p_concatenate(self, ins, p, avals):
+        return self._same(
+            ins, np.concatenate([self.scalars(x) for x in ins], axis=p["dimension"]), avals[0]
+        )
+
+    def p_stack(self, ins, p, avals):
+        return self._same(ins, np.stack([self.scalars(x) for x in ins], axis=p["axis"]), avals[0])
+
+    def p_split(self, ins, p, avals):
+        x = self.scalars(ins[0])
+        cuts = np.cumsum(p["sizes"])[:-1]
+        parts = np.split(x, cuts, axis=p["axis"])
+        return [_Val(part, a.dtype) for part, a in zip(parts, avals)]
+
+    def p_rev(self, ins, p, avals):
+        x = self.scalars(ins[0])
+        return self._same(ins, np.flip(x, axis=tuple(p["dimensions"])), avals[0])
+
+    def p_transpose(self, ins, p, avals):
+        return self._same(ins, np.transpose(self.scalars(ins[0]), p["permutation"]), avals[0])
+
+    def p_iota(self, ins, p, avals):
+        a = avals[0]
+        shape, dim = p["shape"], p["dimension"]
+        vals = np.broadcast_to(
+            np.arange(shape[dim]).reshape([-1 if i == dim else 1 for i in range(len(shape))]),
+            shape,
+        )
+        return [self.w.const(vals.astype(a.dtype))]
+
+    def p_copy(self, ins, p, avals):
+        return [ins[0]]
+
+    p_copy_p = p_copy
+
+    def p_reduce_and(self, ins, p, avals):
+        return self._reduce(ins[0], p["axes"], avals[0], lambda xs: " & ".join(xs))
+
+    def p_reduce_or(self, ins, p, avals):
+        return self._reduce(ins[0], p["axes"], avals[0], lambda xs: " | ".join(xs))
+
+    def p_reduce_sum(self, ins, p, avals):
+        dt = avals[0].dtype
+        return self._reduce(
+            ins[0], p["axes"], avals[0], lambda xs: _int_wrap("(" + " + ".join(xs) + ")", dt)
+        )
+
+    def p_reduce_max(self, ins, p, avals):
+        return self._reduce_pairwise(ins[0], p["axes"], avals[0], "max")
+
+    def p_reduce_min(self, ins, p, avals):
+        return self._reduce_pairwise(ins[0], p["axes"], avals[0], "min")
+
+    def _reduce(self, x, axes, aval, join):
+        names = self.scalars(x)
+        if not axes:
+            return [_Val(names.reshape(aval.shape), aval.dtype)]
+        kept = [d for d in range(names.ndim) if d not in axes]
+        moved = np.transpose(names, kept + list(axes)).reshape(aval.shape + (-1,))
+        out = np.empty(aval.shape, object)
+        for idx in np.ndindex(*aval.shape):
+            out[idx] = self.w.assign(join(list(moved[idx])))
+        return [_Val(out, aval.dtype)]
+
+    def _reduce_pairwise(self, x, axes, aval, fn):
+        f = _minmax(fn)
+
+        def join(xs):
+            acc = xs[0]
+            for y in xs[1:]:
+                acc = f(acc, y, aval.dtype, aval.dtype)
+            return acc
+
+        return self._reduce(x, axes, aval, join)
+
+    def p_select_n(self, ins, p, avals):
+        pred, *cases = ins
+        aval = avals[0]
+        shape = aval.shape
+        pn = np.broadcast_to(self.scalars(pred), shape)
+        cs = [np.broadcast_to(self.scalars(c), shape) for c in cases]
+        out = np.empty(shape, object)
+        consts = self.w.consts
+        for idx in np.ndindex(*shape):
+            if pn[idx] in consts:  # a constant choice
+                out[idx] = cs[int(consts[pn[idx]])][idx]
+                continue
+            if all(c[idx] == cs[0][idx] for c in cs):
+                out[idx] = cs[0][idx]
+                continue
+            if len(cs) == 2 and pred.dtype == np.bool_:
+                expr = f"_sel({pn[idx]}, {cs[1][idx]}, {cs[0][idx]})"
+            else:  # an integer case index
+                expr = cs[-1][idx]
+                for k in range(len(cs) - 2, -1, -1):
+                    expr = f"_sel({pn[idx]} == {k}, {cs[k][idx]}, {expr})"
+            out[idx] = self.w.assign(expr)
+        return [_Val(out, aval.dtype)]
+
+    def p_clamp(self, ins, p, avals):
+        lo, x, hi = ins
+        inner = self.elementwise(_ELEMENTWISE["max"], "max", [x, lo], avals[0])
+        return [self.elementwise(_ELEMENTWISE["min"], "min", [inner, hi], avals[0])]
+
+    # -- lookups by a traced index
+    def _table(self, val: _Val) -> str:
+        if val.table is not None:
+            return val.table
+        if val.names.ndim != 1:
+            raise Unsupported("a lookup into a computed array of more than one dimension")
+        # a computed 1-D array: a tuple of its scalars, indexed at run time
+        return self.w.assign("(" + ", ".join(val.names) + ",)")
+
+    def p_dynamic_slice(self, ins, p, avals):
+        x, *starts = ins
+        if len(x.shape) != 1 or len(starts) != 1:
+            raise Unsupported("dynamic_slice of more than one dimension")
+        (k,) = p["slice_sizes"]
+        table = self._table(x)
+        (s,) = self.scalars(starts[0]).reshape(-1)
+        start = self.w.assign(f"min(max(np.int64({s}), 0), len({table}) - {k})")
+        out = np.array([self.w.assign(f"{table}[{start} + {j}]") for j in range(k)], object)
+        return [_Val(out, avals[0].dtype)]
+
+    def p_gather(self, ins, p, avals):
+        x, idx = ins
+        dn = p["dimension_numbers"]
+        if not (
+            len(x.shape) == 1
+            and tuple(dn.offset_dims) == ()
+            and tuple(dn.collapsed_slice_dims) == (0,)
+            and tuple(dn.start_index_map) == (0,)
+            and tuple(p["slice_sizes"]) == (1,)
+            and idx.shape[-1] == 1
+        ):
+            raise Unsupported(f"gather with {dn}")
+        mode = str(p["mode"])
+        if "FILL" in mode:
+            raise Unsupported("gather with mode fill")
+        table = self._table(x)
+        ids = self.scalars(idx)[..., 0]
+        out = np.empty(ids.shape, object)
+        for i in np.ndindex(*ids.shape):
+            out[i] = self.w.assign(f"{table}[min(max(np.int64({ids[i]}), 0), len({table}) - 1)]")
+        return [_Val(out, avals[0].dtype)]
+
+    # -- nested programs
+    def p_jit(self, ins, p, avals):
+        cj = p["jaxpr"]
+        return self.jaxpr(cj.jaxpr, cj.consts, ins)
+
+    p_pjit = p_jit
+    p_closed_call = p_jit
+
+    def p_custom_jvp_call(self, ins, p, avals):
+        cj = p["call_jaxpr"]
+        return self.jaxpr(cj.jaxpr, cj.consts, ins)
+
+    def p_custom_vjp_call(self, ins, p, avals):
+        cj = p["call_jaxpr"]
+        return self.jaxpr(cj.jaxpr, cj.consts, ins)
+
+    def p_scan(self, ins, p, avals):
+        nc, nk, length = p["num_consts"], p["num_carry"], p["length"]
+        if len(ins) != nc + nk:
+            raise Unsupported("scan over per-step inputs (xs)")
+        if p["reverse"]:
+            raise Unsupported("reversed scan")
+        consts, init = ins[:nc], ins[nc:]
+        cj = p["jaxpr"]
+        w = self.w
+        # loop-carried variables, one per element
+        carried = []
+        for c in init:
+            names = np.empty(c.shape, object)
+            for idx in np.ndindex(*c.shape):
+                names[idx] = w.fresh(self.scalars(c)[idx])
+            carried.append(_Val(names, c.dtype))
+        ys_avals = avals[nk:]
+        ys_bufs = []
+        for a in ys_avals:
+            if a.dtype == np.bool_:
+                raise Unsupported("scan with boolean per-step outputs")
+            ys_bufs.append(w.fresh(f"np.empty({tuple(a.shape)}, np.{np.dtype(a.dtype).name})"))
+        i = w.name("i")
+        w.emit(f"for {i} in range({length}):")
+        w.indent += 1
+        w.scopes.append({})
+        outs = self.jaxpr(cj.jaxpr, cj.consts, list(consts) + carried)
+        lhs, rhs = [], []
+        for c, o in zip(carried, outs[:nk]):
+            lhs += list(c.names.reshape(-1))
+            rhs += list(self.scalars(o).reshape(-1))
+        if lhs:
+            w.emit(", ".join(lhs) + ", = " + ", ".join(rhs) + ",")
+        for buf, y in zip(ys_bufs, outs[nk:]):
+            ys = self.scalars(y)
+            for idx in np.ndindex(*ys.shape):
+                w.emit(f"{buf}[{', '.join((i, *map(str, idx)))}] = {ys[idx]}")
+        w.scopes.pop()
+        w.indent -= 1
+        result = list(carried)
+        for buf, a in zip(ys_bufs, ys_avals):
+            names = np.empty(a.shape, object)
+            for idx in np.ndindex(*a.shape):
+                names[idx] = w.fresh(f"{buf}[{', '.join(map(str, idx))}]")
+            result.append(_Val(names, a.dtype))
+        return result
+
+
+_PRELUDE = '''"""Generated by f1_env.util.jaxpr_numba from a traced JAX program."""
+# compiled against {versions}
+import numpy as np
+from f1_env.util._numba_ops import (
+    _sel, _fmax, _fmin, _fsign, _isign, _idiv, _irem, _f2i_int32, _bits_f2i, _bits_i2f,
+    _NAN32, _INF32,
+)
+'''
+
+
+class Program:
+    """A traced program's generated source and the constants it takes at run time."""
+
+    def __init__(self, source: str, n_args: int, p: np.ndarray, tables: list[np.ndarray]):
+        self.source, self.n_args, self.p, self.tables = source, n_args, p, tables
+
+    @property
+    def key(self) -> str:
+        return hashlib.sha256(self.source.encode()).hexdigest()[:24]
+
+
+def lower(fn: Callable, *args) -> Program:
+    """``fn`` traced at ``args`` (1-D float32 arrays) and written as Python source."""
+    closed = jax.make_jaxpr(fn)(*args)
+    comp = _Compiler()
+    w = comp.w
+    ins = []
+    for k, a in enumerate(args):
+        a = np.asarray(a)
+        if a.ndim != 1 or a.dtype != np.float32:
+            raise Unsupported(
+                f"argument {k}: a 1-D float32 array is needed, got {a.dtype}{a.shape}"
+            )
+        names = np.array([w.assign(f"x{k}[{j}]") for j in range(a.shape[0])], object)
+        ins.append(_Val(names, np.float32))
+    outs = comp.jaxpr(closed.jaxpr, closed.consts, ins)
+    if len(outs) != 1 or len(outs[0].shape) != 1:
+        raise Unsupported("the program must return one 1-D array")
+    out = outs[0]
+    names = comp.scalars(out)
+    dt = np.dtype(out.dtype).name
+    w.emit(f"out = np.empty({names.shape[0]}, np.{dt})")
+    for j, n in enumerate(names):
+        w.emit(f"out[{j}] = {n}")
+    w.emit("return out")
+    params = [f"x{k}" for k in range(len(args))] + ["P"] + [f"T{j}" for j in range(len(w.tables))]
+    src = (
+        _PRELUDE.format(versions=_versions())
+        + w.constants_source()
+        + f"\n\ndef kernel({', '.join(params)}):\n"
+        + "\n".join(w.lines)
+        + "\n"
+    )
+    p = np.concatenate(w.p_values) if w.p_values else np.zeros(1, np.float32)
+    return Program(src, len(args), p.astype(np.float32), w.tables)
+
+
+def _versions() -> str:
+    """What a cached kernel's machine code depends on besides its own source: Numba's
+    version and the source of the scalar operations it calls (so that a new version of
+    either compiles the kernel anew)."""
+    import numba
+
+    from f1_env.util import _numba_ops
+
+    ops = hashlib.sha256(Path(_numba_ops.__file__).read_bytes()).hexdigest()[:16]
+    return f"numba {numba.__version__}, _numba_ops {ops}"
+
+
+CACHE_ENV_VAR = "F1LAP_NUMBA_CACHE"
+
+
+def cache_folder() -> Path | None:
+    """Where compiled kernels are kept between processes: ``numba/`` in F1Lap's cache folder
+    (``$F1LAP_CACHE_DIR``, else ``~/.cache/f1lap``), or ``$F1LAP_NUMBA_CACHE``;
+    ``F1LAP_NUMBA_CACHE=off`` keeps them in memory only."""
+    value = os.environ.get(CACHE_ENV_VAR, "").strip()
+    if value.lower() in ("0", "off", "no", "false", "none"):
+        return None
+    if value:
+        return Path(value).expanduser()
+    root = os.environ.get("F1LAP_CACHE_DIR")
+    return (Path(root).expanduser() if root else Path.home() / ".cache" / "f1lap") / "numba"
+
+
+_KERNELS: dict[str, Callable] = {}
+
+
+def _load(program: Program, folder: Path | None):
+    """The module holding ``program``'s source: a file in ``folder`` (so that Numba caches
+    its machine code beside it), else built in memory."""
+    name = f"f1lap_kernel_{program.key}"
+    if folder is not None:
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            path = folder / f"{name}.py"
+            if not path.exists() or path.read_text() != program.source:
+                with replacing(path, ".py") as tmp:
+                    tmp.write_text(program.source)
+            spec = importlib.util.spec_from_file_location(name, path)
+            module = importlib.util.module_from_spec(spec)
+            sys.modules[name] = module  # Numba's cache finds the kernel's globals by name
+            spec.loader.exec_module(module)
+            return module, True
+        except OSError:
+            pass
+    module = types_mod.ModuleType(name)
+    exec(compile(program.source, f"<{name}>", "exec"), module.__dict__)
+    return module, False
+
+
+def kernel_of(program: Program) -> Callable:
+    """The compiled kernel of ``program``: ``kernel(*args, P, *tables) -> out``; compiled
+    once per source, kept in memory and (see :func:`cache_folder`) on disk."""
+    if program.key in _KERNELS:
+        return _KERNELS[program.key]
+    from numba import njit, types
+
+    module, on_disk = _load(program, cache_folder())
+    ro = types.Array(types.float32, 1, "C", readonly=True)
+    n_in = program.n_args + 1 + len(program.tables)
+    sig = types.Array(types.float32, 1, "C")(*([ro] * n_in))
+    kernel = njit(sig, error_model="numpy", nogil=True, cache=on_disk)(module.kernel)
+    _KERNELS[program.key] = kernel
+    return kernel
+
+
+def compile_numba(fn: Callable, *args) -> Callable:
+    """``fn`` (1-D float32 arrays -> one 1-D array) as one compiled function of the same
+    arrays, traced at ``args``' shapes. Raises :class:`Unsupported` for what it cannot
+    write."""
+    program = lower(fn, *args)
+    kernel = kernel_of(program)
+    consts = (program.p, *program.tables)
+
+    def call(*xs):
+        return kernel(*xs, *consts)
+
+    call.kernel, call.consts = kernel, consts
+    return call
