@@ -5,8 +5,10 @@
 
 Prints one table:
 
-* single-env ``env.step`` steps/s (random actions, reset when an episode ends) for F1Lap-v0,
-  F1Lap-v0 with its step as traced (without :mod:`f1_env.util.few_kernels`' rewrite),
+* single-env ``env.step`` steps/s (random actions, reset when an episode ends) for F1Lap-v0
+  (its step one Numba kernel compiled from the jaxpr, :mod:`f1_env.util.jaxpr_numba`),
+  F1Lap-v0 with ``step_backend="xla"`` (the step run by XLA), the same with its step as
+  traced (without :mod:`f1_env.util.few_kernels`' rewrite),
   ``Pendulum-v1`` and ``HalfCheetah-v5``, all made with ``gymnasium.make`` and stepped by the
   same loop, the best of three interleaved rounds each; target: F1Lap-v0 at least as fast as
   HalfCheetah-v5; F1Lap-v0 again with JAX's
@@ -109,9 +111,9 @@ def make_env(env_id: str) -> gym.Env:
     return env
 
 
-def single_env_rate(env_id: str, seconds: float, seed: int = 0) -> float:
+def single_env_rate(env_id: str, seconds: float, seed: int = 0, **kwargs) -> float:
     """env.step calls per second of one ``make_env(env_id)`` env, random actions."""
-    env = make_env(env_id)
+    env = make_env(env_id) if not kwargs else gym.make(env_id, **kwargs)
     env.action_space.seed(seed)
     actions = [env.action_space.sample() for _ in range(4096)]
     # Warm-up: the first F1Lap step compiles, and the first episode end compiles the eager
@@ -138,26 +140,33 @@ def single_env_rate(env_id: str, seconds: float, seed: int = 0) -> float:
     return rate
 
 
-AS_TRACED = "F1Lap-v0, its step as traced (no few_kernels)"
+XLA_STEP = "F1Lap-v0, step_backend='xla'"
+AS_TRACED = "F1Lap-v0, step_backend='xla', its step as traced (no few_kernels)"
+
+
+def xla_single_env_rate(seconds: float) -> float:
+    """``single_env_rate("F1Lap-v0")`` with its step run by XLA (the few-kernels program)
+    instead of the default Numba kernel (:mod:`f1_env.util.jaxpr_numba`)."""
+    return single_env_rate("F1Lap-v0", seconds, step_backend="xla")
 
 
 def as_traced_single_env_rate(seconds: float) -> float:
-    """``single_env_rate("F1Lap-v0")`` with the env's jitted step built from the program as
+    """``xla_single_env_rate`` with the env's jitted step built from the program as
     traced, without :func:`f1_env.util.few_kernels.few_kernels`: what the rewrite gains."""
     rewrite, gym_env.few_kernels = gym_env.few_kernels, lambda fn: fn
     try:
-        return single_env_rate("F1Lap-v0", seconds)
+        return xla_single_env_rate(seconds)
     finally:
         gym_env.few_kernels = rewrite
 
 
 def async_single_env_rate(seconds: float) -> float:
-    """``single_env_rate("F1Lap-v0")`` in a child interpreter with JAX's asynchronous CPU
+    """``xla_single_env_rate`` in a child interpreter with JAX's asynchronous CPU
     dispatch kept (``F1LAP_CPU_ASYNC_DISPATCH=1``; :mod:`f1_env.util.jax_runtime`): the mode
     is fixed when JAX starts, so it needs a process of its own."""
     code = (
         "import sys; sys.path.insert(0, sys.argv[1]); import throughput; "
-        "print(throughput.single_env_rate('F1Lap-v0', float(sys.argv[2])))"
+        "print(throughput.xla_single_env_rate(float(sys.argv[2])))"
     )
     out = subprocess.run(
         [sys.executable, "-c", code, str(Path(__file__).parent), str(seconds)],
@@ -294,11 +303,13 @@ def main(argv=None) -> None:
     # The single envs in interleaved rounds, the best round of each: the machine's load
     # changes over a run and each env sees the same spread of it.
     single: dict[str, float] = {}
-    names = ("F1Lap-v0", AS_TRACED, "Pendulum-v1", SINGLE_TARGET_ENV)
+    names = ("F1Lap-v0", XLA_STEP, AS_TRACED, "Pendulum-v1", SINGLE_TARGET_ENV)
     for _ in range(budget.single_rounds):
         for name in names:
             if name == AS_TRACED:
                 rate = as_traced_single_env_rate(budget.single_s)
+            elif name == XLA_STEP:
+                rate = xla_single_env_rate(budget.single_s)
             else:
                 rate = single_env_rate(name, budget.single_s)
             single[name] = max(single.get(name, 0.0), rate)
@@ -306,7 +317,9 @@ def main(argv=None) -> None:
         rows.append((f"single env  {name}  env.step/s", fmt(single[name]), "", ""))
         print(f"  {rows[-1][0]}: {rows[-1][1]}", flush=True)
     rate = async_single_env_rate(budget.single_s)
-    rows.append(("single env  F1Lap-v0, JAX's async CPU dispatch  env.step/s", fmt(rate), "", ""))
+    rows.append(
+        ("single env  F1Lap-v0 (xla), JAX's async CPU dispatch  env.step/s", fmt(rate), "", "")
+    )
     print(f"  {rows[-1][0]}: {rows[-1][1]}", flush=True)
     floor = floor_rate(budget.single_s)
     rows.append(("trivial jitted call (the per-call floor)  calls/s", fmt(floor), "", ""))

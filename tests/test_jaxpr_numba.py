@@ -173,7 +173,9 @@ def test_kernels_are_kept_on_disk(tmp_path, monkeypatch):
     program = jaxpr_numba.lower(lambda v: v * 3.0 + 0.125, x)
     jaxpr_numba._KERNELS.pop(program.key, None)
     kernel = jaxpr_numba.kernel_of(program)
-    np.testing.assert_array_equal(kernel(x, program.p), x * np.float32(3.0) + np.float32(0.125))
+    np.testing.assert_array_equal(
+        kernel(x, *program.constants), x * np.float32(3.0) + np.float32(0.125)
+    )
     assert (tmp_path / f"f1lap_kernel_{program.key}.py").read_text() == program.source
     assert list((tmp_path / "__pycache__").glob(f"f1lap_kernel_{program.key}*.nbi"))
 

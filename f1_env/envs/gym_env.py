@@ -482,6 +482,13 @@ class F1LapEnv(gym.Env):
     * ``crash_forfeit``: ``"to_go"``, ``"gain"`` or ``"none"`` (see Rewards).
     * ``render_mode``: ``"rgb_array"`` (MuJoCo chase camera, 640x480) or None;
       ``metadata["render_fps"]`` is ``control_hz``, so recorded frames play in real time.
+    * ``step_backend``: what runs the step. ``"auto"`` (default): one machine-code function
+      compiled by Numba from the step's jaxpr (:mod:`f1_env.util.jaxpr_numba`; about 7x
+      XLA's step here), or XLA where that cannot be written (a pool of tracks, an operation
+      it does not know). ``"numba"`` requires the Numba kernel, ``"xla"`` keeps XLA's.
+      ``env.unwrapped.step_backend`` says which one runs. Both run the same JAX program and
+      agree to float32 rounding; the first env of a track and car compiles its kernel in
+      about 20-40 s, kept on disk for later processes (``F1LAP_NUMBA_CACHE``).
 
     Gymnasium 1.x has no plugin entry points: ``gymnasium.make("F1Lap-v0")`` needs
     ``import f1_env`` first, and tools that take only an env id can pass the module-prefixed id

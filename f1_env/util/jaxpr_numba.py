@@ -85,6 +85,8 @@ class _Writer:
         self.tables: list[np.ndarray] = []
         self.p_values: list[np.ndarray] = []
         self.p_size = 0
+        self._slots: dict[tuple, str] = {}  # a literal's dtype and bits -> where it is read
+        self.q_values: list[np.ndarray] = []
         self._ids = itertools.count()
         self.indent = 1
         self.scopes: list[dict[str, str]] = [{}]  # expression -> variable, per loop body
@@ -138,6 +140,22 @@ class _Writer:
         flat = [self.constant(x, value.dtype) for x in value.reshape(-1)]
         names = np.array(flat, dtype=object).reshape(value.shape)
         return _Val(names, value.dtype)
+
+    def parameter(self, value: np.ndarray) -> _Val:
+        """A float32 or int32 literal of the program, read at run time from ``P`` or ``Q``:
+        the car's, the track's and the env's numbers are literals of the traced step, and
+        kept out of the source they let one compiled kernel serve every car, track and
+        option of the same program."""
+        key = (value.dtype.str, value.tobytes())
+        if key not in self._slots:
+            if value.dtype == np.float32:
+                self._slots[key] = f"P[{self.p_size}]"
+                self.p_values.append(value.reshape(1))
+                self.p_size += 1
+            else:
+                self._slots[key] = f"Q[{len(self.q_values)}]"
+                self.q_values.append(value.reshape(1))
+        return _Val(np.array(self.assign(self._slots[key]), object), value.dtype)
 
     def runtime(self, value: np.ndarray) -> _Val:
         """A constant array of the program, passed at run time: an array of over ``BIG``
@@ -344,7 +362,10 @@ class _Compiler:
     # -- values
     def read(self, env, v) -> _Val:
         if isinstance(v, jcore.Literal):
-            return self.w.const(np.asarray(v.val, dtype=v.aval.dtype))
+            value = np.asarray(v.val, dtype=v.aval.dtype)
+            if value.dtype in (np.float32, np.int32) and value.shape == ():
+                return self.w.parameter(value)
+            return self.w.const(value)
         return env[v]
 
     def scalars(self, val: _Val) -> np.ndarray:
@@ -660,8 +681,13 @@ from f1_env.util._numba_ops import (
 class Program:
     """A traced program's generated source and the constants it takes at run time."""
 
-    def __init__(self, source: str, n_args: int, p: np.ndarray, tables: list[np.ndarray]):
-        self.source, self.n_args, self.p, self.tables = source, n_args, p, tables
+    def __init__(self, source, n_args, p: np.ndarray, q: np.ndarray, tables: list[np.ndarray]):
+        self.source, self.n_args, self.p, self.q, self.tables = source, n_args, p, q, tables
+
+    @property
+    def constants(self) -> tuple[np.ndarray, ...]:
+        """The kernel's arguments after the program's own: ``P``, ``Q`` and the tables."""
+        return (self.p, self.q, *self.tables)
 
     @property
     def key(self) -> str:
@@ -692,7 +718,8 @@ def lower(fn: Callable, *args) -> Program:
     for j, n in enumerate(names):
         w.emit(f"out[{j}] = {n}")
     w.emit("return out")
-    params = [f"x{k}" for k in range(len(args))] + ["P"] + [f"T{j}" for j in range(len(w.tables))]
+    params = [f"x{k}" for k in range(len(args))] + ["P", "Q"]
+    params += [f"T{j}" for j in range(len(w.tables))]
     src = (
         _PRELUDE.format(versions=_versions())
         + w.constants_source()
@@ -701,7 +728,8 @@ def lower(fn: Callable, *args) -> Program:
         + "\n"
     )
     p = np.concatenate(w.p_values) if w.p_values else np.zeros(1, np.float32)
-    return Program(src, len(args), p.astype(np.float32), w.tables)
+    q = np.concatenate(w.q_values) if w.q_values else np.zeros(1, np.int32)
+    return Program(src, len(args), p.astype(np.float32), q.astype(np.int32), w.tables)
 
 
 def _versions() -> str:
@@ -759,7 +787,7 @@ def _load(program: Program, folder: Path | None):
 
 
 def kernel_of(program: Program) -> Callable:
-    """The compiled kernel of ``program``: ``kernel(*args, P, *tables) -> out``; compiled
+    """The compiled kernel of ``program``: ``kernel(*args, P, Q, *tables) -> out``; compiled
     once per source, kept in memory and (see :func:`cache_folder`) on disk."""
     if program.key in _KERNELS:
         return _KERNELS[program.key]
@@ -767,8 +795,9 @@ def kernel_of(program: Program) -> Callable:
 
     module, on_disk = _load(program, cache_folder())
     ro = types.Array(types.float32, 1, "C", readonly=True)
-    n_in = program.n_args + 1 + len(program.tables)
-    sig = types.Array(types.float32, 1, "C")(*([ro] * n_in))
+    ro_int = types.Array(types.int32, 1, "C", readonly=True)
+    ins = [ro] * (program.n_args + 1) + [ro_int] + [ro] * len(program.tables)
+    sig = types.Array(types.float32, 1, "C")(*ins)
     kernel = njit(sig, error_model="numpy", nogil=True, cache=on_disk)(module.kernel)
     _KERNELS[program.key] = kernel
     return kernel
@@ -780,7 +809,7 @@ def compile_numba(fn: Callable, *args) -> Callable:
     write."""
     program = lower(fn, *args)
     kernel = kernel_of(program)
-    consts = (program.p, *program.tables)
+    consts = program.constants
 
     def call(*xs):
         return kernel(*xs, *consts)
