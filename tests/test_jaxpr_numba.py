@@ -224,3 +224,17 @@ def test_step_backend_is_checked():
         gymnasium.make("F1Lap-v0", step_backend="cuda")
     with pytest.raises(ValueError, match="pool of tracks"):
         gymnasium.make("F1Lap-v0", track="random", track_pool=2, step_backend="numba")
+
+
+def test_auto_falls_back_to_xla_when_numba_cannot_compile(monkeypatch):
+    from numba.core.errors import TypingError
+
+    def refuse(program):
+        raise TypingError("refused for the test")
+
+    monkeypatch.setattr(jaxpr_numba, "kernel_of", refuse)
+    with pytest.warns(UserWarning, match="stepping with XLA"):
+        env = gymnasium.make("F1Lap-v0").unwrapped
+    assert env.step_backend == "xla"
+    with pytest.raises(TypingError):
+        gymnasium.make("F1Lap-v0", step_backend="numba")

@@ -342,6 +342,15 @@ def _numba_step(env_params, flat: _Flat, required: bool):
     except NotImplementedError:
         if required:
             raise
+    except Exception as err:  # Numba could not compile what was written: keep XLA's step
+        from numba.core.errors import NumbaError
+
+        if required or not isinstance(err, NumbaError):
+            raise
+        gym.logger.warn(
+            f"step_backend='auto': the Numba kernel did not compile ({type(err).__name__}); "
+            "stepping with XLA"
+        )
     return None
 
 
