@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 from pathlib import Path
 from typing import Any
 
@@ -12,14 +11,13 @@ import numpy as np
 
 from f1_env.ocp.model import CACHE_VERSION
 from f1_env.ocp.result import OptimalLap
+from f1_env.util import jax_cache
 from f1_env.util.atomic import replacing
 
 
 def cache_dir() -> Path:
     """Where OCP results are cached: ``$F1LAP_CACHE_DIR/optimal`` or ``~/.cache/f1lap/optimal``."""
-    root = os.environ.get("F1LAP_CACHE_DIR")
-    base = Path(root) if root else Path.home() / ".cache" / "f1lap"
-    return base / "optimal"
+    return jax_cache.cache_root() / "optimal"
 
 
 def cache_key(track, params, options) -> str:

@@ -24,9 +24,15 @@ MAX_SIZE_BYTES = 2 * 1024**3
 MIN_COMPILE_S = 0.5  # programs that compile faster than this are not worth a file
 
 
-def default_folder() -> Path:
+def cache_root() -> Path:
+    """F1Lap's cache folder: ``$F1LAP_CACHE_DIR``, else ``~/.cache/f1lap`` (the JAX programs,
+    the optimal laps and the Numba kernels each keep a folder in it)."""
     root = os.environ.get("F1LAP_CACHE_DIR")
-    return (Path(root).expanduser() if root else Path.home() / ".cache" / "f1lap") / "jax"
+    return Path(root).expanduser() if root else Path.home() / ".cache" / "f1lap"
+
+
+def default_folder() -> Path:
+    return cache_root() / "jax"
 
 
 def enable() -> Path | None:

@@ -39,6 +39,7 @@ import jax
 import numpy as np
 from jax.extend import core as jcore
 
+from f1_env.util import jax_cache
 from f1_env.util.atomic import replacing
 
 BIG = 64  # an array with more elements than this stays an array (a lookup table), not scalars
@@ -319,10 +320,6 @@ def _fold_min(a, b):
     return a if np.signbit(a) else b
 
 
-def _fold_convert(a):
-    return a  # the caller casts to the output dtype; float -> int is not folded
-
-
 # Operations evaluated while writing when all their operands are constants: NumPy's scalar
 # arithmetic on the same dtypes is the same IEEE arithmetic. The cast to the output dtype
 # follows in Writer.constant. None: not folded.
@@ -438,9 +435,6 @@ class _Compiler:
         return self._same(ins, self.scalars(ins[0]).reshape(-1), avals[0])
 
     p_squeeze = p_reshape
-
-    def p_expand_dims(self, ins, p, avals):
-        return self.p_reshape(ins, p, avals)
 
     def p_broadcast_in_dim(self, ins, p, avals):
         x = self.scalars(ins[0])
@@ -752,12 +746,11 @@ def cache_folder() -> Path | None:
     (``$F1LAP_CACHE_DIR``, else ``~/.cache/f1lap``), or ``$F1LAP_NUMBA_CACHE``;
     ``F1LAP_NUMBA_CACHE=off`` keeps them in memory only."""
     value = os.environ.get(CACHE_ENV_VAR, "").strip()
-    if value.lower() in ("0", "off", "no", "false", "none"):
+    if value.lower() in jax_cache.OFF:
         return None
     if value:
         return Path(value).expanduser()
-    root = os.environ.get("F1LAP_CACHE_DIR")
-    return (Path(root).expanduser() if root else Path.home() / ".cache" / "f1lap") / "numba"
+    return jax_cache.cache_root() / "numba"
 
 
 _KERNELS: dict[str, Callable] = {}
