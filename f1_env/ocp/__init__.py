@@ -47,8 +47,8 @@ copy of it) and ``s_dot = (vx cos xi - vy sin xi) / (1 - n kappa)`` its first co
   speed, an upshift near top speed, where the car gains speed slowly) may still make the
   shift in one round and not the next, or tens of metres apart, for a change of its speed the
   mesh does not resolve: its schedule counts as its own when it lies, point by point and
-  within the same tolerance along the track, between the schedules of the lap's speeds 0.5 %
-  lower and 0.5 % higher (:func:`.gears.within_shift_speeds`), and
+  within the same tolerance along the track, between the schedules of the lap's speeds 1 %
+  lower and 1 % higher (:func:`.gears.within_shift_speeds`), and
   ``options["gear_shift_speed_grazed"]`` says so. On a mesh of more than 400
   intervals the solve starts from the lap on a mesh twice as coarse, with its gear schedule
   (mesh continuation), and IPOPT's barrier starts small (``mu_init`` 1e-3) so as not to push

@@ -85,8 +85,12 @@ def same_shifts(a, b, s_points, tolerance_m: float = SHIFT_TOLERANCE_M) -> bool:
 # A lap that grazes a shift speed (a top speed at an upshift speed, an apex at a downshift
 # speed, an upshift near top speed, where the car gains speed slowly) shifts there or not, or
 # metres apart, for a change of its speed smaller than the mesh resolves: within this
-# fraction of its speed the schedule is the lap's own (within_shift_speeds).
-SHIFT_SPEED_TOLERANCE = 0.005
+# fraction of its speed the schedule is the lap's own (within_shift_speeds). 1 % is 118 rpm
+# at the 2022 car's 11 800 rpm upshift. Its upshift to 8th, at 288 km/h, lands where the
+# ICE gives 7 % less power, and the car gains 0.1 km/h in 3 m there: a lap that holds 7th
+# past the shift speed is faster and implies an upshift 60-100 m sooner, whose lap is slower
+# and implies the later one again (Montreal, Nurburgring: 7th held to 0.7 % above it).
+SHIFT_SPEED_TOLERANCE = 0.01
 
 
 def within_shift_speeds(

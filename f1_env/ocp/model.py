@@ -15,7 +15,7 @@ from f1_env.track import data as trackdata
 from f1_env.track.data import TrackData
 
 MODELS = ("axle", "point_mass")
-CACHE_VERSION = {"axle": 13, "point_mass": 8}  # bump when a formulation changes
+CACHE_VERSION = {"axle": 14, "point_mass": 8}  # bump when a formulation changes
 # Default mesh spacing [m] per model: the point mass's controls are piecewise constant (its
 # lap time converges to first order in the spacing), so it needs a finer mesh than the axle
 # model (whose pedals and steer are states) to be within 0.1 % of the mesh halved.

@@ -548,8 +548,8 @@ def _solve(track, params, options, max_cpu_time_s, verbose, extra_ipopt, coarse=
                 # more than the tolerance, or make it in one round and not the next, for a
                 # change of its speed the mesh does not resolve (the 2022 car at Suzuka and
                 # Sakhir: a short burst into 8th; the upshift to 8th near top speed, moving
-                # 40 m; a downshift at an apex at its shift speed, 60 m). Within half a per cent
-                # of the lap's speeds, the schedule is still its own.
+                # 40 m; a downshift at an apex at its shift speed, 60 m). Within 1 % of the
+                # lap's speeds (SHIFT_SPEED_TOLERANCE), the schedule is still its own.
                 if schedule is not None and model == "axle":
                     grazed = within_shift_speeds(
                         schedule[0], s_nodes, t_nodes, speed_nodes, gear0, p64, s_stage, tolerance
@@ -650,6 +650,8 @@ def _solve(track, params, options, max_cpu_time_s, verbose, extra_ipopt, coarse=
             options,
             gear_schedule_consistent=bool(consistent and converged),
             gear_shift_speed_grazed=bool(grazed and converged),
+            # the lap of each gear schedule's solve, converged or not [s]
+            gear_round_laps_s=[round(float(t[-1]), 6) for t, _ in traces],
         ),
     )
 

@@ -93,11 +93,12 @@ def _quali(downforce_area_m2, drag_area_m2):
     )
 
 
-# The drag areas are the one fitted figure: the sources' 1.45 m² (medium) and 1.20 m² (low)
-# times 1.27, which brings the medium car's top speed to the two 2022 pole laps' published
-# speed-trap speeds (Bahrain, COTA; docs/quali_car.md, "Top speed against the speed traps").
+# The drag areas are the one fitted figure: the sources' 1.45 m² (medium) times 1.27, which
+# brings the medium car's top speed to the two 2022 pole laps' published speed-trap speeds
+# (Bahrain, COTA; docs/quali_car.md, "Top speed against the speed traps"). The low set-up has
+# 0.80 of the medium's downforce and 0.75 of its drag (Harlow's Monza ratios, the same doc).
 PRESETS = {
     "f1_2022_quali": lambda: _quali(downforce_area_m2=5.0, drag_area_m2=1.84),
-    "f1_2022_quali_low": lambda: _quali(downforce_area_m2=4.0, drag_area_m2=1.52),
+    "f1_2022_quali_low": lambda: _quali(downforce_area_m2=4.0, drag_area_m2=1.38),
 }
 """Name -> a function building the parameter set."""
