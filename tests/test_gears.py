@@ -54,7 +54,7 @@ def lap_and_schedule(kind, miss):
         other = [(0, 70.0), (500, DOWN[2] * (1 - miss)), (1000, 70.0)]
     else:
         gear0 = 5
-        lap = [(0, 100.0), (2000, UP[5] * 1.01), (2500, UP[5] * 1.01)]
+        lap = [(0, 100.0), (2000, UP[5] * 1.02), (2500, UP[5] * 1.02)]
         other = [(s, v * (1 - miss)) for s, v in lap]
     s, t, v = trace(lap)
     schedule = gears.gear_schedule(*trace(other), gear0, PARAMS)[0]
@@ -81,8 +81,10 @@ def test_a_schedule_whose_shift_the_lap_grazes_is_the_laps_own(kind):
 
 @pytest.mark.parametrize("kind", KINDS)
 def test_a_schedule_whose_shift_the_lap_misses_by_more_is_not(kind):
-    (s, t, v), gear0, schedule = lap_and_schedule(kind, miss=0.02)
+    miss = 4.0 * gears.SHIFT_SPEED_TOLERANCE
+    (s, t, v), gear0, schedule = lap_and_schedule(kind, miss=miss)
     points = stage_s(s)
     assert not gears.within_shift_speeds(schedule, s, t, v, gear0, PARAMS, points)
     # ... unless the tolerance allows for the miss
-    assert gears.within_shift_speeds(schedule, s, t, v, gear0, PARAMS, points, speed_tolerance=0.03)
+    wide = 1.5 * miss
+    assert gears.within_shift_speeds(schedule, s, t, v, gear0, PARAMS, points, speed_tolerance=wide)
