@@ -7,6 +7,7 @@ lap's convergence on every built-in real circuit.
     python benchmarks/real_circuits.py --no-cache     # solve again
     python benchmarks/real_circuits.py --tyres        # QSS reference, load-sensitive tyres
     python benchmarks/real_circuits.py --edge-margin -0.6  # the track-limits rule's width
+    python benchmarks/real_circuits.py --track sochi --max-slip-ratio 0.2  # slip bound
 
 **Validation** (default): on each 2022 circuit whose surveyed layout is the one raced and whose
 qualifying was dry (``f1_env.track.calendar``, ``comparable``), the preset of its set-up
@@ -68,7 +69,18 @@ def main(argv=None) -> int:
         metavar="M",
         help="optimal laps with the car's centre M m inside the edges (default: half its width)",
     )
+    p.add_argument(
+        "--max-slip-ratio",
+        type=float,
+        default=None,
+        metavar="K",
+        help="optimal laps with the rear wheel's slip ratio bounded by K (ocp.min_time_lap)",
+    )
     a = p.parse_args(argv)
+    if a.max_slip_ratio is not None and not 0.0 < a.max_slip_ratio <= 1.0:
+        p.error(f"--max-slip-ratio {a.max_slip_ratio}: must be in (0, 1]")
+    global _SLIP
+    _SLIP = a.max_slip_ratio
     for name in a.track:
         if name not in tracks.circuit_names():
             p.error(f"--track {name!r}: not a built-in real circuit ({tracks.circuit_names()})")
@@ -98,9 +110,14 @@ def main(argv=None) -> int:
     return 1 if failed else 0
 
 
+_SLIP = None  # --max-slip-ratio
+
+
 def _solve(track, params, cache, edge_margin_m=None):
     t0 = time.perf_counter()
     margin = {} if edge_margin_m is None else dict(edge_margin_m=edge_margin_m)
+    if _SLIP is not None:
+        margin["max_slip_ratio"] = _SLIP
     lap = optimal.min_time_lap(track, params, cache=cache, **margin)
     return lap, time.perf_counter() - t0
 

@@ -269,9 +269,32 @@ def test_parameters_outside_physical_ranges_are_rejected():
         (dict(edge_margin_m=-1.5), "edge_margin_m"),
         (dict(edge_margin_m=float("nan")), "edge_margin_m"),
         (dict(start_speed_mps=500.0), "start_speed_mps"),
+        (dict(max_slip_ratio=0.0), "max_slip_ratio"),
+        (dict(max_slip_ratio=float("nan")), "max_slip_ratio"),
+        (dict(max_slip_ratio=True), "max_slip_ratio"),
+        (dict(max_slip_ratio=0.2, model="point_mass"), "no wheels"),
     ):
         with pytest.raises(ValueError, match=match):
             optimal.min_time_lap(tracks.get("seed_sector"), cache=False, **kwargs)
+
+
+def test_the_slip_bound_is_the_rear_wheels_slip_ratio_against_the_bound():
+    """The path constraint of ``max_slip_ratio``: ``(slip / bound)^2 - 1`` with the slip ratio
+    of eq. (2), ``(omega r - vx) / vx``; a wheel 30 % faster than the road against a bound of
+    0.2 gives 1.25, one turning with it -1."""
+    params = VehicleParams()
+    td = TrackData.from_track(tracks.get("seed_sector"), jnp.float32)
+    r = params.powertrain.wheel_radius_m
+    y = jnp.zeros(10).at[2].set(60.0).at[5].set(1.3 * 60.0 / r)
+    u = jnp.zeros(3)
+    args = (y, u, 100.0, 3, 0.0, 1e-4, params, td)
+    plain = ocp_nlp._point_outputs("axle", *args)
+    spinning = ocp_nlp._point_outputs("axle", *args, slip_max=0.2)
+    assert spinning.shape[0] == plain.shape[0] + 1
+    np.testing.assert_array_equal(spinning[:-1], plain)
+    assert float(spinning[-1]) == pytest.approx(0.3**2 / 0.2**2 - 1.0, rel=1e-3)
+    rolling = ocp_nlp._point_outputs("axle", y.at[5].set(60.0 / r), *args[1:], slip_max=0.2)
+    assert float(rolling[-1]) == pytest.approx(-1.0, abs=1e-6)
 
 
 def test_a_track_narrower_than_the_car_is_rejected():

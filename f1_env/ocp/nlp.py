@@ -85,9 +85,11 @@ def ellipse_utilisation(y, s_m, gear, in_shift, params: VehicleParams, td: Track
     return jnp.stack([front, rear])
 
 
-def _point_outputs(model, y, u, s, gear, shift, margin, params, td):
+def _point_outputs(model, y, u, s, gear, shift, margin, params, td, slip_max=None):
     """Per collocation point: ``[dy/ds (ny), 1/s_dot, path constraints (nc)]``, then with an
-    MGU-K (a fourth control) its energy per metre [MJ/m] (integrated: the lap's energy)."""
+    MGU-K (a fourth control) its energy per metre [MJ/m] (integrated: the lap's energy).
+    With ``slip_max`` the axle model's last path constraint bounds the rear wheel's slip
+    ratio, ``|slip| <= slip_max``."""
     if model == "axle":
         f, s_dot = spatial_derivatives(y, u, s, gear, shift, params, td)
         deploy = u[3] if u.shape[0] > 3 else None
@@ -99,6 +101,11 @@ def _point_outputs(model, y, u, s, gear, shift, margin, params, td):
         cut_rpm = pt.rev_limit_rpm + pt.rev_limit_band_rpm - REV_MARGIN_RPM
         revs = (ptm.engine_rpm(y[5], gear, pt) - cut_rpm) / 1000.0
         parts = [f, (1.0 / s_dot)[None], demand, revs[None]]
+        if slip_max is not None:  # the rear wheel's slip ratio, as the tyre sees it
+            vx = y[2]
+            vx_den = jnp.sqrt(vx * vx + dynamics.V_LOW_MPS * dynamics.V_LOW_MPS)
+            slip = (y[5] * pt.wheel_radius_m - vx) / vx_den
+            parts.append(((slip / slip_max) ** 2 - 1.0)[None])
         if deploy is not None:
             parts.append((store_power_w(y, u, gear, shift, params) * 1e-6 / s_dot)[None])
         return jnp.concatenate(parts)
@@ -112,7 +119,16 @@ def _make_kernels(model):
 
     def out(v, d, params, td):
         return _point_outputs(
-            model, v[:ny], v[ny:], d["s"], d["gear"], d["shift"], d["margin"], params, td
+            model,
+            v[:ny],
+            v[ny:],
+            d["s"],
+            d["gear"],
+            d["shift"],
+            d["margin"],
+            params,
+            td,
+            d.get("slip_max"),  # a key of the points' data only with the bound
         )
 
     batched = lambda fn: jax.jit(jax.vmap(fn, in_axes=(0, 0, None, None)))
@@ -156,6 +172,7 @@ class Problem:
         reg,
         grip_margin=GRIP_MARGIN,
         energy_limit=False,
+        max_slip_ratio=None,
     ):
         self.model, self.layout = model, layout
         # With an MGU-K: one more output per point (its energy per metre), whose integral over
@@ -178,6 +195,8 @@ class Problem:
             shift=padded(shift),
             margin=np.full(n_pts + pad, float(grip_margin)),
         )
+        if max_slip_ratio is not None:  # one more path constraint per point (layout.nc)
+            self.pts["slip_max"] = np.full(n_pts + pad, float(max_slip_ratio))
         self.kernels = _kernels(model)
         self.sc_v = np.concatenate([self.ys, self.us])  # scale of a point's (y, u)
         self.no = ly.ny + 1 + ly.nc + self.ni

@@ -320,6 +320,7 @@ def min_time_lap(
     verbose: bool = False,
     ipopt_options: dict | None = None,
     continuation: bool = True,
+    max_slip_ratio: float | None = None,
 ) -> OptimalLap:
     """Minimum-time lap of ``params`` (default car) on ``track`` from the environment's start.
 
@@ -351,6 +352,11 @@ def min_time_lap(
         most that many) and start from its lap and its gear schedule instead of the QSS
         reference's: on a real circuit a 5 m mesh then needs a few dozen iterations instead of
         hundreds.
+      max_slip_ratio: bounds the rear wheel's slip ratio, ``|slip| <= max_slip_ratio`` at every
+        collocation point (axle model; a path constraint); ``None`` (the default): no bound.
+        Past the tyre's peak slip (0.10 for both cars) the wheel's speed is barely tied to its
+        force, and an iterate can spin the wheels in a braking zone on full throttle against
+        the brake: Sochi, whose solves fail without it, converges with both cars at 0.2.
 
     Returns:
       :class:`OptimalLap`; ``converged=False`` (and ``lap_time_s=None``) with IPOPT's status
@@ -370,6 +376,14 @@ def min_time_lap(
     _check_inputs(track, params, model, ds_m, edge_margin_m, start_speed_mps)
     if not (isinstance(grip_margin, (int, float)) and 0.0 < grip_margin < 0.5):
         raise ValueError(f"grip_margin = {grip_margin!r}: must be in (0, 0.5)")
+    if max_slip_ratio is not None and not (
+        isinstance(max_slip_ratio, (int, float))
+        and not isinstance(max_slip_ratio, bool)
+        and 0.0 < max_slip_ratio <= 1.0
+    ):
+        raise ValueError(f"max_slip_ratio = {max_slip_ratio!r}: must be None or in (0, 1]")
+    if max_slip_ratio is not None and model != "axle":
+        raise ValueError(f"max_slip_ratio: the {model!r} model has no wheels; use model='axle'")
     options = dict(
         model=model,
         ds_m=float(ds_m),
@@ -381,6 +395,8 @@ def min_time_lap(
         tol=float(tol),
         continuation=bool(continuation),
     )
+    if max_slip_ratio is not None:  # absent without a bound: those laps keep their cache keys
+        options["max_slip_ratio"] = float(max_slip_ratio)
     folder = None if cache is False else (cache_dir() if cache is True else Path(cache))
     key = cache_key(track, params, options)
     if folder is not None:
@@ -405,6 +421,7 @@ def min_time_lap(
             cache=cache,
             verbose=verbose,
             ipopt_options=ipopt_options,
+            max_slip_ratio=max_slip_ratio,
         )
         if not coarse.converged:
             coarse = None  # start from the QSS reference after all
@@ -449,7 +466,8 @@ def _solve(track, params, options, max_cpu_time_s, verbose, extra_ipopt, coarse=
     ny = b["ny"]
     nu = b["u_scale"].size
     # point mass: friction circle, engine force; axle: the friction ellipse per axle, the revs
-    nc = 3 if model == "axle" else 2
+    slip_max = options.get("max_slip_ratio")
+    nc = (3 if slip_max is None else 4) if model == "axle" else 2
     layout = Layout(ny=ny, nu=nu, nc=nc, n_int=n_int)
     s_stage = s_nodes[:-1, None] + RADAU_C[None, :] * h  # (n_int, 2)
 
@@ -579,6 +597,7 @@ def _solve(track, params, options, max_cpu_time_s, verbose, extra_ipopt, coarse=
                 reg,
                 options["grip_margin"],
                 energy_limit=deploy,
+                max_slip_ratio=slip_max,
             )
             pbar.set_postfix_str(f"gear schedule {k + 1}/{rounds}")
             z_s, lam_next, stats, elapsed, lam_x_next = solve_nlp(
