@@ -79,8 +79,6 @@ def main(argv=None) -> int:
     a = p.parse_args(argv)
     if a.max_slip_ratio is not None and not 0.0 < a.max_slip_ratio <= 1.0:
         p.error(f"--max-slip-ratio {a.max_slip_ratio}: must be in (0, 1]")
-    global _SLIP
-    _SLIP = a.max_slip_ratio
     for name in a.track:
         if name not in tracks.circuit_names():
             p.error(f"--track {name!r}: not a built-in real circuit ({tracks.circuit_names()})")
@@ -90,7 +88,7 @@ def main(argv=None) -> int:
         print(_tyre_table([n for n in chosen if n in CONDITIONS_2022]))
         return 0
     rows = [
-        _validation_row(n, cache, not a.no_driver, a.edge_margin)
+        _validation_row(n, cache, not a.no_driver, a.edge_margin, a.max_slip_ratio)
         for n in chosen
         if n in CONDITIONS_2022
     ]
@@ -98,7 +96,11 @@ def main(argv=None) -> int:
     record = {"validation": rows}
     if a.all or (a.track and any(n not in CONDITIONS_2022 for n in a.track)):
         names = a.track or tracks.circuit_names()
-        conv = [_convergence_row(n, car, cache) for n in names for car in ("2022", "default")]
+        conv = [
+            _convergence_row(n, car, cache, a.max_slip_ratio)
+            for n in names
+            for car in ("2022", "default")
+        ]
         text.append(_convergence_table(conv))
         record["convergence"] = conv
     print("\n\n".join(text))
@@ -110,23 +112,18 @@ def main(argv=None) -> int:
     return 1 if failed else 0
 
 
-_SLIP = None  # --max-slip-ratio
-
-
-def _solve(track, params, cache, edge_margin_m=None):
+def _solve(track, params, cache, edge_margin_m=None, max_slip_ratio=None):
     t0 = time.perf_counter()
     margin = {} if edge_margin_m is None else dict(edge_margin_m=edge_margin_m)
-    if _SLIP is not None:
-        margin["max_slip_ratio"] = _SLIP
-    lap = optimal.min_time_lap(track, params, cache=cache, **margin)
+    lap = optimal.min_time_lap(track, params, cache=cache, max_slip_ratio=max_slip_ratio, **margin)
     return lap, time.perf_counter() - t0
 
 
-def _validation_row(name, cache, driver, edge_margin_m=None):
+def _validation_row(name, cache, driver, edge_margin_m=None, max_slip_ratio=None):
     cond = CONDITIONS_2022[name]
     params = VehicleParams.preset(cond.preset)
     track = tracks.get(name, conditions="2022")
-    lap, wall = _solve(track, params, cache, edge_margin_m)
+    lap, wall = _solve(track, params, cache, edge_margin_m, max_slip_ratio)
     ref = float(qss.speed_profile(track, params).lap_time_s)
     drv = None
     if driver:
@@ -291,14 +288,14 @@ def _left_out():
     return "\n".join(lines)
 
 
-def _convergence_row(name, car, cache):
+def _convergence_row(name, car, cache, max_slip_ratio=None):
     if car == "2022":
         cond = CONDITIONS_2022.get(name)
         params = VehicleParams.preset(cond.preset if cond else "f1_2022_quali")
         track = tracks.get(name, conditions="2022") if cond else tracks.get(name)
     else:
         params, track = VehicleParams(), tracks.get(name)
-    lap, wall = _solve(track, params, cache)
+    lap, wall = _solve(track, params, cache, max_slip_ratio=max_slip_ratio)
     row = dict(circuit=name, car=car, lap_s=lap.lap_time_s, **_solve_fields(lap, wall))
     print(
         f"{name} ({car} car): {_fmt(row['lap_s'])} s, {row['status']}, consistent gears "

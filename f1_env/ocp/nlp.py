@@ -102,9 +102,7 @@ def _point_outputs(model, y, u, s, gear, shift, margin, params, td, slip_max=Non
         revs = (ptm.engine_rpm(y[5], gear, pt) - cut_rpm) / 1000.0
         parts = [f, (1.0 / s_dot)[None], demand, revs[None]]
         if slip_max is not None:  # the rear wheel's slip ratio, as the tyre sees it
-            vx = y[2]
-            vx_den = jnp.sqrt(vx * vx + dynamics.V_LOW_MPS * dynamics.V_LOW_MPS)
-            slip = (y[5] * pt.wheel_radius_m - vx) / vx_den
+            slip = dynamics.slip_ratio(y[5], y[2], pt.wheel_radius_m)
             parts.append(((slip / slip_max) ** 2 - 1.0)[None])
         if deploy is not None:
             parts.append((store_power_w(y, u, gear, shift, params) * 1e-6 / s_dot)[None])

@@ -503,12 +503,17 @@ def advance(state: VehicleState, steer_cmd_rad, throttle, brake, params, td, dt_
     return state
 
 
+def slip_ratio(omega_radps, vx_mps, wheel_radius_m):
+    """Slip ratio, eq. (2), of a wheel turning at ``omega_radps`` on a car at ``vx_mps`` (with
+    the low-speed regularisation of :func:`forces`)."""
+    return (omega_radps * wheel_radius_m - vx_mps) / jnp.sqrt(
+        vx_mps * vx_mps + V_LOW_MPS * V_LOW_MPS
+    )
+
+
 def slip_ratio_rear(state: VehicleState, params):
     """Rear slip ratio, eq. (2) (with the low-speed regularisation of :func:`forces`)."""
-    vx = state.vx_mps
-    return (state.omega_rear_radps * params.powertrain.wheel_radius_m - vx) / jnp.sqrt(
-        vx * vx + V_LOW_MPS * V_LOW_MPS
-    )
+    return slip_ratio(state.omega_rear_radps, state.vx_mps, params.powertrain.wheel_radius_m)
 
 
 def engaged_gear(state: VehicleState, params):
