@@ -10,6 +10,7 @@ lap's convergence on every built-in real circuit.
     python benchmarks/real_circuits.py --track sochi --max-slip-ratio inf  # no slip bound
     python benchmarks/real_circuits.py --starts 1     # one start per optimal lap
     python benchmarks/real_circuits.py --extra-mass 10  # the preset 10 kg heavier
+    python benchmarks/real_circuits.py --track spielberg --track-limits 3600:4150  # turns 9-10
 
 **Validation** (default): on each 2022 circuit whose surveyed layout is the one raced and whose
 qualifying was dry (``f1_env.track.calendar``, ``comparable``), the preset of its set-up
@@ -28,6 +29,10 @@ one tyre on the line, :data:`f1_env.ocp.solve.TRACK_LIMITS_MARGIN_M`).
 ``--extra-mass KG`` solves them with the preset ``KG`` kilograms heavier (its inertia
 unchanged): the 2022 cars ran above the rules' minimum mass that the preset takes
 (docs/quali_car.md, "The pole cars' mass").
+``--track-limits S0:S1`` (with one ``--track``; repeatable) lets the car run with one tyre on
+the surveyed edge between s = ``S0`` and ``S1`` m of the centreline (its centre
+``TRACK_LIMITS_MARGIN_M`` past the edge), and keeps the margin in use elsewhere
+(docs/quali_car.md, "Spielberg's turns 9 and 10").
 
 **Tyres** (``--tyres``): the QSS reference of the preset with the load-sensitive tyres of the
 sources in docs/quali_car.md (``Tyre.load_sensitivity``) instead of its one friction value.
@@ -103,6 +108,14 @@ def main(argv=None) -> int:
         metavar="KG",
         help="validation: the preset this many kg heavier (default 0)",
     )
+    p.add_argument(
+        "--track-limits",
+        action="append",
+        default=[],
+        metavar="S0:S1",
+        help="validation, one --track: between s = S0 and S1 m the car may run with one tyre "
+        "on the edge (its centre ocp.solve.TRACK_LIMITS_MARGIN_M past it)",
+    )
     a = p.parse_args(argv)
     if not (math.isfinite(a.extra_mass) and -50.0 <= a.extra_mass <= 200.0):
         p.error(f"--extra-mass {a.extra_mass}: must be a mass in kg within [-50, 200]")
@@ -115,6 +128,7 @@ def main(argv=None) -> int:
     for name in a.track:
         if name not in tracks.circuit_names():
             p.error(f"--track {name!r}: not a built-in real circuit ({tracks.circuit_names()})")
+    limits = _track_limit_ranges(p, a)
     cache = not a.no_cache
     chosen = a.track or [n for n, c in CONDITIONS_2022.items() if c.comparable]
     if a.tyres:
@@ -122,7 +136,14 @@ def main(argv=None) -> int:
         return 0
     rows = [
         _validation_row(
-            n, cache, not a.no_driver, a.edge_margin, a.max_slip_ratio, a.starts, a.extra_mass
+            n,
+            cache,
+            not a.no_driver,
+            a.edge_margin,
+            a.max_slip_ratio,
+            a.starts,
+            a.extra_mass,
+            limits,
         )
         for n in chosen
         if n in CONDITIONS_2022
@@ -147,6 +168,43 @@ def main(argv=None) -> int:
     return 1 if failed else 0
 
 
+def _track_limit_ranges(p, a):
+    """The ``--track-limits`` ranges ``[(s0, s1), ...]`` [m], checked against the one
+    ``--track`` they belong to (``p.error`` names a bad one)."""
+    if not a.track_limits:
+        return []
+    if len(a.track) != 1 or a.track[0] not in CONDITIONS_2022:
+        p.error("--track-limits: give exactly one --track, a 2022 circuit (the ranges are its s)")
+    length = tracks.get(a.track[0]).length_m
+    ranges = []
+    for text in a.track_limits:
+        try:
+            s0, s1 = (float(x) for x in text.split(":"))
+        except ValueError:
+            p.error(f"--track-limits {text!r}: expected S0:S1, two distances in m")
+        if not (0.0 <= s0 < s1 <= length):
+            p.error(f"--track-limits {text!r}: need 0 <= S0 < S1 <= {length:.1f} m")
+        ranges.append((s0, s1))
+    if a.edge_margin is not None and a.edge_margin < optimal.solve.TRACK_LIMITS_MARGIN_M:
+        p.error(
+            f"--track-limits with --edge-margin {a.edge_margin}: the margin is already past the "
+            f"track limits' {optimal.solve.TRACK_LIMITS_MARGIN_M} m"
+        )
+    return ranges
+
+
+def with_track_limits(track, ranges, edge_margin_m=None):
+    """``track`` with both edges moved out in each ``(s0, s1)`` of ``ranges`` [m], so that a
+    lap solved with ``edge_margin_m`` (default ``min_time_lap``'s, the whole car on the road)
+    may run there with its centre ``TRACK_LIMITS_MARGIN_M`` past the surveyed edges: one tyre
+    on the line. Elsewhere the track is unchanged."""
+    margin = optimal.solve.WHOLE_CAR_MARGIN_M if edge_margin_m is None else edge_margin_m
+    widen = np.zeros_like(track.s_m)
+    for s0, s1 in ranges:
+        widen[(track.s_m >= s0) & (track.s_m <= s1)] = margin - optimal.solve.TRACK_LIMITS_MARGIN_M
+    return track.with_half_widths(track.half_width_left_m + widen, track.half_width_right_m + widen)
+
+
 def _solve(track, params, cache, edge_margin_m=None, max_slip_ratio=None, starts=1):
     t0 = time.perf_counter()
     margin = {} if edge_margin_m is None else dict(edge_margin_m=edge_margin_m)
@@ -167,10 +225,19 @@ def validation_car(name, extra_mass_kg=0.0):
 
 
 def _validation_row(
-    name, cache, driver, edge_margin_m=None, max_slip_ratio=None, starts=1, extra_mass_kg=0.0
+    name,
+    cache,
+    driver,
+    edge_margin_m=None,
+    max_slip_ratio=None,
+    starts=1,
+    extra_mass_kg=0.0,
+    track_limits=(),
 ):
     cond = CONDITIONS_2022[name]
     track, params = validation_car(name, extra_mass_kg)
+    if track_limits:
+        track = with_track_limits(track, track_limits, edge_margin_m)
     lap, wall = _solve(track, params, cache, edge_margin_m, max_slip_ratio, starts)
     ref = float(qss.speed_profile(track, params).lap_time_s)
     drv = None
@@ -189,6 +256,7 @@ def _validation_row(
         extra_mass_kg=extra_mass_kg,
         optimal_s=lap.lap_time_s,
         edge_margin_m=lap.options["edge_margin_m"],
+        track_limits_m=[list(r) for r in track_limits],
         qss_reference_s=ref,
         qss_driver_s=drv,
         **_solve_fields(lap, wall),
@@ -289,6 +357,13 @@ def _validation_table(rows):
     for m in sorted({r["edge_margin_m"] for r in rows}):
         where = f"keeps {m:g} m inside" if m >= 0 else f"may go {-m:g} m past"
         lines.append(f"The optimal laps' car centre {where} the surveyed edges.")
+    for r in rows:
+        if r.get("track_limits_m"):
+            spans = ", ".join(f"{a:g}-{b:g} m" for a, b in r["track_limits_m"])
+            lines.append(
+                f"{r['circuit']}: one tyre on the surveyed edge allowed at s = {spans} "
+                f"(centre {-optimal.solve.TRACK_LIMITS_MARGIN_M:g} m past it), elsewhere as above."
+            )
     return "\n".join(lines)
 
 

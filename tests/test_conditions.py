@@ -340,6 +340,14 @@ def test_the_qss_driver_laps_spielberg_with_the_2022_car_and_its_drs_zones():
         (["--starts", "0"], "--starts 0"),
         (["--max-slip-ratio", "1.5"], "--max-slip-ratio 1.5"),
         (["--track", "nowhere"], "--track 'nowhere'"),
+        (["--track-limits", "3600:4150"], "--track-limits: give exactly one --track"),
+        (["--track", "spielberg", "--track-limits", "3600-4150"], "--track-limits '3600-4150'"),
+        (["--track", "spielberg", "--track-limits", "4150:3600"], "--track-limits '4150:3600'"),
+        (["--track", "spielberg", "--track-limits", "0:9000"], "--track-limits '0:9000'"),
+        (
+            ["--track", "spielberg", "--track-limits", "0:10", "--edge-margin", "-0.8"],
+            "--edge-margin -0.8",
+        ),
     ],
 )
 def test_the_real_circuit_benchmark_names_a_bad_option_before_solving(args, named):
@@ -357,3 +365,42 @@ def test_the_real_circuit_benchmark_names_a_bad_option_before_solving(args, name
     )
     assert run.returncode == 2, run.stderr
     assert named in run.stderr, run.stderr
+
+
+def test_the_track_limits_move_the_edges_out_only_in_their_ranges():
+    from benchmarks.real_circuits import with_track_limits
+
+    track = tracks.get("spielberg", conditions="2022")
+    wide = with_track_limits(track, [(3600.0, 4150.0)])
+    inside = (track.s_m >= 3600.0) & (track.s_m <= 4150.0)
+    # the whole car on the road elsewhere (1 m inside), its centre 0.6 m past the edge there
+    for side in ("half_width_left_m", "half_width_right_m"):
+        moved = getattr(wide, side) - getattr(track, side)
+        np.testing.assert_allclose(moved[inside], 1.6)
+        np.testing.assert_array_equal(moved[~inside], 0.0)
+    assert wide.air_density_kgpm3 == track.air_density_kgpm3
+    assert wide.drs_zones == track.drs_zones and wide.surveyed
+    # a lap solved 0.3 m inside the edges elsewhere gets 0.9 m more there
+    np.testing.assert_allclose(
+        (with_track_limits(track, [(0.0, 50.0)], 0.3).half_width_left_m - track.half_width_left_m)[
+            track.s_m <= 50.0
+        ],
+        0.9,
+    )
+
+
+def test_new_half_widths_are_checked_and_leave_the_track_unchanged():
+    track = tracks.get("spielberg", conditions="2022")
+    before = track.half_width_left_m.copy()
+    wider = track.with_half_widths(track.half_width_left_m + 1.0, track.half_width_right_m)
+    np.testing.assert_array_equal(track.half_width_left_m, before)
+    np.testing.assert_allclose(wider.half_width_left_m, before + 1.0)
+    np.testing.assert_array_equal(wider.curvature_1pm, track.curvature_1pm)
+    assert not wider.half_width_left_m.flags.writeable
+    n = track.s_m.size
+    with pytest.raises(ValueError, match=f"left_m: expected {n} values"):
+        track.with_half_widths(np.ones(n - 1), track.half_width_right_m)
+    with pytest.raises(ValueError, match="right_m: must be > 0"):
+        track.with_half_widths(track.half_width_left_m, np.zeros(n))
+    with pytest.raises(ValueError, match="right_m: must be finite"):
+        track.with_half_widths(track.half_width_left_m, np.full(n, np.nan))

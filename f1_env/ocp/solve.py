@@ -204,6 +204,7 @@ CENTRE_MARGIN = 0.8  # the line keeps within this share of the radius on the ins
 # 2.0 m wide over its wheels and its rear tyres 0.405 m wide: with the inner edge of an
 # outer rear tyre on the line, its centre is 1.0 - 0.405 = 0.6 m past it.
 TRACK_LIMITS_MARGIN_M = -0.6
+WHOLE_CAR_MARGIN_M = 1.0  # half the car's width: the whole car on the road (the default)
 EDGE_MARGIN_MIN_M = -1.0  # past this, no part of a 2 m car is left on the track
 # An axle-model solve stops after this many iterations without progress to a feasible point
 # (ipopt.Stall), and the next gear schedule is made from where it stopped.
@@ -317,7 +318,7 @@ def min_time_lap(
     *,
     model: str = "axle",
     ds_m: float | None = None,
-    edge_margin_m: float = 1.0,
+    edge_margin_m: float = WHOLE_CAR_MARGIN_M,
     grip_margin: float = GRIP_MARGIN,
     start_speed_mps: float | None = None,
     max_iter: int = 500,

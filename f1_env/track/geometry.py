@@ -84,6 +84,12 @@ FloatArray = NDArray[np.float64]
 # --------------------------------------------------------------------------------------------
 
 
+def _check_positive(w: FloatArray, field: str) -> None:
+    bad = np.flatnonzero(w <= 0.0)
+    if bad.size:
+        raise ValueError(f"{field}: must be > 0, got {float(w[bad[0]])!r} at index {bad[0]}")
+
+
 class Track:
     """A race track on a uniform arc-length grid.
 
@@ -165,10 +171,7 @@ class Track:
         if np.max(np.abs(np.diff(self.s_m) - self.ds_m)) > 1e-9 * max(1.0, self.length_m):
             raise ValueError("s_m: must be a uniform grid")
         for k in ("half_width_left_m", "half_width_right_m"):
-            w = getattr(self, k)
-            bad = np.flatnonzero(w <= 0.0)
-            if bad.size:
-                raise ValueError(f"{k}: must be > 0, got {float(w[bad[0]])!r} at index {bad[0]}")
+            _check_positive(getattr(self, k), k)
 
         if self.closed:
             if start_speed_mps is not None:
@@ -592,6 +595,25 @@ class Track:
             new.air_density_kgpm3 = conditions.check_air_density(air_density_kgpm3)
         if drs_zones is not _KEEP:
             new.drs_zones = conditions.check_drs_zones(drs_zones, self.length_m, self.closed)
+        return new
+
+    def with_half_widths(self, left_m: ArrayLike, right_m: ArrayLike) -> Track:
+        """A copy of the track with new half widths on the same grid: ``left_m`` and
+        ``right_m`` [m], one value per grid point (``s_m``), each > 0. The centreline, the
+        air and the DRS zones are kept; the original is unchanged."""
+        widths = {}
+        for k, v in (("left_m", left_m), ("right_m", right_m)):
+            w = finite_1d(v, k)
+            if w.size != self.s_m.size:
+                raise ValueError(
+                    f"{k}: expected {self.s_m.size} values (one per grid point), got {w.size}"
+                )
+            _check_positive(w, k)
+            w.flags.writeable = False
+            widths[f"half_width_{k}"] = w
+        new = object.__new__(Track)
+        new.__dict__.update(self.__dict__)
+        new.__dict__.update(widths)
         return new
 
     def drs_zone_grid(self) -> FloatArray | None:
