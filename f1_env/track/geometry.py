@@ -90,6 +90,16 @@ def _check_positive(w: FloatArray, field: str) -> None:
         raise ValueError(f"{field}: must be > 0, got {float(w[bad[0]])!r} at index {bad[0]}")
 
 
+def _grid_array(value: ArrayLike, field: str, n: int) -> FloatArray:
+    """``value`` as a read-only float64 array of the grid's ``n`` points (a ``ValueError``
+    names ``field`` otherwise)."""
+    a = finite_1d(value, field)
+    if a.size != n:
+        raise ValueError(f"{field}: expected {n} values (one per grid point), got {a.size}")
+    a.flags.writeable = False
+    return a
+
+
 class Track:
     """A race track on a uniform arc-length grid.
 
@@ -152,13 +162,9 @@ class Track:
             "y_m": y_m,
             "heading_rad": heading_rad,
         }
-        checked = {k: finite_1d(v, k) for k, v in arrays.items()}
-        n = checked["s_m"].size
-        for k, v in checked.items():
-            if v.size != n:
-                raise ValueError(f"{k}: expected {n} values (one per grid point), got {v.size}")
-            v.flags.writeable = False
-            setattr(self, k, v)
+        n = finite_1d(s_m, "s_m").size
+        for k, v in arrays.items():
+            setattr(self, k, _grid_array(v, k, n))
         if n < 2:
             raise ValueError(f"s_m: need at least 2 grid points, got {n}")
         self.length_m = float(self.s_m[-1])
@@ -589,8 +595,7 @@ class Track:
         """
         from f1_env.track import conditions
 
-        new = object.__new__(Track)
-        new.__dict__.update(self.__dict__)
+        new = self._copy()
         if air_density_kgpm3 is not _KEEP:
             new.air_density_kgpm3 = conditions.check_air_density(air_density_kgpm3)
         if drs_zones is not _KEEP:
@@ -601,19 +606,17 @@ class Track:
         """A copy of the track with new half widths on the same grid: ``left_m`` and
         ``right_m`` [m], one value per grid point (``s_m``), each > 0. The centreline, the
         air and the DRS zones are kept; the original is unchanged."""
-        widths = {}
+        new = self._copy()
         for k, v in (("left_m", left_m), ("right_m", right_m)):
-            w = finite_1d(v, k)
-            if w.size != self.s_m.size:
-                raise ValueError(
-                    f"{k}: expected {self.s_m.size} values (one per grid point), got {w.size}"
-                )
+            w = _grid_array(v, k, self.s_m.size)
             _check_positive(w, k)
-            w.flags.writeable = False
-            widths[f"half_width_{k}"] = w
+            setattr(new, f"half_width_{k}", w)
+        return new
+
+    def _copy(self) -> Track:
+        """A shallow copy (the arrays are read-only, so they are shared)."""
         new = object.__new__(Track)
         new.__dict__.update(self.__dict__)
-        new.__dict__.update(widths)
         return new
 
     def drs_zone_grid(self) -> FloatArray | None:
