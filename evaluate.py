@@ -16,10 +16,10 @@ baseline of the gaps and of the time-delta plot. With no ``--policy`` the driver
 and the shipped ``ppo`` (``qss`` alone, with a note, while no PPO driver is shipped).
 
 The **optimal** row is the minimum-time lap of the same car from the same start
-(:func:`f1_env.optimal.min_time_lap`, mesh ``--optimal-ds`` metres), using the whole width of
+(:func:`f1_env.ocp.min_time_lap`, mesh ``--optimal-ds`` metres), using the whole width of
 the track: the bound for the drivers (a local optimum of the discretised problem); every driver
 gets its gap to it. OCP results are cached on disk
-(:func:`f1_env.optimal.cache_dir`, ``$F1LAP_CACHE_DIR`` overrides), so only the first run per
+(:func:`f1_env.ocp.cache_dir`, ``$F1LAP_CACHE_DIR`` overrides), so only the first run per
 track and car pays for the solve (about a minute on seed_sector). A failed or unconverged solve
 is reported (status in ``metrics.json`` and ``report.md``) and the evaluation goes on without it.
 
@@ -27,8 +27,8 @@ Output (in ``--out``, default ``results/``; one subfolder per track when there a
 
 * ``metrics.json``, ``report.md`` (tables and the plots embedded by relative path);
 * ``gg.png``, ``speed.png``, ``racing_line.png``, ``controls.png``, ``gear_rpm.png``,
-  ``time_delta.png`` (first episode of every driver; :mod:`f1_env.plots`);
-* ``lap_<driver>.mp4``: the first episode, MuJoCo chase camera (:mod:`f1_env.render`), time
+  ``time_delta.png`` (first episode of every driver; :mod:`f1_env.viz.plots`);
+* ``lap_<driver>.mp4``: the first episode, MuJoCo chase camera (:mod:`f1_env.viz.render`), time
   compressed by ``--time-scale`` (sim seconds per video second). ``--no-video`` skips it.
 
 Everything is written to a temporary folder beside ``--out`` and moved into place file by file

@@ -4,7 +4,7 @@ For each named track (built-in and real circuits) and each of ``--random`` proce
 circuits (seeds ``--first-seed`` ..., roads of ``--widths``; the generalist's training
 circuits start at 1 000 000, so seeds below are held out), both drivers run the same
 ``--starts`` randomized starts (reset keys 0 .. starts-1), deterministic, whole laps in JAX
-(:func:`f1_env.rollout.run`; the procedural circuits all in one vmapped program). Prints a
+(:func:`f1_env.envs.rollout.run`; the procedural circuits all in one vmapped program). Prints a
 table and writes it to ``--out`` as JSON. ``MODEL`` is an SB3 PPO zip of the JAX backend (a
 command policy, or on the raw controls); default: the shipped
 ``agents/pretrained/ppo_any_track.zip``.
@@ -55,7 +55,7 @@ def _policies(model_path: Path):
 def _laps(apply, policy, params, keys, steps, batched: bool):
     import jax
 
-    from f1_env import rollout
+    from f1_env.envs import rollout
 
     def one(p, k):
         _, final, _ = rollout.run(apply, policy, k, p, steps)
@@ -83,7 +83,8 @@ def evaluate(
 ) -> dict:
     import jax
 
-    from f1_env import core, rollout, tracks
+    from f1_env.envs import core, rollout
+    from f1_env.track import builtin as tracks
     from f1_env.track.procedural import random_track
 
     pol = _policies(model_path)
@@ -163,7 +164,7 @@ def main(argv=None) -> int:
         ap.error(f"no model file at {a.model}")
     if a.random < 0 or a.starts < 1 or a.first_seed < 0:
         ap.error("--random >= 0, --starts >= 1 and --first-seed >= 0")
-    from f1_env import tracks
+    from f1_env.track import builtin as tracks
 
     names = a.track or list(DEFAULT_TRACKS)
     unknown = [n for n in names if not tracks.is_known(n)]

@@ -62,7 +62,7 @@ class EvalArgs:
     """What to evaluate and where to write it."""
 
     policies: tuple[str, ...]  # driver specs as given (empty: the defaults)
-    tracks: tuple[str, ...]  # track names (f1_env.tracks)
+    tracks: tuple[str, ...]  # track names (f1_env.track.builtin)
     episodes: int  # episodes per driver and track; 0 = standard start, then randomized
     out: Path  # output folder
     video: bool  # write lap_<driver>.mp4
@@ -268,7 +268,7 @@ def _unique_names(drivers: dict[str, object]) -> dict[str, str]:
 
 def solve_optimal(track, vehicle: VehicleParams, ds_m: float):
     """(OptimalLap or None, status line): the OCP lap, from the cache when it is there."""
-    from f1_env import ocp as optimal
+    import f1_env.ocp as optimal
 
     t0 = time.perf_counter()
     _log(

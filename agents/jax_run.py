@@ -33,13 +33,13 @@ import yaml
 
 from agents import interrupts
 from agents.training import write_json as write_json_atomic
-from f1_env.atomic import replacing
+from f1_env.util.atomic import replacing
 
 ENV_ID = "F1Lap-v0"
 BACKEND = "jax"
 RUN_KEYS = ("n_timesteps", "env_kwargs", "train_tracks")
 TRAIN_TRACK_KEYS = {
-    "random": "number of procedural circuits (f1_env.tracks.random_track)",
+    "random": "number of procedural circuits (f1_env.track.builtin.random_track)",
     "first_seed": "seed of the first of them",
     "n_points": "grid points of each (one size for all)",
     "widths": "uniform (one half width a lap) or varying (per side, along the lap)",
@@ -136,7 +136,8 @@ def _train_tracks(spec, path) -> dict:
 
 def make_train_params(env_kwargs: dict, track, num_envs: int):
     """The training envs' params: ``track``'s, or with ``train_tracks`` a set of procedural
-    circuits stacked one per env (env i on circuit i mod N; :func:`f1_env.core.make_params_set`)."""
+    circuits stacked one per env (env i on circuit i mod N;
+    :func:`f1_env.envs.core.make_params_set`)."""
     from f1_env.envs import core
     from f1_env.track.procedural import random_track
 
@@ -605,11 +606,11 @@ def load_initial(path: Path, seeds: list[int]):
 
 def qss_driver_lap_time(track, eval_params) -> float:
     """The QSS driver's lap from the standard start (the benchmark the curves are drawn
-    against), one :func:`f1_env.rollout.rollout`."""
+    against), one :func:`f1_env.envs.rollout.rollout`."""
     import jax
 
     from agents.qss_driver import QSSDriver
-    from f1_env import core, rollout
+    from f1_env.envs import core, rollout
 
     params = dataclasses.replace(eval_params, randomize_start=False)
     driver = QSSDriver(track, params.vehicle)

@@ -1,7 +1,7 @@
 """PPO trained end to end in JAX: rollout and update in one jitted program over vmapped envs.
 
 The loop follows the PureJaxRL / brax layout: ``num_envs`` copies of the functional core
-(:mod:`f1_env.core`) step in one ``vmap``; ``num_steps`` steps are collected in a
+(:mod:`f1_env.envs.core`) step in one ``vmap``; ``num_steps`` steps are collected in a
 ``lax.scan``; GAE and ``num_epochs`` x ``num_minibatches`` clipped-objective updates with optax
 follow in the same program, and ``updates_per_call`` such iterations run in one more
 ``lax.scan`` per host call. Several seeds train side by side in one program (``jax.vmap`` over
@@ -242,7 +242,7 @@ def policy_apply(policy: dict, obs, *, activation: str = "tanh"):
 @functools.cache
 def policy_apply_for(activation: str):
     """:func:`policy_apply` with its activation bound (one object per activation, so that
-    :func:`f1_env.rollout.rollout` compiles once per architecture)."""
+    :func:`f1_env.envs.rollout.rollout` compiles once per architecture)."""
     return functools.partial(policy_apply, activation=activation)
 
 
@@ -580,7 +580,7 @@ def make_evaluate(cfg: PPOConfig, eval_params: core.EnvParams, episodes: int, se
     """``evaluate(nets, stats) -> (completed, lap time [s] or NaN, progress [-])``, each
     (seeds, episodes): the
     deterministic policy of every seed from the same ``episodes`` randomized starts (reset
-    keys ``PRNGKey(seed + j)``), each a whole run through :func:`f1_env.rollout.run`."""
+    keys ``PRNGKey(seed + j)``), each a whole run through :func:`f1_env.envs.rollout.run`."""
     return evaluator(cfg, eval_params, episodes, seed, policy_apply_for(cfg.activation),
                      acting_policy)  # fmt: skip
 

@@ -16,7 +16,7 @@ ppo:
   F1Lap-v0:
     n_timesteps: 100000000
     train_tracks:
-      random: 512           # circuits f1_env.tracks.random_track(1000000 + i), one per env
+      random: 512           # circuits f1_env.track.builtin.random_track(1000000 + i), one per env
       first_seed: 1000000
       n_points: 7001
       # Each side's half width wanders along the lap within 3.5-8 m, as on real circuits: with

@@ -1,7 +1,7 @@
 # Hyperparameters of train.py --backend jax (agents/ppo_jax.py), keyed by algorithm then env id.
 #
 # Run keys: n_timesteps (default budget [env steps] per seed) and env_kwargs (keywords of
-# f1_env.core.make_params for the training envs; evaluation always uses the standard start with
+# f1_env.envs.core.make_params for the training envs; evaluation always uses the standard start with
 # randomize_start). Every other key is a field of agents.ppo_jax.PPOConfig.
 #
 # Learning from a fresh policy needs episodes that start everywhere on the track at the

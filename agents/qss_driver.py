@@ -1,6 +1,6 @@
 """The QSS driver: a closed-loop driver that tracks the QSS reference on the centreline.
 
-It reads only the environment's observation (``f1_env.core.OBS_NAMES``) and knows the car's
+It reads only the environment's observation (``f1_env.envs.core.OBS_NAMES``) and knows the car's
 own limits (traction force in the scheduled gear, brake torque, drag, mass), which is what a
 racing driver knows of their car.
 

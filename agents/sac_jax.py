@@ -1,6 +1,6 @@
 """SAC trained end to end in JAX: vmapped envs, a replay buffer and the updates in one program.
 
-Each iteration steps ``num_envs`` copies of the functional core (:mod:`f1_env.core`) once
+Each iteration steps ``num_envs`` copies of the functional core (:mod:`f1_env.envs.core`) once
 (one decision, held for ``action_repeat`` env steps as in :mod:`agents.ppo_jax`), writes the
 transitions into a replay buffer kept in the training state, and makes ``gradient_steps``
 SAC updates (Haarnoja et al. 2018: twin critics with Polyak-averaged targets, a tanh-squashed

@@ -51,7 +51,7 @@ class Args:
         default="seed_sector",
         metadata={
             "help": "track name: seed_sector, gp_circuit, short_circuit, a real circuit "
-            "(f1_env.tracks.circuit_names()) or random_<seed>"
+            "(f1_env.track.builtin.circuit_names()) or random_<seed>"
         },
     )
     timesteps: int | None = dataclasses.field(

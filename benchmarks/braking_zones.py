@@ -35,8 +35,8 @@ from pathlib import Path
 
 import numpy as np
 
+import f1_env.ocp as optimal
 from f1_env import VehicleParams
-from f1_env import ocp as optimal
 from f1_env.physics import powertrain as ptm
 from f1_env.reference import qss
 from f1_env.track.calendar import CONDITIONS_2022

@@ -1,4 +1,4 @@
-"""Minimum-time laps (f1_env.optimal) on every built-in track, against the QSS reference.
+"""Minimum-time laps (f1_env.ocp) on every built-in track, against the QSS reference.
 
     python benchmarks/optimal_lap.py              # default meshes and their halving; ~15 min cold
     python benchmarks/optimal_lap.py --no-cache   # solve everything again (solve times)
@@ -7,13 +7,13 @@ Prints one table: per track and model (``axle``: the environment's bicycle; ``po
 g-g circle), the OCP lap time on its default mesh, the QSS reference lap time and the gain, the lap
 time on the halved mesh and the change, IPOPT's status, iterations and solve time; and
 for the axle model the re-simulation of the OCP controls on the environment's physics
-(:func:`f1_env.optimal.resimulate`): open loop, how far the car holds the OCP's line (within
+(:func:`f1_env.ocp.resimulate`): open loop, how far the car holds the OCP's line (within
 0.5 m) and its time there against the OCP's; with the tracking LQR, its first-sector and lap
 times against the OCP's, with the largest line error and the RMS steer correction of each.
 
 Solve times include the JAX compilation of the collocation kernels (about 20 s per process,
 model and track grid padded to a power of two); results come from the cache
-(:func:`f1_env.optimal.cache_dir`) unless ``--no-cache``.
+(:func:`f1_env.ocp.cache_dir`) unless ``--no-cache``.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ import time
 
 import numpy as np
 
-from f1_env import ocp as optimal
+import f1_env.ocp as optimal
 from f1_env.envs import core
 from f1_env.reference import qss
 from f1_env.track import builtin as tracks

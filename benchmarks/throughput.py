@@ -22,7 +22,7 @@ Prints one table:
 * the functional core alone at N = 8192 (``jit(vmap(core.step))`` inside one ``lax.scan``,
   no Python per step): the ceiling the adapters can reach;
 * stable-baselines3 PPO training throughput (torch on 1 thread, 8 envs, ``n_steps=256``)
-  with :class:`f1_env.sb3.F1LapSB3VecEnv` against ``DummyVecEnv`` of 8 single F1Lap-v0 envs,
+  with :class:`f1_env.envs.sb3.F1LapSB3VecEnv` against ``DummyVecEnv`` of 8 single F1Lap-v0 envs,
   after a warm-up ``learn``.
 
 A benchmark, not a test: it asserts nothing. Numbers depend on the load of the machine, so the
@@ -49,6 +49,7 @@ import numpy as np
 
 import f1_env  # noqa: F401  (registers F1Lap-v0)
 from f1_env.envs import core, gym_env
+from f1_env.track import builtin as tracks
 from f1_env.util import fusion, jax_runtime
 
 SINGLE_TARGET_ENV = "HalfCheetah-v5"
@@ -218,7 +219,7 @@ def batched_rate(num_envs: int, seconds: float, seed: int = 0) -> tuple[float, f
 def core_rate(num_envs: int, steps: int, seed: int = 0) -> float:
     """env-steps/s of ``vmap(core.step)`` in one jitted ``lax.scan`` (no autoreset, no Python
     per step; ended episodes keep stepping from their last state)."""
-    params = core.make_params(f1_env.tracks.get("seed_sector"))
+    params = core.make_params(tracks.get("seed_sector"))
     keys = jax.random.split(jax.random.PRNGKey(seed), num_envs)
 
     @jax.jit

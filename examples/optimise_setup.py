@@ -2,7 +2,7 @@
 
 1. **Sensitivity table and bar chart**: ``dT/dp * p`` for every float parameter of the car
    (seconds of QSS lap time per 100 % change of the parameter, first order), from one
-   ``jax.grad`` of :func:`f1_env.qss.lap_time`.
+   ``jax.grad`` of :func:`f1_env.reference.qss.lap_time`.
 2. **Optimisation** (optax Adam) of three bounded setup parameters on the QSS lap time:
    brake bias, aero balance, and a wing level that trades downforce for drag
    (``C_L A = C_L A_0 (1 + w)``, ``C_D A = C_D A_0 + C_L A_0 w / LD_MARGINAL``: the extra
@@ -10,7 +10,8 @@
    car's overall 3.2). Bounds enter through a sigmoid: ``p = lo + (hi - lo) sigmoid(z)``.
 3. **Verification**: the QSS lap time before and after, the predicted gain, and the gain
    re-simulated with the closed-loop QSS driver rebuilt for each setup (the run of
-   :func:`f1_env.simulate.simulate_lap`, as :func:`f1_env.sensitivity.closed_loop_lap_time_fn`).
+   :func:`f1_env.envs.simulate.simulate_lap`, as
+   :func:`f1_env.envs.closed_loop.closed_loop_lap_time_fn`).
 
 Runs in float64. ``python examples/optimise_setup.py --out results/optimise_setup.png``;
 ``--json PATH`` also writes the numbers.
@@ -69,7 +70,7 @@ BOUNDS = (
 class Args:
     """Command line of the example."""
 
-    track: str = "seed_sector"  # built-in track (f1_env.tracks.names())
+    track: str = "seed_sector"  # built-in track (f1_env.track.builtin.names())
     steps: int = 25  # Adam steps
     learning_rate: float = 0.3  # Adam step in the unbounded coordinates z
     top: int = 20  # parameters shown in the bar chart (largest |dT/dp * p|)

@@ -13,15 +13,16 @@ only those before it:
 and :mod:`f1_env.util` (file writes, progress bars) below them all. Importing ``f1_env``
 imports none of them: names are loaded on first use, and ``F1Lap-v0`` is registered with
 Gymnasium by string entry points (at once if Gymnasium is loaded, else when it is imported).
-The flat module paths of version 0.1 (``f1_env.qss``, ``f1_env.core``, ``f1_env.optimal``,
-...) still import, as aliases of the modules they moved to.
+Two modules are also attributes of the package, loaded on first use: ``f1_env.tracks`` is
+:mod:`f1_env.track.builtin` (``f1_env.tracks.circuit_names()``) and ``f1_env.qss`` is
+:mod:`f1_env.reference.qss`.
 """
 
 from __future__ import annotations
 
 import importlib
 
-from f1_env import _aliases, _registration
+import f1_env._registration as _registration
 
 __version__ = "0.1.0"
 
@@ -34,6 +35,12 @@ _LAZY = {
     "Trajectory": "f1_env.envs.simulate",
     "VehicleParams": "f1_env.physics.params",
     "simulate_lap": "f1_env.envs.simulate",
+}
+
+# attribute -> the module it names
+_MODULES = {
+    "tracks": "f1_env.track.builtin",
+    "qss": "f1_env.reference.qss",
 }
 
 __all__ = [
@@ -51,8 +58,8 @@ __all__ = [
 def __getattr__(name: str):
     if name in _LAZY:
         value = getattr(importlib.import_module(_LAZY[name]), name)
-    elif name in _aliases.MOVED:
-        value = importlib.import_module(f"f1_env.{name}")
+    elif name in _MODULES:
+        value = importlib.import_module(_MODULES[name])
     else:
         raise AttributeError(f"module 'f1_env' has no attribute {name!r}")
     globals()[name] = value
@@ -60,8 +67,7 @@ def __getattr__(name: str):
 
 
 def __dir__():
-    return sorted(set(globals()) | set(_LAZY) | set(_aliases.MOVED))
+    return sorted(set(globals()) | set(_LAZY) | set(_MODULES))
 
 
-_aliases.install()
 _registration.register_when_gymnasium_loads()

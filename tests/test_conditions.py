@@ -15,11 +15,14 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from f1_env import VehicleParams, dynamics, optimal, qss, tracks
+import f1_env.ocp as optimal
+from f1_env import VehicleParams
 from f1_env.envs import core
+from f1_env.physics import dynamics, presets
 from f1_env.physics import powertrain as ptm
-from f1_env.physics import presets
+from f1_env.reference import qss
 from f1_env.track import Track, conditions
+from f1_env.track import builtin as tracks
 from f1_env.track.calendar import CONDITIONS_2022
 from f1_env.track.data import TrackData
 

@@ -30,8 +30,10 @@ from gymnasium.vector import AutoresetMode
 
 import f1_env
 from agents.qss_driver import QSSDriver
-from f1_env import core, tracks
-from f1_env.env import F1LapEnv, F1LapVectorEnv, info_at
+from f1_env.envs import core
+from f1_env.envs.gym_env import F1LapEnv
+from f1_env.envs.vector_env import F1LapVectorEnv, info_at
+from f1_env.track import builtin as tracks
 
 TRACKS = tracks.names()
 BATCH = 256  # envs in the stress batch; x STRESS_STEPS >= 100 000 env-steps per track
@@ -943,7 +945,7 @@ def test_batch_env_names_the_sub_env_with_a_non_finite_action(next_step_env):
 
 
 def test_sb3_vec_env_rejects_what_the_other_envs_reject():
-    from f1_env.sb3 import F1LapSB3VecEnv
+    from f1_env.envs.sb3 import F1LapSB3VecEnv
 
     venv = F1LapSB3VecEnv(num_envs=2, seed=0)
     venv.reset()
@@ -969,7 +971,7 @@ def test_sb3_vec_env_trains_ppo_and_reports_terminal_observation():
     torch = pytest.importorskip("torch")
     from stable_baselines3 import PPO
 
-    from f1_env.sb3 import F1LapSB3VecEnv
+    from f1_env.envs.sb3 import F1LapSB3VecEnv
 
     torch.set_num_threads(1)
     venv = F1LapSB3VecEnv(num_envs=4, seed=0)
@@ -1022,7 +1024,7 @@ def test_render_rgb_array():
 def test_render_trajectory_of_a_simulated_lap_to_mp4(qss_traj, env, tmp_path):
     pytest.importorskip("mujoco")
     imageio = pytest.importorskip("imageio.v2")
-    from f1_env.render import render_trajectory, write_mp4
+    from f1_env.viz.render import render_trajectory, write_mp4
 
     t = qss_traj
     part = slice(0, 40)  # 0.8 s at 50 Hz

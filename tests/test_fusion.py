@@ -6,8 +6,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-import f1_env
 from f1_env.envs import core
+from f1_env.track import builtin as tracks
 from f1_env.util import fusion
 
 # Optimized-HLO instructions that move or relabel values rather than compute them.
@@ -78,7 +78,7 @@ def test_once_leaves_every_float_as_it_is():
 
 
 def test_computed_once_cuts_the_batched_step_and_keeps_its_values():
-    params = core.make_params(f1_env.tracks.get("seed_sector"), randomize_start=True)
+    params = core.make_params(tracks.get("seed_sector"), randomize_start=True)
     n = 64
     keys = jax.random.split(jax.random.PRNGKey(0), n)
     _, state = jax.vmap(core.reset, in_axes=(0, None))(keys, params)

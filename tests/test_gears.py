@@ -8,7 +8,7 @@ import pytest
 
 from f1_env.ocp import gears
 from f1_env.ocp.model import RADAU_C
-from f1_env.params import VehicleParams
+from f1_env.physics.params import VehicleParams
 
 PARAMS = VehicleParams()
 H = 10.0  # mesh interval [m]

@@ -11,9 +11,9 @@ the checks:
 * Closed loop: the QSS driver on ``seed_sector`` (driver and reference rebuilt from the
   parameters), ``d T / d bias_front`` by ``jax.grad`` against central differences at 1e-5 and at
   the seed's 1e-3, both within 1 %. The run is continuous in the parameters because the gearbox
-  times each shift within the physics step (``f1_env.powertrain.gearbox_update``); it is still
-  only piecewise smooth (clipped controls, the friction ellipse), so the derivative ripples by a
-  few per cent over 1e-4 of bias.
+  times each shift within the physics step (``f1_env.physics.powertrain.gearbox_update``); it is
+  still only piecewise smooth (clipped controls, the friction ellipse), so the derivative ripples
+  by a few per cent over 1e-4 of bias.
 * The example ``examples/optimise_setup.py`` on a small budget: the lap improves, and the
   closed-loop re-simulation confirms the predicted gain.
 
@@ -32,8 +32,8 @@ import textwrap
 import numpy as np
 import pytest
 
-from f1_env import sensitivity
-from f1_env.params import VehicleParams
+from f1_env.physics.params import VehicleParams
+from f1_env.reference import sensitivity
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 NOT_TINY_S = 0.02  # |dT/dp * p| above this [s per 100 %]: the derivative is checked to 1 %
@@ -48,8 +48,10 @@ CHILD = textwrap.dedent("""
     from f1_env.util import jax_cache
     jax_cache.enable()  # the suite's cache (conftest.py), named in the environment
     from agents.qss_driver import QSSDriver
-    from f1_env import qss, sensitivity, tracks
-    from f1_env.params import VehicleParams
+    from f1_env.envs.closed_loop import closed_loop_lap_time_fn
+    from f1_env.reference import qss, sensitivity
+    from f1_env.track import builtin as tracks
+    from f1_env.physics.params import VehicleParams
 
     track = tracks.get("seed_sector")
     p = VehicleParams().astype(jnp.float64)
@@ -78,7 +80,7 @@ CHILD = textwrap.dedent("""
 
 
     def closed_loop_checks():
-        lap = sensitivity.closed_loop_lap_time_fn(
+        lap = closed_loop_lap_time_fn(
             track, lambda q: QSSDriver(track, q).jax_policy, p, dtype=jnp.float64)
         of_bias = lambda b: lap(p.replace(**{"brakes.bias_front": b}))
         grad = jax.jit(jax.grad(of_bias))

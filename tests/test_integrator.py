@@ -5,9 +5,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from f1_env import dynamics, tracks
-from f1_env.params import VehicleParams
-from f1_env.trackdata import TrackData
+from f1_env.physics import dynamics
+from f1_env.physics.params import VehicleParams
+from f1_env.track import builtin as tracks
+from f1_env.track.data import TrackData
 
 
 @pytest.mark.parametrize(

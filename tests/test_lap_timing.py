@@ -19,8 +19,8 @@ import pytest
 
 import f1_env
 from agents.qss_driver import QSSDriver
-from f1_env import core
-from f1_env.env import F1LapEnv
+from f1_env.envs import core, gym_env, simulate
+from f1_env.envs.gym_env import F1LapEnv
 from f1_env.track import Track
 
 
@@ -73,7 +73,7 @@ def test_one_step_across_the_finish_records_the_last_split_for_any_length(circle
     assert np.all(splits >= 0), f"{np.sum(np.any(splits < 0, axis=1))} lengths lost a split"
     np.testing.assert_array_equal(splits[:, -1], t_end)
     for row in splits[:50]:
-        lap_times, sectors = f1_env.simulate.lap_results(row, laps)
+        lap_times, sectors = simulate.lap_results(row, laps)
         assert len(lap_times) == laps and len(sectors) == n
 
 
@@ -128,5 +128,5 @@ def test_closed_csv_tracks_complete_with_a_lap_time_in_the_env(tmp_path, straigh
 
 def test_episode_info_without_a_recorded_lap_end_has_no_lap_time(circle_params):
     """A completed reason with splits missing (old state) must not raise."""
-    info = f1_env.env._episode_info(np.full(9, -1.0), core.LAP_COMPLETED, circle_params)
+    info = gym_env._episode_info(np.full(9, -1.0), core.LAP_COMPLETED, circle_params)
     assert info["lap_time_s"] is None and info["lap_times_s"] == []

@@ -1,4 +1,4 @@
-"""The package's layers: light imports, registration without Gymnasium, and the old paths.
+"""The package's layers: light imports, registration without Gymnasium, no old module paths.
 
 The import directions themselves are checked by import-linter (``lint-imports``, the contracts
 in pyproject.toml), which ``.ci/run`` runs before the tests.
@@ -6,15 +6,13 @@ in pyproject.toml), which ``.ci/run`` runs before the tests.
 
 from __future__ import annotations
 
-import importlib
+import importlib.util
 import json
 import subprocess
 import sys
-import types
+from pathlib import Path
 
 import pytest
-
-from f1_env import _aliases
 
 HEAVY = ("gymnasium", "stable_baselines3", "torch", "matplotlib", "mujoco", "casadi")
 
@@ -62,21 +60,41 @@ def test_import_f1_env_registers_the_env_when_gymnasium_comes_first():
     assert out.stdout.strip().splitlines()[-1] == "True"
 
 
-@pytest.mark.parametrize("old", sorted(_aliases.MOVED))
-def test_the_flat_module_paths_are_the_moved_modules(old):
-    alias = importlib.import_module(f"f1_env.{old}")
-    targets = [importlib.import_module(t) for t in _aliases.MOVED[old]]
+OLD_PATHS = (
+    "params", "tyre", "powertrain", "dynamics", "trackdata", "tracks", "qss", "sensitivity",
+    "core", "rollout", "simulate", "env", "sb3", "optimal", "render", "plots", "atomic",
+    "progress",
+)  # fmt: skip
+
+
+@pytest.mark.parametrize("old", OLD_PATHS)
+def test_the_flat_module_paths_of_the_old_layout_do_not_import(old):
+    import f1_env  # noqa: F401  (the package itself imports, and installs no finder)
+
+    assert importlib.util.find_spec(f"f1_env.{old}") is None
+    with pytest.raises(ModuleNotFoundError):
+        importlib.import_module(f"f1_env.{old}")
+
+
+def test_there_is_no_alias_import_hook():
     import f1_env
 
-    assert getattr(f1_env, old) is alias
-    if len(targets) == 1:
-        assert alias is targets[0]
-    else:  # merged: every public name of each new module, the same objects
-        assert isinstance(alias, types.ModuleType)
-        for module in targets:
-            for name, value in vars(module).items():
-                if not name.startswith("_"):
-                    assert getattr(alias, name) is value
+    assert not (Path(f1_env.__file__).parent / "_aliases.py").exists()
+    assert "f1_env._aliases" not in sys.modules
+    assert not [f for f in sys.meta_path if type(f).__module__.startswith("f1_env")]
+    with pytest.raises(ModuleNotFoundError):
+        import f1_env.qss  # noqa: F401
+
+
+def test_tracks_and_qss_are_attributes_naming_the_real_modules():
+    import f1_env
+    import f1_env.reference.qss
+    import f1_env.track.builtin
+
+    assert f1_env.tracks is f1_env.track.builtin
+    assert f1_env.qss is f1_env.reference.qss
+    assert callable(f1_env.tracks.circuit_names) and f1_env.tracks.circuit_names()
+    assert {"tracks", "qss"} <= set(dir(f1_env)) and {"tracks", "qss"} <= set(f1_env.__all__)
 
 
 def test_the_top_level_names_still_resolve():

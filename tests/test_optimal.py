@@ -1,4 +1,4 @@
-"""The minimum-time lap (f1_env.optimal): its dynamics are the environment's, it beats the QSS
+"""The minimum-time lap (f1_env.ocp): its dynamics are the environment's, it beats the QSS
 reference, it is mesh-converged, its controls drive the environment's physics to the same time,
 and bad input fails clearly.
 
@@ -18,15 +18,18 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from f1_env import dynamics, optimal, qss, tracks
+import f1_env.ocp as optimal
 from f1_env.ocp import cache as ocp_cache
 from f1_env.ocp import nlp as ocp_nlp
 from f1_env.ocp import solve as ocp_solve
 from f1_env.ocp.result import OptimalLap
 from f1_env.ocp.solve import DEFAULT_MAX_SLIP_RATIO
-from f1_env.params import VehicleParams
+from f1_env.physics import dynamics
+from f1_env.physics.params import VehicleParams
+from f1_env.reference import qss
 from f1_env.track import Track
-from f1_env.trackdata import TrackData
+from f1_env.track import builtin as tracks
+from f1_env.track.data import TrackData
 
 COARSE_DS_M = 10.0
 LAP_DS_M = 25.0  # whole laps in the test suite: a coarse mesh, two gear schedules

@@ -30,11 +30,13 @@ import pytest
 from scipy.interpolate import PchipInterpolator
 
 import validation
-from f1_env import dynamics, qss, tracks
-from f1_env import powertrain as ptm
-from f1_env.params import VehicleParams
-from f1_env.trackdata import TrackData
-from f1_env.tyre import friction_ellipse, magic_formula
+from f1_env.physics import dynamics
+from f1_env.physics import powertrain as ptm
+from f1_env.physics.params import VehicleParams
+from f1_env.physics.tyre import friction_ellipse, magic_formula
+from f1_env.reference import qss
+from f1_env.track import builtin as tracks
+from f1_env.track.data import TrackData
 
 TRACKS = tracks.names()
 
@@ -88,7 +90,7 @@ PCHIP_CHILD = textwrap.dedent("""
     import jax.numpy as jnp
     import numpy as np
     from scipy.interpolate import PchipInterpolator
-    from f1_env.powertrain import pchip
+    from f1_env.physics.powertrain import pchip
 
     rng = np.random.default_rng(20240601)
     cases = [(np.array(%(rpm)s), np.array(%(trq)s))]
@@ -901,7 +903,7 @@ def test_array_parameters_accept_lists_and_are_frozen(params):
 
 
 def test_a_sub_record_of_the_wrong_type_raises():
-    from f1_env.params import Aero
+    from f1_env.physics.params import Aero
 
     with pytest.raises(TypeError, match=r"^VehicleParams.tyre must be a Tyre, got Aero$"):
         VehicleParams(tyre=Aero())

@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 
 from agents import ppo_jax
-from f1_env import core, rollout, tracks
+from f1_env.envs import core, rollout
+from f1_env.track import builtin as tracks
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -110,7 +111,7 @@ def test_config_rejects_bad_values():
 
 @pytest.mark.slow
 def test_exported_sb3_policy_acts_exactly_as_the_jax_policy():
-    from f1_env.env import F1LapEnv
+    from f1_env.envs.gym_env import F1LapEnv
 
     cfg = ppo_jax.PPOConfig(pi_hidden=(32, 32), vf_hidden=(16, 16))
     net = ppo_jax.init_network(jax.random.PRNGKey(3), cfg)
@@ -143,7 +144,7 @@ def test_exported_sb3_policy_acts_exactly_as_the_jax_policy():
 @pytest.mark.slow
 def test_from_sb3_inverts_the_export():
     """A policy exported to SB3 and read back acts as before, on raw observations."""
-    from f1_env.env import F1LapEnv
+    from f1_env.envs.gym_env import F1LapEnv
 
     cfg = ppo_jax.PPOConfig(pi_hidden=(32, 16), vf_hidden=(8,))
     net = ppo_jax.init_network(jax.random.PRNGKey(5), cfg)
@@ -351,7 +352,8 @@ def test_sharded_training_over_two_devices_runs(tmp_path):
     code = (
         "import jax, jax.numpy as jnp, numpy as np\n"
         "from agents import ppo_jax\n"
-        "from f1_env import core, tracks\n"
+        "from f1_env.envs import core\n"
+        "from f1_env.track import builtin as tracks\n"
         "assert jax.device_count() == 2\n"
         "cfg = ppo_jax.PPOConfig(num_envs=16, num_steps=8, num_minibatches=2,"
         " updates_per_call=2)\n"

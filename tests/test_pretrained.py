@@ -5,8 +5,8 @@ import json
 import pytest
 
 from agents.learned import ALGOS, load_driver, pretrained_path, shipped_names
-from f1_env import tracks
-from f1_env.simulate import simulate_lap
+from f1_env.envs.simulate import simulate_lap
+from f1_env.track import builtin as tracks
 
 
 def test_every_algorithm_and_the_scratch_driver_ship():

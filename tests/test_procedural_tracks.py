@@ -1,4 +1,4 @@
-"""Procedural circuits (f1_env.tracks.random_track): valid, simple, of F1 character and
+"""Procedural circuits (f1_env.track.builtin.random_track): valid, simple, of F1 character and
 reproducible, judged by checks written independently of the generator's own."""
 
 import math
@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from f1_env import tracks
 from f1_env.track import CLOSURE_TOL_POSITION_M
+from f1_env.track import builtin as tracks
 from f1_env.track.procedural import random_track
 
 

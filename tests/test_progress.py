@@ -8,8 +8,10 @@ import sys
 
 import pytest
 
-from f1_env import optimal, progress, tracks
+import f1_env.ocp as optimal
 from f1_env.track import Track
+from f1_env.track import builtin as tracks
+from f1_env.util import progress
 
 
 def _run_bar():

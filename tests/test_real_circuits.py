@@ -15,9 +15,9 @@ import pytest
 from scipy.spatial import cKDTree
 
 import f1_env.track.builtin
-from f1_env import tracks
 from f1_env.reference import qss
 from f1_env.track import Track
+from f1_env.track import builtin as tracks
 
 CIRCUITS = Path(f1_env.track.builtin.__file__).with_name("circuits")
 REAL_LENGTH_KM = {  # official lap length of the layout surveyed

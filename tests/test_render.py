@@ -12,7 +12,7 @@ import pytest
 imageio = pytest.importorskip("imageio.v2")
 pytest.importorskip("mujoco")
 
-from f1_env import render  # noqa: E402
+from f1_env.viz import render  # noqa: E402
 
 W, H = 160, 128  # small frames: rendering is software-only on CI
 

@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from agents import sac_jax
-from f1_env import core, tracks
+from f1_env.envs import core
+from f1_env.track import builtin as tracks
 from tests.test_ppo_jax import ROOT, run_script
 
 TINY = sac_jax.SACConfig(num_envs=8, gradient_steps=2, batch_size=16, buffer_size=64,
@@ -141,7 +142,7 @@ def test_exported_sb3_sac_acts_and_values_exactly_as_the_jax_networks(tmp_path):
     import torch
     from stable_baselines3 import SAC
 
-    from f1_env.env import F1LapEnv
+    from f1_env.envs.gym_env import F1LapEnv
 
     cfg = dataclasses.replace(TINY, pi_hidden=(32, 32), qf_hidden=(24, 24))
     net = perturbed(sac_jax.init_networks(jax.random.PRNGKey(5), cfg))

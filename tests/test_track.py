@@ -1,4 +1,4 @@
-"""Tests for f1_env.track (Track) and f1_env.tracks (built-in tracks).
+"""Tests for f1_env.track (Track) and f1_env.track.builtin (built-in tracks).
 
 Geometry is checked against analytic results (circle, straight, ellipse) and against an
 independent re-implementation of the seed's kappa(s); built-in circuits against closure,
@@ -17,8 +17,8 @@ import pytest
 from scipy.spatial import cKDTree
 from scipy.special import ellipe
 
-from f1_env import tracks
 from f1_env.track import CLOSURE_TOL_HEADING_RAD, CLOSURE_TOL_POSITION_M, MAX_CSV_POINTS, Track
+from f1_env.track import builtin as tracks
 
 DATA = Path(__file__).parent / "data"
 ELLIPSE_CSV = DATA / "ellipse_300x200.csv"  # a = 300 m, b = 200 m, 200 points uniform in angle

@@ -21,8 +21,9 @@ import pytest
 from gymnasium.vector import AutoresetMode
 
 import f1_env  # noqa: F401  (registers F1Lap-v0)
-from f1_env.env import F1LapEnv, F1LapVectorEnv, info_at
 from f1_env.envs import gym_env
+from f1_env.envs.gym_env import F1LapEnv
+from f1_env.envs.vector_env import F1LapVectorEnv, info_at
 from f1_env.track.procedural import random_track
 
 N_POINTS = 4001

@@ -6,8 +6,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from f1_env import core, tracks
+from f1_env.envs import core
 from f1_env.reference import qss
+from f1_env.track import builtin as tracks
 from f1_env.track import data as trackdata
 from f1_env.track.procedural import random_track
 

@@ -170,7 +170,7 @@ def test_qss_warm_start_alone(tmp_path):
 def demos():
     from agents.imitation import qss_demonstrations
     from agents.qss_driver import QSSDriver
-    from f1_env import tracks
+    from f1_env.track import builtin as tracks
 
     track = tracks.get("seed_sector")
     driver = QSSDriver(track)
@@ -182,7 +182,7 @@ def _model(algo):
     import torch
     from stable_baselines3 import PPO, SAC
 
-    from f1_env.env import F1LapEnv
+    from f1_env.envs.gym_env import F1LapEnv
 
     torch.set_num_threads(1)
     env = F1LapEnv("seed_sector")
@@ -200,7 +200,7 @@ def _model(algo):
 
 
 def test_demonstrations_are_the_qss_drivers_laps(demos):
-    from f1_env import core
+    from f1_env.envs import core
 
     _, driver, obs, act, reason, time_s = demos
     assert np.all(reason == core.REASONS.index("lap_completed"))

@@ -7,8 +7,8 @@ dict of plain Python floats (or small lists), so tests can assert on it and
 Predictions are computed independently of the code under test wherever the check is about
 that code: closed-form formulas, and NumPy/SciPy re-derivations from the parameter values
 (``scipy.interpolate.PchipInterpolator`` for the engine map, ``scipy.optimize.brentq`` for
-balances). Simulated results come from :func:`f1_env.dynamics.advance` driven by small JAX
-drivers written here, or from :func:`f1_env.simulate.simulate_lap` with the QSS driver.
+balances). Simulated results come from :func:`f1_env.physics.dynamics.advance` driven by small JAX
+drivers written here, or from :func:`f1_env.envs.simulate.simulate_lap` with the QSS driver.
 
 Experiments:
 
@@ -136,7 +136,7 @@ def coast_down(params=None, speed_mps=50.0):
     """Longitudinal acceleration [m/s^2] coasting straight at ``speed_mps``
     (docs/physics.md#checks).
 
-    Read from :func:`f1_env.dynamics.outputs` (wheels rolling freely, no pedals, straight
+    Read from :func:`f1_env.physics.dynamics.outputs` (wheels rolling freely, no pedals, straight
     track); the prediction is pure drag, ``-rho C_D A V^2 / (2 m)`` (seed: -2.029 m/s^2).
     """
     params = _default(params)
@@ -183,7 +183,7 @@ def peak_power(params=None):
     """Peak power [kW] of the full-throttle engine map and where it lies [rpm]
     (docs/physics.md#checks).
 
-    Found on a 0.1 rpm grid over the map with :func:`f1_env.powertrain.engine_torque_nm`
+    Found on a 0.1 rpm grid over the map with :func:`f1_env.physics.powertrain.engine_torque_nm`
     (seed: 722 kW at 13 139 rpm on its 400-point grid), and with SciPy's PCHIP.
     """
     params = _default(params)
@@ -212,8 +212,9 @@ def kinematic_steer_deg(radius_m, params=None):
 
 
 def tyre_peaks(params=None, fz_n=5000.0):
-    """Where eq. (5) peaks, found on a fine grid of the package's :func:`f1_env.tyre.magic_formula`
-    (not its ``peak_slip``), and the peak values [N] (docs/physics.md#2-tyre-coefficients).
+    """Where eq. (5) peaks, found on a fine grid of the package's
+    :func:`f1_env.physics.tyre.magic_formula` (not its ``peak_slip``), and the peak values [N]
+    (docs/physics.md#2-tyre-coefficients).
 
     Grids: slip angle 0..20 deg in 1e-4 deg steps, slip ratio 0..0.5 in 1e-6 steps.
     The far-slip values (20 deg, slip ratio 0.5) show the roll-off after the peak.
@@ -358,8 +359,8 @@ def cornering_predictions(radius_m, params=None):
     * ``trimmed_bicycle_mps`` (+ ``trim``): the steady bicycle of :func:`_trimmed_bicycle`,
       with the body-x load transfer that the dynamics has; ``trimmed_bicycle_static_mps``
       without it (51.5 m/s at 100 m, docs/physics.md#6-a-constant-radius-cornering-check).
-    * ``qss_mps``: the package's :func:`f1_env.qss.cornering_limit_mps` (body slip and steer
-      terms, no transfer in steady cornering).
+    * ``qss_mps``: the package's :func:`f1_env.reference.qss.cornering_limit_mps` (body slip and
+      steer terms, no transfer in steady cornering).
     All but the last are computed here, independently of the package.
     """
     params = _default(params)
@@ -730,7 +731,7 @@ def top_speed_run(
 ):
     """Top speed (docs/physics.md#3-one-powertrain): full throttle on a 6 km straight from
     ``start_speed_mps`` until the speed settles; compared with :func:`power_drag_balance`
-    (independent) and :func:`f1_env.qss.top_speed_mps` (the package's reference).
+    (independent) and :func:`f1_env.reference.qss.top_speed_mps` (the package's reference).
 
     Returns the top speed [m/s], the gear at top speed (1-based), how much the speed still
     changed over the last 5 s, and the predictions.
@@ -916,8 +917,8 @@ def float64_laps(track_names, physics_hz=200.0, timeout_s=600.0):
 
 def friction_use_along_lap(track_name, params=None, *, physics_hz=200.0, control_hz=50.0):
     """Eq. (6) along a QSS-driver lap: per control step, each axle's ``hypot(Fx, Fy)`` against
-    ``mu Fz`` from :func:`f1_env.dynamics.outputs` (the forces at the start of the step, with
-    the pedals the driver applies in it).
+    ``mu Fz`` from :func:`f1_env.physics.dynamics.outputs` (the forces at the start of the step,
+    with the pedals the driver applies in it).
 
     Returns arrays (one value per step driven) of the front and rear utilisation
     ``hypot(Fx, Fy) / (mu Fz)``, their maxima, the number of steps and whether the lap was

@@ -32,7 +32,7 @@ def closed_loop_lap_time_fn(
 ) -> Callable[[VehicleParams], jax.Array]:
     """A pure function ``params -> lap time [s]`` of a driver on ``track``; ``jit``/``grad``-able.
 
-    The run is :func:`f1_env.simulate.simulate_lap`'s: the standard start, one lap, the same
+    The run is :func:`f1_env.envs.simulate.simulate_lap`'s: the standard start, one lap, the same
     control and physics rates, as one ``lax.scan`` of ``core.step`` of fixed length
     (``max_lap_time_factor`` x the QSS lap time of ``params``); once the episode ends the state
     is frozen, so the final time is the finish time, interpolated within the control step. A

@@ -4,7 +4,7 @@
 ``step(key, state, action, params) -> (obs, state, reward, terminated, truncated, info)``
 over two pytrees, :class:`EnvState` and :class:`EnvParams`. Both functions are jitted once;
 ``jax.vmap`` over states (and keys, actions) gives the batched environment. The Gymnasium
-classes in :mod:`f1_env.env` are thin adapters over these.
+classes (:mod:`f1_env.envs.gym_env`, :mod:`f1_env.envs.vector_env`) are thin adapters over these.
 """
 
 from __future__ import annotations

@@ -149,7 +149,7 @@ def _check_action(action, batch: int | None = None) -> np.ndarray:
 def _truncation_step(env_params) -> int:
     """The step on which the time limit truncates an episode from the line start: the first
     ``k`` with ``k * dt >= max_time_s``, accumulated in the env's float precision as
-    :func:`f1_env.core.step` does."""
+    :func:`f1_env.envs.core.step` does."""
     dt = np.asarray(env_params.control_dt_s)
     limit = np.asarray(env_params.max_time_s)
     n = int(math.ceil(float(limit) / float(dt))) + 8
@@ -221,7 +221,7 @@ def _env_kwargs(
     track_pool=None,
 ):
     """(tracks, vehicle params, env params): one track's params, or for a pool of two or more
-    tracks their params stacked on one grid size (:func:`f1_env.core.make_params_set`)."""
+    tracks their params stacked on one grid size (:func:`f1_env.envs.core.make_params_set`)."""
     pool = _resolve_pool(track, track_pool)
     params = VehicleParams() if params is None else params
     if not isinstance(params, VehicleParams):
@@ -396,7 +396,7 @@ class F1LapEnv(gym.Env):
 
     A dynamic bicycle model (Pacejka tyres with a friction ellipse, aero downforce and drag,
     engine map with a 7-speed gearbox, brakes with bias) in track coordinates. Physics is pure
-    JAX (:mod:`f1_env.core`); this class owns the key and the state and calls one jitted step.
+    JAX (:mod:`f1_env.envs.core`); this class owns the key and the state and calls one jitted step.
 
     ## Action Space
     ``Box(-1, 1, (3,), float32)``; values outside [-1, 1] are clipped.
@@ -467,7 +467,7 @@ class F1LapEnv(gym.Env):
     max_lap_time_factor=2.0, params=None, render_mode=None, start="line",
     crash_forfeit="to_go", track_pool=None)``
 
-    * ``track``: a built-in name (``f1_env.tracks.all_names()``, or ``"random_<seed>"`` for
+    * ``track``: a built-in name (``f1_env.track.builtin.all_names()``, or ``"random_<seed>"`` for
       the procedural circuit of that seed) or an :class:`f1_env.Track`; or a pool, for
       training across tracks: a list or tuple of those (all circuits or all open), or
       ``"random"``, the procedural circuits ``random_0 ... random_<track_pool - 1>``. Every
@@ -475,7 +475,7 @@ class F1LapEnv(gym.Env):
       ``reset(seed=s)`` repeats it); ``self.track`` and ``self.env_params`` are then that
       track's, reset's ``info["track"]`` names it, ``qss_lap_time_s`` is its reference lap
       and ``pool_names`` lists the pool. The pool's tracks are resampled to one grid size
-      (the largest track's, :func:`f1_env.core.make_params_set`) and run one compiled
+      (the largest track's, :func:`f1_env.envs.core.make_params_set`) and run one compiled
       program; ``spec.max_episode_steps`` is the pool's longest limit. A pool of one track is
       that track alone.
     * ``track_pool``: the number of procedural circuits of ``track="random"`` (an integer

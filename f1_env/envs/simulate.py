@@ -96,7 +96,7 @@ def simulate_lap(
 
     ``driver`` is an object with ``policy_apply(policy_params, obs) -> action`` and
     ``policy_params`` (a pure JAX policy and its weights: the whole run is one
-    :func:`f1_env.rollout.rollout`, compiled once per architecture), or with
+    :func:`f1_env.envs.rollout.rollout`, compiled once per architecture), or with
     ``jax_policy(obs) -> action`` (a pure JAX function, run the same way), or anything with
     the SB3 ``predict(obs, deterministic=True)`` method (stepped from Python through the jitted
     core). Runs until the lap(s) are completed, the car leaves the track or spins, or the time

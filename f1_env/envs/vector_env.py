@@ -46,7 +46,7 @@ class F1LapVectorEnv(VectorEnv):
       ``info["_final_obs"]`` / ``info["_final_info"]`` are True (stable-baselines3's layout).
 
     ``info`` is Gymnasium's dict of arrays: every key ``k`` has a boolean mask ``info["_k"]``
-    saying which sub-envs it holds. ``reason`` (codes of ``f1_env.core.REASONS``), the reward
+    saying which sub-envs it holds. ``reason`` (codes of ``f1_env.envs.core.REASONS``), the reward
     parts and the telemetry of ``F1Lap-v0``'s step info are there on every step; the
     end-of-episode keys (``lap_completed``, ``lap_time_s`` (NaN unless completed),
     ``lap_times_s``, ``sector_times_s`` (object arrays of lists), ``qss_lap_time_s``,
@@ -63,7 +63,7 @@ class F1LapVectorEnv(VectorEnv):
     reset and every step) is the index into ``pool_names`` of the track of each returned
     observation (in ``SAME_STEP`` mode ``final_info["track_index"]`` that of the episode that
     ended), and ``qss_lap_time_s`` is each sub-env's track's. ``env_params`` is then the pool's
-    stacked params (:func:`f1_env.core.params_of` gives track ``k``'s) and ``track`` None.
+    stacked params (:func:`f1_env.envs.core.params_of` gives track ``k``'s) and ``track`` None.
     """
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}

@@ -158,7 +158,7 @@ def add_gaps(
 
 
 def optimal_metrics(lap, ref_lap_s: float) -> dict:
-    """The ``optimal`` entry of metrics.json for an :class:`f1_env.optimal.OptimalLap`."""
+    """The ``optimal`` entry of metrics.json for an :class:`f1_env.ocp.OptimalLap`."""
     ok = lap.converged and lap.lap_time_s is not None
     speed = np.asarray(lap.speed_mps, float)
     gap = lap.lap_time_s - ref_lap_s if ok else None
@@ -199,7 +199,7 @@ def optimal_failure(status: str, ds_m: float) -> dict:
 
 
 def optimal_trajectory(lap, track) -> Trajectory:
-    """An :class:`f1_env.optimal.OptimalLap` as a recorded run, for the distance plots."""
+    """An :class:`f1_env.ocp.OptimalLap` as a recorded run, for the distance plots."""
     s = np.asarray(lap.s_m, float)
     x, y, yaw = track.to_world(s, lap.n_m, lap.heading_error_rad)
     zeros = np.zeros_like(s)

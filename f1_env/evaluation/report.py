@@ -177,7 +177,7 @@ def report_markdown(m: dict) -> str:
         if opt["converged"]:
             lines += [
                 f"Optimal: the minimum-time lap of the same car from the same start "
-                f"(`f1_env.optimal`, direct collocation on the environment's vehicle equations, "
+                f"(`f1_env.ocp`, direct collocation on the environment's vehicle equations, "
                 f"{opt['num_intervals']} intervals of {opt['ds_m']:g} m, IPOPT: {opt['status']}, "
                 f"{opt['iterations']} iterations, {opt['solve_time_s']:.0f} s). It uses the whole "
                 f"width of the track: a bound for the drivers (a local optimum of the discretised "

@@ -4,17 +4,17 @@ The optimal-control problem (OCP) is posed in progress ``s`` along the centrelin
 
     minimise  T = int_0^L ds / s_dot(y, s)     subject to   dy/ds = f(y, u, s) / s_dot(y, s)
 
-where ``f`` is the environment's own time derivative :func:`f1_env.dynamics.derivatives` (not a
-copy of it) and ``s_dot = (vx cos xi - vy sin xi) / (1 - n kappa)`` its first component.
+where ``f`` is the environment's own time derivative :func:`f1_env.physics.dynamics.derivatives`
+(not a copy of it) and ``s_dot = (vx cos xi - vy sin xi) / (1 - n kappa)`` its first component.
 
 * **State** ``y`` (10, ``BICYCLE_STATES``): lateral offset ``n``, heading error ``xi``, ``vx``,
   ``vy``, yaw rate, rear wheel speed, load-transfer lag state (the environment's continuous state
   without ``s``), then the road-wheel steer angle, throttle and brake. The steer angle is a state
   because the environment's actuator is rate-limited: its rate is bounded by
   ``steering.max_rate_radps`` and the angle by ``steering.max_angle_rad`` -- the actuator of
-  :func:`f1_env.dynamics.substep`. Throttle and brake in [0, 1] are states too, with rates up to
-  ``PEDAL_RATE_MAX_1PS`` (full travel in one 50 Hz control step), so that the pedals are
-  continuous and a small penalty on the rates (``REG_WEIGHT``) makes them unique where the time
+  :func:`f1_env.physics.dynamics.substep`. Throttle and brake in [0, 1] are states too, with rates
+  up to ``PEDAL_RATE_MAX_1PS`` (full travel in one 50 Hz control step), so that the pedals
+  are continuous and a small penalty on the rates (``REG_WEIGHT``) makes them unique where the time
   does not care; the penalty is left out of the reported lap time.
 * **Controls** ``u`` (3), piecewise constant per mesh interval: the rates of steer [rad/s],
   throttle and brake [1/s].
@@ -22,16 +22,16 @@ copy of it) and ``s_dot = (vx cos xi - vy sin xi) / (1 - n kappa)`` its first co
   (:func:`ellipse_utilisation`) is at most ``(1 - grip_margin)^2`` at every collocation point.
   This loses no grip (any capped force is reached with a demand on the ellipse) and keeps IPOPT
   off the kink of the cap, where it otherwise stalls; the dynamics are still
-  :func:`f1_env.dynamics.derivatives` with the cap in place.
+  :func:`f1_env.physics.dynamics.derivatives` with the cap in place.
 * **Engine speed** short of the rev limiter's full cut (``rev_limit_rpm + rev_limit_band_rpm -
   REV_MARGIN_RPM``) in the scheduled gear: past it the torque is zero and has no gradient, and
   IPOPT stalls there when a schedule from a slower lap holds a low gear. The limiter's ramp
   (which the environment's car reaches under wheelspin) stays usable.
 * **Gear**: the environment's gearbox is a state machine (up at ``upshift_rpm``, down at
   ``downshift_rpm``, a torque cut per shift), not a decision. The OCP holds a *fixed gear
-  schedule along s*: the environment's own :func:`f1_env.powertrain.gearbox_update` run at the
-  physics rate along the speed-time profile of the previous iterate (first the point-mass QSS
-  profile, which is faster in the corners). Each mesh interval carries the gear the engine
+  schedule along s*: the environment's own :func:`f1_env.physics.powertrain.gearbox_update` run at
+  the physics rate along the speed-time profile of the previous iterate (first the point-mass
+  QSS profile, which is faster in the corners). Each mesh interval carries the gear the engine
   drives through at each collocation point and the mean depth of the torque cut over it
   (``in_shift`` of ``derivatives``, which scales the drive torque by ``1 - in_shift``; the
   engine's inertia is taken through the collocation point's gear). The OCP is re-solved,
@@ -63,7 +63,7 @@ copy of it) and ``s_dot = (vx cos xi - vy sin xi) / (1 - n kappa)`` its first co
   itself in a hairpin reaches that). A surveyed centreline's curvature (``Track.surveyed``) is
   averaged over 10 m (:func:`.solve.mesh_curvature`): a survey's kinks are shorter than the
   mesh resolves and stall IPOPT.
-* **Start**: the environment's start (:func:`f1_env.core.reset`): ``s = 0`` on the centreline,
+* **Start**: the environment's start (:func:`f1_env.envs.core.reset`): ``s = 0`` on the centreline,
   straight, free-rolling wheels, at the track's start speed (open tracks) or the QSS reference
   speed at ``s = 0`` (closed tracks, a flying lap). The end state is free.
 

@@ -32,7 +32,7 @@ def gearbox_along(speed_mps, gear0, params, dt):
 
 def run_gearbox(time_s, speed_mps, gear0, params):
     """The environment's gearbox at the physics rate along ``speed(time)``: (t, gear, in_shift)
-    per substep starting at ``t``, as :func:`f1_env.dynamics.substep` sees them."""
+    per substep starting at ``t``, as :func:`f1_env.physics.dynamics.substep` sees them."""
     dt = 1.0 / PHYSICS_HZ
     t = np.arange(0.0, float(time_s[-1]) + dt, dt)
     box = gearbox_along(np.interp(np.append(t, t[-1] + dt), time_s, speed_mps), gear0, params, dt)

@@ -65,8 +65,8 @@ def time_derivatives(y, u, s_m, gear, in_shift, params: VehicleParams, td: Track
     """d y / dt of the OCP state ``y`` (10, ``BICYCLE_STATES``) under the controls ``u`` (3,
     or 4 with an MGU-K) at progress ``s_m``.
 
-    Exactly :func:`f1_env.dynamics.derivatives` for the continuous state (with the steer angle,
-    throttle and brake held in ``y``), plus the rates of steer, throttle and brake (the first
+    Exactly :func:`f1_env.physics.dynamics.derivatives` for the continuous state (with the steer
+    angle, throttle and brake held in ``y``), plus the rates of steer, throttle and brake (the first
     three controls); a fourth control is the MGU-K's deployment. Returns
     ``(dy_dt (10,), s_dot [m/s])``.
     """
@@ -123,9 +123,9 @@ def _point_mass_spatial(y, u, s_m, params: VehicleParams, td: TrackData):
 def engine_envelope_n(v_mps, params: VehicleParams, smoothing_n: float = 100.0):
     """Full-throttle force at the road [N] in the best gear at ``v_mps``: a smooth maximum
     (log-sum-exp, ``smoothing_n`` wide) over the gears of
-    :func:`f1_env.powertrain.wheel_force_curve_n`. The point mass's engine limit: the scheduled
-    gear's force (:func:`f1_env.qss.traction_force_n`) jumps at every shift point, which an
-    interior-point method cannot step across."""
+    :func:`f1_env.physics.powertrain.wheel_force_curve_n`. The point mass's engine limit: the
+    scheduled gear's force (:func:`f1_env.reference.qss.traction_force_n`) jumps at every shift
+    point, which an interior-point method cannot step across."""
     pt = params.powertrain
     gears = jnp.arange(pt.gear_ratios.shape[-1])
     forces = jax.vmap(lambda g: ptm.wheel_force_curve_n(v_mps, g, pt))(gears)

@@ -77,7 +77,7 @@ _BATCH = 256  # collocation points per kernel call: one compiled shape for every
 
 def ellipse_utilisation(y, s_m, gear, in_shift, params: VehicleParams, td: TrackData, deploy=None):
     """Tyre demand over the friction ellipse, (front, rear): ``(hypot(Fx, Fy) / (mu(Fz) Fz))^2``
-    of the forces *before* eq. (6) caps them (:func:`f1_env.dynamics.forces`)."""
+    of the forces *before* eq. (6) caps them (:func:`f1_env.physics.dynamics.forces`)."""
     x = jnp.concatenate([jnp.reshape(s_m, (1,)).astype(y.dtype), y[:7]])
     drs = dynamics.drs_open(td, s_m, y[9])
     f = dynamics.forces(x, y[7], y[8], y[9], gear, in_shift, params, drs=drs, deploy=deploy)

@@ -44,7 +44,7 @@ def resimulate(
     """Drive the OCP's controls through the environment's physics (float64).
 
     Open loop (``tracking=None``, the default): steer, throttle and brake interpolated in time
-    from the OCP (steer at the end of each substep, where :func:`f1_env.dynamics.substep`'s
+    from the OCP (steer at the end of each substep, where :func:`f1_env.physics.dynamics.substep`'s
     rate-limited actuator reaches it; pedals at the substep's midpoint). At the limit the car is
     laterally unstable: the open-loop replay follows the OCP's line closely through the first
     corners and then drifts off it, however exact the controls (the environment's own physics

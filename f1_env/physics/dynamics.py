@@ -238,7 +238,7 @@ def forces(
         ay_mps2=fy_body / ch.mass_kg,
         mz_nm=mz,
         # Before the friction ellipse: the demand that eq. (6) caps (the minimum-time lap keeps
-        # it within the ellipse, f1_env.optimal).
+        # it within the ellipse, f1_env.ocp).
         fx_front_raw_n=fx_f_raw,
         fy_front_raw_n=fy_f_raw,
         fx_rear_raw_n=fx_r_raw,
@@ -278,7 +278,7 @@ def derivative_terms(
 
     The engine drives through ``gear``, its torque cut by a shift's ``in_shift`` (the cut's mean
     depth over a substep); its inertia reaches the wheels through ``gear`` or, during a shift,
-    ``inertia_ratio2`` (:func:`f1_env.powertrain.shift_state`). The MGU-K deploys ``deploy``
+    ``inertia_ratio2`` (:func:`f1_env.physics.powertrain.shift_state`). The MGU-K deploys ``deploy``
     of its power (None: with the throttle); the DRS flap opens in the track's DRS zones
     (:func:`drs_open`)."""
     s, n, xi, vx, vy, r, omega, ax_lag = (x[i] for i in range(NUM_CONTINUOUS))

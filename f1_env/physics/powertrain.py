@@ -190,7 +190,7 @@ def _torque_cut_integral(t_s, pt):
 
 def interrupt_fraction(shift_timer_s, dt_s, pt):
     """Mean depth of the torque cut over the coming substep (it ends ``shift_timer_s`` after
-    the substep's start): the ``in_shift`` of :func:`f1_env.dynamics.derivatives`."""
+    the substep's start): the ``in_shift`` of :func:`f1_env.physics.dynamics.derivatives`."""
     return shift_state(0, 0, shift_timer_s, dt_s, pt)[1]
 
 

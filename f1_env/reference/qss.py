@@ -26,7 +26,7 @@ Closed tracks wrap: the passes start at the slowest point of the cornering limit
 acceleration or braking can change. Open tracks start at ``track.start_speed_mps``.
 
 Gradients. :func:`lap_time` is differentiable (``jax.grad``) in every float field of the
-parameters; :mod:`f1_env.sensitivity` checks it against central differences. Where the
+parameters; :mod:`f1_env.reference.sensitivity` checks it against central differences. Where the
 construction is not smooth:
 
 * **Minima** (forward against backward pass, the cornering-limit cap, grip against engine,

@@ -3,11 +3,10 @@
 Two differentiable lap times of a :class:`f1_env.VehicleParams` (``jax.grad`` over the whole
 pytree gives the derivative with respect to every float field in one backward pass):
 
-* :func:`f1_env.qss.lap_time` -- the quasi-steady-state lap (see "Gradients" in
-  :mod:`f1_env.qss` for how its minima, clips and gear changes are differentiated).
+* :func:`f1_env.reference.qss.lap_time` -- the quasi-steady-state lap (see "Gradients" in
+  :mod:`f1_env.reference.qss` for how its minima, clips and gear changes are differentiated).
 * :func:`f1_env.envs.closed_loop.closed_loop_lap_time_fn` -- a driver on the functional core
-  from the standard start to the finish line (it lives with the environment, above this layer;
-  ``f1_env.sensitivity`` still offers both).
+  from the standard start to the finish line (it lives with the environment, above this layer).
 
 Helpers: :func:`parameter_names` (one ``"group.field"`` or ``"group.field[i]"`` per float
 element), :func:`gradient_table` (a gradient pytree as a flat dict), :func:`central_differences`

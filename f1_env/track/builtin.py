@@ -89,7 +89,7 @@ import warnings
 from pathlib import Path
 
 from f1_env.track.geometry import Track
-from f1_env.track.procedural import random_track  # f1_env.tracks.random_track
+from f1_env.track.procedural import random_track  # f1_env.track.builtin.random_track
 
 __all__ = [
     "GP_CIRCUIT_CORNERS",

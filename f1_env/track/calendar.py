@@ -1,7 +1,7 @@
 """The 2022 Grand Prix qualifying sessions held on the built-in real circuits: the air, the DRS
 zones, the set-up and the pole time (sources in docs/quali_car.md#circuits).
 
-``f1_env.tracks.get(name, conditions="2022")`` is the circuit with that day's air density and
+``f1_env.track.builtin.get(name, conditions="2022")`` is the circuit with that day's air density and
 DRS zones (:meth:`Conditions.apply`). The pole times are what the 2022 qualifying car's
 optimal lap is validated against (``benchmarks/real_circuits.py``), and ``trap_kph`` its top
 speed, where the pole lap's speed-trap speed was published; ``comparable`` says whether the

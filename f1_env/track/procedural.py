@@ -1,4 +1,5 @@
-"""Procedural circuits of F1 character: :func:`random_track` (``f1_env.tracks.random_track``).
+"""Procedural circuits of F1 character: :func:`random_track`
+(``f1_env.track.builtin.random_track``).
 
 A circuit is drawn from its seed in four steps (docs/tracks.md#procedural-circuits):
 
@@ -257,7 +258,7 @@ def random_track(
     chicanes, a half width of 5-8 m (drawn, or ``half_width_m``). The same seed gives the
     same circuit. ``name`` defaults to ``"random_<seed>"``; ``ds_m`` is the grid spacing as in
     :meth:`Track.from_corners`, or ``n_points`` (>= 1000) sets the number of grid points
-    instead (for a set of tracks on grids of one size, :func:`f1_env.core.make_params_set`).
+    instead (for a set of tracks on grids of one size, :func:`f1_env.envs.core.make_params_set`).
 
     ``widths="varying"`` gives the road the widths of a real circuit instead of one half width
     for the whole lap: each side's half width wanders smoothly along the lap within 3.5-8 m,

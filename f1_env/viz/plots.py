@@ -1,9 +1,10 @@
 """Evaluation plots of recorded laps (matplotlib, Agg, PNG files).
 
-A leaf module like :mod:`f1_env.render`: it only reads tracks, :class:`f1_env.simulate.Trajectory`
-records and the QSS reference, and nothing in physics, track or environment imports it. Figures
-are built on ``matplotlib.figure.Figure`` (the Agg canvas, no pyplot state), so importing this
-module changes no global matplotlib setting; callers import it lazily.
+A leaf module like :mod:`f1_env.viz.render`: it only reads tracks,
+:class:`f1_env.envs.simulate.Trajectory` records and the QSS reference, and nothing in physics,
+track or environment imports it. Figures are built on ``matplotlib.figure.Figure`` (the Agg
+canvas, no pyplot state), so importing this module changes no global matplotlib setting;
+callers import it lazily.
 
 Every plotting function takes the destination ``path`` first and ``runs``, an ordered mapping of
 driver name to ``Trajectory`` (the first episode of each driver), and returns the path. PNGs are
@@ -53,7 +54,7 @@ __all__ = [
 
 DPI = 120
 KMH_PER_MPS = 3.6
-NUM_SECTORS = 3  # as f1_env.core.NUM_SECTORS; the sector lines of the distance plots
+NUM_SECTORS = 3  # as f1_env.envs.core.NUM_SECTORS; the sector lines of the distance plots
 
 REFERENCE_COLOUR = "#222222"  # the QSS reference speed profile: dashed
 _NAMED_COLOURS = {"qss": "#1f77b4", "ppo": "#d62728", "sac": "#2ca02c"}
@@ -159,15 +160,15 @@ def gg_envelope(v_mps: float, params, *, points: int = 4000, max_lateral_g: floa
 
     For each curvature ``kappa`` of a sweep, the lateral acceleration is ``a_y = v^2 kappa`` and
     the longitudinal range runs from ``-decel_limit_mps2(v, kappa)`` to ``accel_limit_mps2(v,
-    kappa)`` (:mod:`f1_env.qss`, the limits the QSS reference is built on). The sweep stops at
-    the lateral limit: the last curvature at which the car can still coast, i.e. the best
+    kappa)`` (:mod:`f1_env.reference.qss`, the limits the QSS reference is built on). The sweep
+    stops at the lateral limit: the last curvature at which the car can still coast, i.e. the best
     acceleration is at least ``-cornering_resistance_n / m`` (past the lateral grip
     ``accel_limit_mps2`` reports less than that). The curve is closed there by a straight
     segment and mirrored for right-handers.
 
     Args:
         v_mps: speed [m/s] (> 0).
-        params: :class:`f1_env.params.VehicleParams`.
+        params: :class:`f1_env.physics.params.VehicleParams`.
         points: curvature samples from 0 to ``max_lateral_g * g / v^2``.
 
     Returns:
@@ -260,7 +261,7 @@ def speed_vs_distance(
     title: str | None = None,
 ) -> str:
     """Speed [km/h] against distance of every run, and of the QSS reference ``profile``
-    (:class:`f1_env.qss.SpeedProfile`) when given."""
+    (:class:`f1_env.reference.qss.SpeedProfile`) when given."""
     colours = _colours(runs, colours)
     with _figure(figsize=(11, 4.8)) as fig:
         ax = fig.add_subplot()

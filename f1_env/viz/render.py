@@ -570,7 +570,8 @@ def write_lap_video(
     inset: bool = True,
     max_frames: int | None = None,
 ) -> str:
-    """Render a recorded :class:`f1_env.simulate.Trajectory` on ``track`` to an MP4 at ``path``.
+    """Render a recorded :class:`f1_env.envs.simulate.Trajectory` on ``track`` to an MP4 at
+    ``path``.
 
     ``time_scale > 1`` compresses time (2.0: a 50 s lap plays in 25 s). Returns the path.
     """
