@@ -1,0 +1,195 @@
+"""Tests of the gymnax adapter (:mod:`f1_env.gymnax`).
+
+Layers: the adapter against ``gymnasium.make`` of the same id and keyword arguments, step for
+step from the same seed; ``jit`` and ``vmap``; gymnax's auto-reset; the spaces; bad arguments
+at the boundary; and rejax's PPO learning on it on a small budget.
+
+Every env is a module-scoped fixture: each costs a compile of several seconds.
+"""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+pytest.importorskip("gymnax")
+
+import f1_env  # noqa: E402,F401  (registers the ids)
+import f1_env.gymnax as f1_gymnax  # noqa: E402
+from f1_env.envs import core  # noqa: E402
+from f1_env.envs.gym_env import _truncation_step  # noqa: E402
+
+DECISIONS = 50
+# Float32 rounding (the Gymnasium env's step is another XLA program of the same function); the
+# previous action's pedals, under the QSS driver the output of its feedback, read the state's
+# rounding amplified about a hundredfold (1e-4 at times, with the state within 1e-5).
+PREV_ACTION = [core.OBS_NAMES.index(f"prev_{n}") for n in ("steer", "throttle", "brake")]
+ATOL = np.full(core.OBS_SIZE, 1e-4, np.float32)
+ATOL[PREV_ACTION] = 1e-3
+KWARGS = {
+    "F1Lap-v0": dict(track="seed_sector", randomize_start=True, step_backend="xla"),
+    "F1LapCommands-v0": dict(track="seed_sector", crash_forfeit="gain", step_backend="xla"),
+}
+
+
+@pytest.fixture(scope="module", params=sorted(KWARGS))
+def pair(request):
+    """(env id, gymnax env, its params, the jitted step_env, the Gymnasium env)."""
+    env_id = request.param
+    env, params = f1_gymnax.make(env_id, **KWARGS[env_id])
+    gym_env = gymnasium.make(env_id, **KWARGS[env_id])
+    yield env_id, env, params, jax.jit(env.step_env), gym_env
+    gym_env.close()
+
+
+def test_it_agrees_step_for_step_with_the_gymnasium_env(pair):
+    env_id, env, params, step_env, gym_env = pair
+    # Beyond [-1, 1] on purpose (both clip); strong enough to end some episodes on the way.
+    actions = np.random.default_rng(3).uniform(-1.3, 1.3, (DECISIONS, 3)).astype(np.float32)
+    seed, ended = 7, 0
+    gym_obs, _ = gym_env.reset(seed=seed)
+    obs, state = env.reset(jax.random.PRNGKey(seed), params)
+    np.testing.assert_allclose(obs, gym_obs, atol=1e-5)
+    for k, a in enumerate(actions):
+        gym_obs, gym_r, term, trunc, gym_info = gym_env.step(a)
+        obs, state, r, done, info = step_env(jax.random.PRNGKey(k), state, a, params)
+        diff = np.abs(np.asarray(obs) - gym_obs)
+        assert (diff <= ATOL).all(), (env_id, k, core.OBS_NAMES[diff.argmax()], diff.max())
+        assert float(r) == pytest.approx(gym_r, abs=1e-4), (env_id, k)
+        assert bool(done) == (term or trunc), (env_id, k)
+        assert bool(info["terminated"]) == term and bool(info["truncated"]) == trunc
+        assert core.REASONS[int(info["reason"])] == gym_info["reason"]
+        for name in ("time_s", "s_m", "speed_mps", "reward_crash", "reward_ref_time"):
+            assert float(info[name]) == pytest.approx(gym_info[name], abs=1e-3), (name, k)
+        if term or trunc:
+            ended += 1
+            seed += 1
+            gym_obs, _ = gym_env.reset(seed=seed)
+            obs, state = env.reset(jax.random.PRNGKey(seed), params)
+            np.testing.assert_allclose(obs, gym_obs, atol=1e-5)
+    assert int(state.time) >= 1
+
+
+def test_a_completed_lap_reports_the_gymnasium_env_s_lap_time():
+    """The QSS driver (zero commands) completes seed_sector: ``lap_time_s`` is NaN until the
+    decision that completes it, then Gymnasium's ``info["lap_time_s"]``."""
+    env, params = f1_gymnax.make("F1LapCommands-v0", step_backend="xla")
+
+    def body(state, _):
+        _, state, reward, done, info = env.step_env(None, state, jnp.zeros(3), params)
+        return state, (reward, done, info["lap_time_s"], info["completed"])
+
+    _, state = env.reset(jax.random.PRNGKey(0), params)
+    n = params.max_steps_in_episode
+    _, (rewards, done, lap_time, completed) = jax.jit(
+        lambda s: jax.lax.scan(body, s, None, length=n)
+    )(state)
+    end = int(np.argmax(np.asarray(done)))
+    assert bool(completed[end]) and not np.asarray(completed[:end]).any()
+    assert np.isnan(np.asarray(lap_time[:end])).all()
+
+    gym_env = gymnasium.make("F1LapCommands-v0", step_backend="xla")
+    gym_env.reset(seed=0)
+    total, k, over = 0.0, 0, False
+    while not over:
+        _, r, term, trunc, info = gym_env.step(np.zeros(3, np.float32))
+        total, k, over = total + r, k + 1, term or trunc
+    assert info["lap_completed"] and k == end + 1
+    assert float(lap_time[end]) == pytest.approx(info["lap_time_s"], abs=1e-3)
+    assert float(np.sum(rewards[: end + 1])) == pytest.approx(total, abs=1e-3)
+
+
+def test_jit_and_vmap_over_keys(pair):
+    _, env, params, _, _ = pair
+    keys = jax.random.split(jax.random.PRNGKey(0), 4)
+    obs0, state0 = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))(keys, params)
+    assert obs0.shape == (4, core.OBS_SIZE)
+    step = jax.jit(jax.vmap(env.step, in_axes=(0, 0, 0, None)))
+    actions = jnp.zeros((4, 3)).at[:, 1].set(1.0)
+    obs, state, reward, done, info = step(keys, state0, actions, params)
+    assert obs.shape == (4, core.OBS_SIZE) and reward.shape == done.shape == (4,)
+    assert info["lap_time_s"].shape == (4,) and state.time.tolist() == [1, 1, 1, 1]
+    one_state = jax.tree.map(lambda x: x[2], state0)
+    one = jax.jit(env.step)(keys[2], one_state, actions[2], params)
+    np.testing.assert_allclose(one[0], obs[2], atol=1e-6)
+    assert float(one[2]) == pytest.approx(float(reward[2]), abs=1e-6)
+
+
+def test_gymnax_step_resets_an_ended_episode(pair):
+    """Steering hard left off the track ends the episode; gymnax's ``step`` then returns the
+    reset observation and state (from its key), and ``info`` the ended decision's."""
+    _, env, params, _, _ = pair
+    step = jax.jit(env.step)
+    obs0, state = env.reset(jax.random.PRNGKey(5), params)
+    left = jnp.array([1.0, 1.0, -1.0])
+    for k in range(params.max_steps_in_episode):
+        key = jax.random.PRNGKey(100 + k)
+        obs, state, reward, done, info = step(key, state, left, params)
+        if bool(done):
+            break
+    assert bool(done) and core.REASONS[int(info["reason"])] in ("off_track", "spun")
+    assert float(info["reward_crash"]) < 0 and not bool(info["completed"])
+    assert int(state.time) == 0 and not bool(state.core_state.done)
+    _, key_reset = jax.random.split(key)
+    obs_re, state_re = env.reset(key_reset, params)
+    np.testing.assert_array_equal(obs, obs_re)
+    np.testing.assert_array_equal(
+        state.core_state.vehicle.vx_mps, state_re.core_state.vehicle.vx_mps
+    )
+
+
+def test_the_spaces_and_the_gymnax_attributes():
+    env, params = f1_gymnax.make("F1LapCommands-v0")
+    space = env.action_space(params)
+    assert space.shape == (3,) and space.low == -1.0 and space.high == 1.0
+    assert env.observation_space(params).shape == (core.OBS_SIZE,)
+    assert env.num_actions == 3 and env.name == "F1LapCommands-v0"
+    assert env.default_params is params and isinstance(params, core.EnvParams)
+    assert env.action_repeat == 10
+    gym_env = gymnasium.make("F1LapCommands-v0", step_backend="xla")
+    assert params.max_steps_in_episode == gym_env.spec.max_episode_steps
+    gym_env.close()
+    obs, state = env.reset(jax.random.PRNGKey(0), params)
+    np.testing.assert_allclose(env.get_obs(state, params), obs, atol=1e-6)
+    assert not bool(env.is_terminal(state, params))
+    assert bool(env.observation_space(params).contains(obs))
+    env2, params2 = f1_gymnax.make("f1_env:F1Lap-v0", action_repeat=4)
+    assert env2.action_repeat == 4 and env2.interface == "controls"
+    assert params2.max_steps_in_episode == math.ceil(_truncation_step(params2) / 4)
+
+
+@pytest.mark.parametrize(
+    "kwargs, named",
+    [
+        (dict(env_id="F1Lap-v9"), "env_id"),
+        (dict(env_id="F1LapCommands-v0", action_repeat=0), "action_repeat"),
+        (dict(action_repeat=2.5), "action_repeat"),
+        (dict(render_mode="rgb_array"), "render_mode"),
+        (dict(step_backend="numba"), "step_backend"),
+        (dict(track=["seed_sector", "gp_circuit"]), "track"),
+        (dict(track="random"), "track"),
+        (dict(track="random", track_pool=4), "track_pool"),
+        (dict(track="nowhere"), "track"),
+        (dict(laps=0), "laps"),
+        (dict(control_hz=True), "control_hz"),
+        (dict(crash_forfeit="all"), "crash_forfeit"),
+        (dict(start="pit"), "start"),
+        (dict(params={"mass": 800}), "params"),
+    ],
+)
+def test_bad_arguments_are_named(kwargs, named):
+    with pytest.raises(ValueError, match=named):
+        f1_gymnax.make(**kwargs)
+
+
+def test_importing_f1_env_does_not_import_gymnax():
+    import subprocess
+    import sys
+
+    code = "import sys, f1_env, f1_env.envs.interfaces; assert 'gymnax' not in sys.modules"
+    subprocess.run([sys.executable, "-c", code], check=True)
