@@ -1,5 +1,5 @@
 """Drivers for F1Lap: the QSS baseline and learned (stable-baselines3) drivers."""
 
-from agents.qss_driver import DriverGains, QSSDriver
+from f1_env.envs.qss_driver import DriverGains, QSSDriver
 
 __all__ = ["DriverGains", "QSSDriver"]

@@ -29,43 +29,47 @@ GENERALIST = PRETRAINED_DIR / GENERALIST_FILE
 
 
 def _policies(model_path: Path):
-    """``(apply, params)`` of the model and of the QSS driver, as env-action functions."""
-    import jax
+    """``(apply, params, interface, action_repeat)`` of the model (through the interface of
+    the env it drives) and of the QSS driver."""
     from stable_baselines3 import PPO
 
     from agents import ppo_jax
-    from agents.actions import env_action
-    from f1_env.physics.params import VehicleParams
+    from agents.learned import interface_of, read_env_record
+    from f1_env.envs import rollout
 
     model = PPO.load(model_path, device="cpu")
     net, stats, layout = ppo_jax.from_sb3(model)
-    driver = getattr(model, "f1lap_driver", "none")
+    interface, repeat = interface_of(read_env_record(model, model_path))
     command = ppo_jax.policy_apply_for(layout["activation"])
-    vehicle = VehicleParams()
+    policy = ppo_jax.acting_policy(net, stats)
 
-    def learned(policy, obs):
-        return env_action(driver, obs, command(policy, obs), vehicle)
-
-    def qss(_, obs):
-        return env_action("qss", obs, jax.numpy.zeros(3), vehicle)
-
-    return {"model": (learned, ppo_jax.acting_policy(net, stats)), "qss": (qss, None)}
+    return {
+        "model": (command, policy, interface, repeat),
+        "qss": (rollout.parameterless(_zero_command), None, "qss_commands", 1),
+    }
 
 
-def _laps(apply, policy, params, keys, steps, batched: bool):
+def _zero_command(obs):
+    """The plain QSS driver as a command policy: on the centreline at the reference pace."""
+    import jax.numpy as jnp
+
+    return jnp.zeros(3, obs.dtype)
+
+
+def _laps(policy, params, keys, steps, batched: bool):
     import jax
 
     from f1_env.envs import rollout
 
-    def one(p, k):
-        _, final, _ = rollout.run(apply, policy, k, p, steps)
-        return rollout.summary(final)
+    apply, weights, interface, repeat = policy
 
-    if batched:  # params stacked over tracks: every track from every key
-        fn = jax.vmap(lambda p: jax.vmap(lambda k: one(p, k))(keys))
-    else:
-        fn = jax.vmap(lambda k: one(params, k))
-    completed, lap = jax.device_get(jax.jit(fn)(params) if batched else jax.jit(fn)(keys))
+    def one(p):
+        return rollout.evaluate_laps(
+            apply, weights, keys, p, steps, interface=interface, action_repeat=repeat
+        )[:2]
+
+    fn = jax.vmap(one) if batched else one  # params stacked over tracks: every track
+    completed, lap = jax.device_get(jax.jit(fn)(params))
     return np.asarray(completed), np.asarray(lap)
 
 
@@ -94,7 +98,7 @@ def evaluate(
         track = tracks.get(name)
         params = core.make_params(track, randomize_start=True)
         steps = rollout.max_steps(params)
-        res = {k: _laps(*pol[k], params, keys, steps, False) for k in pol}
+        res = {k: _laps(pol[k], params, keys, steps, False) for k in pol}
         rows.append(_row(name, track.length_m, *res["qss"], *res["model"]))
         print(_line(rows[-1]), flush=True)
     random_rows = []
@@ -102,7 +106,7 @@ def evaluate(
         circuits = [random_track(s, n_points=7001, widths=widths) for s in random_seeds]
         params = core.make_params_set(circuits, randomize_start=True)
         steps = max(rollout.max_steps(core.params_of(params, k)) for k in range(len(circuits)))
-        res = {k: _laps(*pol[k], params, keys, steps, True) for k in pol}
+        res = {k: _laps(pol[k], params, keys, steps, True) for k in pol}
         for i, (seed, c) in enumerate(zip(random_seeds, circuits)):
             random_rows.append(
                 _row(

@@ -32,6 +32,7 @@ import numpy as np
 import yaml
 
 from agents import interrupts
+from agents.learned import DriverLoadError, interface_of, read_env_record, save_with_env
 from agents.training import write_json as write_json_atomic
 from f1_env.util.atomic import replacing
 
@@ -417,7 +418,7 @@ def run(
         origin = "from a fresh policy"
     else:
         origin = "from " + (init_paths[0].name if len(set(init_paths)) == 1 else "trained policies")
-    if cfg.driver == "qss":
+    if cfg.interface == "qss_commands":
         origin = "commanding the QSS driver, " + origin.replace("fresh", "fresh command")
     if "train_tracks" in env_kwargs:
         origin += f", trained on {env_kwargs['train_tracks']['random']} procedural circuits,"
@@ -430,11 +431,9 @@ def run(
         net = learner.unstack(state.net, rec_i)
         stats = learner.unstack(state.stats, rec_i)
         model = learner.to_sb3(net, stats, cfg, spaces_env)
-        if cfg.driver != "none":
-            model.f1lap_driver = cfg.driver  # saved in the zip's data; see agents.learned
         path = records[rec_i].folder / name
         with replacing(path, ".zip") as tmp:
-            model.save(tmp)
+            save_with_env(model, tmp, **driven_env(cfg, track_name))
 
     def write_records(status: str):
         record["status"] = status
@@ -596,7 +595,11 @@ def load_initial(path: Path, seeds: list[int]):
             net, stats, layout = ppo_jax.from_sb3(model)
         except ValueError as exc:
             raise RunError(f"--init {p}: {exc}") from None
-        layout["driver"] = getattr(model, "f1lap_driver", "none")  # the model's action map
+        try:  # the env the model drives: its interface and decision period
+            driven = read_env_record(model, p)
+        except DriverLoadError as exc:
+            raise RunError(f"--init {exc}") from None
+        layout["interface"], layout["action_repeat"] = interface_of(driven)
         initial.append((net, stats))
         layouts.append(layout)
     if any(lay != layouts[0] for lay in layouts):
@@ -609,8 +612,8 @@ def qss_driver_lap_time(track, eval_params) -> float:
     against), one :func:`f1_env.envs.rollout.rollout`."""
     import jax
 
-    from agents.qss_driver import QSSDriver
     from f1_env.envs import core, rollout
+    from f1_env.envs.qss_driver import QSSDriver
 
     params = dataclasses.replace(eval_params, randomize_start=False)
     driver = QSSDriver(track, params.vehicle)
@@ -624,6 +627,25 @@ def qss_driver_lap_time(track, eval_params) -> float:
     return float(final.time_s) if int(final.reason) == core.LAP_COMPLETED else math.nan
 
 
+# Run records before the action interfaces named them by their action map ("driver").
+_OLD_DRIVERS = {"none": "controls", "qss": "qss_commands"}
+
+
 def load_config_from_meta(meta: dict, algo: str = "ppo"):
     kw = {k: tuple(v) if isinstance(v, list) else v for k, v in meta["hyperparams"].items()}
+    if "driver" in kw:
+        kw["interface"] = _OLD_DRIVERS.get(kw["driver"], kw.pop("driver"))
+        kw.pop("driver", None)
     return config_class(algo)(**kw)
+
+
+def driven_env(cfg, track_name: str) -> dict:
+    """The env an exported model drives (:func:`agents.learned.env_record`): its interface's
+    id on the training track, ``action_repeat`` when it is not the interface's default."""
+    from f1_env.envs import interfaces
+
+    spec = interfaces.get(cfg.interface)
+    kwargs = {"track": track_name}
+    if cfg.action_repeat != spec.action_repeat:
+        kwargs["action_repeat"] = cfg.action_repeat
+    return {"env_id": spec.env_id, "env_kwargs": kwargs}

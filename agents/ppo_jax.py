@@ -13,10 +13,10 @@ a state-independent log std, actions clipped by the env), so a trained policy is
 standard SB3 ``PPO`` zip (:func:`export_sb3`): the running observation normalisation is folded
 into the first layers, so the exported model acts on the env's raw observations.
 
-With ``driver: qss`` the policy commands the QSS driver instead of the controls (the
-driver's lateral target, speed target and a steering offset; see
-:func:`agents.qss_driver.commanded_action`), and ``action_repeat`` holds each action for
-several env steps. :func:`from_sb3` reads a trained SB3 ``PPO`` back, to go on from it.
+The policy acts through an action interface (``interface``, :mod:`f1_env.envs.interfaces`:
+the env's controls, commands to the QSS driver, speed-scaled steering), each decision held for
+``action_repeat`` env steps, as the interface's Gymnasium env (``F1LapCommands-v0``, ...)
+does. :func:`from_sb3` reads a trained SB3 ``PPO`` back, to go on from it.
 
 Episodes for training end as the env ends them (lap completed, crash, time limit) or after
 ``episode_steps`` steps. Time limits and ``episode_steps`` are truncations: the return is
@@ -36,8 +36,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from agents.actions import MAPS as DRIVERS
-from f1_env.envs import core, rollout
+from f1_env.envs import core, interfaces, rollout
 
 ACTION_SIZE = 3
 # Added to the running variance before scaling: the observations are designed to be O(1), so
@@ -80,15 +79,12 @@ class PPOConfig:
     # and its std held): a policy started from a trained one (train.py --init) then meets
     # advantages from a critic that has learnt its returns, not from a random one.
     vf_warmup_updates: int = 0
-    # "none": the policy's action is the env's (steer, throttle, brake). "qss": the action is
-    # a command to the QSS driver (agents.qss_driver.commanded_action: lateral target, speed
-    # factor, steering offset), and the driver's action is the env's. The command policy
-    # starts at the plain QSS driver (zero command) and explores by moving its targets.
-    # "scaled_steer": the steering action is scaled by min(1, 25 m/s / v) (agents.actions).
-    driver: str = "none"
-    # Each action is held for action_repeat env steps (the rewards summed; gamma, lambda and
-    # episode_steps count decisions). With driver: qss a command held for 0.2 s moves the car
-    # measurably, where white noise at 50 Hz is averaged out by the driver's feedback.
+    # What the policy's action means (f1_env.envs.interfaces): "controls" (the env's steer,
+    # throttle, brake), "qss_commands" (a command to the QSS driver; a fresh command policy
+    # is the plain QSS driver), "scaled_steer", "one_foot".
+    interface: str = "controls"
+    # Each decision is held for action_repeat env steps (the rewards summed; gamma, lambda
+    # and episode_steps count decisions), as in the interface's Gymnasium env.
     action_repeat: int = 1
 
     @property
@@ -140,8 +136,13 @@ class PPOConfig:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ValueError(f"{name} = {v!r}: must be a number >= 0")
-        if self.driver not in DRIVERS:
-            raise ValueError(f"driver = {self.driver!r}: one of {list(DRIVERS)}")
+        if self.interface not in interfaces.NAMES:
+            raise ValueError(f"interface = {self.interface!r}: one of {list(interfaces.NAMES)}")
+        if self.interface == "controls" and self.action_repeat != 1:
+            raise ValueError(
+                f"action_repeat = {self.action_repeat}: the controls interface (F1Lap-v0) "
+                "decides every env step; hold decisions with another interface"
+            )
         if self.activation not in ACTIVATIONS:
             raise ValueError(f"activation = {self.activation!r}: one of {sorted(ACTIVATIONS)}")
         for name in ("pi_hidden", "vf_hidden"):
@@ -378,52 +379,13 @@ def auto_reset(key, env_params: core.EnvParams, done, state, obs):
     return jax.tree_util.tree_map(pick, state_r, state), pick(obs_r, obs)
 
 
-def repeated_step(cfg: PPOConfig, env_params: core.EnvParams, env_state, obs, action):
-    """``action`` held for ``cfg.action_repeat`` steps of every env (batched): the rewards
-    summed, an env that ends on the way frozen there. Returns what ``core.step`` returns."""
-    step = jax.vmap(core.step, (None, 0, 0, core.params_axis(env_params)))
-    if cfg.action_repeat == 1:
-        return step(None, env_state, to_env_action(cfg, env_params, obs, action), env_params)
-
-    def body(carry, _):
-        state, o, total, ended = carry
-        o2, s2, r, term, trunc, info = step(
-            None, state, to_env_action(cfg, env_params, o, action), env_params
-        )
-        keep = lambda new, old: jnp.where(
-            ended.reshape(ended.shape + (1,) * (new.ndim - 1)), old, new
-        )
-        s2 = jax.tree_util.tree_map(keep, s2, state)
-        o2 = keep(o2, o)
-        total = total + jnp.where(ended, 0.0, r)
-        return (s2, o2, total, ended | term | trunc), (
-            term & ~ended,
-            trunc & ~ended,
-            info["reason"],
-        )
-
-    zeros = jnp.zeros(obs.shape[0])
-    (state2, obs2, reward, _), (term, trunc, reason) = jax.lax.scan(
-        body, (env_state, obs, zeros, jnp.zeros(obs.shape[0], bool)), None, length=cfg.action_repeat
+def repeated_step(cfg, env_params: core.EnvParams, env_state, obs, action):
+    """One decision of every env (batched): :func:`f1_env.envs.interfaces.step` with the
+    config's ``interface`` and ``action_repeat``."""
+    one = lambda st, o, a, p: interfaces.step(cfg.interface, cfg.action_repeat, st, o, a, p)
+    return jax.vmap(one, (0, 0, 0, core.params_axis(env_params)))(
+        env_state, obs, action, env_params
     )
-    first = lambda x: jnp.any(x, axis=0)
-    # The reason of the step that ended the episode (the last step's when none did).
-    ends = term | trunc
-    which = jnp.where(first(ends), jnp.argmax(ends, axis=0), cfg.action_repeat - 1)
-    reason = jnp.take_along_axis(reason, which[None], axis=0)[0]
-    return obs2, state2, reward, first(term), first(trunc), {"reason": reason}
-
-
-def to_env_action(cfg: PPOConfig, env_params: core.EnvParams, obs, action):
-    """The env's action for the policy's ``action`` (batched), by the map ``cfg.driver``
-    (:mod:`agents.actions`)."""
-    if cfg.driver == "none":
-        return action
-    from agents.actions import env_action
-
-    return jax.vmap(
-        lambda o, u, v: env_action(cfg.driver, o, u, v), (0, 0, core.params_axis(env_params))
-    )(obs, action, env_params.vehicle)
 
 
 _N_INDEX = core.OBS_NAMES.index("n")
@@ -587,21 +549,20 @@ def make_evaluate(cfg: PPOConfig, eval_params: core.EnvParams, episodes: int, se
 
 def evaluator(cfg, eval_params: core.EnvParams, episodes: int, seed: int, command, acting):
     """:func:`make_evaluate` for any algorithm: ``command(policy, obs)`` is its deterministic
-    action, ``acting(net, stats)`` its policy pytree; ``cfg.driver`` maps the action."""
+    action, ``acting(net, stats)`` its policy pytree; the config's interface maps it."""
     keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(episodes) + seed)
     steps = rollout.max_steps(eval_params)
-    apply = command
-    if cfg.driver != "none":
-
-        def apply(policy, obs):
-            return to_env_action(cfg, eval_params, obs[None], command(policy, obs)[None])[0]
 
     def one_seed(net, stats):
-        policy = acting(net, stats)
-        _, final, _ = jax.vmap(lambda k: rollout.run(apply, policy, k, eval_params, steps))(keys)
-        completed, lap = rollout.summary(final)
-        progress = jnp.clip(final.vehicle.s_m / core.race_length_m(eval_params), 0.0, 1.0)
-        return completed, lap, progress
+        return rollout.evaluate_laps(
+            command,
+            acting(net, stats),
+            keys,
+            eval_params,
+            steps,
+            interface=cfg.interface,
+            action_repeat=cfg.action_repeat,
+        )
 
     return jax.jit(jax.vmap(one_seed))
 

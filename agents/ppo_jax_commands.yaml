@@ -1,12 +1,12 @@
 # Hyperparameters of train.py --backend jax --config agents/ppo_jax_commands.yaml: PPO whose
-# policy commands the QSS driver (driver: qss; agents.qss_driver.commanded_action) instead of
+# policy commands the QSS driver (interface: qss_commands; f1_env.envs.qss_driver.commanded_action) instead of
 # the pedals and the wheel. Its action (u_line, u_speed, u_steer) in [-1, 1]^3 sets the
 # driver's lateral target n* = 6 m u_line, its speed target (1 + 0.1 u_speed) x the reference
 # and a steering offset of 0.1 u_steer of the lock. The fresh command policy outputs zero: it
 # starts as the QSS driver on the centreline (50.25 s on seed_sector) and RL moves the line
 # and the pace. Exploration noise moves targets, which the driver's feedback filters, so it
 # does not throw the car off at 300 km/h. The exported SB3 model records its action map
-# (f1lap_driver: qss), and agents.learned drives the QSS driver with its commands.
+# (F1LapCommands-v0), and drives that env under plain SB3.
 
 ppo:
   F1Lap-v0:
@@ -20,7 +20,7 @@ ppo:
       # the env's own rule (centre up to 1 m beyond an edge) let the policy run 5.6 s of the
       # lap with its centre off the road and gain width the optimal lap is not given.
       off_track_margin_m: -1.0
-    driver: qss
+    interface: qss_commands
     action_repeat: 10        # a command holds for 0.2 s
     num_envs: 512
     num_steps: 32            # decisions: 512 x 32 x 10 = 164 k env steps per update

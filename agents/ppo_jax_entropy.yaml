@@ -25,7 +25,7 @@ ppo:
     # Steering scaled by min(1, 25 m/s / v) (agents.actions): the whole lock at hairpin
     # speeds, +-6 deg at 80 m/s. With the plain steering (std 0.08 of the lock everywhere) 3
     # seeds first lapped at 13, 34 and 44 M steps and plateaued 6-14 % off the QSS driver.
-    driver: scaled_steer
+    interface: scaled_steer
     num_envs: 1024
     num_steps: 32            # 32 768 samples per update
     num_epochs: 4

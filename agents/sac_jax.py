@@ -34,7 +34,6 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from agents.actions import MAPS as DRIVERS
 from agents.ppo_jax import (
     ObsStats,
     auto_reset,
@@ -46,7 +45,7 @@ from agents.ppo_jax import (
     repeated_step,
     unstack,
 )
-from f1_env.envs import core
+from f1_env.envs import core, interfaces
 
 ACTION_SIZE = 3
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0  # SB3's clamp of the actor's log std
@@ -93,7 +92,7 @@ class SACConfig:
     episode_steps: int = 100  # decisions; training episodes are truncated after this many
     normalize_obs: bool = True
     updates_per_call: int = 200  # iterations per jitted host call
-    driver: str = "qss"  # the action map (agents.actions)
+    interface: str = "qss_commands"  # what the action means (f1_env.envs.interfaces)
     action_repeat: int = 10  # env steps per decision
 
     @property
@@ -160,8 +159,8 @@ class SACConfig:
             isinstance(self.target_entropy, (int, float)) and math.isfinite(self.target_entropy)
         ):
             raise ValueError(f"target_entropy = {self.target_entropy!r}: a number or null")
-        if self.driver not in DRIVERS:
-            raise ValueError(f"driver = {self.driver!r}: one of {list(DRIVERS)}")
+        if self.interface not in interfaces.NAMES:
+            raise ValueError(f"interface = {self.interface!r}: one of {list(interfaces.NAMES)}")
         for name in ("pi_hidden", "qf_hidden"):
             v = getattr(self, name)
             if not (len(v) >= 1 and all(isinstance(h, int) and h >= 1 for h in v)):

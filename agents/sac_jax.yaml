@@ -1,6 +1,6 @@
 # Hyperparameters of train.py --backend jax --algo sac (agents/sac_jax.py): SAC whose policy
-# commands the QSS driver, as agents/ppo_jax_commands.yaml does for PPO (driver: qss; see
-# agents.qss_driver.commanded_action). Its action (u_line, u_speed, u_steer) in (-1, 1)^3
+# commands the QSS driver, as agents/ppo_jax_commands.yaml does for PPO (interface: qss_commands; see
+# f1_env.envs.qss_driver.commanded_action). Its action (u_line, u_speed, u_steer) in (-1, 1)^3
 # sets the driver's lateral target n* = 6 m u_line, its speed target (1 + 0.1 u_speed) x the
 # reference and a steering offset of 0.1 u_steer of the lock. The fresh actor's mean is zero:
 # it starts as the QSS driver on the centreline (50.25 s on seed_sector).
@@ -14,7 +14,7 @@ sac:
       crash_penalty_s: 10.0
       randomize_start: true
       off_track_margin_m: -1.0   # the whole car on the road, as for the PPO command policy
-    driver: qss
+    interface: qss_commands
     # A command holds for 0.4 s. At 0.2 s (gamma 0.98, 100-decision episodes) the lap got
     # slower after the critics' warm-up and stayed above the QSS driver's for 6 M steps.
     action_repeat: 20

@@ -17,7 +17,7 @@ import shutil
 import sys
 from pathlib import Path
 
-from agents.learned import PRETRAINED_DIR, load_model
+from agents.learned import PRETRAINED_DIR, load_model, read_env_record
 from f1_env.util import jax_cache
 from f1_env.util.atomic import replacing
 
@@ -27,7 +27,7 @@ def standard_lap(track, model) -> dict:
     from f1_env.envs.simulate import simulate_lap
     from f1_env.reference import qss
 
-    run = simulate_lap(track, LearnedDriver(model, "shipped", Path()))
+    run = simulate_lap(track, LearnedDriver(model, "shipped", Path("shipped.zip")))
     return {
         "note": "standard start, deterministic policy, 50 Hz control, 200 Hz physics",
         "completed": bool(run.completed),
@@ -43,13 +43,13 @@ def evaluation(track_name: str, model, episodes: int) -> dict:
     """The record's ``evaluation``: the standard-start lap and ``episodes`` randomized starts."""
     from agents.learned import LearnedDriver
     from agents.training import evaluate_laps
-    from f1_env.envs.gym_env import F1LapEnv
     from f1_env.track import builtin as tracks
 
     track = tracks.get(track_name)
     lap = standard_lap(track, model)
-    driver = LearnedDriver(model, "shipped", Path())  # a command policy drives the QSS driver
-    ev = evaluate_laps(driver, F1LapEnv(track, randomize_start=True), episodes, seed=0)
+    driver = LearnedDriver(model, "shipped", Path("shipped.zip"))  # the env its zip records
+    env = driver.make_env(track=track_name, randomize_start=True)
+    ev = evaluate_laps(model, env, episodes, seed=0)  # plain SB3 on that env
     lap["randomized_starts"] = {
         "seeds": list(range(episodes)),
         "completion_rate": ev.completion_rate,
@@ -58,6 +58,11 @@ def evaluation(track_name: str, model, episodes: int) -> dict:
         "reasons": ev.reasons,
     }
     return lap
+
+
+def env_record_of(model) -> dict:
+    """The record's ``env_id`` and ``env_kwargs``: the env the model's zip names."""
+    return read_env_record(model, Path("shipped.zip"))
 
 
 def refresh(episodes: int) -> int:
@@ -124,6 +129,7 @@ def main(argv=None) -> int:
             "wall_time_s": run["wall_time_s"]
             + (run.get("warm_start") or {}).get("wall_time_s", 0.0),
         },
+        **env_record_of(model),
         "source_run": run,
         "evaluation": lap,
     }

@@ -295,7 +295,7 @@ def _previous_best(out: Path):
 def _warm_start_qss(model, args: Args) -> dict[str, Any]:
     """Fit the fresh policy to the QSS driver by DAgger; returns the record for run.json."""
     from agents import imitation
-    from agents.qss_driver import QSSDriver
+    from f1_env.envs.qss_driver import QSSDriver
     from f1_env.track import builtin as tracks
 
     started = time.time()

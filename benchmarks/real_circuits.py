@@ -55,8 +55,8 @@ from pathlib import Path
 import numpy as np
 
 import f1_env.ocp as optimal
-from agents.qss_driver import QSSDriver
 from f1_env import VehicleParams
+from f1_env.envs.qss_driver import QSSDriver
 from f1_env.envs.simulate import simulate_lap
 from f1_env.ocp.gears import SHIFT_SPEED_TOLERANCE
 from f1_env.reference import qss

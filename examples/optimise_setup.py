@@ -36,8 +36,8 @@ import optax
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from agents.qss_driver import QSSDriver
 from f1_env.envs import closed_loop
+from f1_env.envs.qss_driver import QSSDriver
 from f1_env.physics.params import VehicleParams
 from f1_env.reference import qss, sensitivity
 from f1_env.track import builtin as tracks

@@ -11,8 +11,9 @@ only those before it:
 * :mod:`f1_env.viz` -- video and plots (leaves);
 
 and :mod:`f1_env.util` (file writes, progress bars) below them all. Importing ``f1_env``
-imports none of them: names are loaded on first use, and ``F1Lap-v0`` is registered with
-Gymnasium by string entry points (at once if Gymnasium is loaded, else when it is imported).
+imports none of them: names are loaded on first use, and ``F1Lap-v0`` and the interface ids
+(``F1LapCommands-v0``, ``F1LapScaledSteer-v0``, ``F1LapOneFoot-v0``) are registered with
+Gymnasium by string entry points.
 Two modules are also attributes of the package, loaded on first use: ``f1_env.tracks`` is
 :mod:`f1_env.track.builtin` (``f1_env.tracks.circuit_names()``) and ``f1_env.qss`` is
 :mod:`f1_env.reference.qss`.
@@ -70,4 +71,4 @@ def __dir__():
     return sorted(set(globals()) | set(_LAZY) | set(_MODULES))
 
 
-_registration.register_when_gymnasium_loads()
+_registration.register_envs()

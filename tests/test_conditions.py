@@ -322,7 +322,7 @@ def test_optimal_lap_of_the_2022_car_at_spielberg_is_near_the_2022_pole(cache):
 def test_the_qss_driver_laps_spielberg_with_the_2022_car_and_its_drs_zones():
     # Its second DRS zone ends under braking into turn 3: a flap left part open under braking
     # (closing in proportion to the pedal) took the driver off the road there.
-    from agents.qss_driver import QSSDriver
+    from f1_env.envs.qss_driver import QSSDriver
     from f1_env.envs.simulate import simulate_lap
 
     cond = CONDITIONS_2022["spielberg"]

@@ -29,9 +29,9 @@ import pytest
 from gymnasium.vector import AutoresetMode
 
 import f1_env
-from agents.qss_driver import QSSDriver
 from f1_env.envs import core
 from f1_env.envs.gym_env import F1LapEnv
+from f1_env.envs.qss_driver import QSSDriver
 from f1_env.envs.vector_env import F1LapVectorEnv, info_at
 from f1_env.track import builtin as tracks
 

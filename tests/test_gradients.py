@@ -47,7 +47,7 @@ CHILD = textwrap.dedent("""
     sys.path.insert(0, %(root)r + "/examples")
     from f1_env.util import jax_cache
     jax_cache.enable()  # the suite's cache (conftest.py), named in the environment
-    from agents.qss_driver import QSSDriver
+    from f1_env.envs.qss_driver import QSSDriver
     from f1_env.envs.closed_loop import closed_loop_lap_time_fn
     from f1_env.reference import qss, sensitivity
     from f1_env.track import builtin as tracks

@@ -18,9 +18,9 @@ import numpy as np
 import pytest
 
 import f1_env
-from agents.qss_driver import QSSDriver
 from f1_env.envs import core, gym_env, simulate
 from f1_env.envs.gym_env import F1LapEnv
+from f1_env.envs.qss_driver import QSSDriver
 from f1_env.track import Track
 
 

@@ -14,7 +14,8 @@ from pathlib import Path
 
 import pytest
 
-HEAVY = ("gymnasium", "stable_baselines3", "torch", "matplotlib", "mujoco", "casadi")
+# Gymnasium is imported by ``import f1_env`` itself (it registers the ids), nothing heavier.
+HEAVY = ("stable_baselines3", "torch", "matplotlib", "mujoco", "casadi", "gymnax")
 
 
 def _loaded_after(code: str) -> list[str]:
@@ -34,16 +35,17 @@ def _loaded_after(code: str) -> list[str]:
         "from f1_env import VehicleParams, Track, qss, tracks",
     ],
 )
-def test_the_lower_layers_load_no_gymnasium_sb3_or_torch(code):
+def test_the_lower_layers_load_no_sb3_torch_or_renderer(code):
     loaded = _loaded_after(code)
     assert not [m for m in HEAVY if m in loaded]
 
 
-def test_import_f1_env_registers_the_env_when_gymnasium_comes_second():
+def test_import_f1_env_registers_every_id_and_loads_no_env_module():
     code = (
-        "import f1_env, sys\nassert 'gymnasium' not in sys.modules\nimport gymnasium\n"
-        "assert 'F1Lap-v0' in gymnasium.registry\n"
-        "assert 'f1_env.envs.gym_env' not in sys.modules\n"
+        "import f1_env, sys, gymnasium\n"
+        "ids = ['F1Lap-v0', 'F1LapCommands-v0', 'F1LapScaledSteer-v0', 'F1LapOneFoot-v0']\n"
+        "assert all(i in gymnasium.registry for i in ids)\n"
+        "assert 'f1_env.envs.gym_env' not in sys.modules and 'jax' not in sys.modules\n"
         "print(gymnasium.registry['F1Lap-v0'].entry_point)"
     )
     out = subprocess.run(
@@ -107,7 +109,7 @@ def test_the_top_level_names_still_resolve():
     assert f1_env.VehicleParams is VehicleParams and f1_env.Track is Track
     assert f1_env.F1LapEnv is F1LapEnv and f1_env.track.Track is Track
     assert callable(f1_env.simulate_lap) and callable(f1_env.register_envs)
-    assert agents.QSSDriver.__module__ == "agents.qss_driver"
+    assert agents.QSSDriver.__module__ == "f1_env.envs.qss_driver"
     with pytest.raises(AttributeError):
         f1_env.no_such_name  # noqa: B018
 

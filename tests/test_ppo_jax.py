@@ -278,7 +278,7 @@ def test_gain_forfeit_takes_back_the_time_gained_before_a_crash():
     """The QSS driver's steering with full throttle and no braking: the car is ahead of the
     reference when it runs off at the first braking zone; the crash costs exactly that lead
     plus the penalty, so the episode's return is -penalty."""
-    from agents.qss_driver import QSSDriver
+    from f1_env.envs.qss_driver import QSSDriver
 
     track = tracks.get("seed_sector")
     qss_driver = QSSDriver(track)
@@ -577,11 +577,11 @@ def test_lateral_shaping_is_the_potential_difference():
     assert float(ppo_jax.lateral_potential(path, ppo_jax.PPOConfig()).sum()) == 0.0
 
 
-# --- Command policies of the QSS driver (driver: qss) -----------------------------------
+# --- Command policies of the QSS driver (interface: qss_commands) -------------------------
 
 
 def test_zero_command_is_the_qss_driver_and_commands_move_its_targets():
-    from agents.qss_driver import COMMAND_LINE_M, QSSDriver, commanded_action
+    from f1_env.envs.qss_driver import COMMAND_LINE_M, QSSDriver, commanded_action
 
     track = tracks.get("seed_sector")
     params = core.make_params(track, start="anywhere", randomize_start=True)
@@ -605,8 +605,12 @@ def test_zero_command_is_the_qss_driver_and_commands_move_its_targets():
 
 @pytest.mark.slow
 def test_command_policy_run_exports_a_driver_that_drives_the_qss_driver(tmp_path):
+    import gymnasium as gym
+    from stable_baselines3 import PPO
+
     from agents.learned import load_driver
-    from agents.qss_driver import commanded_action
+    from f1_env.envs.qss_driver import commanded_action
+    from f1_env.envs.wrappers import ActionInterface
 
     out = tmp_path / "cmd"
     proc = run_script(
@@ -617,23 +621,28 @@ def test_command_policy_run_exports_a_driver_that_drives_the_qss_driver(tmp_path
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr[-3000:]
     rec = json.loads((out / "run.json").read_text())
-    assert rec["hyperparams"]["driver"] == "qss" and rec["timesteps"] == 16 * 32 * 10 * 20
+    assert rec["hyperparams"]["interface"] == "qss_commands"
+    assert rec["timesteps"] == 16 * 32 * 10 * 20
     track = tracks.get("seed_sector")
     driver = load_driver(str(out / "best_model.zip"), track)
-    assert driver.commands
+    assert driver.env_id == "F1LapCommands-v0" and driver.action_repeat == 10
+    # Plain SB3 on the env the zip records: the wrapper maps the command as the core does.
+    model = PPO.load(out / "best_model.zip", device="cpu")
+    env = gym.make(model.f1lap_env["env_id"], **model.f1lap_env["env_kwargs"])
+    while not isinstance(env, ActionInterface):
+        env = env.env
+    assert env.interface == "qss_commands" and env.action_repeat == 10
     params = core.make_params(track, start="anywhere", randomize_start=True)
     obs, _ = jax.vmap(core.reset, (0, None))(jax.random.split(jax.random.PRNGKey(5), 50), params)
     obs = np.asarray(obs)
-    command, _ = driver.model.predict(obs, deterministic=True)
+    command, _ = model.predict(obs, deterministic=True)
     expected = jax.vmap(lambda o, u: commanded_action(o, u, params.vehicle))(obs, command)
-    action, _ = driver.predict(obs)
-    np.testing.assert_allclose(action, np.asarray(expected), atol=2e-5)  # torch vs XLA float32
-    one, _ = driver.predict(obs[3])
-    np.testing.assert_allclose(one, action[3], atol=1e-6)
+    mapped = np.stack([env.env_action(o, u) for o, u in zip(obs, command)])
+    np.testing.assert_allclose(mapped, np.asarray(expected), atol=2e-5)  # torch vs XLA float32
 
 
 def test_scaled_steer_scales_the_steering_with_speed_only():
-    from agents.actions import FULL_LOCK_SPEED_MPS, env_action
+    from f1_env.envs.interfaces import FULL_LOCK_SPEED_MPS, env_action
 
     i = core.OBS_NAMES.index("vx")
     action = jnp.asarray([0.8, 0.3, -0.6])
@@ -641,14 +650,14 @@ def test_scaled_steer_scales_the_steering_with_speed_only():
         obs = jnp.zeros(core.OBS_SIZE).at[i].set(v / core.SPEED_SCALE_MPS)
         out = np.asarray(env_action("scaled_steer", obs, action, None))
         np.testing.assert_allclose(out, [0.8 * scale, 0.3, -0.6], rtol=1e-6)
-    with pytest.raises(ValueError, match="unknown action map"):
+    with pytest.raises(ValueError, match="interface = 'mirror'"):
         env_action("mirror", jnp.zeros(core.OBS_SIZE), action, None)
 
 
 def test_one_foot_applies_the_pedal_pressed_harder_and_releases_the_other():
     """Pedals in the env's [-1, 1] convention ((a + 1) / 2 is the pedal, -1 released); the
     steering is scaled_steer's."""
-    from agents.actions import env_action
+    from f1_env.envs.interfaces import env_action
 
     i = core.OBS_NAMES.index("vx")
     obs = jnp.zeros(core.OBS_SIZE).at[i].set(50.0 / core.SPEED_SCALE_MPS)

@@ -88,7 +88,7 @@ def test_config_rejects_bad_values():
         (dict(learning_starts=10**7), "learning_starts"),
         (dict(tau=0.0), "tau"),
         (dict(critic_warmup_updates=-1), "critic_warmup_updates"),
-        (dict(driver="autopilot"), "driver"),
+        (dict(interface="autopilot"), "interface"),
         (dict(qf_hidden=()), "qf_hidden"),
     ]:
         with pytest.raises(ValueError, match=name):
@@ -213,7 +213,7 @@ def test_sac_run_writes_sb3_sac_models_that_drive_the_qss_driver(sac_run):
         assert (out / f"seed_{seed}" / "learning_curve.png").stat().st_size > 0
         SAC.load(out / f"seed_{seed}" / "final_model.zip", device="cpu")
     driver = load_driver(str(out / "seed_0" / "best_model.zip"), tracks.get("seed_sector"))
-    assert driver.commands and type(driver.model).__name__ == "SAC"
+    assert driver.env_id == "F1LapCommands-v0" and type(driver.model).__name__ == "SAC"
     assert (out / "checkpoint.npz").stat().st_size > 0
 
 

@@ -169,7 +169,7 @@ def test_qss_warm_start_alone(tmp_path):
 @pytest.fixture(scope="module")
 def demos():
     from agents.imitation import qss_demonstrations
-    from agents.qss_driver import QSSDriver
+    from f1_env.envs.qss_driver import QSSDriver
     from f1_env.track import builtin as tracks
 
     track = tracks.get("seed_sector")

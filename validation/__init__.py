@@ -831,9 +831,9 @@ def qss_lap_times(track_name, params=None):
 
 
 def qss_driver_lap(track_name, params=None, *, physics_hz=200.0, control_hz=50.0):
-    """The QSS driver (:class:`agents.qss_driver.QSSDriver`) on a built-in track: lap time [s],
+    """The QSS driver (:class:`f1_env.envs.qss_driver.QSSDriver`) on a built-in track: lap time [s],
     the QSS reference, the gap, whether it finished, and the gears it used."""
-    from agents.qss_driver import QSSDriver  # agents depend on f1_env, not the other way
+    from f1_env.envs.qss_driver import QSSDriver
 
     params = _default(params)
     track = tracks.get(track_name)
@@ -924,8 +924,8 @@ def friction_use_along_lap(track_name, params=None, *, physics_hz=200.0, control
     ``hypot(Fx, Fy) / (mu Fz)``, their maxima, the number of steps and whether the lap was
     completed.
     """
-    from agents.qss_driver import QSSDriver
     from f1_env.envs import core
+    from f1_env.envs.qss_driver import QSSDriver
 
     params = _default(params)
     track = tracks.get(track_name)

@@ -206,6 +206,14 @@ def _key_data(rng) -> np.ndarray:
     return np.array([0, int(rng.integers(2**31 - 1))], dtype=np.uint32)
 
 
+def seed_key(seed: int) -> np.ndarray:
+    """The reset key of ``reset(seed=seed)``: the data of ``jax.random.PRNGKey(seed)`` (for
+    ``seed < 2**32``; larger seeds are taken modulo ``2**32``), so that a seeded reset starts
+    where :func:`f1_env.envs.core.reset` with that key does (``simulate_lap(seed=...)``, the
+    gymnax adapter, the JAX trainers' evaluations)."""
+    return np.array([0, int(seed) % 2**32], dtype=np.uint32)
+
+
 def _env_kwargs(
     track,
     laps,
@@ -447,7 +455,9 @@ class F1LapEnv(gym.Env):
     holds. Open tracks start at the track's standing speed (``seed_sector``: 60 m/s); closed
     tracks start flying at the QSS reference speed. ``randomize_start=True`` draws a uniform
     lateral offset within +-0.5 m, heading error within +-0.02 rad and a speed up to 3 % lower,
-    from the key seeded by ``reset(seed=...)``. ``start="anywhere"`` (for training) starts at
+    from the reset's key: ``reset(seed=s)`` uses ``jax.random.PRNGKey(s)`` (the functional
+    core's ``reset(PRNGKey(s), params)`` starts there too), later resets keys drawn from
+    the env's ``np_random``. ``start="anywhere"`` (for training) starts at
     a uniformly drawn progress ``s`` at the QSS reference speed there (perturbed the same way
     when ``randomize_start``), with the time limit counted from there to the finish; lap and
     sector times are then those of the part driven.
@@ -669,7 +679,10 @@ class F1LapEnv(gym.Env):
                 self._scene = None
             self._k, self.track, self.env_params = k, self._pool[k], self._pool_params[k]
             self._qss_lap = float(self.env_params.ref_lap_time_s)
-        out = np.asarray(self._reset_fn(_key_data(self.np_random), *self._track_arg()))
+        key = _key_data(self.np_random)  # drawn on every reset: later streams stay the same
+        if seed is not None:
+            key = seed_key(seed)
+        out = np.asarray(self._reset_fn(key, *self._track_arg()))
         self._state = out[core.OBS_SIZE :]
         self._done = False
         self._trail = []

@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from f1_env.envs import core
+from f1_env.envs import core, interfaces
 
 
 def max_steps(env_params: core.EnvParams) -> int:
@@ -24,7 +24,15 @@ def max_steps(env_params: core.EnvParams) -> int:
 
 
 def run(
-    policy_apply, policy_params, key, env_params: core.EnvParams, num_steps: int, *, step_keys=None
+    policy_apply,
+    policy_params,
+    key,
+    env_params: core.EnvParams,
+    num_steps: int,
+    *,
+    step_keys=None,
+    interface: str = "controls",
+    action_repeat: int = 1,
 ):
     """Unjitted body of :func:`rollout` (for use inside other jitted or vmapped programs).
 
@@ -34,37 +42,86 @@ def run(
     ``policy_apply(policy_params, obs, step_key)``. Returns ``(start, final, records)``;
     ``records`` holds, per step, the observation the action was taken on, the action, the
     state after the step, the reward, the info dict and ``valid``.
+
+    ``interface`` and ``action_repeat`` (:mod:`f1_env.envs.interfaces`): the policy decides
+    on every ``action_repeat``-th env step and its decision is held; at every env step it is
+    turned into the env's action by :func:`f1_env.envs.interfaces.env_action` (the
+    ``action`` recorded). ``num_steps`` counts env steps.
     """
+    interfaces.get(interface)
     obs, start = core.reset(key, env_params)
 
-    def body(carry, step_key):
-        obs, st = carry
+    def decide(obs, step_key):
         if step_keys is None:
-            action = policy_apply(policy_params, obs)
+            return policy_apply(policy_params, obs)
+        return policy_apply(policy_params, obs, step_key)
+
+    def body(carry, step_key):
+        obs, st, held = carry
+        if action_repeat == 1:
+            decision = decide(obs, step_key)
         else:
-            action = policy_apply(policy_params, obs, step_key)
+            decision = jnp.where(st.steps % action_repeat == 0, decide(obs, step_key), held)
+        action = interfaces.env_action(interface, obs, decision, env_params.vehicle)
         obs2, st2, reward, _, _, info = core.step(None, st, action, env_params)
         keep = st.done
         st2 = jax.tree_util.tree_map(lambda a, b: jnp.where(keep, a, b), st, st2)
         obs2 = jnp.where(keep, obs, obs2)
         reward = jnp.where(keep, 0.0, reward)
         rec = dict(obs=obs, action=action, state=st2, reward=reward, info=info, valid=~keep)
-        return (obs2, st2), rec
+        return (obs2, st2, decision), rec
 
-    (_, final), recs = jax.lax.scan(body, (obs, start), step_keys, length=num_steps)
+    held = jnp.zeros(3, obs.dtype)
+    (_, final, _), recs = jax.lax.scan(body, (obs, start, held), step_keys, length=num_steps)
     return start, final, recs
 
 
-@functools.partial(jax.jit, static_argnames=("policy_apply", "num_steps"))
-def rollout(policy_apply, policy_params, key, env_params: core.EnvParams, num_steps: int):
+_STATIC = ("policy_apply", "num_steps", "interface", "action_repeat")
+
+
+@functools.partial(jax.jit, static_argnames=_STATIC)
+def rollout(
+    policy_apply,
+    policy_params,
+    key,
+    env_params: core.EnvParams,
+    num_steps: int,
+    interface: str = "controls",
+    action_repeat: int = 1,
+):
     """:func:`run`, jitted: compiled once per (policy architecture, track layout, length)."""
-    return run(policy_apply, policy_params, key, env_params, num_steps)
+    return run(
+        policy_apply,
+        policy_params,
+        key,
+        env_params,
+        num_steps,
+        interface=interface,
+        action_repeat=action_repeat,
+    )
 
 
-@functools.partial(jax.jit, static_argnames=("policy_apply", "num_steps"))
-def rollout_batch(policy_apply, policy_params, keys, env_params: core.EnvParams, num_steps: int):
+@functools.partial(jax.jit, static_argnames=_STATIC)
+def rollout_batch(
+    policy_apply,
+    policy_params,
+    keys,
+    env_params: core.EnvParams,
+    num_steps: int,
+    interface: str = "controls",
+    action_repeat: int = 1,
+):
     """:func:`run` over a batch of reset keys (one episode each), in one program."""
-    return jax.vmap(lambda k: run(policy_apply, policy_params, k, env_params, num_steps))(keys)
+    one = lambda k: run(
+        policy_apply,
+        policy_params,
+        k,
+        env_params,
+        num_steps,
+        interface=interface,
+        action_repeat=action_repeat,
+    )
+    return jax.vmap(one)(keys)
 
 
 def summary(final: core.EnvState):
@@ -82,3 +139,35 @@ def call_method(_, obs, *, fn):
 def parameterless(fn):
     """``policy_apply`` for a parameterless ``fn(obs)``; cached so that it compiles once."""
     return functools.partial(call_method, fn=fn)
+
+
+def evaluate_laps(
+    policy_apply,
+    policy_params,
+    keys,
+    env_params: core.EnvParams,
+    num_steps: int,
+    *,
+    interface: str = "controls",
+    action_repeat: int = 1,
+):
+    """Every start of ``keys`` driven by a deterministic policy through ``interface``, in one
+    ``vmap`` (unjitted: for use inside jitted programs). Returns ``(completed, lap time [s]
+    or NaN, progress [0, 1])``, one per key: the laps that every evaluation of the project
+    reports (``evaluate.py``, the benchmark, the trainers' evaluations)."""
+
+    def one(key):
+        _, final, _ = run(
+            policy_apply,
+            policy_params,
+            key,
+            env_params,
+            num_steps,
+            interface=interface,
+            action_repeat=action_repeat,
+        )
+        completed, lap = summary(final)
+        progress = jnp.clip(final.vehicle.s_m / core.race_length_m(env_params), 0.0, 1.0)
+        return completed, lap, progress
+
+    return jax.vmap(one)(keys)

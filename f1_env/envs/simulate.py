@@ -8,7 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from f1_env.envs import core, rollout
+from f1_env.envs import core, interfaces, rollout
 
 
 @dataclasses.dataclass
@@ -101,6 +101,11 @@ def simulate_lap(
     the SB3 ``predict(obs, deterministic=True)`` method (stepped from Python through the jitted
     core). Runs until the lap(s) are completed, the car leaves the track or spins, or the time
     limit (``max_lap_time_factor`` x the QSS lap time) is reached.
+
+    A driver whose actions mean something else than the env's controls says so by its
+    attributes ``interface`` and ``action_repeat`` (:mod:`f1_env.envs.interfaces`): its
+    decisions are held and mapped as the interface's Gymnasium env does. The trajectory is
+    recorded at every env step.
     """
     if env_params is None:
         env_params = core.make_params(
@@ -114,13 +119,17 @@ def simulate_lap(
         )
     max_steps = rollout.max_steps(env_params)
     key = jax.random.PRNGKey(seed)
+    interface = getattr(driver, "interface", "controls")
+    repeat = interfaces.check_action_repeat(getattr(driver, "action_repeat", 1))
     policy = None
     if hasattr(driver, "policy_apply"):
         policy = driver.policy_apply, driver.policy_params
     elif hasattr(driver, "jax_policy"):
         policy = rollout.parameterless(driver.jax_policy), None
     if policy is not None:
-        start, final, recs = rollout.rollout(*policy, key, env_params, max_steps)
+        start, final, recs = rollout.rollout(
+            *policy, key, env_params, max_steps, interface=interface, action_repeat=repeat
+        )
         recs = jax.device_get(recs)
         valid = np.asarray(recs["valid"])
         n = int(valid.sum())
@@ -128,19 +137,28 @@ def simulate_lap(
         infos = {k: np.asarray(v)[:n] for k, v in recs["info"].items()}
         rewards = np.asarray(recs["reward"])[:n]
     else:
-        start, final, states, infos, rewards = _rollout_python(driver, env_params, key, max_steps)
+        start, final, states, infos, rewards = _rollout_python(
+            driver, env_params, key, max_steps, interface, repeat
+        )
     return _trajectory(track, env_params, start, final, states, infos, rewards)
 
 
-def _rollout_python(driver, params, key, max_steps):
+_env_action = jax.jit(interfaces.env_action, static_argnums=0)
+
+
+def _rollout_python(driver, params, key, max_steps, interface="controls", repeat=1):
     obs, state = core.reset_jit(key, params)
     start = state
     recs, infos, rewards = [], [], []
-    for _ in range(max_steps):
-        action, _ = driver.predict(np.asarray(obs), deterministic=True)
-        obs, state, reward, term, trunc, info = core.step_jit(
-            key, state, jnp.asarray(action), params
-        )
+    decision = None
+    for t in range(max_steps):
+        if t % repeat == 0:
+            decision, _ = driver.predict(np.asarray(obs), deterministic=True)
+            decision = jnp.asarray(decision, obs.dtype)
+        action = decision
+        if interface != "controls":
+            action = _env_action(interface, obs, decision, params.vehicle)
+        obs, state, reward, term, trunc, info = core.step_jit(key, state, action, params)
         recs.append(state)
         infos.append(info)
         rewards.append(float(reward))

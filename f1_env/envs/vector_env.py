@@ -23,6 +23,7 @@ from f1_env.envs.gym_env import (  # the adapters' shared helpers
     _pool_params,
     _refuse_forked_jax,
     _reward_names,
+    seed_key,
 )
 from f1_env.envs.simulate import lap_results
 from f1_env.util import fusion
@@ -220,6 +221,15 @@ class F1LapVectorEnv(VectorEnv):
         keys[:, 1] = [int(self._rngs[i].integers(2**31 - 1)) for i in idx]
         return keys
 
+    @staticmethod
+    def _seeded(keys, seeds):
+        """``keys`` with those of the seeded sub-envs replaced by their seed's key
+        (:func:`f1_env.envs.gym_env.seed_key`), as the single env's seeded reset."""
+        for i, s in enumerate(seeds or ()):
+            if s is not None:
+                keys[i] = seed_key(s)
+        return keys
+
     def _draw_tracks(self, idx) -> np.ndarray:
         """A pool track index for the next reset of each sub-env in ``idx``, from its own rng
         (drawn before the key, as the single env draws them)."""
@@ -248,12 +258,12 @@ class F1LapVectorEnv(VectorEnv):
             self._rngs = [gym.utils.seeding.np_random(s)[0] for s in seeds]
         everyone = range(self.num_envs)
         if self._pool_params is None:
-            keys = self._draw_keys(everyone)
+            keys = self._seeded(self._draw_keys(everyone), seeds)
             self._state, obs = self._reset_b(jnp.asarray(keys))
             self._next_keys = self._draw_keys(everyone)
         else:  # per sub-env: this reset's track and key, then the next reset's
             self._track_k = self._draw_tracks(everyone)
-            keys = self._draw_keys(everyone)
+            keys = self._seeded(self._draw_keys(everyone), seeds)
             self._next_track_k = self._draw_tracks(everyone)
             self._next_keys = self._draw_keys(everyone)
             self._state, obs = self._reset_b(jnp.asarray(keys), jnp.asarray(self._track_k))

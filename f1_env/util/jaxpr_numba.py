@@ -16,11 +16,11 @@ raises :class:`Unsupported`, naming the primitive. Arrays closed over by the fun
 constants of the compiled code.
 
 The float32 arithmetic is IEEE, operation for operation, as in XLA, except where the two
-compilers differ: ``tanh`` (XLA's rational approximation against the C library's), sums of
-more than two floats (XLA may reorder them), the fused multiply-adds XLA may form, and
-subnormal numbers (XLA's CPU code flushes them to zero; the kernel keeps them). The results
-then differ in the last bits; ``tests/test_jaxpr_numba.py`` checks the rest bit for bit
-against XLA and the env's step to float32 rounding.
+compilers differ: ``tanh`` and the trigonometric functions (XLA's approximations against the
+C library's), sums of more than two floats (XLA may reorder them), the fused multiply-adds
+XLA may form, and subnormal numbers (XLA's CPU code flushes them to zero; the kernel keeps
+them). The results then differ in the last bits; ``tests/test_jaxpr_numba.py`` checks the
+rest bit for bit against XLA and the env's step to float32 rounding.
 """
 
 from __future__ import annotations
@@ -293,6 +293,12 @@ _ELEMENTWISE: dict[str, Callable] = {
     "tanh": lambda a, dt, idt: f"np.tanh({a})",
     "exp": lambda a, dt, idt: f"np.exp({a})",
     "log": lambda a, dt, idt: f"np.log({a})",
+    "sin": lambda a, dt, idt: f"np.sin({a})",
+    "cos": lambda a, dt, idt: f"np.cos({a})",
+    "tan": lambda a, dt, idt: f"np.tan({a})",
+    "asin": lambda a, dt, idt: f"np.arcsin({a})",
+    "atan": lambda a, dt, idt: f"np.arctan({a})",
+    "atan2": lambda a, b, dt, idt: f"np.arctan2({a}, {b})",
     "square": lambda a, dt, idt: _int_wrap(f"({a} * {a})", dt),
     "is_finite": lambda a, dt, idt: f"np.isfinite({a})",
     "convert_element_type": _convert,
@@ -349,7 +355,10 @@ _FOLD: dict[str, Callable] = {
     "convert_element_type": lambda a: None if a.dtype.kind == "f" else a,
 }
 _NAME = re.compile(r"^[A-Za-z_]\w*$")
-_FLOAT_ONLY = {"floor", "ceil", "sqrt", "tanh", "exp", "log", "is_finite"}
+_FLOAT_ONLY = {
+    "floor", "ceil", "sqrt", "tanh", "exp", "log", "sin", "cos", "tan", "asin", "atan", "atan2",
+    "is_finite",
+}  # fmt: skip
 
 
 class _Compiler:

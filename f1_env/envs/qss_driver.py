@@ -91,14 +91,31 @@ COMMAND_SPEED = 0.1  # speed target x (1 + 0.1 u_speed)
 COMMAND_STEER = 0.1  # added steering, fraction of the full lock
 
 
+def interp_preview(x, xp, fp):
+    """``jnp.interp(x, xp, fp)`` for a scalar ``x`` and the few fixed, increasing preview
+    distances ``xp`` [m] (a tuple), with the same arithmetic (the same float32 result), as
+    selects only: one machine-code kernel can then hold it (:mod:`f1_env.util.jaxpr_numba`
+    has no ``searchsorted``)."""
+    xs = [jnp.asarray(d, fp.dtype) for d in xp]
+    lo_x, hi_x, lo_f, hi_f = xs[0], xs[1], fp[0], fp[1]
+    for k in range(1, len(xs) - 1):  # the segment of the last preview point passed
+        past = x >= xs[k]
+        lo_x, hi_x = jnp.where(past, xs[k], lo_x), jnp.where(past, xs[k + 1], hi_x)
+        lo_f, hi_f = jnp.where(past, fp[k], lo_f), jnp.where(past, fp[k + 1], hi_f)
+    f = lo_f + ((x - lo_x) / (hi_x - lo_x)) * (hi_f - lo_f)
+    f = jnp.where(x < xs[0], fp[0], f)
+    return jnp.where(x > xs[-1], fp[-1], f)
+
+
 def commanded_action(obs, command, params: VehicleParams, gains: DriverGains | None = None):
     """The QSS driver's action when told to hold the lateral offset ``n*`` and to drive at
     a multiple of the reference speed, plus a small steering offset (``command``, see
     ``COMMAND_*``; ``None`` is the plain driver, on the centreline at the reference speed).
 
-    This is what a policy that commands the driver acts through (``agents.ppo_jax``,
-    ``driver: qss``): the driver keeps the car stable while the command sets the line and
-    the pace, so exploration at 300 km/h moves targets, not the wheel."""
+    This is what a policy on the ``qss_commands`` interface acts through
+    (:mod:`f1_env.envs.interfaces`, ``F1LapCommands-v0``): the driver keeps the car stable
+    while the command sets the line and the pace, so exploration at 300 km/h moves targets,
+    not the wheel."""
     p, g = params, gains or DriverGains()
     ch, pt = p.chassis, p.powertrain
     if command is None:
@@ -116,18 +133,16 @@ def commanded_action(obs, command, params: VehicleParams, gains: DriverGains | N
     r = o[_IDX["yaw_rate"]] * core.YAW_RATE_SCALE_RADPS
     vy = o[_IDX["vy"]] * core.LATERAL_SPEED_SCALE_MPS
     slip = o[_IDX["slip_ratio_rear"]] * core.SLIP_SCALE
-    curv_d = jnp.asarray(core.CURVATURE_PREVIEW_M, obs.dtype)
-    ref_d = jnp.asarray(core.SPEED_PREVIEW_M, obs.dtype)
     curv = o[jnp.asarray(_CURV_IDX)] * core.CURVATURE_SCALE_1PM
     ref = o[jnp.asarray(_REF_IDX)] * (core.SPEED_SCALE_MPS * speed_factor)
 
     # --- speed
     d_a = v * g.accel_preview_s
     h = 2.0
-    v_lo = jnp.interp(d_a, ref_d, ref)
-    v_hi = jnp.interp(d_a + h, ref_d, ref)
+    v_lo = interp_preview(d_a, core.SPEED_PREVIEW_M, ref)
+    v_hi = interp_preview(d_a + h, core.SPEED_PREVIEW_M, ref)
     a_ff = (v_hi * v_hi - v_lo * v_lo) / (2.0 * h)
-    v_tgt = jnp.interp(v * g.speed_preview_s, ref_d, ref)
+    v_tgt = interp_preview(v * g.speed_preview_s, core.SPEED_PREVIEW_M, ref)
     a_cmd = a_ff + g.speed_gain_1ps * (v_tgt - vx)
     # Never ask for more than the car can give here (the envelope the reference is built on).
     kappa_now = curv[0]
@@ -156,7 +171,7 @@ def commanded_action(obs, command, params: VehicleParams, gains: DriverGains | N
     brake = jnp.clip(-force / brake_full, 0.0, 1.0)
 
     # --- steering
-    kappa_ff = jnp.interp(v * g.steer_preview_s, curv_d, curv)
+    kappa_ff = interp_preview(v * g.steer_preview_s, core.CURVATURE_PREVIEW_M, curv)
     ld = jnp.clip(v * g.pursuit_time_s, g.pursuit_min_m, g.pursuit_max_m)
     kappa_cmd = kappa_ff - 2.0 * (n + ld * jnp.sin(xi)) / (ld * ld)
     wheelbase = ch.cog_to_front_m + ch.cog_to_rear_m
