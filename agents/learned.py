@@ -136,6 +136,21 @@ class LearnedDriver:
             observation, state=state, episode_start=episode_start, deterministic=deterministic
         )
 
+    def functional(self):
+        """``(policy_apply, policy_params)``: the deterministic policy in JAX, the same
+        weights (for :func:`f1_env.envs.rollout.evaluate_laps`; PPO and SAC ``MlpPolicy``)."""
+        if type(self.model).__name__ == "SAC":
+            from agents import sac_jax
+
+            return sac_jax.policy_apply, sac_jax.actor_from_sb3(self.model)
+        from agents import ppo_jax
+
+        try:
+            net, stats, layout = ppo_jax.from_sb3(self.model)
+        except ValueError as exc:
+            raise DriverLoadError(f"{self.path}: {exc}") from None
+        return ppo_jax.policy_apply_for(layout["activation"]), ppo_jax.acting_policy(net, stats)
+
 
 def load_model(path, algo: str | None = None):
     """Load an SB3 model file (PPO or SAC) on the CPU."""
@@ -162,11 +177,20 @@ def shipped_names() -> list[str]:
     )
 
 
-def load_driver(spec: str, track, params=None):
+def load_driver(spec: str, track, params=None, *, env_id: str | None = None):
     """``"qss"`` -> :class:`QSSDriver`; ``"ppo"``/``"sac"`` (or another shipped name, e.g.
     ``"ppo_scratch"``) -> the shipped driver for seed_sector; ``"any"`` -> the shipped driver
     trained on procedural circuits (``ppo_any_track.zip``); anything else is read as a model
-    file path. ``params`` is the car of the QSS driver (a learned driver's car is its env's)."""
+    file path. ``params`` is the car of the QSS driver (a learned driver's car is its env's).
+    With ``env_id``, a learned driver whose zip records another env is a DriverLoadError
+    naming both (:meth:`LearnedDriver.check_env`)."""
+    driver = _load(spec, track, params)
+    if env_id is not None and isinstance(driver, LearnedDriver):
+        driver.check_env(env_id)
+    return driver
+
+
+def _load(spec: str, track, params):
     if spec == "qss":
         driver = QSSDriver(track, params)
         driver.name = "qss"

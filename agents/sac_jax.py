@@ -585,3 +585,25 @@ def to_sb3(net: dict, stats: ObsStats, cfg: SACConfig, env, sb3_kwargs: dict | N
             torch.as_tensor(np.atleast_1d(net["log_alpha"]), dtype=torch.float32)
         )
     return model
+
+
+def actor_from_sb3(model) -> dict:
+    """The acting policy (:func:`acting_policy`'s pytree, identity normalisation) of an SB3
+    ``SAC`` ``MlpPolicy``: its actor's weights as this module's, for :func:`policy_apply`
+    (the inverse of :func:`to_sb3`'s actor part). Raises ValueError for another model."""
+    import torch
+
+    actor = getattr(model, "actor", None)
+    if actor is None or not hasattr(actor, "latent_pi") or not hasattr(actor, "mu"):
+        raise ValueError(f"{type(model).__name__}: not an SB3 SAC MlpPolicy model")
+    if any(not isinstance(m, (torch.nn.Linear, torch.nn.ReLU)) for m in actor.latent_pi):
+        raise ValueError("the SB3 SAC actor is not a ReLU MLP")
+    as_layer = lambda m: {
+        "w": jnp.asarray(m.weight.detach().numpy().T),
+        "b": jnp.asarray(m.bias.detach().numpy()),
+    }
+    latent = [as_layer(m) for m in actor.latent_pi if isinstance(m, torch.nn.Linear)]
+    if latent[0]["w"].shape[0] != core.OBS_SIZE or actor.mu.out_features != ACTION_SIZE:
+        raise ValueError("the SB3 SAC actor's observation or action size is not F1Lap-v0's")
+    net = {"latent": latent, "mu": as_layer(actor.mu), "log_std": as_layer(actor.log_std)}
+    return {"actor": net, "offset": jnp.zeros(core.OBS_SIZE), "scale": jnp.ones(core.OBS_SIZE)}

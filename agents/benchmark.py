@@ -1,0 +1,464 @@
+"""The F1Lap benchmark: one fixed suite of tracks and starts, one command for any driver.
+
+``f1lap-benchmark --policy ppo`` (or ``python -m agents.benchmark``) drives each ``--policy``
+(``qss``, a shipped driver's name, an SB3 PPO or SAC ``.zip``, or a ``train.py --out`` folder,
+whose ``best_model.zip`` is taken) over the suite and writes ``NAME.json`` and ``NAME.md`` (a
+leaderboard row) to ``--out`` (default ``results/benchmark/``).
+
+The suite, ``F1Lap-bench-v0``:
+
+* **tracks**: the built-in ``seed_sector``, ``gp_circuit`` and ``short_circuit``; the 20 real
+  circuits of ``f1_env.tracks.circuit_names()``; four procedural circuits held out of every
+  training set of the project (``random_900001`` ... ``random_900004``: the env's
+  ``track="random"`` pool is ``random_0 ... random_31``, the any-track driver's circuits are
+  seeds from 1 000 000);
+* **starts**: three per track, ``reset(seed=k)`` for k = 0, 1, 2 with ``randomize_start=True``
+  (the functional core's ``reset(PRNGKey(k))``), the default car and env options;
+* **the driver's env**: the id and keyword arguments its zip records (the interface and its
+  decision period), with the suite's track. The circuits run on one common grid (resampled
+  to the longest circuit's size by :func:`f1_env.envs.core.make_params_set`), so that one
+  compiled program drives them all; ``seed_sector`` (an open track) runs on its own.
+* **metrics**, per track: laps completed, their mean lap time, the QSS driver's on the same
+  starts, the gap to it (when both complete every start), and the gap to the optimal lap
+  (the minimum-time lap of the same car, :func:`f1_env.ocp.min_time_lap`, shipped in
+  ``agents/benchmark_optimal.json``, so that no solver runs). The summary: the completion
+  rate, the tracks completed from every start, the mean gap to the QSS driver over those,
+  the number of tracks where the driver is faster than the QSS driver, and the mean gap to
+  the optimal lap over the tracks that have one.
+
+``--leaderboard`` rebuilds ``docs/leaderboard.md`` and the README's results table from the
+results in ``docs/leaderboard.json``. Bad input is one line on stderr and exit status 2.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime
+import json
+import math
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from agents.learned import DriverLoadError, LearnedDriver, load_driver
+
+SUITE = "F1Lap-bench-v0"
+BUILTIN = ("seed_sector", "gp_circuit", "short_circuit")
+PROCEDURAL = tuple(f"random_{seed}" for seed in (900001, 900002, 900003, 900004))
+STARTS = (0, 1, 2)
+OPTIMAL_FILE = Path(__file__).resolve().parent / "benchmark_optimal.json"
+ROOT = Path(__file__).resolve().parent.parent
+LEADERBOARD_JSON = ROOT / "docs" / "leaderboard.json"
+LEADERBOARD_MD = ROOT / "docs" / "leaderboard.md"
+README = ROOT / "README.md"
+TABLE_START, TABLE_END = "<!-- results-table:start -->", "<!-- results-table:end -->"
+
+
+class UsageError(ValueError):
+    """Bad input: one line, exit status 2."""
+
+
+def suite_tracks() -> tuple[str, ...]:
+    from f1_env.track import builtin as tracks
+
+    return (*BUILTIN, *tracks.circuit_names(), *PROCEDURAL)
+
+
+def group_of(name: str) -> str:
+    if name in BUILTIN:
+        return "built-in"
+    return "procedural" if name in PROCEDURAL else "real"
+
+
+# --- Drivers ------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass
+class Driver:
+    """A driver as the benchmark runs it: a deterministic JAX policy and its interface."""
+
+    name: str
+    spec: str
+    policy_apply: object
+    policy_params: object
+    interface: str
+    action_repeat: int
+    env_id: str
+    env_kwargs: dict
+    record: dict | None  # the JSON record beside a zip (training budget), if any
+
+
+def _zero_command(obs):
+    import jax.numpy as jnp
+
+    return jnp.zeros(3, obs.dtype)
+
+
+def resolve(spec: str) -> Driver:
+    """The driver ``spec`` names: ``qss``, a shipped name, a model zip or a run folder."""
+    from f1_env.envs import rollout
+
+    if spec == "qss":  # the QSS driver: a zero command, every step
+        return Driver("qss", spec, rollout.parameterless(_zero_command), None,
+                      "qss_commands", 1, "F1Lap-v0", {}, None)  # fmt: skip
+    path = Path(spec)
+    if path.is_dir():
+        found = sorted(path.glob("best_model.zip")) or sorted(path.glob("seed_*/best_model.zip"))
+        if not found:
+            raise UsageError(f"policy {spec!r}: no best_model.zip in that run folder")
+        spec = str(found[0])
+    try:
+        driver = load_driver(spec, None)
+    except DriverLoadError as exc:
+        raise UsageError(f"policy {spec!r}: {exc}") from None
+    if not isinstance(driver, LearnedDriver):
+        raise UsageError(f"policy {spec!r}: not a learned driver")
+    import torch
+
+    torch.set_num_threads(1)
+    try:
+        apply, params = driver.functional()
+    except DriverLoadError as exc:
+        raise UsageError(f"policy {spec!r}: {exc}") from None
+    side = driver.path.with_suffix(".json")
+    record = json.loads(side.read_text()) if side.is_file() else None
+    return Driver(driver.name, spec, apply, params, driver.interface, driver.action_repeat,
+                  driver.env_id, driver.env_kwargs, record)  # fmt: skip
+
+
+def _env_options(driver: Driver) -> dict:
+    """The core's options of the driver's env (its kwargs, less the track and interface)."""
+    options = {k: v for k, v in driver.env_kwargs.items() if k not in ("track", "action_repeat")}
+    options["randomize_start"] = True
+    return options
+
+
+# --- Running the suite --------------------------------------------------------------------
+
+
+def _groups(names, options):
+    """``[(names, params_of(k) for each, num_steps)]``: the circuits on one grid, each open
+    track alone."""
+    from f1_env.envs import core, rollout
+    from f1_env.track import builtin as tracks
+
+    loaded = [tracks.get(n) for n in names]
+    closed = [t for t in loaded if t.closed]
+    groups = [([t.name], [core.make_params(t, None, **options)]) for t in loaded if not t.closed]
+    if closed:
+        n = max(t.s_m.size for t in closed)
+        stacked = core.make_params_set(closed, None, n_points=n, **options)
+        groups.append(
+            ([t.name for t in closed], [core.params_of(stacked, k) for k in range(len(closed))])
+        )
+    return [(ns, ps, max(rollout.max_steps(p) for p in ps)) for ns, ps in groups]
+
+
+def run_driver(driver: Driver, names, bar=None) -> dict[str, dict]:
+    """Per track: completed flags and lap times [s] (NaN when not completed) of the starts."""
+    import jax
+
+    from f1_env.envs import rollout
+
+    keys = jax.vmap(jax.random.PRNGKey)(np.asarray(STARTS))
+    out = {}
+    for group, params, steps in _groups(names, _env_options(driver)):
+        fn = jax.jit(
+            lambda p, w: rollout.evaluate_laps(
+                driver.policy_apply, w, keys, p, steps,
+                interface=driver.interface, action_repeat=driver.action_repeat,
+            )[:2]
+        )  # fmt: skip
+        for name, p in zip(group, params):
+            done, lap = jax.device_get(fn(p, driver.policy_params))
+            out[name] = {"completed": np.asarray(done, bool), "lap_s": np.asarray(lap, float)}
+            if bar is not None:
+                bar.set_postfix_str(f"{driver.name} {name}")
+                bar.update(1)
+    return out
+
+
+def load_optimal() -> dict[str, float]:
+    """Track -> the shipped optimal lap time [s] (converged, consistent gears, faster than
+    the QSS reference); tracks without one are absent."""
+    if not OPTIMAL_FILE.is_file():
+        return {}
+    rows = json.loads(OPTIMAL_FILE.read_text())["tracks"]
+    return {r["track"]: r["lap_time_s"] for r in rows if r.get("valid")}
+
+
+def _mean(x):
+    return float(np.mean(x)) if len(x) else None
+
+
+def track_rows(res: dict, qss: dict, optimal: dict) -> list[dict]:
+    rows = []
+    for name, r in res.items():
+        q = qss[name]
+        done, lap = r["completed"], r["lap_s"]
+        mean = _mean(lap[done])
+        q_mean = _mean(q["lap_s"][q["completed"]])
+        both = bool(done.all() and q["completed"].all())
+        opt = optimal.get(name)
+        rows.append(
+            dict(
+                track=name,
+                group=group_of(name),
+                starts=len(done),
+                completed=int(done.sum()),
+                lap_times_s=[None if math.isnan(x) else float(x) for x in lap],
+                mean_lap_time_s=mean,
+                qss_driver_completed=int(q["completed"].sum()),
+                qss_driver_mean_lap_time_s=q_mean,
+                gap_to_qss_driver_pct=100.0 * (mean / q_mean - 1.0) if both else None,
+                optimal_lap_time_s=opt,
+                gap_to_optimal_pct=(
+                    100.0 * (mean / opt - 1.0) if opt is not None and done.all() else None
+                ),
+            )
+        )
+    return rows
+
+
+def summarize(rows: list[dict]) -> dict:
+    laps = sum(r["starts"] for r in rows)
+    gaps = [r["gap_to_qss_driver_pct"] for r in rows if r["gap_to_qss_driver_pct"] is not None]
+    opt = [r["gap_to_optimal_pct"] for r in rows if r["gap_to_optimal_pct"] is not None]
+    seed = next((r for r in rows if r["track"] == "seed_sector"), None)
+    return dict(
+        tracks=len(rows),
+        completion_rate=sum(r["completed"] for r in rows) / laps if laps else None,
+        tracks_completed=sum(r["completed"] == r["starts"] for r in rows),
+        mean_gap_to_qss_driver_pct=_mean(gaps),
+        faster_than_qss_driver=sum(g < 0 for g in gaps),
+        tracks_with_qss_gap=len(gaps),
+        mean_gap_to_optimal_pct=_mean(opt),
+        tracks_with_optimal_gap=len(opt),
+        seed_sector_mean_lap_time_s=seed["mean_lap_time_s"] if seed else None,
+    )
+
+
+def budget_of(driver: Driver) -> dict | None:
+    """The training budget a shipped record states: env steps, wall time, machine."""
+    rec = driver.record
+    if not rec or "training" not in rec:
+        return None
+    t, src = rec["training"], rec.get("source_run", {})
+    return dict(
+        env_steps=t.get("shipped_timesteps") or t.get("total_timesteps"),
+        wall_time_s=t.get("wall_time_s"),
+        machine=", ".join(src.get("devices", [])) or None,
+        platform=src.get("versions", {}).get("platform"),
+    )
+
+
+def result(driver: Driver, rows: list[dict], wall_s: float, full: bool) -> dict:
+    return dict(
+        suite=SUITE,
+        complete_suite=full,
+        driver=driver.name,
+        policy=driver.spec,
+        env_id=driver.env_id,
+        env_kwargs=driver.env_kwargs,
+        interface=driver.interface,
+        action_repeat=driver.action_repeat,
+        starts=list(STARTS),
+        summary=summarize(rows),
+        budget=budget_of(driver),
+        tracks=rows,
+        wall_time_s=round(wall_s, 1),
+        date=datetime.date.today().isoformat(),
+        machine=f"{platform.machine()}, {platform.system()}",
+    )
+
+
+# --- Tables -------------------------------------------------------------------------------
+
+HEADER = (
+    "| driver | env | laps completed | tracks completed | gap to the QSS driver "
+    "(mean; faster on) | gap to the optimal lap (mean) | seed_sector | training budget |\n"
+    "|---|---|---:|---:|---:|---:|---:|---|\n"
+)
+
+
+def _pct(x, n=None):
+    if x is None:
+        return "—"
+    return f"{x:+.2f} %" + (f" ({n} tracks)" if n is not None else "")
+
+
+def markdown_row(res: dict) -> str:
+    s, b = res["summary"], res.get("budget")
+    env = res["env_id"] + (
+        f" (repeat {res['action_repeat']})"
+        if res["env_id"] != "F1Lap-v0" and res["action_repeat"] != 10
+        else ""
+    )
+    budget = "—"
+    if b and b.get("env_steps"):
+        budget = f"{b['env_steps'] / 1e6:.1f} M env steps, {b['wall_time_s'] / 60:.0f} min"
+    faster = f"{s['faster_than_qss_driver']}/{s['tracks_with_qss_gap']}"
+    lap = s["seed_sector_mean_lap_time_s"]
+    return (
+        f"| {res['driver']} | `{env}` | {100 * s['completion_rate']:.0f} % | "
+        f"{s['tracks_completed']}/{s['tracks']} | "
+        f"{_pct(s['mean_gap_to_qss_driver_pct'])}; {faster} | "
+        f"{_pct(s['mean_gap_to_optimal_pct'])} ({s['tracks_with_optimal_gap']} tracks) | "
+        f"{'—' if lap is None else f'{lap:.3f} s'} | {budget} |"
+    )
+
+
+def table(results: list[dict]) -> str:
+    return HEADER + "\n".join(markdown_row(r) for r in results) + "\n"
+
+
+# --- Command line -------------------------------------------------------------------------
+
+
+def parse_args(argv):
+    import argparse
+
+    class Parser(argparse.ArgumentParser):
+        def error(self, message):
+            raise UsageError(message)
+
+    ap = Parser(prog="f1lap-benchmark", description=__doc__.split("\n")[0])
+    ap.add_argument("--policy", action="append", default=[], help="driver (repeatable)")
+    ap.add_argument("--out", type=Path, default=Path("results/benchmark"))
+    ap.add_argument(
+        "--tracks",
+        nargs="+",
+        default=None,
+        help="a part of the suite only (the result says it is not the whole)",
+    )
+    ap.add_argument("--leaderboard", action="store_true",
+                    help="rebuild docs/leaderboard.md and the README's table")  # fmt: skip
+    a = ap.parse_args(argv)
+    if not a.leaderboard and not a.policy:
+        raise UsageError(
+            "give --policy DRIVER (qss, ppo, sac, ppo_scratch, any, a .zip) or --leaderboard"
+        )
+    if a.tracks is not None:
+        bad = [t for t in a.tracks if t not in suite_tracks()]
+        if bad:
+            raise UsageError(
+                f"--tracks: {', '.join(bad)} not in {SUITE} ({', '.join(suite_tracks())})"
+            )
+    return a
+
+
+def run(policies, names, out: Path) -> list[dict]:
+    from f1_env.util import progress
+    from f1_env.util.atomic import replacing
+
+    drivers = [resolve(p) for p in dict.fromkeys(policies)]  # bad input fails before work
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(f"--out {out}: {exc.strerror}") from None
+    optimal = load_optimal()
+    qss = resolve("qss")
+    results = []
+    full = tuple(names) == suite_tracks()
+    with progress.bar(total=len(names) * (len(drivers) + 1), desc=SUITE, unit="track") as bar:
+        qss_res = run_driver(qss, names, bar)
+        for d in drivers:
+            t0 = time.perf_counter()
+            res = qss_res if d.name == "qss" else run_driver(d, names, bar)
+            rec = result(d, track_rows(res, qss_res, optimal), time.perf_counter() - t0, full)
+            for suffix, text in ((".json", json.dumps(rec, indent=2) + "\n"),
+                                 (".md", HEADER + markdown_row(rec) + "\n")):  # fmt: skip
+                with replacing(out / f"{d.name}{suffix}", suffix) as tmp:
+                    Path(tmp).write_text(text)
+            progress.write(markdown_row(rec))
+            results.append(rec)
+    return results
+
+
+def write_leaderboard() -> None:
+    """docs/leaderboard.md and the README's results table, from docs/leaderboard.json."""
+    results = json.loads(LEADERBOARD_JSON.read_text())
+    LEADERBOARD_MD.write_text(leaderboard_markdown(results))
+    text = README.read_text()
+    a, b = text.index(TABLE_START) + len(TABLE_START), text.index(TABLE_END)
+    README.write_text(text[:a] + "\n" + table(results) + text[b:])
+
+
+def leaderboard_markdown(results: list[dict]) -> str:
+    from f1_env.track import builtin as tracks
+
+    n_real = len(tracks.circuit_names())
+    rows = table(results)
+    tracks_md = "\n".join(
+        f"| {r['driver']} | "
+        + " | ".join(
+            "—"
+            if t["mean_lap_time_s"] is None or t["completed"] < t["starts"]
+            else f"{t['mean_lap_time_s']:.3f}"
+            for t in r["tracks"]
+        )
+        + " |"
+        for r in results
+    )
+    names = [t["track"] for t in results[0]["tracks"]] if results else []
+    head = "| driver | " + " | ".join(names) + " |\n|---|" + "---:|" * len(names) + "\n"
+    return f"""# Leaderboard: {SUITE}
+
+Every driver over the same suite (`agents/benchmark.py`): the {len(BUILTIN)} built-in tracks,
+the {n_real} real circuits and {len(PROCEDURAL)} procedural circuits that no training set of the
+project holds, three randomized starts each (`reset(seed=k)`, k = 0, 1, 2), each driver on the
+env its zip records. The QSS driver is the baseline of the gaps; the optimal lap is the
+minimum-time lap of the same car (`agents/benchmark_optimal.json`; tracks without a converged
+solve have no gap to it). Made by `f1lap-benchmark --policy NAME` and, for this page and the
+README's table, `f1lap-benchmark --leaderboard` from `docs/leaderboard.json`.
+
+{rows}
+Gaps are means over the tracks where the gap exists: to the QSS driver where both complete
+every start, to the optimal lap where the driver completes every start and the track has an
+optimal lap. The training budget is the shipped model's (env steps to the model shipped, wall
+time of the run on a 2-core CPU unless its record says otherwise).
+
+## Mean lap time per track [s] (— : not every start completed)
+
+{head}{tracks_md}
+
+## Adding a driver
+
+1. Save it as an SB3 PPO or SAC zip (`MlpPolicy`) that records the env it drives:
+   `agents.learned.save_with_env(model, path, env_id, env_kwargs)` (a model trained on plain
+   `F1Lap-v0` needs nothing).
+2. `f1lap-benchmark --policy path/to/model.zip --out results/benchmark` (a few minutes;
+   progress is shown) writes `NAME.json` and the row `NAME.md`.
+3. Add the JSON object to `docs/leaderboard.json` with its training budget (env steps, wall
+   time, machine), then `f1lap-benchmark --leaderboard`.
+"""
+
+
+def main(argv=None) -> int:
+    from f1_env.util import jax_cache
+
+    try:
+        a = parse_args(sys.argv[1:] if argv is None else argv)
+        if a.leaderboard:
+            write_leaderboard()
+            return 0
+        jax_cache.enable()
+        run(a.policy, tuple(a.tracks) if a.tracks else suite_tracks(), a.out)
+    except UsageError as exc:
+        print(f"f1lap-benchmark: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("f1lap-benchmark: interrupted", file=sys.stderr)
+        return 130
+    return 0
+
+
+def console_main() -> None:
+    sys.exit(main())
+
+
+if __name__ == "__main__":
+    console_main()
