@@ -193,3 +193,42 @@ def test_importing_f1_env_does_not_import_gymnax():
 
     code = "import sys, f1_env, f1_env.envs.interfaces; assert 'gymnax' not in sys.modules"
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+@pytest.mark.slow
+def test_rejax_ppo_learns_on_it():
+    """rejax's PPO, given the env as ``gymnax.make`` would: ~33 000 decisions of
+    ``F1LapCommands-v0`` on seed_sector (about 45 s on 2 cores, mostly the compile). A fresh
+    policy's exploration noise drives the car off (a crash forfeits the reference time still
+    to go); after training it gets further round, so the evaluations' mean return rises.
+    Evaluated on 16 episodes each (rejax's ``evaluate``; its default callback runs 128).
+    Seeds 0-3 gained 25, 25, 11 and 22 s (last two evaluations against the first)."""
+    rejax = pytest.importorskip("rejax")
+    from rejax.evaluate import evaluate
+
+    env, env_params = f1_gymnax.make("F1LapCommands-v0", track="seed_sector")
+    total = 32_768
+    algo = rejax.PPO.create(
+        env=env,
+        env_params=env_params,
+        num_envs=16,
+        num_steps=64,
+        num_epochs=4,
+        num_minibatches=8,
+        total_timesteps=total,
+        eval_freq=total // 4,
+        learning_rate=1e-3,
+        normalize_observations=True,
+        ent_coef=0.0,
+    )
+
+    def eval_callback(algo, ts, rng):
+        act = algo.make_act(ts)
+        return evaluate(act, rng, algo.env, algo.env_params, 16, env_params.max_steps_in_episode)
+
+    algo = algo.replace(eval_callback=eval_callback)
+    _, (lengths, returns) = jax.jit(algo.train)(jax.random.PRNGKey(0))
+    mean = np.asarray(returns).mean(axis=1)  # the initial evaluation, then one per eval_freq
+    assert mean.shape == (5,) and np.isfinite(mean).all()
+    assert mean[-2:].mean() > mean[0] + 5.0, mean  # seconds of the reference
+    assert np.asarray(lengths).mean(axis=1)[-1] > np.asarray(lengths).mean(axis=1)[0], lengths
