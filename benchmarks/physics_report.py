@@ -18,8 +18,23 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repository's validation/
 
-import validation
 from f1_env.track import builtin as tracks
+from validation.cornering import constant_radius_limits
+from validation.laps import (
+    convergence,
+    float64_laps_command,
+    friction_use_along_lap,
+    parse_float64_laps,
+    qss_lap_times,
+)
+from validation.spot_checks import (
+    coast_down,
+    kinematic_steer_deg,
+    peak_power,
+    powertrain_point,
+    tyre_peaks,
+)
+from validation.straight_line import standing_start, top_speed_run
 
 
 def _rule(title):
@@ -42,7 +57,7 @@ def main():
     t_start = time.time()
     names = tracks.names()
     float64 = subprocess.Popen(
-        validation.float64_laps_command(names),
+        float64_laps_command(names),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -50,9 +65,9 @@ def main():
     )
 
     _rule("Seed checks (docs/physics.md#checks)")
-    cd = validation.coast_down()
-    pp = validation.powertrain_point()
-    pk = validation.peak_power()
+    cd = coast_down()
+    pp = powertrain_point()
+    pk = peak_power()
     _table(
         ["check", "model", "reference (independent)", "seed"],
         [
@@ -83,7 +98,7 @@ def main():
             ],
             [
                 "kinematic steer, R = 25 m [deg]",
-                f"{validation.kinematic_steer_deg(25.0):.3f}",
+                f"{kinematic_steer_deg(25.0):.3f}",
                 "atan(L/R)",
                 "7.41",
             ],
@@ -91,7 +106,7 @@ def main():
     )
 
     _rule("Tyre, eq. (5) (docs/physics.md#tyres; peaks found on a grid, Fz = 5 kN)")
-    ty = validation.tyre_peaks()
+    ty = tyre_peaks()
     _table(
         ["curve", "peak at", "peak force [N]", "mu Fz [N]", "far slip [N]"],
         [
@@ -113,7 +128,7 @@ def main():
     )
 
     _rule("Constant radius (docs/physics.md#6-a-constant-radius-cornering-check) [m/s]")
-    circles = validation.constant_radius_limits([50.0, 100.0, 150.0])
+    circles = constant_radius_limits([50.0, 100.0, 150.0])
     _table(
         [
             "R [m]",
@@ -177,7 +192,7 @@ def main():
     )
 
     _rule("Top speed (docs/physics.md#3-one-powertrain)")
-    ts = validation.top_speed_run()
+    ts = top_speed_run()
     _table(
         ["quantity", "value"],
         [
@@ -209,7 +224,7 @@ def main():
     )
 
     _rule("Standing start")
-    ss = validation.standing_start()
+    ss = standing_start()
     _table(
         ["launch", "0-100 km/h [s]", "0-200 km/h [s]", "max rpm", "max slip ratio", "gears"],
         [
@@ -226,7 +241,7 @@ def main():
     )
 
     _rule("QSS reference (docs/physics.md#qss-reference) [s]")
-    q = [validation.qss_lap_times(n) for n in names]
+    q = [qss_lap_times(n) for n in names]
     _table(
         ["track", "axle model", "point mass", "difference", "max speed - limit [m/s]"],
         [
@@ -241,7 +256,7 @@ def main():
         ],
     )
 
-    conv = {n: validation.convergence(n) for n in names}
+    conv = {n: convergence(n) for n in names}
     _rule("QSS driver (200 Hz physics, 50 Hz control) [s]")
     _table(
         ["track", "driver lap", "QSS lap", "gap", "gears", "max speed [m/s]"],
@@ -273,7 +288,7 @@ def main():
     )
 
     _rule("Friction ellipse along a QSS-driver lap: max hypot(Fx, Fy) / (mu Fz)")
-    fr = [validation.friction_use_along_lap(n) for n in names]
+    fr = [friction_use_along_lap(n) for n in names]
     _table(
         ["track", "steps", "front", "rear"],
         [
@@ -286,7 +301,7 @@ def main():
     out, err = float64.communicate(timeout=900)
     if float64.returncode != 0:
         raise RuntimeError(err[-3000:])
-    laps64 = {r["track"]: r for r in validation.parse_float64_laps(out)}
+    laps64 = {r["track"]: r for r in parse_float64_laps(out)}
     _table(
         ["track", "float32", "float64", "difference"],
         [

@@ -29,7 +29,6 @@ import numpy as np
 import pytest
 from scipy.interpolate import PchipInterpolator
 
-import validation
 from f1_env.physics import dynamics
 from f1_env.physics import powertrain as ptm
 from f1_env.physics.params import VehicleParams
@@ -37,6 +36,27 @@ from f1_env.physics.tyre import friction_ellipse, magic_formula
 from f1_env.reference import qss
 from f1_env.track import builtin as tracks
 from f1_env.track.data import TrackData
+from validation.cornering import constant_radius_limits
+from validation.laps import (
+    float64_laps_command,
+    friction_use_along_lap,
+    parse_float64_laps,
+    qss_driver_lap,
+    qss_lap_times,
+)
+from validation.spot_checks import (
+    coast_down,
+    kinematic_steer_deg,
+    peak_power,
+    powertrain_point,
+    tyre_peaks,
+)
+from validation.straight_line import (
+    power_drag_balance,
+    standing_start,
+    straight_track,
+    top_speed_run,
+)
 
 TRACKS = tracks.names()
 
@@ -122,7 +142,7 @@ def background(request):
     procs = {"pchip": _start([sys.executable, "-c", PCHIP_CHILD])}
     # The float64 laps take minutes of CPU: started only when their (slow) test is selected.
     if any(item.name == "test_float32_and_float64_laps_agree" for item in request.session.items):
-        procs["laps"] = _start(validation.float64_laps_command(TRACKS))
+        procs["laps"] = _start(float64_laps_command(TRACKS))
     yield procs
     for p in procs.values():
         if p.poll() is None:
@@ -149,17 +169,17 @@ def params():
 @pytest.fixture(scope="module")
 def driver_laps():
     """QSS-driver lap on every built-in track at 200 Hz physics (float32)."""
-    return {name: validation.qss_driver_lap(name) for name in TRACKS}
+    return {name: qss_driver_lap(name) for name in TRACKS}
 
 
 @pytest.fixture(scope="module")
 def qss_laps():
-    return {name: validation.qss_lap_times(name) for name in TRACKS}
+    return {name: qss_lap_times(name) for name in TRACKS}
 
 
 @pytest.fixture(scope="module")
 def circle_results():
-    res = validation.constant_radius_limits([50.0, 100.0, 150.0])
+    res = constant_radius_limits([50.0, 100.0, 150.0])
     print(
         "\nconstant radius [m/s]:  R | measured | axle bal. | point mass | axle+drag | "
         "trim | trim (no x-transfer) | qss | body slip deg | steer deg | fail"
@@ -236,7 +256,7 @@ def test_defaults_are_the_seed_car(params):
 
 
 def test_coast_down(params):
-    res = validation.coast_down(params, 50.0)
+    res = coast_down(params, 50.0)
     assert res["ax_mps2"] == pytest.approx(-2.029, abs=5e-4)  # the seed's printed value
     drag = -0.5 * SEED["rho"] * SEED["cda"] * 50.0**2 / SEED["mass_kg"]
     # float32: omega = v / r_w times r_w is off by one ulp, a slip ratio of ~1e-7 that the
@@ -246,7 +266,7 @@ def test_coast_down(params):
 
 
 def test_powertrain_point(params):
-    res = validation.powertrain_point(params, 120.0, 3)
+    res = powertrain_point(params, 120.0, 3)
     assert round(res["engine_rpm"]) == 8021  # the seed's printed values
     assert round(res["wheel_torque_nm"]) == 3425
     rpm = 120.0 * 7.0 * RPM_PER_RADPS
@@ -257,7 +277,7 @@ def test_powertrain_point(params):
 
 
 def test_peak_power(params):
-    res = validation.peak_power(params)
+    res = peak_power(params)
     assert round(res["peak_kw"]) == 722  # the seed's printed value
     assert abs(res["peak_rpm"] - 13150.0) < 50.0
     grid = np.arange(1500.0, 15000.0, 0.1)
@@ -267,8 +287,8 @@ def test_peak_power(params):
 
 
 def test_kinematic_steer(params):
-    assert validation.kinematic_steer_deg(25.0, params) == pytest.approx(7.41, abs=5e-3)
-    assert validation.kinematic_steer_deg(25.0, params) == pytest.approx(
+    assert kinematic_steer_deg(25.0, params) == pytest.approx(7.41, abs=5e-3)
+    assert kinematic_steer_deg(25.0, params) == pytest.approx(
         math.degrees(math.atan(3.25 / 25.0)), rel=1e-12
     )
 
@@ -297,7 +317,7 @@ def test_pchip_matches_scipy_float32():
 
 
 def test_tyre_peak_positions_and_values(params):
-    res = validation.tyre_peaks(params, fz_n=5000.0)
+    res = tyre_peaks(params, fz_n=5000.0)
     assert 5.0 <= res["lateral_peak_deg"] <= 8.0
     assert 0.04 <= res["longitudinal_peak"] <= 0.15
     d = SEED["mu"] * 5000.0  # D = mu Fz
@@ -350,7 +370,7 @@ def test_friction_ellipse_random_samples(params):
 
 @pytest.mark.slow
 def test_friction_ellipse_along_a_qss_driver_lap(params):
-    res = validation.friction_use_along_lap("gp_circuit", params)
+    res = friction_use_along_lap("gp_circuit", params)
     assert res["completed"]
     assert res["steps"] > 3000
     assert np.all(res["front_use"] <= 1 + 1e-6)
@@ -381,7 +401,7 @@ def test_full_pedal_brake_torque(params):
 
 
 def test_both_axles_brake_in_the_dynamics(params):
-    td = TrackData.from_track(validation.straight_track(2000.0, 60.0))
+    td = TrackData.from_track(straight_track(2000.0, 60.0))
     st = dynamics.initial_state(60.0, params)
     out = jax.jit(dynamics.outputs)(st, 0.0, 1.0, params, td)
     assert float(out["fx_front_n"]) < -1000.0  # the seed applied none at the front
@@ -470,7 +490,7 @@ def _shift_in_third(params, dt, v0, upshift_rpm=None):
     """Full throttle on a straight from the speed ``v0`` in 3rd (for each ``upshift_rpm``, if
     given): per substep the engaged gear, the drive torque of its start, the cut's mean depth
     over it and the speed at its end."""
-    td = TrackData.from_track(validation.straight_track(3000.0, 50.0))
+    td = TrackData.from_track(straight_track(3000.0, 50.0))
     third = jnp.asarray(2, jnp.int32)
 
     def run(up):
@@ -540,7 +560,7 @@ def test_rev_limiter(params):
 
 @pytest.fixture(scope="module")
 def launch(params):
-    return validation.standing_start(params)
+    return standing_start(params)
 
 
 @pytest.mark.slow
@@ -599,7 +619,7 @@ def test_constant_radius_limit(circle_results, radius):
 
 def test_power_drag_balance_independent():
     # Hand check of the 6th-gear balance with the seed's numbers at the solved speed.
-    res = validation.power_drag_balance()
+    res = power_drag_balance()
     v = res["balance_mps"]
     rpm = v / SEED["wheel_radius_m"] * 4.3 * RPM_PER_RADPS
     force = float(seed_engine_torque(rpm)) * 4.3 * SEED["efficiency"] / SEED["wheel_radius_m"]
@@ -610,7 +630,7 @@ def test_power_drag_balance_independent():
 
 
 def test_top_speed(params):
-    res = validation.top_speed_run(params)
+    res = top_speed_run(params)
     print(
         f"\ntop speed {res['top_speed_mps']:.2f} m/s in gear {res['gear_at_top']}; "
         f"power/drag balance {res['balance_mps']:.2f} m/s in gear {res['balance_gear']}; "
@@ -709,7 +729,7 @@ def test_qss_driver_completes_every_track(driver_laps, qss_laps):
 @pytest.mark.parametrize("name", TRACKS)
 @pytest.mark.slow
 def test_halving_the_physics_step(name, driver_laps):
-    fine = validation.qss_driver_lap(name, physics_hz=400.0)
+    fine = qss_driver_lap(name, physics_hz=400.0)
     coarse = driver_laps[name]
     assert fine["completed"]
     diff = rel(fine["lap_time_s"], coarse["lap_time_s"])
@@ -722,7 +742,7 @@ def test_halving_the_physics_step(name, driver_laps):
 
 @pytest.mark.slow
 def test_float32_and_float64_laps_agree(background, driver_laps):
-    laps64 = validation.parse_float64_laps(_collect(background["laps"]))
+    laps64 = parse_float64_laps(_collect(background["laps"]))
     for r64 in laps64:
         r32 = driver_laps[r64["track"]]
         assert r64["dtype"] == "float64" and r32["dtype"] == "float32"
