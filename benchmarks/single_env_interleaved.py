@@ -8,7 +8,7 @@ measure the same spread of it):
 
 * a trivial jitted call with the step's buffers (the per-call floor);
 * the jitted packed step of ``seed_sector`` as traced, and rewritten by
-  :func:`f1_env.util.few_kernels.few_kernels` (``np.asarray`` of the output, as ``env.step``
+  :func:`f1_env.accel.few_kernels` (``np.asarray`` of the output, as ``env.step``
   does);
 * the rewritten step's parts: the next state alone, and with the observation (the rest of
   the full step is the reward and the info), which says what each costs;
@@ -29,9 +29,9 @@ import jax
 import numpy as np
 
 import f1_env  # noqa: F401  (registers F1Lap-v0)
+from f1_env.accel import few_kernels
 from f1_env.envs import core, gym_env
 from f1_env.track import builtin as tracks
-from f1_env.util.few_kernels import few_kernels
 
 CALLS = 200
 

@@ -9,7 +9,7 @@ Prints, each the best of 5 x 1 000 calls (``np.asarray`` of the output, as ``env
   12 kB each), as the batched paths run it;
 * the same step with the lookup arrays in 512-byte chunks (``ChunkedArray``), and its ratio
   to the plain one;
-* that step rewritten by :func:`f1_env.util.few_kernels.few_kernels`, as ``env.step`` runs
+* that step rewritten by :func:`f1_env.accel.few_kernels`, as ``env.step`` runs
   it, and the ratio of the two chunked steps' times over the floor;
 * ``env.step`` itself (the rewritten step plus the Python around it);
 * the census of both compiled programs: kernels (fusions and other thunks) in the entry
@@ -63,11 +63,11 @@ import jax
 import numpy as np
 
 import f1_env  # noqa: F401  (registers F1Lap-v0)
+from f1_env.accel import few_kernels
 from f1_env.envs import core
 from f1_env.envs.gym_env import _Flat, _one_env_params, _packed_step
 from f1_env.physics import mathfn
 from f1_env.track import builtin as tracks
-from f1_env.util.few_kernels import few_kernels
 
 CALLS, REPEATS = 1000, 5
 

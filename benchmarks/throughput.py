@@ -6,9 +6,9 @@
 Prints one table:
 
 * single-env ``env.step`` steps/s (random actions, reset when an episode ends) for F1Lap-v0
-  (its step one Numba kernel compiled from the jaxpr, :mod:`f1_env.util.jaxpr_numba`),
+  (its step one Numba kernel compiled from the jaxpr, :mod:`f1_env.accel.jaxpr_numba`),
   F1Lap-v0 with ``step_backend="xla"`` (the step run by XLA), the same with its step as
-  traced (without :mod:`f1_env.util.few_kernels`' rewrite),
+  traced (without :mod:`f1_env.accel.xla_kernels`' rewrite),
   ``Pendulum-v1`` and ``HalfCheetah-v5``, all made with ``gymnasium.make`` and stepped by the
   same loop, the best of three interleaved rounds each; target: F1Lap-v0 at least as fast as
   HalfCheetah-v5; F1Lap-v0 again with JAX's
@@ -48,9 +48,11 @@ import jax
 import numpy as np
 
 import f1_env  # noqa: F401  (registers F1Lap-v0)
+from f1_env.accel import fusion
 from f1_env.envs import core, gym_env
+from f1_env.physics import dynamics
 from f1_env.track import builtin as tracks
-from f1_env.util import fusion, jax_runtime
+from f1_env.util import jax_runtime
 
 SINGLE_TARGET_ENV = "HalfCheetah-v5"
 BATCH_SIZES = (64, 1024, 8192)
@@ -147,13 +149,13 @@ AS_TRACED = "F1Lap-v0, step_backend='xla', its step as traced (no few_kernels)"
 
 def xla_single_env_rate(seconds: float) -> float:
     """``single_env_rate("F1Lap-v0")`` with its step run by XLA (the few-kernels program)
-    instead of the default Numba kernel (:mod:`f1_env.util.jaxpr_numba`)."""
+    instead of the default Numba kernel (:mod:`f1_env.accel.jaxpr_numba`)."""
     return single_env_rate("F1Lap-v0", seconds, step_backend="xla")
 
 
 def as_traced_single_env_rate(seconds: float) -> float:
     """``xla_single_env_rate`` with the env's jitted step built from the program as
-    traced, without :func:`f1_env.util.few_kernels.few_kernels`: what the rewrite gains."""
+    traced, without :func:`f1_env.accel.few_kernels`: what the rewrite gains."""
     rewrite, gym_env.few_kernels = gym_env.few_kernels, lambda fn: fn
     try:
         return xla_single_env_rate(seconds)
@@ -226,11 +228,11 @@ def core_rate(num_envs: int, steps: int, seed: int = 0) -> float:
     def run(keys, actions, one):
         _, state = jax.vmap(core.reset, in_axes=(0, None))(keys, params)
 
+        step = jax.vmap(lambda s, a: core.step(None, s, a, params))
+        stepped = fusion.computed_once(step, (dynamics.ROS2_STAGE,))  # as the batched env's
+
         def body(state, a):
-            with fusion.computed_once(one):  # as the batched env's step
-                obs, state, reward, *_ = jax.vmap(core.step, in_axes=(None, 0, 0, None))(
-                    None, state, a, params
-                )
+            obs, state, reward, *_ = stepped(state, a, one)
             return state, reward.sum() + obs[:, 0].sum()
 
         return jax.lax.scan(body, state, actions)[1].sum()

@@ -6,7 +6,7 @@ compiles once per machine, and a fresh clone on the same machine finds them too.
 is ``tests/jax`` in F1Lap's cache folder (``$F1LAP_CACHE_DIR``, else ``~/.cache/f1lap``),
 apart from the command-line tools' ``jax`` so that the suite's programs do not push theirs
 out, unless ``F1LAP_JAX_CACHE`` names another (or ``off``). The single env's Numba kernels
-(:mod:`f1_env.util.jaxpr_numba`) are kept the same way, in ``tests/numba`` unless
+(:mod:`f1_env.accel.jaxpr_numba`) are kept the same way, in ``tests/numba`` unless
 ``F1LAP_NUMBA_CACHE`` names another."""
 
 import gc
@@ -15,7 +15,8 @@ import os
 import jax
 import pytest
 
-from f1_env.util import jax_cache, jaxpr_numba
+from f1_env.accel import jaxpr_numba
+from f1_env.util import jax_cache
 
 os.environ.setdefault(jax_cache.ENV_VAR, str(jax_cache.cache_root() / "tests" / "jax"))
 jax_cache.enable()

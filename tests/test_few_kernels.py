@@ -1,4 +1,4 @@
-"""f1_env.util.few_kernels: the single env's step rewritten for XLA's CPU runtime.
+"""f1_env.accel.xla_kernels: the single env's step rewritten for XLA's CPU runtime.
 
 The float32 functions are checked against float64 numpy in units in the last place; the
 rewrites of a program against the program as traced (exactly where the rewrite is exact);
@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from jax import lax
 
-from f1_env.util import few_kernels as fk
+from f1_env.accel import xla_kernels as fk
 
 
 def _ulps(got, exact) -> np.ndarray:

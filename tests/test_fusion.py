@@ -1,14 +1,16 @@
-"""f1_env.util.fusion: values a batched program computes once."""
+"""f1_env.accel.fusion: values a batched program computes once."""
 
 import re
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.ad_checkpoint import checkpoint_name
 
+from f1_env.accel import fusion
 from f1_env.envs import core
+from f1_env.physics import dynamics
 from f1_env.track import builtin as tracks
-from f1_env.util import fusion
 
 # Optimized-HLO instructions that move or relabel values rather than compute them.
 _NOT_ARITHMETIC = {
@@ -52,22 +54,46 @@ def _executed_ops(hlo: str, trips: int) -> int:
     return ops(entry) + trips * ops(comps[body])
 
 
-def test_once_is_the_identity_outside_computed_once():
-    x = (jnp.float32(1.5), jnp.arange(3.0), jnp.int32(7))
-    assert fusion.once(x) is x
-    assert "div" not in str(jax.make_jaxpr(fusion.once)(x))
+def test_only_the_named_values_are_divided():
+    def fn(x):
+        a = checkpoint_name(x * 2.0, "kept")
+        b = checkpoint_name(x * 3.0, "other")
+        return a + b
+
+    x = jnp.arange(3.0)
+    assert "div" not in str(jax.make_jaxpr(fn)(x))  # the name alone is the identity
+    jaxpr = str(jax.make_jaxpr(fusion.computed_once(fn, ("kept",)))(x, fusion.ONE))
+    assert jaxpr.count(" div ") == 1 and "name[name=other]" in jaxpr
 
 
-def test_once_leaves_every_float_as_it_is():
+def test_the_named_values_inside_a_scan_are_found():
+    def fn(x):
+        def body(c, _):
+            return checkpoint_name(c * 1.5, "stage") + 1.0, None
+
+        return jax.lax.scan(body, x, None, length=3)[0]
+
+    x = jnp.arange(4.0)
+    once = fusion.computed_once(jax.vmap(fn), ("stage",))
+    assert " div " in str(jax.make_jaxpr(once)(x[None], fusion.ONE))
+    np.testing.assert_array_equal(
+        jax.jit(once)(x[None], fusion.ONE), jax.jit(jax.vmap(fn))(x[None])
+    )
+
+
+def test_the_rewrite_leaves_every_float_as_it_is():
     normal = np.array(
         [0.0, -0.0, 3.4e38, -1.2e-38, np.inf, -np.inf, 1.0 + 2**-23, np.pi], np.float32
     )
     subnormal = np.array([1e-45, -1e-40], np.float32)
 
+    def named(v, k):
+        return checkpoint_name((v, k), "s"), v * 1.0
+
     @jax.jit
     def f(v, k, one):
-        with fusion.computed_once(one):
-            return fusion.once((v, k)), v * one  # XLA's CPU arithmetic flushes subnormals
+        (v, k), _ = fusion.computed_once(named, ("s",))(v, k, one)
+        return (v, k), v * one  # XLA's CPU arithmetic flushes subnormals
 
     (v, k), times_one = f(np.concatenate([normal, subnormal]), jnp.int32(3), np.float32(1.0))
     bits = np.asarray(v).view(np.int32)
@@ -89,8 +115,9 @@ def test_computed_once_cuts_the_batched_step_and_keeps_its_values():
         return step(None, state, actions, params)
 
     def once(state, actions, one):
-        with fusion.computed_once(one):
-            return step(None, state, actions, params)
+        named = (dynamics.ROS2_STAGE,)
+        stepped = fusion.computed_once(lambda s, a: step(None, s, a, params), named)
+        return stepped(state, actions, one)
 
     one = np.float32(1.0)
     compiled = {f.__name__: jax.jit(f).lower(state, actions, one).compile() for f in (plain, once)}

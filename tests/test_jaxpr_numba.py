@@ -1,4 +1,4 @@
-"""f1_env.util.jaxpr_numba: JAX programs compiled to one Numba function, checked against XLA's
+"""f1_env.accel.jaxpr_numba: JAX programs compiled to one Numba function, checked against XLA's
 own results for the same program (jax.jit) on ordinary and special values."""
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import pytest
 from jax import lax
 
 import f1_env  # noqa: F401  (registers F1Lap-v0)
-from f1_env.util import jaxpr_numba
+from f1_env.accel import jaxpr_numba
 
 # Values whose products and quotients are never subnormal: XLA's CPU code flushes subnormal
 # results to zero, the kernel keeps them (see the module's docstring).

@@ -67,9 +67,10 @@ OLD_PATHS = (
     "core", "rollout", "simulate", "env", "sb3", "optimal", "render", "plots", "atomic",
     "progress",
 )  # fmt: skip
+MOVED_TO_ACCEL = ("jaxpr_numba", "_numba_ops", "few_kernels", "fusion")  # f1_env.accel's now
 
 
-@pytest.mark.parametrize("old", OLD_PATHS)
+@pytest.mark.parametrize("old", [*OLD_PATHS, *(f"util.{m}" for m in MOVED_TO_ACCEL)])
 def test_the_flat_module_paths_of_the_old_layout_do_not_import(old):
     import f1_env  # noqa: F401  (the package itself imports, and installs no finder)
 
@@ -129,16 +130,45 @@ def _async_dispatch_after(code: str, env_value: str | None):
     return out.returncode, (out.stdout + out.stderr).strip().splitlines()[-1]
 
 
-@pytest.mark.parametrize("code", ["import f1_env.physics", "import f1_env.track"])
-def test_the_physics_runs_cpu_computations_inline_unless_asked_not_to(code):
-    assert _async_dispatch_after("import jax", None) == (0, "True")  # JAX's own default
-    assert _async_dispatch_after(code, None) == (0, "False")
-    assert _async_dispatch_after(code, "0") == (0, "False")
-    assert _async_dispatch_after(code, "1") == (0, "True")
+_CONFIG_PROBE = """
+import json, jax
+def values():
+    return {k: repr(v) for k, v in jax.config.values.items()}
+before = values()
+import f1_env, f1_env.physics.dynamics, f1_env.envs.core
+from jax._src import xla_bridge
+print(json.dumps([before, values(), xla_bridge.backends_are_initialized()]))
+"""
+
+
+def test_importing_f1_env_changes_no_jax_setting():
+    import os
+
+    env = {k: v for k, v in os.environ.items() if k != "F1LAP_CPU_ASYNC_DISPATCH"}
+    out = subprocess.run(
+        [sys.executable, "-c", _CONFIG_PROBE], capture_output=True, text=True, timeout=120, env=env
+    )
+    assert out.returncode == 0, out.stderr
+    before, after, started = json.loads(out.stdout.strip().splitlines()[-1])
+    assert "jax_cpu_enable_async_dispatch" in before and after == before
+    assert not started  # nor starts JAX's backend, whose options are read when it starts
+
+
+_MAKE_ENV = "from f1_env.envs.gym_env import F1LapEnv\nF1LapEnv(step_backend='xla')"
+
+
+def test_the_single_env_runs_cpu_computations_inline_unless_asked_not_to():
+    assert _async_dispatch_after("import f1_env.physics, f1_env.track", None) == (0, "True")
+    assert _async_dispatch_after(_MAKE_ENV, None) == (0, "False")
+    assert _async_dispatch_after(_MAKE_ENV, "1") == (0, "True")
+    run_inline = "from f1_env.util import jax_runtime\njax_runtime.run_inline()"
+    assert _async_dispatch_after(run_inline, "0") == (0, "False")
+    started = "import jax\njax.numpy.zeros(1).block_until_ready()\n" + run_inline
+    assert _async_dispatch_after(started, None) == (0, "True")  # too late: left as it is
 
 
 def test_a_bad_async_dispatch_setting_is_named():
-    code, line = _async_dispatch_after("import f1_env.physics", "sometimes")
+    code, line = _async_dispatch_after(_MAKE_ENV, "sometimes")
     assert code != 0
     assert line.startswith("ValueError: F1LAP_CPU_ASYNC_DISPATCH must be one of") and (
         "'sometimes'" in line

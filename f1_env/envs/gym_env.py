@@ -20,13 +20,14 @@ from gymnasium.envs.registration import EnvSpec
 from gymnasium.vector import AsyncVectorEnv
 
 from f1_env._registration import register_envs  # noqa: F401  (its old home)
+from f1_env.accel import few_kernels
 from f1_env.envs import core
 from f1_env.envs.simulate import lap_results
 from f1_env.physics.params import VehicleParams
 from f1_env.track import builtin as tracks
 from f1_env.track import data as trackdata
 from f1_env.track.geometry import Track
-from f1_env.util.few_kernels import few_kernels
+from f1_env.util import jax_runtime
 
 # Scalars returned by the jitted step in one array (one device-to-host copy per step).
 _PACK = (
@@ -330,12 +331,12 @@ STEP_BACKENDS = ("auto", "numba", "xla")
 
 
 def _numba_step(env_params, flat: _Flat, required: bool):
-    """One env's packed step compiled by :mod:`f1_env.util.jaxpr_numba` from the same JAX
+    """One env's packed step compiled by :mod:`f1_env.accel.jaxpr_numba` from the same JAX
     program (one machine-code function instead of XLA's few hundred kernels), or ``None``
     when Numba is missing or the program has an operation it cannot write (unless
     ``required``: then the error)."""
     try:
-        from f1_env.util import jaxpr_numba
+        from f1_env.accel import jaxpr_numba
 
         return jaxpr_numba.compile_numba(
             _packed_step(env_params, flat),
@@ -502,12 +503,20 @@ class F1LapEnv(gym.Env):
     * ``render_mode``: ``"rgb_array"`` (MuJoCo chase camera, 640x480) or None;
       ``metadata["render_fps"]`` is ``control_hz``, so recorded frames play in real time.
     * ``step_backend``: what runs the step. ``"auto"`` (default): one machine-code function
-      compiled by Numba from the step's jaxpr (:mod:`f1_env.util.jaxpr_numba`; about 7x
+      compiled by Numba from the step's jaxpr (:mod:`f1_env.accel.jaxpr_numba`; about 7x
       XLA's step here), or XLA where that cannot be written (a pool of tracks, an operation
       it does not know). ``"numba"`` requires the Numba kernel, ``"xla"`` keeps XLA's.
       ``env.unwrapped.step_backend`` says which one runs. Both run the same JAX program and
       agree to float32 rounding; the first env of a track and car compiles its kernel in
       about 20-40 s, kept on disk for later processes (``F1LAP_NUMBA_CACHE``).
+
+    JAX's CPU dispatch: constructing the env asks JAX to run CPU computations inline on the
+    calling thread (``jax.config`` ``jax_cpu_enable_async_dispatch = False``, which JAX reads
+    once, when its CPU backend starts: it takes effect if no JAX computation ran before in
+    the process), since the env's reset and XLA step are tiny programs waited for at once
+    (``step_backend="xla"`` runs about twice as fast so). ``F1LAP_CPU_ASYNC_DISPATCH=1``
+    keeps JAX's asynchronous dispatch (:mod:`f1_env.util.jax_runtime`). Importing
+    :mod:`f1_env` changes no JAX setting.
 
     Gymnasium 1.x has no plugin entry points: ``gymnasium.make("F1Lap-v0")`` needs
     ``import f1_env`` first, and tools that take only an env id can pass the module-prefixed id
@@ -559,6 +568,7 @@ class F1LapEnv(gym.Env):
         step_backend="auto",
     ):
         _refuse_forked_jax()
+        jax_runtime.run_inline()  # before the first JAX computation: see the class docstring
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode = {render_mode!r}: must be 'rgb_array' or None")
         if step_backend not in STEP_BACKENDS:
@@ -632,7 +642,7 @@ class F1LapEnv(gym.Env):
                 self.step_backend = "numba"
                 return
         # The step's float32 divides, square roots and loop carry in forms XLA fuses into
-        # fewer kernels (f1_env/util/few_kernels.py): one env's step is kernel-bound.
+        # fewer kernels (f1_env/accel/xla_kernels.py): one env's step is kernel-bound.
         self._step_fn = jax.jit(few_kernels(_packed_step(one, self._flat)))
         self.step_backend = "xla"
 

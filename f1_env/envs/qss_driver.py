@@ -94,7 +94,7 @@ COMMAND_STEER = 0.1  # added steering, fraction of the full lock
 def interp_preview(x, xp, fp):
     """``jnp.interp(x, xp, fp)`` for a scalar ``x`` and the few fixed, increasing preview
     distances ``xp`` [m] (a tuple), with the same arithmetic (the same float32 result), as
-    selects only: one machine-code kernel can then hold it (:mod:`f1_env.util.jaxpr_numba`
+    selects only: one machine-code kernel can then hold it (:mod:`f1_env.accel.jaxpr_numba`
     has no ``searchsorted``)."""
     xs = [jnp.asarray(d, fp.dtype) for d in xp]
     lo_x, hi_x, lo_f, hi_f = xs[0], xs[1], fp[0], fp[1]

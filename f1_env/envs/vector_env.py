@@ -14,6 +14,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 
+from f1_env.accel import fusion
 from f1_env.envs import core
 from f1_env.envs.gym_env import (  # the adapters' shared helpers
     _PACK,
@@ -26,7 +27,7 @@ from f1_env.envs.gym_env import (  # the adapters' shared helpers
     seed_key,
 )
 from f1_env.envs.simulate import lap_results
-from f1_env.util import fusion
+from f1_env.physics import dynamics
 
 
 class F1LapVectorEnv(VectorEnv):
@@ -167,9 +168,11 @@ class F1LapVectorEnv(VectorEnv):
         def reset_b(keys, *k):
             return jax.vmap(reset_one)(keys, *k)
 
+        stepped = fusion.computed_once(jax.vmap(step_one), (dynamics.ROS2_STAGE,))
+
         def step_b(state, action, next_keys, pending, one, *ks):  # ks: () or (tracks, next)
-            with fusion.computed_once(one):  # one: a runtime 1.0 (f1_env/util/fusion.py)
-                obs, new, pack = jax.vmap(step_one)(state, action, *ks[:1])
+            # The ROS2 stages computed once in the batch (one: a runtime 1.0, accel.fusion).
+            obs, new, pack = stepped(state, action, *ks[:1], one)
             if limit is not None:  # Gymnasium's TimeLimit, inside the batch
                 cut = (pack[:, col["terminated"]] + pack[:, col["truncated"]] < 0.5) & (
                     new.steps >= limit

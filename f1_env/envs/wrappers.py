@@ -38,12 +38,12 @@ ENTRY_POINT = "f1_env.envs.wrappers:make_env"
 
 def _mapper(interface: str, vehicle, numba: bool):
     """``(obs, action) -> env action`` of ``interface`` for the car ``vehicle``: compiled by
-    Numba from its jaxpr when ``numba`` (as the env's step, :mod:`f1_env.util.jaxpr_numba`;
+    Numba from its jaxpr when ``numba`` (as the env's step, :mod:`f1_env.accel.jaxpr_numba`;
     a few microseconds a call against XLA's ~0.2 ms), else jitted by XLA."""
     fn = lambda o, a: jnp.asarray(interfaces.env_action(interface, o, a, vehicle), jnp.float32)
     if numba:
         try:
-            from f1_env.util import jaxpr_numba
+            from f1_env.accel import jaxpr_numba
 
             example = np.zeros(core.OBS_SIZE, np.float32), np.zeros(3, np.float32)
             return jaxpr_numba.compile_numba(fn, *example)

@@ -2,10 +2,6 @@
 
 Pure ``jax.numpy`` functions of (state, control, params). This layer imports nothing else from
 :mod:`f1_env` but :mod:`f1_env.util`; the track reaches it as an argument (an object with
-``curvature(s_m)``). Importing it asks JAX to run CPU computations inline
-(:mod:`f1_env.util.jax_runtime`).
+``curvature(s_m)``). It holds no backend hints: a program built from it for a backend (XLA's
+CPU runtime, Numba) is shaped where it is built (:mod:`f1_env.accel`).
 """
-
-from f1_env.util import jax_runtime
-
-jax_runtime.configure()

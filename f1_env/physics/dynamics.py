@@ -33,11 +33,12 @@ import dataclasses
 
 import jax
 import jax.numpy as jnp
+import numpy as np
+from jax.ad_checkpoint import checkpoint_name
 
 from f1_env.physics import mathfn
 from f1_env.physics import powertrain as ptm
 from f1_env.physics.tyre import friction_ellipse, linear_tyre, magic_formula, peak_mu
-from f1_env.util.fusion import once
 
 # Regularising speeds [m/s] / wheel speed [rad/s] for the low-speed limit of eqs. (1)-(2) and
 # for the sign of the brake torques (smooth, so the Jacobian stays informative).
@@ -57,6 +58,10 @@ STATE_FIELDS = (
     "ax_lag_mps2",
 )
 NUM_CONTINUOUS = len(STATE_FIELDS)
+
+ROS2_STAGE = "ros2_stage"
+"""The name (``jax.ad_checkpoint.checkpoint_name``, the identity) of the values of a ROS2 step
+that every later stage reads: :func:`ros2_step`'s right-hand side and its two stages."""
 
 
 @jax.tree_util.register_dataclass
@@ -319,7 +324,8 @@ def derivatives(*args, **kwargs):
     return jnp.stack(derivative_terms(*args, **kwargs))
 
 
-_GAMMA = 1.0 + 1.0 / jnp.sqrt(2.0)
+# ROS2's gamma = 1 + 1/sqrt(2), in float32 (numpy's: importing the model starts no JAX backend).
+_GAMMA = np.float32(1.0) + np.float32(1.0) / np.sqrt(np.float32(2.0))
 
 
 _LONG = (3, 6, 7)  # vx, omega, ax_lag: the wheel-spin and load-transfer loop
@@ -452,9 +458,10 @@ def ros2_step(fun, x, h, blocks):
         # state order: s, n, xi, vx, vy, r, omega, ax_lag
         return (rhs[0], rhs[1], rhs[2], lo[0], la[0], la[1], lo[1], lo[2])
 
-    # Each stage is read by every later one: in a batch, computed once (util.fusion).
-    k1 = once(solve(once(fun(x))))
-    f2 = once(fun(tuple(xi + h * ki for xi, ki in zip(x, k1))))
+    # Each stage is read by every later one; named, so that a program built from this step
+    # can have each computed once (the batched env: f1_env.accel.fusion).
+    k1 = checkpoint_name(solve(checkpoint_name(fun(x), ROS2_STAGE)), ROS2_STAGE)
+    f2 = checkpoint_name(fun(tuple(xi + h * ki for xi, ki in zip(x, k1))), ROS2_STAGE)
     k2 = solve(tuple(fi - 2.0 * ki for fi, ki in zip(f2, k1)))
     return tuple(xi + h * (1.5 * a + 0.5 * b) for xi, a, b in zip(x, k1, k2))
 

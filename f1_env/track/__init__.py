@@ -1,7 +1,6 @@
 """Tracks: geometry (:mod:`.geometry`), lookup arrays for jitted physics (:mod:`.data`), and the
 built-in tracks (:mod:`.builtin`, also ``f1_env.tracks``). Imports only :mod:`f1_env.physics`
-(and :mod:`f1_env.util`); importing it asks JAX to run CPU computations inline
-(:mod:`f1_env.util.jax_runtime`).
+(and :mod:`f1_env.util`).
 """
 
 from f1_env.track.geometry import (
@@ -13,9 +12,6 @@ from f1_env.track.geometry import (
     MIN_CSV_POINTS,
     Track,
 )
-from f1_env.util import jax_runtime
-
-jax_runtime.configure()
 
 __all__ = [
     "CLOSURE_TOL_HEADING_RAD",

@@ -1,4 +1,4 @@
-"""The scalar operations of :mod:`f1_env.util.jaxpr_numba`'s generated code whose XLA meaning
+"""The scalar operations of :mod:`f1_env.accel.jaxpr_numba`'s generated code whose XLA meaning
 is not Python's or NumPy's: NaN-propagating max and min, sign, XLA's integer division, the
 saturating float-to-int cast, and bit casts."""
 

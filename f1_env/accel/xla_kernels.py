@@ -39,7 +39,7 @@ function itself, not its rewrite.
 Where it is used: ``F1LapEnv``'s jitted step (one track, and a pool). The batch, the lap
 simulator, the training loops and the gradients run the program as traced: in a batch each
 kernel works on many envs and a vector divide is cheap (the batched env has XLA compute its
-ROS2 stages once instead: :mod:`f1_env.util.fusion`).
+ROS2 stages once instead: :mod:`f1_env.accel.fusion`).
 
 The divide is correctly rounded (:func:`divide`: a residual from an exact product, then one
 correction), as IEEE division is: a quotient that is exact (``x / x``, a distance over the
