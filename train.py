@@ -1,10 +1,10 @@
 """Train a PPO or SAC driver on F1Lap-v0.
 
     python train.py --algo ppo --track seed_sector --timesteps 6000000 --seed 0 \\
-        --out runs/ppo_seed_sector_seed0 --config agents/hyperparams.yaml
+        --out runs/ppo_seed_sector_seed0 --config agents/configs/sb3.yaml
 
 Hyperparameters come from ``--config`` (keyed by algorithm, then env id; see
-:mod:`agents.training`). The run writes into ``--out``:
+:mod:`agents.sb3.training`). The run writes into ``--out``:
 
 * ``tb/``                  TensorBoard logs (``tensorboard --logdir DIR/tb``)
 * ``checkpoints/``         a model every ``--checkpoint-freq`` steps (SAC: and its replay buffer)
@@ -13,11 +13,12 @@ Hyperparameters come from ``--config`` (keyed by algorithm, then env id; see
 * ``run.json``             arguments, hyperparameters, versions, timing, last and best evaluation
 
 ``--warm-start qss`` starts RL from a fit of the QSS driver instead of a fresh policy: DAgger
-(:func:`agents.imitation.dagger`) with ``--dagger-rounds`` rounds, then RL with the
-fine-tuning hyperparameters of ``agents/finetune.yaml`` (the default ``--config`` then), which
-first train the value function / critics with the actor held (``critic_warmup_steps``). The
-warm-started policy is evaluated before RL and competes for ``best_model.zip``;
-``--timesteps 0`` stops after the warm start. The shipped drivers are made this way::
+(:func:`agents.sb3.imitation.dagger`) with ``--dagger-rounds`` rounds, then RL with the
+fine-tuning hyperparameters of ``agents/configs/sb3_dagger_finetune.yaml`` (the default
+``--config`` then), which first train the value function / critics with the actor held
+(``critic_warmup_steps``). The warm-started policy is evaluated before RL and competes for
+``best_model.zip``; ``--timesteps 0`` stops after the warm start. The shipped drivers are
+made this way::
 
     python train.py --algo ppo --warm-start qss --out runs/ppo_ft
     python train.py --algo sac --warm-start qss --out runs/sac_ft --eval-freq 10000
@@ -32,7 +33,7 @@ exits with code 2 and a one-line message, before anything is written.
 
 from __future__ import annotations
 
-from agents.train_cli import Args, UsageError, console_main, main, parse_args  # noqa: F401
+from agents.cli import Args, UsageError, console_main, main, parse_args  # noqa: F401
 
 if __name__ == "__main__":
     console_main()

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.learned import GENERALIST_FILE, PRETRAINED_DIR
+from agents.drivers import GENERALIST_FILE, PRETRAINED_DIR
 from f1_env.util import jax_cache
 
 DEFAULT_TRACKS = ("seed_sector", "gp_circuit", "short_circuit", "monza", "spa", "silverstone",
@@ -33,8 +33,8 @@ def _policies(model_path: Path):
     the env it drives) and of the QSS driver."""
     from stable_baselines3 import PPO
 
-    from agents import ppo_jax
-    from agents.learned import interface_of, read_env_record
+    from agents.drivers import interface_of, read_env_record
+    from agents.jaxrl import ppo as ppo_jax
     from f1_env.envs import rollout
 
     model = PPO.load(model_path, device="cpu")

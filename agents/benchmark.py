@@ -43,7 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.learned import DriverLoadError, LearnedDriver, load_driver
+from agents.drivers import DriverLoadError, LearnedDriver, load_driver
 
 SUITE = "F1Lap-bench-v0"
 BUILTIN = ("seed_sector", "gp_circuit", "short_circuit")
@@ -91,6 +91,22 @@ class Driver:
     record: dict | None  # the JSON record beside a zip (training budget), if any
 
 
+def functional(driver: LearnedDriver):
+    """``(policy_apply, policy_params)``: a learned driver's deterministic policy in JAX, the
+    same weights (SB3 PPO and SAC ``MlpPolicy``; :mod:`agents.jaxrl.export`)."""
+    if type(driver.model).__name__ == "SAC":
+        from agents.jaxrl import sac
+
+        return sac.policy_apply, sac.actor_from_sb3(driver.model)
+    from agents.jaxrl import export, networks
+
+    try:
+        net, stats, layout = export.from_sb3(driver.model)
+    except ValueError as exc:
+        raise UsageError(f"{driver.path}: {exc}") from None
+    return networks.policy_apply_for(layout["activation"]), networks.acting_policy(net, stats)
+
+
 def _zero_command(obs):
     import jax.numpy as jnp
 
@@ -119,10 +135,7 @@ def resolve(spec: str) -> Driver:
     import torch
 
     torch.set_num_threads(1)
-    try:
-        apply, params = driver.functional()
-    except DriverLoadError as exc:
-        raise UsageError(f"policy {spec!r}: {exc}") from None
+    apply, params = functional(driver)
     side = driver.path.with_suffix(".json")
     record = json.loads(side.read_text()) if side.is_file() else None
     return Driver(driver.name, spec, apply, params, driver.interface, driver.action_repeat,
@@ -378,9 +391,26 @@ def run(policies, names, out: Path) -> list[dict]:
     return results
 
 
+def with_optimal(res: dict, optimal: dict[str, float]) -> dict:
+    """``res`` with its gaps to the optimal lap from ``optimal`` (the shipped laps now)."""
+    rows = []
+    for r in res["tracks"]:
+        opt = optimal.get(r["track"])
+        done = r["completed"] == r["starts"] and r["mean_lap_time_s"] is not None
+        gap = 100.0 * (r["mean_lap_time_s"] / opt - 1.0) if opt is not None and done else None
+        rows.append(dict(r, optimal_lap_time_s=opt, gap_to_optimal_pct=gap))
+    return dict(res, tracks=rows, summary=summarize(rows))
+
+
 def write_leaderboard() -> None:
-    """docs/leaderboard.md and the README's results table, from docs/leaderboard.json."""
-    results = json.loads(LEADERBOARD_JSON.read_text())
+    """docs/leaderboard.md and the README's results table, from docs/leaderboard.json (the
+    gaps to the optimal lap from the shipped optimal laps)."""
+    try:
+        results = json.loads(LEADERBOARD_JSON.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise UsageError(f"{LEADERBOARD_JSON}: {exc}") from None
+    optimal = load_optimal()
+    results = [with_optimal(r, optimal) for r in results]
     LEADERBOARD_MD.write_text(leaderboard_markdown(results))
     text = README.read_text()
     a, b = text.index(TABLE_START) + len(TABLE_START), text.index(TABLE_END)
@@ -428,7 +458,7 @@ time of the run on a 2-core CPU unless its record says otherwise).
 ## Adding a driver
 
 1. Save it as an SB3 PPO or SAC zip (`MlpPolicy`) that records the env it drives:
-   `agents.learned.save_with_env(model, path, env_id, env_kwargs)` (a model trained on plain
+   `agents.drivers.save_with_env(model, path, env_id, env_kwargs)` (a model trained on plain
    `F1Lap-v0` needs nothing).
 2. `f1lap-benchmark --policy path/to/model.zip --out results/benchmark` (a few minutes;
    progress is shown) writes `NAME.json` and the row `NAME.md`.

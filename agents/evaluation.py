@@ -19,8 +19,8 @@ import warnings
 from pathlib import Path
 
 from agents import interrupts
+from agents.drivers import DriverLoadError, load_driver, pretrained_path
 from agents.interrupts import Terminated
-from agents.learned import DriverLoadError, load_driver, pretrained_path
 from f1_env.envs import core
 from f1_env.envs.simulate import Trajectory, simulate_lap
 from f1_env.evaluation.metrics import (

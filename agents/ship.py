@@ -17,13 +17,13 @@ import shutil
 import sys
 from pathlib import Path
 
-from agents.learned import PRETRAINED_DIR, load_model, read_env_record
+from agents.drivers import PRETRAINED_DIR, load_model, read_env_record
 from f1_env.util import jax_cache
 from f1_env.util.atomic import replacing
 
 
 def standard_lap(track, model) -> dict:
-    from agents.learned import LearnedDriver
+    from agents.drivers import LearnedDriver
     from f1_env.envs.simulate import simulate_lap
     from f1_env.reference import qss
 
@@ -41,8 +41,8 @@ def standard_lap(track, model) -> dict:
 
 def evaluation(track_name: str, model, episodes: int) -> dict:
     """The record's ``evaluation``: the standard-start lap and ``episodes`` randomized starts."""
-    from agents.learned import LearnedDriver
-    from agents.training import evaluate_laps
+    from agents.drivers import LearnedDriver
+    from agents.sb3.training import evaluate_laps
     from f1_env.track import builtin as tracks
 
     track = tracks.get(track_name)
@@ -130,6 +130,7 @@ def main(argv=None) -> int:
             + (run.get("warm_start") or {}).get("wall_time_s", 0.0),
         },
         **env_record_of(model),
+        "config": run.get("config"),
         "source_run": run,
         "evaluation": lap,
     }

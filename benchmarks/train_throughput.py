@@ -5,10 +5,10 @@
 Prints env-steps/s of whole PPO training (rollouts and updates) on ``seed_sector``:
 
 * SB3 PPO on ``F1LapSB3VecEnv`` with the hyperparameters ``train.py`` uses
-  (``agents/hyperparams.yaml``: 8 envs, 256x256 networks), torch on 1 thread;
+  (``agents/configs/sb3.yaml``: 8 envs, 256x256 networks), torch on 1 thread;
 * SB3 PPO on ``F1LapSB3VecEnv`` with the JAX config's 64x64 networks (same sizes, to separate
   the network cost from the loop's);
-* the JAX loop with ``agents/ppo_jax.yaml`` (1 024 envs, 64x64), one seed and, with
+* the JAX loop with ``agents/configs/ppo.yaml`` (1 024 envs, 64x64), one seed and, with
   ``--seeds N``, N seeds in one program;
 
 and the ratios against the first SB3 row, measured in the same run. Compile time and a
@@ -30,11 +30,11 @@ def sb3_rate(steps: int, net_arch=None) -> float:
     import torch
     from stable_baselines3 import PPO
 
-    from agents import training
+    from agents.sb3 import training
     from f1_env.envs.sb3 import F1LapSB3VecEnv
 
     torch.set_num_threads(1)
-    cfg = training.load_hyperparams(ROOT / "agents" / "hyperparams.yaml", "ppo")
+    cfg = training.load_hyperparams(ROOT / "agents" / "configs/sb3.yaml", "ppo")
     kwargs = cfg.sb3_kwargs()
     if net_arch is not None:
         kwargs["policy_kwargs"] = dict(kwargs.get("policy_kwargs", {}), net_arch=net_arch)
@@ -53,11 +53,12 @@ def sb3_rate(steps: int, net_arch=None) -> float:
 def jax_rate(calls: int, seeds: int = 1) -> float:
     import jax
 
-    from agents import jax_run, ppo_jax
+    from agents.jaxrl import ppo as ppo_jax
+    from agents.jaxrl import run as jax_run
     from f1_env.envs import core
     from f1_env.track import builtin as tracks
 
-    cfg, env_kwargs, _ = jax_run.load_config(ROOT / "agents" / "ppo_jax.yaml")
+    cfg, env_kwargs, _ = jax_run.load_config(ROOT / "agents" / "configs/ppo.yaml")
     params = core.make_params(tracks.get("seed_sector"), **env_kwargs)
     total_updates = cfg.updates_per_call * (calls + 1)
     init = ppo_jax.make_init(cfg, params, total_updates)
@@ -82,18 +83,18 @@ def main(argv=None) -> None:
 
     rows = []
     base = sb3_rate(args.sb3_steps)
-    rows.append(("SB3 PPO, F1LapSB3VecEnv, hyperparams.yaml (8 envs, 256x256)", base))
+    rows.append(("SB3 PPO, F1LapSB3VecEnv, configs/sb3.yaml (8 envs, 256x256)", base))
     rows.append(
         (
             "SB3 PPO, F1LapSB3VecEnv, 8 envs, 64x64",
             sb3_rate(args.sb3_steps, dict(pi=[64, 64], vf=[64, 64])),
         )
     )
-    rows.append(("JAX PPO, ppo_jax.yaml (1 024 envs, 64x64), 1 seed", jax_rate(args.jax_calls)))
+    rows.append(("JAX PPO, configs/ppo.yaml (1 024 envs, 64x64), 1 seed", jax_rate(args.jax_calls)))
     if args.seeds > 1:
         rows.append(
             (
-                f"JAX PPO, ppo_jax.yaml, {args.seeds} seeds in one program (all seeds)",
+                f"JAX PPO, configs/ppo.yaml, {args.seeds} seeds in one program (all seeds)",
                 jax_rate(args.jax_calls, args.seeds),
             )
         )

@@ -13,7 +13,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from agents import ppo_jax
+from agents.jaxrl import networks, wrappers
+from agents.jaxrl import ppo as ppo_jax
 from f1_env.envs import core, rollout
 from f1_env.track import builtin as tracks
 
@@ -55,11 +56,11 @@ def test_gae_on_a_hand_computed_rollout():
 
 def test_clipped_objective_on_a_hand_computed_batch():
     cfg = ppo_jax.PPOConfig(pi_hidden=(4,), vf_hidden=(4,), clip_eps=0.2, vf_coef=0.0, ent_coef=0.0)
-    net = ppo_jax.init_network(jax.random.PRNGKey(0), cfg)
+    net = networks.init_network(jax.random.PRNGKey(0), cfg)
     obs = jax.random.normal(jax.random.PRNGKey(1), (4, core.OBS_SIZE))
-    mean = ppo_jax.mlp_apply(net["pi"], obs, "tanh")
+    mean = networks.mlp_apply(net["pi"], obs, "tanh")
     action = mean + 0.1
-    logp_now = ppo_jax.gaussian_log_prob(mean, net["log_std"], action)
+    logp_now = networks.gaussian_log_prob(mean, net["log_std"], action)
     # Old log-probs chosen so that the ratios are 1.5, 0.5, 1.1, 0.9.
     ratios = np.array([1.5, 0.5, 1.1, 0.9])
     logp_old = logp_now - jnp.log(ratios)
@@ -82,16 +83,18 @@ def test_gaussian_log_prob_matches_scipy():
     log_std = np.array([-1.0, -0.5, 0.2])
     x = np.array([0.0, 0.2, 0.5])
     expected = norm.logpdf(x, mean, np.exp(log_std)).sum()
-    assert float(ppo_jax.gaussian_log_prob(mean, log_std, x)) == pytest.approx(expected, rel=1e-6)
+    assert float(networks.gaussian_log_prob(mean, log_std, x)) == pytest.approx(expected, rel=1e-6)
     entropy = norm.entropy(mean, np.exp(log_std)).sum()
-    assert float(ppo_jax.gaussian_entropy(jnp.asarray(log_std))) == pytest.approx(entropy, rel=1e-6)
+    assert float(networks.gaussian_entropy(jnp.asarray(log_std))) == pytest.approx(
+        entropy, rel=1e-6
+    )
 
 
 def test_running_observation_statistics_match_numpy():
     rng = np.random.default_rng(0)
     a, b = rng.normal(2.0, 3.0, (500, 5)), rng.normal(-1.0, 0.5, (300, 5))
-    stats = ppo_jax.obs_stats_init(5)
-    stats = ppo_jax.obs_stats_update(ppo_jax.obs_stats_update(stats, a), b)
+    stats = networks.obs_stats_init(5)
+    stats = networks.obs_stats_update(networks.obs_stats_update(stats, a), b)
     both = np.concatenate([a, b])
     np.testing.assert_allclose(stats.mean, both.mean(0), rtol=1e-4, atol=1e-5)
     np.testing.assert_allclose(stats.var, both.var(0), rtol=1e-3)
@@ -114,18 +117,18 @@ def test_exported_sb3_policy_acts_exactly_as_the_jax_policy():
     from f1_env.envs.gym_env import F1LapEnv
 
     cfg = ppo_jax.PPOConfig(pi_hidden=(32, 32), vf_hidden=(16, 16))
-    net = ppo_jax.init_network(jax.random.PRNGKey(3), cfg)
+    net = networks.init_network(jax.random.PRNGKey(3), cfg)
     # Non-trivial weights and normalisation, so that the folding is exercised.
     net = jax.tree_util.tree_map(
         lambda x: x + 0.3 * jax.random.normal(jax.random.PRNGKey(x.size), x.shape), net
     )
     rng = np.random.default_rng(0)
     raw = rng.normal(0.3, 2.0, (1000, core.OBS_SIZE)).astype(np.float32)
-    stats = ppo_jax.obs_stats_update(ppo_jax.obs_stats_init(), jnp.asarray(raw[:500]))
+    stats = networks.obs_stats_update(networks.obs_stats_init(), jnp.asarray(raw[:500]))
     env = F1LapEnv("seed_sector")
     model = ppo_jax.to_sb3(net, stats, cfg, env)
     sb3_actions, _ = model.predict(raw, deterministic=True)
-    jax_actions = jax.vmap(lambda o: ppo_jax.policy_apply(ppo_jax.acting_policy(net, stats), o))(
+    jax_actions = jax.vmap(lambda o: networks.policy_apply(networks.acting_policy(net, stats), o))(
         jnp.asarray(raw)
     )
     np.testing.assert_allclose(sb3_actions, np.asarray(jax_actions), atol=2e-5)
@@ -134,8 +137,8 @@ def test_exported_sb3_policy_acts_exactly_as_the_jax_policy():
 
     with torch.no_grad():
         v = model.policy.predict_values(torch.as_tensor(raw[:50])).numpy()[:, 0]
-    offset, scale = ppo_jax.obs_scale(stats)
-    v_jax = ppo_jax.mlp_apply(net["vf"], (jnp.asarray(raw[:50]) - offset) / scale, "tanh")
+    offset, scale = networks.obs_scale(stats)
+    v_jax = networks.mlp_apply(net["vf"], (jnp.asarray(raw[:50]) - offset) / scale, "tanh")
     np.testing.assert_allclose(v, np.asarray(v_jax)[:, 0], rtol=1e-4, atol=1e-4)
     np.testing.assert_allclose(model.policy.log_std.detach().numpy(), net["log_std"], rtol=1e-6)
     env.close()
@@ -147,20 +150,20 @@ def test_from_sb3_inverts_the_export():
     from f1_env.envs.gym_env import F1LapEnv
 
     cfg = ppo_jax.PPOConfig(pi_hidden=(32, 16), vf_hidden=(8,))
-    net = ppo_jax.init_network(jax.random.PRNGKey(5), cfg)
+    net = networks.init_network(jax.random.PRNGKey(5), cfg)
     net = jax.tree_util.tree_map(
         lambda x: x + 0.3 * jax.random.normal(jax.random.PRNGKey(x.size + 1), x.shape), net
     )
     rng = np.random.default_rng(1)
     raw = jnp.asarray(rng.normal(0.2, 1.5, (1000, core.OBS_SIZE)).astype(np.float32))
-    stats = ppo_jax.obs_stats_update(ppo_jax.obs_stats_init(), raw[:300])
+    stats = networks.obs_stats_update(networks.obs_stats_init(), raw[:300])
     env = F1LapEnv("seed_sector")
     back, back_stats, layout = ppo_jax.from_sb3(ppo_jax.to_sb3(net, stats, cfg, env))
     env.close()
     assert layout == dict(pi_hidden=(32, 16), vf_hidden=(8,), activation="tanh")
-    act = jax.vmap(lambda o, p: ppo_jax.policy_apply(p, o), (0, None))
-    before = act(raw, ppo_jax.acting_policy(net, stats))
-    after = act(raw, ppo_jax.acting_policy(back, back_stats))
+    act = jax.vmap(lambda o, p: networks.policy_apply(p, o), (0, None))
+    before = act(raw, networks.acting_policy(net, stats))
+    after = act(raw, networks.acting_policy(back, back_stats))
     np.testing.assert_allclose(np.asarray(after), np.asarray(before), atol=2e-5)
     np.testing.assert_allclose(np.asarray(back["log_std"]), np.asarray(net["log_std"]), rtol=1e-6)
     with pytest.raises(ValueError, match="not an SB3 PPO"):
@@ -197,7 +200,7 @@ def test_repeated_action_equals_that_many_steps_and_freezes_at_the_end():
     action = jnp.asarray([[0.0, 0.2, -1.0]] * 2 + [[1.0, 1.0, -1.0]] * 2)
     k = 40
     cfg = ppo_jax.PPOConfig(action_repeat=k)
-    o2, s2, r, term, trunc, info = ppo_jax.repeated_step(cfg, params, state, obs, action)
+    o2, s2, r, term, trunc, info = wrappers.repeated_step(cfg, params, state, obs, action)
     step = jax.jit(jax.vmap(core.step, (None, 0, 0, None)))
     o, st, total = obs, state, np.zeros(4)
     ended, terminated, reasons = np.zeros(4, bool), np.zeros(4, bool), np.zeros(4, int)
@@ -528,7 +531,7 @@ def test_jax_run_goes_on_from_each_seeds_best_model(jax_run, tmp_path):
     """--init with a run folder starts each seed from its own best model: the first
     evaluation, during the critic's warm-up, is that model's."""
     cfg = tmp_path / "ft.yaml"
-    text = (ROOT / "agents" / "ppo_jax_finetune.yaml").read_text()
+    text = (ROOT / "agents" / "configs/ppo_finetune.yaml").read_text()
     cfg.write_text(text.replace("vf_warmup_updates: 40", "vf_warmup_updates: 20"))
     out = tmp_path / "ft"
     proc = run_script(
@@ -571,10 +574,10 @@ def test_lateral_shaping_is_the_potential_difference():
     cfg = ppo_jax.PPOConfig(lateral_shaping_s=2.0, gamma=0.9)
     i = core.OBS_NAMES.index("n")
     obs = jnp.zeros((2, core.OBS_SIZE)).at[0, i].set(0.5).at[1, i].set(-0.25)  # n = 3, -1.5 m
-    phi = ppo_jax.lateral_potential(obs, cfg)
+    phi = wrappers.lateral_potential(obs, cfg)
     np.testing.assert_allclose(np.asarray(phi), [-2.0 * 0.25, -2.0 * 0.0625])
     path = jnp.zeros((6, core.OBS_SIZE)).at[:, i].set(0.4)
-    assert float(ppo_jax.lateral_potential(path, ppo_jax.PPOConfig()).sum()) == 0.0
+    assert float(wrappers.lateral_potential(path, ppo_jax.PPOConfig()).sum()) == 0.0
 
 
 # --- Command policies of the QSS driver (interface: qss_commands) -------------------------
@@ -608,14 +611,14 @@ def test_command_policy_run_exports_a_driver_that_drives_the_qss_driver(tmp_path
     import gymnasium as gym
     from stable_baselines3 import PPO
 
-    from agents.learned import load_driver
+    from agents.drivers import load_driver
     from f1_env.envs.qss_driver import commanded_action
     from f1_env.envs.wrappers import ActionInterface
 
     out = tmp_path / "cmd"
     proc = run_script(
         "train.py", "--algo", "ppo", "--backend", "jax", "--config",
-        ROOT / "agents" / "ppo_jax_commands.yaml", "--n-envs", 16, "--timesteps",
+        ROOT / "agents" / "configs/ppo_seed_sector.yaml", "--n-envs", 16, "--timesteps",
         16 * 32 * 10 * 20, "--eval-freq", 1, "--eval-episodes", 2, "--out", out,
         "--verbose", 0,
     )  # fmt: skip

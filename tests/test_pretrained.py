@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from agents.learned import (
+from agents.drivers import (
     ALGOS,
     PRETRAINED_DIR,
     DriverLoadError,
@@ -65,7 +65,7 @@ def test_any_track_driver_reproduces_its_record_on_tracks_it_never_trained_on():
     """The driver trained on procedural circuits only: its recorded lap on gp_circuit, and
     completed laps on short_circuit and on Budapest (a real circuit's road, asymmetric and of
     changing width) as its record's table says."""
-    from agents.learned import PRETRAINED_DIR
+    from agents.drivers import PRETRAINED_DIR
 
     meta = json.loads((PRETRAINED_DIR / "ppo_any_track.json").read_text())
     assert meta["track"] == "gp_circuit"
@@ -149,7 +149,7 @@ def test_a_model_given_another_env_fails_in_one_line():
 
 
 def test_a_model_with_a_private_action_map_and_no_env_record_is_refused(tmp_path):
-    from agents.learned import load_model
+    from agents.drivers import load_model
 
     model = load_model(pretrained_path("ppo"))
     del model.f1lap_env

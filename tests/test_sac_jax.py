@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from agents import sac_jax
+from agents.jaxrl import sac as sac_jax
 from f1_env.envs import core
 from f1_env.track import builtin as tracks
 from tests.test_ppo_jax import ROOT, run_script
@@ -148,7 +148,7 @@ def test_exported_sb3_sac_acts_and_values_exactly_as_the_jax_networks(tmp_path):
     net = perturbed(sac_jax.init_networks(jax.random.PRNGKey(5), cfg))
     rng = np.random.default_rng(1)
     raw = rng.normal(0.3, 2.0, (1000, core.OBS_SIZE)).astype(np.float32)
-    from agents.ppo_jax import obs_scale, obs_stats_init, obs_stats_update
+    from agents.jaxrl.networks import obs_scale, obs_stats_init, obs_stats_update
 
     stats = obs_stats_update(obs_stats_init(), jnp.asarray(raw[:500]))
     env = F1LapEnv("seed_sector")
@@ -182,7 +182,7 @@ def sac_run(tmp_path_factory):
     folder = tmp_path_factory.mktemp("sacrun")
     config = folder / "sac_tiny.yaml"
     config.write_text(
-        (ROOT / "agents" / "sac_jax.yaml")
+        (ROOT / "agents" / "configs/sac_seed_sector.yaml")
         .read_text()
         .replace("buffer_size: 262144", "buffer_size: 1024")
         .replace("learning_starts: 8192", "learning_starts: 128")
@@ -203,7 +203,7 @@ def sac_run(tmp_path_factory):
 def test_sac_run_writes_sb3_sac_models_that_drive_the_qss_driver(sac_run):
     from stable_baselines3 import SAC
 
-    from agents.learned import load_driver
+    from agents.drivers import load_driver
 
     out, _ = sac_run
     for seed in (0, 1):

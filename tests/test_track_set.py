@@ -112,7 +112,7 @@ def test_a_jax_run_trains_on_procedural_circuits_and_evaluates_on_another_track(
     out = tmp_path / "any"
     proc = run_script(
         "train.py", "--algo", "ppo", "--backend", "jax", "--config",
-        ROOT / "agents" / "ppo_jax_any_track.yaml", "--track", "short_circuit", "--n-envs", 8,
+        ROOT / "agents" / "configs/ppo_any_track.yaml", "--track", "short_circuit", "--n-envs", 8,
         "--timesteps", 8 * 32 * 10 * 20, "--eval-freq", 1, "--eval-episodes", 1, "--out", out,
         "--verbose", 0,
     )  # fmt: skip
@@ -133,7 +133,7 @@ def test_a_jax_run_trains_on_procedural_circuits_and_evaluates_on_another_track(
     ],
 )
 def test_bad_train_tracks_are_named(tmp_path, spec, message):
-    from agents import jax_run
+    from agents.jaxrl import run as jax_run
 
     path = tmp_path / "cfg.yaml"
     path.write_text(f"ppo:\n  F1Lap-v0:\n    train_tracks: {spec}\n")

@@ -70,7 +70,7 @@ def test_ppo_run_writes_model_record_and_logs(ppo_run):
     rec = json.loads((ppo_run / "run.json").read_text())
     assert rec["status"] == "finished"
     assert rec["timesteps"] >= 2048 and rec["seed"] == 0 and rec["n_envs"] == 2
-    assert rec["hyperparams"]["gamma"] == 0.999  # from agents/hyperparams.yaml
+    assert rec["hyperparams"]["gamma"] == 0.999  # from agents/configs/sb3.yaml
     assert rec["last_evaluation"]["episodes"] == 1
     assert not list(ppo_run.rglob("*.tmp*"))  # every file was moved into place
 
@@ -155,7 +155,7 @@ def test_qss_warm_start_alone(tmp_path):
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     rec = json.loads((out / "run.json").read_text())
-    assert rec["args"]["config"].endswith("finetune.yaml")
+    assert rec["args"]["config"].endswith("configs/sb3_dagger_finetune.yaml")
     rounds = rec["warm_start"]["rounds"]
     assert [r["round"] for r in rounds] == [0, 1]
     assert rounds[1]["samples"] > rounds[0]["samples"]  # round 1 added the learner's states
@@ -168,7 +168,7 @@ def test_qss_warm_start_alone(tmp_path):
 
 @pytest.fixture(scope="module")
 def demos():
-    from agents.imitation import qss_demonstrations
+    from agents.sb3.imitation import qss_demonstrations
     from f1_env.envs.qss_driver import QSSDriver
     from f1_env.track import builtin as tracks
 
@@ -215,7 +215,7 @@ def test_demonstrations_are_the_qss_drivers_laps(demos):
 def test_jax_actor_matches_the_torch_policy(algo, demos):
     import jax.numpy as jnp
 
-    from agents.imitation import actor_apply, actor_weights
+    from agents.sb3.imitation import actor_apply, actor_weights
 
     model = _model(algo)
     obs = demos[2][:256]
@@ -227,7 +227,7 @@ def test_jax_actor_matches_the_torch_policy(algo, demos):
 
 @pytest.mark.parametrize("algo", ["ppo", "sac"])
 def test_fit_brings_the_policy_to_the_driver(algo, demos):
-    from agents.imitation import fit_policy
+    from agents.sb3.imitation import fit_policy
 
     _, _, obs, act, _, _ = demos
     model = _model(algo)
@@ -348,7 +348,9 @@ def test_a_signal_a_gc_callback_swallowed_still_stops_training_and_saves(
     import gc
     import signal
 
-    from agents import interrupts, train_cli, training
+    from agents import cli as train_cli
+    from agents import interrupts
+    from agents.sb3 import training
 
     def swallowing_callback(phase, info):
         if phase == "start":

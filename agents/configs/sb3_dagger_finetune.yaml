@@ -1,6 +1,6 @@
 # Hyperparameters of train.py --warm-start qss: RL fine-tuning of a policy that starts as a
 # DAgger fit of the QSS driver (agents/imitation.py). Same layout and keys as
-# hyperparams.yaml; critic_warmup_steps holds the actor fixed while the value function (PPO)
+# configs/sb3.yaml; critic_warmup_steps holds the actor fixed while the value function (PPO)
 # or the critics (SAC) learn the warm-started policy's returns. Small steps (learning rate,
 # clip range, KL target, exploration noise) keep RL from undoing the warm start while it
 # looks for time the QSS driver leaves on the table.

@@ -1,8 +1,8 @@
-# Hyperparameters of train.py --backend jax (agents/ppo_jax.py), keyed by algorithm then env id.
+# Hyperparameters of train.py --backend jax (agents/jaxrl/ppo.py), keyed by algorithm then env id.
 #
 # Run keys: n_timesteps (default budget [env steps] per seed) and env_kwargs (keywords of
 # f1_env.envs.core.make_params for the training envs; evaluation always uses the standard start with
-# randomize_start). Every other key is a field of agents.ppo_jax.PPOConfig.
+# randomize_start). Every other key is a field of agents.jaxrl.ppo.PPOConfig.
 #
 # Learning from a fresh policy needs episodes that start everywhere on the track at the
 # reference speed there (start: anywhere), so that every corner is met from the first update,
@@ -50,7 +50,7 @@ ppo:
     reward_scale: 1.0
     episode_steps: 1000      # 20 s
     normalize_obs: true
-    # Potential-based shaping towards the centreline (agents.ppo_jax.PPOConfig): without it
+    # Potential-based shaping towards the centreline (agents.jaxrl.ppo.PPOConfig): without it
     # the policy weaved across the track (lateral errors cost nothing until they end the
     # lap) and 3 seeds x 26 M steps completed no lap; with it the first laps came at ~12 M.
     lateral_shaping_s: 1.0

@@ -84,7 +84,7 @@ def read_env_record(model, path: Path) -> dict:
     if rec is None and getattr(model, "f1lap_driver", "none") != "none":
         raise DriverLoadError(
             f"{path}: exported for a private action map ({model.f1lap_driver!r}) and no env "
-            "record; re-export it with env_id and env_kwargs (agents.learned.save_with_env)"
+            "record; re-export it with env_id and env_kwargs (agents.drivers.save_with_env)"
         )
     try:
         return env_record(**rec) if rec is not None else env_record("F1Lap-v0")
@@ -135,21 +135,6 @@ class LearnedDriver:
         return self.model.predict(
             observation, state=state, episode_start=episode_start, deterministic=deterministic
         )
-
-    def functional(self):
-        """``(policy_apply, policy_params)``: the deterministic policy in JAX, the same
-        weights (for :func:`f1_env.envs.rollout.evaluate_laps`; PPO and SAC ``MlpPolicy``)."""
-        if type(self.model).__name__ == "SAC":
-            from agents import sac_jax
-
-            return sac_jax.policy_apply, sac_jax.actor_from_sb3(self.model)
-        from agents import ppo_jax
-
-        try:
-            net, stats, layout = ppo_jax.from_sb3(self.model)
-        except ValueError as exc:
-            raise DriverLoadError(f"{self.path}: {exc}") from None
-        return ppo_jax.policy_apply_for(layout["activation"]), ppo_jax.acting_policy(net, stats)
 
 
 def load_model(path, algo: str | None = None):

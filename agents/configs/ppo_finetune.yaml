@@ -1,6 +1,6 @@
 # Hyperparameters of train.py --backend jax --init PATH: PPO that goes on from a trained
 # policy (an SB3 PPO zip, e.g. the QSS driver's DAgger fit agents/pretrained/ppo_seed_sector.zip,
-# or the best models of a fresh-policy run). Same keys as agents/ppo_jax.yaml; the network
+# or the best models of a fresh-policy run). Same keys as agents/configs/ppo.yaml; the network
 # layout comes from the initial model.
 #
 # Differences from learning from a fresh policy:

@@ -1,8 +1,4 @@
-# Hyperparameters of train.py --backend jax --config agents/ppo_jax_any_track.yaml: the
-# command policy of agents/ppo_jax_commands.yaml trained on procedural circuits only (one per
-# env, train_tracks), so that it drives tracks it has never seen: evaluated on --track.
-#
-# PPO whose
+# Hyperparameters of train.py --backend jax --config agents/configs/ppo_seed_sector.yaml: PPO whose
 # policy commands the QSS driver (interface: qss_commands; f1_env.envs.qss_driver.commanded_action) instead of
 # the pedals and the wheel. Its action (u_line, u_speed, u_steer) in [-1, 1]^3 sets the
 # driver's lateral target n* = 6 m u_line, its speed target (1 + 0.1 u_speed) x the reference
@@ -15,14 +11,6 @@
 ppo:
   F1Lap-v0:
     n_timesteps: 100000000
-    train_tracks:
-      random: 512           # circuits f1_env.track.builtin.random_track(1000000 + i), one per env
-      first_seed: 1000000
-      n_points: 7001
-      # Each side's half width wanders along the lap within 3.5-8 m, as on real circuits: with
-      # one width a lap the edge observations are tied to each other and a real circuit's
-      # asymmetric, changing road is outside everything the policy has seen.
-      widths: varying
     env_kwargs:
       start: anywhere
       crash_forfeit: gain

@@ -1,5 +1,5 @@
-"""``train.py --backend jax``: a PPO run of :mod:`agents.ppo_jax` or a SAC run of
-:mod:`agents.sac_jax`, with its records.
+"""``train.py --backend jax``: a PPO run of :mod:`agents.jaxrl.ppo` or a SAC run of
+:mod:`agents.jaxrl.sac`, with its records.
 
 One program trains every seed of ``--seeds`` side by side. Every ``--eval-freq`` env steps
 each seed's deterministic policy is evaluated in JAX from the same randomized starts
@@ -9,7 +9,7 @@ The run folder (one sub-folder ``seed_<k>/`` per seed when there are several)::
 
     best_model.zip  final_model.zip   SB3 models (observation normalisation folded in;
                                       with driver: qss, command policies of the QSS driver,
-                                      marked so that agents.learned drives with them)
+                                      marked so that agents.drivers drives with them)
     checkpoint.npz                    the whole training state (for --resume; SAC's replay
                                       buffers included)
     curve.csv  learning_curve.png     evaluations against env steps and wall time
@@ -32,8 +32,8 @@ import numpy as np
 import yaml
 
 from agents import interrupts
-from agents.learned import DriverLoadError, interface_of, read_env_record, save_with_env
-from agents.training import write_json as write_json_atomic
+from agents.drivers import DriverLoadError, interface_of, read_env_record, save_with_env
+from agents.sb3.training import write_json as write_json_atomic
 from f1_env.util.atomic import replacing
 
 ENV_ID = "F1Lap-v0"
@@ -46,17 +46,17 @@ TRAIN_TRACK_KEYS = {
     "widths": "uniform (one half width a lap) or varying (per side, along the lap)",
 }
 ALGOS = ("ppo", "sac")
-DEFAULT_CONFIGS = {"ppo": "ppo_jax.yaml", "sac": "sac_jax.yaml"}
+DEFAULT_CONFIGS = {"ppo": "configs/ppo.yaml", "sac": "configs/sac_seed_sector.yaml"}
 
 
 def algo_module(algo: str):
-    """The training module of ``algo``: :mod:`agents.ppo_jax` or :mod:`agents.sac_jax`."""
+    """The training module of ``algo``: :mod:`agents.jaxrl.ppo` or :mod:`agents.jaxrl.sac`."""
     if algo == "ppo":
-        from agents import ppo_jax
+        from agents.jaxrl import ppo as ppo_jax
 
         return ppo_jax
     if algo == "sac":
-        from agents import sac_jax
+        from agents.jaxrl import sac as sac_jax
 
         return sac_jax
     raise RunError(f"the jax backend trains {' or '.join(ALGOS)}, not {algo!r}")
@@ -72,18 +72,10 @@ class RunError(ValueError):
 
 def load_config(path: Path, algo: str = "ppo", env_id: str = ENV_ID):
     """``(config, env_kwargs, n_timesteps)`` from the YAML entry ``algo`` -> ``env_id``
-    (a :class:`agents.ppo_jax.PPOConfig` or :class:`agents.sac_jax.SACConfig`)."""
+    (a :class:`agents.jaxrl.ppo.PPOConfig` or :class:`agents.jaxrl.sac.SACConfig`)."""
     config_cls = config_class(algo)
 
-    try:
-        doc = yaml.safe_load(Path(path).read_text())
-    except OSError as exc:
-        raise RunError(f"cannot read hyperparameter file {path}: {exc.strerror}") from None
-    except yaml.YAMLError as exc:
-        raise RunError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
-    entry = (doc or {}).get(algo, {}).get(env_id) if isinstance(doc, dict) else None
-    if not isinstance(entry, dict):
-        raise RunError(f"{path}: no '{algo}: {env_id}:' entry")
+    entry = _entry(Path(path), algo, env_id)
     fields = {f.name for f in dataclasses.fields(config_cls)}
     unknown = sorted(set(entry) - fields - set(RUN_KEYS))
     if unknown:
@@ -102,6 +94,27 @@ def load_config(path: Path, algo: str = "ppo", env_id: str = ENV_ID):
     if "train_tracks" in entry:
         env_kwargs["train_tracks"] = _train_tracks(entry["train_tracks"], path)
     return cfg, env_kwargs, int(n_timesteps)
+
+
+def _entry(path: Path, algo: str, env_id: str, seen: tuple = ()) -> dict:
+    """The YAML entry ``algo`` -> ``env_id`` of ``path``; an entry with ``base: FILE`` (a
+    file beside it) is that file's entry with this one's keys on top."""
+    try:
+        doc = yaml.safe_load(path.read_text())
+    except OSError as exc:
+        raise RunError(f"cannot read hyperparameter file {path}: {exc.strerror}") from None
+    except yaml.YAMLError as exc:
+        raise RunError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
+    entry = (doc or {}).get(algo, {}).get(env_id) if isinstance(doc, dict) else None
+    if not isinstance(entry, dict):
+        raise RunError(f"{path}: no '{algo}: {env_id}:' entry")
+    entry = dict(entry)
+    base = entry.pop("base", None)
+    if base is None:
+        return entry
+    if not isinstance(base, str) or path.name in seen:
+        raise RunError(f"{path}: base = {base!r}: a YAML file beside it, without cycles")
+    return {**_entry(path.parent / base, algo, env_id, (*seen, path.name)), **entry}
 
 
 def _train_tracks(spec, path) -> dict:
@@ -568,10 +581,10 @@ def run(
 def load_initial(path: Path, seeds: list[int]):
     """The initial networks of ``--init``: an SB3 PPO zip for every seed, or a JAX run
     folder whose ``seed_<k>/best_model.zip`` (or ``best_model.zip`` for one seed) starts seed
-    ``k``. Returns ``(initial, paths, layout)`` for :func:`agents.ppo_jax.make_init`."""
+    ``k``. Returns ``(initial, paths, layout)`` for :func:`agents.jaxrl.ppo.make_init`."""
     from stable_baselines3 import PPO
 
-    from agents import ppo_jax
+    from agents.jaxrl import ppo as ppo_jax
 
     path = Path(path)
     if path.is_dir():
@@ -640,7 +653,7 @@ def load_config_from_meta(meta: dict, algo: str = "ppo"):
 
 
 def driven_env(cfg, track_name: str) -> dict:
-    """The env an exported model drives (:func:`agents.learned.env_record`): its interface's
+    """The env an exported model drives (:func:`agents.drivers.env_record`): its interface's
     id on the training track, ``action_repeat`` when it is not the interface's default."""
     from f1_env.envs import interfaces
 

@@ -1,7 +1,7 @@
 """SAC trained end to end in JAX: vmapped envs, a replay buffer and the updates in one program.
 
 Each iteration steps ``num_envs`` copies of the functional core (:mod:`f1_env.envs.core`) once
-(one decision, held for ``action_repeat`` env steps as in :mod:`agents.ppo_jax`), writes the
+(one decision, held for ``action_repeat`` env steps as in :mod:`agents.jaxrl.ppo`), writes the
 transitions into a replay buffer kept in the training state, and makes ``gradient_steps``
 SAC updates (Haarnoja et al. 2018: twin critics with Polyak-averaged targets, a tanh-squashed
 Gaussian actor, the entropy coefficient tuned towards ``target_entropy``) with optax;
@@ -34,24 +34,17 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from agents.ppo_jax import (
-    ObsStats,
-    auto_reset,
-    evaluator,
-    folded_layers,
-    obs_scale,
-    obs_stats_init,
-    obs_stats_update,
-    repeated_step,
-    unstack,
-)
+from agents.jaxrl.acting import evaluator, unstack
+from agents.jaxrl.export import folded_layers
+from agents.jaxrl.networks import ObsStats, obs_scale, obs_stats_init, obs_stats_update
+from agents.jaxrl.wrappers import auto_reset, repeated_step
 from f1_env.envs import core, interfaces
 
 ACTION_SIZE = 3
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0  # SB3's clamp of the actor's log std
 TANH_EPS = 1e-6  # SB3's epsilon in the log-probability of the tanh squashing
 
-# unstack is re-exported for agents.jax_run, which drives both algorithms alike.
+# unstack is re-exported for agents.jaxrl.run, which drives both algorithms alike.
 __all__ = [
     "SACConfig",
     "make_evaluate",
@@ -65,7 +58,7 @@ __all__ = [
 
 @dataclasses.dataclass(frozen=True)
 class SACConfig:
-    """Hyperparameters of the JAX SAC loop (one YAML entry of ``agents/sac_jax.yaml``)."""
+    """Hyperparameters of the JAX SAC loop (an entry of ``agents/configs/sac_seed_sector.yaml``)."""
 
     num_envs: int = 64  # envs stepped in one vmap (per seed): transitions per iteration
     gradient_steps: int = 8  # SAC updates per iteration
@@ -504,7 +497,7 @@ def make_train_chunk(
 
 def make_init(cfg: SACConfig, env_params: core.EnvParams, total_updates: int = 0, initial=None):
     """``init(keys) -> states``: one training state per key, stacked on a leading seed axis
-    (each seed by its own call of one jitted program, as :func:`agents.ppo_jax.make_init`)."""
+    (each seed by its own call of one jitted program, as :func:`agents.jaxrl.ppo.make_init`)."""
     del total_updates
     if initial is not None:
         raise ValueError("the jax SAC starts from a fresh actor")
@@ -527,7 +520,7 @@ def shard_envs(states: TrainState) -> TrainState:
 
 def make_evaluate(cfg: SACConfig, eval_params: core.EnvParams, episodes: int, seed: int):
     """``evaluate(nets, stats) -> (completed, lap time [s] or NaN, progress [-])``, each
-    (seeds, episodes), as :func:`agents.ppo_jax.make_evaluate`."""
+    (seeds, episodes), as :func:`agents.jaxrl.ppo.make_evaluate`."""
     return evaluator(cfg, eval_params, episodes, seed, policy_apply, acting_policy)
 
 

@@ -1,7 +1,7 @@
 """The ``train.py`` command: typed arguments, their checks, seeds, and the SB3 and JAX runs.
 
 The script's docstring says what a run writes; the training helpers are
-:mod:`agents.training` (SB3), :mod:`agents.imitation` (DAgger) and :mod:`agents.jax_run`.
+:mod:`agents.sb3.training` (SB3), :mod:`agents.sb3.imitation` (DAgger) and :mod:`agents.jaxrl.run`.
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ class Args:
         default="sb3",
         metadata={
             "help": "sb3: stable-baselines3 on torch, stepping F1LapSB3VecEnv; jax: PPO trained "
-            "end to end in JAX on the vmapped functional core (agents.ppo_jax)",
+            "end to end in JAX on the vmapped functional core (agents.jaxrl.ppo)",
             "choices": ("sb3", "jax"),
         },
     )
@@ -79,14 +79,16 @@ class Args:
         default=None,
         metadata={
             "help": "hyperparameter YAML, keyed by algorithm then env id (default: "
-            "agents/hyperparams.yaml, agents/finetune.yaml with --warm-start qss, "
-            "agents/ppo_jax.yaml or agents/sac_jax.yaml with --backend jax)"
+            "agents/configs/sb3.yaml, agents/configs/sb3_dagger_finetune.yaml with "
+            "--warm-start qss, "
+            "agents/configs/ppo.yaml or agents/configs/sac_seed_sector.yaml with --backend jax)"
         },
     )
     warm_start: str = dataclasses.field(
         default="none",
         metadata={
-            "help": "qss: before RL, fit the policy to the QSS driver by DAgger (agents.imitation);"
+            "help": "qss: before RL, fit the policy to the QSS driver by DAgger "
+            "(agents.sb3.imitation);"
             " none: RL from a fresh policy",
             "choices": ("none", "qss"),
         },
@@ -103,7 +105,7 @@ class Args:
         metadata={
             "help": "jax backend: start from this SB3 PPO zip instead of a fresh policy, or "
             "from a jax run folder (each seed from its seed_<k>/best_model.zip); default "
-            "config agents/ppo_jax_finetune.yaml"
+            "config agents/configs/ppo_finetune.yaml"
         },
     )
     resume: Path | None = dataclasses.field(
@@ -283,7 +285,7 @@ def _previous_best(out: Path):
     """Best evaluation recorded by an earlier run in ``out`` (to keep best_model.zip honest)."""
     import json
 
-    from agents.training import LapEvaluation
+    from agents.sb3.training import LapEvaluation
 
     try:
         best = json.loads((out / "run.json").read_text()).get("best_evaluation")
@@ -294,7 +296,7 @@ def _previous_best(out: Path):
 
 def _warm_start_qss(model, args: Args) -> dict[str, Any]:
     """Fit the fresh policy to the QSS driver by DAgger; returns the record for run.json."""
-    from agents import imitation
+    from agents.sb3 import imitation
     from f1_env.envs.qss_driver import QSSDriver
     from f1_env.track import builtin as tracks
 
@@ -327,7 +329,7 @@ def _warm_start_qss(model, args: Args) -> dict[str, Any]:
 
 
 def _main_jax(args: Args) -> int:
-    from agents import jax_run
+    from agents.jaxrl import run as jax_run
 
     seeds = args.seeds or [args.seed]
     tag = f"seed{seeds[0]}" if len(seeds) == 1 else "seeds" + "-".join(map(str, seeds))
@@ -376,14 +378,16 @@ def main(argv: list[str] | None = None) -> int:
 def _main(argv: list[str] | None) -> int:
     args = parse_args(argv)
     if args.config is None and args.backend == "jax":
-        from agents.jax_run import DEFAULT_CONFIGS
+        from agents.jaxrl.run import DEFAULT_CONFIGS
 
         name = DEFAULT_CONFIGS[args.algo]
         if args.init is not None:
-            name = "ppo_jax_finetune.yaml"
+            name = "configs/ppo_finetune.yaml"
         args.config = ROOT / "agents" / name
     if args.config is None:
-        name = "finetune.yaml" if args.warm_start == "qss" else "hyperparams.yaml"
+        name = (
+            "configs/sb3_dagger_finetune.yaml" if args.warm_start == "qss" else "configs/sb3.yaml"
+        )
         args.config = ROOT / "agents" / name
     _check_args(args)
     if args.backend == "jax":
@@ -397,7 +401,7 @@ def _main(argv: list[str] | None) -> int:
     torch.set_num_threads(1)
     from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
-    from agents import training
+    from agents.sb3 import training
     from f1_env.envs.gym_env import F1LapEnv
     from f1_env.envs.sb3 import F1LapSB3VecEnv
 

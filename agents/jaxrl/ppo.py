@@ -36,18 +36,33 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from f1_env.envs import core, interfaces, rollout
+from agents.jaxrl.acting import evaluator, unstack
+from agents.jaxrl.export import from_sb3, to_sb3
+from agents.jaxrl.networks import (
+    ACTION_SIZE,
+    ACTIVATIONS,
+    ObsStats,
+    acting_policy,
+    gaussian_entropy,
+    gaussian_log_prob,
+    init_network,
+    mlp_apply,
+    obs_scale,
+    obs_stats_init,
+    obs_stats_update,
+    policy_apply_for,
+)
+from agents.jaxrl.wrappers import auto_reset, lateral_potential, repeated_step
+from f1_env.envs import core, interfaces
 
-ACTION_SIZE = 3
-# Added to the running variance before scaling: the observations are designed to be O(1), so
-# a feature that is (nearly) constant in training is never amplified more than 10x.
-OBS_VAR_EPS = 1e-2
-ACTIVATIONS = {"tanh": jnp.tanh, "relu": jax.nn.relu, "elu": jax.nn.elu, "silu": jax.nn.silu}
+# The algorithm's export and acting, for the run loop (agents.jaxrl.run): learner.to_sb3, ...
+__all__ = ["PPOConfig", "from_sb3", "make_evaluate", "make_init", "make_train_chunk",
+           "shard_envs", "to_sb3", "unstack"]  # fmt: skip
 
 
 @dataclasses.dataclass(frozen=True)
 class PPOConfig:
-    """Hyperparameters of the JAX PPO loop (one YAML entry of ``agents/ppo_jax.yaml``)."""
+    """Hyperparameters of the JAX PPO loop (one YAML entry of ``agents/configs/ppo.yaml``)."""
 
     num_envs: int = 1024  # envs stepped in one vmap (per seed)
     num_steps: int = 32  # steps per env per update (the rollout length)
@@ -152,99 +167,6 @@ class PPOConfig:
         for name in ("log_std_init", "initial_action"):
             if len(getattr(self, name)) != ACTION_SIZE:
                 raise ValueError(f"{name}: needs {ACTION_SIZE} numbers (steer, throttle, brake)")
-
-
-# --- Networks ---------------------------------------------------------------------------
-
-
-def _orthogonal(key, n_in, n_out, gain):
-    return jax.nn.initializers.orthogonal(gain)(key, (n_in, n_out), jnp.float32)
-
-
-def init_network(key, cfg: PPOConfig, obs_size: int = core.OBS_SIZE) -> dict:
-    """SB3 ``MlpPolicy`` layout with its orthogonal initialisation (gains sqrt 2, 0.01 for
-    the action head, 1 for the value head). Weights are (in, out)."""
-
-    def mlp(key, sizes, head_gain):
-        keys = jax.random.split(key, len(sizes))
-        layers = []
-        for i, (k, n_in, n_out) in enumerate(zip(keys, sizes[:-1], sizes[1:])):
-            gain = head_gain if i == len(sizes) - 2 else math.sqrt(2.0)
-            layers.append({"w": _orthogonal(k, n_in, n_out, gain), "b": jnp.zeros(n_out)})
-        return layers
-
-    k_pi, k_vf = jax.random.split(key)
-    pi = mlp(k_pi, (obs_size, *cfg.pi_hidden, ACTION_SIZE), 0.01)
-    pi[-1]["b"] = jnp.asarray(cfg.initial_action, jnp.float32)
-    vf = mlp(k_vf, (obs_size, *cfg.vf_hidden, 1), 1.0)
-    return {"pi": pi, "vf": vf, "log_std": jnp.asarray(cfg.log_std_init, jnp.float32)}
-
-
-def mlp_apply(layers, x, activation: str):
-    act = ACTIVATIONS[activation]
-    for i, layer in enumerate(layers):
-        x = x @ layer["w"] + layer["b"]
-        if i < len(layers) - 1:
-            x = act(x)
-    return x
-
-
-class ObsStats(NamedTuple):
-    """Running mean and variance of the observations (parallel Welford)."""
-
-    count: jax.Array
-    mean: jax.Array
-    var: jax.Array
-
-
-def obs_stats_init(obs_size: int = core.OBS_SIZE) -> ObsStats:
-    return ObsStats(jnp.asarray(1e-4), jnp.zeros(obs_size), jnp.ones(obs_size))
-
-
-def obs_stats_update(stats: ObsStats, batch) -> ObsStats:
-    b_mean, b_var, b_count = batch.mean(0), batch.var(0), batch.shape[0]
-    delta = b_mean - stats.mean
-    total = stats.count + b_count
-    mean = stats.mean + delta * b_count / total
-    m2 = stats.var * stats.count + b_var * b_count + delta**2 * stats.count * b_count / total
-    return ObsStats(total, mean, m2 / total)
-
-
-def obs_scale(stats: ObsStats):
-    """(offset, scale): the network sees ``(obs - offset) / scale``."""
-    return stats.mean, jnp.sqrt(stats.var + OBS_VAR_EPS)
-
-
-def gaussian_log_prob(mean, log_std, x):
-    z = (x - mean) * jnp.exp(-log_std)
-    return jnp.sum(-0.5 * z * z - log_std - 0.5 * jnp.log(2.0 * jnp.pi), axis=-1)
-
-
-def gaussian_entropy(log_std):
-    return jnp.sum(log_std + 0.5 * jnp.log(2.0 * jnp.pi * jnp.e), axis=-1)
-
-
-# --- Acting policy (for evaluation and export) ------------------------------------------
-
-
-def acting_policy(net: dict, stats: ObsStats) -> dict:
-    """The deterministic actor as a pytree: policy layers and the normalisation."""
-    offset, scale = obs_scale(stats)
-    return {"pi": net["pi"], "offset": offset, "scale": scale}
-
-
-def policy_apply(policy: dict, obs, *, activation: str = "tanh"):
-    """Deterministic action of :func:`acting_policy`'s pytree (the Gaussian's mean, clipped
-    to the action box as SB3's ``predict`` does)."""
-    x = (obs - policy["offset"]) / policy["scale"]
-    return jnp.clip(mlp_apply(policy["pi"], x, activation), -1.0, 1.0)
-
-
-@functools.cache
-def policy_apply_for(activation: str):
-    """:func:`policy_apply` with its activation bound (one object per activation, so that
-    :func:`f1_env.envs.rollout.rollout` compiles once per architecture)."""
-    return functools.partial(policy_apply, activation=activation)
 
 
 # --- Losses -----------------------------------------------------------------------------
@@ -368,32 +290,6 @@ def _env_step(cfg: PPOConfig, env_params: core.EnvParams, net, stats, carry, key
         crashed=term & (info["reason"] != core.LAP_COMPLETED),
     )
     return (env_state, obs_next, episode_t), transition
-
-
-def auto_reset(key, env_params: core.EnvParams, done, state, obs):
-    """``(state, obs)`` of a batch with every env that is ``done`` reset (its own key)."""
-    obs_r, state_r = jax.vmap(core.reset, (0, core.params_axis(env_params)))(
-        jax.random.split(key, obs.shape[0]), env_params
-    )
-    pick = lambda new, old: jnp.where(done.reshape(done.shape + (1,) * (new.ndim - 1)), new, old)
-    return jax.tree_util.tree_map(pick, state_r, state), pick(obs_r, obs)
-
-
-def repeated_step(cfg, env_params: core.EnvParams, env_state, obs, action):
-    """One decision of every env (batched): :func:`f1_env.envs.interfaces.step` with the
-    config's ``interface`` and ``action_repeat``."""
-    one = lambda st, o, a, p: interfaces.step(cfg.interface, cfg.action_repeat, st, o, a, p)
-    return jax.vmap(one, (0, 0, 0, core.params_axis(env_params)))(
-        env_state, obs, action, env_params
-    )
-
-
-_N_INDEX = core.OBS_NAMES.index("n")
-
-
-def lateral_potential(obs, cfg: PPOConfig):
-    """Phi of the lateral shaping from raw observations (``n`` is observed as n / 6 m)."""
-    return -cfg.lateral_shaping_s * obs[..., _N_INDEX] ** 2
 
 
 def update_step(
@@ -545,146 +441,3 @@ def make_evaluate(cfg: PPOConfig, eval_params: core.EnvParams, episodes: int, se
     keys ``PRNGKey(seed + j)``), each a whole run through :func:`f1_env.envs.rollout.run`."""
     return evaluator(cfg, eval_params, episodes, seed, policy_apply_for(cfg.activation),
                      acting_policy)  # fmt: skip
-
-
-def evaluator(cfg, eval_params: core.EnvParams, episodes: int, seed: int, command, acting):
-    """:func:`make_evaluate` for any algorithm: ``command(policy, obs)`` is its deterministic
-    action, ``acting(net, stats)`` its policy pytree; the config's interface maps it."""
-    keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(episodes) + seed)
-    steps = rollout.max_steps(eval_params)
-
-    def one_seed(net, stats):
-        return rollout.evaluate_laps(
-            command,
-            acting(net, stats),
-            keys,
-            eval_params,
-            steps,
-            interface=cfg.interface,
-            action_repeat=cfg.action_repeat,
-        )
-
-    return jax.jit(jax.vmap(one_seed))
-
-
-# --- Export to stable-baselines3 ---------------------------------------------------------
-
-
-def folded_layers(layers, offset, scale):
-    """``layers`` with the input normalisation ``(obs - offset) / scale`` folded into the
-    first layer, so that they act on raw observations."""
-    first = dict(layers[0])
-    w = first["w"] / scale[:, None]
-    first["b"] = first["b"] - offset / scale @ first["w"]
-    first["w"] = w
-    return [first] + list(layers[1:])
-
-
-def sb3_policy_kwargs(cfg: PPOConfig) -> dict:
-    import torch.nn as nn
-
-    act = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU, "silu": nn.SiLU}[cfg.activation]
-    return dict(
-        net_arch=dict(pi=list(cfg.pi_hidden), vf=list(cfg.vf_hidden)),
-        activation_fn=act,
-        log_std_init=float(np.mean(cfg.log_std_init)),
-        ortho_init=True,
-    )
-
-
-def to_sb3(net: dict, stats: ObsStats, cfg: PPOConfig, env, sb3_kwargs: dict | None = None):
-    """A stable-baselines3 ``PPO`` whose ``MlpPolicy`` holds these weights (normalisation
-    folded in). ``env`` gives the spaces (an ``F1LapEnv``)."""
-    import torch
-    from stable_baselines3 import PPO
-
-    offset, scale = (np.asarray(x, np.float64) for x in obs_scale(stats))
-    net = jax.tree_util.tree_map(lambda x: np.asarray(x, np.float64), net)
-    model = PPO(
-        "MlpPolicy",
-        env,
-        device="cpu",
-        policy_kwargs=sb3_policy_kwargs(cfg),
-        gamma=cfg.gamma,
-        gae_lambda=cfg.gae_lambda,
-        clip_range=cfg.clip_eps,
-        ent_coef=cfg.ent_coef,
-        vf_coef=cfg.vf_coef,
-        max_grad_norm=cfg.max_grad_norm,
-        n_epochs=cfg.num_epochs,
-        learning_rate=cfg.learning_rate,
-        **(sb3_kwargs or {}),
-    )
-    pol = model.policy
-    pairs = [
-        (pol.mlp_extractor.policy_net, pol.action_net, folded_layers(net["pi"], offset, scale)),
-        (pol.mlp_extractor.value_net, pol.value_net, folded_layers(net["vf"], offset, scale)),
-    ]
-    with torch.no_grad():
-        for body, head, layers in pairs:
-            linears = [m for m in body if isinstance(m, torch.nn.Linear)] + [head]
-            if len(linears) != len(layers):
-                raise ValueError("network layout differs from the SB3 policy's")
-            for lin, layer in zip(linears, layers):
-                lin.weight.copy_(torch.as_tensor(layer["w"].T, dtype=torch.float32))
-                lin.bias.copy_(torch.as_tensor(layer["b"], dtype=torch.float32))
-        pol.log_std.copy_(torch.as_tensor(net["log_std"], dtype=torch.float32))
-    return model
-
-
-def from_sb3(model) -> tuple[dict, ObsStats, dict]:
-    """``(net, stats, layout)`` of an SB3 ``PPO`` ``MlpPolicy`` (the inverse of
-    :func:`to_sb3`): its weights as this module's networks, identity normalisation (the
-    model acts on raw observations) and ``layout`` (pi_hidden, vf_hidden, activation) for
-    the config. Raises ValueError for another kind of model."""
-    import torch
-
-    policy = getattr(model, "policy", None)
-    extractor = getattr(policy, "mlp_extractor", None)
-    if extractor is None or not hasattr(policy, "action_net"):
-        raise ValueError(f"{type(model).__name__}: not an SB3 PPO MlpPolicy model")
-    names = {
-        nn_cls.__name__: key
-        for key, nn_cls in (
-            ("tanh", torch.nn.Tanh),
-            ("relu", torch.nn.ReLU),
-            ("elu", torch.nn.ELU),
-            ("silu", torch.nn.SiLU),
-        )
-    }
-
-    def layers(body, head):
-        linears = [m for m in body if isinstance(m, torch.nn.Linear)] + [head]
-        acts = {type(m).__name__ for m in body if not isinstance(m, torch.nn.Linear)}
-        return (
-            [
-                {
-                    "w": jnp.asarray(m.weight.detach().numpy().T),
-                    "b": jnp.asarray(m.bias.detach().numpy()),
-                }
-                for m in linears
-            ],
-            acts,
-        )
-
-    pi, pi_acts = layers(extractor.policy_net, policy.action_net)
-    vf, vf_acts = layers(extractor.value_net, policy.value_net)
-    acts = pi_acts | vf_acts
-    if len(acts) != 1 or next(iter(acts)) not in names:
-        raise ValueError(f"unsupported activation(s) {sorted(acts)} in the SB3 policy")
-    if pi[0]["w"].shape[0] != core.OBS_SIZE or pi[-1]["w"].shape[1] != ACTION_SIZE:
-        raise ValueError("the SB3 policy's observation or action size is not F1Lap-v0's")
-    log_std = jnp.asarray(policy.log_std.detach().numpy())
-    n = core.OBS_SIZE
-    stats = ObsStats(jnp.asarray(1e6), jnp.zeros(n), jnp.full(n, 1.0 - OBS_VAR_EPS))
-    layout = dict(
-        pi_hidden=tuple(int(l["w"].shape[1]) for l in pi[:-1]),
-        vf_hidden=tuple(int(l["w"].shape[1]) for l in vf[:-1]),
-        activation=names[next(iter(acts))],
-    )
-    return {"pi": pi, "vf": vf, "log_std": log_std}, stats, layout
-
-
-def unstack(tree, i: int):
-    """Seed ``i`` of a seed-stacked pytree."""
-    return jax.tree_util.tree_map(lambda x: x[i], tree)

@@ -1,5 +1,5 @@
-# Hyperparameters of train.py --backend jax --algo sac (agents/sac_jax.py): SAC whose policy
-# commands the QSS driver, as agents/ppo_jax_commands.yaml does for PPO (interface: qss_commands; see
+# Hyperparameters of train.py --backend jax --algo sac (agents/jaxrl/sac.py): SAC whose policy
+# commands the QSS driver, as agents/configs/ppo_seed_sector.yaml does for PPO (interface: qss_commands; see
 # f1_env.envs.qss_driver.commanded_action). Its action (u_line, u_speed, u_steer) in (-1, 1)^3
 # sets the driver's lateral target n* = 6 m u_line, its speed target (1 + 0.1 u_speed) x the
 # reference and a steering offset of 0.1 u_steer of the lock. The fresh actor's mean is zero:

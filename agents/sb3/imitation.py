@@ -159,7 +159,7 @@ def fit_policy(
     gen = torch.Generator().manual_seed(seed)
     obs = torch.as_tensor(observations, dtype=torch.float32)
     act = torch.as_tensor(np.clip(actions, -1.0, 1.0), dtype=torch.float32)
-    from agents.training import actor_parameters
+    from agents.sb3.training import actor_parameters
 
     # PPO's log_std parameter stays as configured (the fit is of the mean only).
     log_std = getattr(policy, "log_std", None)

@@ -1,0 +1,1 @@
+"""PPO and SAC trained end to end in JAX (PureJaxRL / brax layout)."""
