@@ -194,6 +194,53 @@ def run_driver(driver: Driver, names, bar=None) -> dict[str, dict]:
     return out
 
 
+def optimal_row(name: str) -> dict:
+    """The optimal lap of the default car on ``name`` (:func:`f1_env.ocp.min_time_lap`, its
+    defaults) as a row of ``agents/benchmark_optimal.json``. ``valid``: converged with a
+    consistent gear schedule and faster than the QSS reference (a lap slower than the
+    centreline's reference is no bound)."""
+    import f1_env.ocp as optimal
+    from f1_env.track import builtin as tracks
+
+    t0 = time.perf_counter()
+    lap = optimal.min_time_lap(tracks.get(name), None)
+    consistent = bool(lap.options.get("gear_schedule_consistent"))
+    valid = bool(lap.converged and consistent and lap.lap_time_s < lap.qss_lap_time_s)
+    return dict(track=name, lap_time_s=lap.lap_time_s, valid=valid, status=lap.status,
+                gear_schedule_consistent=consistent, qss_lap_time_s=lap.qss_lap_time_s,
+                solve_wall_s=round(time.perf_counter() - t0, 1))  # fmt: skip
+
+
+def solve_optimal(names) -> None:
+    """Solve the optimal laps of ``names`` and merge them into the shipped file (progress
+    shown; each solve is a few minutes)."""
+    from f1_env.util import progress
+
+    rows = {}
+    if OPTIMAL_FILE.is_file():
+        rows = {r["track"]: r for r in json.loads(OPTIMAL_FILE.read_text())["tracks"]}
+    with progress.bar(total=len(names), desc="optimal laps", unit="track") as bar:
+        for name in names:
+            rows[name] = optimal_row(name)
+            progress.write(json.dumps(rows[name]))
+            write_optimal(rows)
+            bar.update(1)
+
+
+def write_optimal(rows: dict) -> None:
+    from f1_env.util.atomic import replacing
+
+    order = {n: i for i, n in enumerate(suite_tracks())}
+    doc = dict(
+        suite=SUITE,
+        car="VehicleParams()",
+        solver="f1_env.ocp.min_time_lap, its defaults",
+        tracks=sorted(rows.values(), key=lambda r: order.get(r["track"], 99)),
+    )
+    with replacing(OPTIMAL_FILE, ".json") as tmp:
+        Path(tmp).write_text(json.dumps(doc, indent=2) + "\n")
+
+
 def load_optimal() -> dict[str, float]:
     """Track -> the shipped optimal lap time [s] (converged, consistent gears, faster than
     the QSS reference); tracks without one are absent."""
@@ -347,10 +394,16 @@ def parse_args(argv):
         default=None,
         help="a part of the suite only (the result says it is not the whole)",
     )
-    ap.add_argument("--leaderboard", action="store_true",
-                    help="rebuild docs/leaderboard.md and the README's table")  # fmt: skip
+    ap.add_argument(
+        "--leaderboard",
+        action="store_true",
+        help="rebuild docs/leaderboard.md and the README's table",
+    )
+    ap.add_argument("--solve-optimal", action="store_true",
+                    help="solve the optimal laps of the suite (or --tracks) into "
+                         "agents/benchmark_optimal.json (needs the optimal extra)")  # fmt: skip
     a = ap.parse_args(argv)
-    if not a.leaderboard and not a.policy:
+    if not a.leaderboard and not a.policy and not a.solve_optimal:
         raise UsageError(
             "give --policy DRIVER (qss, ppo, sac, ppo_scratch, any, a .zip) or --leaderboard"
         )
@@ -476,6 +529,9 @@ def main(argv=None) -> int:
             write_leaderboard()
             return 0
         jax_cache.enable()
+        if a.solve_optimal:
+            solve_optimal(tuple(a.tracks) if a.tracks else suite_tracks())
+            return 0
         run(a.policy, tuple(a.tracks) if a.tracks else suite_tracks(), a.out)
     except UsageError as exc:
         print(f"f1lap-benchmark: error: {exc}", file=sys.stderr)
