@@ -32,6 +32,7 @@ import f1_env  # noqa: F401  (registers F1Lap-v0)
 from f1_env.accel import few_kernels
 from f1_env.envs import core, gym_env
 from f1_env.track import builtin as tracks
+from f1_env.util import jax_runtime
 
 CALLS = 200
 
@@ -46,6 +47,7 @@ def stepper(env, action):
 
 
 def main(rounds: int = 60) -> None:
+    jax_runtime.run_inline()  # inline CPU dispatch, as F1LapEnv() sets it
     params = core.make_params(tracks.get("seed_sector"))
     flat = gym_env._Flat(params)
     _, state = core.reset(jax.random.PRNGKey(0), params)

@@ -68,6 +68,7 @@ from f1_env.envs import core
 from f1_env.envs.gym_env import _Flat, _one_env_params, _packed_step
 from f1_env.physics import mathfn
 from f1_env.track import builtin as tracks
+from f1_env.util import jax_runtime
 
 CALLS, REPEATS = 1000, 5
 
@@ -155,6 +156,7 @@ def math_ns(fn, n: int = 8192, chain: int = 16) -> float:
 
 
 def main() -> None:
+    jax_runtime.run_inline()  # inline CPU dispatch, as F1LapEnv() sets it
     load = "/".join(f"{x:.1f}" for x in os.getloadavg())
     print(f"{os.cpu_count()} CPUs, load avg {load} | jax {jax.__version__}")
     track = tracks.get("seed_sector")

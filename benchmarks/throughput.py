@@ -299,6 +299,7 @@ def main(argv=None) -> None:
     budget = QUICK if args.quick else FULL
     warnings.filterwarnings("ignore", message=".*NumPy array is not writable.*")
     t_start = time.perf_counter()
+    jax_runtime.run_inline()  # as F1LapEnv() does; machine() starts JAX's backend
     print(machine(), flush=True)
 
     rows: list[tuple[str, str, str, str]] = []  # (measure, value, target, status)
