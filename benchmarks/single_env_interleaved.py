@@ -30,7 +30,7 @@ import numpy as np
 
 import f1_env  # noqa: F401  (registers F1Lap-v0)
 from f1_env.accel import few_kernels
-from f1_env.envs import core, gym_env
+from f1_env.envs import core, gym_env, packed
 from f1_env.track import builtin as tracks
 from f1_env.util import jax_runtime
 
@@ -49,12 +49,12 @@ def stepper(env, action):
 def main(rounds: int = 60) -> None:
     jax_runtime.run_inline()  # inline CPU dispatch, as F1LapEnv() sets it
     params = core.make_params(tracks.get("seed_sector"))
-    flat = gym_env._Flat(params)
+    flat = packed.Flat(params)
     _, state = core.reset(jax.random.PRNGKey(0), params)
     s = np.asarray(flat.pack(state))
     a = np.asarray([0.0, 0.5, -1.0], np.float32)
-    one = gym_env._one_env_params(params)
-    fn = gym_env._packed_step(one, flat)
+    one = packed.one_env_params(params)
+    fn = packed.packed_step(one, flat)
 
     def next_state(state_vec, action):
         _, state, *_ = core.step(None, flat.unpack(state_vec), action, one)

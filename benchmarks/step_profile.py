@@ -64,8 +64,7 @@ import numpy as np
 
 import f1_env  # noqa: F401  (registers F1Lap-v0)
 from f1_env.accel import few_kernels
-from f1_env.envs import core
-from f1_env.envs.gym_env import _Flat, _one_env_params, _packed_step
+from f1_env.envs import core, packed
 from f1_env.physics import mathfn
 from f1_env.track import builtin as tracks
 from f1_env.util import jax_runtime
@@ -88,9 +87,9 @@ def best_us(fn) -> float:
 def packed_step(params, chunked: bool, rewritten: bool = False):
     """(jitted packed step, state vector, action) of a fresh episode with ``params``, its
     lookup arrays plain or in chunks, the program as traced or rewritten by ``few_kernels``."""
-    flat = _Flat(params)
+    flat = packed.Flat(params)
     _, state = core.reset(jax.random.PRNGKey(0), params)
-    fn = _packed_step(_one_env_params(params) if chunked else params, flat)
+    fn = packed.packed_step(packed.one_env_params(params) if chunked else params, flat)
     fn = few_kernels(fn) if rewritten else fn
     return jax.jit(fn), flat.pack(state), np.asarray([0.0, 0.5, -1.0], np.float32)
 

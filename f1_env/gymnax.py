@@ -41,7 +41,8 @@ except ImportError as err:  # the optional extra
 
 from f1_env._registration import ENV_ID, INTERFACE_IDS
 from f1_env.envs import core, interfaces
-from f1_env.envs.gym_env import RANDOM_POOL, STEP_BACKENDS, _env_kwargs, _truncation_step
+from f1_env.envs.options import RANDOM_POOL, env_kwargs, truncation_step
+from f1_env.envs.packed import STEP_BACKENDS
 
 ENV_IDS = {ENV_ID: "controls", **INTERFACE_IDS}  # id -> interface name
 
@@ -240,7 +241,7 @@ def make(
     interface = ENV_IDS[env_id]
     repeat = interfaces.get(interface).action_repeat if action_repeat is None else action_repeat
     repeat = interfaces.check_action_repeat(repeat)
-    _, _, cp = _env_kwargs(
+    _, _, cp = env_kwargs(
         track,
         laps,
         start_speed_mps,
@@ -254,7 +255,7 @@ def make(
         crash_forfeit,
     )
     fields = {f.name: getattr(cp, f.name) for f in dataclasses.fields(cp)}
-    env_params = EnvParams(**fields, max_steps_in_episode=math.ceil(_truncation_step(cp) / repeat))
+    env_params = EnvParams(**fields, max_steps_in_episode=math.ceil(truncation_step(cp) / repeat))
     return F1Lap(env_id, interface, repeat, env_params), env_params
 
 

@@ -697,12 +697,18 @@ def _start_method():
     return multiprocessing.get_context().get_start_method()
 
 
+@pytest.mark.filterwarnings("ignore:os.fork")
 @pytest.mark.skipif(_start_method() != "fork", reason="the default start method is not fork")
-def test_async_make_vec_with_fork_fails_at_once_with_the_fix():
-    with pytest.raises(ValueError) as err:
+def test_async_make_vec_with_fork_fails_at_once_with_the_fix(capfd):
+    # The forked workers refuse at their env construction, each writing the fix in one line
+    # (no traceback); AsyncVectorEnv then finds their pipes closed.
+    with pytest.raises((EOFError, OSError)):
         gymnasium.make_vec("F1Lap-v0", num_envs=2, vectorization_mode="async")
-    msg = str(err.value)
-    assert "spawn" in msg and "vector_entry_point" in msg and "\n" not in msg
+    err = capfd.readouterr().err
+    lines = [line for line in err.splitlines() if "forked after JAX started" in line]
+    assert len(lines) == 2, err[-3000:]
+    assert all("spawn" in line and "vector_entry_point" in line for line in lines)
+    assert "Traceback" not in err, err[-3000:]
 
 
 @pytest.mark.timeout(600)

@@ -175,12 +175,12 @@ def _kernels(compiled, trips: int) -> int:
 
 def test_the_env_step_rewritten_matches_the_plain_step_with_far_fewer_kernels():
     from f1_env.envs import core
-    from f1_env.envs.gym_env import _Flat, _one_env_params, _packed_step
+    from f1_env.envs.packed import Flat, one_env_params, packed_step
     from f1_env.track import builtin as tracks
 
     params = core.make_params(tracks.get("seed_sector"))
-    flat = _Flat(params)
-    fn = _packed_step(_one_env_params(params), flat)
+    flat = Flat(params)
+    fn = packed_step(one_env_params(params), flat)
     _, state = core.reset(jax.random.PRNGKey(0), params)
     state = flat.pack(state)
     plain, fewer = jax.jit(fn), jax.jit(fk.few_kernels(fn))

@@ -22,7 +22,7 @@ pytest.importorskip("gymnax")
 import f1_env  # noqa: E402,F401  (registers the ids)
 import f1_env.gymnax as f1_gymnax  # noqa: E402
 from f1_env.envs import core  # noqa: E402
-from f1_env.envs.gym_env import _truncation_step  # noqa: E402
+from f1_env.envs.options import truncation_step  # noqa: E402
 
 DECISIONS = 50
 # Float32 rounding (the Gymnasium env's step is another XLA program of the same function); the
@@ -160,7 +160,7 @@ def test_the_spaces_and_the_gymnax_attributes():
     assert bool(env.observation_space(params).contains(obs))
     env2, params2 = f1_gymnax.make("f1_env:F1Lap-v0", action_repeat=4)
     assert env2.action_repeat == 4 and env2.interface == "controls"
-    assert params2.max_steps_in_episode == math.ceil(_truncation_step(params2) / 4)
+    assert params2.max_steps_in_episode == math.ceil(truncation_step(params2) / 4)
 
 
 @pytest.mark.parametrize(

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 import f1_env
-from f1_env.envs import core, gym_env, simulate
+from f1_env.envs import core, packed, simulate
 from f1_env.envs.gym_env import F1LapEnv
 from f1_env.envs.qss_driver import QSSDriver
 from f1_env.track import Track
@@ -128,5 +128,5 @@ def test_closed_csv_tracks_complete_with_a_lap_time_in_the_env(tmp_path, straigh
 
 def test_episode_info_without_a_recorded_lap_end_has_no_lap_time(circle_params):
     """A completed reason with splits missing (old state) must not raise."""
-    info = gym_env._episode_info(np.full(9, -1.0), core.LAP_COMPLETED, circle_params)
+    info = packed.episode_info(np.full(9, -1.0), core.LAP_COMPLETED, circle_params)
     assert info["lap_time_s"] is None and info["lap_times_s"] == []

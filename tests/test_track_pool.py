@@ -21,7 +21,7 @@ import pytest
 from gymnasium.vector import AutoresetMode
 
 import f1_env  # noqa: F401  (registers F1Lap-v0)
-from f1_env.envs import gym_env
+from f1_env.envs import options
 from f1_env.envs.gym_env import F1LapEnv
 from f1_env.envs.vector_env import F1LapVectorEnv, info_at
 from f1_env.track.procedural import random_track
@@ -153,7 +153,7 @@ def test_random_pool_draws_the_first_procedural_circuits():
         drawn.add(info["track"])
         assert env.observation_space.contains(env.step(actions(0, 1)[0])[0])
     assert len(drawn) >= 2
-    assert gym_env.RANDOM_POOL_SIZE == 32  # track="random" alone (not built here: 32 circuits)
+    assert options.RANDOM_POOL_SIZE == 32  # track="random" alone (not built here: 32 circuits)
 
 
 def test_a_pool_of_one_track_is_that_track_alone():

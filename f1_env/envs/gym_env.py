@@ -1,403 +1,43 @@
-"""The Gymnasium adapter over the functional core: ``F1Lap-v0`` (one car; the batched env is
-:mod:`f1_env.envs.vector_env`), and the helpers both adapters share."""
+"""The Gymnasium adapter over the functional core: ``F1Lap-v0``, one car (the batched env is
+:mod:`f1_env.envs.vector_env`). Its plumbing, shared with the other adapters, lives in
+:mod:`f1_env.envs.options` (arguments, track pool, actions, keys) and
+:mod:`f1_env.envs.packed` (the packed step and reset, the step backend)."""
 
 from __future__ import annotations
 
 import dataclasses
-import math
-import multiprocessing
-import os
-import sys
-from typing import Any
 
 import gymnasium as gym
 import jax
-import jax.flatten_util
 import jax.numpy as jnp
 import numpy as np
 from gymnasium import spaces
 from gymnasium.envs.registration import EnvSpec
-from gymnasium.vector import AsyncVectorEnv
 
 from f1_env._registration import register_envs  # noqa: F401  (its old home)
 from f1_env.accel import few_kernels
 from f1_env.envs import core
-from f1_env.envs.simulate import lap_results
-from f1_env.physics.params import VehicleParams
-from f1_env.track import builtin as tracks
-from f1_env.track import data as trackdata
-from f1_env.track.geometry import Track
+from f1_env.envs.fork_guard import refuse_forked_jax
+from f1_env.envs.options import (
+    check_action,
+    env_kwargs,
+    key_data,
+    pool_params,
+    seed_key,
+    truncation_step,
+)
+from f1_env.envs.packed import (
+    PACK,
+    STEP_BACKENDS,
+    Flat,
+    episode_info,
+    numba_step,
+    one_env_params,
+    packed_reset,
+    packed_step,
+    pooled,
+)
 from f1_env.util import jax_runtime
-
-# Scalars returned by the jitted step in one array (one device-to-host copy per step).
-_PACK = (
-    "reward",
-    "terminated",
-    "truncated",
-    "reason",
-    "time_s",
-    "s_m",
-    "speed_mps",
-    "ax_mps2",
-    "ay_mps2",
-    "engine_rpm",
-    "gear",
-    "steer_rad",
-    "throttle",
-    "brake",
-    "slip_ratio_rear",
-)
-
-
-def _resolve_track(track) -> Track:
-    if isinstance(track, Track):
-        return track
-    if isinstance(track, str):
-        return tracks.get(track)
-    raise ValueError(
-        f"track = {track!r}: pass a built-in name ({tracks.known_text()}) or an f1_env.Track"
-    )
-
-
-RANDOM_POOL = "random"  # track="random": the procedural circuits random_0 ... random_{n-1}
-RANDOM_POOL_SIZE = 32  # their number unless track_pool says
-
-
-def _resolve_pool(track, track_pool=None) -> list[Track]:
-    """The tracks an env draws from: ``[track]`` for one track (a name or a Track), or a pool:
-    a list or tuple of names and Tracks, or ``"random"``, the procedural circuits
-    ``random_0 ... random_{track_pool - 1}``."""
-    if track_pool is not None:
-        if not (
-            isinstance(track_pool, (int, np.integer))
-            and not isinstance(track_pool, (bool, np.bool_))
-            and track_pool >= 1
-        ):
-            raise ValueError(f"track_pool = {track_pool!r}: must be an integer >= 1")
-        if not (isinstance(track, str) and track == RANDOM_POOL):
-            raise ValueError(
-                f"track_pool = {track_pool!r}: only with track={RANDOM_POOL!r} (the pool of "
-                f"procedural circuits random_0 ... random_<track_pool - 1>), got track = "
-                f"{track!r}"
-            )
-    if isinstance(track, str) and track == RANDOM_POOL:
-        n = RANDOM_POOL_SIZE if track_pool is None else int(track_pool)
-        track = [f"{tracks.RANDOM_PREFIX}{i}" for i in range(n)]
-    if not isinstance(track, (list, tuple)):
-        return [_resolve_track(track)]
-    if not track:
-        raise ValueError(
-            f"track = {track!r}: a pool needs at least one track (built-in names or "
-            f"f1_env.Track objects)"
-        )
-    pool = []
-    for i, item in enumerate(track):
-        if not isinstance(item, Track) and not tracks.is_known(item):
-            raise ValueError(
-                f"track[{i}] = {item!r}: unknown track; a pool holds built-in names "
-                f"({tracks.known_text()}) or f1_env.Track objects"
-            )
-        pool.append(_resolve_track(item))
-    if len({t.closed for t in pool}) > 1:
-        kind = lambda closed: ", ".join(t.name for t in pool if t.closed == closed)
-        raise ValueError(
-            f"track: a pool cannot mix circuits ({kind(True)}) and open tracks ({kind(False)})"
-        )
-    return pool
-
-
-def _is_plain_action(action) -> bool:
-    """Whether ``action`` is a finite float32 array of shape (3,), the action space's own
-    type: checked in a fraction of the general path's time."""
-    if type(action) is not np.ndarray or action.dtype != np.float32 or action.shape != (3,):
-        return False
-    a0, a1, a2 = action.tolist()
-    return math.isfinite(a0) and math.isfinite(a1) and math.isfinite(a2)
-
-
-def _check_action(action, batch: int | None = None) -> np.ndarray:
-    """The action as float32 of shape (3,) (or (batch, 3)), clipped to [-1, 1].
-
-    Finiteness is judged on the values as given (1e300 is finite, and clipped like 4.0)
-    before the cast to float32, where it would overflow to inf.
-    """
-    if batch is None and _is_plain_action(action):
-        return action.copy()  # the jitted step clips it, as below
-    shape = (3,) if batch is None else (batch, 3)
-    try:
-        raw = np.asarray(action)
-    except (TypeError, ValueError):
-        raise ValueError(f"action must be numeric with shape {shape}, got {action!r}") from None
-    if raw.dtype.kind not in "fiub":
-        raise ValueError(f"action must be a float array, got dtype {raw.dtype}")
-    if raw.shape != shape:
-        raise ValueError(
-            f"action must have shape {shape} (steer, throttle, brake), got {raw.shape}"
-        )
-    a = raw.astype(np.float64)
-    bad = ~np.isfinite(a)
-    if bad.any():
-        if batch is None:
-            raise ValueError(f"action must be finite, got {a.tolist()}")
-        i = int(np.flatnonzero(bad.any(axis=1))[0])
-        raise ValueError(
-            f"action must be finite, got {a[i].tolist()} for env {i} "
-            f"({int(bad.any(axis=1).sum())} envs)"
-        )
-    return np.clip(a, -1.0, 1.0).astype(np.float32)
-
-
-def _truncation_step(env_params) -> int:
-    """The step on which the time limit truncates an episode from the line start: the first
-    ``k`` with ``k * dt >= max_time_s``, accumulated in the env's float precision as
-    :func:`f1_env.envs.core.step` does."""
-    dt = np.asarray(env_params.control_dt_s)
-    limit = np.asarray(env_params.max_time_s)
-    n = int(math.ceil(float(limit) / float(dt))) + 8
-    clock = np.cumsum(np.full(n, dt, dtype=dt.dtype), dtype=dt.dtype)  # sequential sums
-    return int(np.argmax(clock >= limit)) + 1
-
-
-# JAX is multithreaded: a process forked after JAX started deadlocks in its first JAX call.
-_FORKED_AFTER_JAX = False
-_FORK_FIX = (
-    "use gymnasium.make_vec(..., vectorization_mode='vector_entry_point') (one batched "
-    "JAX step, the fastest), or vectorization_mode='async' with "
-    "vector_kwargs={'context': 'spawn'} (or 'forkserver')"
-)
-
-
-def _mark_fork_child():
-    global _FORKED_AFTER_JAX
-    from jax._src import xla_bridge
-
-    _FORKED_AFTER_JAX = xla_bridge.backends_are_initialized()
-
-
-if hasattr(os, "register_at_fork"):
-    os.register_at_fork(after_in_child=_mark_fork_child)
-
-
-def _refuse_forked_jax():
-    """Fail at once where the env would deadlock: in a process forked after JAX started, or
-    while ``AsyncVectorEnv`` builds its probe env before forking its workers."""
-    if _FORKED_AFTER_JAX:
-        raise RuntimeError(
-            f"F1Lap-v0 cannot run in a process forked after JAX started (it "
-            f"would deadlock): {_FORK_FIX}"
-        )
-    frame = sys._getframe(1)
-    for _ in range(16):
-        frame = frame.f_back
-        if frame is None:
-            return
-        owner = frame.f_locals.get("self") if frame.f_code.co_name == "__init__" else None
-        if isinstance(owner, AsyncVectorEnv):
-            if multiprocessing.get_context(owner.context).get_start_method() == "fork":
-                raise ValueError(
-                    f"F1Lap-v0 cannot run in AsyncVectorEnv workers started by "
-                    f"fork (JAX is multithreaded: they would deadlock): {_FORK_FIX}"
-                )
-            return
-
-
-def _key_data(rng) -> np.ndarray:
-    """The raw data of ``jax.random.PRNGKey(seed)`` for a seed drawn from ``rng`` (numpy only:
-    building keys eagerly with JAX costs ~0.1 ms each, many per batched step)."""
-    return np.array([0, int(rng.integers(2**31 - 1))], dtype=np.uint32)
-
-
-def seed_key(seed: int) -> np.ndarray:
-    """The reset key of ``reset(seed=seed)``: the data of ``jax.random.PRNGKey(seed)`` (for
-    ``seed < 2**32``; larger seeds are taken modulo ``2**32``), so that a seeded reset starts
-    where :func:`f1_env.envs.core.reset` with that key does (``simulate_lap(seed=...)``, the
-    gymnax adapter, the JAX trainers' evaluations)."""
-    return np.array([0, int(seed) % 2**32], dtype=np.uint32)
-
-
-def _env_kwargs(
-    track,
-    laps,
-    start_speed_mps,
-    control_hz,
-    physics_hz,
-    reward,
-    randomize_start,
-    max_lap_time_factor,
-    params,
-    start="line",
-    crash_forfeit="to_go",
-    track_pool=None,
-):
-    """(tracks, vehicle params, env params): one track's params, or for a pool of two or more
-    tracks their params stacked on one grid size (:func:`f1_env.envs.core.make_params_set`)."""
-    pool = _resolve_pool(track, track_pool)
-    params = VehicleParams() if params is None else params
-    if not isinstance(params, VehicleParams):
-        raise ValueError(f"params must be an f1_env.VehicleParams, got {type(params).__name__}")
-    options = dict(
-        laps=laps,
-        start_speed_mps=start_speed_mps,
-        control_hz=control_hz,
-        physics_hz=physics_hz,
-        reward=reward,
-        randomize_start=randomize_start,
-        max_lap_time_factor=max_lap_time_factor,
-        start=start,
-        crash_forfeit=crash_forfeit,
-    )
-    if len(pool) == 1:
-        return pool, params, core.make_params(pool[0], params, **options)
-    n = max(t.s_m.size for t in pool)
-    return pool, params, core.make_params_set(pool, params, n_points=n, **options)
-
-
-def _pool_params(stacked) -> list[core.EnvParams]:
-    """Each track's params of stacked ones, host-side (numpy leaves)."""
-    host = jax.device_get(stacked)
-    return [core.params_of(host, k) for k in range(len(host.ref_lap_time_s))]
-
-
-class _Flat:
-    """One float array <-> EnvState. Every jitted call takes and returns one buffer: with
-    XLA on the CPU each extra buffer costs about as much as the physics of a step."""
-
-    def __init__(self, env_params):
-        _, state = core.reset(jax.random.PRNGKey(0), env_params)
-        flat, self._unravel = jax.flatten_util.ravel_pytree(state)
-        self.size = flat.shape[0]
-        # Where each top-level field of EnvState lies in the vector (ravel_pytree's order).
-        self._slices, start = {}, 0
-        for path, leaf in jax.tree_util.tree_flatten_with_path(state)[0]:
-            size = int(np.size(leaf))
-            name = path[0].name
-            first = self._slices.get(name, slice(start, start))
-            self._slices[name] = slice(first.start, start + size)
-            start += size
-
-    def field(self, flat, name: str) -> np.ndarray:
-        """One top-level field of the state in a (host) vector, as numpy, no JAX call: the
-        episode's end reads its splits and reason so, at every episode end."""
-        return np.asarray(flat)[self._slices[name]]
-
-    def pack(self, state):
-        return jax.flatten_util.ravel_pytree(state)[0]
-
-    def unpack(self, flat):
-        return self._unravel(flat)
-
-
-def _packed_step(env_params, flat: _Flat):
-    """(state vector, action) -> one vector [obs | state | _PACK scalars | reward parts]."""
-
-    def fn(state_vec, action):
-        state = flat.unpack(state_vec)
-        obs, state, reward, term, trunc, info = core.step(None, state, action, env_params)
-        vals = dict(info, reward=reward, terminated=term, truncated=trunc)
-        pack = jnp.stack([jnp.asarray(vals[k], obs.dtype) for k in _PACK])
-        parts = jnp.stack([info[k] for k in sorted(info) if k.startswith("reward_")])
-        return jnp.concatenate(
-            [obs, flat.pack(state).astype(obs.dtype), pack, parts.astype(obs.dtype)]
-        )
-
-    return fn
-
-
-def _packed_reset(env_params, flat: _Flat):
-    def fn(key):
-        obs, state = core.reset(key, env_params)
-        return jnp.concatenate([obs, flat.pack(state).astype(obs.dtype)])
-
-    return fn
-
-
-def _one_env_params(env_params):
-    """``env_params`` with the track's and the reference's lookup arrays held in chunks of
-    512 bytes (:class:`f1_env.track.data.ChunkedArray`), for one env's jitted step: no
-    buffer of the program is then over 512 bytes, and XLA's CPU runtime runs its ~330
-    kernels one after another on the calling thread instead of handing them between the
-    threads of its pool (``benchmarks/step_profile.py``). The values looked up are the
-    same; the batched paths keep the plain arrays (each lookup reads every chunk)."""
-    chunk = trackdata.ChunkedArray.of
-    return dataclasses.replace(
-        env_params,
-        track=trackdata.chunked(env_params.track),
-        ref_speed_mps=chunk(env_params.ref_speed_mps),
-        ref_time_s=chunk(env_params.ref_time_s),
-    )
-
-
-STEP_BACKENDS = ("auto", "numba", "xla")
-
-
-def _numba_step(env_params, flat: _Flat, required: bool):
-    """One env's packed step compiled by :mod:`f1_env.accel.jaxpr_numba` from the same JAX
-    program (one machine-code function instead of XLA's few hundred kernels), or ``None``
-    when Numba is missing or the program has an operation it cannot write (unless
-    ``required``: then the error)."""
-    try:
-        from f1_env.accel import jaxpr_numba
-
-        return jaxpr_numba.compile_numba(
-            _packed_step(env_params, flat),
-            np.zeros(flat.size, np.float32),
-            np.zeros(3, np.float32),
-        )
-    except ImportError as err:
-        if required:
-            raise gym.error.DependencyNotInstalled(
-                f"step_backend = 'numba' needs numba: pip install numba ({err})"
-            ) from None
-    except NotImplementedError:
-        if required:
-            raise
-    except Exception as err:  # Numba could not compile what was written: keep XLA's step
-        from numba.core.errors import NumbaError
-
-        if required or not isinstance(err, NumbaError):
-            raise
-        gym.logger.warn(
-            f"step_backend='auto': the Numba kernel did not compile ({type(err).__name__}); "
-            "stepping with XLA"
-        )
-    return None
-
-
-def _pooled(stacked, flat: _Flat):
-    """The packed (step, reset) of a pool: ``_packed_step`` / ``_packed_reset`` with the track
-    index ``k`` as a last argument, taking track ``k``'s params of ``stacked`` inside the
-    program (one compiled program for every track of the pool)."""
-
-    def step(state_vec, action, k):
-        return _packed_step(core.params_of(stacked, k), flat)(state_vec, action)
-
-    def reset(key, k):
-        return _packed_reset(core.params_of(stacked, k), flat)(key)
-
-    return step, reset
-
-
-NON_FINITE_ERROR = (
-    "the physics state became non-finite (NaN/inf); the episode was ended and the last finite "
-    "state kept"
-)
-
-
-def _episode_info(split_times_s, reason_code, env_params) -> dict[str, Any]:
-    """End-of-episode info from the sector split times and the termination reason."""
-    laps_t, sectors = lap_results(np.asarray(split_times_s), env_params.laps)
-    reason = core.REASONS[int(reason_code)]
-    completed = reason == "lap_completed"
-    info = {
-        "lap_completed": completed,
-        "lap_time_s": laps_t[0] if completed and laps_t else None,
-        "lap_times_s": laps_t,
-        "sector_times_s": sectors,
-        "qss_lap_time_s": float(env_params.ref_lap_time_s),
-    }
-    if reason == "non_finite":
-        info["error"] = NON_FINITE_ERROR
-    return info
 
 
 class F1LapEnv(gym.Env):
@@ -567,7 +207,7 @@ class F1LapEnv(gym.Env):
         track_pool=None,
         step_backend="auto",
     ):
-        _refuse_forked_jax()
+        refuse_forked_jax()
         jax_runtime.run_inline()  # before the first JAX computation: see the class docstring
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode = {render_mode!r}: must be 'rgb_array' or None")
@@ -576,7 +216,7 @@ class F1LapEnv(gym.Env):
                 f"step_backend = {step_backend!r}: must be one of {', '.join(STEP_BACKENDS)}"
             )
         self._backend_choice = step_backend
-        self._pool, self.params, env_params = _env_kwargs(
+        self._pool, self.params, env_params = env_kwargs(
             track,
             laps,
             start_speed_mps,
@@ -594,12 +234,12 @@ class F1LapEnv(gym.Env):
         # A pool: its stacked params (device) and each track's (host); the current track is
         # drawn at every reset (pool track 0 until then).
         self._stacked = env_params if len(self._pool) > 1 else None
-        self._pool_params = None if self._stacked is None else _pool_params(env_params)
+        self._pool_params = None if self._stacked is None else pool_params(env_params)
         self._k = 0
         self.track = self._pool[0]
         self.env_params = env_params if self._stacked is None else self._pool_params[0]
         self.metadata = dict(self.metadata, render_fps=float(control_hz))  # frames in real time
-        self.max_episode_steps = max(map(_truncation_step, self._pool_params or [env_params]))
+        self.max_episode_steps = max(map(truncation_step, self._pool_params or [env_params]))
         self.render_mode = render_mode
         self.action_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
         self.observation_space = spaces.Box(
@@ -607,7 +247,7 @@ class F1LapEnv(gym.Env):
         )
         self._reward_names = sorted(k for k in self._info_keys() if k.startswith("reward_"))
         # The info entries of a step, in the order the packed step writes them.
-        self._info_names = (*_PACK[3:], *self._reward_names)
+        self._info_names = (*PACK[3:], *self._reward_names)
         self._qss_lap = float(self.env_params.ref_lap_time_s)
         self._build()
         self._state = None
@@ -627,23 +267,23 @@ class F1LapEnv(gym.Env):
                     "step_backend = 'numba': a pool of tracks steps with XLA only "
                     "(step_backend='auto' or 'xla')"
                 )
-            self._flat = _Flat(self._pool_params[0])
-            step, reset = _pooled(self._stacked, self._flat)
+            self._flat = Flat(self._pool_params[0])
+            step, reset = pooled(self._stacked, self._flat)
             self._reset_fn, self._step_fn = jax.jit(reset), jax.jit(few_kernels(step))
             self.step_backend = "xla"
             return
         ep = self.env_params
-        self._flat = _Flat(ep)
-        one = _one_env_params(ep)
-        self._reset_fn = jax.jit(_packed_reset(one, self._flat))
+        self._flat = Flat(ep)
+        one = one_env_params(ep)
+        self._reset_fn = jax.jit(packed_reset(one, self._flat))
         if self._backend_choice != "xla":
-            self._step_fn = _numba_step(ep, self._flat, self._backend_choice == "numba")
+            self._step_fn = numba_step(ep, self._flat, self._backend_choice == "numba")
             if self._step_fn is not None:
                 self.step_backend = "numba"
                 return
         # The step's float32 divides, square roots and loop carry in forms XLA fuses into
         # fewer kernels (f1_env/accel/xla_kernels.py): one env's step is kernel-bound.
-        self._step_fn = jax.jit(few_kernels(_packed_step(one, self._flat)))
+        self._step_fn = jax.jit(few_kernels(packed_step(one, self._flat)))
         self.step_backend = "xla"
 
     def _track_arg(self) -> tuple:
@@ -689,7 +329,7 @@ class F1LapEnv(gym.Env):
                 self._scene = None
             self._k, self.track, self.env_params = k, self._pool[k], self._pool_params[k]
             self._qss_lap = float(self.env_params.ref_lap_time_s)
-        key = _key_data(self.np_random)  # drawn on every reset: later streams stay the same
+        key = key_data(self.np_random)  # drawn on every reset: later streams stay the same
         if seed is not None:
             key = seed_key(seed)
         out = np.asarray(self._reset_fn(key, *self._track_arg()))
@@ -706,11 +346,11 @@ class F1LapEnv(gym.Env):
             raise gym.error.ResetNeeded("call reset() before step()")
         if self._done:
             raise gym.error.ResetNeeded("the episode has ended; call reset() before step()")
-        a = _check_action(action)
+        a = check_action(action)
         out = np.asarray(self._step_fn(self._state, a, *self._track_arg()))
         state_end = core.OBS_SIZE + self._flat.size
         obs, self._state = out[: core.OBS_SIZE], out[core.OBS_SIZE : state_end]
-        # The _PACK scalars and the reward parts, as Python floats (one conversion).
+        # The PACK scalars and the reward parts, as Python floats (one conversion).
         reward, term, trunc, *rest = out[state_end:].tolist()
         terminated, truncated = term != 0.0, trunc != 0.0
         info = dict(zip(self._info_names, rest))
@@ -720,7 +360,7 @@ class F1LapEnv(gym.Env):
             self._done = True
             splits = self._flat.field(self._state, "split_times_s")
             reason = int(self._flat.field(self._state, "reason")[0])
-            info.update(_episode_info(splits, reason, self.env_params))
+            info.update(episode_info(splits, reason, self.env_params))
         return obs.astype(np.float32), reward, terminated, truncated, info
 
     def world_pose(self):
@@ -763,11 +403,3 @@ class F1LapEnv(gym.Env):
         if self._scene is not None:
             self._scene.close()
             self._scene = None
-
-
-def _reward_names(env_params) -> list[str]:
-    return (
-        ["reward_crash", "reward_ref_time", "reward_time"]
-        if (env_params.reward == "qss_delta")
-        else ["reward_crash", "reward_progress"]
-    )

@@ -19,7 +19,7 @@ from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from f1_env.envs import core
-from f1_env.envs.gym_env import _check_action
+from f1_env.envs.options import check_action
 from f1_env.envs.vector_env import F1LapVectorEnv, info_at
 
 
@@ -44,7 +44,7 @@ class F1LapSB3VecEnv(VecEnv):
         return obs
 
     def step_async(self, actions):
-        self._actions = _check_action(actions, self.num_envs)  # the env's own checks
+        self._actions = check_action(actions, self.num_envs)  # the env's own checks
 
     def step_wait(self):
         obs, rewards, terminated, truncated, info = self.venv.step(self._actions)

@@ -16,16 +16,9 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 
 from f1_env.accel import fusion
 from f1_env.envs import core
-from f1_env.envs.gym_env import (  # the adapters' shared helpers
-    _PACK,
-    NON_FINITE_ERROR,
-    _check_action,
-    _env_kwargs,
-    _pool_params,
-    _refuse_forked_jax,
-    _reward_names,
-    seed_key,
-)
+from f1_env.envs.fork_guard import refuse_forked_jax
+from f1_env.envs.options import check_action, env_kwargs, pool_params, seed_key
+from f1_env.envs.packed import NON_FINITE_ERROR, PACK, reward_names
 from f1_env.envs.simulate import lap_results
 from f1_env.physics import dynamics
 
@@ -89,7 +82,7 @@ class F1LapVectorEnv(VectorEnv):
         crash_forfeit="to_go",
         track_pool=None,
     ):
-        _refuse_forked_jax()
+        refuse_forked_jax()
         if not (
             isinstance(num_envs, (int, np.integer))
             and not isinstance(num_envs, bool)
@@ -101,7 +94,7 @@ class F1LapVectorEnv(VectorEnv):
         self.autoreset_mode = _check_autoreset_mode(autoreset_mode)
         self.max_episode_steps = _check_max_episode_steps(max_episode_steps)
         self.num_envs = int(num_envs)
-        pool, self.params, self.env_params = _env_kwargs(
+        pool, self.params, self.env_params = env_kwargs(
             track,
             laps,
             start_speed_mps,
@@ -118,7 +111,7 @@ class F1LapVectorEnv(VectorEnv):
         self.pool_names = [t.name for t in pool]
         self.track = pool[0] if len(pool) == 1 else None
         # A pool: each track's params (host), each sub-env's track and the one it draws next.
-        self._pool_params = _pool_params(self.env_params) if len(pool) > 1 else None
+        self._pool_params = pool_params(self.env_params) if len(pool) > 1 else None
         self._track_k = self._next_track_k = None
         self.metadata = dict(
             self.metadata, autoreset_mode=self.autoreset_mode, render_fps=float(control_hz)
@@ -132,7 +125,7 @@ class F1LapVectorEnv(VectorEnv):
             -core.OBS_BOUND, core.OBS_BOUND, (self.num_envs, core.OBS_SIZE), np.float32
         )
         self.render_mode = None
-        self._reward_names = _reward_names(self.env_params)
+        self._reward_names = reward_names(self.env_params)
         # The QSS lap time [s] of each track (of the pool), as host floats.
         self._qss_lap_s = np.array(
             [float(p.ref_lap_time_s) for p in (self._pool_params or [self.env_params])]
@@ -153,14 +146,14 @@ class F1LapVectorEnv(VectorEnv):
         def step_one(state, action, *k):
             obs, state, reward, term, trunc, info = core.step(None, state, action, of(*k))
             vals = dict(info, reward=reward, terminated=term, truncated=trunc)
-            names = list(_PACK) + [k for k in sorted(info) if k.startswith("reward_")]
+            names = list(PACK) + [k for k in sorted(info) if k.startswith("reward_")]
             return obs, state, jnp.stack([jnp.asarray(vals[k], obs.dtype) for k in names])
 
         def reset_one(key, *k):
             obs, state = core.reset(key, of(*k))
             return state, obs
 
-        col = {k: i for i, k in enumerate(_PACK)}
+        col = {k: i for i, k in enumerate(PACK)}
         limit = self.max_episode_steps
         same_step = self.autoreset_mode == AutoresetMode.SAME_STEP
         rows = lambda mask, leaf: mask.reshape(mask.shape + (1,) * (leaf.ndim - 1))
@@ -218,7 +211,7 @@ class F1LapVectorEnv(VectorEnv):
 
     def _draw_keys(self, idx):
         """The next reset key of each sub-env in ``idx``, from its own rng as the single env
-        draws it (``f1_env.envs.gym_env._key_data``): the seeds drawn one by one, the keys
+        draws it (``f1_env.envs.options.key_data``): the seeds drawn one by one, the keys
         built in one array."""
         keys = np.zeros((len(idx), 2), np.uint32)
         keys[:, 1] = [int(self._rngs[i].integers(2**31 - 1)) for i in idx]
@@ -227,7 +220,7 @@ class F1LapVectorEnv(VectorEnv):
     @staticmethod
     def _seeded(keys, seeds):
         """``keys`` with those of the seeded sub-envs replaced by their seed's key
-        (:func:`f1_env.envs.gym_env.seed_key`), as the single env's seeded reset."""
+        (:func:`f1_env.envs.options.seed_key`), as the single env's seeded reset."""
         for i, s in enumerate(seeds or ()):
             if s is not None:
                 keys[i] = seed_key(s)
@@ -279,7 +272,7 @@ class F1LapVectorEnv(VectorEnv):
     def step(self, actions):
         if self._state is None:
             raise gym.error.ResetNeeded("call reset() before step()")
-        a = _check_action(actions, self.num_envs)
+        a = check_action(actions, self.num_envs)
         pending = self._pending.copy()
         pool = self._pool_params is not None
         ks = (jnp.asarray(self._track_k), jnp.asarray(self._next_track_k)) if pool else ()
@@ -287,7 +280,7 @@ class F1LapVectorEnv(VectorEnv):
             self._state, a, jnp.asarray(self._next_keys), jnp.asarray(pending), fusion.ONE, *ks
         )
         out = np.asarray(out)
-        n_obs, n_pack, n_parts = core.OBS_SIZE, len(_PACK), len(self._reward_names)
+        n_obs, n_pack, n_parts = core.OBS_SIZE, len(PACK), len(self._reward_names)
         same_step = self.autoreset_mode == AutoresetMode.SAME_STEP
         obs = out[:, :n_obs]
         final_obs = out[:, n_obs : 2 * n_obs] if same_step else None
@@ -295,7 +288,7 @@ class F1LapVectorEnv(VectorEnv):
         pack = out[:, at : at + n_pack].astype(np.float64)
         parts = out[:, at + n_pack : at + n_pack + n_parts].astype(np.float64)
         splits = out[:, at + n_pack + n_parts :]
-        vals = {k: pack[:, i] for i, k in enumerate(_PACK)}
+        vals = {k: pack[:, i] for i, k in enumerate(PACK)}
         rewards = vals["reward"].copy()
         terminated = vals["terminated"] > 0.5
         truncated = vals["truncated"] > 0.5
@@ -303,7 +296,7 @@ class F1LapVectorEnv(VectorEnv):
         done = terminated | truncated
         stepped = ~pending
         infos: dict[str, Any] = {"reason": reasons, "_reason": np.ones(self.num_envs, bool)}
-        for k in _PACK[4:]:
+        for k in PACK[4:]:
             infos[k] = vals[k].astype(np.int64) if k == "gear" else vals[k]
             infos[f"_{k}"] = stepped
         for j, k in enumerate(self._reward_names):
@@ -342,7 +335,7 @@ class F1LapVectorEnv(VectorEnv):
 
 def _batched_episode_info(splits, reasons, done, qss_lap_s) -> dict[str, np.ndarray]:
     """End-of-episode info of the sub-envs in ``done`` as Gymnasium's dict of masked arrays:
-    the single env's (:func:`f1_env.envs.gym_env._episode_info`) for each, from the split
+    the single env's (:func:`f1_env.envs.packed.episode_info`) for each, from the split
     times ``splits`` (N, laps x sectors), the reason codes and each sub-env's QSS lap time.
     The differences in numpy over all the ended sub-envs at once, then a list per sub-env (a
     batch of 8 192 random drivers ends ~120 episodes a step)."""

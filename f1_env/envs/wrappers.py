@@ -156,9 +156,9 @@ class ActionInterface(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
 def _as_action(action) -> np.ndarray:
     """The policy's action as float32 (3,), with the env's own checks and messages."""
-    from f1_env.envs.gym_env import _check_action
+    from f1_env.envs.options import check_action
 
-    return _check_action(action)
+    return check_action(action)
 
 
 def make_env(interface: str, action_repeat: int | None = None, **kwargs) -> gym.Env:
