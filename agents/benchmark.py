@@ -350,11 +350,18 @@ def _pct(x, n=None):
     return f"{x:+.2f} %" + (f" ({n} tracks)" if n is not None else "")
 
 
+def _tracks(n: int) -> str:
+    return f"{n} track" + ("" if n == 1 else "s")
+
+
 def markdown_row(res: dict) -> str:
     s, b = res["summary"], res.get("budget")
+    from f1_env.envs import interfaces
+
+    default = interfaces.get(res["interface"]).action_repeat
     env = res["env_id"] + (
-        f" (repeat {res['action_repeat']})"
-        if res["env_id"] != "F1Lap-v0" and res["action_repeat"] != 10
+        f", action_repeat={res['action_repeat']}"
+        if res["env_id"] != "F1Lap-v0" and res["action_repeat"] != default
         else ""
     )
     budget = "—"
@@ -366,7 +373,7 @@ def markdown_row(res: dict) -> str:
         f"| {res['driver']} | `{env}` | {100 * s['completion_rate']:.0f} % | "
         f"{s['tracks_completed']}/{s['tracks']} | "
         f"{_pct(s['mean_gap_to_qss_driver_pct'])}; {faster} | "
-        f"{_pct(s['mean_gap_to_optimal_pct'])} ({s['tracks_with_optimal_gap']} tracks) | "
+        f"{_pct(s['mean_gap_to_optimal_pct'])} ({_tracks(s['tracks_with_optimal_gap'])}) | "
         f"{'—' if lap is None else f'{lap:.3f} s'} | {budget} |"
     )
 
