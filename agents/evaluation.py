@@ -509,6 +509,9 @@ def evaluate_track(
 
 
 def run(args: EvalArgs) -> int:
+    from f1_env.util import jax_runtime
+
+    jax_runtime.run_inline()  # the laps step a jitted core.step from Python, as the env does
     t_start = time.perf_counter()
     for name in args.tracks:
         if not tracks.is_known(name):
