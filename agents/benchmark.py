@@ -437,11 +437,14 @@ def run(policies, names, out: Path) -> list[dict]:
     results = []
     full = tuple(names) == suite_tracks()
     with progress.bar(total=len(names) * (len(drivers) + 1), desc=SUITE, unit="track") as bar:
+        t0 = time.perf_counter()
         qss_res = run_driver(qss, names, bar)
+        qss_s = time.perf_counter() - t0
         for d in drivers:
             t0 = time.perf_counter()
             res = qss_res if d.name == "qss" else run_driver(d, names, bar)
-            rec = result(d, track_rows(res, qss_res, optimal), time.perf_counter() - t0, full)
+            took = qss_s if d.name == "qss" else time.perf_counter() - t0
+            rec = result(d, track_rows(res, qss_res, optimal), took, full)
             for suffix, text in ((".json", json.dumps(rec, indent=2) + "\n"),
                                  (".md", HEADER + markdown_row(rec) + "\n")):  # fmt: skip
                 with replacing(out / f"{d.name}{suffix}", suffix) as tmp:
