@@ -58,7 +58,7 @@ def test_a_driver_scores_as_a_plain_gymnasium_loop_on_its_env(tmp_path):
     from agents.drivers import pretrained_path
 
     assert benchmark.main(["--policy", "qss", "--policy", "ppo", "--tracks", "seed_sector",
-                           "--out", tmp_path]) == 0  # fmt: skip
+                           "--out", str(tmp_path)]) == 0  # fmt: skip
     res = json.loads((tmp_path / "ppo.json").read_text())
     qss = json.loads((tmp_path / "qss.json").read_text())
     row = res["tracks"][0]

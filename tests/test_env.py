@@ -701,12 +701,13 @@ def _start_method():
 @pytest.mark.skipif(_start_method() != "fork", reason="the default start method is not fork")
 def test_async_make_vec_with_fork_fails_at_once_with_the_fix(capfd):
     # The forked workers refuse at their env construction, each writing the fix in one line
-    # (no traceback); AsyncVectorEnv then finds their pipes closed.
+    # (no traceback); AsyncVectorEnv then finds their pipes closed (the first closed pipe may
+    # end the others before they write).
     with pytest.raises((EOFError, OSError)):
         gymnasium.make_vec("F1Lap-v0", num_envs=2, vectorization_mode="async")
     err = capfd.readouterr().err
     lines = [line for line in err.splitlines() if "forked after JAX started" in line]
-    assert len(lines) == 2, err[-3000:]
+    assert 1 <= len(lines) <= 2, err[-3000:]
     assert all("spawn" in line and "vector_entry_point" in line for line in lines)
     assert "Traceback" not in err, err[-3000:]
 

@@ -354,7 +354,7 @@ def test_training_improves_the_return_on_a_tiny_budget():
 def test_sharded_training_over_two_devices_runs(tmp_path):
     code = (
         "import jax, jax.numpy as jnp, numpy as np\n"
-        "from agents import ppo_jax\n"
+        "from agents.jaxrl import ppo as ppo_jax\n"
         "from f1_env.envs import core\n"
         "from f1_env.track import builtin as tracks\n"
         "assert jax.device_count() == 2\n"
