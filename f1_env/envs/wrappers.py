@@ -32,6 +32,7 @@ from gymnasium.envs.registration import EnvSpec
 
 from f1_env.envs import core, interfaces
 from f1_env.envs.gym_env import F1LapEnv
+from f1_env.envs.options import check_action
 
 ENTRY_POINT = "f1_env.envs.wrappers:make_env"
 
@@ -133,7 +134,7 @@ class ActionInterface(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def step(self, action):
         if self._obs is None:
             raise gym.error.ResetNeeded("call reset() before step()")
-        command = _as_action(action)  # the interface clips it
+        command = check_action(action)  # the env's checks and messages; the interface clips
         drive = self._map()
         total, parts = 0.0, {}
         for _ in range(self.action_repeat):
@@ -152,13 +153,6 @@ class ActionInterface(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def _reward_parts(self, info) -> list[str]:
         self._parts = [k for k in info if k.startswith("reward_")]
         return self._parts
-
-
-def _as_action(action) -> np.ndarray:
-    """The policy's action as float32 (3,), with the env's own checks and messages."""
-    from f1_env.envs.options import check_action
-
-    return check_action(action)
 
 
 def make_env(interface: str, action_repeat: int | None = None, **kwargs) -> gym.Env:
