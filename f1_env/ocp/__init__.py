@@ -61,7 +61,7 @@ where ``f`` is the environment's own time derivative :func:`f1_env.physics.dynam
   rule's, a car with one tyre on the line), and never more
   than 0.8 of the radius towards the centre of a bend (only a surveyed edge that folds over
   itself in a hairpin reaches that). A surveyed centreline's curvature (``Track.surveyed``) is
-  averaged over 10 m (:func:`.solve.mesh_curvature`): a survey's kinks are shorter than the
+  averaged over 10 m (:func:`.guess.mesh_curvature`): a survey's kinks are shorter than the
   mesh resolves and stall IPOPT.
 * **Start**: the environment's start (:func:`f1_env.envs.core.reset`): ``s = 0`` on the centreline,
   straight, free-rolling wheels, at the track's start speed (open tracks) or the QSS reference
@@ -95,9 +95,18 @@ acceleration ``(a_t, a_n)`` along and normal to the path, within one friction ci
 
 Results are cached on disk (:func:`cache_dir`), keyed by a hash of the track arrays, the
 parameters, the model and the mesh options.
+Verdict (:func:`.rounds.settle`): the lap handed back is the last solved gear schedule's,
+unless an earlier round lapped faster (then the fastest round, with its own consistency);
+it is ``converged`` only if IPOPT converged and the lap is no slower than the QSS reference
+of the same car on the centreline (a feasible lap of the same problem, with the default
+start; ``/ (1 - grip_margin)`` for the grip the OCP leaves unused). A slower lap is a local
+optimum: ``converged`` is False and ``status`` says ``Slower_Than_QSS_Reference`` and why.
+
 The package, by concern: :mod:`.model` (the equations and constants), :mod:`.nlp` (the
 collocation NLP and its JAX kernels), :mod:`.ipopt` (CasADi glue), :mod:`.gears` (the gear
-schedule), :mod:`.solve` (:func:`min_time_lap`), :mod:`.result` (:class:`OptimalLap`),
+schedule), :mod:`.inputs` (the checks of the arguments), :mod:`.guess` (the mesh's curvature,
+the bounds and the warm start), :mod:`.rounds` (the gear rounds and the verdict),
+:mod:`.solve` (:func:`min_time_lap`), :mod:`.result` (:class:`OptimalLap`),
 :mod:`.tracking` (:func:`resimulate`) and :mod:`.cache`. Imports physics, track and reference.
 """
 

@@ -6,13 +6,16 @@ import dataclasses
 
 import numpy as np
 
+from f1_env.ocp.model import NUM_STAGES
+
 
 @dataclasses.dataclass(frozen=True)
 class OptimalLap:
     """A minimum-time lap. Arrays are on the mesh nodes ``s_m`` (N + 1,), SI units.
 
-    ``lap_time_s`` is ``None`` unless IPOPT converged (``converged``); ``status`` is IPOPT's
-    return status. Controls are piecewise constant per interval: element k applies on
+    ``lap_time_s`` is ``None`` unless the solve converged (``converged``: IPOPT converged and
+    the lap is no slower than the QSS reference, :func:`f1_env.ocp.rounds.settle`); ``status``
+    is IPOPT's return status, or says why a lap was not accepted. Controls are piecewise constant per interval: element k applies on
     ``[s_m[k], s_m[k+1])`` (the last element repeats the last interval's). ``gear`` is 1-based
     (the schedule the OCP held); the point-mass model has no steer, pedal, wheel or gear states
     (zeros). ``options`` holds the solve's options and ``gear_schedule_consistent``.
@@ -79,3 +82,88 @@ class OptimalLap:
             for f in dataclasses.fields(self)
             if f.name not in self._ARRAYS
         }
+
+
+def optimal_lap(
+    track,
+    model,
+    layout,
+    z,
+    prob,
+    s_nodes,
+    gear0,
+    schedule,
+    converged,
+    status,
+    qss_lap,
+    iters,
+    solve_time,
+    options,
+) -> OptimalLap:
+    """The :class:`OptimalLap` of the solution ``z`` (physical) of ``prob``: the nodes' states,
+    the controls per interval, the clock; ``lap_time_s`` only when ``converged``."""
+    x0 = z[: layout.ny]
+    u, ys = layout.stage_states(z)
+    nodes = np.concatenate([x0[None], ys[:, -1]], axis=0)
+    dt = prob.interval_times(z / _scale_vector(prob, layout))
+    t_nodes = np.concatenate([[0.0], np.cumsum(dt)])
+    last = lambda a: np.concatenate([a, a[-1:]])
+    zeros = np.zeros_like(s_nodes)
+    if model == "axle":
+        vx, vy = nodes[:, 2], nodes[:, 3]
+        gear_nodes = np.concatenate([[gear0], schedule[0][:, -1]]) + 1
+        fields = dict(
+            vx_mps=vx,
+            vy_mps=vy,
+            speed_mps=np.hypot(vx, vy),
+            yaw_rate_radps=nodes[:, 4],
+            omega_rear_radps=nodes[:, 5],
+            steer_rad=nodes[:, 7],
+            steer_rate_radps=last(u[:, 0]),
+            throttle=nodes[:, 8],
+            brake=nodes[:, 9],
+            gear=gear_nodes.astype(np.int64),
+            mguk_deploy=last(u[:, 3]) if u.shape[1] > 3 else zeros,
+        )
+    else:
+        v = nodes[:, 2]
+        fields = dict(
+            vx_mps=v,
+            vy_mps=zeros,
+            speed_mps=v,
+            yaw_rate_radps=zeros,
+            omega_rear_radps=zeros,
+            steer_rad=zeros,
+            steer_rate_radps=zeros,
+            throttle=zeros,
+            brake=zeros,
+            gear=np.zeros(s_nodes.size, np.int64),
+            mguk_deploy=zeros,
+        )
+    lap = float(t_nodes[-1]) if converged and np.all(np.isfinite(t_nodes)) else None
+    if prob.ni:
+        options = dict(options, mguk_energy_j=prob.energy(z / _scale_vector(prob, layout)) * 1e6)
+    return OptimalLap(
+        track_name=track.name,
+        model=model,
+        converged=lap is not None,
+        status=status,
+        lap_time_s=lap,
+        qss_lap_time_s=qss_lap,
+        iterations=iters,
+        solve_time_s=solve_time,
+        num_intervals=layout.n_int,
+        s_m=s_nodes,
+        time_s=t_nodes,
+        n_m=nodes[:, 0],
+        heading_error_rad=nodes[:, 1],
+        options=dict(options),
+        **fields,
+    )
+
+
+def _scale_vector(prob, layout):
+    ys, us = prob.ys, prob.us
+    return np.concatenate(
+        [ys, np.tile(np.concatenate([us, np.tile(ys, NUM_STAGES)]), layout.n_int)]
+    )

@@ -1,5 +1,6 @@
-"""Setting up and solving the minimum-time lap: inputs, bounds, the QSS warm start, the
-gear-schedule iterations, and the result."""
+"""Setting up and solving the minimum-time lap: :func:`min_time_lap`, its options, the
+NLP of one mesh (:func:`_solve`; the bounds and the warm start in :mod:`.guess`, the gear
+rounds and the verdict on them in :mod:`.rounds`), and the result."""
 
 from __future__ import annotations
 
@@ -13,303 +14,47 @@ import jax.numpy as jnp
 import numpy as np
 
 from f1_env.ocp.cache import cache_dir, cache_key, cache_load, cache_store
-from f1_env.ocp.gears import (
-    SHIFT_TOLERANCE_M,
-    gear_schedule,
-    same_shifts,
-    within_shift_speeds,
+from f1_env.ocp.guess import (
+    CENTRE_MARGIN,  # noqa: F401 - part of this module's interface
+    MESH_CURVATURE_WINDOW_M,
+    bounds_and_guess,
+    guess_from,
+    mesh_curvature,
+    pack,
+    stage_interp,
 )
-from f1_env.ocp.ipopt import solve_nlp
+from f1_env.ocp.inputs import (
+    DEFAULT_MAX_SLIP_RATIO,
+    EDGE_MARGIN_MIN_M,  # noqa: F401
+    TRACK_LIMITS_MARGIN_M,  # noqa: F401
+    WHOLE_CAR_MARGIN_M,
+    check_inputs,
+)
 from f1_env.ocp.model import (
     DEFAULT_DS_M,
     DEPLOY_REG_WEIGHT,
     GRIP_MARGIN,
-    MODELS,
     NUM_STAGES,
-    PEDAL_RATE_MAX_1PS,
     RADAU_C,
     REG_WEIGHT,
     has_mguk,
 )
-from f1_env.ocp.nlp import BICYCLE_SCALE, Layout, Problem
-from f1_env.ocp.result import OptimalLap
+from f1_env.ocp.nlp import Layout
+from f1_env.ocp.result import OptimalLap, optimal_lap
+from f1_env.ocp.rounds import STALL_ITERATIONS, Setup, gear_rounds, settle  # noqa: F401
 from f1_env.physics import dynamics
 from f1_env.physics.params import VehicleParams
 from f1_env.reference import qss
 from f1_env.track import conditions
 from f1_env.track.data import TrackData
 from f1_env.track.geometry import Track
-from f1_env.util import progress
 
-
-def _check_inputs(track, params, model, ds_m, edge_margin_m, start_speed_mps):
-    if not isinstance(track, Track):
-        raise TypeError(f"track must be a f1_env.track.Track, got {type(track).__name__}")
-    if not isinstance(params, VehicleParams):
-        raise TypeError(f"params must be a VehicleParams, got {type(params).__name__}")
-    if model not in MODELS:
-        raise ValueError(f"model = {model!r}: must be one of {MODELS}")
-    arrays = ("powertrain.engine_rpm", "powertrain.engine_torque_nm", "powertrain.gear_ratios")
-    for name, value in params.flat().items():
-        if np.ndim(value) != (1 if name in arrays else 0):
-            raise ValueError(
-                f"params.{name} has shape {np.shape(value)}: min_time_lap takes one "
-                "parameter set, not a batch"
-            )
-    for group in ("chassis", "aero", "tyre", "powertrain", "brakes", "steering"):
-        dataclasses.replace(getattr(params, group))  # re-runs the physical-range checks
-    if not (isinstance(ds_m, (int, float)) and math.isfinite(ds_m) and 0.2 <= ds_m <= 100.0):
-        raise ValueError(f"ds_m = {ds_m!r}: mesh spacing must be in [0.2, 100] m")
-    if not (
-        isinstance(edge_margin_m, (int, float))
-        and math.isfinite(edge_margin_m)
-        and edge_margin_m >= EDGE_MARGIN_MIN_M
-    ):
-        raise ValueError(
-            f"edge_margin_m = {edge_margin_m!r}: must be >= {EDGE_MARGIN_MIN_M} m (a car "
-            "whose centre is further past an edge has left the track)"
-        )
-    usable = (
-        np.asarray(track.half_width_left_m)
-        + np.asarray(track.half_width_right_m)
-        - 2.0 * edge_margin_m
-    )
-    if np.min(usable) <= 0.0:
-        i = int(np.argmin(usable))
-        raise ValueError(
-            f"track {track.name!r} is too narrow for the car at s = {track.s_m[i]:.1f} m: "
-            f"{track.half_width_left_m[i] + track.half_width_right_m[i]:.2f} m wide, the car "
-            f"needs more than 2 x edge_margin_m = {2 * edge_margin_m:.2f} m"
-        )
-    if (
-        np.asarray(track.half_width_left_m)[0] < edge_margin_m
-        or np.asarray(track.half_width_right_m)[0] < edge_margin_m
-    ):
-        raise ValueError(
-            f"track {track.name!r}: the start on the centreline is closer than "
-            f"edge_margin_m = {edge_margin_m} m to an edge"
-        )
-    if start_speed_mps is not None and not (
-        isinstance(start_speed_mps, (int, float))
-        and math.isfinite(start_speed_mps)
-        and 1.0 <= start_speed_mps <= 120.0
-    ):
-        raise ValueError(
-            f"start_speed_mps = {start_speed_mps!r}: must be in [1, 120] m/s "
-            "(the OCP needs a rolling start)"
-        )
-
-
-def _bounds_and_guess(
-    model, track, mesh_kappa, params, s_nodes, h, profile, v0, gear0, edge_margin_m
-):
-    """Scales, bounds and the QSS warm start, all in physical units."""
-    n_nodes = s_nodes.size
-    st = params.steering
-    left = np.interp(s_nodes, track.s_m, track.half_width_left_m) - edge_margin_m
-    right = np.interp(s_nodes, track.s_m, track.half_width_right_m) - edge_margin_m
-    # Never past CENTRE_MARGIN of the way to the centre of curvature, on the inside of a bend:
-    # there 1 - n kappa, which divides the progress rate, reaches zero. Only a surveyed edge
-    # that folds over itself in a tight hairpin (a wider half width than the radius) is cut.
-    k_in = _interval_max(track, mesh_kappa, s_nodes)
-    left = np.minimum(left, CENTRE_MARGIN / np.maximum(k_in[0], 1e-9))
-    right = np.minimum(right, CENTRE_MARGIN / np.maximum(k_in[1], 1e-9))
-    s_prof = np.asarray(profile.s_m)
-    v_ref = np.interp(s_nodes, s_prof, np.asarray(profile.speed_mps))
-    a_ref = np.interp(s_nodes, s_prof, np.asarray(profile.accel_mps2))
-    kappa = np.interp(s_nodes, track.s_m, mesh_kappa)
-    v_ref[0] = v0
-    if model == "axle":
-        pt = params.powertrain
-        rw = float(pt.wheel_radius_m)
-        wheelbase = float(params.chassis.cog_to_front_m + params.chassis.cog_to_rear_m)
-        max_steer, max_rate = float(st.max_angle_rad), float(st.max_rate_radps)
-        y_scale = np.array(BICYCLE_SCALE)
-        u_scale = np.array([1.0, 10.0, 10.0])
-        # Loose bounds that keep s_dot well away from zero (heading error, lateral speed).
-        y_lo = np.array([np.nan, -1.0, 1.0, -8.0, -3.0, 0.0, -60.0, -max_steer, 0.0, 0.0])
-        y_hi = np.array([np.nan, 1.0, 150.0, 8.0, 3.0, 1000.0, 60.0, max_steer, 1.0, 1.0])
-        u_lo = np.array([-max_rate, -PEDAL_RATE_MAX_1PS, -PEDAL_RATE_MAX_1PS])
-        u_hi = -u_lo
-        steer = np.clip(wheelbase * kappa, -max_steer, max_steer)
-        slip = np.where(a_ref > 0, 0.03, -0.03)
-        a_max = np.maximum(np.max(np.abs(a_ref)), 1.0)
-        throttle = np.where(a_ref > -1.0, np.clip(0.3 + a_ref / 5.0, 0.0, 1.0), 0.0)
-        brake = np.clip(-a_ref / a_max, 0.0, 1.0)
-        guess_y = np.stack(
-            [
-                np.zeros(n_nodes),
-                np.zeros(n_nodes),
-                v_ref,
-                np.zeros(n_nodes),
-                v_ref * kappa,
-                v_ref * (1.0 + slip) / rw,
-                a_ref,
-                steer,
-                throttle,
-                brake,
-            ],
-            axis=1,
-        )
-        guess_y[0, :8] = [0.0, 0.0, v0, 0.0, 0.0, v0 / rw, 0.0, 0.0]
-        dt = h / np.maximum(0.5 * (v_ref[1:] + v_ref[:-1]), 1.0)
-        guess_u = (
-            np.stack([np.diff(steer), np.diff(throttle), np.diff(brake)], axis=1) / dt[:, None]
-        )
-        guess_u = np.clip(guess_u, u_lo, u_hi)
-        if has_mguk(params):  # deploy with the throttle to start with
-            u_scale = np.append(u_scale, 1.0)
-            u_lo, u_hi = np.append(u_lo, 0.0), np.append(u_hi, 1.0)
-            guess_u = np.concatenate([guess_u, throttle[:-1, None]], axis=1)
-        x0 = guess_y[0].copy()
-        x0_lo, x0_hi = x0.copy(), x0.copy()
-        x0_lo[8:], x0_hi[8:] = 0.0, 1.0  # the pedals at the start are free
-    else:
-        y_scale = np.array([5.0, 0.2, 50.0])
-        u_scale = np.array([20.0, 20.0])
-        y_lo = np.array([np.nan, -0.5 * np.pi, 1.0])
-        y_hi = np.array([np.nan, 0.5 * np.pi, 150.0])
-        u_lo = np.array([-100.0, -100.0])
-        u_hi = np.array([100.0, 100.0])
-        guess_y = np.stack([np.zeros(n_nodes), np.zeros(n_nodes), v_ref], axis=1)
-        drag = np.asarray(dynamics.drag_n(jnp.asarray(v_ref), params)) / float(
-            params.chassis.mass_kg
-        )
-        guess_u = np.stack([(a_ref + drag)[:-1], (v_ref * v_ref * kappa)[:-1]], axis=1)
-        x0 = np.array([0.0, 0.0, v0])
-        x0_lo, x0_hi = x0, x0
-    ny = y_scale.size
-    lo_nodes = np.tile(y_lo, (n_nodes, 1))
-    hi_nodes = np.tile(y_hi, (n_nodes, 1))
-    lo_nodes[:, 0], hi_nodes[:, 0] = -right, left
-    return dict(
-        y_scale=y_scale,
-        u_scale=u_scale,
-        lo_nodes=lo_nodes,
-        hi_nodes=hi_nodes,
-        u_lo=u_lo,
-        u_hi=u_hi,
-        guess_y=guess_y,
-        guess_u=guess_u,
-        x0=x0,
-        ny=ny,
-        x0_lo=x0_lo,
-        x0_hi=x0_hi,
-    )
-
-
-CENTRE_MARGIN = 0.8  # the line keeps within this share of the radius on the inside
-# A car has left the track when no part of it touches the track, whose edges are the white
-# lines (FIA International Sporting Code, Appendix L, chapter IV, art. 2 b). A 2022 car is
-# 2.0 m wide over its wheels and its rear tyres 0.405 m wide: with the inner edge of an
-# outer rear tyre on the line, its centre is 1.0 - 0.405 = 0.6 m past it.
-TRACK_LIMITS_MARGIN_M = -0.6
-WHOLE_CAR_MARGIN_M = 1.0  # half the car's width: the whole car on the road (the default)
-EDGE_MARGIN_MIN_M = -1.0  # past this, no part of a 2 m car is left on the track
-# An axle-model solve stops after this many iterations without progress to a feasible point
-# (ipopt.Stall), and the next gear schedule is made from where it stopped.
-STALL_ITERATIONS = 50
 CONTINUATION_INTERVALS = 400  # meshes finer than this start from one twice as coarse
-FROM_COARSE_IPOPT = {"mu_init": 1e-3, "bound_push": 1e-5, "bound_frac": 1e-5}
 COARSE_GEAR_ITERATIONS = 2  # gear schedules on a coarse mesh (a start for the finer one)
-MESH_CURVATURE_WINDOW_M = 10.0  # the OCP's curvature is averaged over this length
-# The axle model's bound on the rear wheel's slip ratio: twice the tyre's peak (0.10 for both
-# cars), where the longitudinal force has fallen to 0.90 of its peak. An optimal lap does
-# not run there; an iterate that does is spinning the wheels (docs/quali_car.md, Sochi).
-DEFAULT_MAX_SLIP_RATIO = 0.2
 # min_time_lap's starts after the first: every variable of the guess moved by this share of
 # itself (normal, a fixed seed per start), far below the mesh's resolution (a millimetre of
 # a 10 m offset, 0.03 km/h of 300 km/h) and enough to take IPOPT down another path.
 START_JITTER = 1e-4
-
-
-def mesh_curvature(track, window_m=MESH_CURVATURE_WINDOW_M):
-    """The centreline curvature the OCP sees: a surveyed track's (``Track.surveyed``, read from
-    a CSV) averaged over ``window_m`` centred on each grid point (periodic on a circuit, the
-    end values held on an open track), the same on every mesh; an exact track's as it is. The
-    moving average keeps the heading change over every window; features shorter than the
-    default 5 m mesh's two intervals, such as a kink in a surveyed centreline, are below what
-    the collocation resolves and otherwise stall IPOPT (Sakhir's survey: a radius of 7 m over
-    15 m in a 20 m hairpin)."""
-    k = np.asarray(track.curvature_1pm, np.float64)
-    if not getattr(track, "surveyed", False):
-        return k  # exact geometry: nothing below the mesh to drop
-    half = int(round(0.5 * window_m / track.ds_m))
-    if half < 1:
-        return k
-    if track.closed:
-        body = k[:-1]
-        padded = np.concatenate([body[-half:], body, body[:half]])
-    else:
-        padded = np.concatenate([np.full(half, k[0]), k, np.full(half, k[-1])])
-    csum = np.concatenate([[0.0], np.cumsum(padded)])
-    width = 2 * half + 1
-    avg = (csum[width:] - csum[:-width]) / width
-    if track.closed:
-        return np.append(avg, avg[0])
-    return avg
-
-
-def _interval_max(track, kappa, s_nodes):
-    """Largest left (positive) and right (negative) curvature within a mesh interval of each
-    node, (2, n_nodes) [1/m], both >= 0."""
-    k = np.asarray(kappa)
-    h = s_nodes[1] - s_nodes[0] if s_nodes.size > 1 else track.length_m
-    half = max(int(np.ceil(h / track.ds_m)), 1)
-    idx = np.clip(np.round(s_nodes / track.ds_m).astype(int), 0, k.size - 1)
-    lo = np.clip(idx - half, 0, k.size - 1)
-    hi = np.clip(idx + half, 0, k.size - 1)
-    cum_max = [np.maximum(k, 0.0), np.maximum(-k, 0.0)]
-    return np.stack([[c[a : b + 1].max() for a, b in zip(lo, hi)] for c in cum_max])
-
-
-def _guess_from(coarse: OptimalLap, b, s_nodes, h, params):
-    """Replace the QSS warm start in ``b`` by the coarse mesh's lap, interpolated in s (its
-    states at the nodes, its controls per interval)."""
-    at = lambda a: np.interp(s_nodes, coarse.s_m, np.asarray(a, float))
-    vx = at(coarse.vx_mps)
-    dt = h / np.maximum(0.5 * (vx[1:] + vx[:-1]), 1.0)
-    accel = np.append(np.diff(vx) / dt, 0.0)  # the lagged a_x: the coarse lap's dv/dt
-    y = np.stack(
-        [
-            at(coarse.n_m),
-            at(coarse.heading_error_rad),
-            vx,
-            at(coarse.vy_mps),
-            at(coarse.yaw_rate_radps),
-            at(coarse.omega_rear_radps),
-            accel,
-            at(coarse.steer_rad),
-            at(coarse.throttle),
-            at(coarse.brake),
-        ],
-        axis=1,
-    )
-    y = np.clip(
-        y, np.nan_to_num(b["lo_nodes"], nan=-np.inf), np.nan_to_num(b["hi_nodes"], nan=np.inf)
-    )
-    y[0] = b["guess_y"][0]
-    y[0, 7:] = np.clip(y[1, 7:], b["lo_nodes"][0, 7:], b["hi_nodes"][0, 7:])
-    u = np.diff(y[:, 7:], axis=0) / dt[:, None]
-    if b["u_lo"].size > 3:
-        u = np.concatenate([u, at(coarse.mguk_deploy)[:-1, None]], axis=1)
-    b["guess_y"] = y
-    b["guess_u"] = np.clip(u, b["u_lo"], b["u_hi"])
-
-
-def _stage_interp(nodes_arr, s_nodes, s_stage):
-    return np.stack(
-        [np.interp(s_stage, s_nodes, nodes_arr[:, i]) for i in range(nodes_arr.shape[1])], axis=-1
-    )
-
-
-def _pack(layout, x0, u, ys):
-    """Physical (x0, u (n_int, nu), ys (n_int, 2, ny)) -> z (unscaled)."""
-    z = np.empty(layout.nz)
-    z[: layout.ny] = x0
-    w = np.concatenate([u, ys.reshape(layout.n_int, -1)], axis=1)
-    z[layout.w_index()] = w
-    return z
 
 
 def min_time_lap(
@@ -393,7 +138,7 @@ def min_time_lap(
             # finer mesh resolves little more of the track (the 2022 car at Spielberg and
             # Budapest: 10 m laps 0.02 % and 0.11 % off the 5 m mesh's).
             ds_m = max(ds_m, MESH_CURVATURE_WINDOW_M)
-    _check_inputs(track, params, model, ds_m, edge_margin_m, start_speed_mps)
+    check_inputs(track, params, model, ds_m, edge_margin_m, start_speed_mps)
     if not (isinstance(grip_margin, (int, float)) and 0.0 < grip_margin < 0.5):
         raise ValueError(f"grip_margin = {grip_margin!r}: must be in (0, 0.5)")
     if isinstance(starts, bool) or not isinstance(starts, int) or starts < 1:
@@ -517,16 +262,55 @@ def _slip_bound(max_slip_ratio, model):
 def _solve(
     track, params, options, max_cpu_time_s, verbose, extra_ipopt, coarse=None, jitter_seed=None
 ):
-    model, ds_m = options["model"], options["ds_m"]
+    """One mesh's lap: the NLP set up (:func:`_setup`), its gear rounds, and the verdict."""
     p64 = params.astype(jnp.float64)
+    profile = qss.speed_profile(track, p64, model=options["model"], dtype=jnp.float64)
+    qss_lap = float(profile.lap_time_s)
+    su = _setup(track, p64, profile, options, max_cpu_time_s, verbose, extra_ipopt, coarse,
+                jitter_seed)  # fmt: skip
+    result = gear_rounds(su)
+    # The QSS reference drives the same car along the centreline from the same start: a lap
+    # of the OCP's own problem when the start is the default and the tyres have the grip the
+    # QSS car has, less grip_margin (a lap scales at most as 1 / (1 - grip_margin) with it).
+    bound = qss_lap / (1.0 - options["grip_margin"])
+    chosen, converged, consistent, status = settle(
+        result, bound if options["start_speed_mps"] is None else None
+    )
+    return optimal_lap(
+        track,
+        options["model"],
+        su.layout,
+        chosen.z,
+        chosen.prob,
+        su.s_nodes,
+        su.gear0,
+        chosen.schedule,
+        converged,
+        status,
+        qss_lap,
+        result.iterations,
+        result.solve_time_s,
+        dict(
+            options,
+            gear_schedule_consistent=consistent,
+            gear_shift_speed_grazed=bool(result.grazed and converged and chosen is result.best),
+            # the lap of each gear schedule's solve, converged or not [s]
+            gear_round_laps_s=[round(float(t[-1]), 6) for t, _ in result.traces],
+        ),
+    )
+
+
+def _setup(track, p64, profile, options, max_cpu_time_s, verbose, extra_ipopt, coarse,
+           jitter_seed) -> Setup:  # fmt: skip
+    """The NLP of ``track``'s mesh for the gear rounds: bounds, scales, the warm start (the
+    QSS reference's lap ``profile``, or the ``coarse`` mesh's lap), IPOPT's options."""
+    model, ds_m = options["model"], options["ds_m"]
     length = float(track.length_m)
     n_int = int(math.ceil(length / ds_m - 1e-9))
     mesh_kappa = mesh_curvature(track)
     td = dataclasses.replace(
         TrackData.from_track(track, jnp.float64), curvature_1pm=jnp.asarray(mesh_kappa)
     )
-    profile = qss.speed_profile(track, p64, model=model, dtype=jnp.float64)
-    qss_lap = float(profile.lap_time_s)
     s_nodes = np.linspace(0.0, length, n_int + 1)
     h = length / n_int
     if options["start_speed_mps"] is not None:
@@ -534,11 +318,11 @@ def _solve(
     else:
         v0 = float(profile.speed_mps[0]) if track.closed else float(track.start_speed_mps)
     gear0 = int(dynamics.initial_state(v0, p64, dtype=jnp.float64).gear)
-    b = _bounds_and_guess(
+    b = bounds_and_guess(
         model, track, mesh_kappa, p64, s_nodes, h, profile, v0, gear0, options["edge_margin_m"]
     )
     if coarse is not None:
-        _guess_from(coarse, b, s_nodes, h, p64)
+        guess_from(coarse, b, s_nodes, h, p64)
     ny = b["ny"]
     nu = b["u_scale"].size
     # point mass: friction circle, engine force; axle: the friction ellipse per axle, the revs
@@ -549,7 +333,7 @@ def _solve(
 
     def to_stage(arr_nodes):
         return np.stack(
-            [_stage_interp(arr_nodes, s_nodes, s_stage[:, j]) for j in range(NUM_STAGES)], axis=1
+            [stage_interp(arr_nodes, s_nodes, s_stage[:, j]) for j in range(NUM_STAGES)], axis=1
         )
 
     scale = np.concatenate(
@@ -558,10 +342,10 @@ def _solve(
             np.tile(np.concatenate([b["u_scale"], np.tile(b["y_scale"], NUM_STAGES)]), n_int),
         ]
     )
-    lo = _pack(layout, b["x0"], np.tile(b["u_lo"], (n_int, 1)), to_stage(b["lo_nodes"]))
-    hi = _pack(layout, b["x0"], np.tile(b["u_hi"], (n_int, 1)), to_stage(b["hi_nodes"]))
+    lo = pack(layout, b["x0"], np.tile(b["u_lo"], (n_int, 1)), to_stage(b["lo_nodes"]))
+    hi = pack(layout, b["x0"], np.tile(b["u_hi"], (n_int, 1)), to_stage(b["hi_nodes"]))
     lo[:ny], hi[:ny] = b["x0_lo"], b["x0_hi"]
-    z = _pack(layout, b["x0"], b["guess_u"], to_stage(b["guess_y"]))
+    z = pack(layout, b["x0"], b["guess_u"], to_stage(b["guess_y"]))
     if jitter_seed is not None:  # another start of the same guess (min_time_lap's starts)
         rng = np.random.default_rng(jitter_seed)
         z = z * (1.0 + START_JITTER * rng.standard_normal(z.shape))
@@ -573,6 +357,27 @@ def _solve(
         per[NUM_STAGES * ny :] = True
         mask = np.tile(per, n_int)
         lbg[mask] = -np.inf
+    t_nodes, speed_nodes = _first_profile(track, p64, profile, model, coarse, s_nodes)
+    speed_nodes[0] = b["x0"][2]
+    max_rate = float(p64.steering.max_rate_radps) if model == "axle" else 1.0
+    deploy = model == "axle" and has_mguk(p64)
+    reg = _regulariser(model, max_rate, deploy)
+    if deploy:  # the MGU-K's energy per lap [MJ]: the last constraint
+        lbg = np.append(lbg, -np.inf)
+        ubg = np.append(ubg, float(p64.powertrain.mguk_energy_per_lap_j) * 1e-6)
+    return Setup(
+        model=model, track_name=track.name, layout=layout, b=b, td=td, p64=p64,
+        s_nodes=s_nodes, s_stage=s_stage, h=h, gear0=gear0, reg=reg,
+        grip_margin=options["grip_margin"], deploy=deploy, slip_max=slip_max, scale=scale,
+        lo=lo, hi=hi, lbg=lbg, ubg=ubg, z=z, t_nodes=t_nodes, speed_nodes=speed_nodes,
+        ipopt=_ipopt_options(options, max_cpu_time_s, verbose, extra_ipopt),
+        extra_ipopt=extra_ipopt, from_coarse=coarse is not None,
+        rounds=max(options["gear_iterations"], 1) if model == "axle" else 1,
+    )  # fmt: skip
+
+
+def _first_profile(track, p64, profile, model, coarse, s_nodes):
+    """``(t_nodes, speed_nodes)`` of the lap the first gear schedule is made from."""
     # The first gear schedule comes from the point-mass QSS profile: faster in the corners than
     # the axle model's, so its gears do not hold the OCP under the rev limit where it can go
     # faster than the QSS reference (a schedule from a slower lap would, one round at a time).
@@ -585,7 +390,10 @@ def _solve(
         first = coarse
     t_nodes = np.interp(s_nodes, np.asarray(first.s_m), np.asarray(first.time_s))
     speed_nodes = np.interp(s_nodes, np.asarray(first.s_m), np.asarray(first.speed_mps))
-    speed_nodes[0] = b["x0"][2]
+    return t_nodes, speed_nodes
+
+
+def _ipopt_options(options, max_cpu_time_s, verbose, extra_ipopt) -> dict:
     ipopt = {
         "max_iter": options["max_iter"],
         "tol": options["tol"],
@@ -599,159 +407,7 @@ def _solve(
         "nlp_scaling_method": "none",
     }
     ipopt.update(extra_ipopt)
-    max_rate = float(p64.steering.max_rate_radps) if model == "axle" else 1.0
-    deploy = model == "axle" and has_mguk(p64)
-    reg = _regulariser(model, max_rate, deploy)
-    if deploy:  # the MGU-K's energy per lap [MJ]: the last constraint
-        lbg = np.append(lbg, -np.inf)
-        ubg = np.append(ubg, float(p64.powertrain.mguk_energy_per_lap_j) * 1e-6)
-
-    total_time, total_iter, lam, lam_x = 0.0, 0, None, None
-    # Each gear schedule after the first starts from the last solution and its multipliers,
-    # which are close: IPOPT's warm start, with the barrier started small.
-    warm = {
-        "warm_start_init_point": "yes",
-        "warm_start_bound_push": 1e-6,
-        "warm_start_slack_bound_push": 1e-6,
-        "warm_start_mult_bound_push": 1e-6,
-        "mu_init": 1e-4,
-    }
-    # A lap solved on the coarser mesh is a close guess: the barrier starts small so that it
-    # is not pushed away from the bounds it touches (there are no multipliers to carry over).
-    from_coarse = {**ipopt, **FROM_COARSE_IPOPT, **extra_ipopt}
-    schedule, best, stalled = None, None, False
-    status, consistent, grazed = "not_started", model != "axle", False
-    rounds = max(options["gear_iterations"], 1) if model == "axle" else 1
-    # Hessian evaluations count IPOPT iterations for the progress bar.
-    with progress.bar(desc=f"optimal lap {track.name}, IPOPT", unit="it") as pbar:
-        # A shift lies between collocation points (Radau: 1/3 and 1 of an interval), so its
-        # point can move by an interval either way from round to round: two intervals apart
-        # (Sakhir, 10 m: a shift cycling 16.7 m between two schedules, the lap by 3 ms).
-        tolerance = max(SHIFT_TOLERANCE_M, 2.0 * h)
-        used, traces = [], []  # the schedules solved with; the laps they gave
-        for k in range(rounds + 1):
-            new_schedule = (
-                gear_schedule(s_nodes, t_nodes, speed_nodes, gear0, p64)
-                if model == "axle"
-                else (np.zeros((n_int, NUM_STAGES), np.int32), np.zeros(n_int))
-            )
-            if schedule is not None and same_shifts(
-                new_schedule[0], schedule[0], s_stage, tolerance
-            ):
-                consistent = True  # the solution implies the schedule it was solved with
-                break
-            if k == rounds:
-                # The rounds are spent. A lap that grazes a shift speed can move the shift by
-                # more than the tolerance, or make it in one round and not the next, for a
-                # change of its speed the mesh does not resolve (the 2022 car at Suzuka and
-                # Sakhir: a short burst into 8th; the upshift to 8th near top speed, moving
-                # 40 m; a downshift at an apex at its shift speed, 60 m). Within 1 % of the
-                # lap's speeds (SHIFT_SPEED_TOLERANCE), the schedule is still its own.
-                if schedule is not None and model == "axle":
-                    grazed = within_shift_speeds(
-                        schedule[0], s_nodes, t_nodes, speed_nodes, gear0, p64, s_stage, tolerance
-                    )
-                    consistent = grazed
-                break
-            if len(traces) >= 2 and same_shifts(new_schedule[0], used[-2][0], s_stage, tolerance):
-                # The iteration cycles between two schedules, each lap implying the other's
-                # (a shift a little beyond the tolerance either way): solve with the schedule
-                # of the mean of the two laps, between them.
-                (t_a, v_a), (t_b, v_b) = traces[-2], traces[-1]
-                new_schedule = gear_schedule(
-                    s_nodes, 0.5 * (t_a + t_b), 0.5 * (v_a + v_b), gear0, p64
-                )
-            schedule = new_schedule
-            used.append(schedule)
-            prob = Problem(
-                model,
-                layout,
-                b["y_scale"],
-                b["u_scale"],
-                p64,
-                td,
-                s_nodes,
-                h,
-                schedule,
-                reg,
-                options["grip_margin"],
-                energy_limit=deploy,
-                max_slip_ratio=slip_max,
-            )
-            pbar.set_postfix_str(f"gear schedule {k + 1}/{rounds}")
-            z_s, lam_next, stats, elapsed, lam_x_next = solve_nlp(
-                prob,
-                z / scale,
-                lo / scale,
-                hi / scale,
-                lbg,
-                ubg,
-                (from_coarse if coarse is not None and k == 0 else ipopt)
-                if lam_x is None
-                else {**ipopt, **warm, **extra_ipopt},
-                lam,
-                on_iteration=lambda: pbar.update(1),
-                lam_x0=lam_x,
-                stall_iterations=STALL_ITERATIONS if model == "axle" and not stalled else None,
-            )
-            total_time += elapsed
-            total_iter += int(stats.get("iter_count", 0))
-            status = str(stats.get("return_status", "unknown"))
-            if status == "User_Requested_Stop":  # by the stall test of solve_nlp
-                status = f"Stalled ({STALL_ITERATIONS} iterations without progress)"
-                stalled = True  # once: the next schedules' solves run to the end
-            converged = bool(stats.get("success", False)) and status in (
-                "Solve_Succeeded",
-                "Solved_To_Acceptable_Level",
-            )
-            # warm-start the next schedule from a solution, cold after a failed solve
-            lam, lam_x = (lam_next, lam_x_next) if converged else (None, None)
-            if not converged:
-                # A schedule made from a slower lap can hold a gear into the rev limiter, whose
-                # kink stalls IPOPT near the solution. The iterate is still a good guess of the
-                # speeds: try again with the schedule it implies (while rounds are left).
-                finite = np.all(np.isfinite(z_s))
-                if best is None or not best[3]:
-                    best = (z_s * scale, prob, schedule, False, status)
-                else:  # keep the last solved schedule's lap; say why it stopped there
-                    best = best[:4] + (f"{best[4]} (the next gear schedule: {status})",)
-                    break
-                if model != "axle" or not finite:
-                    break
-                z = z_s * scale
-            else:
-                z = z_s * scale
-                best = (z, prob, schedule, True, status)
-                if model != "axle":
-                    break
-            dt = prob.interval_times(z_s)
-            t_nodes = np.concatenate([[0.0], np.cumsum(dt)])
-            u, ys = layout.stage_states(z)
-            speed_nodes = np.concatenate([[b["x0"][2]], ys[:, -1, 2]])
-            traces.append((t_nodes, speed_nodes))
-    z, prob, schedule, converged, status = best
-    return _result(
-        track,
-        model,
-        layout,
-        z,
-        prob,
-        s_nodes,
-        gear0,
-        schedule,
-        converged,
-        status,
-        qss_lap,
-        total_iter,
-        total_time,
-        dict(
-            options,
-            gear_schedule_consistent=bool(consistent and converged),
-            gear_shift_speed_grazed=bool(grazed and converged),
-            # the lap of each gear schedule's solve, converged or not [s]
-            gear_round_laps_s=[round(float(t[-1]), 6) for t, _ in traces],
-        ),
-    )
+    return ipopt
 
 
 def _regulariser(model, max_rate, deploy=False):
@@ -767,86 +423,3 @@ def _regulariser(model, max_rate, deploy=False):
     else:
         fn = lambda u: 0.0 * u[0]
     return tuple(jax.jit(jax.vmap(k)) for k in (fn, jax.grad(fn), jax.hessian(fn)))
-
-
-def _result(
-    track,
-    model,
-    layout,
-    z,
-    prob,
-    s_nodes,
-    gear0,
-    schedule,
-    converged,
-    status,
-    qss_lap,
-    iters,
-    solve_time,
-    options,
-):
-    x0 = z[: layout.ny]
-    u, ys = layout.stage_states(z)
-    nodes = np.concatenate([x0[None], ys[:, -1]], axis=0)
-    dt = prob.interval_times(z / _scale_vector(prob, layout))
-    t_nodes = np.concatenate([[0.0], np.cumsum(dt)])
-    last = lambda a: np.concatenate([a, a[-1:]])
-    zeros = np.zeros_like(s_nodes)
-    if model == "axle":
-        vx, vy = nodes[:, 2], nodes[:, 3]
-        gear_nodes = np.concatenate([[gear0], schedule[0][:, -1]]) + 1
-        fields = dict(
-            vx_mps=vx,
-            vy_mps=vy,
-            speed_mps=np.hypot(vx, vy),
-            yaw_rate_radps=nodes[:, 4],
-            omega_rear_radps=nodes[:, 5],
-            steer_rad=nodes[:, 7],
-            steer_rate_radps=last(u[:, 0]),
-            throttle=nodes[:, 8],
-            brake=nodes[:, 9],
-            gear=gear_nodes.astype(np.int64),
-            mguk_deploy=last(u[:, 3]) if u.shape[1] > 3 else zeros,
-        )
-    else:
-        v = nodes[:, 2]
-        fields = dict(
-            vx_mps=v,
-            vy_mps=zeros,
-            speed_mps=v,
-            yaw_rate_radps=zeros,
-            omega_rear_radps=zeros,
-            steer_rad=zeros,
-            steer_rate_radps=zeros,
-            throttle=zeros,
-            brake=zeros,
-            gear=np.zeros(s_nodes.size, np.int64),
-            mguk_deploy=zeros,
-        )
-    lap = float(t_nodes[-1]) if converged and np.all(np.isfinite(t_nodes)) else None
-    if prob.ni:
-        options = dict(options, mguk_energy_j=prob.energy(z / _scale_vector(prob, layout)) * 1e6)
-    return OptimalLap(
-        track_name=track.name,
-        model=model,
-        converged=lap is not None,
-        status=status,
-        lap_time_s=lap,
-        qss_lap_time_s=qss_lap,
-        iterations=iters,
-        solve_time_s=solve_time,
-        num_intervals=layout.n_int,
-        s_m=s_nodes,
-        time_s=t_nodes,
-        n_m=nodes[:, 0],
-        heading_error_rad=nodes[:, 1],
-        options=dict(options),
-        **fields,
-    )
-
-
-def _scale_vector(prob, layout):
-    ys, us = prob.ys, prob.us
-    return np.concatenate(
-        [ys, np.tile(np.concatenate([us, np.tile(ys, NUM_STAGES)]), layout.n_int)]
-    )
