@@ -99,6 +99,10 @@ class EnvState:
 MIN_CONTROL_HZ, MAX_CONTROL_HZ = 1.0, 1000.0  # agent action rate bounds [Hz]
 MAX_PHYSICS_HZ = 20_000.0  # physics substep rate bound [Hz]
 MAX_LAP_TIME_FACTOR = 100.0  # truncation at most this many reference laps
+MAX_LAPS = 1000
+# The time limit in control steps, at most: up to 2**22 steps a float32 clock still counts
+# each step (its spacing there is half a step), and the limit's step is found by counting.
+MAX_TIME_LIMIT_STEPS = 2**22
 
 
 def _is_number(value) -> bool:
@@ -168,9 +172,11 @@ def make_params(
     if reward not in ("qss_delta", "progress"):
         raise ValueError(f"reward = {reward!r}: must be 'qss_delta' or 'progress'")
     if not (
-        isinstance(laps, (int, np.integer)) and not isinstance(laps, (bool, np.bool_)) and laps >= 1
+        isinstance(laps, (int, np.integer))
+        and not isinstance(laps, (bool, np.bool_))
+        and 1 <= laps <= MAX_LAPS
     ):
-        raise ValueError(f"laps = {laps!r}: must be an integer >= 1")
+        raise ValueError(f"laps = {laps!r}: must be an integer in [1, {MAX_LAPS}]")
     if laps > 1 and not track.closed:
         raise ValueError(f"laps = {laps}: track {track.name!r} is open, so only 1 lap")
     if not isinstance(randomize_start, (bool, np.bool_)):
@@ -236,6 +242,14 @@ def make_params(
     ):
         raise ValueError(f"start_speed_mps = {start_speed_mps!r}: must be in [0, 120] m/s")
     ref_lap = float(profile.lap_time_s)
+    max_time_s = max_lap_time_factor * ref_lap * laps
+    if not max_time_s <= MAX_TIME_LIMIT_STEPS / control_hz:
+        raise ValueError(
+            f"max_lap_time_factor x reference lap x laps = {max_lap_time_factor:g} x "
+            f"{ref_lap:.6g} s x {laps} = {max_time_s:.6g} s: the time limit must be at most "
+            f"{MAX_TIME_LIMIT_STEPS} control steps ({MAX_TIME_LIMIT_STEPS / control_hz:.6g} s); "
+            "lower max_lap_time_factor or laps"
+        )
     return EnvParams(
         vehicle=vehicle,
         track=TrackData.from_track(track, dtype) if track_data is None else track_data,
@@ -244,7 +258,7 @@ def make_params(
         ref_lap_time_s=f(ref_lap),
         start_speed_mps=f(start_speed_mps),
         control_dt_s=f(1.0 / control_hz),
-        max_time_s=f(max_lap_time_factor * ref_lap * laps),
+        max_time_s=f(max_time_s),
         off_track_margin_m=f(off_track_margin_m),
         crash_penalty_s=f(crash_penalty_s),
         start_noise=f(start_noise),

@@ -119,9 +119,17 @@ def truncation_step(env_params) -> int:
     :func:`f1_env.envs.core.step` does."""
     dt = np.asarray(env_params.control_dt_s)
     limit = np.asarray(env_params.max_time_s)
-    n = int(math.ceil(float(limit) / float(dt))) + 8
-    clock = np.cumsum(np.full(n, dt, dtype=dt.dtype), dtype=dt.dtype)  # sequential sums
-    return int(np.argmax(clock >= limit)) + 1
+    steps = float(limit) / float(dt)
+    if not steps <= core.MAX_TIME_LIMIT_STEPS:  # counted below, one float per step
+        raise ValueError(
+            f"max_time_s = {float(limit):g} s: more than {core.MAX_TIME_LIMIT_STEPS} control "
+            f"steps of {float(dt):g} s"
+        )
+    clock = np.cumsum(np.full(int(math.ceil(steps)) + 8, dt, dtype=dt.dtype), dtype=dt.dtype)
+    reached = clock >= limit  # sequential sums, as the env's clock
+    if not reached.any():
+        raise ValueError(f"max_time_s = {float(limit):g} s: the {dt.dtype} clock never reaches it")
+    return int(np.argmax(reached)) + 1
 
 
 def key_data(rng) -> np.ndarray:
@@ -134,7 +142,9 @@ def seed_key(seed: int) -> np.ndarray:
     """The reset key of ``reset(seed=seed)``: the data of ``jax.random.PRNGKey(seed)`` (for
     ``seed < 2**32``; larger seeds are taken modulo ``2**32``), so that a seeded reset starts
     where :func:`f1_env.envs.core.reset` with that key does (``simulate_lap(seed=...)``, the
-    gymnax adapter, the JAX trainers' evaluations)."""
+    gymnax adapter, the JAX trainers' evaluations). A bool is no seed: ``ValueError``."""
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed = {seed!r}: must be an integer >= 0 (or None)")
     return np.array([0, int(seed) % 2**32], dtype=np.uint32)
 
 
