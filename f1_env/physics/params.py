@@ -70,6 +70,9 @@ def _positive(owner, obj, *names):
         _check(owner, n, getattr(obj, n), lambda a: np.all(a > 0), "> 0")
 
 
+# The heaviest car the model takes: a lorry, 60 times an F1 car. The reference lap and the time
+# limit of a heavier one run past what the environment's float32 clock can count.
+MAX_MASS_KG = 5.0e4
 _ARRAY_FIELDS = frozenset({"engine_rpm", "engine_torque_nm", "gear_ratios"})
 
 
@@ -150,6 +153,9 @@ class Chassis:
             "load_transfer_lag_s",
             "gravity_mps2",
             "track_width_m",
+        )
+        _check(
+            "Chassis", "mass_kg", self.mass_kg, lambda a: a <= MAX_MASS_KG, f"<= {MAX_MASS_KG:g} kg"
         )
         _check("Chassis", "cog_height_m", self.cog_height_m, lambda a: a >= 0, ">= 0")
         _check(
@@ -307,8 +313,13 @@ class Powertrain:
             "positive and strictly increasing",
         )
         _check("Powertrain", "engine_torque_nm", trq, lambda a: np.all(a >= 0), ">= 0")
-        if ratios.ndim < 1 or ratios.shape[-1] < 1:
-            raise ValueError(f"Powertrain.gear_ratios = {self.gear_ratios!r} must be a 1-D array")
+        batch = np.ndim(self.upshift_rpm)  # a batch of parameter sets batches every field
+        for name, value in (("engine_rpm", rpm), ("gear_ratios", ratios)):
+            if value.ndim not in (1, 1 + batch) or value.shape[-1] < 1:
+                raise ValueError(
+                    f"Powertrain.{name} has shape {value.shape}: must be 1-D (a value per "
+                    "breakpoint or gear) per parameter set"
+                )
         _check(
             "Powertrain",
             "gear_ratios",
@@ -444,7 +455,7 @@ class VehicleParams:
         downforce) or ``"f1_2022_quali_low"`` (its low-downforce set-up, for Monza and Spa)."""
         from f1_env.physics.presets import PRESETS
 
-        if name not in PRESETS:
+        if not isinstance(name, str) or name not in PRESETS:
             raise ValueError(f"unknown preset {name!r}: choose one of {sorted(PRESETS)}")
         return PRESETS[name]()
 

@@ -9,6 +9,8 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
+from f1_env.track.checks import finite_1d
+
 FloatArray = NDArray[np.float64]
 
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(6)
@@ -107,3 +109,26 @@ def corner_segments(
         seg.append((s_prev, length_m, 0.0, 0.0))
     s0, s1, k0, k1 = (np.array(c, dtype=np.float64) for c in zip(*seg))
     return PiecewiseLinearCurvature(s0, s1, k0, k1)
+
+
+def curvature_samples(s_m, curvature_1pm) -> tuple[PiecewiseLinearCurvature, FloatArray]:
+    """The curvature linear between samples ``curvature_1pm`` [1/m] at ``s_m`` [m] (strictly
+    increasing from 0), and the checked ``s_m``; a ``ValueError`` names the bad argument."""
+    s = finite_1d(s_m, "s_m")
+    k = finite_1d(curvature_1pm, "curvature_1pm")
+    if k.size != s.size:
+        raise ValueError(
+            f"curvature_1pm: expected {s.size} values (one per s_m sample), got {k.size}"
+        )
+    if s.size < 2:
+        raise ValueError(f"s_m: need at least 2 samples, got {s.size}")
+    if s[0] != 0.0:
+        raise ValueError(f"s_m: must start at 0, got {float(s[0])!r}")
+    step = np.diff(s)
+    bad = np.flatnonzero(step <= 0.0)
+    if bad.size:
+        raise ValueError(
+            f"s_m: must be strictly increasing, got {float(s[bad[0]])!r} then "
+            f"{float(s[bad[0] + 1])!r} at index {bad[0] + 1}"
+        )
+    return PiecewiseLinearCurvature(s[:-1], s[1:], k[:-1], k[1:]), s

@@ -35,14 +35,18 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from f1_env.track.checks import (
-    SEAM_TOL,
+from f1_env.track.checks import (  # the closure limits are part of this module's interface
+    CLOSURE_TOL_HEADING_RAD,
+    CLOSURE_TOL_POSITION_M,
     check_bool,
+    check_closure,
     check_name,
+    check_seam,
     finite_1d,
     finite_scalar,
     resolve_widths,
     uniform_grid,
+    warn_about_folds,
 )
 from f1_env.track.csv_input import (  # the CSV limits are part of this module's interface
     CSV_COLUMNS,
@@ -50,12 +54,9 @@ from f1_env.track.csv_input import (  # the CSV limits are part of this module's
     MAX_CSV_COORD_M,
     MAX_CSV_POINTS,
     MIN_CSV_POINTS,
-    check_smoothing,
-    read_csv_lines,
-    smoothing_spline,
-    warn_about_geometry,
+    read_csv_track,
 )
-from f1_env.track.curvature import PiecewiseLinearCurvature, corner_segments
+from f1_env.track.curvature import PiecewiseLinearCurvature, corner_segments, curvature_samples
 
 __all__ = [
     "CLOSURE_TOL_HEADING_RAD",
@@ -68,12 +69,6 @@ __all__ = [
     "Track",
 ]
 
-CLOSURE_TOL_POSITION_M = 0.01
-"""Largest gap [m] between the start and end of a closed centreline."""
-CLOSURE_TOL_HEADING_RAD = 1.0e-3
-"""Largest heading gap [rad] between the start and end of a closed centreline (modulo 2*pi)."""
-
-_GL_X, _GL_W = np.polynomial.legendre.leggauss(6)
 _KEEP = object()  # with_conditions: an argument left out
 
 FloatArray = NDArray[np.float64]
@@ -186,8 +181,8 @@ class Track:
                     f"speed; pass None, got {start_speed_mps!r}"
                 )
             self.start_speed_mps = None
-            self._check_seam()
-            self._check_closure(require_single_turn)
+            check_seam(self)
+            check_closure(self, require_single_turn)
         else:
             if start_speed_mps is None:
                 raise ValueError(
@@ -273,24 +268,7 @@ class Track:
             name, start_speed_mps, ds_m, half_width_left_m, half_width_right_m: as in
                 :meth:`from_corners` (per-side widths: scalar or shape (M,)).
         """
-        s = finite_1d(s_m, "s_m")
-        k = finite_1d(curvature_1pm, "curvature_1pm")
-        if k.size != s.size:
-            raise ValueError(
-                f"curvature_1pm: expected {s.size} values (one per s_m sample), got {k.size}"
-            )
-        if s.size < 2:
-            raise ValueError(f"s_m: need at least 2 samples, got {s.size}")
-        if s[0] != 0.0:
-            raise ValueError(f"s_m: must start at 0, got {float(s[0])!r}")
-        step = np.diff(s)
-        bad = np.flatnonzero(step <= 0.0)
-        if bad.size:
-            raise ValueError(
-                f"s_m: must be strictly increasing, got {float(s[bad[0]])!r} then "
-                f"{float(s[bad[0] + 1])!r} at index {bad[0] + 1}"
-            )
-        curv = PiecewiseLinearCurvature(s[:-1], s[1:], k[:-1], k[1:])
+        curv, s = curvature_samples(s_m, curvature_1pm)
         return cls._from_piecewise(
             curv,
             float(s[-1]),
@@ -322,11 +300,13 @@ class Track:
         closed = check_bool(closed, "closed")
         w_left, w_right = resolve_widths(half_width_m, left, right, sample_s, grid, closed)
         x, y = curv.positions(grid)
+        curvature = curv.curvature(grid)
+        warn_about_folds(f"track {name!r}", grid, curvature, w_left, w_right, stacklevel=3)
         return cls(
             name=name,
             closed=closed,
             s_m=grid,
-            curvature_1pm=curv.curvature(grid),
+            curvature_1pm=curvature,
             half_width_left_m=w_left,
             half_width_right_m=w_right,
             x_m=x,
@@ -370,116 +350,12 @@ class Track:
             smoothing_m: RMS distance [m] of the centreline from the CSV points, >= 0; 0 or
                 None for the interpolating spline.
         """
-        from scipy.interpolate import CubicSpline
-
-        path = Path(path)
-        smoothing = check_smoothing(smoothing_m)
-        lines = read_csv_lines(path)
-        if not lines:
-            raise ValueError(f"{path}: empty file")
-        columns = [c.strip() for c in lines[0].lstrip("#").split(",")]
-        for col in CSV_COLUMNS:
-            if col not in columns:
-                raise ValueError(
-                    f"{path}: missing column {col!r} in header {lines[0]!r} "
-                    f"(need {', '.join(CSV_COLUMNS)})"
-                )
-        rows = [ln for ln in lines[1:] if not ln.lstrip().startswith("#")]
-        try:
-            data = np.loadtxt(rows, delimiter=",", ndmin=2, dtype=np.float64)
-        except ValueError as err:
-            raise ValueError(f"{path}: unreadable data: {err}") from None
-        if data.size and data.shape[1] != len(columns):
-            raise ValueError(f"{path}: header has {len(columns)} columns, data has {data.shape[1]}")
-        col = {c: data[:, columns.index(c)] if data.size else np.empty(0) for c in CSV_COLUMNS}
-        for c, v in col.items():
-            bad = np.flatnonzero(~np.isfinite(v))
-            if bad.size:
-                raise ValueError(
-                    f"{path}: column {c!r} must be finite, got {float(v[bad[0]])!r} in "
-                    f"data row {bad[0]}"
-                )
-        for c in ("x_m", "y_m"):
-            bad = np.flatnonzero(np.abs(col[c]) > MAX_CSV_COORD_M)
-            if bad.size:
-                raise ValueError(
-                    f"{path}: column {c!r} must be within +-{MAX_CSV_COORD_M:g} m, "
-                    f"got {float(col[c][bad[0]])!r} in data row {bad[0]}"
-                )
-        xy = np.stack([col["x_m"], col["y_m"]], axis=1)
-        widths = np.stack([col["w_tr_left_m"], col["w_tr_right_m"]], axis=1)
-        if len(xy) >= 2 and np.array_equal(xy[0], xy[-1]):
-            xy, widths = xy[:-1], widths[:-1]
-        if len(xy) < MIN_CSV_POINTS:
-            raise ValueError(
-                f"{path}: x_m, y_m: need at least {MIN_CSV_POINTS} distinct "
-                f"centreline points, got {len(xy)}"
-            )
-        for c, i in (("w_tr_left_m", 0), ("w_tr_right_m", 1)):
-            bad = np.flatnonzero(widths[:, i] <= 0.0)
-            if bad.size:
-                raise ValueError(
-                    f"{path}: column {c!r} must be > 0, got "
-                    f"{float(widths[bad[0], i])!r} in data row {bad[0]}"
-                )
-
-        loop = np.vstack([xy, xy[:1]])
-        chord = np.hypot(*np.diff(loop, axis=0).T)
-        bad = np.flatnonzero(chord <= 0.0)
-        if bad.size:
-            raise ValueError(
-                f"{path}: x_m, y_m: data rows {bad[0]} and "
-                f"{(bad[0] + 1) % len(xy)} are the same point"
-            )
-        t_knots = np.concatenate([[0.0], np.cumsum(chord)])
-        if smoothing == 0.0:
-            spline = CubicSpline(t_knots, loop, axis=0, bc_type="periodic")
-        else:
-            spline = smoothing_spline(path, loop, t_knots, smoothing)
-        d1, d2 = spline.derivative(1), spline.derivative(2)
-
-        # Arc length S(t) by Gauss-Legendre on 8 sub-intervals per knot interval.
-        sub = 8
-        t_fine = np.interp(
-            np.arange(sub * (len(t_knots) - 1) + 1) / sub, np.arange(len(t_knots)), t_knots
-        )
-        a, b = t_fine[:-1], t_fine[1:]
-        half = 0.5 * (b - a)
-        tq = (0.5 * (a + b))[:, None] + half[:, None] * _GL_X[None, :]
-        speed = np.hypot(*np.moveaxis(d1(tq), -1, 0))
-        s_fine = np.concatenate([[0.0], np.cumsum(half * (speed @ _GL_W))])
-        length = float(s_fine[-1])
-        grid = uniform_grid(length, ds_m)
-        t_of_s = CubicSpline(s_fine, t_fine)
-        t = np.clip(t_of_s(grid), 0.0, t_knots[-1])
-        t[0], t[-1] = 0.0, t_knots[-1]
-
-        pos, v, acc = spline(t), d1(t), d2(t)
-        back = np.flatnonzero(np.sum(v[:-1] * v[1:], axis=1) <= 0.0)
-        if back.size:  # a cusp: e.g. collinear points, the loop closing back along itself
-            raise ValueError(
-                f"{path}: x_m, y_m: the centreline turns back on itself at s = "
-                f"{grid[back[0]]:.0f} m (points collinear or out of order?)"
-            )
-        curvature = (v[:, 0] * acc[:, 1] - v[:, 1] * acc[:, 0]) / np.hypot(v[:, 0], v[:, 1]) ** 3
-        heading = np.unwrap(np.arctan2(v[:, 1], v[:, 0]))
-        s_knots = s_fine[::sub]
-        w_loop = np.vstack([widths, widths[:1]])
-        w_left = np.interp(grid, s_knots, w_loop[:, 0])
-        w_right = np.interp(grid, s_knots, w_loop[:, 1])
-        warn_about_geometry(path, grid, curvature, w_left, w_right, pos)
         track = cls(
-            name=path.stem if name is None else name,
+            name=Path(path).stem if name is None else name,
             closed=True,
-            s_m=grid,
-            curvature_1pm=curvature,
-            half_width_left_m=w_left,
-            half_width_right_m=w_right,
-            x_m=pos[:, 0],
-            y_m=pos[:, 1],
-            heading_rad=heading,
-            start_speed_mps=None,
             require_single_turn=False,
+            start_speed_mps=None,
+            **read_csv_track(path, ds_m, smoothing_m),
         )
         track.surveyed = True
         return track
@@ -495,30 +371,6 @@ class Track:
         gap = math.hypot(self.x_m[-1] - self.x_m[0], self.y_m[-1] - self.y_m[0])
         turn = float(self.heading_rad[-1] - self.heading_rad[0])
         return gap, abs(turn - 2.0 * math.pi * round(turn / (2.0 * math.pi)))
-
-    def _check_closure(self, require_single_turn: bool) -> None:
-        gap, heading_gap = self.closure_error()
-        turn = float(self.heading_rad[-1] - self.heading_rad[0])
-        if (
-            gap >= CLOSURE_TOL_POSITION_M
-            or heading_gap >= CLOSURE_TOL_HEADING_RAD
-            or (require_single_turn and abs(round(turn / (2.0 * math.pi))) != 1)
-        ):
-            raise ValueError(
-                f"closed: track {self.name!r} does not close: position gap {gap:.6g} m, heading "
-                f"gap {1e3 * heading_gap:.6g} mrad, total heading change {turn:.6g} rad "
-                f"(limits {CLOSURE_TOL_POSITION_M} m, {1e3 * CLOSURE_TOL_HEADING_RAD:g} mrad"
-                + (", total heading change ±2*pi)" if require_single_turn else ")")
-            )
-
-    def _check_seam(self) -> None:
-        for k in ("curvature_1pm", "half_width_left_m", "half_width_right_m"):
-            a = getattr(self, k)
-            if abs(a[-1] - a[0]) > SEAM_TOL:
-                raise ValueError(
-                    f"{k}: on a closed track s = 0 and s = L are the same point, "
-                    f"but the values differ: {float(a[0])!r} and {float(a[-1])!r}"
-                )
 
     # ---- queries ---------------------------------------------------------------------------
 
@@ -611,6 +463,8 @@ class Track:
             w = _grid_array(v, k, self.s_m.size)
             _check_positive(w, k)
             setattr(new, f"half_width_{k}", w)
+        warn_about_folds(f"track {self.name!r}", self.s_m, self.curvature_1pm,
+                         new.half_width_left_m, new.half_width_right_m, stacklevel=2)  # fmt: skip
         return new
 
     def _copy(self) -> Track:

@@ -266,6 +266,8 @@ def random_track(
     uniform-width layout unless the wider edges make it fail the clearance check.
     """
     try:
+        if isinstance(seed, (bool, np.bool_)):
+            raise TypeError
         seed = operator.index(seed)
     except TypeError:
         raise ValueError(f"seed: expected an integer >= 0, got {seed!r}") from None
