@@ -54,7 +54,6 @@ from agents.evaluation import (  # noqa: E402, F401  (the script's names, as bef
     DEFAULT_TRACK,
     EvalArgs,
     UsageError,
-    _write_text,
     console_main,
     main,
     parse_args,

@@ -4,7 +4,7 @@ For each named track (built-in and real circuits) and each of ``--random`` proce
 circuits (seeds ``--first-seed`` ..., roads of ``--widths``; the generalist's training
 circuits start at 1 000 000, so seeds below are held out), both drivers run the same
 ``--starts`` randomized starts (reset keys 0 .. starts-1), deterministic, whole laps in JAX
-(:func:`f1_env.envs.rollout.run`; the procedural circuits all in one vmapped program). Prints a
+(:func:`agents.laps.evaluate`; the procedural circuits all in one vmapped program). Prints a
 table and writes it to ``--out`` as JSON. ``MODEL`` is an SB3 PPO zip of the JAX backend (a
 command policy, or on the raw controls); default: the shipped
 ``agents/pretrained/ppo_any_track.zip``.
@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from agents import laps
 from agents.drivers import GENERALIST_FILE, PRETRAINED_DIR
 from f1_env.util import jax_cache
 
@@ -28,49 +29,20 @@ DEFAULT_TRACKS = ("seed_sector", "gp_circuit", "short_circuit", "monza", "spa", 
 GENERALIST = PRETRAINED_DIR / GENERALIST_FILE
 
 
-def _policies(model_path: Path):
-    """``(apply, params, interface, action_repeat)`` of the model (through the interface of
-    the env it drives) and of the QSS driver."""
-    from stable_baselines3 import PPO
+def _drivers(model_path: Path) -> dict:
+    """The model (through the interface of the env it drives) and the QSS driver, as JAX
+    policies (:func:`agents.benchmark.resolve`)."""
+    from agents import benchmark
 
-    from agents.drivers import interface_of, read_env_record
-    from agents.jaxrl import ppo as ppo_jax
-    from f1_env.envs import rollout
-
-    model = PPO.load(model_path, device="cpu")
-    net, stats, layout = ppo_jax.from_sb3(model)
-    interface, repeat = interface_of(read_env_record(model, model_path))
-    command = ppo_jax.policy_apply_for(layout["activation"])
-    policy = ppo_jax.acting_policy(net, stats)
-
-    return {
-        "model": (command, policy, interface, repeat),
-        "qss": (rollout.parameterless(_zero_command), None, "qss_commands", 1),
-    }
+    try:
+        return {"model": benchmark.resolve(str(model_path)), "qss": benchmark.resolve("qss")}
+    except benchmark.UsageError as exc:
+        raise SystemExit(f"python -m agents.any_track: error: {exc}") from None
 
 
-def _zero_command(obs):
-    """The plain QSS driver as a command policy: on the centreline at the reference pace."""
-    import jax.numpy as jnp
-
-    return jnp.zeros(3, obs.dtype)
-
-
-def _laps(policy, params, keys, steps, batched: bool):
-    import jax
-
-    from f1_env.envs import rollout
-
-    apply, weights, interface, repeat = policy
-
-    def one(p):
-        return rollout.evaluate_laps(
-            apply, weights, keys, p, steps, interface=interface, action_repeat=repeat
-        )[:2]
-
-    fn = jax.vmap(one) if batched else one  # params stacked over tracks: every track
-    completed, lap = jax.device_get(jax.jit(fn)(params))
-    return np.asarray(completed), np.asarray(lap)
+def _laps(driver, params, keys, steps, stacked: bool):
+    res = laps.evaluate(driver, params, keys, stacked=stacked, num_steps=steps)
+    return res.completed, res.lap_time_s
 
 
 def _row(name, length_m, done_q, lap_q, done_m, lap_m) -> dict:
@@ -85,14 +57,12 @@ def _row(name, length_m, done_q, lap_q, done_m, lap_m) -> dict:
 def evaluate(
     model_path: Path, track_names, random_seeds, starts: int, widths: str = "uniform"
 ) -> dict:
-    import jax
-
     from f1_env.envs import core, rollout
     from f1_env.track import builtin as tracks
     from f1_env.track.procedural import random_track
 
-    pol = _policies(model_path)
-    keys = jax.vmap(jax.random.PRNGKey)(np.arange(starts))
+    pol = _drivers(model_path)
+    keys = range(starts)
     rows = []
     for name in track_names:
         track = tracks.get(name)

@@ -27,7 +27,8 @@ The suite, ``F1Lap-bench-v0``:
   the optimal lap over the tracks that have one.
 
 ``--leaderboard`` rebuilds ``docs/leaderboard.md`` and the README's results table from the
-results in ``docs/leaderboard.json``. Bad input is one line on stderr and exit status 2.
+results in ``docs/leaderboard.json`` (:mod:`agents.leaderboard`). Bad input is one line on
+stderr and exit status 2.
 """
 
 from __future__ import annotations
@@ -43,6 +44,7 @@ from pathlib import Path
 
 import numpy as np
 
+from agents import laps
 from agents.drivers import DriverLoadError, LearnedDriver, load_driver
 
 SUITE = "F1Lap-bench-v0"
@@ -50,11 +52,6 @@ BUILTIN = ("seed_sector", "gp_circuit", "short_circuit")
 PROCEDURAL = tuple(f"random_{seed}" for seed in (900001, 900002, 900003, 900004))
 STARTS = (0, 1, 2)
 OPTIMAL_FILE = Path(__file__).resolve().parent / "benchmark_optimal.json"
-ROOT = Path(__file__).resolve().parent.parent
-LEADERBOARD_JSON = ROOT / "docs" / "leaderboard.json"
-LEADERBOARD_MD = ROOT / "docs" / "leaderboard.md"
-README = ROOT / "README.md"
-TABLE_START, TABLE_END = "<!-- results-table:start -->", "<!-- results-table:end -->"
 
 
 class UsageError(ValueError):
@@ -107,19 +104,12 @@ def functional(driver: LearnedDriver):
     return networks.policy_apply_for(layout["activation"]), networks.acting_policy(net, stats)
 
 
-def _zero_command(obs):
-    import jax.numpy as jnp
-
-    return jnp.zeros(3, obs.dtype)
-
-
 def resolve(spec: str) -> Driver:
     """The driver ``spec`` names: ``qss``, a shipped name, a model zip or a run folder."""
-    from f1_env.envs import rollout
-
-    if spec == "qss":  # the QSS driver: a zero command, every step
-        return Driver("qss", spec, rollout.parameterless(_zero_command), None,
-                      "qss_commands", 1, "F1Lap-v0", {}, None)  # fmt: skip
+    if spec == "qss":
+        q = laps.qss_commands_driver()
+        return Driver(q.name, spec, q.policy_apply, q.policy_params, q.interface,
+                      q.action_repeat, "F1Lap-v0", {}, None)  # fmt: skip
     path = Path(spec)
     if path.is_dir():
         found = sorted(path.glob("best_model.zip")) or sorted(path.glob("seed_*/best_model.zip"))
@@ -171,23 +161,13 @@ def _groups(names, options):
 
 
 def run_driver(driver: Driver, names, bar=None) -> dict[str, dict]:
-    """Per track: completed flags and lap times [s] (NaN when not completed) of the starts."""
-    import jax
-
-    from f1_env.envs import rollout
-
-    keys = jax.vmap(jax.random.PRNGKey)(np.asarray(STARTS))
+    """Per track: completed flags and lap times [s] (NaN when not completed) of the starts
+    (:func:`agents.laps.evaluate`)."""
     out = {}
     for group, params, steps in _groups(names, _env_options(driver)):
-        fn = jax.jit(
-            lambda p, w: rollout.evaluate_laps(
-                driver.policy_apply, w, keys, p, steps,
-                interface=driver.interface, action_repeat=driver.action_repeat,
-            )[:2]
-        )  # fmt: skip
         for name, p in zip(group, params):
-            done, lap = jax.device_get(fn(p, driver.policy_params))
-            out[name] = {"completed": np.asarray(done, bool), "lap_s": np.asarray(lap, float)}
+            res = laps.evaluate(driver, p, STARTS, num_steps=steps)
+            out[name] = {"completed": res.completed, "lap_s": np.asarray(res.lap_time_s, float)}
             if bar is not None:
                 bar.set_postfix_str(f"{driver.name} {name}")
                 bar.update(1)
@@ -284,13 +264,13 @@ def track_rows(res: dict, qss: dict, optimal: dict) -> list[dict]:
 
 
 def summarize(rows: list[dict]) -> dict:
-    laps = sum(r["starts"] for r in rows)
+    starts = sum(r["starts"] for r in rows)
     gaps = [r["gap_to_qss_driver_pct"] for r in rows if r["gap_to_qss_driver_pct"] is not None]
     opt = [r["gap_to_optimal_pct"] for r in rows if r["gap_to_optimal_pct"] is not None]
     seed = next((r for r in rows if r["track"] == "seed_sector"), None)
     return dict(
         tracks=len(rows),
-        completion_rate=sum(r["completed"] for r in rows) / laps if laps else None,
+        completion_rate=sum(r["completed"] for r in rows) / starts if starts else None,
         tracks_completed=sum(r["completed"] == r["starts"] for r in rows),
         mean_gap_to_qss_driver_pct=_mean(gaps),
         faster_than_qss_driver=sum(g < 0 for g in gaps),
@@ -454,89 +434,15 @@ def run(policies, names, out: Path) -> list[dict]:
     return results
 
 
-def with_optimal(res: dict, optimal: dict[str, float]) -> dict:
-    """``res`` with its gaps to the optimal lap from ``optimal`` (the shipped laps now)."""
-    rows = []
-    for r in res["tracks"]:
-        opt = optimal.get(r["track"])
-        done = r["completed"] == r["starts"] and r["mean_lap_time_s"] is not None
-        gap = 100.0 * (r["mean_lap_time_s"] / opt - 1.0) if opt is not None and done else None
-        rows.append(dict(r, optimal_lap_time_s=opt, gap_to_optimal_pct=gap))
-    return dict(res, tracks=rows, summary=summarize(rows))
-
-
-def write_leaderboard() -> None:
-    """docs/leaderboard.md and the README's results table, from docs/leaderboard.json (the
-    gaps to the optimal lap from the shipped optimal laps)."""
-    try:
-        results = json.loads(LEADERBOARD_JSON.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise UsageError(f"{LEADERBOARD_JSON}: {exc}") from None
-    optimal = load_optimal()
-    results = [with_optimal(r, optimal) for r in results]
-    LEADERBOARD_MD.write_text(leaderboard_markdown(results))
-    text = README.read_text()
-    a, b = text.index(TABLE_START) + len(TABLE_START), text.index(TABLE_END)
-    README.write_text(text[:a] + "\n" + table(results) + text[b:])
-
-
-def leaderboard_markdown(results: list[dict]) -> str:
-    from f1_env.track import builtin as tracks
-
-    n_real = len(tracks.circuit_names())
-    rows = table(results)
-    tracks_md = "\n".join(
-        f"| {r['driver']} | "
-        + " | ".join(
-            "—"
-            if t["mean_lap_time_s"] is None or t["completed"] < t["starts"]
-            else f"{t['mean_lap_time_s']:.3f}"
-            for t in r["tracks"]
-        )
-        + " |"
-        for r in results
-    )
-    names = [t["track"] for t in results[0]["tracks"]] if results else []
-    head = "| driver | " + " | ".join(names) + " |\n|---|" + "---:|" * len(names) + "\n"
-    return f"""# Leaderboard: {SUITE}
-
-Every driver over the same suite (`agents/benchmark.py`): the {len(BUILTIN)} built-in tracks,
-the {n_real} real circuits and {len(PROCEDURAL)} procedural circuits that no training set of the
-project holds, three randomized starts each (`reset(seed=k)`, k = 0, 1, 2), each driver on the
-env its zip records. The QSS driver is the baseline of the gaps; the optimal lap is the
-minimum-time lap of the same car (`agents/benchmark_optimal.json`; tracks without a converged
-solve have no gap to it). Made by `f1lap-benchmark --policy NAME` and, for this page and the
-README's table, `f1lap-benchmark --leaderboard` from `docs/leaderboard.json`.
-
-{rows}
-Gaps are means over the tracks where the gap exists: to the QSS driver where both complete
-every start, to the optimal lap where the driver completes every start and the track has an
-optimal lap. The training budget is the shipped model's (env steps to the model shipped, wall
-time of the run on a 2-core CPU unless its record says otherwise).
-
-## Mean lap time per track [s] (— : not every start completed)
-
-{head}{tracks_md}
-
-## Adding a driver
-
-1. Save it as an SB3 PPO or SAC zip (`MlpPolicy`) that records the env it drives:
-   `agents.drivers.save_with_env(model, path, env_id, env_kwargs)` (a model trained on plain
-   `F1Lap-v0` needs nothing).
-2. `f1lap-benchmark --policy path/to/model.zip --out results/benchmark` (a few minutes;
-   progress is shown) writes `NAME.json` and the row `NAME.md`.
-3. Add the JSON object to `docs/leaderboard.json` with its training budget (env steps, wall
-   time, machine), then `f1lap-benchmark --leaderboard`.
-"""
-
-
 def main(argv=None) -> int:
     from f1_env.util import jax_cache
 
     try:
         a = parse_args(sys.argv[1:] if argv is None else argv)
         if a.leaderboard:
-            write_leaderboard()
+            from agents import leaderboard
+
+            leaderboard.write()
             return 0
         jax_cache.enable()
         if a.solve_optimal:

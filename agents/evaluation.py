@@ -1,13 +1,13 @@
-"""The evaluation run behind ``evaluate.py``: arguments, drivers, episodes, plots, videos and
-the output folder (staged, then moved into place). Metrics and the report are the plain
-functions of :mod:`f1_env.evaluation`.
+"""The command behind ``evaluate.py``: its arguments, the drivers, and the output folder
+(staged, then moved into place). What it makes of each track is
+:mod:`agents.track_evaluation`; the metrics and the report are the plain functions of
+:mod:`f1_env.evaluation`.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import math
 import os
 import re
@@ -15,38 +15,23 @@ import shutil
 import sys
 import tempfile
 import time
-import warnings
 from pathlib import Path
 
-from agents import interrupts
+from agents import arguments, interrupts
 from agents.drivers import DriverLoadError, load_driver, pretrained_path
 from agents.interrupts import Terminated
+from agents.track_evaluation import BASELINE, evaluate_track
 from f1_env.envs import core
-from f1_env.envs.simulate import Trajectory, simulate_lap
-from f1_env.evaluation.metrics import (
-    add_gaps,
-    corner_deltas,
-    driver_summary,
-    episode_metrics,
-    optimal_failure,
-    optimal_metrics,
-    optimal_trajectory,
-    reference_metrics,
-)
-from f1_env.evaluation.report import PLOT_FILES, print_summary, report_markdown
+from f1_env.evaluation.report import print_summary
 from f1_env.physics.params import VehicleParams
 from f1_env.track import builtin as tracks
-from f1_env.util import jax_cache, progress
-from f1_env.util.atomic import replacing
+from f1_env.util import jax_cache
 
 DESCRIPTION = (
     "Evaluate F1Lap drivers against the clock and the QSS reference: metrics, plots and videos."
 )
 DEFAULT_OUT = Path("results")
 DEFAULT_TRACK = "seed_sector"
-BASELINE = "qss"
-OPTIMAL = "optimal (OCP)"  # the minimum-time lap in the plots (no driver name has spaces)
-CORNER_COUNT = 12  # corners in the report's corner table: every corner, up to the 12 tightest
 
 
 class UsageError(Exception):
@@ -55,28 +40,6 @@ class UsageError(Exception):
 
 # ----------------------------------------------------------------------------------------------
 # Arguments
-
-
-@dataclasses.dataclass(frozen=True)
-class EvalArgs:
-    """What to evaluate and where to write it."""
-
-    policies: tuple[str, ...]  # driver specs as given (empty: the defaults)
-    tracks: tuple[str, ...]  # track names (f1_env.track.builtin)
-    episodes: int  # episodes per driver and track; 0 = standard start, then randomized
-    out: Path  # output folder
-    video: bool  # write lap_<driver>.mp4
-    time_scale: float  # sim seconds per video second
-    video_fps: float  # video frame rate [1/s]
-    max_video_s: float | None  # cap on the video length [s of video]; None = whole lap
-    video_size: tuple[int, int]  # (width, height) [px]
-    optimal: bool = True  # solve (or read from the cache) the minimum-time lap
-    optimal_ds_m: float = 5.0  # its mesh spacing [m]
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):  # one line, no usage block
-        raise UsageError(message)
 
 
 def _positive(kind):
@@ -99,112 +62,93 @@ def _size(text):
     return int(m[1]), int(m[2])
 
 
-def parse_args(argv=None) -> EvalArgs:
-    p = _Parser(prog="evaluate.py", description=DESCRIPTION)
-    p.add_argument(
-        "--policy",
-        action="append",
-        default=[],
-        metavar="SPEC",
-        help="qss, ppo, sac, ppo_scratch, any (trained on procedural circuits) or a model .zip "
-        "path; repeatable (default: qss and the shipped ppo)",
+def _arg(help: str, **more):
+    return {"help": help, **more}
+
+
+@dataclasses.dataclass(frozen=True)
+class EvalArgs:
+    """What to evaluate and where to write it: the command line of ``evaluate.py``
+    (:func:`agents.arguments.parse`)."""
+
+    policies: tuple[str, ...] = dataclasses.field(  # driver specs as given (empty: defaults)
+        default=(),
+        metadata=_arg(
+            "qss, ppo, sac, ppo_scratch, any (trained on procedural circuits) or a model .zip "
+            "path; repeatable (default: qss and the shipped ppo)",
+            flag="--policy",
+            action="append",
+            metavar="SPEC",
+        ),
     )
-    p.add_argument(
-        "--track",
-        action="append",
-        default=[],
-        metavar="NAME",
-        help=f"track name, repeatable (default: {DEFAULT_TRACK}; known: {tracks.known_text()})",
+    tracks: tuple[str, ...] = dataclasses.field(  # track names (f1_env.track.builtin)
+        default=(DEFAULT_TRACK,),
+        metadata=_arg(
+            f"track name, repeatable (default: {DEFAULT_TRACK}; known: {tracks.known_text()})",
+            flag="--track",
+            action="append",
+            metavar="NAME",
+        ),
     )
-    p.add_argument(
-        "--episodes",
-        type=_positive(int),
+    # episodes per driver and track: 0 = standard start, then randomized
+    episodes: int = dataclasses.field(
         default=5,
-        help="episodes per driver and track (default: 5)",
+        metadata=_arg("episodes per driver and track (default: 5)", type=_positive(int)),
     )
-    p.add_argument(
-        "--out", type=Path, default=DEFAULT_OUT, help="output folder (default: results/)"
+    out: Path = dataclasses.field(  # output folder
+        default=DEFAULT_OUT, metadata=_arg("output folder (default: results/)")
     )
-    p.add_argument(
-        "--video",
-        action=argparse.BooleanOptionalAction,
-        default=True,
-        help="write lap_<driver>.mp4 (default: yes)",
+    video: bool = dataclasses.field(  # write lap_<driver>.mp4
+        default=True, metadata=_arg("write lap_<driver>.mp4 (default: yes)")
     )
-    p.add_argument(
-        "--time-scale",
-        type=_positive(float),
+    time_scale: float = dataclasses.field(  # sim seconds per video second
         default=2.0,
-        help="sim seconds per video second (default: 2)",
+        metadata=_arg("sim seconds per video second (default: 2)", type=_positive(float)),
     )
-    p.add_argument(
-        "--video-fps", type=_positive(float), default=30.0, help="video frame rate (default: 30)"
+    video_fps: float = dataclasses.field(  # video frame rate [1/s]
+        default=30.0, metadata=_arg("video frame rate (default: 30)", type=_positive(float))
     )
-    p.add_argument(
-        "--max-video-s",
-        type=_positive(float),
+    # cap on the video length [s of video]; None = whole lap
+    max_video_s: float | None = dataclasses.field(
         default=None,
-        help="cap on the video length in seconds of video (default: whole lap)",
+        metadata=_arg(
+            "cap on the video length in seconds of video (default: whole lap)",
+            type=_positive(float),
+        ),
     )
-    p.add_argument(
-        "--video-size",
-        type=_size,
+    video_size: tuple[int, int] = dataclasses.field(  # (width, height) [px]
         default=(640, 480),
-        metavar="WxH",
-        help="video frame size in pixels (default: 640x480)",
+        metadata=_arg("video frame size in pixels (default: 640x480)", type=_size, metavar="WxH"),
     )
-    p.add_argument(
-        "--optimal",
-        action=argparse.BooleanOptionalAction,
+    optimal: bool = dataclasses.field(  # solve (or read from the cache) the minimum-time lap
         default=True,
-        help="add the minimum-time (OCP) lap and every driver's gap to it (default: "
-        "yes; cached after the first solve)",
+        metadata=_arg(
+            "add the minimum-time (OCP) lap and every driver's gap to it (default: yes; cached "
+            "after the first solve)"
+        ),
     )
-    p.add_argument(
-        "--optimal-ds",
-        type=_positive(float),
+    optimal_ds_m: float = dataclasses.field(  # its mesh spacing [m]
         default=5.0,
-        metavar="M",
-        help="mesh spacing of the OCP in metres (default: 5)",
+        metadata=_arg(
+            "mesh spacing of the OCP in metres (default: 5)",
+            flag="--optimal-ds",
+            type=_positive(float),
+            metavar="M",
+        ),
     )
-    a = p.parse_args(argv)
-    if not 0.5 <= a.optimal_ds <= 50.0:
-        raise UsageError(f"argument --optimal-ds: must be in [0.5, 50] m, got {a.optimal_ds!r}")
-    return EvalArgs(
-        policies=tuple(a.policy),
-        tracks=tuple(a.track) or (DEFAULT_TRACK,),
-        episodes=a.episodes,
-        out=a.out,
-        video=a.video,
-        time_scale=a.time_scale,
-        video_fps=a.video_fps,
-        max_video_s=a.max_video_s,
-        video_size=a.video_size,
-        optimal=a.optimal,
-        optimal_ds_m=a.optimal_ds,
+
+
+def parse_args(argv=None) -> EvalArgs:
+    a = arguments.parse(
+        EvalArgs, argv, prog="evaluate.py", description=DESCRIPTION, error=UsageError
     )
+    if not 0.5 <= a.optimal_ds_m <= 50.0:
+        raise UsageError(f"argument --optimal-ds: must be in [0.5, 50] m, got {a.optimal_ds_m!r}")
+    return dataclasses.replace(a, tracks=a.tracks or (DEFAULT_TRACK,))
 
 
 # ----------------------------------------------------------------------------------------------
 # Drivers
-
-
-class _SteppedDriver:
-    """A driver seen only through ``predict``.
-
-    ``simulate_lap`` runs a driver that has ``jax_policy`` as one ``lax.scan``, which it compiles
-    afresh on every call (~10 s on a CPU core); through ``predict`` it steps the module-level
-    jitted ``core.step``, compiled once per process and shared by every driver (~3 s a lap).
-    The laps are the same.
-    """
-
-    def __init__(self, driver):
-        self.driver, self.name = driver, driver.name
-
-    def predict(self, observation, state=None, episode_start=None, deterministic=True):
-        return self.driver.predict(
-            observation, state=state, episode_start=episode_start, deterministic=deterministic
-        )
 
 
 def _check_spaces(driver, spec: str) -> None:
@@ -251,40 +195,6 @@ def load_learned(specs: list[str], track) -> dict[str, object]:
         _check_spaces(driver, spec)
         out[spec] = driver
     return out
-
-
-def _unique_names(drivers: dict[str, object]) -> dict[str, str]:
-    """spec -> a driver name unique among this run's drivers, safe in a file name."""
-    names, taken = {}, set()
-    for spec, driver in drivers.items():
-        base = re.sub(r"[^A-Za-z0-9_.-]+", "_", str(getattr(driver, "name", spec))) or "driver"
-        name, k = base, 2
-        while name in taken:
-            name, k = f"{base}_{k}", k + 1
-        taken.add(name)
-        names[spec] = name
-    return names
-
-
-def solve_optimal(track, vehicle: VehicleParams, ds_m: float):
-    """(OptimalLap or None, status line): the OCP lap, from the cache when it is there."""
-    import f1_env.ocp as optimal
-
-    t0 = time.perf_counter()
-    _log(
-        f"[{track.name}] optimal: the minimum-time lap (from the cache, or a solve of a few "
-        f"minutes)"
-    )
-    try:
-        lap = optimal.min_time_lap(track, vehicle, ds_m=ds_m)
-    except (ValueError, RuntimeError) as exc:  # infeasible setup or a solver error: go on
-        return None, f"error: {exc}".splitlines()[0]
-    took = time.perf_counter() - t0
-    if lap.converged:
-        _log(f"[{track.name}] optimal: {lap.lap_time_s:.3f} s ({lap.status}, {took:.1f} s)")
-    else:
-        _log(f"[{track.name}] optimal: NOT CONVERGED ({lap.status}); no optimal row")
-    return lap, lap.status
 
 
 # ----------------------------------------------------------------------------------------------
@@ -334,178 +244,8 @@ def commit(staging: Path, out: Path) -> list[Path]:
     return moved
 
 
-def _write_text(path: Path, text: str) -> None:
-    with replacing(path) as tmp:  # a fresh temporary name: concurrent runs do not collide
-        tmp.write_text(text)
-
-
 # ----------------------------------------------------------------------------------------------
-# Evaluation
-
-
-def _log(msg: str) -> None:
-    progress.write(msg)
-
-
-def run_episodes(track, driver, name: str, episodes: int, standard, randomized):
-    trajs = []
-    _log(f"[{track.name}] {name}: {episodes} episode(s); the first compiles the simulation")
-    with progress.bar(total=episodes, desc=f"[{track.name}] {name}", unit="episode") as pbar:
-        for ep in range(episodes):
-            params = standard if ep == 0 else randomized
-            t0 = time.perf_counter()
-            traj = simulate_lap(track, driver, env_params=params, seed=ep)
-            lap = f"{traj.lap_time_s:.3f} s" if traj.completed else traj.reason
-            _log(
-                f"[{track.name}] {name}: episode {ep + 1}/{episodes} "
-                f"({'standard' if ep == 0 else 'randomized'} start): {lap} "
-                f"({time.perf_counter() - t0:.1f} s)"
-            )
-            trajs.append(traj)
-            pbar.update(1)
-    return trajs
-
-
-def write_video(path: Path, track, traj: Trajectory, args: EvalArgs) -> dict:
-    from f1_env.viz import render
-
-    width, height = args.video_size
-    max_frames = None
-    if args.max_video_s is not None:
-        max_frames = max(1, int(math.floor(args.max_video_s * args.video_fps + 1e-9)))
-    frames = render.trajectory_frames(
-        track,
-        traj.time_s,
-        traj.x_m,
-        traj.y_m,
-        traj.yaw_rad,
-        traj.steer_rad,
-        traj.speed_mps,
-        traj.gear,
-        fps=args.video_fps,
-        time_scale=args.time_scale,
-        width=width,
-        height=height,
-        max_frames=max_frames,
-    )
-    count = [0]
-    span_s = float(traj.time_s[-1] - traj.time_s[0])
-    total = int(math.floor(span_s * args.video_fps / args.time_scale + 1e-9)) + 1
-    total = total if max_frames is None else min(total, max_frames)
-
-    def counted(pbar):
-        for f in frames:
-            count[0] += 1
-            pbar.update(1)
-            yield f
-
-    with warnings.catch_warnings():
-        # imageio starts ffmpeg with fork + exec; JAX warns about any fork, but the child execs
-        # at once and never touches JAX's threads.
-        warnings.filterwarnings(
-            "ignore", message=r"os\.fork\(\) was called", category=RuntimeWarning
-        )
-        with progress.bar(total=total, desc=f"[{track.name}] {path.name}", unit="frame") as pbar:
-            render.write_mp4(path, counted(pbar), fps=args.video_fps)
-    return {
-        "file": path.name,
-        "frames": count[0],
-        "fps": args.video_fps,
-        "time_scale": args.time_scale,
-        "width": width,
-        "height": height,
-    }
-
-
-def evaluate_track(
-    track, specs, learned, args: EvalArgs, folder: Path, vehicle: VehicleParams
-) -> dict:
-    from f1_env.viz import plots
-
-    folder.mkdir(parents=True, exist_ok=True)
-    qss_driver = load_driver(BASELINE, track, vehicle)
-    drivers = {
-        spec: (_SteppedDriver(qss_driver) if spec == BASELINE else learned[spec]) for spec in specs
-    }
-    names = _unique_names(drivers)
-    profile = qss_driver.profile
-    standard = core.make_params(track, vehicle, profile=profile)
-    randomized = core.make_params(track, vehicle, profile=profile, randomize_start=True)
-    max_steer = float(vehicle.steering.max_angle_rad)
-
-    runs, summaries = {}, {}
-    for spec, driver in drivers.items():
-        name = names[spec]
-        trajs = run_episodes(track, driver, name, args.episodes, standard, randomized)
-        eps = []
-        for k, traj in enumerate(trajs):
-            e = {"episode": k, "start": "standard" if k == 0 else "randomized", "seed": k}
-            e.update(episode_metrics(traj, track, max_steer))
-            eps.append(e)
-        summaries[name] = driver_summary(spec, eps)
-        runs[name] = trajs[0]
-    ref = reference_metrics(track, profile)
-    opt_lap, opt = None, None
-    if args.optimal:
-        opt_lap, status = solve_optimal(track, vehicle, args.optimal_ds_m)
-        opt = (
-            optimal_metrics(opt_lap, ref["lap_time_s"])
-            if opt_lap is not None
-            else optimal_failure(status, args.optimal_ds_m)
-        )
-    optimal_s = opt["lap_time_s"] if opt is not None else None
-    add_gaps(summaries, names[BASELINE], ref["lap_time_s"], optimal_s)
-    # The distance plots show the optimal lap beside the drivers.
-    with_optimal = dict(runs)
-    if optimal_s is not None:
-        with_optimal[OPTIMAL] = optimal_trajectory(opt_lap, track)
-    corners = corner_deltas(
-        track,
-        runs,
-        names[BASELINE],
-        plots.corner_windows(track, CORNER_COUNT),
-        with_optimal.get(OPTIMAL),
-    )
-
-    t0 = time.perf_counter()
-    colours = plots.driver_colours(list(with_optimal))
-    p = {k: folder / v for k, v in PLOT_FILES.items()}
-    plots.gg_diagram(p["gg"], runs, vehicle, colours=colours, title=f"g-g diagram - {track.name}")
-    plots.speed_vs_distance(p["speed"], track, with_optimal, profile, colours=colours)
-    plots.racing_line(p["racing_line"], track, with_optimal, colours=colours)
-    plots.controls_vs_distance(p["controls"], track, runs, max_steer_rad=max_steer, colours=colours)
-    plots.gear_rpm_vs_distance(p["gear_rpm"], track, runs, colours=colours)
-    plots.time_delta_vs_distance(
-        p["time_delta"], track, runs, names[BASELINE], profile, colours=colours
-    )
-    _log(f"[{track.name}] plots: {time.perf_counter() - t0:.1f} s")
-
-    if args.video:
-        for name, traj in runs.items():
-            t0 = time.perf_counter()
-            video = write_video(folder / f"lap_{name}.mp4", track, traj, args)
-            summaries[name]["video"] = video
-            _log(
-                f"[{track.name}] {name}: video {video['frames']} frames "
-                f"({time.perf_counter() - t0:.1f} s)"
-            )
-
-    metrics = {
-        "track": track.name,
-        "track_length_m": float(track.length_m),
-        "closed": bool(track.closed),
-        "episodes": args.episodes,
-        "control_hz": round(1.0 / float(standard.control_dt_s), 6),
-        "baseline_driver": names[BASELINE],
-        "qss_reference": ref,
-        "plots": dict(PLOT_FILES),
-        "optimal": opt,
-        "drivers": summaries,
-        "corners": corners,
-    }
-    _write_text(folder / "metrics.json", json.dumps(metrics, indent=2) + "\n")
-    _write_text(folder / "report.md", report_markdown(metrics))
-    return metrics
+# The command
 
 
 def run(args: EvalArgs) -> int:

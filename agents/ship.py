@@ -22,13 +22,20 @@ from f1_env.util import jax_cache
 from f1_env.util.atomic import replacing
 
 
-def standard_lap(track, model) -> dict:
+def evaluation(track_name: str, model, episodes: int) -> dict:
+    """The record's ``evaluation``: the standard-start lap and ``episodes`` randomized starts
+    (:func:`agents.laps.evaluate`, the model through the interface of the env its zip
+    records)."""
+    from agents import laps
     from agents.drivers import LearnedDriver
-    from f1_env.envs.simulate import simulate_lap
+    from f1_env.envs import core
     from f1_env.reference import qss
+    from f1_env.track import builtin as tracks
 
-    run = simulate_lap(track, LearnedDriver(model, "shipped", Path("shipped.zip")))
-    return {
+    track = tracks.get(track_name)
+    driver = LearnedDriver(model, "shipped", Path("shipped.zip"))
+    (run,) = laps.evaluate(driver, core.make_params(track), [0], track=track, record=True).runs
+    lap = {
         "note": "standard start, deterministic policy, 50 Hz control, 200 Hz physics",
         "completed": bool(run.completed),
         "reason": run.reason,
@@ -37,19 +44,8 @@ def standard_lap(track, model) -> dict:
         "time_s": float(run.time_s[-1]),
         "qss_lap_time_s": float(qss.lap_time(track)),
     }
-
-
-def evaluation(track_name: str, model, episodes: int) -> dict:
-    """The record's ``evaluation``: the standard-start lap and ``episodes`` randomized starts."""
-    from agents.drivers import LearnedDriver
-    from agents.sb3.training import evaluate_laps
-    from f1_env.track import builtin as tracks
-
-    track = tracks.get(track_name)
-    lap = standard_lap(track, model)
-    driver = LearnedDriver(model, "shipped", Path("shipped.zip"))  # the env its zip records
-    env = driver.make_env(track=track_name, randomize_start=True)
-    ev = evaluate_laps(model, env, episodes, seed=0)  # plain SB3 on that env
+    randomized = core.make_params(track, randomize_start=True)
+    ev = laps.LapEvaluation.of(laps.evaluate(driver, randomized, range(episodes), track=track))
     lap["randomized_starts"] = {
         "seeds": list(range(episodes)),
         "completion_rate": ev.completion_rate,

@@ -4,13 +4,14 @@ and the leaderboard and README table made from the shipped results."""
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from agents import benchmark
 
-ROOT = benchmark.ROOT
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def _cli(*args):
@@ -84,23 +85,27 @@ def test_a_driver_scores_as_a_plain_gymnasium_loop_on_its_env(tmp_path):
 
 
 def test_the_leaderboard_and_the_readme_table_are_made_from_the_shipped_results():
-    results = json.loads(benchmark.LEADERBOARD_JSON.read_text())
+    from agents import leaderboard
+
+    results = json.loads(leaderboard.LEADERBOARD_JSON.read_text())
     optimal = benchmark.load_optimal()
-    results = [benchmark.with_optimal(r, optimal) for r in results]
+    results = [leaderboard.with_optimal(r, optimal) for r in results]
     assert {r["driver"] for r in results} >= {"qss", "ppo", "sac", "ppo_scratch", "ppo_any_track"}
     assert all(r["complete_suite"] and r["suite"] == benchmark.SUITE for r in results)
-    assert benchmark.LEADERBOARD_MD.read_text() == benchmark.leaderboard_markdown(results)
-    readme = benchmark.README.read_text()
-    block = readme.split(benchmark.TABLE_START)[1].split(benchmark.TABLE_END)[0]
+    assert leaderboard.LEADERBOARD_MD.read_text() == leaderboard.page(results)
+    readme = leaderboard.README.read_text()
+    block = readme.split(leaderboard.TABLE_START)[1].split(leaderboard.TABLE_END)[0]
     assert block.strip() == benchmark.table(results).strip()
 
 
 def test_the_shipped_optimal_laps_bound_the_qss_driver():
     """Every valid optimal lap is faster than the QSS driver's laps on its track (and than
     its own QSS reference): a bound, not a guess."""
+    from agents import leaderboard
+
     rows = json.loads(benchmark.OPTIMAL_FILE.read_text())["tracks"]
     qss = next(
-        r for r in json.loads(benchmark.LEADERBOARD_JSON.read_text()) if r["driver"] == "qss"
+        r for r in json.loads(leaderboard.LEADERBOARD_JSON.read_text()) if r["driver"] == "qss"
     )
     qss_laps = {t["track"]: t["mean_lap_time_s"] for t in qss["tracks"]}
     valid = [r for r in rows if r["valid"]]

@@ -410,12 +410,11 @@ def test_an_interrupted_run_exits_with_one_line_and_leaves_nothing(tmp_path, sig
 
 
 def test_text_files_are_written_under_a_fresh_temporary_name(tmp_path):
-    sys.path.insert(0, str(ROOT))
-    import evaluate
+    from agents.track_evaluation import write_text
 
     target = tmp_path / "metrics.json"
     (tmp_path / ".metrics.json.tmp").mkdir()  # another run's fixed temporary name, in use
-    evaluate._write_text(target, "{}\n")
+    write_text(target, "{}\n")
     assert target.read_text() == "{}\n"
     assert sorted(p.name for p in tmp_path.iterdir()) == [".metrics.json.tmp", "metrics.json"]
 

@@ -31,28 +31,20 @@ from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
-import yaml
 from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
-from agents import interrupts
+from agents import configs, interrupts, laps
+from agents.configs import ConfigError  # noqa: F401  (train.py reports it)
+from agents.laps import LapEvaluation
 from f1_env.util.atomic import replacing
 
 ENV_ID = "F1Lap-v0"
 ALGOS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC}
 
-# Keys of an algorithm's YAML entry that configure the run, not the SB3 constructor.
-RUN_KEYS = (
-    "n_envs",
-    "n_timesteps",
-    "reward_scale",
-    "env_kwargs",
-    "initial_action",
-    "critic_warmup_steps",
-)
 # SB3 constructor arguments that train.py sets itself.
 _RESERVED = ("self", "env", "seed", "device", "verbose", "tensorboard_log", "_init_setup_model")
 # Env keywords a config may set (the track comes from the command line).
@@ -70,23 +62,38 @@ ENV_KWARGS = (
 ACTIVATIONS = ("tanh", "relu", "elu", "leaky_relu", "gelu", "silu")
 
 
-class ConfigError(ValueError):
-    """The hyperparameter file is missing, malformed or has unknown keys."""
+@dataclasses.dataclass(frozen=True)
+class RunSettings:
+    """The keys of an algorithm's entry that configure the run, not the SB3 constructor."""
+
+    n_envs: int = 8  # batched envs
+    n_timesteps: int = 1_000_000  # default training budget [env steps]
+    reward_scale: float = 1.0  # training reward = env reward x reward_scale
+    env_kwargs: dict = dataclasses.field(default_factory=dict)  # F1LapEnv keywords (no track)
+    initial_action: tuple[float, float, float] | None = None  # untrained policy's mean action
+    critic_warmup_steps: int = 0  # first env steps with the actor frozen (value/critics learn)
+
+    def check(self) -> None:
+        for name in ("n_envs", "n_timesteps", "reward_scale"):
+            value = getattr(self, name)
+            if not (value > 0 and math.isfinite(value)):
+                raise ValueError(f"{name} = {value!r}: must be positive")
+        if self.critic_warmup_steps < 0:
+            raise ValueError(f"critic_warmup_steps = {self.critic_warmup_steps!r}: must be >= 0")
+        if self.initial_action is not None and not all(-1 <= a <= 1 for a in self.initial_action):
+            raise ValueError(
+                f"initial_action = {list(self.initial_action)}: 3 numbers in [-1, 1] "
+                "(steer, throttle, brake)"
+            )
 
 
 @dataclasses.dataclass(frozen=True)
-class TrainConfig:
+class TrainConfig(RunSettings):
     """One algorithm's resolved entry of the hyperparameter file."""
 
-    algo: str
-    env_id: str
-    n_envs: int  # batched envs
-    n_timesteps: int  # default training budget [env steps]
-    reward_scale: float  # training reward = env reward x reward_scale
-    env_kwargs: dict[str, Any]  # keywords of F1LapEnv / F1LapSB3VecEnv (not the track)
-    initial_action: tuple[float, float, float] | None  # untrained policy's mean action
-    critic_warmup_steps: int  # first env steps with the actor frozen (value/critics learn)
-    model_kwargs: dict[str, Any]  # keywords of the SB3 algorithm, as written in the file
+    algo: str = "ppo"
+    env_id: str = ENV_ID
+    model_kwargs: dict = dataclasses.field(default_factory=dict)  # SB3 keywords, as written
 
     def sb3_kwargs(self) -> dict[str, Any]:
         """``model_kwargs`` with strings resolved to objects (schedules, activations)."""
@@ -136,54 +143,32 @@ def _allowed_policy_keys(algo: str) -> set[str]:
 
 
 def load_hyperparams(path: Path, algo: str, env_id: str = ENV_ID) -> TrainConfig:
-    """Read ``path`` and return ``algo``'s entry for ``env_id``, checking every key."""
-    try:
-        text = Path(path).read_text()
-    except OSError as exc:
-        raise ConfigError(f"cannot read hyperparameter file {path}: {exc.strerror}") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        where = getattr(exc, "problem_mark", None)
-        at = f" (line {where.line + 1})" if where is not None else ""
-        raise ConfigError(f"{path}: not valid YAML{at}") from None
-    if not isinstance(data, dict):
-        raise ConfigError(f"{path}: expected a mapping of algorithm -> env id -> settings")
-    unknown = sorted(set(map(str, data)) - set(ALGOS))
-    if unknown:
-        raise ConfigError(
-            f"{path}: unknown algorithm key(s) {', '.join(unknown)}; known: {', '.join(ALGOS)}"
-        )
-    if not isinstance(data.get(algo), dict) or env_id not in data[algo]:
-        raise ConfigError(f"{path}: no entry for {algo} / {env_id}")
-    entry = data[algo][env_id]
-    if not isinstance(entry, dict):
-        raise ConfigError(f"{path}: {algo} / {env_id} must be a mapping of settings")
-    where = f"{path}: {algo} / {env_id}"
+    """``algo``'s entry for ``env_id`` in ``path`` (:func:`agents.configs.read`), every key
+    checked: the run's against :class:`RunSettings`, the rest against the SB3 algorithm's
+    and its ``MlpPolicy``'s keyword arguments."""
+    entry = configs.read(path, algo, env_id)
+    run_keys = configs.field_names(RunSettings)
+    entry.reject_unknown(_allowed_model_keys(algo) | run_keys)
+    if isinstance(entry.values.get("env_kwargs"), dict):
+        entry.reject_unknown(ENV_KWARGS, "env_kwargs")
+    run = configs.build(RunSettings, entry)
+    model_kwargs = {k: v for k, v in entry.values.items() if k not in run_keys}
+    _check_model_kwargs(entry, model_kwargs, algo)
+    return TrainConfig(
+        **dataclasses.asdict(run), algo=algo, env_id=env_id, model_kwargs=model_kwargs
+    )
 
-    allowed = _allowed_model_keys(algo) | set(RUN_KEYS)
-    unknown = sorted(set(map(str, entry)) - allowed)
-    if unknown:
-        raise ConfigError(f"{where}: unknown key(s) {', '.join(unknown)}")
-    env_kwargs = entry.get("env_kwargs") or {}
-    if not isinstance(env_kwargs, dict):
-        raise ConfigError(f"{where}: env_kwargs must be a mapping")
-    unknown = sorted(set(map(str, env_kwargs)) - set(ENV_KWARGS))
-    if unknown:
-        raise ConfigError(
-            f"{where}: unknown env_kwargs key(s) {', '.join(unknown)}; "
-            f"known: {', '.join(ENV_KWARGS)}"
-        )
-    model_kwargs = {k: v for k, v in entry.items() if k not in RUN_KEYS}
+
+def _check_model_kwargs(entry: configs.Entry, model_kwargs: dict, algo: str) -> None:
     pk = model_kwargs.get("policy_kwargs") or {}
     if not isinstance(pk, dict):
-        raise ConfigError(f"{where}: policy_kwargs must be a mapping")
-    unknown = sorted(set(map(str, pk)) - _allowed_policy_keys(algo))
-    if unknown:
-        raise ConfigError(f"{where}: unknown policy_kwargs key(s) {', '.join(unknown)}")
+        raise entry.error("policy_kwargs", "policy_kwargs must be a mapping")
+    if pk:
+        entry.reject_unknown(_allowed_policy_keys(algo), "policy_kwargs")
     if "activation_fn" in pk and pk["activation_fn"] not in ACTIVATIONS:
-        raise ConfigError(
-            f"{where}: activation_fn {pk['activation_fn']!r}; known: {', '.join(ACTIVATIONS)}"
+        raise entry.error(
+            "policy_kwargs.activation_fn",
+            f"activation_fn {pk['activation_fn']!r}; known: {', '.join(ACTIVATIONS)}",
         )
     lr = model_kwargs.get("learning_rate", 3e-4)
     if isinstance(lr, str):
@@ -192,52 +177,9 @@ def load_hyperparams(path: Path, algo: str, env_id: str = ENV_ID) -> TrainConfig
         except ValueError:
             lr = None
     if not (isinstance(lr, (int, float)) and not isinstance(lr, bool) and 0 < lr < 1):
-        raise ConfigError(f"{where}: learning_rate must be a number in (0, 1) or 'lin_<number>'")
-
-    def positive(key, default, kind):
-        value = entry.get(key, default)
-        if (
-            isinstance(value, bool)
-            or not isinstance(value, kind)
-            or not value > 0
-            or (isinstance(value, float) and not math.isfinite(value))
-        ):
-            raise ConfigError(f"{where}: {key} must be a positive {kind.__name__}, got {value!r}")
-        return value
-
-    initial_action = entry.get("initial_action")
-    if initial_action is not None:
-        if not (
-            isinstance(initial_action, list)
-            and len(initial_action) == 3
-            and all(
-                isinstance(a, (int, float)) and not isinstance(a, bool) and -1 <= a <= 1
-                for a in initial_action
-            )
-        ):
-            raise ConfigError(
-                f"{where}: initial_action must be 3 numbers in [-1, 1] (steer, throttle, brake)"
-            )
-        initial_action = tuple(float(a) for a in initial_action)
-
-    return TrainConfig(
-        algo=algo,
-        env_id=env_id,
-        n_envs=positive("n_envs", 8, int),
-        n_timesteps=positive("n_timesteps", 1_000_000, int),
-        reward_scale=float(positive("reward_scale", 1.0, (int, float))),
-        env_kwargs=dict(env_kwargs),
-        initial_action=initial_action,
-        critic_warmup_steps=_non_negative_int(entry, "critic_warmup_steps", where),
-        model_kwargs=model_kwargs,
-    )
-
-
-def _non_negative_int(entry, key, where) -> int:
-    value = entry.get(key, 0)
-    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-        raise ConfigError(f"{where}: {key} must be a non-negative int, got {value!r}")
-    return value
+        raise entry.error(
+            "learning_rate", "learning_rate must be a number in (0, 1) or 'lin_<number>'"
+        )
 
 
 def set_initial_action(model: BaseAlgorithm, action) -> None:
@@ -281,63 +223,13 @@ class ScaleReward(VecEnvWrapper):
 # -- evaluation -----------------------------------------------------------------------------
 
 
-@dataclasses.dataclass(frozen=True)
-class LapEvaluation:
-    """Result of ``n`` deterministic episodes (SI units; lap times over completed laps only)."""
-
-    timesteps: int  # training steps when evaluated
-    episodes: int
-    completion_rate: float  # fraction of episodes that completed the lap [-]
-    mean_lap_time_s: float | None  # None when no lap was completed
-    best_lap_time_s: float | None
-    mean_return: float  # env reward (unscaled): seconds gained on the reference [s]
-    mean_progress: float  # distance reached / track length [-]
-    reasons: dict[str, int]  # how the episodes ended
-
-    def score(self) -> tuple[float, float, float]:
-        """Order of merit: completion rate, then lap time, then return."""
-        lap = -self.mean_lap_time_s if self.mean_lap_time_s is not None else -math.inf
-        return (self.completion_rate, lap, self.mean_return)
-
-    def summary(self) -> str:
-        lap = "-" if self.mean_lap_time_s is None else f"{self.mean_lap_time_s:.3f} s"
-        best = "-" if self.best_lap_time_s is None else f"{self.best_lap_time_s:.3f} s"
-        ends = ", ".join(f"{k} {v}" for k, v in sorted(self.reasons.items()))
-        return (
-            f"eval @ {self.timesteps} steps: completed {self.completion_rate:.0%} of "
-            f"{self.episodes}, mean lap {lap}, best {best}, return {self.mean_return:+.3f}, "
-            f"progress {self.mean_progress:.0%} ({ends})"
-        )
-
-
 def evaluate_laps(model, env, episodes: int, seed: int, timesteps: int = 0) -> LapEvaluation:
-    """Run ``episodes`` deterministic episodes of ``model`` on the single env ``env``;
-    episode ``j`` starts from ``env.reset(seed=seed + j)``, so every call sees the same starts."""
-    lap_times, returns, progress, reasons = [], [], [], {}
-    length_m = float(env.unwrapped.track.length_m)
-    for j in range(episodes):
-        obs, _ = env.reset(seed=seed + j)
-        total, done, info = 0.0, False, {}
-        while not done:
-            action, _ = model.predict(obs, deterministic=True)
-            obs, reward, terminated, truncated, info = env.step(action)
-            total += float(reward)
-            done = terminated or truncated
-        returns.append(total)
-        progress.append(min(float(info["s_m"]) / length_m, 1.0))
-        reasons[info["reason"]] = reasons.get(info["reason"], 0) + 1
-        if info["lap_completed"]:
-            lap_times.append(float(info["lap_time_s"]))
-    return LapEvaluation(
-        timesteps=int(timesteps),
-        episodes=episodes,
-        completion_rate=len(lap_times) / episodes,
-        mean_lap_time_s=float(np.mean(lap_times)) if lap_times else None,
-        best_lap_time_s=float(np.min(lap_times)) if lap_times else None,
-        mean_return=float(np.mean(returns)),
-        mean_progress=float(np.mean(progress)),
-        reasons=reasons,
-    )
+    """``episodes`` deterministic episodes of ``model`` on the track and options of the
+    single env ``env`` (:func:`agents.laps.evaluate`); episode ``j`` starts where
+    ``env.reset(seed=seed + j)`` does, so every call sees the same starts."""
+    env = env.unwrapped
+    res = laps.evaluate(model, env.env_params, range(seed, seed + episodes), track=env.track)
+    return LapEvaluation.of(res, timesteps)
 
 
 class LapEvalCallback(BaseCallback):

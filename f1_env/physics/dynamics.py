@@ -20,8 +20,8 @@ The wheel-spin mode is stiff at low speed (its rate grows like ``C_kappa r_w^2 /
 so is the lateral mode, so the continuous state is integrated with the L-stable, second-order
 Rosenbrock method ROS2 (Verwer et al. 1999; docs/physics.md#integrator). ROS2 is second order
 for any step matrix, so it uses an analytic block Jacobian of the car on linear tyres
-(:func:`step_matrix_blocks`): cheap, and stable from standstill to top speed with substeps of
-5 ms.
+(:func:`step_matrix_blocks`; the method itself is :mod:`f1_env.physics.ros2`): cheap, and
+stable from standstill to top speed with substeps of 5 ms.
 
 The track enters as ``td``, any object with ``curvature(s_m)`` [1/m] at progress ``s_m``
 (:class:`f1_env.track.data.TrackData`): the physics imports nothing above it.
@@ -33,10 +33,8 @@ import dataclasses
 
 import jax
 import jax.numpy as jnp
-import numpy as np
-from jax.ad_checkpoint import checkpoint_name
 
-from f1_env.physics import mathfn
+from f1_env.physics import mathfn, ros2
 from f1_env.physics import powertrain as ptm
 from f1_env.physics.tyre import friction_ellipse, linear_tyre, magic_formula, peak_mu
 
@@ -59,9 +57,10 @@ STATE_FIELDS = (
 )
 NUM_CONTINUOUS = len(STATE_FIELDS)
 
-ROS2_STAGE = "ros2_stage"
+ROS2_STAGE = ros2.STAGE
 """The name (``jax.ad_checkpoint.checkpoint_name``, the identity) of the values of a ROS2 step
-that every later stage reads: :func:`ros2_step`'s right-hand side and its two stages."""
+that every later stage reads: :func:`f1_env.physics.ros2.step`'s right-hand side and its two
+stages."""
 
 
 @jax.tree_util.register_dataclass
@@ -324,10 +323,6 @@ def derivatives(*args, **kwargs):
     return jnp.stack(derivative_terms(*args, **kwargs))
 
 
-# ROS2's gamma = 1 + 1/sqrt(2), in float32 (numpy's: importing the model starts no JAX backend).
-_GAMMA = np.float32(1.0) + np.float32(1.0) / np.sqrt(np.float32(2.0))
-
-
 _LONG = (3, 6, 7)  # vx, omega, ax_lag: the wheel-spin and load-transfer loop
 _LAT = (4, 5)  # vy, yaw rate: the tyre-slip loop of the chassis
 
@@ -407,65 +402,6 @@ def step_matrix_blocks(x, steer_rad, brake, gear, params, *, in_shift=0.0, inert
     return jnp.stack([jnp.stack(row) for row in long]), jnp.stack([jnp.stack(row) for row in lat])
 
 
-def _inv3(w):
-    """Inverse of a 3x3 matrix given as nested tuples of rows, by its adjugate (the same)."""
-    c00 = w[1][1] * w[2][2] - w[1][2] * w[2][1]
-    c01 = w[1][2] * w[2][0] - w[1][0] * w[2][2]
-    c02 = w[1][0] * w[2][1] - w[1][1] * w[2][0]
-    det = w[0][0] * c00 + w[0][1] * c01 + w[0][2] * c02
-    adj = (
-        (c00, w[0][2] * w[2][1] - w[0][1] * w[2][2], w[0][1] * w[1][2] - w[0][2] * w[1][1]),
-        (c01, w[0][0] * w[2][2] - w[0][2] * w[2][0], w[0][2] * w[1][0] - w[0][0] * w[1][2]),
-        (c02, w[0][1] * w[2][0] - w[0][0] * w[2][1], w[0][0] * w[1][1] - w[0][1] * w[1][0]),
-    )
-    inv = 1.0 / det  # one division: XLA keeps every divide with several users a kernel
-    return tuple(tuple(e * inv for e in row) for row in adj)
-
-
-def _inv2(w):
-    """Inverse of a 2x2 matrix given as nested tuples of rows."""
-    inv = 1.0 / (w[0][0] * w[1][1] - w[0][1] * w[1][0])
-    return ((w[1][1] * inv, -w[0][1] * inv), (-w[1][0] * inv, w[0][0] * inv))
-
-
-def _identity_minus(scale, block):
-    """``I - scale * block`` for a square block of nested tuples of rows."""
-    return tuple(
-        tuple((1.0 if i == j else 0.0) - scale * e for j, e in enumerate(row))
-        for i, row in enumerate(block)
-    )
-
-
-def ros2_step(fun, x, h, blocks):
-    """One step of ROS2 (Verwer et al. 1999: L-stable, order 2 for any step matrix) for the
-    autonomous ``x' = fun(x)``, with the block step matrix ``W = I - gamma h J`` of
-    :func:`step_matrix_entries` (identity on the other states, which are integrated
-    explicitly).
-
-    ``x`` and ``fun``'s value are tuples of the state's components (structure of arrays):
-    batched by ``vmap``, every component stays one array of the batch, where a stacked state
-    vector made XLA fuse the whole right-hand side into the stacking, evaluated once for each
-    of its rows."""
-    long, lat = blocks
-    wl = _inv3(_identity_minus(_GAMMA * h, long))
-    wy = _inv2(_identity_minus(_GAMMA * h, lat))
-
-    def solve(rhs):
-        a, b, c = (rhs[k] for k in _LONG)
-        lo = tuple(w[0] * a + w[1] * b + w[2] * c for w in wl)
-        d, e = (rhs[k] for k in _LAT)
-        la = tuple(w[0] * d + w[1] * e for w in wy)
-        # state order: s, n, xi, vx, vy, r, omega, ax_lag
-        return (rhs[0], rhs[1], rhs[2], lo[0], la[0], la[1], lo[1], lo[2])
-
-    # Each stage is read by every later one; named, so that a program built from this step
-    # can have each computed once (the batched env: f1_env.accel.fusion).
-    k1 = checkpoint_name(solve(checkpoint_name(fun(x), ROS2_STAGE)), ROS2_STAGE)
-    f2 = checkpoint_name(fun(tuple(xi + h * ki for xi, ki in zip(x, k1))), ROS2_STAGE)
-    k2 = solve(tuple(fi - 2.0 * ki for fi, ki in zip(f2, k1)))
-    return tuple(xi + h * (1.5 * a + 0.5 * b) for xi, a, b in zip(x, k1, k2))
-
-
 def substep(state: VehicleState, steer_cmd_rad, throttle, brake, params, td, dt_s):
     """Advance one physics substep: steering actuator, continuous state, gearbox."""
     st = params.steering
@@ -480,13 +416,14 @@ def substep(state: VehicleState, steer_cmd_rad, throttle, brake, params, td, dt_
         x, steer, throttle, brake, gear, in_shift, params, td, inertia_ratio2=ratio2
     )
     x0 = tuple(getattr(state, f) for f in STATE_FIELDS)
-    x = ros2_step(
+    x = ros2.step(
         fun,
         x0,
         dt_s,
         step_matrix_entries(
             x0, steer, brake, gear, params, in_shift=in_shift, inertia_ratio2=ratio2
         ),
+        (_LONG, _LAT),
     )
     gear, from_gear, timer = ptm.gearbox_update(
         state.gear, state.shift_from_gear, state.shift_timer_s, x0[3], x[3], dt_s, params.powertrain

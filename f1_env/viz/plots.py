@@ -25,19 +25,16 @@ Functions:
 
 from __future__ import annotations
 
-import contextlib
-import os
 from typing import Mapping, Sequence
 
-import matplotlib
 import numpy as np
 from matplotlib.collections import LineCollection
 from matplotlib.colors import Normalize
-from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Rectangle
 
-from f1_env.util.atomic import replacing
+from f1_env.viz import figures
+from f1_env.viz.figures import REFERENCE_COLOUR, driver_colours
 
 __all__ = [
     "REFERENCE_COLOUR",
@@ -51,105 +48,6 @@ __all__ = [
     "speed_vs_distance",
     "time_delta_vs_distance",
 ]
-
-DPI = 120
-KMH_PER_MPS = 3.6
-NUM_SECTORS = 3  # as f1_env.envs.core.NUM_SECTORS; the sector lines of the distance plots
-
-REFERENCE_COLOUR = "#222222"  # the QSS reference speed profile: dashed
-_NAMED_COLOURS = {"qss": "#1f77b4", "ppo": "#d62728", "sac": "#2ca02c"}
-_PALETTE = ("#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#bcbd22", "#7f7f7f")
-_ENVELOPE_COLOURS = ("#b0b0b0", "#707070", "#303030")  # light (slow) to dark (fast)
-_TRACK_FILL = "#d9d9d9"
-_TRACK_EDGE = "#737373"
-_SPEED_CMAP = "turbo"
-
-_STYLE = {
-    "font.size": 9.5,
-    "axes.titlesize": 11,
-    "axes.titleweight": "bold",
-    "axes.labelsize": 9.5,
-    "axes.grid": True,
-    "grid.alpha": 0.3,
-    "grid.linewidth": 0.6,
-    "axes.spines.top": False,
-    "axes.spines.right": False,
-    "legend.fontsize": 8.5,
-    "legend.framealpha": 0.9,
-    "figure.facecolor": "white",
-}
-
-
-# ----------------------------------------------------------------------------------------------
-# Helpers
-
-
-def driver_colours(names: Sequence[str]) -> dict[str, str]:
-    """A colour per driver name: fixed for ``qss``/``ppo``/``sac``, then a palette in order."""
-    out, k = {}, 0
-    for name in names:
-        if name in _NAMED_COLOURS:
-            out[name] = _NAMED_COLOURS[name]
-        else:
-            out[name] = _PALETTE[k % len(_PALETTE)]
-            k += 1
-    return out
-
-
-def _colours(runs: Mapping, colours: Mapping[str, str] | None) -> dict[str, str]:
-    if not runs:
-        raise ValueError("runs: need at least one trajectory")
-    return dict(colours) if colours is not None else driver_colours(list(runs))
-
-
-@contextlib.contextmanager
-def _figure(**kw):
-    with matplotlib.rc_context(_STYLE):
-        yield Figure(layout="constrained", **kw)
-
-
-def _save(fig: Figure, path) -> str:
-    """Write ``fig`` to ``path`` as PNG, atomically."""
-    with replacing(path, ".png") as tmp:
-        fig.savefig(tmp, dpi=DPI, format="png")
-    return os.fspath(path)
-
-
-def _progress(traj) -> np.ndarray:
-    """Distance along the centreline [m], made non-decreasing (a car may creep backwards)."""
-    from f1_env.envs.simulate import progress_m
-
-    return progress_m(traj)
-
-
-def _sector_lines(ax, length_m: float, *, labels: bool = True) -> None:
-    for k in range(1, NUM_SECTORS):
-        ax.axvline(length_m * k / NUM_SECTORS, color="#999999", lw=0.8, ls=":", zorder=0)
-    if labels:
-        for k in range(NUM_SECTORS):
-            ax.text(
-                (k + 0.5) / NUM_SECTORS,
-                1.01,
-                f"S{k + 1}",
-                transform=ax.transAxes,
-                ha="center",
-                va="bottom",
-                fontsize=8,
-                color="#666666",
-            )
-
-
-def _mark_end(ax, traj, x, y, colour) -> None:
-    """An x where a run that did not finish ended."""
-    if not traj.completed:
-        ax.plot(x[-1], y[-1], marker="x", ms=8, mew=2, color=colour, zorder=5)
-
-
-def _label(name: str, traj) -> str:
-    if traj.completed and traj.lap_time_s is not None:
-        return f"{name} ({traj.lap_time_s:.3f} s)"
-    return f"{name} ({traj.reason.replace('_', ' ')})"
-
 
 # ----------------------------------------------------------------------------------------------
 # g-g diagram
@@ -210,16 +108,16 @@ def gg_diagram(
     title: str | None = None,
 ) -> str:
     """a_x against a_y [g] of every run, over the car's g-g-V envelope at ``speeds_kmh``."""
-    colours = _colours(runs, colours)
+    colours = figures.colours_of(runs, colours)
     g = float(params.chassis.gravity_mps2)
-    with _figure(figsize=(7.2, 6.4)) as fig:
+    with figures.figure(figsize=(7.2, 6.4)) as fig:
         ax = fig.add_subplot()
         for i, kmh in enumerate(speeds_kmh):
-            ey, ex = gg_envelope(kmh / KMH_PER_MPS, params)
+            ey, ex = gg_envelope(kmh / figures.KMH_PER_MPS, params)
             ax.plot(
                 ey / g,
                 ex / g,
-                color=_ENVELOPE_COLOURS[i % len(_ENVELOPE_COLOURS)],
+                color=figures.ENVELOPE_COLOURS[i % len(figures.ENVELOPE_COLOURS)],
                 lw=1.6,
                 ls=("--", "-.", "-")[i % 3],
                 label=f"car limit at {kmh:.0f} km/h",
@@ -236,7 +134,7 @@ def gg_diagram(
                 zorder=3,
                 rasterized=True,
             )
-            ax.scatter([], [], s=20, color=colours[name], label=_label(name, traj))
+            ax.scatter([], [], s=20, color=colours[name], label=figures.label(name, traj))
         ax.axhline(0.0, color="#555555", lw=0.7, zorder=1)
         ax.axvline(0.0, color="#555555", lw=0.7, zorder=1)
         ax.set_aspect("equal", adjustable="datalim")
@@ -244,7 +142,7 @@ def gg_diagram(
         ax.set_ylabel("longitudinal acceleration $a_x$ [g]  (+ forward)")
         ax.set_title(title or "g-g diagram")
         ax.legend(loc="lower center", ncol=2, markerscale=1.5)
-        return _save(fig, path)
+        return figures.save(fig, path)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -262,13 +160,13 @@ def speed_vs_distance(
 ) -> str:
     """Speed [km/h] against distance of every run, and of the QSS reference ``profile``
     (:class:`f1_env.reference.qss.SpeedProfile`) when given."""
-    colours = _colours(runs, colours)
-    with _figure(figsize=(11, 4.8)) as fig:
+    colours = figures.colours_of(runs, colours)
+    with figures.figure(figsize=(11, 4.8)) as fig:
         ax = fig.add_subplot()
         if profile is not None:
             ax.plot(
                 np.asarray(profile.s_m),
-                np.asarray(profile.speed_mps) * KMH_PER_MPS,
+                np.asarray(profile.speed_mps) * figures.KMH_PER_MPS,
                 color=REFERENCE_COLOUR,
                 ls="--",
                 lw=1.2,
@@ -276,16 +174,16 @@ def speed_vs_distance(
                 zorder=4,
             )
         for name, traj in runs.items():
-            s, v = _progress(traj), np.asarray(traj.speed_mps) * KMH_PER_MPS
-            ax.plot(s, v, color=colours[name], lw=1.5, label=_label(name, traj), zorder=3)
-            _mark_end(ax, traj, s, v, colours[name])
-        _sector_lines(ax, track.length_m)
+            s, v = figures.progress(traj), np.asarray(traj.speed_mps) * figures.KMH_PER_MPS
+            ax.plot(s, v, color=colours[name], lw=1.5, label=figures.label(name, traj), zorder=3)
+            figures.mark_end(ax, traj, s, v, colours[name])
+        figures.sector_lines(ax, track.length_m)
         ax.set_xlim(0.0, track.length_m)
         ax.set_xlabel("distance along the centreline $s$ [m]")
         ax.set_ylabel("speed [km/h]")
         ax.set_title(title or f"Speed vs distance - {track.name}", pad=14)
         ax.legend(loc="lower right")
-        return _save(fig, path)
+        return figures.save(fig, path)
 
 
 def controls_vs_distance(
@@ -299,17 +197,17 @@ def controls_vs_distance(
 ) -> str:
     """Steer angle [deg], throttle and brake [%] against distance (``max_steer_rad``: the
     steering lock, drawn as dashed lines)."""
-    colours = _colours(runs, colours)
-    with _figure(figsize=(11, 7.2)) as fig:
+    colours = figures.colours_of(runs, colours)
+    with figures.figure(figsize=(11, 7.2)) as fig:
         axes = fig.subplots(3, 1, sharex=True)
         for name, traj in runs.items():
-            s, c = _progress(traj)[1:], colours[name]
+            s, c = figures.progress(traj)[1:], colours[name]
             axes[0].plot(
                 s,
                 np.degrees(np.asarray(traj.steer_rad)[1:]),
                 color=c,
                 lw=1.1,
-                label=_label(name, traj),
+                label=figures.label(name, traj),
             )
             axes[1].plot(s, 100.0 * np.asarray(traj.throttle)[1:], color=c, lw=1.1)
             axes[2].plot(s, 100.0 * np.asarray(traj.brake)[1:], color=c, lw=1.1)
@@ -322,12 +220,12 @@ def controls_vs_distance(
         for a in axes[1:]:
             a.set_ylim(-5, 105)
         for i, a in enumerate(axes):
-            _sector_lines(a, track.length_m, labels=i == 0)
+            figures.sector_lines(a, track.length_m, labels=i == 0)
         axes[-1].set_xlim(0.0, track.length_m)
         axes[-1].set_xlabel("distance along the centreline $s$ [m]")
         axes[0].legend(loc="upper right", ncol=min(len(runs), 4))
         axes[0].set_title(title or f"Driver controls - {track.name}", pad=14)
-        return _save(fig, path)
+        return figures.save(fig, path)
 
 
 def gear_rpm_vs_distance(
@@ -339,27 +237,29 @@ def gear_rpm_vs_distance(
     title: str | None = None,
 ) -> str:
     """Engaged gear and engine speed [rpm] against distance."""
-    colours = _colours(runs, colours)
-    with _figure(figsize=(11, 5.6)) as fig:
+    colours = figures.colours_of(runs, colours)
+    with figures.figure(figsize=(11, 5.6)) as fig:
         axes = fig.subplots(2, 1, sharex=True, height_ratios=(1, 1.3))
         top_gear = 1
         for name, traj in runs.items():
-            s, c = _progress(traj), colours[name]
+            s, c = figures.progress(traj), colours[name]
             gear = np.asarray(traj.gear)
             top_gear = max(top_gear, int(gear.max()))
-            axes[0].plot(s, gear, color=c, lw=1.4, drawstyle="steps-post", label=_label(name, traj))
+            axes[0].plot(
+                s, gear, color=c, lw=1.4, drawstyle="steps-post", label=figures.label(name, traj)
+            )
             axes[1].plot(s, np.asarray(traj.engine_rpm), color=c, lw=1.1)
         axes[0].set_yticks(range(1, top_gear + 1))
         axes[0].set_ylim(0.5, top_gear + 0.5)
         axes[0].set_ylabel("gear")
         axes[1].set_ylabel("engine speed [rpm]")
         for i, a in enumerate(axes):
-            _sector_lines(a, track.length_m, labels=i == 0)
+            figures.sector_lines(a, track.length_m, labels=i == 0)
         axes[-1].set_xlim(0.0, track.length_m)
         axes[-1].set_xlabel("distance along the centreline $s$ [m]")
         axes[0].legend(loc="lower right", ncol=min(len(runs), 4))
         axes[0].set_title(title or f"Gear and engine speed - {track.name}", pad=14)
-        return _save(fig, path)
+        return figures.save(fig, path)
 
 
 def _time_at(traj, s_grid: np.ndarray) -> np.ndarray:
@@ -380,14 +280,16 @@ def time_delta_vs_distance(
 ) -> str:
     """Time of every run minus the time of ``runs[baseline]`` at the same distance [s]
     (positive: behind the baseline), and of the QSS reference ``profile`` when given."""
-    colours = _colours(runs, colours)
+    colours = figures.colours_of(runs, colours)
     if baseline not in runs:
         raise ValueError(f"baseline {baseline!r} is not one of the runs: {', '.join(runs)}")
     base = runs[baseline]
-    base_end = float(_progress(base)[-1])
-    with _figure(figsize=(11, 4.6)) as fig:
+    base_end = float(figures.progress(base)[-1])
+    with figures.figure(figsize=(11, 4.6)) as fig:
         ax = fig.add_subplot()
-        ax.axhline(0.0, color=colours[baseline], lw=1.5, label=f"{_label(baseline, base)} = 0")
+        ax.axhline(
+            0.0, color=colours[baseline], lw=1.5, label=f"{figures.label(baseline, base)} = 0"
+        )
         if profile is not None:
             s = np.linspace(0.0, base_end, 2000)
             ref = np.interp(s, np.asarray(profile.s_m), np.asarray(profile.time_s))
@@ -402,18 +304,18 @@ def time_delta_vs_distance(
         for name, traj in runs.items():
             if name == baseline:
                 continue
-            end = min(base_end, float(_progress(traj)[-1]))
+            end = min(base_end, float(figures.progress(traj)[-1]))
             s = np.linspace(0.0, end, 2000)
             d = _time_at(traj, s) - _time_at(base, s)
-            ax.plot(s, d, color=colours[name], lw=1.5, label=_label(name, traj))
-            _mark_end(ax, traj, s, d, colours[name])
-        _sector_lines(ax, track.length_m)
+            ax.plot(s, d, color=colours[name], lw=1.5, label=figures.label(name, traj))
+            figures.mark_end(ax, traj, s, d, colours[name])
+        figures.sector_lines(ax, track.length_m)
         ax.set_xlim(0.0, track.length_m)
         ax.set_xlabel("distance along the centreline $s$ [m]")
         ax.set_ylabel(f"time delta to {baseline} [s]\n(+ behind)")
         ax.set_title(title or f"Time delta to the {baseline} driver - {track.name}", pad=14)
         ax.legend(loc="best")
-        return _save(fig, path)
+        return figures.save(fig, path)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -433,12 +335,12 @@ def _draw_track(ax, track, edges) -> None:
     ax.fill(
         np.concatenate([xl, xr[::-1]]),
         np.concatenate([yl, yr[::-1]]),
-        color=_TRACK_FILL,
+        color=figures.TRACK_FILL,
         lw=0,
         zorder=0,
     )
     for x, y in ((xl, yl), (xr, yr)):
-        ax.plot(x, y, color=_TRACK_EDGE, lw=0.8, zorder=1)
+        ax.plot(x, y, color=figures.TRACK_EDGE, lw=0.8, zorder=1)
     # Start (and finish, on a circuit) line across the road.
     ax.plot([xl[0], xr[0]], [yl[0], yr[0]], color="black", lw=2.5, zorder=2)
     if not track.closed:
@@ -491,17 +393,17 @@ def racing_line(
 ) -> str:
     """The line driven over the track: one map per run coloured by speed [km/h] (top), and
     the ``zooms`` tightest corners with every run's line in its driver colour (bottom)."""
-    colours = _colours(runs, colours)
+    colours = figures.colours_of(runs, colours)
     edges = _edges(track)
     windows = corner_windows(track, zooms) if zooms else []
     n_maps = len(runs)
     map_cols = min(n_maps, 3)
     map_rows = int(np.ceil(n_maps / map_cols))
     cols = max(map_cols, len(windows), 1)
-    speeds = np.concatenate([np.asarray(t.speed_mps) for t in runs.values()]) * KMH_PER_MPS
+    speeds = np.concatenate([np.asarray(t.speed_mps) for t in runs.values()]) * figures.KMH_PER_MPS
     norm = Normalize(np.floor(speeds.min() / 10) * 10, np.ceil(speeds.max() / 10) * 10)
     height = 5.2 * map_rows / max(1, map_cols / 1.6) + (3.6 if windows else 0.0)
-    with _figure(figsize=(12, max(6.0, height))) as fig:
+    with figures.figure(figsize=(12, max(6.0, height))) as fig:
         rows = map_rows + (1 if windows else 0)
         grid = fig.add_gridspec(rows, 1, height_ratios=[1.6] * map_rows + ([1] if windows else []))
         top = grid[:map_rows].subgridspec(map_rows, map_cols)
@@ -509,66 +411,60 @@ def racing_line(
         for i, (name, traj) in enumerate(runs.items()):
             ax = fig.add_subplot(top[i // map_cols, i % map_cols])
             map_axes.append(ax)
-            _draw_track(ax, track, edges)
-            xy = np.stack([np.asarray(traj.x_m), np.asarray(traj.y_m)], axis=1)
-            seg = np.stack([xy[:-1], xy[1:]], axis=1)
-            lc = LineCollection(
-                seg, cmap=_SPEED_CMAP, norm=norm, lw=2.2, zorder=3, capstyle="round"
-            )
-            kmh = np.asarray(traj.speed_mps, float) * KMH_PER_MPS
-            lc.set_array(0.5 * (kmh[:-1] + kmh[1:]))
-            ax.add_collection(lc)
-            _mark_end(ax, traj, xy[:, 0], xy[:, 1], "black")
-            for j, (a, b, _) in enumerate(windows):
-                box = _window_box(track, a, b)
-                ax.add_patch(
-                    Rectangle(
-                        (box[0], box[2]),
-                        box[1] - box[0],
-                        box[3] - box[2],
-                        fill=False,
-                        ec="#444444",
-                        lw=0.8,
-                        ls="--",
-                        zorder=4,
-                    )
-                )
-                ax.text(
-                    box[0],
-                    box[3],
-                    f" {j + 1}",
-                    ha="left",
-                    va="bottom",
-                    fontsize=9,
-                    color="#444444",
-                    zorder=4,
-                )
-            ax.set_title(_label(name, traj), color=colours[name], fontsize=10)
+            lc = _speed_map(ax, track, edges, traj, norm, windows)
+            ax.set_title(figures.label(name, traj), color=colours[name], fontsize=10)
         if lc is not None:
             fig.colorbar(
                 lc, ax=map_axes, label="speed [km/h]", shrink=0.8, pad=0.01, location="right"
             )
         if windows:
             bottom = grid[map_rows].subgridspec(1, cols)
-            for j, (a, b, radius) in enumerate(windows):
-                ax = fig.add_subplot(bottom[0, j])
-                _draw_track(ax, track, edges)
-                for name, traj in runs.items():
-                    ax.plot(traj.x_m, traj.y_m, color=colours[name], lw=1.6, zorder=3, label=name)
-                box = _window_box(track, a, b)
-                ax.set_aspect("equal", adjustable="box")
-                ax.set_xlim(box[0], box[1])
-                ax.set_ylim(box[2], box[3])
-                ax.set_title(
-                    f"{j + 1}: s = {a:.0f}-{b:.0f} m, min radius {radius:.0f} m",
-                    fontsize=9.5,
-                    fontweight="normal",
-                )
+            for j, window in enumerate(windows):
+                _corner_zoom(fig.add_subplot(bottom[0, j]), track, edges, runs, colours, window, j)
             if len(runs) > 1:
                 handles = [Line2D([], [], color=colours[n], lw=2) for n in runs]
                 fig.legend(handles, list(runs), loc="outside lower center", ncol=len(runs))
         fig.suptitle(title or f"Racing line - {track.name}", fontweight="bold")
-        return _save(fig, path)
+        return figures.save(fig, path)
+
+
+def _speed_map(ax, track, edges, traj, norm, windows):
+    """One run's line over the whole track, coloured by speed, with the zoom windows boxed;
+    returns the coloured line (for the colour bar)."""
+    _draw_track(ax, track, edges)
+    xy = np.stack([np.asarray(traj.x_m), np.asarray(traj.y_m)], axis=1)
+    seg = np.stack([xy[:-1], xy[1:]], axis=1)
+    lc = LineCollection(seg, cmap=figures.SPEED_CMAP, norm=norm, lw=2.2, zorder=3, capstyle="round")
+    kmh = np.asarray(traj.speed_mps, float) * figures.KMH_PER_MPS
+    lc.set_array(0.5 * (kmh[:-1] + kmh[1:]))
+    ax.add_collection(lc)
+    figures.mark_end(ax, traj, xy[:, 0], xy[:, 1], "black")
+    for j, (a, b, _) in enumerate(windows):
+        x0, x1, y0, y1 = _window_box(track, a, b)
+        ax.add_patch(
+            Rectangle(
+                (x0, y0), x1 - x0, y1 - y0, fill=False, ec="#444444", lw=0.8, ls="--", zorder=4
+            )
+        )
+        ax.text(x0, y1, f" {j + 1}", ha="left", va="bottom", fontsize=9, color="#444444", zorder=4)
+    return lc
+
+
+def _corner_zoom(ax, track, edges, runs, colours, window, j: int) -> None:
+    """Every run's line through corner ``j`` (``window`` of :func:`corner_windows`)."""
+    a, b, radius = window
+    _draw_track(ax, track, edges)
+    for name, traj in runs.items():
+        ax.plot(traj.x_m, traj.y_m, color=colours[name], lw=1.6, zorder=3, label=name)
+    x0, x1, y0, y1 = _window_box(track, a, b)
+    ax.set_aspect("equal", adjustable="box")
+    ax.set_xlim(x0, x1)
+    ax.set_ylim(y0, y1)
+    ax.set_title(
+        f"{j + 1}: s = {a:.0f}-{b:.0f} m, min radius {radius:.0f} m",
+        fontsize=9.5,
+        fontweight="normal",
+    )
 
 
 def _window_box(track, s_start: float, s_end: float):

@@ -39,9 +39,10 @@ from typing import Iterable, Iterator, Mapping
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np
-from PIL import Image, ImageDraw, ImageFont
+from PIL import Image
 
 from f1_env.util.atomic import replacing
+from f1_env.viz.overlay import Minimap, font, text_box
 from f1_env.viz.scene import (
     CAMERA_BACK_M,
     CAMERA_LOOK_AHEAD_M,
@@ -59,113 +60,6 @@ __all__ = [
     "write_mp4",
     "save_png",
 ]
-
-_INSET_COLOUR_TRAIL = (255, 200, 0, 255)
-_INSET_COLOUR_CAR = (230, 20, 20, 255)
-
-
-# --------------------------------------------------------------------------------------------------
-# 2-D overlays (Pillow)
-# --------------------------------------------------------------------------------------------------
-
-
-def _font(size_px: int) -> ImageFont.ImageFont:
-    try:
-        return ImageFont.load_default(size=size_px)
-    except TypeError:  # Pillow < 10.1: fixed-size bitmap font only
-        return ImageFont.load_default()
-
-
-class _Minimap:
-    """Top-down track map for a frame corner; the outline is drawn once, trail and car per frame."""
-
-    def __init__(self, line: Centreline, frame_w: int, frame_h: int):
-        pad = max(6, frame_w // 80)
-        max_w, max_h = int(0.30 * frame_w), int(0.32 * frame_h)
-        xy = np.stack([line.x_m, line.y_m], axis=1)
-        lo, hi = xy.min(axis=0), xy.max(axis=0)
-        span = np.maximum(hi - lo, 1.0)
-        self.scale_px_per_m = min((max_w - 2 * pad) / span[0], (max_h - 2 * pad) / span[1])
-        self.size = (
-            int(math.ceil(span[0] * self.scale_px_per_m)) + 2 * pad,
-            int(math.ceil(span[1] * self.scale_px_per_m)) + 2 * pad,
-        )
-        self._pad, self._lo, self._hi = pad, lo, hi
-        self.dot_r_px = max(3, frame_w // 128)
-        self.trail_w_px = max(2, frame_w // 200)
-
-        img = Image.new("RGBA", self.size, (0, 0, 0, 0))
-        d = ImageDraw.Draw(img)
-        d.rounded_rectangle(
-            [0, 0, self.size[0] - 1, self.size[1] - 1], radius=pad, fill=(10, 12, 16, 150)
-        )
-        pts = self.to_px(xy)
-        road_px = float(np.mean(line.half_width_left_m + line.half_width_right_m))
-        road_px = max(3, int(round(road_px * self.scale_px_per_m)))
-        d.line(pts, fill=(235, 235, 235, 255), width=road_px + 2, joint="curve")
-        d.line(pts, fill=(90, 92, 98, 255), width=road_px, joint="curve")
-        # Start/finish tick across the road.
-        h0 = line.heading_rad[0]
-        n = np.array([-math.sin(h0), math.cos(h0)])
-        tick = np.array(
-            [
-                xy[0] + 0.5 * n * (road_px + 6) / self.scale_px_per_m,
-                xy[0] - 0.5 * n * (road_px + 6) / self.scale_px_per_m,
-            ]
-        )
-        d.line(self.to_px(tick), fill=(255, 255, 255, 255), width=2)
-        self._base = img
-
-    def to_px(self, xy: np.ndarray) -> list[tuple[float, float]]:
-        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-        u = self._pad + (xy[:, 0] - self._lo[0]) * self.scale_px_per_m
-        v = self._pad + (self._hi[1] - xy[:, 1]) * self.scale_px_per_m  # image rows grow downward
-        return list(zip(u.tolist(), v.tolist()))
-
-    def draw(self, trail_xy: np.ndarray | None, car_xy: tuple[float, float]) -> Image.Image:
-        img = self._base.copy()
-        d = ImageDraw.Draw(img)
-        if trail_xy is not None and len(trail_xy) >= 2:
-            # Sub-pixel segments (a 20 Hz trail on a km-sized map) draw as a dotted line in Pillow;
-            # keep one point per pixel.
-            px = np.rint(np.asarray(self.to_px(trail_xy)))
-            keep = np.ones(len(px), dtype=bool)
-            keep[1:] = np.any(px[1:] != px[:-1], axis=1)
-            pts = [tuple(p) for p in px[keep].tolist()]
-            if len(pts) >= 2:
-                d.line(pts, fill=_INSET_COLOUR_TRAIL, width=self.trail_w_px, joint="curve")
-        ((u, v),) = self.to_px(np.asarray(car_xy))
-        r = self.dot_r_px
-        d.ellipse(
-            [u - r, v - r, u + r, v + r],
-            fill=_INSET_COLOUR_CAR,
-            outline=(255, 255, 255, 255),
-            width=1,
-        )
-        return img
-
-
-def _text_box(lines: Mapping[str, str], font, pad: int) -> Image.Image:
-    """Semi-transparent box with 'key  value' rows, keys left- and values right-aligned."""
-    probe = ImageDraw.Draw(Image.new("RGBA", (1, 1)))
-    keys = [str(k) for k in lines]
-    vals = [str(v) for v in lines.values()]
-    kw = max(probe.textlength(k, font=font) for k in keys)
-    vw = max(probe.textlength(v, font=font) for v in vals)
-    asc, desc = font.getmetrics()
-    row_h = asc + desc + pad // 2
-    gap = 2 * pad
-    w = int(math.ceil(kw + gap + vw)) + 2 * pad
-    h = row_h * len(keys) + 2 * pad - pad // 2
-    img = Image.new("RGBA", (w, h), (0, 0, 0, 0))
-    d = ImageDraw.Draw(img)
-    d.rounded_rectangle([0, 0, w - 1, h - 1], radius=pad, fill=(10, 12, 16, 160))
-    for i, (k, v) in enumerate(zip(keys, vals)):
-        y = pad + i * row_h
-        d.text((pad, y), k, font=font, fill=(190, 195, 205, 255))
-        d.text((w - pad - d.textlength(v, font=font), y), v, font=font, fill=(255, 255, 255, 255))
-    return img
-
 
 # --------------------------------------------------------------------------------------------------
 # Scene
@@ -240,9 +134,9 @@ class TrackScene:
         self._camera = mujoco.MjvCamera()
         self._camera.type = mujoco.mjtCamera.mjCAMERA_FREE
 
-        self._minimap = _Minimap(line, self.width, self.height) if inset else None
+        self._minimap = Minimap(line, self.width, self.height) if inset else None
         self._margin_px = max(6, self.width // 80)
-        self._font = _font(max(10, round(self.height / 27)))
+        self._font = font(max(10, round(self.height / 27)))
 
     # -- context management -----------------------------------------------------------------------
     def close(self) -> None:
@@ -323,7 +217,7 @@ class TrackScene:
             inset = self._minimap.draw(trail_xy, (x_m, y_m))
             img.paste(inset, (self.width - inset.size[0] - m, m), inset)
         if overlay:
-            box = _text_box(overlay, self._font, pad=max(4, self.width // 110))
+            box = text_box(overlay, self._font, pad=max(4, self.width // 110))
             img.paste(box, (m, m), box)
         return np.asarray(img, dtype=np.uint8).copy()
 
@@ -342,6 +236,37 @@ def _trajectory_array(name: str, a, n: int | None) -> np.ndarray:
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} contains non-finite values")
     return arr
+
+
+def _checked_trajectory(t_s, x_m, y_m, yaw_rad, steer_rad, speed_mps, gear):
+    """The trajectory's arrays as float64, checked (the yaw unwrapped; optional ones None)."""
+    t = _trajectory_array("t_s", t_s, None)
+    n = t.shape[0]
+    if n == 0:
+        raise ValueError("t_s is empty: the trajectory needs at least one sample")
+    if n > 1 and np.any(np.diff(t) <= 0.0):
+        raise ValueError("t_s must be strictly increasing")
+    optional = lambda name, a: None if a is None else _trajectory_array(name, a, n)
+    return (
+        t,
+        _trajectory_array("x_m", x_m, n),
+        _trajectory_array("y_m", y_m, n),
+        np.unwrap(_trajectory_array("yaw_rad", yaw_rad, n)),
+        optional("steer_rad", steer_rad),
+        optional("speed_mps", speed_mps),
+        optional("gear", gear),
+    )
+
+
+def _camera_yaw(yaw_rad: np.ndarray, dt_s: float) -> np.ndarray:
+    """The chase camera's heading per frame: the car's, through a first-order lag of
+    ``CAMERA_YAW_LAG_S`` (so that the view does not snap with every steering correction)."""
+    alpha = 1.0 - math.exp(-dt_s / CAMERA_YAW_LAG_S)
+    cam_yaw = np.empty(len(yaw_rad))
+    cam_yaw[0] = yaw_rad[0]
+    for k in range(1, len(yaw_rad)):
+        cam_yaw[k] = cam_yaw[k - 1] + alpha * (yaw_rad[k] - cam_yaw[k - 1])
+    return cam_yaw
 
 
 def trajectory_frames(
@@ -381,110 +306,67 @@ def trajectory_frames(
     Yields:
         (height, width, 3) uint8 RGB frames.
     """
-    t = _trajectory_array("t_s", t_s, None)
-    n = t.shape[0]
-    if n == 0:
-        raise ValueError("t_s is empty: the trajectory needs at least one sample")
-    if n > 1 and np.any(np.diff(t) <= 0.0):
-        raise ValueError("t_s must be strictly increasing")
-    x = _trajectory_array("x_m", x_m, n)
-    y = _trajectory_array("y_m", y_m, n)
-    yaw = np.unwrap(_trajectory_array("yaw_rad", yaw_rad, n))
-    steer = None if steer_rad is None else _trajectory_array("steer_rad", steer_rad, n)
-    speed = None if speed_mps is None else _trajectory_array("speed_mps", speed_mps, n)
-    gears = None if gear is None else _trajectory_array("gear", gear, n)
+    t, x, y, yaw, steer, speed, gears = _checked_trajectory(
+        t_s, x_m, y_m, yaw_rad, steer_rad, speed_mps, gear
+    )
     if not (np.isfinite(fps) and fps > 0):
         raise ValueError(f"fps must be a positive number, got {fps}")
     if not (np.isfinite(time_scale) and time_scale > 0):
         raise ValueError(f"time_scale must be a positive number, got {time_scale}")
     if max_frames is not None and (int(max_frames) != max_frames or max_frames < 1):
         raise ValueError(f"max_frames must be a positive integer or None, got {max_frames}")
+    Centreline.from_track(track)  # fail now on a bad track, not at the first frame
+    if int(width) != width or int(height) != height or width < 16 or height < 16:
+        raise ValueError(f"width and height must be integers >= 16, got {width}x{height}")
 
     dt_sim = time_scale / fps
     n_frames = int(math.floor((t[-1] - t[0]) / dt_sim + 1e-9)) + 1
     if max_frames is not None:
         n_frames = min(n_frames, int(max_frames))
     t_frames = t[0] + dt_sim * np.arange(n_frames)
+    n = t.shape[0]
     # Interpolation needs at least two samples; a single sample is a still frame.
     interp = (lambda a: np.interp(t_frames, t, a)) if n > 1 else (lambda a: np.full(n_frames, a[0]))
     xf, yf, yawf = interp(x), interp(y), interp(yaw)
     steerf = interp(steer) if steer is not None else np.zeros(n_frames)
     speedf = interp(speed) if speed is not None else None
     last = np.clip(np.searchsorted(t, t_frames, side="right") - 1, 0, n - 1)
-
-    alpha = 1.0 - math.exp(-dt_sim / CAMERA_YAW_LAG_S)
-    cam_yaw = np.empty(n_frames)
-    cam_yaw[0] = yawf[0]
-    for k in range(1, n_frames):
-        cam_yaw[k] = cam_yaw[k - 1] + alpha * (yawf[k] - cam_yaw[k - 1])
-
+    cam_yaw = _camera_yaw(yawf, dt_sim)
     xy = np.stack([x, y], axis=1)
-    Centreline.from_track(track)  # fail now on a bad track, not at the first frame
-    if int(width) != width or int(height) != height or width < 16 or height < 16:
-        raise ValueError(f"width and height must be integers >= 16, got {width}x{height}")
 
-    def generate() -> Iterator[np.ndarray]:
-        # The GL context is created on the first frame, so an unused iterator holds none.
-        with TrackScene(track, width, height, inset=inset) as scene:
-            for k in range(n_frames):
-                overlay = {"lap time": f"{t_frames[k]:.2f} s"}
-                if speedf is not None:
-                    overlay["speed"] = f"{speedf[k] * 3.6:.0f} km/h"
-                if gears is not None:
-                    overlay["gear"] = str(int(round(gears[last[k]])))
-                trail = np.vstack([xy[: last[k] + 1], [[xf[k], yf[k]]]]) if inset else None
-                yield scene.frame(
-                    xf[k],
-                    yf[k],
-                    yawf[k],
-                    steerf[k],
-                    trail_xy=trail,
-                    overlay=overlay,
-                    camera_yaw_rad=cam_yaw[k],
-                )
-
-    return generate()
+    frames = dict(x=xf, y=yf, yaw=yawf, steer=steerf, cam_yaw=cam_yaw, t=t_frames, last=last)
+    return _frames(track, width, height, inset, frames, xy, speedf, gears)
 
 
-def render_trajectory(
-    track,
-    t_s,
-    x_m,
-    y_m,
-    yaw_rad,
-    steer_rad=None,
-    speed_mps=None,
-    gear=None,
-    *,
-    fps: float = 30.0,
-    time_scale: float = 1.0,
-    width: int = 640,
-    height: int = 480,
-    inset: bool = True,
-    max_frames: int | None = None,
-) -> list[np.ndarray]:
-    """All frames of ``trajectory_frames`` (same arguments) as a list of (H, W, 3) uint8 arrays.
+def _frames(track, width, height, inset, f, xy, speed, gears) -> Iterator[np.ndarray]:
+    """The frames of :func:`trajectory_frames` from the poses ``f`` at the frame times.
+    The GL context is created on the first frame, so an unused iterator holds none."""
+    with TrackScene(track, width, height, inset=inset) as scene:
+        for k in range(len(f["t"])):
+            text = {"lap time": f"{f['t'][k]:.2f} s"}
+            if speed is not None:
+                text["speed"] = f"{speed[k] * 3.6:.0f} km/h"
+            if gears is not None:
+                text["gear"] = str(int(round(gears[f["last"][k]])))
+            trail = np.vstack([xy[: f["last"][k] + 1], [[f["x"][k], f["y"][k]]]]) if inset else None
+            yield scene.frame(
+                f["x"][k],
+                f["y"][k],
+                f["yaw"][k],
+                f["steer"][k],
+                trail_xy=trail,
+                overlay=text,
+                camera_yaw_rad=f["cam_yaw"][k],
+            )
+
+
+def render_trajectory(track, *args, **kwargs) -> list[np.ndarray]:
+    """All frames of :func:`trajectory_frames` (same arguments) as a list of (H, W, 3) uint8
+    arrays.
 
     A frame at 640x480 is 0.9 MB; for long videos stream ``trajectory_frames`` into ``write_mp4``.
     """
-    return list(
-        trajectory_frames(
-            track,
-            t_s,
-            x_m,
-            y_m,
-            yaw_rad,
-            steer_rad,
-            speed_mps,
-            gear,
-            fps=fps,
-            time_scale=time_scale,
-            width=width,
-            height=height,
-            inset=inset,
-            max_frames=max_frames,
-        )
-    )
+    return list(trajectory_frames(track, *args, **kwargs))
 
 
 # --------------------------------------------------------------------------------------------------
