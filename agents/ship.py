@@ -56,6 +56,19 @@ def evaluation(track_name: str, model, episodes: int) -> dict:
     return lap
 
 
+def config_of(run: dict) -> str | None:
+    """The run's hyperparameter file, as the repository names it (``agents/configs/NAME.yaml``)
+    when it lies there."""
+    config = run.get("config") or run.get("args", {}).get("config")
+    if config is None:
+        return None
+    root = PRETRAINED_DIR.parents[1]
+    try:
+        return str(Path(config).resolve().relative_to(root))
+    except ValueError:
+        return str(config)
+
+
 def env_record_of(model) -> dict:
     """The record's ``env_id`` and ``env_kwargs``: the env the model's zip names."""
     return read_env_record(model, Path("shipped.zip"))
@@ -126,7 +139,7 @@ def main(argv=None) -> int:
             + (run.get("warm_start") or {}).get("wall_time_s", 0.0),
         },
         **env_record_of(model),
-        "config": run.get("config"),
+        "config": config_of(run),
         "source_run": run,
         "evaluation": lap,
     }

@@ -1,9 +1,9 @@
-# Hyperparameters of train.py --backend jax --algo sac (agents/jaxrl/sac.py): SAC whose policy
-# commands the QSS driver, as agents/configs/ppo_seed_sector.yaml does for PPO (interface: qss_commands; see
-# f1_env.envs.qss_driver.commanded_action). Its action (u_line, u_speed, u_steer) in (-1, 1)^3
-# sets the driver's lateral target n* = 6 m u_line, its speed target (1 + 0.1 u_speed) x the
-# reference and a steering offset of 0.1 u_steer of the lock. The fresh actor's mean is zero:
-# it starts as the QSS driver on the centreline (50.25 s on seed_sector).
+# The shipped sac_seed_sector driver and the base of the JAX SAC (train.py --backend jax
+# --algo sac; agents/jaxrl/sac.py): SAC whose policy commands the QSS driver, as
+# ppo_seed_sector.yaml does for PPO (interface: qss_commands). The fresh actor's mean is zero:
+# it starts as the QSS driver on the centreline. Every key but the run keys of ppo.yaml is a
+# field of agents.jaxrl.sac.SACConfig; docs/training.md says what the values were measured
+# against.
 
 sac:
   F1Lap-v0:
@@ -15,9 +15,7 @@ sac:
       randomize_start: true
       off_track_margin_m: -1.0   # the whole car on the road, as for the PPO command policy
     interface: qss_commands
-    # A command holds for 0.4 s. At 0.2 s (gamma 0.98, 100-decision episodes) the lap got
-    # slower after the critics' warm-up and stayed above the QSS driver's for 6 M steps.
-    action_repeat: 20
+    action_repeat: 20        # a command holds for 0.4 s
     num_envs: 64             # transitions per iteration
     gradient_steps: 8        # one update per 8 transitions
     batch_size: 512
@@ -32,14 +30,11 @@ sac:
     target_entropy: -6.0     # std ~0.05 of each command (before the tanh)
     reward_scale: 10.0
     max_grad_norm: 10.0
-    # 64-wide actor, 128-wide critics: with 256x256 networks (SB3's default) training ran
-    # at 7.7 k env steps/s here, against 21 k.
-    pi_hidden: [64, 64]
+    pi_hidden: [64, 64]      # small networks: the updates dominate the time
     qf_hidden: [128, 128]
     log_std_init: [-2.0, -2.0, -3.0]
     initial_action: [0.0, 0.0, 0.0]
-    # 2 500 iterations (3.2 M env steps) of critic-only updates: an actor trained on the
-    # young critics drove the car off its line (laps 1-2 s slower, then crashes).
+    # Critic-only updates first: an actor trained on young critics drives the car off its line.
     critic_warmup_updates: 2500
     episode_steps: 50        # decisions: 20 s
     normalize_obs: true

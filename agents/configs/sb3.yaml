@@ -1,10 +1,12 @@
-# Hyperparameters of train.py, keyed by algorithm then env id.
+# stable-baselines3 training (train.py, --backend sb3) from a fresh policy, keyed by algorithm
+# then env id: the base of sb3_dagger_finetune.yaml.
 #
-# Run keys: n_envs (batched envs, one vmap-ed JAX step), n_timesteps (default budget [env
-# steps]), reward_scale (training reward = env reward x scale; the saved model is unaffected),
-# env_kwargs (F1LapEnv keywords other than the track), initial_action (the untrained policy's
-# mean steer/throttle/brake in [-1, 1]). Every other key is a keyword of the stable-baselines3
-# algorithm; learning_rate "lin_X" decays linearly from X to 0 over the run.
+# Run keys (agents.sb3.training.RunSettings): n_envs (batched envs, one vmap-ed JAX step),
+# n_timesteps (default budget [env steps]), reward_scale (training reward = env reward x scale;
+# the saved model is unaffected), env_kwargs (F1LapEnv keywords other than the track),
+# initial_action (the untrained policy's mean steer/throttle/brake in [-1, 1]),
+# critic_warmup_steps. Every other key is a keyword of the SB3 algorithm; learning_rate "lin_X"
+# decays linearly from X to 0 over the run. Loaded and checked by agents.configs.
 #
 # Reward "qss_delta": time gained on the QSS reference per 20 ms step (~1e-3 s); a crash costs
 # the reference time still to go + 5 s (up to ~55 s). A lap is ~2500 steps, hence gamma near 1.
@@ -14,10 +16,9 @@
 ppo:
   F1Lap-v0:
     n_envs: 8
-    n_timesteps: 3600000     # ~50 min at ~1200 steps/s (1 torch thread, sharing 2 busy cores)
-    # PPO normalises advantages, so the scale only sets the value targets: the global gradient
-    # clip (max_grad_norm) is shared by policy and value nets, and targets of hundreds (scale
-    # 10, crashes ~-550) let the value gradient swamp the policy update. Raw seconds train best.
+    n_timesteps: 3600000
+    # PPO normalises advantages, so the scale only sets the value targets, and the gradient
+    # clip is shared by the policy and value nets: raw seconds keep the value gradient in check.
     reward_scale: 1.0
     initial_action: [0.0, 0.0, -1.0]
     env_kwargs:
@@ -44,7 +45,7 @@ ppo:
 sac:
   F1Lap-v0:
     n_envs: 8
-    n_timesteps: 320000      # ~50 min at ~105 steps/s (1 torch thread, sharing 2 busy cores)
+    n_timesteps: 320000
     # Brings per-step rewards (~1e-3..2e-2 s) nearer the entropy bonus; Q targets stay
     # within ~-550 (a crash at the start).
     reward_scale: 10.0
@@ -57,13 +58,11 @@ sac:
     learning_starts: 2000    # uniform random actions first (they average half brake)
     batch_size: 256
     tau: 0.005
-    # Creeping to the time limit costs ~0.02 s per step, 0.02 / (1 - gamma) discounted, against
-    # up to ~55 s for a crash. At gamma 0.995 creeping is worth only -4 s and SAC settled into
-    # it within 50k steps; at 0.999 it is worth -20 s, well below a moderate pace (~-5 s).
+    # Creeping to the time limit costs ~0.02 s per step, 0.02 / (1 - gamma) discounted: at
+    # 0.999 that is -20 s, well below a moderate pace, so creeping does not pay.
     gamma: 0.999
     # One gradient step per 4 transitions: train_freq counts env-batch steps (8 envs -> 64
-    # transitions per update round). A gradient step costs ~8 ms on one core, so one step per
-    # transition would cap the run at ~100 steps/s.
+    # transitions per update round).
     train_freq: 8
     gradient_steps: 16
     ent_coef: auto
