@@ -811,7 +811,11 @@ def compile_numba(fn: Callable, *args) -> Callable:
     """``fn`` (1-D float32 arrays -> one 1-D array) as one compiled function of the same
     arrays, traced at ``args``' shapes. Raises :class:`Unsupported` for what it cannot
     write."""
-    program = lower(fn, *args)
+    return compiled(lower(fn, *args))
+
+
+def compiled(program: Program) -> Callable:
+    """``program`` as a function of its arguments alone (its constants bound)."""
     kernel = kernel_of(program)
     consts = program.constants
 

@@ -6,6 +6,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import gymnasium as gym
 import jax
@@ -16,7 +17,7 @@ from gymnasium.envs.registration import EnvSpec
 
 from f1_env._registration import register_envs  # noqa: F401  (its old home)
 from f1_env.accel import few_kernels
-from f1_env.envs import core
+from f1_env.envs import core, programs
 from f1_env.envs.fork_guard import refuse_forked_jax
 from f1_env.envs.options import (
     check_action,
@@ -36,6 +37,7 @@ from f1_env.envs.packed import (
     packed_reset,
     packed_step,
     pooled,
+    reward_names,
 )
 from f1_env.util import jax_runtime
 
@@ -245,7 +247,7 @@ class F1LapEnv(gym.Env):
         self.observation_space = spaces.Box(
             -core.OBS_BOUND, core.OBS_BOUND, (core.OBS_SIZE,), np.float32
         )
-        self._reward_names = sorted(k for k in self._info_keys() if k.startswith("reward_"))
+        self._reward_names = reward_names(self.env_params)
         # The info entries of a step, in the order the packed step writes them.
         self._info_names = (*PACK[3:], *self._reward_names)
         self._qss_lap = float(self.env_params.ref_lap_time_s)
@@ -254,11 +256,6 @@ class F1LapEnv(gym.Env):
         self._done = False
         self._scene = None
         self._trail: list[tuple[float, float]] = []
-
-    def _info_keys(self):
-        _, state = jax.eval_shape(core.reset, jax.random.PRNGKey(0), self.env_params)
-        out = jax.eval_shape(core.step, None, state, jnp.zeros(3), self.env_params)
-        return out[5].keys()
 
     def _build(self):
         if self._stacked is not None:  # a pool: one program for all its tracks
@@ -272,18 +269,29 @@ class F1LapEnv(gym.Env):
             self._reset_fn, self._step_fn = jax.jit(reset), jax.jit(few_kernels(step))
             self.step_backend = "xla"
             return
-        ep = self.env_params
-        self._flat = Flat(ep)
-        one = one_env_params(ep)
-        self._reset_fn = jax.jit(packed_reset(one, self._flat))
+        # One track: programs kept from an earlier process are loaded, not traced again
+        # (f1_env/envs/programs.py).
+        ep, flat = self.env_params, Flat(self.env_params)
+        self._flat, key = flat, programs.params_key(ep)
+        one = functools.cache(lambda: one_env_params(ep))
+        state_spec = jax.ShapeDtypeStruct((flat.size,), np.float32)
+        key_spec = jax.ShapeDtypeStruct((2,), np.uint32)
+        self._reset_fn = programs.executable(
+            "reset", lambda: packed_reset(one(), flat), [key_spec], key
+        )
         if self._backend_choice != "xla":
-            self._step_fn = numba_step(ep, self._flat, self._backend_choice == "numba")
+            self._step_fn = numba_step(ep, flat, self._backend_choice == "numba")
             if self._step_fn is not None:
                 self.step_backend = "numba"
                 return
         # The step's float32 divides, square roots and loop carry in forms XLA fuses into
         # fewer kernels (f1_env/accel/xla_kernels.py): one env's step is kernel-bound.
-        self._step_fn = jax.jit(few_kernels(packed_step(one, self._flat)))
+        self._step_fn = programs.executable(
+            "step",
+            lambda: few_kernels(packed_step(one(), flat)),
+            [state_spec, jax.ShapeDtypeStruct((3,), np.float32)],
+            key,
+        )
         self.step_backend = "xla"
 
     def _track_arg(self) -> tuple:

@@ -13,7 +13,7 @@ import jax.flatten_util
 import jax.numpy as jnp
 import numpy as np
 
-from f1_env.envs import core
+from f1_env.envs import core, programs
 from f1_env.envs.simulate import lap_results
 from f1_env.track import data as trackdata
 
@@ -42,13 +42,22 @@ class Flat:
     XLA on the CPU each extra buffer costs about as much as the physics of a step."""
 
     def __init__(self, env_params):
-        _, state = core.reset(jax.random.PRNGKey(0), env_params)
-        flat, self._unravel = jax.flatten_util.ravel_pytree(state)
-        self.size = flat.shape[0]
+        # The layout from the state's shapes alone (nothing computed, nothing compiled).
+        key = jax.ShapeDtypeStruct((2,), np.uint32)
+        state = jax.eval_shape(lambda k: core.reset(k, env_params)[1], key)
+        unravel = []
+
+        def ravel(state):
+            flat, fn = jax.flatten_util.ravel_pytree(state)
+            unravel.append(fn)
+            return flat
+
+        self.size = jax.eval_shape(ravel, state).shape[0]
+        self._unravel = unravel[0]
         # Where each top-level field of EnvState lies in the vector (ravel_pytree's order).
         self._slices, start = {}, 0
         for path, leaf in jax.tree_util.tree_flatten_with_path(state)[0]:
-            size = int(np.size(leaf))
+            size = int(np.prod(leaf.shape, dtype=int))
             name = path[0].name
             first = self._slices.get(name, slice(start, start))
             self._slices[name] = slice(first.start, start + size)
@@ -113,15 +122,16 @@ def numba_step(env_params, flat: Flat, required: bool):
     """One env's packed step compiled by :mod:`f1_env.accel.jaxpr_numba` from the same JAX
     program (one machine-code function instead of XLA's few hundred kernels), or ``None``
     when Numba is missing or the program has an operation it cannot write (unless
-    ``required``: then the error)."""
+    ``required``: then the error). The program written for these params before is loaded,
+    not traced again (:mod:`f1_env.envs.programs`)."""
     try:
         from f1_env.accel import jaxpr_numba
 
-        return jaxpr_numba.compile_numba(
-            packed_step(env_params, flat),
-            np.zeros(flat.size, np.float32),
-            np.zeros(3, np.float32),
+        args = np.zeros(flat.size, np.float32), np.zeros(3, np.float32)
+        program = programs.numba_program(
+            "step", lambda: packed_step(env_params, flat), args, programs.params_key(env_params)
         )
+        return jaxpr_numba.compiled(program)
     except ImportError as err:
         if required:
             raise gym.error.DependencyNotInstalled(

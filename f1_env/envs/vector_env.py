@@ -15,7 +15,7 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 
 from f1_env.accel import fusion
-from f1_env.envs import core
+from f1_env.envs import core, programs
 from f1_env.envs.fork_guard import refuse_forked_jax
 from f1_env.envs.options import check_action, env_kwargs, pool_params, seed_key
 from f1_env.envs.packed import NON_FINITE_ERROR, PACK, reward_names
@@ -191,8 +191,17 @@ class F1LapVectorEnv(VectorEnv):
             final = [obs] if same_step else []
             return state2, jnp.concatenate([obs2, *final, pack, splits], axis=1)
 
-        self._reset_b = jax.jit(reset_b)
-        self._step_b = jax.jit(step_b)
+        # The programs kept from an earlier process are loaded, not traced (envs/programs.py).
+        n = self.num_envs
+        spec = lambda shape, dtype: jax.ShapeDtypeStruct(shape, dtype)
+        keys = spec((n, 2), np.uint32)
+        tracks = [spec((n,), np.int32)] if pool else []
+        state, _ = jax.eval_shape(reset_b, keys, *tracks)
+        key = (programs.params_key(ep), n, limit, same_step, pool)
+        self._reset_b = programs.executable("vector reset", lambda: reset_b, [keys, *tracks], key)
+        step_specs = [state, spec((n, 3), np.float32), keys, spec((n,), np.bool_),
+                      spec((), np.float32), *(tracks * 2)]  # fmt: skip
+        self._step_b = programs.executable("vector step", lambda: step_b, step_specs, key)
 
     # Pickling and deepcopy: drop the compiled functions, rebuild them.
     def __getstate__(self):

@@ -30,7 +30,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.envs.registration import EnvSpec
 
-from f1_env.envs import core, interfaces
+from f1_env.envs import core, interfaces, programs
 from f1_env.envs.gym_env import F1LapEnv
 from f1_env.envs.options import check_action
 
@@ -40,14 +40,18 @@ ENTRY_POINT = "f1_env.envs.wrappers:make_env"
 def _mapper(interface: str, vehicle, numba: bool):
     """``(obs, action) -> env action`` of ``interface`` for the car ``vehicle``: compiled by
     Numba from its jaxpr when ``numba`` (as the env's step, :mod:`f1_env.accel.jaxpr_numba`;
-    a few microseconds a call against XLA's ~0.2 ms), else jitted by XLA."""
+    a few microseconds a call against XLA's ~0.2 ms; the program written for this car before
+    is loaded, not traced again), else jitted by XLA."""
     fn = lambda o, a: jnp.asarray(interfaces.env_action(interface, o, a, vehicle), jnp.float32)
     if numba:
         try:
             from f1_env.accel import jaxpr_numba
 
             example = np.zeros(core.OBS_SIZE, np.float32), np.zeros(3, np.float32)
-            return jaxpr_numba.compile_numba(fn, *example)
+            key = programs.params_key(vehicle)
+            return jaxpr_numba.compiled(
+                programs.numba_program(f"interface {interface}", lambda: fn, example, key)
+            )
         except Exception as err:  # noqa: BLE001 - any failure keeps XLA's map
             gym.logger.warn(f"{interface}: the Numba map did not compile ({err}); using XLA")
     return jax.jit(fn)

@@ -67,6 +67,7 @@ from f1_env.physics import powertrain as ptm
 from f1_env.physics.params import VehicleParams
 from f1_env.physics.tyre import axles_grip_n, peak_mu
 from f1_env.track import conditions
+from f1_env.util import store
 
 MODELS = ("axle", "point_mass")
 _BISECTION_STEPS = 48
@@ -576,15 +577,39 @@ def speed_profile(
     params = VehicleParams() if params is None else params
     _check(track, params)
     params = conditions.vehicle_on(track, params)
-    dtype = dtype or jnp.asarray(0.0).dtype
-    kappa = jnp.asarray(np.asarray(track.curvature_1pm), dtype)
-    ds = jnp.asarray(track.ds_m, dtype)
+    dtype = np.dtype(dtype or jnp.asarray(0.0).dtype)
+    kappa = np.asarray(track.curvature_1pm, dtype)
+    ds = float(track.ds_m)
     start = None if track.closed else float(track.start_speed_mps)
-    drs = _drs_grid(track, dtype)
+    grid = track.drs_zone_grid() if hasattr(track, "drs_zone_grid") else None
+    drs = None if grid is None else np.asarray(grid, dtype)
     blend = float(gear_blend_rpm)
-    return _profile(
-        kappa, ds, params, track.closed, start, model, blend, drs, _shortcuts_for(params)
+    leaves = jax.tree_util.tree_leaves(params)
+    key = None
+    if not any(isinstance(x, jax.core.Tracer) for x in leaves):  # kept only when concrete
+        key = store.digest("qss", kappa, ds, track.closed, start, drs, model, blend, leaves)
+        kept = _KEPT.get(key)
+        if kept is not None:
+            return jax.tree_util.tree_map(jnp.asarray, kept)
+    profile = _profile(
+        jnp.asarray(kappa),
+        jnp.asarray(ds, dtype),
+        params,
+        track.closed,
+        start,
+        model,
+        blend,
+        None if drs is None else jnp.asarray(drs),
+        _shortcuts_for(params),
     )
+    if key is not None:
+        _KEPT.put(key, jax.device_get(profile))
+    return profile
+
+
+# The references computed before, by what they depend on (memory and disk: f1_env.util.store);
+# a first make of a track's env spends most of its time here.
+_KEPT = store.Store("reference")
 
 
 def _drs_grid(track, dtype):
