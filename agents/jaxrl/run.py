@@ -192,6 +192,26 @@ def _run_log(algo, track_name, track, seeds, records, out, cfg, env_kwargs, budg
                   wall_offset_s=wall_offset)  # fmt: skip
 
 
+def _carry_best_models(resume: Path, records: list[SeedRecord]) -> None:
+    """A resumed seed's best so far is the ``best_model.zip`` beside the checkpoint: copied
+    into a new ``--out``; without one to copy the record forgets that best, so that the next
+    evaluation exports the best model its record names."""
+    import shutil
+
+    from f1_env.util.atomic import replacing
+
+    for rec in records:
+        here = rec.folder / "best_model.zip"
+        if rec.best is None or here.exists():
+            continue
+        old = resume.parent if len(records) == 1 else resume.parent / f"seed_{rec.seed}"
+        if (old / "best_model.zip").is_file():
+            with replacing(here, ".zip") as tmp:
+                shutil.copyfile(old / "best_model.zip", tmp)
+        else:
+            rec.best = None
+
+
 def _make_folders(folders: list[Path], out: Path) -> None:
     try:
         for folder in folders:
@@ -258,6 +278,8 @@ def run(
         rec.evaluations, rec.best = prev["evaluations"], prev["best"]
     with interrupts.deferred():  # from here on a signal stops the run between chunks
         _make_folders(folders, out)  # everything checked: the run writes into --out
+        if resume is not None:
+            _carry_best_models(Path(resume), records)
         from f1_env.envs.gym_env import F1LapEnv
 
         total = budget.total_updates

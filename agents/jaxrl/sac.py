@@ -35,21 +35,36 @@ import numpy as np
 import optax
 
 from agents.jaxrl.acting import evaluator, unstack
-from agents.jaxrl.export import folded_layers
 from agents.jaxrl.networks import ObsStats, obs_scale, obs_stats_init, obs_stats_update
+from agents.jaxrl.sac_export import actor_from_sb3, to_sb3
+from agents.jaxrl.sac_networks import (
+    ACTION_SIZE,
+    acting_policy,
+    actor_dist,
+    init_networks,
+    policy_apply,
+    q_values,
+    relu_mlp,
+    sample_action,
+)
 from agents.jaxrl.wrappers import auto_reset, repeated_step
 from f1_env.envs import core, interfaces
 
-ACTION_SIZE = 3
-LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0  # SB3's clamp of the actor's log std
-TANH_EPS = 1e-6  # SB3's epsilon in the log-probability of the tanh squashing
-
-# unstack is re-exported for agents.jaxrl.run, which drives both algorithms alike.
+# The networks, the acting policy and the export live beside; re-exported for the run loop
+# (agents.jaxrl.run drives both algorithms alike) and the drivers.
 __all__ = [
     "SACConfig",
+    "acting_policy",
+    "actor_dist",
+    "actor_from_sb3",
+    "init_networks",
     "make_evaluate",
     "make_init",
     "make_train_chunk",
+    "policy_apply",
+    "q_values",
+    "relu_mlp",
+    "sample_action",
     "shard_envs",
     "to_sb3",
     "unstack",
@@ -165,91 +180,6 @@ class SACConfig:
     @property
     def entropy_target(self) -> float:
         return -float(ACTION_SIZE) if self.target_entropy is None else float(self.target_entropy)
-
-
-# --- Networks ---------------------------------------------------------------------------
-
-
-def _linear(key, n_in, n_out, scale=1.0):
-    """PyTorch's default ``nn.Linear`` initialisation (uniform +-1/sqrt(n_in)), scaled."""
-    k_w, k_b = jax.random.split(key)
-    bound = 1.0 / math.sqrt(n_in)
-    return {
-        "w": scale * jax.random.uniform(k_w, (n_in, n_out), jnp.float32, -bound, bound),
-        "b": scale * jax.random.uniform(k_b, (n_out,), jnp.float32, -bound, bound),
-    }
-
-
-def _mlp(key, sizes):
-    keys = jax.random.split(key, len(sizes) - 1)
-    return [_linear(k, a, b) for k, a, b in zip(keys, sizes[:-1], sizes[1:])]
-
-
-def relu_mlp(layers, x):
-    for i, layer in enumerate(layers):
-        x = x @ layer["w"] + layer["b"]
-        if i < len(layers) - 1:
-            x = jax.nn.relu(x)
-    return x
-
-
-def init_networks(key, cfg: SACConfig, obs_size: int = core.OBS_SIZE) -> dict:
-    """Actor (latent MLP, mean and log-std heads), two critics and their targets, and the
-    log of the entropy coefficient. The heads start small (x0.01) about ``initial_action``
-    and ``log_std_init``, so a fresh actor is that action with that noise."""
-    k_lat, k_mu, k_ls, k_q1, k_q2 = jax.random.split(key, 5)
-    latent = _mlp(k_lat, (obs_size, *cfg.pi_hidden))
-    mu = _linear(k_mu, cfg.pi_hidden[-1], ACTION_SIZE, 0.01)
-    mu["b"] = mu["b"] + jnp.asarray(cfg.initial_action, jnp.float32)
-    log_std = _linear(k_ls, cfg.pi_hidden[-1], ACTION_SIZE, 0.01)
-    log_std["b"] = log_std["b"] + jnp.asarray(cfg.log_std_init, jnp.float32)
-    sizes = (obs_size + ACTION_SIZE, *cfg.qf_hidden, 1)
-    critics = [_mlp(k_q1, sizes), _mlp(k_q2, sizes)]
-    return {
-        "actor": {"latent": latent, "mu": mu, "log_std": log_std},
-        "critics": critics,
-        "targets": jax.tree_util.tree_map(jnp.copy, critics),
-        "log_alpha": jnp.log(jnp.asarray(cfg.init_alpha, jnp.float32)),
-    }
-
-
-def actor_dist(actor, x):
-    """(mean, log std) of the Gaussian before the tanh."""
-    h = jax.nn.relu(relu_mlp(actor["latent"], x))
-    mean = h @ actor["mu"]["w"] + actor["mu"]["b"]
-    log_std = jnp.clip(h @ actor["log_std"]["w"] + actor["log_std"]["b"], LOG_STD_MIN, LOG_STD_MAX)
-    return mean, log_std
-
-
-def sample_action(actor, x, key):
-    """(action in (-1, 1), its log-probability) of the tanh-squashed Gaussian."""
-    mean, log_std = actor_dist(actor, x)
-    u = mean + jnp.exp(log_std) * jax.random.normal(key, mean.shape)
-    a = jnp.tanh(u)
-    z = (u - mean) * jnp.exp(-log_std)
-    logp = jnp.sum(-0.5 * z * z - log_std - 0.5 * jnp.log(2.0 * jnp.pi), axis=-1)
-    logp = logp - jnp.sum(jnp.log(1.0 - a * a + TANH_EPS), axis=-1)
-    return a, logp
-
-
-def q_values(critics, x, action):
-    """(Q1, Q2) of normalised observations and actions."""
-    xa = jnp.concatenate([x, action], axis=-1)
-    return tuple(relu_mlp(c, xa)[..., 0] for c in critics)
-
-
-# --- Acting policy (for evaluation and export) ------------------------------------------
-
-
-def acting_policy(net: dict, stats: ObsStats) -> dict:
-    offset, scale = obs_scale(stats)
-    return {"actor": net["actor"], "offset": offset, "scale": scale}
-
-
-def policy_apply(policy: dict, obs):
-    """Deterministic action (tanh of the mean), as SB3's ``predict(deterministic=True)``."""
-    mean, _ = actor_dist(policy["actor"], (obs - policy["offset"]) / policy["scale"])
-    return jnp.tanh(mean)
 
 
 # --- Training state and one iteration ---------------------------------------------------
@@ -522,81 +452,3 @@ def make_evaluate(cfg: SACConfig, eval_params: core.EnvParams, episodes: int, se
     """``evaluate(nets, stats) -> (completed, lap time [s] or NaN, progress [-])``, each
     (seeds, episodes), as :func:`agents.jaxrl.ppo.make_evaluate`."""
     return evaluator(cfg, eval_params, episodes, seed, policy_apply, acting_policy)
-
-
-# --- Export to stable-baselines3 ---------------------------------------------------------
-
-
-def _critic_folded(layers, offset, scale):
-    """A critic's layers with the observation part of its input normalisation folded in."""
-    pad = lambda x, v: np.concatenate([x, np.full(ACTION_SIZE, v)])
-    return folded_layers(layers, pad(offset, 0.0), pad(scale, 1.0))
-
-
-def to_sb3(net: dict, stats: ObsStats, cfg: SACConfig, env, sb3_kwargs: dict | None = None):
-    """A stable-baselines3 ``SAC`` whose ``MlpPolicy`` holds these weights: actor, critics,
-    target critics and entropy coefficient (normalisation folded in). ``env`` gives the
-    spaces (an ``F1LapEnv``)."""
-    import torch
-    from stable_baselines3 import SAC
-
-    offset, scale = (np.asarray(x, np.float64) for x in obs_scale(stats))
-    net = jax.tree_util.tree_map(lambda x: np.asarray(x, np.float64), net)
-    model = SAC(
-        "MlpPolicy",
-        env,
-        device="cpu",
-        gamma=cfg.gamma,
-        tau=cfg.tau,
-        learning_rate=cfg.learning_rate,
-        batch_size=cfg.batch_size,
-        buffer_size=1,
-        learning_starts=cfg.learning_starts,
-        target_entropy=cfg.entropy_target,
-        ent_coef=f"auto_{cfg.init_alpha}",
-        policy_kwargs=dict(net_arch=dict(pi=list(cfg.pi_hidden), qf=list(cfg.qf_hidden))),
-        **(sb3_kwargs or {}),
-    )
-
-    def load(linears, layers):
-        if len(linears) != len(layers):
-            raise ValueError("network layout differs from the SB3 policy's")
-        for lin, layer in zip(linears, layers):
-            lin.weight.copy_(torch.as_tensor(layer["w"].T, dtype=torch.float32))
-            lin.bias.copy_(torch.as_tensor(layer["b"], dtype=torch.float32))
-
-    linears = lambda seq: [m for m in seq if isinstance(m, torch.nn.Linear)]
-    actor = net["actor"]
-    latent = folded_layers(actor["latent"], offset, scale)
-    with torch.no_grad():
-        load(linears(model.actor.latent_pi), latent)
-        load([model.actor.mu, model.actor.log_std], [actor["mu"], actor["log_std"]])
-        for critic, key in ((model.critic, "critics"), (model.critic_target, "targets")):
-            for q_net, layers in zip(critic.q_networks, net[key]):
-                load(linears(q_net), _critic_folded(layers, offset, scale))
-        model.log_ent_coef.copy_(
-            torch.as_tensor(np.atleast_1d(net["log_alpha"]), dtype=torch.float32)
-        )
-    return model
-
-
-def actor_from_sb3(model) -> dict:
-    """The acting policy (:func:`acting_policy`'s pytree, identity normalisation) of an SB3
-    ``SAC`` ``MlpPolicy``: its actor's weights as this module's, for :func:`policy_apply`
-    (the inverse of :func:`to_sb3`'s actor part). Raises ValueError for another model."""
-    import torch
-
-    actor = getattr(model, "actor", None)
-    if actor is None or not hasattr(actor, "latent_pi") or not hasattr(actor, "mu"):
-        raise ValueError(f"{type(model).__name__}: not an SB3 SAC MlpPolicy model")
-    if any(not isinstance(m, (torch.nn.Linear, torch.nn.ReLU)) for m in actor.latent_pi):
-        raise ValueError("the SB3 SAC actor is not a ReLU MLP")
-    as_layer = lambda m: {
-        "w": jnp.asarray(m.weight.detach().numpy().T),
-        "b": jnp.asarray(m.bias.detach().numpy()),
-    }
-    latent = [as_layer(m) for m in actor.latent_pi if isinstance(m, torch.nn.Linear)]
-    if latent[0]["w"].shape[0] != core.OBS_SIZE or actor.mu.out_features != ACTION_SIZE:
-        raise ValueError("the SB3 SAC actor's observation or action size is not F1Lap-v0's")
-    net = {"latent": latent, "mu": as_layer(actor.mu), "log_std": as_layer(actor.log_std)}
-    return {"actor": net, "offset": jnp.zeros(core.OBS_SIZE), "scale": jnp.ones(core.OBS_SIZE)}
