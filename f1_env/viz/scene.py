@@ -323,7 +323,9 @@ def _car_xml() -> str:
     return "\n".join(parts)
 
 
-def scene_xml(line: Centreline, width: int, height: int) -> str:
+def _track_meshes(line: Centreline) -> list[tuple[str, np.ndarray, float, str]]:
+    """``(name, quads, height [m], material)`` of the road, its edge lines, the kerbs and the
+    start (and, on an open track, finish) chequers; empty ones left out."""
     wl, wr = line.half_width_left_m, line.half_width_right_m
     road = _band_quads(line, -wr, wl)
     edge_lines = np.concatenate(
@@ -346,8 +348,13 @@ def scene_xml(line: Centreline, width: int, height: int) -> str:
         ("start_black", chq_black, START_Z_M, "chequer_black"),
         ("start_white", chq_white, START_Z_M, "paint"),
     ]
-    meshes = [m for m in meshes if len(m[1])]
+    return [m for m in meshes if len(m[1])]
 
+
+def scene_xml(line: Centreline, width: int, height: int) -> str:
+    """The MJCF of the scene: ground, track, lights and the car (a mocap body)."""
+    wl, wr = line.half_width_left_m, line.half_width_right_m
+    meshes = _track_meshes(line)
     pts = np.concatenate([line.offset_xy(wl + KERB_WIDTH_M), line.offset_xy(-wr - KERB_WIDTH_M)])
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     centre = 0.5 * (lo + hi)
