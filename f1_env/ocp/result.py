@@ -15,10 +15,11 @@ class OptimalLap:
 
     ``lap_time_s`` is ``None`` unless the solve converged (``converged``: IPOPT converged and
     the lap is no slower than the QSS reference, :func:`f1_env.ocp.rounds.settle`); ``status``
-    is IPOPT's return status, or says why a lap was not accepted. Controls are piecewise constant per interval: element k applies on
-    ``[s_m[k], s_m[k+1])`` (the last element repeats the last interval's). ``gear`` is 1-based
-    (the schedule the OCP held); the point-mass model has no steer, pedal, wheel or gear states
-    (zeros). ``options`` holds the solve's options and ``gear_schedule_consistent``.
+    is IPOPT's return status, or says why a lap was not accepted. Controls are piecewise
+    constant per interval: element k applies on ``[s_m[k], s_m[k+1])`` (the last element
+    repeats the last interval's). ``gear`` is 1-based (the schedule the OCP held); the
+    point-mass model has no steer, pedal, wheel or gear states (zeros). ``options`` holds the
+    solve's options and ``gear_schedule_consistent``.
     """
 
     track_name: str

@@ -5,6 +5,7 @@ rounds and the verdict on them in :mod:`.rounds`), and the result."""
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import os
 from pathlib import Path
@@ -131,34 +132,22 @@ def min_time_lap(
     params = VehicleParams() if params is None else params
     if isinstance(params, VehicleParams) and isinstance(track, Track):
         params = conditions.vehicle_on(track, params)  # the track's air density, if it has one
-    if ds_m is None:
-        ds_m = DEFAULT_DS_M.get(model, DEFAULT_DS_M["axle"])  # an unknown model fails below
-        if model == "axle" and getattr(track, "surveyed", False):
-            # A surveyed centreline's curvature is averaged over MESH_CURVATURE_WINDOW_M: a
-            # finer mesh resolves little more of the track (the 2022 car at Spielberg and
-            # Budapest: 10 m laps 0.02 % and 0.11 % off the 5 m mesh's).
-            ds_m = max(ds_m, MESH_CURVATURE_WINDOW_M)
-    check_inputs(track, params, model, ds_m, edge_margin_m, start_speed_mps)
-    if not (isinstance(grip_margin, (int, float)) and 0.0 < grip_margin < 0.5):
-        raise ValueError(f"grip_margin = {grip_margin!r}: must be in (0, 0.5)")
-    if isinstance(starts, bool) or not isinstance(starts, int) or starts < 1:
-        raise ValueError(f"starts = {starts!r}: must be an int >= 1")
-    max_slip_ratio = _slip_bound(max_slip_ratio, model)
-    options = dict(
-        model=model,
-        ds_m=float(ds_m),
-        edge_margin_m=float(edge_margin_m),
-        grip_margin=float(grip_margin),
-        start_speed_mps=None if start_speed_mps is None else float(start_speed_mps),
-        max_iter=int(max_iter),
-        gear_iterations=int(gear_iterations),
-        tol=float(tol),
-        continuation=bool(continuation),
+    options = _options(
+        track,
+        params,
+        model,
+        ds_m,
+        edge_margin_m,
+        grip_margin,
+        start_speed_mps,
+        max_iter,
+        gear_iterations,
+        tol,
+        continuation,
+        max_slip_ratio,
+        starts,
     )
-    if max_slip_ratio is not None:  # absent without a bound: those laps keep their cache keys
-        options["max_slip_ratio"] = max_slip_ratio
-    if starts > 1:  # absent for one start: those laps keep their cache keys
-        options["starts"] = starts
+    ds_m, max_slip_ratio = options["ds_m"], options.get("max_slip_ratio")
     folder = None if cache is False else (cache_dir() if cache is True else Path(cache))
     key = cache_key(track, params, options)
     if folder is not None:
@@ -188,26 +177,12 @@ def min_time_lap(
         if not coarse.converged:
             coarse = None  # start from the QSS reference after all
     with jax.enable_x64(True):
-        result = _solve(
-            track, params, options, max_cpu_time_s, verbose, ipopt_options or {}, coarse
+        solve = functools.partial(
+            _solve, track, params, options, max_cpu_time_s, verbose, ipopt_options or {}, coarse
         )
+        result = solve()
         if starts > 1:
-            result = _best_of_starts(
-                result,
-                [
-                    _solve(
-                        track,
-                        params,
-                        options,
-                        max_cpu_time_s,
-                        verbose,
-                        ipopt_options or {},
-                        coarse,
-                        jitter_seed=k,
-                    )
-                    for k in range(1, starts)
-                ],
-            )
+            result = _best_of_starts(result, [solve(jitter_seed=k) for k in range(1, starts)])
         if coarse is not None:
             result = dataclasses.replace(
                 result,
@@ -217,6 +192,54 @@ def min_time_lap(
     if folder is not None:
         cache_store(folder, key, result)
     return result
+
+
+def _options(
+    track,
+    params,
+    model,
+    ds_m,
+    edge_margin_m,
+    grip_margin,
+    start_speed_mps,
+    max_iter,
+    gear_iterations,
+    tol,
+    continuation,
+    max_slip_ratio,
+    starts,
+) -> dict:
+    """:func:`min_time_lap`'s arguments checked, defaults resolved, as the options recorded
+    with the lap (and its cache key)."""
+    if ds_m is None:
+        ds_m = DEFAULT_DS_M.get(model, DEFAULT_DS_M["axle"])  # an unknown model fails below
+        if model == "axle" and getattr(track, "surveyed", False):
+            # A surveyed centreline's curvature is averaged over MESH_CURVATURE_WINDOW_M: a
+            # finer mesh resolves little more of the track (the 2022 car at Spielberg and
+            # Budapest: 10 m laps 0.02 % and 0.11 % off the 5 m mesh's).
+            ds_m = max(ds_m, MESH_CURVATURE_WINDOW_M)
+    check_inputs(track, params, model, ds_m, edge_margin_m, start_speed_mps)
+    if not (isinstance(grip_margin, (int, float)) and 0.0 < grip_margin < 0.5):
+        raise ValueError(f"grip_margin = {grip_margin!r}: must be in (0, 0.5)")
+    if isinstance(starts, bool) or not isinstance(starts, int) or starts < 1:
+        raise ValueError(f"starts = {starts!r}: must be an int >= 1")
+    max_slip_ratio = _slip_bound(max_slip_ratio, model)
+    options = dict(
+        model=model,
+        ds_m=float(ds_m),
+        edge_margin_m=float(edge_margin_m),
+        grip_margin=float(grip_margin),
+        start_speed_mps=None if start_speed_mps is None else float(start_speed_mps),
+        max_iter=int(max_iter),
+        gear_iterations=int(gear_iterations),
+        tol=float(tol),
+        continuation=bool(continuation),
+    )
+    if max_slip_ratio is not None:  # absent without a bound: those laps keep their cache keys
+        options["max_slip_ratio"] = max_slip_ratio
+    if starts > 1:  # absent for one start: those laps keep their cache keys
+        options["starts"] = starts
+    return options
 
 
 def _best_of_starts(first, others):

@@ -128,15 +128,10 @@ def _first_crossing(x, y, s_m, max_segments: int = 3000):
     return None
 
 
-def read_csv_track(path, ds_m: float, smoothing_m: float | None) -> dict:
-    """The grid arrays of :meth:`f1_env.track.Track.from_csv` (``s_m``, ``curvature_1pm``, the
-    half widths, ``x_m``, ``y_m``, ``heading_rad``) from a TUM racetrack-database CSV: the
-    file checked row by row, a periodic (smoothing) spline through its points resampled
-    uniformly in arc length."""
-    from scipy.interpolate import CubicSpline
-
-    path = Path(path)
-    smoothing = check_smoothing(smoothing_m)
+def read_points(path: Path):
+    """``(xy (m, 2) [m], half widths (m, 2) left, right [m])`` of the CSV ``path``: every row
+    checked (finite, within ``MAX_CSV_COORD_M``, widths > 0), a repeated closing point
+    dropped, at least ``MIN_CSV_POINTS`` points."""
     lines = read_csv_lines(path)
     if not lines:
         raise ValueError(f"{path}: empty file")
@@ -186,6 +181,19 @@ def read_csv_track(path, ds_m: float, smoothing_m: float | None) -> dict:
                 f"{float(widths[bad[0], i])!r} in data row {bad[0]}"
             )
 
+    return xy, widths
+
+
+def read_csv_track(path, ds_m: float, smoothing_m: float | None) -> dict:
+    """The grid arrays of :meth:`f1_env.track.Track.from_csv` (``s_m``, ``curvature_1pm``, the
+    half widths, ``x_m``, ``y_m``, ``heading_rad``) from a TUM racetrack-database CSV: the
+    file checked row by row, a periodic (smoothing) spline through its points resampled
+    uniformly in arc length."""
+    from scipy.interpolate import CubicSpline
+
+    path = Path(path)
+    smoothing = check_smoothing(smoothing_m)
+    xy, widths = read_points(path)
     loop = np.vstack([xy, xy[:1]])
     chord = np.hypot(*np.diff(loop, axis=0).T)
     bad = np.flatnonzero(chord <= 0.0)
