@@ -18,7 +18,6 @@ def bounds_and_guess(
 ):
     """Scales, bounds and the QSS warm start, all in physical units."""
     n_nodes = s_nodes.size
-    st = params.steering
     left = np.interp(s_nodes, track.s_m, track.half_width_left_m) - edge_margin_m
     right = np.interp(s_nodes, track.s_m, track.half_width_right_m) - edge_margin_m
     # Never past CENTRE_MARGIN of the way to the centre of curvature, on the inside of a bend:
@@ -32,65 +31,10 @@ def bounds_and_guess(
     a_ref = np.interp(s_nodes, s_prof, np.asarray(profile.accel_mps2))
     kappa = np.interp(s_nodes, track.s_m, mesh_kappa)
     v_ref[0] = v0
-    if model == "axle":
-        pt = params.powertrain
-        rw = float(pt.wheel_radius_m)
-        wheelbase = float(params.chassis.cog_to_front_m + params.chassis.cog_to_rear_m)
-        max_steer, max_rate = float(st.max_angle_rad), float(st.max_rate_radps)
-        y_scale = np.array(BICYCLE_SCALE)
-        u_scale = np.array([1.0, 10.0, 10.0])
-        # Loose bounds that keep s_dot well away from zero (heading error, lateral speed).
-        y_lo = np.array([np.nan, -1.0, 1.0, -8.0, -3.0, 0.0, -60.0, -max_steer, 0.0, 0.0])
-        y_hi = np.array([np.nan, 1.0, 150.0, 8.0, 3.0, 1000.0, 60.0, max_steer, 1.0, 1.0])
-        u_lo = np.array([-max_rate, -PEDAL_RATE_MAX_1PS, -PEDAL_RATE_MAX_1PS])
-        u_hi = -u_lo
-        steer = np.clip(wheelbase * kappa, -max_steer, max_steer)
-        slip = np.where(a_ref > 0, 0.03, -0.03)
-        a_max = np.maximum(np.max(np.abs(a_ref)), 1.0)
-        throttle = np.where(a_ref > -1.0, np.clip(0.3 + a_ref / 5.0, 0.0, 1.0), 0.0)
-        brake = np.clip(-a_ref / a_max, 0.0, 1.0)
-        guess_y = np.stack(
-            [
-                np.zeros(n_nodes),
-                np.zeros(n_nodes),
-                v_ref,
-                np.zeros(n_nodes),
-                v_ref * kappa,
-                v_ref * (1.0 + slip) / rw,
-                a_ref,
-                steer,
-                throttle,
-                brake,
-            ],
-            axis=1,
-        )
-        guess_y[0, :8] = [0.0, 0.0, v0, 0.0, 0.0, v0 / rw, 0.0, 0.0]
-        dt = h / np.maximum(0.5 * (v_ref[1:] + v_ref[:-1]), 1.0)
-        guess_u = (
-            np.stack([np.diff(steer), np.diff(throttle), np.diff(brake)], axis=1) / dt[:, None]
-        )
-        guess_u = np.clip(guess_u, u_lo, u_hi)
-        if has_mguk(params):  # deploy with the throttle to start with
-            u_scale = np.append(u_scale, 1.0)
-            u_lo, u_hi = np.append(u_lo, 0.0), np.append(u_hi, 1.0)
-            guess_u = np.concatenate([guess_u, throttle[:-1, None]], axis=1)
-        x0 = guess_y[0].copy()
-        x0_lo, x0_hi = x0.copy(), x0.copy()
-        x0_lo[8:], x0_hi[8:] = 0.0, 1.0  # the pedals at the start are free
-    else:
-        y_scale = np.array([5.0, 0.2, 50.0])
-        u_scale = np.array([20.0, 20.0])
-        y_lo = np.array([np.nan, -0.5 * np.pi, 1.0])
-        y_hi = np.array([np.nan, 0.5 * np.pi, 150.0])
-        u_lo = np.array([-100.0, -100.0])
-        u_hi = np.array([100.0, 100.0])
-        guess_y = np.stack([np.zeros(n_nodes), np.zeros(n_nodes), v_ref], axis=1)
-        drag = np.asarray(dynamics.drag_n(jnp.asarray(v_ref), params)) / float(
-            params.chassis.mass_kg
-        )
-        guess_u = np.stack([(a_ref + drag)[:-1], (v_ref * v_ref * kappa)[:-1]], axis=1)
-        x0 = np.array([0.0, 0.0, v0])
-        x0_lo, x0_hi = x0, x0
+    guess = _axle_guess if model == "axle" else _point_mass_guess
+    y_scale, u_scale, y_lo, y_hi, u_lo, u_hi, guess_y, guess_u, x0, x0_lo, x0_hi = guess(
+        params, n_nodes, h, v_ref, a_ref, kappa, v0
+    )
     ny = y_scale.size
     lo_nodes = np.tile(y_lo, (n_nodes, 1))
     hi_nodes = np.tile(y_hi, (n_nodes, 1))
@@ -109,6 +53,72 @@ def bounds_and_guess(
         x0_lo=x0_lo,
         x0_hi=x0_hi,
     )
+
+
+def _axle_guess(params, n_nodes, h, v_ref, a_ref, kappa, v0):
+    """The axle model's scales, bounds and QSS warm start (``BICYCLE_STATES``, the rates of
+    steer and pedals, the MGU-K's deployment when the car has one)."""
+    st = params.steering
+    pt = params.powertrain
+    rw = float(pt.wheel_radius_m)
+    wheelbase = float(params.chassis.cog_to_front_m + params.chassis.cog_to_rear_m)
+    max_steer, max_rate = float(st.max_angle_rad), float(st.max_rate_radps)
+    y_scale = np.array(BICYCLE_SCALE)
+    u_scale = np.array([1.0, 10.0, 10.0])
+    # Loose bounds that keep s_dot well away from zero (heading error, lateral speed).
+    y_lo = np.array([np.nan, -1.0, 1.0, -8.0, -3.0, 0.0, -60.0, -max_steer, 0.0, 0.0])
+    y_hi = np.array([np.nan, 1.0, 150.0, 8.0, 3.0, 1000.0, 60.0, max_steer, 1.0, 1.0])
+    u_lo = np.array([-max_rate, -PEDAL_RATE_MAX_1PS, -PEDAL_RATE_MAX_1PS])
+    u_hi = -u_lo
+    steer = np.clip(wheelbase * kappa, -max_steer, max_steer)
+    slip = np.where(a_ref > 0, 0.03, -0.03)
+    a_max = np.maximum(np.max(np.abs(a_ref)), 1.0)
+    throttle = np.where(a_ref > -1.0, np.clip(0.3 + a_ref / 5.0, 0.0, 1.0), 0.0)
+    brake = np.clip(-a_ref / a_max, 0.0, 1.0)
+    guess_y = np.stack(
+        [
+            np.zeros(n_nodes),
+            np.zeros(n_nodes),
+            v_ref,
+            np.zeros(n_nodes),
+            v_ref * kappa,
+            v_ref * (1.0 + slip) / rw,
+            a_ref,
+            steer,
+            throttle,
+            brake,
+        ],
+        axis=1,
+    )
+    guess_y[0, :8] = [0.0, 0.0, v0, 0.0, 0.0, v0 / rw, 0.0, 0.0]
+    dt = h / np.maximum(0.5 * (v_ref[1:] + v_ref[:-1]), 1.0)
+    guess_u = np.stack([np.diff(steer), np.diff(throttle), np.diff(brake)], axis=1) / dt[:, None]
+    guess_u = np.clip(guess_u, u_lo, u_hi)
+    if has_mguk(params):  # deploy with the throttle to start with
+        u_scale = np.append(u_scale, 1.0)
+        u_lo, u_hi = np.append(u_lo, 0.0), np.append(u_hi, 1.0)
+        guess_u = np.concatenate([guess_u, throttle[:-1, None]], axis=1)
+    x0 = guess_y[0].copy()
+    x0_lo, x0_hi = x0.copy(), x0.copy()
+    x0_lo[8:], x0_hi[8:] = 0.0, 1.0  # the pedals at the start are free
+    return y_scale, u_scale, y_lo, y_hi, u_lo, u_hi, guess_y, guess_u, x0, x0_lo, x0_hi
+
+
+def _point_mass_guess(params, n_nodes, h, v_ref, a_ref, kappa, v0):
+    """The point mass's scales, bounds and QSS warm start: ``(n, chi, v)``, the tyre
+    accelerations along and normal to the path."""
+    y_scale = np.array([5.0, 0.2, 50.0])
+    u_scale = np.array([20.0, 20.0])
+    y_lo = np.array([np.nan, -0.5 * np.pi, 1.0])
+    y_hi = np.array([np.nan, 0.5 * np.pi, 150.0])
+    u_lo = np.array([-100.0, -100.0])
+    u_hi = np.array([100.0, 100.0])
+    guess_y = np.stack([np.zeros(n_nodes), np.zeros(n_nodes), v_ref], axis=1)
+    drag = np.asarray(dynamics.drag_n(jnp.asarray(v_ref), params)) / float(params.chassis.mass_kg)
+    guess_u = np.stack([(a_ref + drag)[:-1], (v_ref * v_ref * kappa)[:-1]], axis=1)
+    x0 = np.array([0.0, 0.0, v0])
+    x0_lo, x0_hi = x0, x0
+    return y_scale, u_scale, y_lo, y_hi, u_lo, u_hi, guess_y, guess_u, x0, x0_lo, x0_hi
 
 
 CENTRE_MARGIN = 0.8  # the line keeps within this share of the radius on the inside
