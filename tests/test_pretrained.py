@@ -113,9 +113,9 @@ def _plain_sb3_laps(stem: str, episodes: int) -> list[float | None]:
 @pytest.mark.slow
 def test_shipped_zip_laps_under_plain_sb3_as_evaluate_py_says(stem):
     """Each shipped zip with plain SB3 on its record's env laps seed_sector from 10 starts,
-    and its mean lap equals evaluate.py's (``agents.evaluation.run_episodes``, the same
+    and its mean lap equals evaluate.py's (``agents.track_evaluation.run_episodes``, the same
     starts) to 1e-3 s."""
-    from agents.evaluation import run_episodes
+    from agents.track_evaluation import run_episodes
     from f1_env.envs import core
 
     laps = _plain_sb3_laps(stem, 10)
