@@ -300,6 +300,7 @@ def _main(argv: list[str] | None) -> int:
 
 
 def _main_sb3(args: Args) -> int:
+    from agents import configs
     from agents.sb3 import run as sb3_run
     from agents.sb3 import training
 
@@ -308,7 +309,7 @@ def _main_sb3(args: Args) -> int:
     try:
         cfg = training.load_hyperparams(args.config, args.algo)
         return sb3_run.run(args, cfg, out, _versions())
-    except (training.ConfigError, sb3_run.RunError) as exc:
+    except (configs.ConfigError, sb3_run.RunError) as exc:
         raise UsageError(str(exc)) from None
 
 

@@ -1,8 +1,10 @@
-"""Pieces of the training pipeline (``train.py``): hyperparameters, reward scaling, evaluation,
+"""Pieces of SB3 training (``train.py``; the run itself is :mod:`agents.sb3.run`):
+hyperparameters, reward scaling, evaluation callbacks (:func:`agents.laps.evaluate`),
 checkpoints and atomic file writes.
 
-Hyperparameters live in a YAML file keyed by algorithm, then env id (not rl-baselines3-zoo's format:
-its own keys and schedules differ)::
+Hyperparameters live in a YAML file keyed by algorithm, then env id, read by
+:mod:`agents.configs` (``base:`` overrides; not rl-baselines3-zoo's format: its own keys and
+schedules differ)::
 
     ppo:
       F1Lap-v0:
@@ -38,7 +40,6 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
 from agents import configs, interrupts, laps
-from agents.configs import ConfigError  # noqa: F401  (train.py reports it)
 from agents.laps import LapEvaluation
 from f1_env.util.atomic import replacing
 
