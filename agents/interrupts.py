@@ -98,6 +98,7 @@ def signals_raised():
         if previous_int is signal.default_int_handler:
             signal.signal(signal.SIGINT, previous_int)
         sys.unraisablehook = previous_hook
+        SIGNALLED.clear()  # taken: a later run in this process starts unsignalled
 
 
 @contextlib.contextmanager

@@ -135,18 +135,13 @@ def gear_rounds(su: Setup) -> Rounds:
         tolerance = max(SHIFT_TOLERANCE_M, 2.0 * su.h)
         used, traces = [], []  # the schedules solved with; the laps they gave
         for k in range(su.rounds + 1):
-            new_schedule = (
-                gear_schedule(s_nodes, t_nodes, speed_nodes, gear0, p64)
-                if model == "axle"
-                else (np.zeros((su.layout.n_int, NUM_STAGES), np.int32), np.zeros(su.layout.n_int))
+            new_schedule = implied_schedule(su, t_nodes, speed_nodes)
+            own = schedule is not None and same_shifts(
+                new_schedule[0], schedule[0], s_stage, tolerance
             )
             if schedule is not None and done:
-                done[-1].implies_own = bool(
-                    same_shifts(new_schedule[0], schedule[0], s_stage, tolerance)
-                )
-            if schedule is not None and same_shifts(
-                new_schedule[0], schedule[0], s_stage, tolerance
-            ):
+                done[-1].implies_own = bool(own)
+            if own:
                 consistent = True  # the solution implies the schedule it was solved with
                 break
             if k == su.rounds:
@@ -213,6 +208,14 @@ def gear_rounds(su: Setup) -> Rounds:
             speed_nodes = np.concatenate([[su.b["x0"][2]], ys[:, -1, 2]])
             traces.append((t_nodes, speed_nodes))
     return Rounds(best, done, consistent, grazed, traces, total_time, total_iter)
+
+
+def implied_schedule(su: Setup, t_nodes, speed_nodes):
+    """The gear schedule of the lap ``(t_nodes [s], speed_nodes [m/s])``: the gearbox run
+    along it (:func:`.gears.gear_schedule`); the point mass has no gears."""
+    if su.model == "axle":
+        return gear_schedule(su.s_nodes, t_nodes, speed_nodes, su.gear0, su.p64)
+    return (np.zeros((su.layout.n_int, NUM_STAGES), np.int32), np.zeros(su.layout.n_int))
 
 
 def solve_round(su: Setup, k, schedule, z, ipopt, lam, lam_x, stalled, on_iteration):
