@@ -12,7 +12,7 @@ command policy, or on the raw controls); default: the shipped
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
 import json
 import math
 import sys
@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from agents import laps
+from agents import arguments, laps
 from agents.drivers import GENERALIST_FILE, PRETRAINED_DIR
 from f1_env.util import jax_cache
 
@@ -37,7 +37,7 @@ def _drivers(model_path: Path) -> dict:
     try:
         return {"model": benchmark.resolve(str(model_path)), "qss": benchmark.resolve("qss")}
     except benchmark.UsageError as exc:
-        raise SystemExit(f"python -m agents.any_track: error: {exc}") from None
+        raise UsageError(str(exc)) from None
 
 
 def _laps(driver, params, keys, steps, stacked: bool):
@@ -121,31 +121,71 @@ def _line(r) -> str:
            f"  model {fmt(r['model'])}  {gap}"  # fmt: skip
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m agents.any_track",
-                                 description=__doc__.split("\n")[0])  # fmt: skip
-    ap.add_argument("model", nargs="?", type=Path, default=GENERALIST)
-    ap.add_argument("--track", action="append", help="named track (repeatable; default: all "
-                    "built-in and real circuits)")  # fmt: skip
-    ap.add_argument("--random", type=int, default=100, help="procedural circuits (default 100)")
-    ap.add_argument("--first-seed", type=int, default=0)
-    ap.add_argument("--widths", choices=("uniform", "varying"), default="uniform",
-                    help="the procedural circuits' roads (random_track's widths)")  # fmt: skip
-    ap.add_argument("--starts", type=int, default=10, help="randomized starts per track")
-    ap.add_argument("--out", type=Path, default=None, help="write the table as JSON here")
-    a = ap.parse_args(argv)
-    if not a.model.is_file():
-        ap.error(f"no model file at {a.model}")
-    if a.random < 0 or a.starts < 1 or a.first_seed < 0:
-        ap.error("--random >= 0, --starts >= 1 and --first-seed >= 0")
+class UsageError(ValueError):
+    """Bad command-line input: one line on stderr, exit status 2."""
+
+
+@dataclasses.dataclass(frozen=True)
+class AnyTrackArgs:
+    """The command line of ``python -m agents.any_track`` (:func:`agents.arguments.parse`)."""
+
+    model: Path = dataclasses.field(
+        default=GENERALIST,
+        metadata=dict(
+            help="an SB3 PPO zip (default: the shipped any-track driver)", positional=True
+        ),
+    )
+    tracks: tuple[str, ...] = dataclasses.field(
+        default=(),
+        metadata=dict(
+            help=f"named track (repeatable; default: {', '.join(DEFAULT_TRACKS)})",
+            flag="--track",
+            action="append",
+            metavar="TRACK",
+        ),
+    )
+    random: int = dataclasses.field(default=100, metadata=dict(help="procedural circuits"))
+    first_seed: int = dataclasses.field(
+        default=0, metadata=dict(help="seed of the first procedural circuit")
+    )
+    widths: str = dataclasses.field(
+        default="uniform",
+        metadata=dict(
+            help="the procedural circuits' roads (random_track's widths)",
+            choices=("uniform", "varying"),
+        ),
+    )
+    starts: int = dataclasses.field(default=10, metadata=dict(help="randomized starts per track"))
+    out: Path | None = dataclasses.field(
+        default=None, metadata=dict(help="write the table as JSON here")
+    )
+
+
+def parse_args(argv=None) -> AnyTrackArgs:
     from f1_env.track import builtin as tracks
 
-    names = a.track or list(DEFAULT_TRACKS)
-    unknown = [n for n in names if not tracks.is_known(n)]
+    a = arguments.parse(
+        AnyTrackArgs, argv, prog="python -m agents.any_track",
+        description=__doc__.split("\n")[0], error=UsageError,
+    )  # fmt: skip
+    if not a.model.is_file():
+        raise UsageError(f"no model file at {a.model}")
+    if a.random < 0 or a.starts < 1 or a.first_seed < 0:
+        raise UsageError("--random >= 0, --starts >= 1 and --first-seed >= 0")
+    unknown = [n for n in a.tracks if not tracks.is_known(n)]
     if unknown:
-        ap.error(f"unknown track(s) {', '.join(unknown)}; known: {tracks.known_text()}")
-    seeds = list(range(a.first_seed, a.first_seed + a.random))
-    out = evaluate(a.model, names, seeds, a.starts, a.widths)
+        raise UsageError(f"unknown track(s) {', '.join(unknown)}; known: {tracks.known_text()}")
+    return a
+
+
+def main(argv=None) -> int:
+    try:
+        a = parse_args(argv)
+        seeds = list(range(a.first_seed, a.first_seed + a.random))
+        out = evaluate(a.model, a.tracks or list(DEFAULT_TRACKS), seeds, a.starts, a.widths)
+    except UsageError as exc:
+        print(f"python -m agents.any_track: error: {exc}", file=sys.stderr)
+        return 2
     summary = out["random"]
     if summary:
         print(

@@ -3,8 +3,9 @@
 Each field becomes the flag ``--x-y`` (field ``x_y``; ``metadata["flag"]`` overrides it) with
 the field's default, its type (``metadata["type"]``, a parsing function, overrides it) and the
 help in ``metadata["help"]``; ``bool`` fields get ``--x / --no-x``. Other metadata keys are
-``choices``, ``nargs``, ``metavar`` and ``action: "append"`` (a repeatable flag; the field
-then receives a tuple, empty when the flag is not given). A bad command line raises
+``choices``, ``nargs``, ``metavar``, ``action: "append"`` (a repeatable flag; the field then
+receives a tuple, empty when the flag is not given) and ``positional: True`` (an optional
+positional argument ``X_Y`` instead of a flag). A bad command line raises
 ``error`` with argparse's one-line message instead of printing a usage block and exiting.
 """
 
@@ -25,8 +26,13 @@ def parse(cls, argv, *, prog: str, description: str, error: type[Exception]):
     for f in dataclasses.fields(cls):
         if "help" not in f.metadata:
             continue  # not a command-line argument
-        flag = f.metadata.get("flag", "--" + f.name.replace("_", "-"))
-        parser.add_argument(flag, dest=f.name, **_options(f, hints[f.name]))
+        options = _options(f, hints[f.name])
+        if f.metadata.get("positional"):
+            options.pop("required", None)
+            parser.add_argument(f.name, nargs="?", **options)
+        else:
+            flag = f.metadata.get("flag", "--" + f.name.replace("_", "-"))
+            parser.add_argument(flag, dest=f.name, **options)
         dests[f.name] = f
     values = vars(parser.parse_args(argv))
     for name, f in dests.items():
@@ -52,7 +58,7 @@ def _options(f: dataclasses.Field, hint) -> dict[str, Any]:
         kw.update(action="append", default=None)
     else:
         kw["default"] = f.default
-        if f.default is not None and "default" not in kw["help"]:
+        if f.default not in (None, "") and "default" not in kw["help"]:
             kw["help"] += f" (default: {f.default})"
     if base is bool:
         kw["action"] = argparse.BooleanOptionalAction

@@ -365,32 +365,49 @@ def table(results: list[dict]) -> str:
 # --- Command line -------------------------------------------------------------------------
 
 
-def parse_args(argv):
-    import argparse
+@dataclasses.dataclass(frozen=True)
+class BenchArgs:
+    """The command line of ``f1lap-benchmark`` (:func:`agents.arguments.parse`)."""
 
-    class Parser(argparse.ArgumentParser):
-        def error(self, message):
-            raise UsageError(message)
-
-    ap = Parser(prog="f1lap-benchmark", description=__doc__.split("\n")[0])
-    ap.add_argument("--policy", action="append", default=[], help="driver (repeatable)")
-    ap.add_argument("--out", type=Path, default=Path("results/benchmark"))
-    ap.add_argument(
-        "--tracks",
-        nargs="+",
+    policies: tuple[str, ...] = dataclasses.field(
+        default=(),
+        metadata=dict(
+            help="driver: qss, a shipped name (ppo, sac, ppo_scratch, any), an SB3 .zip or a "
+            "train.py --out folder; repeatable",
+            flag="--policy",
+            action="append",
+            metavar="POLICY",
+        ),
+    )
+    out: Path = dataclasses.field(
+        default=Path("results/benchmark"), metadata=dict(help="where NAME.json and NAME.md go")
+    )
+    tracks: tuple[str, ...] | None = dataclasses.field(
         default=None,
-        help="a part of the suite only (the result says it is not the whole)",
+        metadata=dict(
+            help="a part of the suite only (the result says it is not the whole)", nargs="+"
+        ),
     )
-    ap.add_argument(
-        "--leaderboard",
-        action="store_true",
-        help="rebuild docs/leaderboard.md and the README's table",
+    leaderboard: bool = dataclasses.field(
+        default=False, metadata=dict(help="rebuild docs/leaderboard.md and the README's table")
     )
-    ap.add_argument("--solve-optimal", action="store_true",
-                    help="solve the optimal laps of the suite (or --tracks) into "
-                         "agents/benchmark_optimal.json (needs the optimal extra)")  # fmt: skip
-    a = ap.parse_args(argv)
-    if not a.leaderboard and not a.policy and not a.solve_optimal:
+    solve_optimal: bool = dataclasses.field(
+        default=False,
+        metadata=dict(
+            help="solve the optimal laps of the suite (or --tracks) into "
+            "agents/benchmark_optimal.json (needs the optimal extra)"
+        ),
+    )
+
+
+def parse_args(argv) -> BenchArgs:
+    from agents import arguments
+
+    description = __doc__.split("\n")[0]
+    a = arguments.parse(
+        BenchArgs, argv, prog="f1lap-benchmark", description=description, error=UsageError
+    )
+    if not a.leaderboard and not a.policies and not a.solve_optimal:
         raise UsageError(
             "give --policy DRIVER (qss, ppo, sac, ppo_scratch, any, a .zip) or --leaderboard"
         )
@@ -448,7 +465,7 @@ def main(argv=None) -> int:
         if a.solve_optimal:
             solve_optimal(tuple(a.tracks) if a.tracks else suite_tracks())
             return 0
-        run(a.policy, tuple(a.tracks) if a.tracks else suite_tracks(), a.out)
+        run(a.policies, tuple(a.tracks) if a.tracks else suite_tracks(), a.out)
     except UsageError as exc:
         print(f"f1lap-benchmark: error: {exc}", file=sys.stderr)
         return 2

@@ -11,12 +11,13 @@ the physics) and rewrites the ``evaluation`` of their records; the rest of a rec
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
 import json
 import shutil
 import sys
 from pathlib import Path
 
+from agents import arguments
 from agents.drivers import PRETRAINED_DIR, load_model, read_env_record
 from f1_env.util import jax_cache
 from f1_env.util.atomic import replacing
@@ -86,37 +87,72 @@ def refresh(episodes: int) -> int:
     return 0
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m agents.ship", description=__doc__.split("\n")[0])
-    ap.add_argument("run_dir", type=Path, nargs="?", help="a train.py --out directory")
-    ap.add_argument("--model", default="best_model.zip", help="model file in RUN_DIR to ship")
-    ap.add_argument("--episodes", type=int, default=10, help="randomized-start episodes")
-    ap.add_argument("--summary", default="", help="one-paragraph description for the record")
-    ap.add_argument(
-        "--name",
+class UsageError(ValueError):
+    """Bad command-line input: one line on stderr, exit status 2."""
+
+
+def _is_name(value: str) -> bool:
+    return value.replace("_", "").isalnum() and value.islower()
+
+
+@dataclasses.dataclass(frozen=True)
+class ShipArgs:
+    """The command line of ``python -m agents.ship`` (:func:`agents.arguments.parse`)."""
+
+    run_dir: Path | None = dataclasses.field(
+        default=None, metadata=dict(help="a train.py --out directory", positional=True)
+    )
+    model: str = dataclasses.field(
+        default="best_model.zip", metadata=dict(help="model file in RUN_DIR to ship")
+    )
+    episodes: int = dataclasses.field(default=10, metadata=dict(help="randomized-start episodes"))
+    summary: str = dataclasses.field(
+        default="", metadata=dict(help="one-paragraph description for the record")
+    )
+    name: str | None = dataclasses.field(
         default=None,
-        help="shipped name (default: ALGO); the files are NAME_TRACK.zip/.json",
+        metadata=dict(help="shipped name (default: ALGO); the files are NAME_TRACK.zip/.json"),
     )
-    ap.add_argument(
-        "--stem",
+    stem: str | None = dataclasses.field(
         default=None,
-        help="file name of the shipped model and record instead of NAME_TRACK (e.g. ppo_any_track)",
+        metadata=dict(
+            help="file name of the shipped model and record instead of NAME_TRACK (e.g. "
+            "ppo_any_track)"
+        ),
     )
-    ap.add_argument(
-        "--refresh",
-        action="store_true",
-        help="re-evaluate the shipped drivers instead (no RUN_DIR)",
+    refresh: bool = dataclasses.field(
+        default=False, metadata=dict(help="re-evaluate the shipped drivers instead (no RUN_DIR)")
     )
-    a = ap.parse_args(argv)
+
+
+def parse_args(argv=None) -> ShipArgs:
+    a = arguments.parse(
+        ShipArgs, argv, prog="python -m agents.ship", description=__doc__.split("\n")[0],
+        error=UsageError,
+    )  # fmt: skip
     if a.refresh == (a.run_dir is not None):
-        ap.error("give RUN_DIR or --refresh (one of them)")
+        raise UsageError("give RUN_DIR or --refresh (one of them)")
     if a.episodes < 1:
-        ap.error(f"--episodes must be >= 1, got {a.episodes}")
+        raise UsageError(f"--episodes must be >= 1, got {a.episodes}")
     for flag, value in (("--name", a.name), ("--stem", a.stem)):
-        if value is not None and not (value.replace("_", "").isalnum() and value.islower()):
-            ap.error(f"{flag} {value!r}: lower-case letters, digits and '_' only")
+        if value is not None and not _is_name(value):
+            raise UsageError(f"{flag} {value!r}: lower-case letters, digits and '_' only")
+    return a
+
+
+def main(argv=None) -> int:
+    try:
+        a = parse_args(argv)
+    except UsageError as exc:
+        print(f"python -m agents.ship: error: {exc}", file=sys.stderr)
+        return 2
     if a.refresh:
         return refresh(a.episodes)
+    return ship(a)
+
+
+def ship(a: ShipArgs) -> int:
+    """Copy ``a.run_dir``'s model into agents/pretrained/ and write its record."""
     run = json.loads((a.run_dir / "run.json").read_text())
     algo, track_name = run["args"]["algo"], run["args"]["track"]
     model = load_model(a.run_dir / a.model, algo)
