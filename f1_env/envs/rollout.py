@@ -153,8 +153,9 @@ def evaluate_laps(
 ):
     """Every start of ``keys`` driven by a deterministic policy through ``interface``, in one
     ``vmap`` (unjitted: for use inside jitted programs). Returns ``(completed, lap time [s]
-    or NaN, progress [0, 1])``, one per key: the laps that every evaluation of the project
-    reports (``evaluate.py``, the benchmark, the trainers' evaluations)."""
+    or NaN, progress [0, 1])``, one per key: the laps of a JAX policy in
+    :func:`agents.laps.evaluate` (the benchmark, the any-track table) and in the JAX trainers'
+    evaluations."""
 
     def one(key):
         _, final, _ = run(
