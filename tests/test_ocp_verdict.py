@@ -54,3 +54,29 @@ def test_a_failed_solve_stays_failed_and_no_reference_skips_the_check():
     assert not converged and status == "Maximum_Iterations_Exceeded"
     _, converged, _, _ = rounds.settle(fake_rounds([95.0]), qss_lap_s=None)
     assert converged
+
+
+def test_a_cached_lap_slower_than_the_qss_reference_is_solved_again(tmp_path, monkeypatch):
+    """A lap cached as converged before the verdict existed is not handed back as such."""
+    import dataclasses
+
+    from f1_env.ocp import cache, solve
+    from f1_env.ocp.result import OptimalLap
+    from f1_env.physics.params import VehicleParams
+    from f1_env.track.geometry import Track
+
+    track = Track.from_corners([(50, 60, 90, 100, 40.0)], 200.0, 6.0, False, start_speed_mps=40.0)
+    params = VehicleParams()
+    options = solve._options(track, params, "axle", 20.0, solve.WHOLE_CAR_MARGIN_M,
+                             solve.GRIP_MARGIN, None, 500, 5, 1e-8, True, None, 1)  # fmt: skip
+    arrays = {name: np.zeros(11) for name in OptimalLap._ARRAYS}
+    lap = OptimalLap(track_name=track.name, model="axle", converged=True, status="Solve_Succeeded",
+                     lap_time_s=12.0, qss_lap_time_s=10.0, iterations=1, solve_time_s=1.0,
+                     num_intervals=10, options=options, **arrays)  # fmt: skip
+    key = cache.cache_key(track, params, options)
+    solved = dataclasses.replace(lap, lap_time_s=9.0, status="solved again")
+    monkeypatch.setattr(solve, "_solve", lambda *args, **kwargs: solved)
+    cache.cache_store(tmp_path, key, lap)  # 12 s, slower than the reference's 10 s
+    again = solve.min_time_lap(track, params, ds_m=20.0, cache=tmp_path)
+    assert again.status == "solved again" and again.lap_time_s == 9.0
+    assert solve.min_time_lap(track, params, ds_m=20.0, cache=tmp_path).status == "solved again"

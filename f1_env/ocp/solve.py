@@ -42,7 +42,13 @@ from f1_env.ocp.model import (
 )
 from f1_env.ocp.nlp import Layout
 from f1_env.ocp.result import OptimalLap, optimal_lap
-from f1_env.ocp.rounds import STALL_ITERATIONS, Setup, gear_rounds, settle  # noqa: F401
+from f1_env.ocp.rounds import (  # noqa: F401
+    QSS_LAP_TOLERANCE,
+    STALL_ITERATIONS,
+    Setup,
+    gear_rounds,
+    settle,
+)
 from f1_env.physics import dynamics
 from f1_env.physics.params import VehicleParams
 from f1_env.reference import qss
@@ -152,8 +158,8 @@ def min_time_lap(
     key = cache_key(track, params, options)
     if folder is not None:
         hit = cache_load(folder, key)
-        if hit is not None:
-            return hit
+        if hit is not None and not _slower_than_reference(hit, options):
+            return hit  # (a lap cached as converged before the verdict on it is solved again)
     n_int = int(math.ceil(float(track.length_m) / float(ds_m) - 1e-9))
     coarse = None
     if continuation and model == "axle" and n_int > CONTINUATION_INTERVALS:
@@ -292,13 +298,7 @@ def _solve(
     su = _setup(track, p64, profile, options, max_cpu_time_s, verbose, extra_ipopt, coarse,
                 jitter_seed)  # fmt: skip
     result = gear_rounds(su)
-    # The QSS reference drives the same car along the centreline from the same start: a lap
-    # of the OCP's own problem when the start is the default and the tyres have the grip the
-    # QSS car has, less grip_margin (a lap scales at most as 1 / (1 - grip_margin) with it).
-    bound = qss_lap / (1.0 - options["grip_margin"])
-    chosen, converged, consistent, status = settle(
-        result, bound if options["start_speed_mps"] is None else None
-    )
+    chosen, converged, consistent, status = settle(result, _qss_bound(qss_lap, options))
     return optimal_lap(
         track,
         options["model"],
@@ -320,6 +320,23 @@ def _solve(
             # the lap of each gear schedule's solve, converged or not [s]
             gear_round_laps_s=[round(float(t[-1]), 6) for t, _ in result.traces],
         ),
+    )
+
+
+def _qss_bound(qss_lap_s: float, options: dict) -> float | None:
+    """The slowest lap [s] :func:`.rounds.settle` accepts as the car's optimum, or ``None``.
+    The QSS reference drives the same car along the centreline from the same start: a lap of
+    the OCP's own problem when the start is the default and the tyres have the QSS car's
+    grip, less ``grip_margin`` (a lap scales at most as 1 / (1 - grip_margin) with it)."""
+    if options["start_speed_mps"] is not None:
+        return None
+    return qss_lap_s / (1.0 - options["grip_margin"])
+
+
+def _slower_than_reference(lap: OptimalLap, options: dict) -> bool:
+    bound = _qss_bound(lap.qss_lap_time_s, options)
+    return bool(
+        lap.converged and bound is not None and lap.lap_time_s > bound * (1 + QSS_LAP_TOLERANCE)
     )
 
 
