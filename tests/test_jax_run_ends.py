@@ -5,7 +5,7 @@ leaves a run folder whose models load, whose checkpoint is its last state and wh
 
 The runs use a tiny network and budget (a few seconds of training each, most of a run's time
 is compilation, shared through the persistent cache). ``F1LAP_SIGNAL_TRIALS`` sets how many
-runs the signal test interrupts (4 by default)."""
+runs the signal test interrupts (4 by default; each takes one to three minutes)."""
 
 import json
 import os
@@ -13,6 +13,7 @@ import random
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -204,12 +205,12 @@ def test_a_failure_after_the_state_was_donated_saves_nothing_of_it(tmp_path, mon
 # --- Signals -----------------------------------------------------------------------------
 
 
-def start_run(config, out, timesteps, *extra):
+def start_run(config, out, timesteps, *extra, eval_freq=10**8):
     return subprocess.Popen(
         [sys.executable, str(ROOT / "train.py"), "--algo", "ppo", "--backend", "jax",
          "--config", str(config), "--track", "short_circuit", "--timesteps", str(timesteps),
-         "--eval-freq", "100000000", "--eval-episodes", "1", "--checkpoint-freq", "0",
-         "--verbose", "0", "--out", str(out), *map(str, extra)],
+         "--eval-freq", str(eval_freq), "--eval-episodes", "1", "--checkpoint-freq", "0",
+         "--verbose", "1", "--out", str(out), *map(str, extra)],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
 
@@ -224,34 +225,57 @@ def wait_for_record(proc, out: Path, timeout_s: float = 300.0) -> bool:
     return (out / "run.json").exists()
 
 
+def wait_for_training(proc, timeout_s: float = 600.0) -> bool:
+    """Whether the run reported its first evaluation (after its first chunk) before it ended;
+    the rest of its output is read on in the background."""
+    seen = threading.Event()
+
+    def read():
+        for line in proc.stdout:
+            if line.startswith("seed "):
+                seen.set()
+
+    threading.Thread(target=read, daemon=True).start()
+    return seen.wait(timeout_s)
+
+
 @pytest.mark.slow
 def test_signals_at_random_moments_leave_consistent_runs_that_resume(tmp_path):
-    """Each trial signals a run (SIGINT and SIGTERM in turn) at a random moment after it
-    began writing: compiling, inside a chunk (50 updates each, most of the run) or saving.
-    The run exits with the signal's status, both models load, the checkpoint holds the
-    updates run.json reports, and a resume trains to the budget."""
+    """Each trial signals a run (SIGINT and SIGTERM in turn) at a random moment: every
+    fourth while it compiles, the others while it trains (chunks of 20 updates, evaluated
+    after each, about a second per chunk here). The run exits with the signal's status,
+    both models load, the checkpoint holds the updates run.json reports, and a resume
+    trains to the budget."""
     trials = int(os.environ.get("F1LAP_SIGNAL_TRIALS", 4))
-    config = tiny_config(tmp_path, updates_per_call=50)
-    budget = 400 * STEPS_PER_UPDATE  # 8 chunks
+    config = tiny_config(tmp_path, num_envs=32, num_steps=16, updates_per_call=20)
+    per_update = 32 * 16
+    budget = 160 * per_update  # 8 chunks
     rng = random.Random(0)
     outcomes = []
     for k in range(trials):
         sig = (signal.SIGINT, signal.SIGTERM)[k % 2]
         out = tmp_path / f"run_{k}"
-        proc = start_run(config, out, budget)
-        assert wait_for_record(proc, out), proc.communicate()[1][-2000:]
-        time.sleep(rng.uniform(0.0, 12.0))
+        proc = start_run(config, out, budget, eval_freq=1)
+        if k % 4 == 3:
+            assert wait_for_record(proc, out), proc.communicate()[1][-2000:]
+            time.sleep(rng.uniform(0.0, 5.0))
+        else:
+            assert wait_for_training(proc), proc.communicate()[1][-2000:]
+            time.sleep(rng.uniform(0.0, 9.0))
         proc.send_signal(sig)
-        _, err = proc.communicate(timeout=600)
+        err = proc.stderr.read()
+        proc.wait(timeout=600)
         rec = json.loads((out / "run.json").read_text())
         if proc.returncode == 0:  # the signal came after the last chunk: the run finished
             assert rec["status"] == "finished" and rec["timesteps"] == budget, err[-2000:]
             outcomes.append("finished")
+            print(f"trial {k}: finished before the signal", flush=True)
             continue
         word = {signal.SIGINT: "interrupted", signal.SIGTERM: "terminated"}[sig]
         assert proc.returncode == {signal.SIGINT: 130, signal.SIGTERM: 143}[sig], err[-2000:]
         assert rec["status"] == word and rec["timesteps"] < budget
-        assert checkpoint_updates(out) * STEPS_PER_UPDATE == rec["timesteps"]
+        updates = checkpoint_updates(out)
+        assert updates * per_update == rec["timesteps"]
         assert rec["evaluations"][-1]["timesteps"] == rec["timesteps"]
         assert_models_load(out)
         assert "Traceback" not in err, err[-2000:]
@@ -262,7 +286,8 @@ def test_signals_at_random_moments_leave_consistent_runs_that_resume(tmp_path):
         rec = json.loads((resumed / "run.json").read_text())
         assert rec["status"] == "finished" and rec["timesteps"] == budget
         assert_models_load(resumed)
-        outcomes.append(f"{word} at {checkpoint_updates(out)} updates")
+        outcomes.append(f"{word} at {updates} updates")
+        print(f"trial {k}: {outcomes[-1]}, resumed to {budget}", flush=True)
     print(outcomes)
     assert sum(o != "finished" for o in outcomes) >= trials // 2, outcomes
 
@@ -271,14 +296,14 @@ def test_signals_at_random_moments_leave_consistent_runs_that_resume(tmp_path):
 def test_a_second_signal_ends_the_run_at_once(tmp_path):
     config = tiny_config(tmp_path, updates_per_call=50)
     out = tmp_path / "run"
-    proc = start_run(config, out, 4000 * STEPS_PER_UPDATE)
-    assert wait_for_record(proc, out)
-    time.sleep(1.0)
+    proc = start_run(config, out, 40000 * STEPS_PER_UPDATE, eval_freq=1)
+    assert wait_for_training(proc)
     proc.send_signal(signal.SIGINT)
     time.sleep(0.5)
     proc.send_signal(signal.SIGTERM)
     started = time.time()
-    _, err = proc.communicate(timeout=60)
+    err = proc.stderr.read()  # to the end: the process is gone
+    proc.wait(timeout=60)
     assert proc.returncode in (-signal.SIGTERM, -signal.SIGINT), err[-2000:]
     assert time.time() - started < 10.0
     assert "signal again to stop at once" in err
