@@ -11,7 +11,7 @@ import pytest
 from jax import lax
 
 import f1_env  # noqa: F401  (registers F1Lap-v0)
-from f1_env.accel import jaxpr_numba
+from f1_env.accel import jaxpr_numba, kernels
 
 # Values whose products and quotients are never subnormal: XLA's CPU code flushes subnormal
 # results to zero, the kernel keeps them (see the module's docstring).
@@ -232,7 +232,7 @@ def test_auto_falls_back_to_xla_when_numba_cannot_compile(monkeypatch):
     def refuse(program):
         raise TypingError("refused for the test")
 
-    monkeypatch.setattr(jaxpr_numba, "kernel_of", refuse)
+    monkeypatch.setattr(kernels, "kernel_of", refuse)
     with pytest.warns(UserWarning, match="stepping with XLA"):
         env = gymnasium.make("F1Lap-v0").unwrapped
     assert env.step_backend == "xla"

@@ -27,12 +27,8 @@ rest bit for bit against XLA and the env's step to float32 rounding.
 from __future__ import annotations
 
 import hashlib
-import importlib.util
 import itertools
-import os
 import re
-import sys
-import types as types_mod
 from pathlib import Path
 from typing import Callable
 
@@ -40,8 +36,13 @@ import jax
 import numpy as np
 from jax.extend import core as jcore
 
-from f1_env.util import jax_cache
-from f1_env.util.atomic import replacing
+from f1_env.accel.kernels import (  # noqa: F401  (the kernels' cache, re-exported)
+    _KERNELS,
+    CACHE_ENV_VAR,
+    cache_folder,
+    compiled,
+    kernel_of,
+)
 
 BIG = 64  # an array with more elements than this stays an array (a lookup table), not scalars
 
@@ -749,78 +750,8 @@ def _versions() -> str:
     return f"numba {numba.__version__}, numba_ops {ops}"
 
 
-CACHE_ENV_VAR = "F1LAP_NUMBA_CACHE"
-
-
-def cache_folder() -> Path | None:
-    """Where compiled kernels are kept between processes: ``numba/`` in F1Lap's cache folder
-    (``$F1LAP_CACHE_DIR``, else ``~/.cache/f1lap``), or ``$F1LAP_NUMBA_CACHE``;
-    ``F1LAP_NUMBA_CACHE=off`` keeps them in memory only."""
-    value = os.environ.get(CACHE_ENV_VAR, "").strip()
-    if value.lower() in jax_cache.OFF:
-        return None
-    if value:
-        return Path(value).expanduser()
-    return jax_cache.cache_root() / "numba"
-
-
-_KERNELS: dict[str, Callable] = {}
-
-
-def _load(program: Program, folder: Path | None):
-    """The module holding ``program``'s source: a file in ``folder`` (so that Numba caches
-    its machine code beside it), else built in memory."""
-    name = f"f1lap_kernel_{program.key}"
-    if folder is not None:
-        try:
-            folder.mkdir(parents=True, exist_ok=True)
-            path = folder / f"{name}.py"
-            if not path.exists() or path.read_text() != program.source:
-                with replacing(path, ".py") as tmp:
-                    tmp.write_text(program.source)
-            spec = importlib.util.spec_from_file_location(name, path)
-            module = importlib.util.module_from_spec(spec)
-            sys.modules[name] = module  # Numba's cache finds the kernel's globals by name
-            spec.loader.exec_module(module)
-            return module, True
-        except OSError:
-            pass
-    module = types_mod.ModuleType(name)
-    exec(compile(program.source, f"<{name}>", "exec"), module.__dict__)
-    return module, False
-
-
-def kernel_of(program: Program) -> Callable:
-    """The compiled kernel of ``program``: ``kernel(*args, P, Q, *tables) -> out``; compiled
-    once per source, kept in memory and (see :func:`cache_folder`) on disk."""
-    if program.key in _KERNELS:
-        return _KERNELS[program.key]
-    from numba import njit, types
-
-    module, on_disk = _load(program, cache_folder())
-    ro = types.Array(types.float32, 1, "C", readonly=True)
-    ro_int = types.Array(types.int32, 1, "C", readonly=True)
-    ins = [ro] * (program.n_args + 1) + [ro_int] + [ro] * len(program.tables)
-    sig = types.Array(types.float32, 1, "C")(*ins)
-    kernel = njit(sig, error_model="numpy", nogil=True, cache=on_disk)(module.kernel)
-    _KERNELS[program.key] = kernel
-    return kernel
-
-
 def compile_numba(fn: Callable, *args) -> Callable:
     """``fn`` (1-D float32 arrays -> one 1-D array) as one compiled function of the same
     arrays, traced at ``args``' shapes. Raises :class:`Unsupported` for what it cannot
     write."""
     return compiled(lower(fn, *args))
-
-
-def compiled(program: Program) -> Callable:
-    """``program`` as a function of its arguments alone (its constants bound)."""
-    kernel = kernel_of(program)
-    consts = program.constants
-
-    def call(*xs):
-        return kernel(*xs, *consts)
-
-    call.kernel, call.consts = kernel, consts
-    return call

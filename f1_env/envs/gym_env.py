@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import time
 
 import gymnasium as gym
 import jax
@@ -31,6 +32,7 @@ from f1_env.envs.packed import (
     PACK,
     STEP_BACKENDS,
     Flat,
+    KernelBuild,
     episode_info,
     numba_step,
     one_env_params,
@@ -149,8 +151,15 @@ class F1LapEnv(gym.Env):
       XLA's step here), or XLA where that cannot be written (a pool of tracks, an operation
       it does not know). ``"numba"`` requires the Numba kernel, ``"xla"`` keeps XLA's.
       ``env.unwrapped.step_backend`` says which one runs. Both run the same JAX program and
-      agree to float32 rounding; the first env of a track and car compiles its kernel in
-      about 20-40 s, kept on disk for later processes (``F1LAP_NUMBA_CACHE``).
+      agree to float32 rounding. The kernel of a track and car is compiled once (about
+      20-40 s) and kept on disk for later processes (``F1LAP_NUMBA_CACHE``). Until it is
+      built, ``"auto"`` steps with XLA and builds it in a background process, switching to
+      it at the first reset after it is ready (``env.unwrapped.wait_for_kernel()`` waits
+      for it); ``"numba"`` compiles it before the first step, so every episode runs one
+      backend from the start (for runs that must repeat bit for bit from a cold cache).
+      What make computes (the QSS reference, the compiled reset and steps) is kept in
+      F1Lap's store (:mod:`f1_env.util.store`): a later process makes the same env without
+      tracing or compiling anything.
 
     JAX's CPU dispatch: constructing the env asks JAX to run CPU computations inline on the
     calling thread (``jax.config`` ``jax_cpu_enable_async_dispatch = False``, which JAX reads
@@ -279,10 +288,13 @@ class F1LapEnv(gym.Env):
         self._reset_fn = programs.executable(
             "reset", lambda: packed_reset(one(), flat), [key_spec], key
         )
+        self._building = None
         if self._backend_choice != "xla":
-            self._step_fn = numba_step(ep, flat, self._backend_choice == "numba")
-            if self._step_fn is not None:
-                self.step_backend = "numba"
+            step = numba_step(ep, flat, self._backend_choice == "numba")
+            if isinstance(step, KernelBuild):  # XLA's step until the kernel is built
+                self._building = step
+            elif step is not None:
+                self._step_fn, self.step_backend = step, "numba"
                 return
         # The step's float32 divides, square roots and loop carry in forms XLA fuses into
         # fewer kernels (f1_env/accel/xla_kernels.py): one env's step is kernel-bound.
@@ -293,6 +305,25 @@ class F1LapEnv(gym.Env):
             key,
         )
         self.step_backend = "xla"
+
+    def _take_kernel(self):
+        step = self._building.ready()
+        if step is not None:
+            self._step_fn, self.step_backend, self._building = step, "numba", None
+        elif self._building.failed:
+            self._building = None
+
+    def wait_for_kernel(self, timeout_s: float | None = None) -> str:
+        """Wait until the Numba kernel being built in the background (``step_backend="auto"``
+        on a first run, see the class docstring) is ready, at most ``timeout_s`` seconds, and
+        step with it from the next step on; returns ``step_backend``."""
+        deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        while self._building is not None:
+            self._take_kernel()
+            if self._building is None or (deadline is not None and time.monotonic() > deadline):
+                break
+            time.sleep(0.1)
+        return self.step_backend
 
     def _track_arg(self) -> tuple:
         """The jitted functions' last arguments: the current track's index for a pool."""
@@ -319,7 +350,7 @@ class F1LapEnv(gym.Env):
     # Pickling and deepcopy: drop the compiled functions and the renderer, rebuild them.
     def __getstate__(self):
         d = dict(self.__dict__)
-        for k in ("_reset_fn", "_step_fn", "_scene", "_flat"):
+        for k in ("_reset_fn", "_step_fn", "_scene", "_flat", "_building"):
             d.pop(k, None)
         return d
 
@@ -330,6 +361,8 @@ class F1LapEnv(gym.Env):
 
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
+        if self._building is not None:  # the Numba kernel, once built, from this episode on
+            self._take_kernel()
         if self._stacked is not None:  # a pool: draw the track (before the key)
             k = int(self.np_random.integers(len(self._pool)))
             if k != self._k and self._scene is not None:  # the scene shows one track

@@ -123,14 +123,21 @@ def numba_step(env_params, flat: Flat, required: bool):
     program (one machine-code function instead of XLA's few hundred kernels), or ``None``
     when Numba is missing or the program has an operation it cannot write (unless
     ``required``: then the error). The program written for these params before is loaded,
-    not traced again (:mod:`f1_env.envs.programs`)."""
+    not traced again (:mod:`f1_env.envs.programs`).
+
+    Unless ``required``, a kernel whose machine code is not built yet is built in another
+    process: then a :class:`KernelBuild`, whose ``ready()`` gives the step once it is."""
     try:
-        from f1_env.accel import jaxpr_numba
+        from f1_env.accel import jaxpr_numba, kernels
 
         args = np.zeros(flat.size, np.float32), np.zeros(3, np.float32)
         program = programs.numba_program(
             "step", lambda: packed_step(env_params, flat), args, programs.params_key(env_params)
         )
+        if not required and not kernels.is_built(program):
+            poll = kernels.build_elsewhere(program)
+            if poll is not None:
+                return KernelBuild(program, poll)
         return jaxpr_numba.compiled(program)
     except ImportError as err:
         if required:
@@ -145,11 +152,39 @@ def numba_step(env_params, flat: Flat, required: bool):
 
         if required or not isinstance(err, NumbaError):
             raise
-        gym.logger.warn(
-            f"step_backend='auto': the Numba kernel did not compile ({type(err).__name__}); "
-            "stepping with XLA"
-        )
+        _warn_not_compiled(err)
     return None
+
+
+def _warn_not_compiled(err) -> None:
+    gym.logger.warn(
+        f"step_backend='auto': the Numba kernel did not compile ({type(err).__name__}); "
+        "stepping with XLA"
+    )
+
+
+class KernelBuild:
+    """A Numba step whose machine code another process is building
+    (:func:`f1_env.accel.kernels.build_elsewhere`)."""
+
+    def __init__(self, program, poll):
+        self.program, self._poll, self.failed = program, poll, False
+
+    def ready(self):
+        """The step once its machine code is built (loading it takes about a second), else
+        None; ``failed`` turns True when the build failed (the env keeps XLA's step)."""
+        state = self._poll()
+        if state is None:
+            return None
+        if state:
+            from f1_env.accel import jaxpr_numba
+
+            try:
+                return jaxpr_numba.compiled(self.program)
+            except Exception as err:  # noqa: BLE001 - any failure keeps XLA's step
+                _warn_not_compiled(err)
+        self.failed = True
+        return None
 
 
 def pooled(stacked, flat: Flat):

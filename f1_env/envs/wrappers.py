@@ -96,7 +96,8 @@ class ActionInterface(gym.Wrapper, gym.utils.RecordConstructorArgs):
         )
         self._obs = None
         self._parts = None  # the info keys of the reward's parts
-        self._maps = {}  # id(vehicle) -> (vehicle, jitted map): a pool's tracks differ in air
+        # (id(vehicle), numba) -> (vehicle, compiled map): a pool's tracks differ in air
+        self._maps = {}
 
     def env_action(self, obs, action) -> np.ndarray:
         """The env's (steer, throttle, brake) for the policy's ``action`` at observation
@@ -106,10 +107,11 @@ class ActionInterface(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     def _map(self):
         vehicle = self.env.unwrapped.env_params.vehicle
-        hit = self._maps.get(id(vehicle))
+        numba = getattr(self.env.unwrapped, "step_backend", "xla") == "numba"
+        hit = self._maps.get((id(vehicle), numba))
         if hit is None or hit[0] is not vehicle:
-            numba = getattr(self.env.unwrapped, "step_backend", "xla") == "numba"
-            hit = self._maps[id(vehicle)] = (vehicle, _mapper(self.interface, vehicle, numba))
+            hit = (vehicle, _mapper(self.interface, vehicle, numba))
+            self._maps[(id(vehicle), numba)] = hit
         return hit[1]
 
     @property

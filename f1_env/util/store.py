@@ -32,6 +32,8 @@ from f1_env.util.atomic import replacing
 ENV_VAR = "F1LAP_STORE"
 _PACKAGE = Path(__file__).resolve().parents[1]  # f1_env/
 _LIBRARIES = ("jax", "jaxlib", "numpy", "numba")
+# The optimal-lap solver (it has a cache of its own), the plots, renderer and reports.
+_NOT_COMPUTING = ("ocp", "viz", "evaluation")
 MAX_BYTES = 256 * 1024**2  # per kind of entry; the least recently used go first
 
 
@@ -41,11 +43,14 @@ def enabled() -> bool:
 
 @functools.cache
 def fingerprint() -> str:
-    """A hash of F1Lap's source (every ``.py`` file of :mod:`f1_env`) and of the installed
+    """A hash of F1Lap's source (every ``.py`` file of :mod:`f1_env` but the packages that
+    compute nothing the store keeps: :data:`_NOT_COMPUTING`) and of the installed
     versions of JAX, jaxlib, NumPy and Numba: what every kept result depends on besides its
     own inputs. Computed once per process (about a millisecond)."""
     h = hashlib.sha256()
     for path in sorted(_PACKAGE.rglob("*.py")):
+        if path.relative_to(_PACKAGE).parts[0] in _NOT_COMPUTING:
+            continue
         h.update(str(path.relative_to(_PACKAGE)).encode())
         h.update(path.read_bytes())
     for name in _LIBRARIES:
