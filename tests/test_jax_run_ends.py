@@ -87,6 +87,8 @@ def test_budget_is_whole_updates_and_the_last_chunk_is_cut_to_fit():
     with pytest.raises(jax_budget.BudgetError, match=r"nearest budget that is: 64$"):
         jax_budget.updates_for(10, cfg)
     assert jax_budget.updates_within(1000, cfg) == 15  # a config's budget: the whole updates in it
+    with pytest.raises(jax_budget.BudgetError, match="n_timesteps 10: less than one update of 64"):
+        jax_budget.updates_within(10, cfg)
 
 
 @pytest.mark.slow

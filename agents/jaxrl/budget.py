@@ -34,10 +34,16 @@ def updates_for(timesteps: int, cfg, flag: str = "--timesteps") -> int:
     )
 
 
-def updates_within(timesteps: int, cfg) -> int:
-    """The whole updates that fit in ``timesteps`` env steps (at least one): a default
-    budget taken from a config, which need not be a multiple of one update."""
-    return max(1, timesteps // cfg.env_steps_per_update)
+def updates_within(timesteps: int, cfg, what: str = "n_timesteps") -> int:
+    """The whole updates that fit in ``timesteps`` env steps: a default budget taken from a
+    config, which need not be a multiple of one update; :class:`BudgetError` when not even
+    one fits."""
+    per = cfg.env_steps_per_update
+    if timesteps < per:
+        raise BudgetError(
+            f"{what} {timesteps}: less than one update of {per} env steps ({describe_update(cfg)})"
+        )
+    return timesteps // per
 
 
 @dataclasses.dataclass(frozen=True)

@@ -141,7 +141,7 @@ def _budget(cfg, timesteps: int | None, n_timesteps: int, start_update: int, res
     whole updates as fit in the config's ``n_timesteps``."""
     try:
         if timesteps is None:
-            total = updates_within(n_timesteps, cfg)
+            total = updates_within(n_timesteps, cfg, "the config's n_timesteps")
         else:
             total = updates_for(timesteps, cfg)
     except BudgetError as exc:
