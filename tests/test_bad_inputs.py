@@ -103,3 +103,12 @@ def test_no_fold_warning_where_the_edges_clear_the_corners():
         warnings.simplefilter("error")
         open_track([(10, 20, 30, 40, 20.0)])
         random_track(3)
+
+
+def test_reset_refuses_a_bool_seed():
+    env = gymnasium.make("F1Lap-v0", track="short_circuit")
+    with pytest.raises(ValueError) as exc:
+        env.reset(seed=True)
+    assert "seed = True: must be an integer >= 0" in one_line(exc)
+    env.reset(seed=3)
+    env.close()
