@@ -112,7 +112,7 @@ class Training:
     def loop(self) -> None:
         """Train to the budget, or until a signal is pending (checked between chunks)."""
         steps_per_chunk = self.cfg.updates_per_call * self.cfg.env_steps_per_update
-        next_eval = self.steps + max(self.eval_freq, 1)
+        next_eval = self.steps + (self.eval_freq or math.inf)  # 0: at the end only
         next_ckpt = self.steps + (self.checkpoint_freq or math.inf)
         while self.update < self.budget.total_updates and interrupts.pending() is None:
             length = self.budget.chunk_length(self.update)
@@ -122,7 +122,7 @@ class Training:
             if interrupts.pending() is not None:
                 break  # the end of the run evaluates and saves this state
             if self.steps >= next_eval or self.update >= self.budget.total_updates:
-                next_eval = self.steps + max(self.eval_freq, steps_per_chunk)
+                next_eval = self.steps + max(self.eval_freq or math.inf, steps_per_chunk)
                 self.evaluate_now()
                 self.write("running")
             if self.steps >= next_ckpt:
