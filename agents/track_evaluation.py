@@ -39,9 +39,9 @@ class _SteppedDriver:
     """A driver seen only through ``predict``.
 
     ``simulate_lap`` runs a driver that has ``jax_policy`` as one ``lax.scan``, which it compiles
-    afresh on every call (~10 s on a CPU core); through ``predict`` it steps the module-level
-    jitted ``core.step``, compiled once per process and shared by every driver (~3 s a lap).
-    The laps are the same.
+    afresh for every driver it is given (seconds of compilation a track); through ``predict``
+    it steps the module-level jitted ``core.step``, compiled once per process and shared by
+    every driver, which is faster for the few laps of an evaluation. The laps are the same.
     """
 
     def __init__(self, driver):
