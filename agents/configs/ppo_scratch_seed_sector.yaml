@@ -1,6 +1,7 @@
-# train.py --backend jax --config agents/configs/ppo_scratch_seed_sector.yaml: the shipped
-# ppo_scratch_seed_sector driver, PPO from a fresh policy on F1LapScaledSteer-v0 (the base,
-# ppo.yaml) with an entropy bonus; what it changes is in docs/training.md.
+# The shipped ppo_scratch_seed_sector driver: PPO from a fresh policy on F1LapScaledSteer-v0,
+# the base with an entropy bonus (docs/training.md).
+#
+#   train.py --backend jax --config agents/configs/ppo_scratch_seed_sector.yaml
 
 ppo:
   F1Lap-v0:

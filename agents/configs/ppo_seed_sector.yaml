@@ -1,48 +1,24 @@
-# Hyperparameters of train.py --backend jax --config agents/configs/ppo_seed_sector.yaml: PPO whose
-# policy commands the QSS driver (interface: qss_commands; f1_env.envs.qss_driver.commanded_action) instead of
-# the pedals and the wheel. Its action (u_line, u_speed, u_steer) in [-1, 1]^3 sets the
-# driver's lateral target n* = 6 m u_line, its speed target (1 + 0.1 u_speed) x the reference
-# and a steering offset of 0.1 u_steer of the lock. The fresh command policy outputs zero: it
-# starts as the QSS driver on the centreline (50.25 s on seed_sector) and RL moves the line
-# and the pace. Exploration noise moves targets, which the driver's feedback filters, so it
-# does not throw the car off at 300 km/h. The exported SB3 model records its action map
-# (F1LapCommands-v0), and drives that env under plain SB3.
+# The shipped ppo_seed_sector driver: PPO whose policy commands the QSS driver (interface:
+# qss_commands, F1LapCommands-v0; f1_env.envs.qss_driver.commanded_action). Its action
+# (u_line, u_speed, u_steer) in [-1, 1]^3 sets the driver's lateral target 6 m u_line, its speed
+# target (1 + 0.1 u_speed) x the reference and a steering offset of 0.1 u_steer of the lock. The
+# fresh command policy outputs zero, so training starts from the QSS driver on the centreline;
+# exploration moves targets, which the driver's feedback filters.
+#
+#   train.py --backend jax --config agents/configs/ppo_seed_sector.yaml
 
 ppo:
   F1Lap-v0:
-    n_timesteps: 100000000
+    base: ppo.yaml
     env_kwargs:
-      start: anywhere
-      crash_forfeit: gain
-      crash_penalty_s: 10.0
-      randomize_start: true
-      # The whole car on the road (its centre 1 m inside the edges), the optimal lap's bound;
-      # the env's own rule (centre up to 1 m beyond an edge) let the policy run 5.6 s of the
-      # lap with its centre off the road and gain width the optimal lap is not given.
-      off_track_margin_m: -1.0
+      off_track_margin_m: -1.0   # the whole car on the road: the optimal lap's bound
     interface: qss_commands
     action_repeat: 10        # a command holds for 0.2 s
     num_envs: 512
-    num_steps: 32            # decisions: 512 x 32 x 10 = 164 k env steps per update
-    num_epochs: 4
-    num_minibatches: 16
-    learning_rate: 3.0e-4
-    anneal_lr: true
+    num_minibatches: 16      # decisions: 512 x 32 x 10 = 164 k env steps per update
     gamma: 0.98              # per 0.2 s decision: 0.998 per env step, a 10 s horizon
-    gae_lambda: 0.95
-    clip_eps: 0.2
-    vf_coef: 0.5
-    ent_coef: 0.0
-    max_grad_norm: 0.5
-    pi_hidden: [64, 64]
-    vf_hidden: [64, 64]
-    activation: tanh
-    # std 0.22: the line target moves 1.3 m, the speed target 2 %, per step (white noise at
-    # 50 Hz, which the driver's pure-pursuit and speed loops average out); steering 0.8 %.
+    # std 0.22: the line target moves 1.3 m, the speed target 2 %, per decision; steering 0.8 %.
     log_std_init: [-1.5, -1.5, -2.5]
     initial_action: [0.0, 0.0, 0.0]
-    reward_scale: 1.0
     episode_steps: 100       # decisions: 20 s
-    normalize_obs: true
-    lateral_shaping_s: 0.0
-    updates_per_call: 20
+    lateral_shaping_s: 0.0   # the width is what there is to find
