@@ -92,9 +92,9 @@ def functional(driver: LearnedDriver):
     """``(policy_apply, policy_params)``: a learned driver's deterministic policy in JAX, the
     same weights (SB3 PPO and SAC ``MlpPolicy``; :mod:`agents.jaxrl.export`)."""
     if type(driver.model).__name__ == "SAC":
-        from agents.jaxrl import sac
+        from agents.jaxrl import sac_export, sac_networks
 
-        return sac.policy_apply, sac.actor_from_sb3(driver.model)
+        return sac_networks.policy_apply, sac_export.actor_from_sb3(driver.model)
     from agents.jaxrl import export, networks
 
     try:
