@@ -9,12 +9,12 @@ model stays written once, in JAX: this is a second compiler for its program, lik
 second copy of it.
 
 What it takes: a function of 1-D float32 arrays returning one 1-D array, whose jaxpr uses the
-primitives in ``_ELEMENTWISE`` and ``_STRUCTURAL`` (elementwise arithmetic, comparisons,
-selects, casts, slices and concatenations, lookups into constant arrays by a traced index,
-nested ``jit`` / ``custom_jvp_call``, ``checkpoint_name`` labels and a ``scan`` without
-per-step inputs). Anything else
-raises :class:`Unsupported`, naming the primitive. Arrays closed over by the function are
-constants of the compiled code.
+elementwise primitives of :mod:`f1_env.accel.jaxpr_rules` and the structural ones of
+``_Compiler``'s ``p_*`` methods (elementwise arithmetic, comparisons, selects, casts, slices
+and concatenations, lookups into constant arrays by a traced index, nested ``jit`` /
+``custom_jvp_call``, ``checkpoint_name`` labels and a ``scan`` without per-step inputs).
+Anything else raises :class:`Unsupported`, naming the primitive. Arrays closed over by the
+function are constants of the compiled code.
 
 The float32 arithmetic is IEEE, operation for operation, as in XLA, except where the two
 compilers differ: ``tanh`` and the trigonometric functions (XLA's approximations against the
@@ -27,7 +27,6 @@ rest bit for bit against XLA and the env's step to float32 rounding.
 from __future__ import annotations
 
 import hashlib
-import itertools
 import re
 from pathlib import Path
 from typing import Callable
@@ -36,6 +35,15 @@ import jax
 import numpy as np
 from jax.extend import core as jcore
 
+from f1_env.accel.jaxpr_rules import (
+    _ELEMENTWISE,
+    _FLOAT_ONLY,
+    _FOLD,
+    _int_wrap,
+    _integer_pow,
+    _minmax,
+)
+from f1_env.accel.jaxpr_writer import BIG, Unsupported, _Val, _Writer
 from f1_env.accel.kernels import (  # noqa: F401  (the kernels' cache, re-exported)
     _KERNELS,
     CACHE_ENV_VAR,
@@ -44,323 +52,7 @@ from f1_env.accel.kernels import (  # noqa: F401  (the kernels' cache, re-export
     kernel_of,
 )
 
-BIG = 64  # an array with more elements than this stays an array (a lookup table), not scalars
-
-
-class Unsupported(NotImplementedError):
-    """The program uses a primitive (or a form of one) that :func:`compile_numba` cannot write."""
-
-
-class _Val:
-    """A jaxpr value in the generated code: ``names``, an object array of the shape holding
-    one scalar expression per element, and ``table``, the name of a global array holding the
-    same values (constants only; set for lookups by a traced index)."""
-
-    def __init__(self, names: np.ndarray, dtype, table: str | None = None):
-        self.names = names
-        self.dtype = np.dtype(dtype)
-        self.table = table
-
-    @property
-    def shape(self):
-        return self.names.shape
-
-
-def _fmt_const(x, dtype) -> str:
-    dtype = np.dtype(dtype)
-    if dtype == np.bool_:
-        return "True" if bool(x) else "False"
-    if dtype.kind in "iu":
-        return f"np.{dtype.name}({int(x)})"
-    if dtype == np.float32:
-        v = float(np.float32(x))
-        if np.isnan(v):
-            return "_NAN32"
-        if np.isinf(v):
-            return "_INF32" if v > 0 else "(-_INF32)"
-        return f"np.float32({v!r})"
-    raise Unsupported(f"constant of dtype {dtype}")
-
-
-class _Writer:
-    def __init__(self):
-        self.lines: list[str] = []
-        self.tables: list[np.ndarray] = []
-        self.p_values: list[np.ndarray] = []
-        self.p_size = 0
-        self._slots: dict[tuple, str] = {}  # a literal's dtype and bits -> where it is read
-        self.q_values: list[np.ndarray] = []
-        self._ids = itertools.count()
-        self.indent = 1
-        self.scopes: list[dict[str, str]] = [{}]  # expression -> variable, per loop body
-        self.consts: dict[str, np.generic] = {}  # constant name -> its value
-        self._by_value: dict[tuple, str] = {}
-
-    def constant(self, x, dtype) -> str:
-        """The name of a module-level constant holding ``x`` as ``dtype``."""
-        dtype = np.dtype(dtype)
-        if dtype == np.float64:
-            raise Unsupported("float64 constants (the compiler writes float32 programs)")
-        v = np.asarray(x).astype(dtype)[()]
-        key = (dtype.str, v.tobytes())
-        if key not in self._by_value:
-            name = f"K{len(self._by_value)}"
-            self._by_value[key] = name
-            self.consts[name] = v
-        return self._by_value[key]
-
-    def constants_source(self) -> str:
-        return "".join(f"{n} = {_fmt_const(v, v.dtype)}\n" for n, v in self.consts.items())
-
-    def name(self, prefix="v"):
-        return f"{prefix}{next(self._ids)}"
-
-    def emit(self, line: str):
-        self.lines.append("    " * self.indent + line)
-
-    def assign(self, expr: str) -> str:
-        """A new variable holding ``expr``, or the one that holds it already: every
-        expression is pure, so equal expressions in scope are one variable."""
-        for scope in reversed(self.scopes):
-            if expr in scope:
-                return scope[expr]
-        n = self.name()
-        self.emit(f"{n} = {expr}")
-        self.scopes[-1][expr] = n
-        return n
-
-    def fresh(self, expr: str) -> str:
-        """A new variable holding ``expr`` (for loop-carried variables)."""
-        n = self.name()
-        self.emit(f"{n} = {expr}")
-        return n
-
-    def const(self, value: np.ndarray) -> _Val:
-        """A value written into the code (a literal of the program, or a shape's iota)."""
-        value = np.asarray(value)
-        if value.size > BIG:
-            raise Unsupported(f"a literal array of {value.size} elements")
-        flat = [self.constant(x, value.dtype) for x in value.reshape(-1)]
-        names = np.array(flat, dtype=object).reshape(value.shape)
-        return _Val(names, value.dtype)
-
-    def parameter(self, value: np.ndarray) -> _Val:
-        """A float32 or int32 literal of the program, read at run time from ``P`` or ``Q``:
-        the car's, the track's and the env's numbers are literals of the traced step, and
-        kept out of the source they let one compiled kernel serve every car, track and
-        option of the same program."""
-        key = (value.dtype.str, value.tobytes())
-        if key not in self._slots:
-            if value.dtype == np.float32:
-                self._slots[key] = f"P[{self.p_size}]"
-                self.p_values.append(value.reshape(1))
-                self.p_size += 1
-            else:
-                self._slots[key] = f"Q[{len(self.q_values)}]"
-                self.q_values.append(value.reshape(1))
-        return _Val(np.array(self.assign(self._slots[key]), object), value.dtype)
-
-    def runtime(self, value: np.ndarray) -> _Val:
-        """A constant array of the program, passed at run time: an array of over ``BIG``
-        elements as an argument of its own (a table), a smaller float32 one in the
-        argument ``P`` (so that one compiled kernel serves every track and car)."""
-        value = np.asarray(value)
-        if value.dtype != np.float32:
-            return self.const(value)
-        if value.size > BIG:
-            g = f"T{len(self.tables)}"
-            self.tables.append(np.ascontiguousarray(value.reshape(-1)))
-            return _Val(np.full(value.shape, None, object), value.dtype, table=g)
-        off = self.p_size
-        self.p_values.append(value.reshape(-1))
-        self.p_size += value.size
-        names = np.array([self.assign(f"P[{off + j}]") for j in range(value.size)], object).reshape(
-            value.shape
-        )
-        return _Val(
-            names, value.dtype, table=f"P[{off}:{off + value.size}]" if value.ndim else None
-        )
-
-
-# ---- elementwise primitives: (args, out dtype, in dtype) -> expression
-def _int_wrap(expr, dtype):
-    return f"np.{np.dtype(dtype).name}({expr})" if np.dtype(dtype).kind in "iu" else expr
-
-
-def _binop(op):
-    def f(a, b, dt, idt):
-        return _int_wrap(f"({a} {op} {b})", dt)
-
-    return f
-
-
-def _div(a, b, dt, idt):
-    if np.dtype(dt).kind in "iu":
-        return f"_idiv({a}, {b})"
-    return f"({a} / {b})"
-
-
-def _bool_or_int(op_bool, op_int):
-    def f(a, b, dt, idt):
-        if np.dtype(dt) == np.bool_:
-            return f"({a} {op_bool} {b})"
-        return _int_wrap(f"({a} {op_int} {b})", dt)
-
-    return f
-
-
-def _not(a, dt, idt):
-    return f"(not {a})" if np.dtype(dt) == np.bool_ else _int_wrap(f"(~{a})", dt)
-
-
-def _minmax(fn):
-    def f(a, b, dt, idt):
-        if np.dtype(dt).kind == "f":
-            return f"_f{fn}({a}, {b})"
-        return f"{fn}({a}, {b})"
-
-    return f
-
-
-def _convert(a, dt, idt):
-    dt, idt = np.dtype(dt), np.dtype(idt)
-    if dt == idt:
-        return a
-    if dt == np.bool_:
-        return f"({a} != 0)"
-    if dt.kind == "f":
-        return f"np.{dt.name}({a})"
-    if dt.kind in "iu" and idt.kind == "f":
-        return f"_f2i_{dt.name}({a})"
-    if dt.kind in "iu":
-        return f"np.{dt.name}({a})"
-    raise Unsupported(f"convert_element_type {idt} -> {dt}")
-
-
-def _bitcast(a, dt, idt):
-    dt, idt = np.dtype(dt), np.dtype(idt)
-    if (idt, dt) == (np.dtype(np.float32), np.dtype(np.int32)):
-        return f"_bits_f2i({a})"
-    if (idt, dt) == (np.dtype(np.int32), np.dtype(np.float32)):
-        return f"_bits_i2f({a})"
-    raise Unsupported(f"bitcast_convert_type {idt} -> {dt}")
-
-
-def _integer_pow(y):
-    def f(a, dt, idt):
-        if y == 0:
-            return _fmt_const(1, dt)
-        n = abs(y)
-        # binary exponentiation, as XLA expands integer_pow
-        acc, base, e = None, a, n
-        while e:
-            if e & 1:
-                acc = base if acc is None else f"({acc} * {base})"
-            e >>= 1
-            if e:
-                base = f"({base} * {base})"
-        if y < 0:
-            return f"({_fmt_const(1, dt)} / {acc})"
-        return _int_wrap(acc, dt)
-
-    return f
-
-
-_ELEMENTWISE: dict[str, Callable] = {
-    "add": _binop("+"),
-    "add_any": _binop("+"),
-    "sub": _binop("-"),
-    "mul": _binop("*"),
-    "div": _div,
-    "rem": lambda a, b, dt, idt: (
-        f"np.fmod({a}, {b})" if np.dtype(dt).kind == "f" else f"_irem({a}, {b})"
-    ),
-    "max": _minmax("max"),
-    "min": _minmax("min"),
-    "lt": lambda a, b, dt, idt: f"({a} < {b})",
-    "le": lambda a, b, dt, idt: f"({a} <= {b})",
-    "gt": lambda a, b, dt, idt: f"({a} > {b})",
-    "ge": lambda a, b, dt, idt: f"({a} >= {b})",
-    "eq": lambda a, b, dt, idt: f"({a} == {b})",
-    "ne": lambda a, b, dt, idt: f"({a} != {b})",
-    "and": _bool_or_int("&", "&"),
-    "or": _bool_or_int("|", "|"),
-    "not": _not,
-    "neg": lambda a, dt, idt: _int_wrap(f"(-{a})", dt),
-    "abs": lambda a, dt, idt: _int_wrap(f"abs({a})", dt),
-    "sign": lambda a, dt, idt: f"_fsign({a})" if np.dtype(dt).kind == "f" else f"_isign({a})",
-    "floor": lambda a, dt, idt: f"np.float32(np.floor({a}))",
-    "ceil": lambda a, dt, idt: f"np.float32(np.ceil({a}))",
-    "sqrt": lambda a, dt, idt: f"np.sqrt({a})",
-    "tanh": lambda a, dt, idt: f"np.tanh({a})",
-    "exp": lambda a, dt, idt: f"np.exp({a})",
-    "log": lambda a, dt, idt: f"np.log({a})",
-    "sin": lambda a, dt, idt: f"np.sin({a})",
-    "cos": lambda a, dt, idt: f"np.cos({a})",
-    "tan": lambda a, dt, idt: f"np.tan({a})",
-    "asin": lambda a, dt, idt: f"np.arcsin({a})",
-    "atan": lambda a, dt, idt: f"np.arctan({a})",
-    "atan2": lambda a, b, dt, idt: f"np.arctan2({a}, {b})",
-    "square": lambda a, dt, idt: _int_wrap(f"({a} * {a})", dt),
-    "is_finite": lambda a, dt, idt: f"np.isfinite({a})",
-    "convert_element_type": _convert,
-    "bitcast_convert_type": _bitcast,
-}
-
-
-def _fold_max(a, b):
-    if a.dtype.kind != "f":
-        return max(a, b)
-    if a != a or a > b:
-        return a
-    if b != b or b > a:
-        return b
-    return b if np.signbit(a) else a
-
-
-def _fold_min(a, b):
-    if a.dtype.kind != "f":
-        return min(a, b)
-    if a != a or a < b:
-        return a
-    if b != b or b < a:
-        return b
-    return a if np.signbit(a) else b
-
-
-# Operations evaluated while writing when all their operands are constants: NumPy's scalar
-# arithmetic on the same dtypes is the same IEEE arithmetic. The cast to the output dtype
-# follows in Writer.constant. None: not folded.
-_FOLD: dict[str, Callable] = {
-    "add": lambda a, b: a + b,
-    "add_any": lambda a, b: a + b,
-    "sub": lambda a, b: a - b,
-    "mul": lambda a, b: a * b,
-    "div": lambda a, b: a / b if a.dtype.kind == "f" else None,
-    "max": _fold_max,
-    "min": _fold_min,
-    "neg": lambda a: -a,
-    "abs": lambda a: abs(a),
-    "lt": lambda a, b: a < b,
-    "le": lambda a, b: a <= b,
-    "gt": lambda a, b: a > b,
-    "ge": lambda a, b: a >= b,
-    "eq": lambda a, b: a == b,
-    "ne": lambda a, b: a != b,
-    "and": lambda a, b: a & b,
-    "or": lambda a, b: a | b,
-    "not": lambda a: (not a) if a.dtype == np.bool_ else ~a,
-    "square": lambda a: a * a,
-    "sqrt": lambda a: np.sqrt(a),
-    "floor": lambda a: np.floor(a),
-    "is_finite": lambda a: np.isfinite(a),
-    "convert_element_type": lambda a: None if a.dtype.kind == "f" else a,
-}
 _NAME = re.compile(r"^[A-Za-z_]\w*$")
-_FLOAT_ONLY = {
-    "floor", "ceil", "sqrt", "tanh", "exp", "log", "sin", "cos", "tan", "asin", "atan", "atan2",
-    "is_finite",
-}  # fmt: skip
 
 
 class _Compiler:
