@@ -332,47 +332,65 @@ def corner_deltas(
         raise ValueError(f"baseline {baseline!r} is not one of the runs: {', '.join(runs)}")
     spans = corner_spans(corners, track.length_m, before_m, after_m)
     s_track = np.asarray(track.s_m, float)
-    windows = []
-    for k, ((a, b), (c0, c1, radius)) in enumerate(zip(spans, corners)):
-        s = np.concatenate([[a, b], s_track[(s_track > a) & (s_track < b)]])
-        left, right = track.half_widths(s)
-        per = {name: _in_window(traj, a, b) for name, traj in runs.items()}
-        opt = _in_window(optimal, a, b) if optimal is not None else None
-        base = per[baseline]["time_s"] if per[baseline] is not None else None
-        opt_t = opt["time_s"] if opt is not None else None
-        drivers = {}
-        for name, w in per.items():
-            t = w["time_s"] if w is not None else None
-            drivers[name] = {
-                "time_s": t,
-                "delta_to_baseline_s": _sub(t, base),
-                "delta_to_optimal_s": _sub(t, opt_t),
-                **{
-                    key: (w[key] if w is not None else None)
-                    for key in ("min_speed_mps", "n_min_m", "n_max_m")
-                },
-            }
-        windows.append(
-            {
-                "corner": k + 1,
-                "s_start_m": a,
-                "s_end_m": b,
-                "corner_start_m": float(c0),
-                "corner_end_m": float(c1),
-                "min_radius_m": float(radius),
-                "half_width_left_m": float(np.min(left)),
-                "half_width_right_m": float(np.min(right)),
-                "drivers": drivers,
-                "optimal": opt,
-            }
-        )
+    windows = [
+        _corner_window(track, s_track, k + 1, span, corner, runs, baseline, optimal)
+        for k, (span, corner) in enumerate(zip(spans, corners))
+    ]
+    return {
+        "baseline": baseline,
+        "pad_before_m": float(before_m),
+        "pad_after_m": float(after_m),
+        "windows": windows,
+        "totals": _corner_totals(windows, runs),
+    }
+
+
+def _corner_window(track, s_track, number, span, corner, runs, baseline, optimal) -> dict:
+    """One entry of :func:`corner_deltas`' ``windows``: corner ``number`` (from 1), its window
+    ``span`` = ``(a, b)`` [m] and ``corner`` = ``(s_start, s_end, min_radius)`` [m]."""
+    (a, b), (c0, c1, radius) = span, corner
+    s = np.concatenate([[a, b], s_track[(s_track > a) & (s_track < b)]])
+    left, right = track.half_widths(s)
+    per = {name: _in_window(traj, a, b) for name, traj in runs.items()}
+    opt = _in_window(optimal, a, b) if optimal is not None else None
+    base = per[baseline]["time_s"] if per[baseline] is not None else None
+    opt_t = opt["time_s"] if opt is not None else None
+    drivers = {}
+    for name, w in per.items():
+        t = w["time_s"] if w is not None else None
+        drivers[name] = {
+            "time_s": t,
+            "delta_to_baseline_s": _sub(t, base),
+            "delta_to_optimal_s": _sub(t, opt_t),
+            **{
+                key: (w[key] if w is not None else None)
+                for key in ("min_speed_mps", "n_min_m", "n_max_m")
+            },
+        }
+    return {
+        "corner": number,
+        "s_start_m": a,
+        "s_end_m": b,
+        "corner_start_m": float(c0),
+        "corner_end_m": float(c1),
+        "min_radius_m": float(radius),
+        "half_width_left_m": float(np.min(left)),
+        "half_width_right_m": float(np.min(right)),
+        "drivers": drivers,
+        "optimal": opt,
+    }
+
+
+def _corner_totals(windows: list[dict], runs) -> dict:
+    """:func:`corner_deltas`' ``totals``: each driver's (and the optimal lap's) sums over the
+    ``windows``, ``None`` where any term is."""
 
     def total(values):
         values = list(values)
         return None if not values or any(v is None for v in values) else float(sum(values))
 
     opt_total = total(w["optimal"]["time_s"] if w["optimal"] else None for w in windows)
-    totals = {
+    return {
         "drivers": {
             name: {
                 key: total(w["drivers"][name][key] for w in windows)
@@ -381,11 +399,4 @@ def corner_deltas(
             for name in runs
         },
         "optimal": None if opt_total is None else {"time_s": opt_total},
-    }
-    return {
-        "baseline": baseline,
-        "pad_before_m": float(before_m),
-        "pad_after_m": float(after_m),
-        "windows": windows,
-        "totals": totals,
     }

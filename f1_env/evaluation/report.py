@@ -103,10 +103,24 @@ def corners_markdown(c: dict) -> list[str]:
     return lines
 
 
+_KMH = 3.6  # km/h per m/s
+
+
 def report_markdown(m: dict) -> str:
+    """report.md from the metrics dict of metrics.json."""
+    lines = _summary_markdown(m) + _lap_times_markdown(m) + _driving_markdown(m)
+    if m.get("optimal") is not None:
+        lines += _optimal_note(m["optimal"])
+    if m.get("corners") is not None:
+        lines += corners_markdown(m["corners"])
+    lines += _videos_markdown(m) + _plots_markdown(m)
+    return "\n".join(lines)
+
+
+def _summary_markdown(m: dict) -> list[str]:
+    """The title, the track, the episodes and the QSS reference lap."""
     ref = m["qss_reference"]
-    kmh = 3.6
-    lines = [
+    return [
         f"# F1Lap evaluation: {m['track']}",
         "",
         f"Track `{m['track']}`: {m['track_length_m']:.0f} m, "
@@ -117,9 +131,15 @@ def report_markdown(m: dict) -> str:
         "",
         f"**QSS reference lap: {ref['lap_time_s']:.3f} s** (sectors "
         + " / ".join(f"{x:.3f}" for x in ref["sector_times_s"])
-        + f" s; {ref['top_speed_mps'] * kmh:.1f} km/h top, {ref['min_speed_mps'] * kmh:.1f} "
+        + f" s; {ref['top_speed_mps'] * _KMH:.1f} km/h top, {ref['min_speed_mps'] * _KMH:.1f} "
         "km/h minimum).",
         "",
+    ]
+
+
+def _lap_times_markdown(m: dict) -> list[str]:
+    """The "Lap times" table: the optimal lap (when solved) and each driver."""
+    lines = [
         "## Lap times",
         "",
         "| Driver | Completed | Lap time mean [s] | Best [s] | Gap to QSS driver | "
@@ -149,7 +169,12 @@ def report_markdown(m: dict) -> str:
             f"{_gap(d['gap_to_optimal_s'], d['gap_to_optimal_pct'])} | {sectors} | "
             f"{unfinished(d) or '-'} |"
         )
-    lines += [
+    return lines
+
+
+def _driving_markdown(m: dict) -> list[str]:
+    """The "Driving" table (speeds, pedals, steering, gears) and what its columns mean."""
+    lines = [
         "",
         "## Driving",
         "",
@@ -159,48 +184,57 @@ def report_markdown(m: dict) -> str:
     ]
     for name, d in m["drivers"].items():
         lines.append(
-            f"| {name} | {d['top_speed_mps'] * kmh:.1f} | {d['min_speed_mps'] * kmh:.1f} | "
+            f"| {name} | {d['top_speed_mps'] * _KMH:.1f} | {d['min_speed_mps'] * _KMH:.1f} | "
             f"{d['time_off_track_s']:.2f} | {100 * d['throttle_full_fraction']:.1f} % | "
             f"{100 * d['brake_full_fraction']:.1f} % | "
             f"{100 * d['steer_saturation_fraction']:.1f} % | "
             f"{d['steer_sign_changes_per_s']:.2f} | "
             f"{', '.join(str(g) for g in d['gears_used'])} |"
         )
-    lines += [
+    return lines + [
         "",
         "Full throttle / brake: fraction of control steps with the pedal at >= 99 %. Steer at "
         "lock: |steer| >= 99 % of the steering lock. Off track: time with the car's centre "
         "beyond a track edge. Means over episodes; gaps compare mean lap times.",
         "",
     ]
-    if opt is not None:
-        if opt["converged"]:
-            lines += [
-                f"Optimal: the minimum-time lap of the same car from the same start "
-                f"(`f1_env.ocp`, direct collocation on the environment's vehicle equations, "
-                f"{opt['num_intervals']} intervals of {opt['ds_m']:g} m, IPOPT: {opt['status']}, "
-                f"{opt['iterations']} iterations, {opt['solve_time_s']:.0f} s). It uses the whole "
-                f"width of the track: a bound for the drivers (a local optimum of the discretised "
-                f"problem).",
-                "",
-            ]
-        else:
-            lines += [
-                f"**Optimal lap not available**: the minimum-time problem did not solve "
-                f"({opt['status']}); no gaps to the optimum.",
-                "",
-            ]
-    if m.get("corners") is not None:
-        lines += corners_markdown(m["corners"])
+
+
+def _optimal_note(opt: dict) -> list[str]:
+    """How the optimal lap was solved, or why it is not available."""
+    if opt["converged"]:
+        return [
+            f"Optimal: the minimum-time lap of the same car from the same start "
+            f"(`f1_env.ocp`, direct collocation on the environment's vehicle equations, "
+            f"{opt['num_intervals']} intervals of {opt['ds_m']:g} m, IPOPT: {opt['status']}, "
+            f"{opt['iterations']} iterations, {opt['solve_time_s']:.0f} s). It uses the whole "
+            f"width of the track: a bound for the drivers (a local optimum of the discretised "
+            f"problem).",
+            "",
+        ]
+    return [
+        f"**Optimal lap not available**: the minimum-time problem did not solve "
+        f"({opt['status']}); no gaps to the optimum.",
+        "",
+    ]
+
+
+def _videos_markdown(m: dict) -> list[str]:
+    """The "Videos" section (empty where no driver was recorded)."""
     videos = [(n, d["video"]) for n, d in m["drivers"].items() if d["video"]]
-    if videos:
-        lines += ["## Videos (first episode)", ""]
-        for name, v in videos:
-            lines.append(
-                f"- [{v['file']}]({v['file']}): {name}, {v['frames']} frames at "
-                f"{v['fps']:g} fps, {v['time_scale']:g}x real time"
-            )
-        lines.append("")
+    if not videos:
+        return []
+    lines = ["## Videos (first episode)", ""]
+    for name, v in videos:
+        lines.append(
+            f"- [{v['file']}]({v['file']}): {name}, {v['frames']} frames at "
+            f"{v['fps']:g} fps, {v['time_scale']:g}x real time"
+        )
+    return lines + [""]
+
+
+def _plots_markdown(m: dict) -> list[str]:
+    """The "Plots" section: each plot of ``m["plots"]`` under its caption."""
     captions = {
         "speed": "Speed vs distance",
         "time_delta": "Time delta to the QSS driver",
@@ -209,10 +243,10 @@ def report_markdown(m: dict) -> str:
         "controls": "Controls",
         "gear_rpm": "Gear and engine speed",
     }
-    lines += ["## Plots (first episode)", ""]
+    lines = ["## Plots (first episode)", ""]
     for key, caption in captions.items():
         lines += [f"### {caption}", "", f"![{caption}]({m['plots'][key]})", ""]
-    return "\n".join(lines)
+    return lines
 
 
 def print_summary(m: dict) -> None:
