@@ -23,6 +23,7 @@ from f1_env.reference import qss
 from f1_env.track import conditions
 from f1_env.track import data as trackdata
 from f1_env.track.data import TrackData
+from f1_env.util.arrays import default_float, device_array
 
 CURVATURE_PREVIEW_M = (0.0, 10.0, 20.0, 35.0, 50.0, 75.0, 100.0, 150.0, 200.0, 250.0, 300.0)
 SPEED_PREVIEW_M = (0.0, 2.0, 5.0, 10.0, 25.0, 50.0, 100.0, 200.0, 300.0)
@@ -230,8 +231,8 @@ def make_params(
         raise ValueError(
             f"physics_hz = {physics_hz!r}: must be a whole multiple of control_hz = {control_hz!r}"
         )
-    dtype = dtype or jnp.asarray(0.0).dtype
-    f = lambda x: jnp.asarray(x, dtype)
+    dtype = dtype or default_float()
+    f = lambda x: device_array(x, dtype)
     profile = profile or qss.speed_profile(track, vehicle, dtype=dtype)
     if start_speed_mps is None:
         start_speed_mps = float(profile.speed_mps[0]) if track.closed else track.start_speed_mps
@@ -301,7 +302,7 @@ def make_params_set(
     if not (isinstance(n, (int, np.integer)) and not isinstance(n, bool) and n >= 2):
         raise ValueError(f"n_points = {n_points!r}: must be an integer >= 2")
     vehicle = VehicleParams() if vehicle is None else vehicle
-    dtype = dtype or jnp.asarray(0.0).dtype
+    dtype = dtype or default_float()
     datas = [
         td if td.curvature_1pm.shape[0] == n else trackdata.resample(td, int(n))
         for td in (TrackData.from_track(t, dtype) for t in tracks)

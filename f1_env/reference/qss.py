@@ -68,6 +68,7 @@ from f1_env.physics.params import VehicleParams
 from f1_env.physics.tyre import axles_grip_n, peak_mu
 from f1_env.track import conditions
 from f1_env.util import store
+from f1_env.util.arrays import default_float
 
 MODELS = ("axle", "point_mass")
 _BISECTION_STEPS = 48
@@ -577,7 +578,7 @@ def speed_profile(
     params = VehicleParams() if params is None else params
     _check(track, params)
     params = conditions.vehicle_on(track, params)
-    dtype = np.dtype(dtype or jnp.asarray(0.0).dtype)
+    dtype = np.dtype(dtype or default_float())
     kappa = np.asarray(track.curvature_1pm, dtype)
     ds = float(track.ds_m)
     start = None if track.closed else float(track.start_speed_mps)
@@ -590,7 +591,7 @@ def speed_profile(
         key = store.digest("qss", kappa, ds, track.closed, start, drs, model, blend, leaves)
         kept = _KEPT.get(key)
         if kept is not None:
-            return jax.tree_util.tree_map(jnp.asarray, kept)
+            return jax.device_put(kept)
     profile = _profile(
         jnp.asarray(kappa),
         jnp.asarray(ds, dtype),

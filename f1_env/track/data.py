@@ -13,6 +13,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from f1_env.util.arrays import default_float, device_array
+
 
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
@@ -28,8 +30,8 @@ class TrackData:
 
     @classmethod
     def from_track(cls, track, dtype=None) -> TrackData:
-        dtype = dtype or jnp.asarray(0.0).dtype
-        as_ = lambda a: jnp.asarray(np.asarray(a, dtype=np.float64), dtype)
+        dtype = dtype or default_float()
+        as_ = lambda a: device_array(np.asarray(a, dtype=np.float64), dtype)
         zones = track.drs_zone_grid() if hasattr(track, "drs_zone_grid") else None
         return cls(
             curvature_1pm=as_(track.curvature_1pm),
