@@ -217,6 +217,23 @@ def make(
     Raises:
         ValueError: naming the argument, for an unknown id or a bad value.
     """
+    env_id = _checked_env_id(env_id, render_mode, step_backend, track, track_pool)
+    interface = ENV_IDS[env_id]
+    repeat = interfaces.get(interface).action_repeat if action_repeat is None else action_repeat
+    repeat = interfaces.check_action_repeat(repeat)
+    _, _, cp = env_kwargs(
+        track, laps, start_speed_mps, control_hz, physics_hz, reward, randomize_start,
+        max_lap_time_factor, params, start, crash_forfeit,
+    )  # fmt: skip
+    fields = {f.name: getattr(cp, f.name) for f in dataclasses.fields(cp)}
+    env_params = EnvParams(**fields, max_steps_in_episode=math.ceil(truncation_step(cp) / repeat))
+    return F1Lap(env_id, interface, repeat, env_params), env_params
+
+
+def _checked_env_id(env_id, render_mode, step_backend, track, track_pool) -> str:
+    """``env_id`` without its ``"f1_env:"`` prefix, once :func:`make`'s arguments that the
+    gymnax env refuses (an unknown id, rendering, a step backend other than JAX's, a pool of
+    tracks) are checked; a ValueError names the argument."""
     env_id = env_id.removeprefix("f1_env:") if isinstance(env_id, str) else env_id
     if env_id not in ENV_IDS:
         raise ValueError(f"env_id = {env_id!r}: one of {', '.join(ENV_IDS)}")
@@ -238,25 +255,7 @@ def make(
             f"{what}: the gymnax env runs one track (a built-in name or an f1_env.Track); for a "
             f"pool make one env per track, or vmap over f1_env.envs.core.make_params_set's params"
         )
-    interface = ENV_IDS[env_id]
-    repeat = interfaces.get(interface).action_repeat if action_repeat is None else action_repeat
-    repeat = interfaces.check_action_repeat(repeat)
-    _, _, cp = env_kwargs(
-        track,
-        laps,
-        start_speed_mps,
-        control_hz,
-        physics_hz,
-        reward,
-        randomize_start,
-        max_lap_time_factor,
-        params,
-        start,
-        crash_forfeit,
-    )
-    fields = {f.name: getattr(cp, f.name) for f in dataclasses.fields(cp)}
-    env_params = EnvParams(**fields, max_steps_in_episode=math.ceil(truncation_step(cp) / repeat))
-    return F1Lap(env_id, interface, repeat, env_params), env_params
+    return env_id
 
 
 __all__ = ["ENV_IDS", "EnvParams", "EnvState", "F1Lap", "make"]
