@@ -268,7 +268,9 @@ def test_signals_at_random_moments_leave_consistent_runs_that_resume(tmp_path):
         err = proc.stderr.read()
         proc.wait(timeout=600)
         rec = json.loads((out / "run.json").read_text())
-        if proc.returncode == 0:  # the signal came after the last chunk: the run finished
+        # The signal came after the last chunk (the run finished), or once the run had ended
+        # and given the signals back (the process then ends by the signal's default action).
+        if proc.returncode in (0, -sig):
             assert rec["status"] == "finished" and rec["timesteps"] == budget, err[-2000:]
             outcomes.append("finished")
             print(f"trial {k}: finished before the signal", flush=True)
