@@ -267,6 +267,7 @@ class F1LapEnv(gym.Env):
         self._trail: list[tuple[float, float]] = []
 
     def _build(self):
+        self._building = None  # a Numba kernel built in the background (single track only)
         if self._stacked is not None:  # a pool: one program for all its tracks
             if self._backend_choice == "numba":
                 raise ValueError(
@@ -288,7 +289,6 @@ class F1LapEnv(gym.Env):
         self._reset_fn = programs.executable(
             "reset", lambda: packed_reset(one(), flat), [key_spec], key
         )
-        self._building = None
         if self._backend_choice != "xla":
             step = numba_step(ep, flat, self._backend_choice == "numba")
             if isinstance(step, KernelBuild):  # XLA's step until the kernel is built

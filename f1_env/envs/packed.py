@@ -44,7 +44,8 @@ class Flat:
     def __init__(self, env_params):
         # The layout from the state's shapes alone (nothing computed, nothing compiled).
         key = jax.ShapeDtypeStruct((2,), np.uint32)
-        state = jax.eval_shape(lambda k: core.reset(k, env_params)[1], key)
+        on_device = jax.device_put(env_params)  # host (NumPy) leaves cannot take a traced index
+        state = jax.eval_shape(lambda k: core.reset(k, on_device)[1], key)
         unravel = []
 
         def ravel(state):
