@@ -92,9 +92,11 @@ def _resolve(path: Path, algo: str, env_id: str, seen: tuple) -> tuple[dict, dic
         return entry, own
     if not isinstance(base, str) or path.name in seen or base == path.name:
         raise ConfigError(f"{path}: base = {base!r}: a YAML file beside it, without cycles")
-    if not (path.parent / base).is_file():
-        raise ConfigError(f"{path}: base = {base!r}: no such file beside it")
-    values, sources = _resolve(path.parent / base, algo, env_id, (*seen, path.name))
+    # Beside the file, else a shipped config (a copy of ppo_finetune.yaml still finds ppo.yaml).
+    found = next((d / base for d in (path.parent, DIR) if (d / base).is_file()), None)
+    if found is None:
+        raise ConfigError(f"{path}: base = {base!r}: no such file beside it or in {DIR}")
+    values, sources = _resolve(found, algo, env_id, (*seen, path.name))
     return _merge(values, entry), {**sources, **own}
 
 
