@@ -214,7 +214,14 @@ def start_run(config, out, timesteps, *extra, eval_freq=10**8):
          "--eval-freq", str(eval_freq), "--eval-episodes", "1", "--checkpoint-freq", "0",
          "--verbose", "1", "--out", str(out), *map(str, extra)],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        preexec_fn=as_from_a_terminal,
     )  # fmt: skip
+
+
+def as_from_a_terminal() -> None:
+    """SIGINT handled as in a run started from a terminal: a shell without job control starts
+    background commands (a suite run with ``&``) with SIGINT ignored, which they inherit."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def wait_for_record(proc, out: Path, timeout_s: float = 300.0) -> bool:
