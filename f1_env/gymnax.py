@@ -41,7 +41,7 @@ except ImportError as err:  # the optional extra
 
 from f1_env._registration import ENV_ID, INTERFACE_IDS
 from f1_env.envs import core, interfaces
-from f1_env.envs.options import RANDOM_POOL, env_kwargs, truncation_step
+from f1_env.envs.options import RANDOM_POOL, EnvOptions, truncation_step
 from f1_env.envs.packed import STEP_BACKENDS
 
 ENV_IDS = {ENV_ID: "controls", **INTERFACE_IDS}  # id -> interface name
@@ -174,20 +174,9 @@ def make(
     env_id: str = ENV_ID,
     *,
     action_repeat: int | None = None,
-    track="seed_sector",
-    laps=1,
-    start_speed_mps=None,
-    control_hz=50.0,
-    physics_hz=200.0,
-    reward="qss_delta",
-    randomize_start=False,
-    max_lap_time_factor=2.0,
-    params=None,
-    start="line",
-    crash_forfeit="to_go",
     render_mode=None,
     step_backend="auto",
-    track_pool=None,
+    **options,
 ) -> tuple[F1Lap, EnvParams]:
     """``(env, env_params)`` for the id ``env_id`` with the Gymnasium env's keyword
     arguments, as ``gymnax.make`` returns them.
@@ -199,8 +188,9 @@ def make(
         action_repeat: env steps per decision, in [1, 1000]; None: the interface's default
             (:func:`f1_env.envs.interfaces.get`). ``F1Lap-v0`` with ``action_repeat=k`` is
             the Gymnasium ``ActionInterface(F1LapEnv(...), "controls", k)``.
-        track, laps, start_speed_mps [m/s], control_hz [Hz], physics_hz [Hz], reward,
-            randomize_start, max_lap_time_factor, params, start, crash_forfeit: as
+        options: the env options (:class:`f1_env.envs.options.EnvOptions`): track, laps,
+            start_speed_mps [m/s], control_hz [Hz], physics_hz [Hz], reward,
+            randomize_start, max_lap_time_factor, params, start, crash_forfeit, as
             ``gymnasium.make(env_id, ...)`` (:class:`f1_env.envs.gym_env.F1LapEnv`), checked
             the same way. ``track`` is one track (a built-in name or an :class:`f1_env.Track`).
         render_mode: None only (render from recorded states with :mod:`f1_env.viz`).
@@ -217,14 +207,12 @@ def make(
     Raises:
         ValueError: naming the argument, for an unknown id or a bad value.
     """
-    env_id = _checked_env_id(env_id, render_mode, step_backend, track, track_pool)
+    opts = EnvOptions.from_keywords("make", options)
+    env_id = _checked_env_id(env_id, render_mode, step_backend, opts.track, opts.track_pool)
     interface = ENV_IDS[env_id]
     repeat = interfaces.get(interface).action_repeat if action_repeat is None else action_repeat
     repeat = interfaces.check_action_repeat(repeat)
-    _, _, cp = env_kwargs(
-        track, laps, start_speed_mps, control_hz, physics_hz, reward, randomize_start,
-        max_lap_time_factor, params, start, crash_forfeit,
-    )  # fmt: skip
+    _, _, cp = opts.build()
     fields = {f.name: getattr(cp, f.name) for f in dataclasses.fields(cp)}
     env_params = EnvParams(**fields, max_steps_in_episode=math.ceil(truncation_step(cp) / repeat))
     return F1Lap(env_id, interface, repeat, env_params), env_params

@@ -21,9 +21,12 @@ from f1_env.accel import few_kernels
 from f1_env.envs import core, programs
 from f1_env.envs.fork_guard import refuse_forked_jax
 from f1_env.envs.options import (
+    EnvOptions,
+    arguments,
     check_action,
-    env_kwargs,
+    init_signature,
     key_data,
+    option_fields,
     pool_params,
     seed_key,
     truncation_step,
@@ -42,6 +45,15 @@ from f1_env.envs.packed import (
     reward_names,
 )
 from f1_env.util import jax_runtime
+
+# F1LapEnv's arguments: the env options, with render_mode among them and the step backend.
+_Arguments = arguments(
+    "F1LapEnv",
+    *option_fields("track", "params"),
+    ("render_mode", None),
+    *option_fields("start", "track_pool"),
+    ("step_backend", "auto"),
+)
 
 
 class F1LapEnv(gym.Env):
@@ -201,46 +213,18 @@ class F1LapEnv(gym.Env):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 50.0}  # per env: control_hz
 
-    def __init__(
-        self,
-        track="seed_sector",
-        laps=1,
-        start_speed_mps=None,
-        control_hz=50.0,
-        physics_hz=200.0,
-        reward="qss_delta",
-        randomize_start=False,
-        max_lap_time_factor=2.0,
-        params=None,
-        render_mode=None,
-        start="line",
-        crash_forfeit="to_go",
-        track_pool=None,
-        step_backend="auto",
-    ):
+    def __init__(self, *args, **kwargs):
+        a = _Arguments(*args, **kwargs)  # bound as the signature below says
         refuse_forked_jax()
         jax_runtime.run_inline()  # before the first JAX computation: see the class docstring
-        if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"render_mode = {render_mode!r}: must be 'rgb_array' or None")
-        if step_backend not in STEP_BACKENDS:
+        if a.render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode = {a.render_mode!r}: must be 'rgb_array' or None")
+        if a.step_backend not in STEP_BACKENDS:
             raise ValueError(
-                f"step_backend = {step_backend!r}: must be one of {', '.join(STEP_BACKENDS)}"
+                f"step_backend = {a.step_backend!r}: must be one of {', '.join(STEP_BACKENDS)}"
             )
-        self._backend_choice = step_backend
-        self._pool, self.params, env_params = env_kwargs(
-            track,
-            laps,
-            start_speed_mps,
-            control_hz,
-            physics_hz,
-            reward,
-            randomize_start,
-            max_lap_time_factor,
-            params,
-            start,
-            crash_forfeit,
-            track_pool,
-        )
+        self._backend_choice = a.step_backend
+        self._pool, self.params, env_params = EnvOptions.of(a).build()
         self.pool_names = [t.name for t in self._pool]
         # A pool: its stacked params (device) and each track's (host); the current track is
         # drawn at every reset (pool track 0 until then).
@@ -249,9 +233,9 @@ class F1LapEnv(gym.Env):
         self._k = 0
         self.track = self._pool[0]
         self.env_params = env_params if self._stacked is None else self._pool_params[0]
-        self.metadata = dict(self.metadata, render_fps=float(control_hz))  # frames in real time
+        self.metadata = dict(self.metadata, render_fps=float(a.control_hz))  # frames in real time
         self.max_episode_steps = max(map(truncation_step, self._pool_params or [env_params]))
-        self.render_mode = render_mode
+        self.render_mode = a.render_mode
         self.action_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
         self.observation_space = spaces.Box(
             -core.OBS_BOUND, core.OBS_BOUND, (core.OBS_SIZE,), np.float32
@@ -265,6 +249,8 @@ class F1LapEnv(gym.Env):
         self._done = False
         self._scene = None
         self._trail: list[tuple[float, float]] = []
+
+    __init__.__signature__ = init_signature(_Arguments)
 
     def _build(self):
         self._building = None  # a Numba kernel built in the background (single track only)

@@ -4,7 +4,10 @@ and the time limit in steps."""
 
 from __future__ import annotations
 
+import dataclasses
+import inspect
 import math
+from typing import Any
 
 import jax
 import numpy as np
@@ -148,41 +151,88 @@ def seed_key(seed: int) -> np.ndarray:
     return np.array([0, int(seed) % 2**32], dtype=np.uint32)
 
 
-def env_kwargs(
-    track,
-    laps,
-    start_speed_mps,
-    control_hz,
-    physics_hz,
-    reward,
-    randomize_start,
-    max_lap_time_factor,
-    params,
-    start="line",
-    crash_forfeit="to_go",
-    track_pool=None,
-):
-    """(tracks, vehicle params, env params): one track's params, or for a pool of two or more
-    tracks their params stacked on one grid size (:func:`f1_env.envs.core.make_params_set`)."""
-    pool = _resolve_pool(track, track_pool)
-    params = VehicleParams() if params is None else params
-    if not isinstance(params, VehicleParams):
-        raise ValueError(f"params must be an f1_env.VehicleParams, got {type(params).__name__}")
-    options = dict(
-        laps=laps,
-        start_speed_mps=start_speed_mps,
-        control_hz=control_hz,
-        physics_hz=physics_hz,
-        reward=reward,
-        randomize_start=randomize_start,
-        max_lap_time_factor=max_lap_time_factor,
-        start=start,
-        crash_forfeit=crash_forfeit,
-    )
-    if len(pool) == 1:
-        return pool, params, core.make_params(pool[0], params, **options)
-    n = max(t.s_m.size for t in pool)
-    return pool, params, core.make_params_set(pool, params, n_points=n, **options)
+@dataclasses.dataclass(frozen=True)
+class EnvOptions:
+    """The options that make an env's tracks, car and params (:meth:`build`), with
+    ``F1Lap-v0``'s defaults, in the order it takes them: the one list of them, from which the
+    Gymnasium and vector envs' signatures are made (:func:`arguments`) and which the gymnax
+    adapter's ``make(**options)`` takes (:meth:`from_keywords`)."""
+
+    track: Any = "seed_sector"
+    laps: int = 1
+    start_speed_mps: float | None = None
+    control_hz: float = 50.0
+    physics_hz: float = 200.0
+    reward: str = "qss_delta"
+    randomize_start: bool = False
+    max_lap_time_factor: float = 2.0
+    params: VehicleParams | None = None
+    start: str = "line"
+    crash_forfeit: str = "to_go"
+    track_pool: int | None = None
+
+    @classmethod
+    def of(cls, arguments) -> EnvOptions:
+        """The options among ``arguments`` (an object with an attribute per option)."""
+        return cls(**{f.name: getattr(arguments, f.name) for f in dataclasses.fields(cls)})
+
+    @classmethod
+    def from_keywords(cls, owner: str, keywords: dict) -> EnvOptions:
+        """The options of a call ``owner(..., **keywords)``; a keyword that is no option is the
+        TypeError Python raises for a function without it."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        for name in keywords:
+            if name not in names:
+                raise TypeError(f"{owner}() got an unexpected keyword argument {name!r}")
+        return cls(**keywords)
+
+    def build(self) -> tuple[list[Track], VehicleParams, core.EnvParams]:
+        """(tracks, vehicle params, env params): one track's params, or for a pool of two or
+        more tracks their params stacked on one grid size
+        (:func:`f1_env.envs.core.make_params_set`)."""
+        pool = _resolve_pool(self.track, self.track_pool)
+        params = VehicleParams() if self.params is None else self.params
+        if not isinstance(params, VehicleParams):
+            raise ValueError(f"params must be an f1_env.VehicleParams, got {type(params).__name__}")
+        options = {
+            f.name: getattr(self, f.name)
+            for f in dataclasses.fields(self)
+            if f.name not in ("track", "params", "track_pool")
+        }
+        if len(pool) == 1:
+            return pool, params, core.make_params(pool[0], params, **options)
+        n = max(t.s_m.size for t in pool)
+        return pool, params, core.make_params_set(pool, params, n_points=n, **options)
+
+
+def option_fields(first: str, last: str) -> list[tuple[str, Any]]:
+    """:class:`EnvOptions`' fields from ``first`` to ``last`` (both included), as
+    ``(name, default)`` for :func:`arguments`."""
+    names = [f.name for f in dataclasses.fields(EnvOptions)]
+    chosen = names[names.index(first) : names.index(last) + 1]
+    return [(name, EnvOptions.__dataclass_fields__[name].default) for name in chosen]
+
+
+def arguments(owner: str, *fields: str | tuple[str, Any]) -> type:
+    """The arguments of ``owner.__init__(self, ...)``, declared once as ``fields`` (a name: a
+    required argument; ``(name, default)``): a frozen dataclass named ``owner``, whose
+    ``__init__`` has those parameters, so that Python binds a call to ``owner`` and raises
+    its TypeErrors (an unknown keyword, too many arguments) as for a method written out.
+    :func:`init_signature` gives ``owner.__init__`` the same signature for ``inspect``."""
+    specs = [
+        (field, Any)
+        if isinstance(field, str)
+        else (field[0], Any, dataclasses.field(default=field[1]))
+        for field in fields
+    ]
+    return dataclasses.make_dataclass(owner, specs, frozen=True)
+
+
+def init_signature(arguments_type: type) -> inspect.Signature:
+    """The signature of an ``__init__`` that takes the arguments of ``arguments_type``."""
+    sig = inspect.signature(arguments_type)
+    this = inspect.Parameter("self", inspect.Parameter.POSITIONAL_OR_KEYWORD)
+    return sig.replace(parameters=[this, *sig.parameters.values()], return_annotation=None)
 
 
 def pool_params(stacked) -> list[core.EnvParams]:

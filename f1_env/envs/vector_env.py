@@ -17,10 +17,30 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from f1_env.accel import fusion
 from f1_env.envs import core, programs
 from f1_env.envs.fork_guard import refuse_forked_jax
-from f1_env.envs.options import check_action, env_kwargs, pool_params, seed_key
+from f1_env.envs.options import (
+    EnvOptions,
+    arguments,
+    check_action,
+    init_signature,
+    option_fields,
+    pool_params,
+    seed_key,
+)
 from f1_env.envs.packed import NON_FINITE_ERROR, PACK, reward_names
 from f1_env.envs.simulate import lap_results
 from f1_env.physics import dynamics
+
+# F1LapVectorEnv's arguments: the number of envs and the env options, with the single env's
+# render_mode and the vector env's autoreset_mode and max_episode_steps among them.
+_Arguments = arguments(
+    "F1LapVectorEnv",
+    "num_envs",
+    *option_fields("track", "params"),
+    ("render_mode", None),
+    ("autoreset_mode", AutoresetMode.NEXT_STEP),
+    ("max_episode_steps", None),
+    *option_fields("start", "track_pool"),
+)
 
 
 class F1LapVectorEnv(VectorEnv):
@@ -63,58 +83,29 @@ class F1LapVectorEnv(VectorEnv):
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
 
-    def __init__(
-        self,
-        num_envs: int,
-        track="seed_sector",
-        laps=1,
-        start_speed_mps=None,
-        control_hz=50.0,
-        physics_hz=200.0,
-        reward="qss_delta",
-        randomize_start=False,
-        max_lap_time_factor=2.0,
-        params=None,
-        render_mode=None,
-        autoreset_mode=AutoresetMode.NEXT_STEP,
-        max_episode_steps=None,
-        start="line",
-        crash_forfeit="to_go",
-        track_pool=None,
-    ):
+    def __init__(self, *args, **kwargs):
+        a = _Arguments(*args, **kwargs)  # bound as the signature below says
         refuse_forked_jax()
+        num_envs = a.num_envs
         if not (
             isinstance(num_envs, (int, np.integer))
             and not isinstance(num_envs, bool)
             and num_envs >= 1
         ):
             raise ValueError(f"num_envs = {num_envs!r}: must be an integer >= 1")
-        if render_mode is not None:
+        if a.render_mode is not None:
             raise ValueError("the batched F1Lap-v0 does not render; use a single env")
-        self.autoreset_mode = _check_autoreset_mode(autoreset_mode)
-        self.max_episode_steps = _check_max_episode_steps(max_episode_steps)
+        self.autoreset_mode = _check_autoreset_mode(a.autoreset_mode)
+        self.max_episode_steps = _check_max_episode_steps(a.max_episode_steps)
         self.num_envs = int(num_envs)
-        pool, self.params, self.env_params = env_kwargs(
-            track,
-            laps,
-            start_speed_mps,
-            control_hz,
-            physics_hz,
-            reward,
-            randomize_start,
-            max_lap_time_factor,
-            params,
-            start,
-            crash_forfeit,
-            track_pool,
-        )
+        pool, self.params, self.env_params = EnvOptions.of(a).build()
         self.pool_names = [t.name for t in pool]
         self.track = pool[0] if len(pool) == 1 else None
         # A pool: each track's params (host), each sub-env's track and the one it draws next.
         self._pool_params = pool_params(self.env_params) if len(pool) > 1 else None
         self._track_k = self._next_track_k = None
         self.metadata = dict(
-            self.metadata, autoreset_mode=self.autoreset_mode, render_fps=float(control_hz)
+            self.metadata, autoreset_mode=self.autoreset_mode, render_fps=float(a.control_hz)
         )
         self.single_action_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
         self.single_observation_space = spaces.Box(
@@ -135,6 +126,8 @@ class F1LapVectorEnv(VectorEnv):
         self._rngs = None
         self._next_keys = None
         self._pending = np.zeros(self.num_envs, bool)  # NEXT_STEP: reset on the next step
+
+    __init__.__signature__ = init_signature(_Arguments)
 
     def _build(self):
         ep = self.env_params
