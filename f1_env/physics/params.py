@@ -296,6 +296,13 @@ class Powertrain:
     def __post_init__(self):
         if _skip(self):
             return
+        ratios = self._check_maps()
+        self._check_scalars()
+        self._check_shift_points(ratios)
+
+    def _check_maps(self) -> np.ndarray:
+        """The engine map's breakpoints and torques and the gear ratios: their shapes, order
+        and signs; returns the gear ratios as an array."""
         rpm = np.asarray(self.engine_rpm, float)
         trq = np.asarray(self.engine_torque_nm, float)
         ratios = np.asarray(self.gear_ratios, float)
@@ -327,40 +334,33 @@ class Powertrain:
             lambda a: np.all(a > 0) and np.all(np.diff(a, axis=-1) < 0),
             "positive and strictly decreasing (1st gear first)",
         )
-        _positive(
-            "Powertrain",
-            self,
-            "upshift_rpm",
-            "downshift_rpm",
-            "rev_limit_rpm",
-            "rev_limit_band_rpm",
-            "idle_rpm",
-            "wheel_radius_m",
-            "rear_wheel_inertia_kgm2",
-        )
-        _check(
-            "Powertrain", "engine_inertia_kgm2", self.engine_inertia_kgm2, lambda a: a >= 0, ">= 0"
-        )
-        _check("Powertrain", "mguk_power_w", self.mguk_power_w, lambda a: a >= 0, ">= 0")
-        _positive("Powertrain", self, "mguk_energy_per_lap_j")
-        _check(
-            "Powertrain",
-            "mguh_recovery",
-            self.mguh_recovery,
-            lambda a: (a >= 0) & (a < 1),
-            "in [0, 1)",
-        )
-        _check("Powertrain", "shift_time_s", self.shift_time_s, lambda a: a >= 0, ">= 0")
-        _check(
-            "Powertrain",
-            "shift_ramp_s",
-            self.shift_ramp_s,
-            lambda a: (a >= 0) & (a <= self.shift_time_s),
-            "in [0, shift_time_s]",
-        )
-        _check(
-            "Powertrain", "efficiency", self.efficiency, lambda a: (a > 0) & (a <= 1), "in (0, 1]"
-        )
+        return ratios
+
+    def _check_scalars(self):
+        """Each scalar field in its range, in this table's order (the first one out of range
+        is the error)."""
+        positive, at_least_0 = (lambda a: np.all(a > 0)), (lambda a: a >= 0)
+        for name, ok, rule in (
+            ("upshift_rpm", positive, "> 0"),
+            ("downshift_rpm", positive, "> 0"),
+            ("rev_limit_rpm", positive, "> 0"),
+            ("rev_limit_band_rpm", positive, "> 0"),
+            ("idle_rpm", positive, "> 0"),
+            ("wheel_radius_m", positive, "> 0"),
+            ("rear_wheel_inertia_kgm2", positive, "> 0"),
+            ("engine_inertia_kgm2", at_least_0, ">= 0"),
+            ("mguk_power_w", at_least_0, ">= 0"),
+            ("mguk_energy_per_lap_j", positive, "> 0"),
+            ("mguh_recovery", lambda a: (a >= 0) & (a < 1), "in [0, 1)"),
+            ("shift_time_s", at_least_0, ">= 0"),
+            ("shift_ramp_s", lambda a: (a >= 0) & (a <= self.shift_time_s), "in [0, shift_time_s]"),
+            ("efficiency", lambda a: (a > 0) & (a <= 1), "in (0, 1]"),
+        ):
+            _check("Powertrain", name, getattr(self, name), ok, rule)
+
+    def _check_shift_points(self, ratios):
+        """One parameter set's shift points: the downshift below the upshift, and no upshift
+        landing below the downshift (the gearbox would hunt)."""
         if np.ndim(self.upshift_rpm) or np.ndim(self.downshift_rpm) or ratios.ndim != 1:
             return  # a batch of parameter sets: the per-set checks above still ran element-wise
         if float(self.downshift_rpm) >= float(self.upshift_rpm):
