@@ -190,7 +190,33 @@ def step(key, state: EnvState, action, params: EnvParams):
     del key  # the dynamics are deterministic
     steer, throttle, brake = action_to_controls(action, params)
     dt = params.control_dt_s
-    veh0 = state.vehicle
+    veh, finite = _advance(state.vehicle, steer, throttle, brake, params)
+    finish = race_length_m(params)
+    moved, crossed, t1, s_end = _finish_crossing(state, veh, finite, finish, dt)
+    splits = _sector_splits(state, finite, finish, moved, t1, s_end, dt, params)
+    reason, terminated, truncated = _episode_end(state, veh, finite, crossed, t1, params)
+    parts = _reward_parts(state, reason, finish, s_end, t1, params)
+    reward = sum(parts.values())
+
+    prev_action = jnp.clip(action, -1.0, 1.0).astype(state.prev_action.dtype)
+    new = EnvState(
+        vehicle=veh,
+        time_s=t1,
+        steps=state.steps + 1,
+        prev_action=prev_action,
+        split_times_s=splits,
+        done=terminated | truncated,
+        reason=reason,
+        time_limit_s=state.time_limit_s,
+        start_s_m=state.start_s_m,
+    )
+    info = _step_info(parts, veh, reason, t1, s_end, throttle, brake, params)
+    return observation(new, params), new, reward, terminated, truncated, info
+
+
+def _advance(veh0, steer, throttle, brake, params: EnvParams):
+    """The vehicle one control period on, and whether that state is finite; a non-finite
+    state is not taken (the vehicle stays at ``veh0``, the episode ends ``"non_finite"``)."""
     veh = dynamics.advance(
         veh0,
         steer,
@@ -198,34 +224,47 @@ def step(key, state: EnvState, action, params: EnvParams):
         brake,
         params.vehicle,
         params.track,
-        dt / params.num_substeps,
+        params.control_dt_s / params.num_substeps,
         params.num_substeps,
     )
     finite = _finite(veh)
     veh = jax.tree_util.tree_map(lambda new, old: jnp.where(finite, new, old), veh, veh0)
+    return veh, finite
 
-    s0, s1 = veh0.s_m, veh.s_m
-    finish = race_length_m(params)
+
+def _finish_crossing(state: EnvState, veh, finite, finish, dt):
+    """``(moved, crossed, t1, s_end)``: the progress of the step [m], whether it crossed the
+    finish, the time at its end [s] (at the finish, interpolated within the step, when it
+    crossed) and the progress at its end, clipped at the finish."""
+    s0, s1 = state.vehicle.s_m, veh.s_m
     moved = s1 - s0
     crossed = finite & (s1 >= finish)
     frac = jnp.where(
         crossed, jnp.clip((finish - s0) / jnp.where(moved > 0, moved, 1.0), 0.0, 1.0), 1.0
     )
-    t0 = state.time_s
-    t1 = t0 + frac * dt
+    t1 = state.time_s + frac * dt
     s_end = jnp.where(crossed, finish, s1)
+    return moved, crossed, t1, s_end
 
-    # Sector splits: boundaries at k * L / NUM_SECTORS, times interpolated within the step. The
-    # last boundary is the finish itself: finish * N / N need not round back to finish, and
-    # progress stops at finish, so a rounded-up last boundary would never be reached.
+
+def _sector_splits(state: EnvState, finite, finish, moved, t1, s_end, dt, params: EnvParams):
+    """The split times after the step: boundaries at k * L / NUM_SECTORS, times interpolated
+    within the step. The last boundary is the finish itself: finish * N / N need not round back
+    to finish, and progress stops at finish, so a rounded-up last boundary would never be
+    reached."""
+    s0, t0 = state.vehicle.s_m, state.time_s
     n_splits = params.laps * NUM_SECTORS
     bounds = finish * jnp.arange(1, n_splits + 1) / n_splits
     bounds = jnp.where(jnp.arange(n_splits) == n_splits - 1, finish, bounds)
     hit = (s0 < bounds) & (s_end >= bounds) & (state.split_times_s < 0) & finite
     t_hit = t0 + dt * jnp.clip((bounds - s0) / jnp.where(moved > 0, moved, 1.0), 0.0, 1.0)
     t_hit = jnp.where(bounds >= finish, t1, t_hit)
-    splits = jnp.where(hit, t_hit, state.split_times_s)
+    return jnp.where(hit, t_hit, state.split_times_s)
 
+
+def _episode_end(state: EnvState, veh, finite, crossed, t1, params: EnvParams):
+    """``(reason, terminated, truncated)`` after the step; the first of non-finite, finished,
+    off track and spun that holds is the reason, else the time limit truncates."""
     left, right = trackdata.half_widths(params.track, veh.s_m)
     margin = params.off_track_margin_m
     off = (veh.n_m > left + margin) | (veh.n_m < -(right + margin))
@@ -240,7 +279,12 @@ def step(key, state: EnvState, action, params: EnvParams):
     terminated = reason != RUNNING
     truncated = ~terminated & (t1 >= state.time_limit_s)
     reason = jnp.where(truncated, TIME_LIMIT, reason)
+    return reason, terminated, truncated
 
+
+def _reward_parts(state: EnvState, reason, finish, s_end, t1, params: EnvParams) -> dict:
+    """The step's reward as its parts (``info``'s ``reward_*``; they sum to the reward)."""
+    s0, t0 = state.vehicle.s_m, state.time_s
     crash = (reason == OFF_TRACK) | (reason == SPUN) | (reason == NON_FINITE)
     if params.reward == "qss_delta":
         # A crash forfeits the reference time still to go, so that ending early never scores
@@ -256,24 +300,13 @@ def step(key, state: EnvState, action, params: EnvParams):
         penalty = jnp.where(crash, -(forfeit + params.crash_penalty_s), 0.0)
         gained = ref_time(params, s_end) - ref_time(params, s0)
         spent = -(t1 - t0)
-        parts = {"reward_ref_time": gained, "reward_time": spent, "reward_crash": penalty}
-    else:
-        penalty = jnp.where(crash, -params.crash_penalty_s, 0.0)
-        parts = {"reward_progress": (s_end - s0) / 100.0, "reward_crash": penalty}
-    reward = sum(parts.values())
+        return {"reward_ref_time": gained, "reward_time": spent, "reward_crash": penalty}
+    penalty = jnp.where(crash, -params.crash_penalty_s, 0.0)
+    return {"reward_progress": (s_end - s0) / 100.0, "reward_crash": penalty}
 
-    prev_action = jnp.clip(action, -1.0, 1.0).astype(state.prev_action.dtype)
-    new = EnvState(
-        vehicle=veh,
-        time_s=t1,
-        steps=state.steps + 1,
-        prev_action=prev_action,
-        split_times_s=splits,
-        done=terminated | truncated,
-        reason=reason,
-        time_limit_s=state.time_limit_s,
-        start_s_m=state.start_s_m,
-    )
+
+def _step_info(parts, veh, reason, t1, s_end, throttle, brake, params: EnvParams) -> dict:
+    """The step's ``info``: the reward's parts, the reason and the new state's telemetry."""
     out = dynamics.outputs(veh, throttle, brake, params.vehicle, params.track)
     info = dict(parts)
     info.update(
@@ -290,7 +323,7 @@ def step(key, state: EnvState, action, params: EnvParams):
         brake=brake,
         slip_ratio_rear=out["slip_ratio_rear"],
     )
-    return observation(new, params), new, reward, terminated, truncated, info
+    return info
 
 
 reset_jit = jax.jit(reset)
