@@ -143,7 +143,8 @@ def parse_args(argv: list[str] | None = None) -> Args:
     return arguments.parse(Args, argv, prog="train.py", description=DESCRIPTION, error=UsageError)
 
 
-def _check_args(args: Args) -> None:
+def check_args(args: Args) -> None:
+    """A :class:`UsageError` naming the first bad argument (nothing is written)."""
     from f1_env.track import builtin as tracks
 
     if not tracks.is_known(args.track):
@@ -279,21 +280,26 @@ def main(argv: list[str] | None = None) -> int:
         return 143
 
 
-def _main(argv: list[str] | None) -> int:
-    args = parse_args(argv)
-    if args.config is None and args.backend == "jax":
+def default_config(args: Args) -> Path:
+    """The hyperparameter file of a run: ``--config``, else the default of its backend and
+    start (shown in ``--help``)."""
+    if args.config is not None:
+        return args.config
+    if args.backend == "jax":
         from agents.jaxrl.run import DEFAULT_CONFIGS
 
-        name = DEFAULT_CONFIGS[args.algo]
-        if args.init is not None:
-            name = "configs/ppo_finetune.yaml"
-        args.config = ROOT / "agents" / name
-    if args.config is None:
+        name = "configs/ppo_finetune.yaml" if args.init is not None else DEFAULT_CONFIGS[args.algo]
+    else:
         name = (
             "configs/sb3_dagger_finetune.yaml" if args.warm_start == "qss" else "configs/sb3.yaml"
         )
-        args.config = ROOT / "agents" / name
-    _check_args(args)
+    return ROOT / "agents" / name
+
+
+def _main(argv: list[str] | None) -> int:
+    args = parse_args(argv)
+    args.config = default_config(args)
+    check_args(args)
     if args.backend == "jax":
         return _main_jax(args)
     return _main_sb3(args)
@@ -323,3 +329,7 @@ def console_main() -> None:
     except UsageError as exc:
         print(f"train.py: error: {exc}", file=sys.stderr)
         sys.exit(2)
+
+
+if __name__ == "__main__":
+    console_main()
