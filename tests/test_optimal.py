@@ -2,9 +2,11 @@
 reference, it is mesh-converged, its controls drive the environment's physics to the same time,
 and bad input fails clearly.
 
-The OCPs here use coarse meshes and short tracks so that the module runs in about a minute; the
-full-resolution numbers (5 m mesh, every track, mesh halving, open-loop replay) are printed by
-``benchmarks/optimal_lap.py``. Each solve is cached in a temporary folder for the module.
+The OCPs here use coarse meshes and short tracks, and one track length for most of them (the
+1 100 m chicane) so that they share their compiled kernels and QSS references; the
+full-resolution numbers (5 m mesh, every built-in track, mesh halving, open-loop and tracking
+replays) are printed by ``benchmarks/optimal_lap.py`` and recorded in docs/optimal_lap.md. Each
+solve is cached in a temporary folder for the module.
 """
 
 from __future__ import annotations
@@ -32,7 +34,8 @@ from f1_env.track import builtin as tracks
 from f1_env.track.data import TrackData
 
 COARSE_DS_M = 10.0
-LAP_DS_M = 25.0  # whole laps in the test suite: a coarse mesh, two gear schedules
+LAP_DS_M = 25.0  # a whole circuit in the test suite: a coarse mesh, two gear schedules
+FIRST_SECTOR_END_M = tracks.get("seed_sector").length_m / 3
 
 
 @pytest.fixture(scope="module")
@@ -62,6 +65,35 @@ def chicane():
 @pytest.fixture(scope="module")
 def chicane_laps(chicane, cache):
     return {ds: optimal.min_time_lap(chicane, ds_m=ds, cache=cache) for ds in (10.0, 5.0)}
+
+
+@pytest.fixture(scope="module")
+def open_loop_run(chicane, chicane_laps):
+    """The 5 m lap's controls replayed open-loop to the end of the first sector."""
+    return optimal.resimulate(chicane_laps[5.0], chicane, until_s_m=FIRST_SECTOR_END_M)
+
+
+@pytest.fixture(scope="module")
+def tracking_run(chicane, chicane_laps):
+    """The 5 m lap replayed with the tracking LQR over the whole chicane."""
+    return optimal.resimulate(chicane_laps[5.0], chicane, tracking=True)
+
+
+def reference_lap_s(track, model="axle"):
+    """The QSS reference lap [s] of the default car on ``track``, in float64 as the OCP's own
+    solve computes it (so the program compiled for the solve is the one used here)."""
+    with jax.enable_x64(True):
+        p64 = VehicleParams().astype(jnp.float64)
+        return float(qss.speed_profile(track, p64, model=model, dtype=jnp.float64).lap_time_s)
+
+
+def time_at(run, s_m):
+    """When a replay's car passed ``s_m``: its samples' times interpolated in distance."""
+    past = np.nonzero(run["s_m"] >= s_m)[0]
+    assert past.size, "the car did not get that far"
+    s, t = run["s_m"][: past[0] + 1], run["t"][: past[0] + 1]
+    assert np.all(np.diff(s) > 0)  # always moving forward on the way: s is a clock
+    return float(np.interp(s_m, s, t))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -111,22 +143,29 @@ def test_ocp_dynamics_are_the_environments_to_1e9():
                 td,
             )
         )
-        worst = 0.0
-        for i in range(n):
-            x = jnp.asarray(np.concatenate([[s[i]], y[i, :7]]))
-            ref = np.asarray(
-                dynamics.derivatives(
-                    x, y[i, 7], y[i, 8], y[i, 9], int(gear[i]), shift[i], params, td
-                )
+        # The environment's derivatives at each point, vmapped: the same function point by point.
+        ref = np.asarray(
+            jax.jit(
+                jax.vmap(dynamics.derivatives, in_axes=(0, 0, 0, 0, 0, 0, None, None)),
+            )(
+                jnp.asarray(np.concatenate([s[:, None], y[:, :7]], axis=1)),
+                jnp.asarray(y[:, 7]),
+                jnp.asarray(y[:, 8]),
+                jnp.asarray(y[:, 9]),
+                jnp.asarray(gear),
+                jnp.asarray(shift),
+                params,
+                td,
             )
-            s_dot = 1.0 / out[i, 10]
-            dy_dt = out[i, :10] * s_dot
-            want = np.concatenate([ref[1:], u[i]])
-            worst = max(
-                worst,
-                abs(s_dot - ref[0]) / abs(ref[0]),
-                float(np.max(np.abs(dy_dt - want) / (np.abs(want) + 1e-3))),
-            )
+        )
+        s_dot = 1.0 / out[:, 10]
+        dy_dt = out[:, :10] * s_dot[:, None]
+        want = np.concatenate([ref[:, 1:], u], axis=1)
+        worst = max(
+            float(np.max(np.abs(s_dot - ref[:, 0]) / np.abs(ref[:, 0]))),
+            float(np.max(np.abs(dy_dt - want) / (np.abs(want) + 1e-3))),
+        )
+        assert ref.dtype == np.float64
         assert out.dtype == np.float64
     assert worst < 1e-9, worst
 
@@ -152,25 +191,30 @@ def test_spatial_derivatives_divide_by_progress_rate():
 # Solutions
 
 
+def check_beats_the_qss_reference(track, lap):
+    assert lap.converged, (track.name, lap.status)
+    ref = reference_lap_s(track)
+    assert lap.lap_time_s <= ref, (track.name, lap.lap_time_s, ref)
+    assert lap.lap_time_s > 0.8 * ref  # the same car (the width is worth up to ~15 %)
+    # The car stays on the track (centre at least the margin inside both edges).
+    assert np.all(np.abs(lap.n_m) <= tracks.HALF_WIDTH_M - 1.0 + 1e-6)
+    assert math.isclose(sum(lap.sector_times_s()), lap.lap_time_s, rel_tol=1e-9)
+    # The rear wheel's slip ratio keeps within the default bound at every node.
+    assert lap.options["max_slip_ratio"] == DEFAULT_MAX_SLIP_RATIO
+    r_w = float(VehicleParams().powertrain.wheel_radius_m)
+    slip = (lap.omega_rear_radps * r_w - lap.vx_mps) / lap.vx_mps
+    assert np.max(np.abs(slip)) <= DEFAULT_MAX_SLIP_RATIO + 1e-6, (track.name, np.max(slip))
+
+
 @pytest.mark.slow
-def test_ocp_beats_the_qss_reference_on_every_built_in_track(cache):
-    for name in tracks.names():
-        track = tracks.get(name)
-        lap = optimal.min_time_lap(
-            track, ds_m=LAP_DS_M, gear_iterations=2, max_iter=150, cache=cache
-        )
-        assert lap.converged, (name, lap.status)
-        ref = float(qss.lap_time(track))
-        assert lap.lap_time_s <= ref, (name, lap.lap_time_s, ref)
-        assert lap.lap_time_s > 0.8 * ref  # the same car (the width is worth up to ~15 %)
-        # The car stays on the track (centre at least the margin inside both edges).
-        assert np.all(np.abs(lap.n_m) <= tracks.HALF_WIDTH_M - 1.0 + 1e-6)
-        assert math.isclose(sum(lap.sector_times_s()), lap.lap_time_s, rel_tol=1e-9)
-        # The rear wheel's slip ratio keeps within the default bound at every node.
-        assert lap.options["max_slip_ratio"] == DEFAULT_MAX_SLIP_RATIO
-        r_w = float(VehicleParams().powertrain.wheel_radius_m)
-        slip = (lap.omega_rear_radps * r_w - lap.vx_mps) / lap.vx_mps
-        assert np.max(np.abs(slip)) <= DEFAULT_MAX_SLIP_RATIO + 1e-6, (name, np.max(slip))
+def test_ocp_beats_the_qss_reference_on_a_circuit_and_an_open_track(chicane, chicane_laps, cache):
+    """A flying lap of the shortest built-in circuit (a whole lap, its start speed the QSS
+    reference's at the line) and the open chicane from the environment's start. Every built-in
+    track on its default mesh: ``benchmarks/optimal_lap.py`` (docs/optimal_lap.md)."""
+    circuit = tracks.get("short_circuit")
+    lap = optimal.min_time_lap(circuit, ds_m=LAP_DS_M, gear_iterations=2, max_iter=150, cache=cache)
+    check_beats_the_qss_reference(circuit, lap)
+    check_beats_the_qss_reference(chicane, chicane_laps[COARSE_DS_M])
 
 
 @pytest.mark.slow
@@ -246,7 +290,7 @@ def test_point_mass_variant_beats_its_qss_and_the_axle_model(chicane, chicane_la
     pm = optimal.min_time_lap(chicane, model="point_mass", ds_m=COARSE_DS_M, cache=cache)
     assert pm.converged, pm.status
     assert "max_slip_ratio" not in pm.options  # no wheels, no bound
-    assert pm.lap_time_s <= float(qss.lap_time(chicane, model="point_mass"))
+    assert pm.lap_time_s <= reference_lap_s(chicane, model="point_mass")
     assert pm.lap_time_s < chicane_laps[COARSE_DS_M].lap_time_s  # no axle balance, no shifts
 
 
@@ -259,47 +303,45 @@ def test_halving_the_mesh_changes_the_lap_time_by_under_0_1_percent(chicane_laps
 
 
 @pytest.mark.slow
-def test_open_loop_resimulation_reproduces_the_ocp_through_the_first_corner(chicane, chicane_laps):
+def test_open_loop_resimulation_reproduces_the_ocp_through_the_first_corner(
+    chicane_laps, open_loop_run
+):
     """The OCP's steer, throttle and brake, replayed open-loop through the environment's
     physics (200 Hz, its own gearbox), from the start through C1 (the first 500 m, 6.3 s).
 
     Past C1's exit the open-loop car drifts off the line (at the limit it is laterally
     unstable: the environment at 1 kHz drifts from the environment at 200 Hz as much), so the
     open-loop replay is compared where it still holds the line."""
-    lap = chicane_laps[5.0]
-    end = 500.0
-    run = optimal.resimulate(lap, chicane, until_s_m=end)
-    assert run["time_s"] is not None, "the car did not reach the end of C1"
+    lap, run, end = chicane_laps[5.0], open_loop_run, 500.0
     t_ocp = float(lap.time_at(end))
-    assert abs(run["time_s"] - t_ocp) / t_ocp < 5e-3, (run["time_s"], t_ocp)
+    t_env = time_at(run, end)
+    assert abs(t_env - t_ocp) / t_ocp < 5e-3, (t_env, t_ocp)
     on_the_way = run["s_m"] <= end
     assert np.max(np.abs(run["line_error_m"][on_the_way])) < 0.25
     assert not np.any(run["steer_correction_rad"])
 
 
 @pytest.mark.slow
-def test_tracking_resimulation_reproduces_the_ocp_over_the_first_sector(chicane, chicane_laps):
+def test_tracking_resimulation_reproduces_the_ocp_over_the_first_sector(
+    chicane_laps, tracking_run, open_loop_run
+):
     """With the tracking LQR's small corrections on top of the OCP's controls, the environment's
     physics drives the OCP's lap over the seed sector's first sector (its first third, 1 033 m,
     through the C2 chicane, where the open-loop car is long gone) within 0.5 % of the OCP's
-    time, on its line."""
-    lap = chicane_laps[5.0]
-    end = tracks.get("seed_sector").length_m / 3
-    run = optimal.resimulate(lap, chicane, until_s_m=end, tracking=True)
-    assert run["time_s"] is not None, "the car did not reach the end of the first sector"
-    t_ocp = float(lap.time_at(end))
-    print(f"\nfirst sector: env {run['time_s']:.3f} s, OCP {t_ocp:.3f} s")
-    assert abs(run["time_s"] - t_ocp) / t_ocp < 5e-3, (run["time_s"], t_ocp)
+    time, on its line, and on to the end of the track."""
+    lap, run, end = chicane_laps[5.0], tracking_run, FIRST_SECTOR_END_M
+    t_env, t_ocp = time_at(run, end), float(lap.time_at(end))
+    print(f"\nfirst sector: env {t_env:.3f} s, OCP {t_ocp:.3f} s")
+    assert abs(t_env - t_ocp) / t_ocp < 5e-3, (t_env, t_ocp)
     on_the_way = run["s_m"] <= end
     assert np.max(np.abs(run["line_error_m"][on_the_way])) < 0.5
     # Corrections, not a different plan: RMS steer correction under 1 degree.
     assert np.sqrt(np.mean(run["steer_correction_rad"][on_the_way] ** 2)) < math.radians(1.0)
-    open_loop = optimal.resimulate(lap, chicane, until_s_m=end)
+    open_loop = open_loop_run
     assert np.max(np.abs(open_loop["line_error_m"][open_loop["s_m"] <= end])) > 1.0
     # And to the end of the track.
-    whole = optimal.resimulate(lap, chicane, tracking=True)
-    assert whole["time_s"] is not None
-    assert abs(whole["time_s"] - lap.lap_time_s) / lap.lap_time_s < 5e-3
+    assert run["time_s"] is not None, "the car did not reach the end of the track"
+    assert abs(run["time_s"] - lap.lap_time_s) / lap.lap_time_s < 5e-3
 
 
 @pytest.mark.slow
@@ -384,12 +426,20 @@ def test_a_track_narrower_than_the_car_is_rejected():
 
 
 @pytest.mark.slow
-def test_a_start_too_fast_for_the_first_corner_is_flagged_not_timed():
-    """95 m/s with 60 m to a 20 m hairpin: no braking can make it."""
+def test_a_start_too_fast_for_the_first_corner_is_flagged_not_timed(chicane):
+    """95 m/s with 60 m to a 20 m hairpin: no braking can make it. (The track has the chicane's
+    length and start speed, so its solve runs the chicane's compiled programs.)"""
     hairpin = Track.from_corners(
-        ((60.0, 70.0, 130.0, 140.0, 20.0),), 200.0, 6.0, False, name="hairpin", start_speed_mps=95.0
+        ((60.0, 70.0, 130.0, 140.0, 20.0),),
+        chicane.length_m,
+        tracks.HALF_WIDTH_M,
+        False,
+        name="hairpin",
+        start_speed_mps=chicane.start_speed_mps,
     )
-    lap = optimal.min_time_lap(hairpin, ds_m=20.0, cache=False, max_iter=30, gear_iterations=1)
+    lap = optimal.min_time_lap(
+        hairpin, ds_m=20.0, start_speed_mps=95.0, cache=False, max_iter=30, gear_iterations=1
+    )
     assert not lap.converged and lap.lap_time_s is None
     assert lap.status not in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
