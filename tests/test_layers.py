@@ -115,9 +115,10 @@ def test_the_top_level_names_still_resolve():
         f1_env.no_such_name  # noqa: B018
 
 
-def _async_dispatch_after(code: str, env_value: str | None):
-    """(returncode, last line of output) of ``code`` then a print of JAX's CPU async-dispatch
-    option, in a fresh interpreter with ``F1LAP_CPU_ASYNC_DISPATCH`` set to ``env_value``."""
+def _async_dispatch_after(code: str, env_value: str | None, lines: int = 1):
+    """(returncode, last ``lines`` lines of output) of ``code`` then a print of JAX's CPU
+    async-dispatch option, in a fresh interpreter with ``F1LAP_CPU_ASYNC_DISPATCH`` set to
+    ``env_value``."""
     import os
 
     env = {k: v for k, v in os.environ.items() if k != "F1LAP_CPU_ASYNC_DISPATCH"}
@@ -127,7 +128,7 @@ def _async_dispatch_after(code: str, env_value: str | None):
     out = subprocess.run(
         [sys.executable, "-c", probe], capture_output=True, text=True, timeout=120, env=env
     )
-    return out.returncode, (out.stdout + out.stderr).strip().splitlines()[-1]
+    return out.returncode, "\n".join((out.stdout + out.stderr).strip().splitlines()[-lines:])
 
 
 _CONFIG_PROBE = """
@@ -158,8 +159,13 @@ _MAKE_ENV = "from f1_env.envs.gym_env import F1LapEnv\nF1LapEnv(step_backend='xl
 
 
 def test_the_single_env_runs_cpu_computations_inline_unless_asked_not_to():
-    assert _async_dispatch_after("import f1_env.physics, f1_env.track", None) == (0, "True")
-    assert _async_dispatch_after(_MAKE_ENV, None) == (0, "False")
+    # The lower layers leave JAX's default, the env then turns it off: one interpreter.
+    lower = (
+        "import f1_env.physics, f1_env.track, jax\n"
+        "print('lower', jax.config.values['jax_cpu_enable_async_dispatch'])\n"
+    )
+    code, line = _async_dispatch_after(lower + _MAKE_ENV, None, lines=2)
+    assert (code, line) == (0, "lower True\nFalse")
     assert _async_dispatch_after(_MAKE_ENV, "1") == (0, "True")
     run_inline = "from f1_env.util import jax_runtime\njax_runtime.run_inline()"
     assert _async_dispatch_after(run_inline, "0") == (0, "False")
