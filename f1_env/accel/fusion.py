@@ -41,6 +41,8 @@ import numpy as np
 from jax import lax
 from jax.extend import core as jcore
 
+from f1_env.accel.jaxpr_eval import eval_rewritten
+
 ONE = np.float32(1.0)
 """The runtime 1.0 to pass as the last argument of a :func:`computed_once` function."""
 
@@ -85,34 +87,20 @@ def _scan(eqn, args, one, names):
 
 
 def _eval(jaxpr, consts, args, one, names: frozenset):
-    env = {}
-
-    def read(v):
-        return v.val if isinstance(v, jcore.Literal) else env[v]
-
-    for v, c in zip(jaxpr.constvars, consts):
-        env[v] = c
-    for v, a in zip(jaxpr.invars, args):
-        env[v] = a
-    for eqn in jaxpr.eqns:
-        ins = [read(v) for v in eqn.invars]
-        name, out = eqn.primitive.name, None
+    def rewrite(eqn, ins):
+        name = eqn.primitive.name
         if name == "name" and eqn.params["name"] in names:
             (x,) = ins
             float_ = jnp.issubdtype(eqn.outvars[0].aval.dtype, jnp.floating)
-            out = [x / one.astype(x.dtype) if float_ else x]
-        elif name == "jit" and _names_in(eqn.params["jaxpr"].jaxpr, names):
+            return [x / one.astype(x.dtype) if float_ else x]
+        if name == "jit" and _names_in(eqn.params["jaxpr"].jaxpr, names):
             sub = eqn.params["jaxpr"]  # inlined, as XLA inlines it
-            out = _eval(sub.jaxpr, sub.consts, ins, one, names)
-        elif name == "scan" and _names_in(eqn.params["jaxpr"].jaxpr, names):
-            out = _scan(eqn, ins, one, names)
-        if out is None:  # as jax.core.eval_jaxpr binds it
-            out = eqn.primitive.bind(*ins, **eqn.primitive.get_bind_params(eqn.params))
-            if not eqn.primitive.multiple_results:
-                out = [out]
-        for v, o in zip(eqn.outvars, out):
-            env[v] = o
-    return [read(v) for v in jaxpr.outvars]
+            return _eval(sub.jaxpr, sub.consts, ins, one, names)
+        if name == "scan" and _names_in(eqn.params["jaxpr"].jaxpr, names):
+            return _scan(eqn, ins, one, names)
+        return None  # bound as traced
+
+    return eval_rewritten(jaxpr, consts, args, rewrite)
 
 
 def computed_once(fn: Callable, names: Iterable[str]) -> Callable:

@@ -53,7 +53,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import lax
-from jax.extend import core as jcore
+
+from f1_env.accel.jaxpr_eval import eval_rewritten
 
 _F32 = np.dtype(np.float32)
 # A first guess of 1/x from the bit pattern (relative error at most 12 %; each Newton step
@@ -245,37 +246,26 @@ def _rewrite_scan(eqn, args):
 
 
 def _eval(jaxpr, consts, *args):
-    env = {}
+    return eval_rewritten(jaxpr, consts, args, _rewrite)
 
-    def read(v):
-        return v.val if isinstance(v, jcore.Literal) else env[v]
 
-    for v, c in zip(jaxpr.constvars, consts):
-        env[v] = c
-    for v, a in zip(jaxpr.invars, args):
-        env[v] = a
-    for eqn in jaxpr.eqns:
-        args_ = [read(v) for v in eqn.invars]
-        name, out = eqn.primitive.name, None
-        if name in _ELEMENTWISE and all(_is_f32(v) for v in eqn.invars + eqn.outvars):
-            out = [_ELEMENTWISE[name](*args_)]
-        elif name == "integer_pow" and eqn.params["y"] < 0 and _is_f32(eqn.outvars[0]):
-            out = [reciprocal(lax.integer_pow(args_[0], -eqn.params["y"]))]
-        elif name == "stack" and _is_f32(eqn.outvars[0]) and eqn.params["axis"] == 0:
-            if all(np.ndim(a) == 0 for a in args_) and eqn.outvars[0].aval.shape[0] >= 2:
-                out = [_assemble(args_, _F32)]
-        elif name in ("jit", "custom_jvp_call"):  # inlined: XLA inlines them too
-            sub = eqn.params["jaxpr" if name == "jit" else "call_jaxpr"]
-            out = _eval(sub.jaxpr, sub.consts, *args_)
-        elif name == "scan":
-            out = _rewrite_scan(eqn, args_)
-        if out is None:
-            out = eqn.primitive.bind(*args_, **eqn.params)
-            if not eqn.primitive.multiple_results:
-                out = [out]
-        for v, o in zip(eqn.outvars, out):
-            env[v] = o
-    return [read(v) for v in jaxpr.outvars]
+def _rewrite(eqn, args_):
+    """The outputs of ``eqn`` in the forms above, or None where it is bound as traced."""
+    name = eqn.primitive.name
+    if name in _ELEMENTWISE and all(_is_f32(v) for v in eqn.invars + eqn.outvars):
+        return [_ELEMENTWISE[name](*args_)]
+    if name == "integer_pow" and eqn.params["y"] < 0 and _is_f32(eqn.outvars[0]):
+        return [reciprocal(lax.integer_pow(args_[0], -eqn.params["y"]))]
+    if name == "stack" and _is_f32(eqn.outvars[0]) and eqn.params["axis"] == 0:
+        if all(np.ndim(a) == 0 for a in args_) and eqn.outvars[0].aval.shape[0] >= 2:
+            return [_assemble(args_, _F32)]
+        return None
+    if name in ("jit", "custom_jvp_call"):  # inlined: XLA inlines them too
+        sub = eqn.params["jaxpr" if name == "jit" else "call_jaxpr"]
+        return _eval(sub.jaxpr, sub.consts, *args_)
+    if name == "scan":
+        return _rewrite_scan(eqn, args_)
+    return None
 
 
 def few_kernels(fn):
