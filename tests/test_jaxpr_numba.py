@@ -222,8 +222,13 @@ def test_numba_step_matches_xla_step_from_the_same_states(envs):
 def test_step_backend_is_checked():
     with pytest.raises(ValueError, match="step_backend"):
         gymnasium.make("F1Lap-v0", step_backend="cuda")
+    from f1_env.track.procedural import random_track
+
+    # The pool of tests/test_track_pool.py: its references are one program, compiled once for
+    # the suite (JAX's persistent cache), which the refusal comes after.
+    pool = [random_track(seed, n_points=4001) for seed in (0, 1)]
     with pytest.raises(ValueError, match="pool of tracks"):
-        gymnasium.make("F1Lap-v0", track="random", track_pool=2, step_backend="numba")
+        gymnasium.make("F1Lap-v0", track=pool, step_backend="numba")
 
 
 def test_auto_falls_back_to_xla_when_numba_cannot_compile(monkeypatch):
