@@ -49,7 +49,9 @@ OPTIMAL_KEYS = {
     "iterations",
     "solve_time_s",
 }
-OPTIMAL_DS_M = 20  # a coarse minimum-time lap: the smoke test checks the plumbing, not the OCP
+# The coarsest mesh evaluate.py takes (47.95 s on seed_sector against 47.56 s at 20 m, its QSS
+# reference 49.69 s): the smoke test checks the plumbing, not the OCP.
+OPTIMAL_DS_M = 50
 REFERENCE_KEYS = {"lap_time_s", "sector_times_s", "top_speed_mps", "min_speed_mps"}
 DIAGNOSTIC_KEYS = {
     "top_speed_mps",

@@ -23,13 +23,30 @@ from f1_env.envs.gym_env import F1LapEnv
 from f1_env.envs.qss_driver import QSSDriver
 from f1_env.track import Track
 
+CIRCLE_POINTS = 600  # every circle's grid: one compiled step and QSS reference for all
+STADIUM_POINTS = 2000  # every stadium's grid: one compiled QSS reference for all
+
 
 def _circle(radius_m: float) -> Track:
     length = 2 * math.pi * radius_m
     s = np.linspace(0.0, length, 9)
     return Track.from_curvature(
-        s, np.full(s.shape, 1 / radius_m), 8.0, True, name=f"circle_{radius_m:g}"
+        s,
+        np.full(s.shape, 1 / radius_m),
+        8.0,
+        True,
+        name=f"circle_{radius_m:g}",
+        ds_m=length / (CIRCLE_POINTS - 1),
     )
+
+
+class _Stepped:
+    """A driver seen only through ``predict``: ``simulate_lap`` steps the module-level jitted
+    core with it, compiled once for tracks of one grid size, where a driver with
+    ``jax_policy`` gets a lap program compiled for it alone."""
+
+    def __init__(self, driver):
+        self.predict = driver.predict
 
 
 @pytest.fixture(scope="module")
@@ -81,7 +98,8 @@ def test_one_step_across_the_finish_records_the_last_split_for_any_length(circle
 @pytest.mark.slow
 def test_qss_driver_laps_of_a_circle_have_a_lap_time_and_three_sectors(radius_m):
     track = _circle(radius_m)
-    traj = f1_env.simulate_lap(track, QSSDriver(track))
+    assert track.s_m.size == CIRCLE_POINTS
+    traj = f1_env.simulate_lap(track, _Stepped(QSSDriver(track)))
     assert traj.completed, traj.reason
     assert traj.lap_time_s is not None and traj.lap_time_s > 0
     assert len(traj.sector_times_s) == core.NUM_SECTORS
@@ -112,8 +130,13 @@ def _stadium(straight_m, radius_m, step_m=5.0):
 @pytest.mark.parametrize("straight_m,radius_m", [(400.0, 60.0), (733.0, 85.0), (1210.0, 110.0)])
 @pytest.mark.slow
 def test_closed_csv_tracks_complete_with_a_lap_time_in_the_env(tmp_path, straight_m, radius_m):
-    track = Track.from_csv(_closed_csv(tmp_path / "stadium.csv", _stadium(straight_m, radius_m)))
-    env = F1LapEnv(track=track)
+    path = _closed_csv(tmp_path / "stadium.csv", _stadium(straight_m, radius_m))
+    length_m = Track.from_csv(path, ds_m=10.0).length_m
+    track = Track.from_csv(path, ds_m=length_m / (STADIUM_POINTS - 1))
+    assert track.s_m.size == STADIUM_POINTS
+    # XLA's step: the one a single episode runs on a cold cache anyway (the Numba kernel would
+    # be built in the background for a later episode).
+    env = F1LapEnv(track=track, step_backend="xla")
     driver = QSSDriver(track)
     obs, _ = env.reset(seed=0)
     for _ in range(20_000):
