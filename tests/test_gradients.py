@@ -83,21 +83,23 @@ CHILD = textwrap.dedent("""
         lap = closed_loop_lap_time_fn(
             track, lambda q: QSSDriver(track, q).jax_policy, p, dtype=jnp.float64)
         of_bias = lambda b: lap(p.replace(**{"brakes.bias_front": b}))
-        grad = jax.jit(jax.grad(of_bias))
+        # The differences take the laps from the same compiled program: a second program of
+        # the whole lap (the forward pass alone) compiles for longer than the four runs take.
+        value_and_grad = jax.jit(jax.value_and_grad(of_bias))
         b0 = 0.58
         t0 = time.perf_counter()
-        jax.block_until_ready(grad(b0))
+        jax.block_until_ready(value_and_grad(b0))
         timing["closed_loop_grad_first_s"] = time.perf_counter() - t0
         t0 = time.perf_counter()
-        gb = float(jax.block_until_ready(grad(b0)))
+        lap0, gb = (float(x) for x in jax.block_until_ready(value_and_grad(b0)))
         grad_s = time.perf_counter() - t0
         steps = [1e-5, 1e-3]
-        bs = [b0] + [b0 + s * d for d in steps for s in (1.0, -1.0)]
+        bs = [b0 + s * d for d in steps for s in (1.0, -1.0)]
         t0 = time.perf_counter()
-        laps = [float(x) for x in jax.jit(jax.vmap(of_bias))(jnp.asarray(bs))]
+        laps = [float(value_and_grad(b)[0]) for b in bs]
         timing["closed_loop_fd_s"] = time.perf_counter() - t0
-        fd = {str(d): (laps[1 + 2 * i] - laps[2 + 2 * i]) / (2 * d) for i, d in enumerate(steps)}
-        return dict(lap_s=laps[0], grad=gb, fd=fd, grad_s=grad_s)
+        fd = {str(d): (laps[2 * i] - laps[2 * i + 1]) / (2 * d) for i, d in enumerate(steps)}
+        return dict(lap_s=lap0, grad=gb, fd=fd, grad_s=grad_s)
 
 
     out = qss_checks(sys.argv[2]) if sys.argv[1] == "qss" else closed_loop_checks()
