@@ -49,18 +49,19 @@ def test_the_optimal_lap_solve_reports_its_iterations(monkeypatch, capsys):
     pytest.importorskip("casadi")
     pytest.importorskip("tqdm")
     monkeypatch.setenv("F1LAP_PROGRESS", "1")
-    corners = [c for c in tracks.SEED_SECTOR_CORNERS if c[3] <= 600.0]
+    # The point mass on test_optimal.py's chicane (1 100 m): the same compiled programs.
+    corners = [c for c in tracks.SEED_SECTOR_CORNERS if c[3] <= 1100.0]
     track = Track.from_corners(
         corners,
-        600.0,
+        1100.0,
         tracks.HALF_WIDTH_M,
         False,
-        name="first_600m",
+        name="first_1100m",
         start_speed_mps=tracks.SEED_SECTOR_START_SPEED_MPS,
     )
-    lap = optimal.min_time_lap(track, ds_m=20.0, cache=False, max_iter=4, gear_iterations=1)
+    lap = optimal.min_time_lap(track, model="point_mass", ds_m=20.0, cache=False, max_iter=4)
     assert lap.status == "Maximum_Iterations_Exceeded"
     err = capsys.readouterr().err
     assert "gear schedule 1/1" in err
-    counts = [int(n) for n in re.findall(r"optimal lap first_600m, IPOPT: (\d+)it", err)]
+    counts = [int(n) for n in re.findall(r"optimal lap first_1100m, IPOPT: (\d+)it", err)]
     assert counts and 1 <= max(counts) <= 4, err[-800:]  # counted up to max_iter
