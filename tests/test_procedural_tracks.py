@@ -1,80 +1,13 @@
 """Procedural circuits (f1_env.track.builtin.random_track): valid, simple, of F1 character and
-reproducible, judged by checks written independently of the generator's own."""
-
-import math
+reproducible, judged by checks written independently of the generator's own
+(:mod:`validation.procedural_tracks`)."""
 
 import numpy as np
 import pytest
 
-from f1_env.track import CLOSURE_TOL_POSITION_M
 from f1_env.track import builtin as tracks
 from f1_env.track.procedural import random_track
-
-
-def _segments_cross(p, q):
-    """Which segments of polyline ``p`` cross which of polyline ``q`` (proper crossings), by
-    the orientation test on every pair."""
-    a, b = p[:-1, None], p[1:, None]
-    c, d = q[None, :-1], q[None, 1:]
-
-    def orient(o, u, v):  # collinear points (one straight) within 1e-3 m^2 count as none
-        cross = ((u[..., 0] - o[..., 0]) * (v[..., 1] - o[..., 1])
-                 - (u[..., 1] - o[..., 1]) * (v[..., 0] - o[..., 0]))  # fmt: skip
-        return np.where(np.abs(cross) < 1e-3, 0.0, np.sign(cross))
-
-    return (orient(a, b, c) * orient(a, b, d) < 0) & (orient(c, d, a) * orient(c, d, b) < 0)
-
-
-def edges(track, step_m=10.0):
-    k = max(1, int(round(step_m / track.ds_m)))
-    h = track.heading_rad[::k]
-    x, y = track.x_m[::k], track.y_m[::k]
-    nx, ny = -np.sin(h), np.cos(h)
-    wl, wr = track.half_width_left_m[::k], track.half_width_right_m[::k]
-    left = np.stack([x + nx * wl, y + ny * wl], 1)
-    right = np.stack([x - nx * wr, y - ny * wr], 1)
-    return left, right
-
-
-def runs(mask):
-    """Lengths (in samples) of the circular runs of True in ``mask``."""
-    if mask.all():
-        return [mask.size]
-    start = int(np.argmin(mask))  # a False sample: no run is split at the ends
-    m = np.roll(mask, -start)
-    out, n = [], 0
-    for v in m:
-        if v:
-            n += 1
-        elif n:
-            out.append(n)
-            n = 0
-    return out + ([n] if n else [])
-
-
-def check_circuit(track, width_range=(5.0, 8.0)):
-    assert track.closed
-    gap = math.hypot(track.x_m[-1] - track.x_m[0], track.y_m[-1] - track.y_m[0])
-    assert gap < CLOSURE_TOL_POSITION_M
-    assert track.heading_rad[-1] - track.heading_rad[0] == pytest.approx(2 * math.pi, abs=1e-3)
-    assert 3000.0 <= track.length_m <= 7000.0
-    k = np.abs(track.curvature_1pm[:-1])
-    w = np.maximum(track.half_width_left_m, track.half_width_right_m)
-    sides = np.concatenate([track.half_width_left_m, track.half_width_right_m])
-    assert width_range[0] <= sides.min() and sides.max() <= width_range[1]
-    assert 1.0 / k.max() >= 15.0 - 1e-6  # no corner tighter than a 15 m hairpin
-    assert np.all(k * w[:-1] < 1.0)  # the inner edge never folds over itself
-    # Every corner (a run of curvature) reaches at least the curvature of a 400 m sweeper.
-    peaks = [seg.max() for seg in np.split(k, np.flatnonzero(np.diff(k > 0)) + 1) if seg[0] > 0]
-    assert min(peaks) >= 1.0 / 400.0 - 1e-9
-    straights = np.asarray(runs(k < 1e-9)) * track.ds_m
-    assert straights.max() <= 1200.0 + 2 * track.ds_m
-    left, right = edges(track)
-    for p, q in ((left, left), (right, right), (left, right)):
-        cross = _segments_cross(p, q)
-        if p is q:  # a segment meets its neighbours at a shared point, not a crossing
-            cross &= np.abs(np.subtract.outer(np.arange(len(p) - 1), np.arange(len(q) - 1))) > 1
-        assert not cross.any(), f"{track.name}: its edges cross"
+from validation.procedural_tracks import check_circuit, survey
 
 
 @pytest.mark.parametrize("seed", range(20))
@@ -83,21 +16,17 @@ def test_random_tracks_are_valid_circuits(seed):
 
 
 @pytest.mark.slow
-def test_a_thousand_seeds_give_valid_circuits_of_f1_character():
-    lengths, hairpins, long_straights, chicanes = [], 0, 0, 0
-    for seed in range(1000):
-        track = random_track(seed)
-        check_circuit(track)
-        lengths.append(track.length_m)
-        k = np.abs(track.curvature_1pm)
-        hairpins += 1.0 / k.max() < 30.0
-        long_straights += max(runs(k < 1e-9)) * track.ds_m > 700.0
-        sign = np.sign(track.curvature_1pm)
-        chicanes += np.any((sign[:-60] * sign[60:]) < 0)  # a left and a right 60 m apart
-    lengths = np.asarray(lengths)
+def test_a_hundred_more_seeds_give_valid_circuits_of_f1_character():
+    """Seeds 20-119 (0-19 are checked above): every one valid, and as many of F1 character as
+    docs/tracks.md's thousand seeds (``benchmarks/procedural_tracks.py``) say, in the same
+    proportions: over 30 % with a hairpin, over 20 % with a long straight, over 30 % with a
+    chicane (seeds 20-119 have 97, 35 and 90)."""
+    r = survey(range(20, 120))
+    assert r["circuits"] == 100 and not r["invalid"], r["invalid"]
     # Spread over the range, not piled at one end.
-    assert lengths.min() < 3600 and lengths.max() > 6000 and 4000 < np.median(lengths) < 5500
-    assert hairpins > 300 and long_straights > 200 and chicanes > 300
+    assert r["length_min_m"] < 3600 and r["length_max_m"] > 6000
+    assert 4000 < r["length_median_m"] < 5500
+    assert r["hairpin"] > 30 and r["long_straight"] > 20 and r["chicane"] > 30, r
 
 
 def test_a_seed_gives_the_same_circuit_and_seeds_differ():
