@@ -118,26 +118,22 @@ def gear_rounds(su: Setup) -> Rounds:
     """Solve the NLP of ``su`` with a gear schedule per round until a lap implies its own.
     One loop for the rounds: each round's start, multipliers and schedule come from the
     last's."""
-    model, p64, s_nodes, s_stage, gear0 = su.model, su.p64, su.s_nodes, su.s_stage, su.gear0
     z, t_nodes, speed_nodes = su.z, su.t_nodes, su.speed_nodes
     total_time, total_iter, lam, lam_x = 0.0, 0, None, None
-    # A lap solved on the coarser mesh is a close guess: the barrier starts small so that it
-    # is not pushed away from the bounds it touches (there are no multipliers to carry over).
-    from_coarse = {**su.ipopt, **FROM_COARSE_IPOPT, **su.extra_ipopt}
     schedule, best, stalled = None, None, False
-    status, consistent, grazed = "not_started", model != "axle", False
+    consistent, grazed = su.model != "axle", False
     done: list[Round] = []
+    # A shift lies between collocation points (Radau: 1/3 and 1 of an interval), so its point
+    # can move by an interval either way from round to round: two intervals apart (Sakhir,
+    # 10 m: a shift cycling 16.7 m between two schedules, the lap by 3 ms).
+    tolerance = max(SHIFT_TOLERANCE_M, 2.0 * su.h)
+    used, traces = [], []  # the schedules solved with; the laps they gave
     # Hessian evaluations count IPOPT iterations for the progress bar.
     with progress.bar(desc=f"optimal lap {su.track_name}, IPOPT", unit="it") as pbar:
-        # A shift lies between collocation points (Radau: 1/3 and 1 of an interval), so its
-        # point can move by an interval either way from round to round: two intervals apart
-        # (Sakhir, 10 m: a shift cycling 16.7 m between two schedules, the lap by 3 ms).
-        tolerance = max(SHIFT_TOLERANCE_M, 2.0 * su.h)
-        used, traces = [], []  # the schedules solved with; the laps they gave
         for k in range(su.rounds + 1):
             new_schedule = implied_schedule(su, t_nodes, speed_nodes)
             own = schedule is not None and same_shifts(
-                new_schedule[0], schedule[0], s_stage, tolerance
+                new_schedule[0], schedule[0], su.s_stage, tolerance
             )
             if schedule is not None and done:
                 done[-1].implies_own = bool(own)
@@ -145,69 +141,89 @@ def gear_rounds(su: Setup) -> Rounds:
                 consistent = True  # the solution implies the schedule it was solved with
                 break
             if k == su.rounds:
-                # The rounds are spent. A lap that grazes a shift speed can move the shift by
-                # more than the tolerance, or make it in one round and not the next, for a
-                # change of its speed the mesh does not resolve (the 2022 car at Suzuka and
-                # Sakhir: a short burst into 8th; the upshift to 8th near top speed, moving
-                # 40 m; a downshift at an apex at its shift speed, 60 m). Within 1 % of the
-                # lap's speeds (SHIFT_SPEED_TOLERANCE), the schedule is still its own.
-                if schedule is not None and model == "axle":
-                    grazed = within_shift_speeds(
-                        schedule[0], s_nodes, t_nodes, speed_nodes, gear0, p64, s_stage, tolerance
-                    )
+                if schedule is not None and su.model == "axle":
+                    grazed = _grazes(su, schedule, t_nodes, speed_nodes, tolerance)
                     consistent = grazed
                     if done:
                         done[-1].implies_own = bool(grazed)
                 break
-            if len(traces) >= 2 and same_shifts(new_schedule[0], used[-2][0], s_stage, tolerance):
-                # The iteration cycles between two schedules, each lap implying the other's
-                # (a shift a little beyond the tolerance either way): solve with the schedule
-                # of the mean of the two laps, between them.
-                (t_a, v_a), (t_b, v_b) = traces[-2], traces[-1]
-                new_schedule = gear_schedule(
-                    s_nodes, 0.5 * (t_a + t_b), 0.5 * (v_a + v_b), gear0, p64
-                )
-            schedule = new_schedule
+            schedule = _unless_cycling(su, new_schedule, used, traces, tolerance)
             used.append(schedule)
-            ipopt = (
-                (from_coarse if su.from_coarse and k == 0 else su.ipopt)
-                if lam_x is None
-                else {**su.ipopt, **WARM_START_IPOPT, **su.extra_ipopt}
-            )
+            ipopt = _round_ipopt(su, k, lam_x)
             pbar.set_postfix_str(f"gear schedule {k + 1}/{su.rounds}")
             this, dt, lam, lam_x, stats = solve_round(
                 su, k, schedule, z, ipopt, lam, lam_x, stalled, lambda: pbar.update(1)
             )
             total_time += stats["elapsed_s"]
             total_iter += int(stats.get("iter_count", 0))
-            status, converged = this.status, this.converged
-            stalled = stalled or status.startswith("Stalled")
+            stalled = stalled or this.status.startswith("Stalled")
             done.append(this)
-            if not converged:
-                # A schedule made from a slower lap can hold a gear into the rev limiter, whose
-                # kink stalls IPOPT near the solution. The iterate is still a good guess of the
-                # speeds: try again with the schedule it implies (while rounds are left).
-                finite = np.all(np.isfinite(this.z))
-                if best is None or not best.converged:
-                    best = this
-                else:  # keep the last solved schedule's lap; say why it stopped there
-                    best = dataclasses.replace(
-                        best, status=f"{best.status} (the next gear schedule: {status})"
-                    )
-                    break
-                if model != "axle" or not finite:
-                    break
-                z = this.z
-            else:
-                z = this.z
-                best = this
-                if model != "axle":
-                    break
-            t_nodes = np.concatenate([[0.0], np.cumsum(dt)])
-            u, ys = su.layout.stage_states(z)
-            speed_nodes = np.concatenate([[su.b["x0"][2]], ys[:, -1, 2]])
+            best, stop = _kept(best, this, su.model)
+            if stop:
+                break
+            z = this.z
+            t_nodes, speed_nodes = _lap_trace(su, z, dt)
             traces.append((t_nodes, speed_nodes))
     return Rounds(best, done, consistent, grazed, traces, total_time, total_iter)
+
+
+def _grazes(su: Setup, schedule, t_nodes, speed_nodes, tolerance) -> bool:
+    """Whether the last lap, once the rounds are spent, still implies ``schedule`` within
+    the shift speeds' tolerance. A lap that grazes a shift speed can move the shift by more
+    than the tolerance, or make it in one round and not the next, for a change of its speed
+    the mesh does not resolve (the 2022 car at Suzuka and Sakhir: a short burst into 8th; the
+    upshift to 8th near top speed, moving 40 m; a downshift at an apex at its shift speed,
+    60 m). Within 1 % of the lap's speeds (SHIFT_SPEED_TOLERANCE), the schedule is still its
+    own."""
+    return within_shift_speeds(
+        schedule[0], su.s_nodes, t_nodes, speed_nodes, su.gear0, su.p64, su.s_stage, tolerance
+    )
+
+
+def _unless_cycling(su: Setup, new_schedule, used, traces, tolerance):
+    """The schedule of the next round: ``new_schedule``, unless the iteration cycles between
+    two schedules, each lap implying the other's (a shift a little beyond the tolerance either
+    way): then the schedule of the mean of the two laps, between them."""
+    if len(traces) >= 2 and same_shifts(new_schedule[0], used[-2][0], su.s_stage, tolerance):
+        (t_a, v_a), (t_b, v_b) = traces[-2], traces[-1]
+        return gear_schedule(su.s_nodes, 0.5 * (t_a + t_b), 0.5 * (v_a + v_b), su.gear0, su.p64)
+    return new_schedule
+
+
+def _round_ipopt(su: Setup, k, lam_x) -> dict:
+    """IPOPT's options for round ``k``: warm from the last solution (its multipliers
+    ``lam_x``), else cold."""
+    if lam_x is not None:
+        return {**su.ipopt, **WARM_START_IPOPT, **su.extra_ipopt}
+    if su.from_coarse and k == 0:
+        # A lap solved on the coarser mesh is a close guess: the barrier starts small so that
+        # it is not pushed away from the bounds it touches (there are no multipliers to carry
+        # over).
+        return {**su.ipopt, **FROM_COARSE_IPOPT, **su.extra_ipopt}
+    return su.ipopt
+
+
+def _kept(best: Round | None, this: Round, model: str) -> tuple[Round, bool]:
+    """``(best, stop)`` after round ``this``: the round the rounds hand back so far, and
+    whether they stop there (the point mass has one round)."""
+    if this.converged:
+        return this, model != "axle"
+    if best is not None and best.converged:
+        # keep the last solved schedule's lap; say why it stopped there
+        status = f"{best.status} (the next gear schedule: {this.status})"
+        return dataclasses.replace(best, status=status), True
+    # A schedule made from a slower lap can hold a gear into the rev limiter, whose kink
+    # stalls IPOPT near the solution. The iterate is still a good guess of the speeds: try
+    # again with the schedule it implies (while rounds are left).
+    return this, model != "axle" or not np.all(np.isfinite(this.z))
+
+
+def _lap_trace(su: Setup, z, dt):
+    """``(t_nodes [s], speed_nodes [m/s])``, the speed-time trace at the mesh nodes of the lap
+    ``z`` (physical) with interval times ``dt``."""
+    t_nodes = np.concatenate([[0.0], np.cumsum(dt)])
+    _, ys = su.layout.stage_states(z)
+    return t_nodes, np.concatenate([[su.b["x0"][2]], ys[:, -1, 2]])
 
 
 def implied_schedule(su: Setup, t_nodes, speed_nodes):

@@ -141,47 +141,28 @@ def min_time_lap(
     options = _options(
         track,
         params,
-        model,
-        ds_m,
-        edge_margin_m,
-        grip_margin,
-        start_speed_mps,
-        max_iter,
-        gear_iterations,
-        tol,
-        continuation,
-        max_slip_ratio,
-        starts,
+        model=model,
+        ds_m=ds_m,
+        edge_margin_m=edge_margin_m,
+        grip_margin=grip_margin,
+        start_speed_mps=start_speed_mps,
+        max_iter=max_iter,
+        gear_iterations=gear_iterations,
+        tol=tol,
+        continuation=continuation,
+        max_slip_ratio=max_slip_ratio,
+        starts=starts,
     )
-    ds_m, max_slip_ratio = options["ds_m"], options.get("max_slip_ratio")
     folder = None if cache is False else (cache_dir() if cache is True else Path(cache))
     key = cache_key(track, params, options)
     if folder is not None:
         hit = cache_load(folder, key)
         if hit is not None and not _slower_than_reference(hit, options):
             return hit  # (a lap cached as converged before the verdict on it is solved again)
-    n_int = int(math.ceil(float(track.length_m) / float(ds_m) - 1e-9))
+    n_int = int(math.ceil(float(track.length_m) / float(options["ds_m"]) - 1e-9))
     coarse = None
     if continuation and model == "axle" and n_int > CONTINUATION_INTERVALS:
-        coarse = min_time_lap(
-            track,
-            params,
-            model=model,
-            ds_m=2.0 * float(ds_m),
-            edge_margin_m=edge_margin_m,
-            grip_margin=grip_margin,
-            start_speed_mps=start_speed_mps,
-            max_iter=max_iter,
-            gear_iterations=min(gear_iterations, COARSE_GEAR_ITERATIONS),
-            tol=tol,
-            max_cpu_time_s=max_cpu_time_s,
-            cache=cache,
-            verbose=verbose,
-            ipopt_options=ipopt_options,
-            max_slip_ratio=math.inf if max_slip_ratio is None else max_slip_ratio,
-        )
-        if not coarse.converged:
-            coarse = None  # start from the QSS reference after all
+        coarse = _coarse_lap(track, params, options, max_cpu_time_s, cache, verbose, ipopt_options)
     with jax.enable_x64(True):
         solve = functools.partial(
             _solve, track, params, options, max_cpu_time_s, verbose, ipopt_options or {}, coarse
@@ -200,9 +181,35 @@ def min_time_lap(
     return result
 
 
+def _coarse_lap(track, params, options, max_cpu_time_s, cache, verbose, ipopt_options):
+    """The lap of the mesh twice as coarse, solved the same way (with at most
+    ``COARSE_GEAR_ITERATIONS`` gear schedules and the slip bound as given), or ``None`` when
+    it did not converge: the start of the finer mesh's solve."""
+    max_slip_ratio = options.get("max_slip_ratio")
+    coarse = min_time_lap(
+        track,
+        params,
+        model=options["model"],
+        ds_m=2.0 * options["ds_m"],
+        edge_margin_m=options["edge_margin_m"],
+        grip_margin=options["grip_margin"],
+        start_speed_mps=options["start_speed_mps"],
+        max_iter=options["max_iter"],
+        gear_iterations=min(options["gear_iterations"], COARSE_GEAR_ITERATIONS),
+        tol=options["tol"],
+        max_cpu_time_s=max_cpu_time_s,
+        cache=cache,
+        verbose=verbose,
+        ipopt_options=ipopt_options,
+        max_slip_ratio=math.inf if max_slip_ratio is None else max_slip_ratio,
+    )
+    return coarse if coarse.converged else None  # else from the QSS reference after all
+
+
 def _options(
     track,
     params,
+    *,
     model,
     ds_m,
     edge_margin_m,
