@@ -2,6 +2,7 @@
 episode options of the core, sharding over devices, and ``train.py --backend jax`` end to end
 on a tiny budget with its bad input."""
 
+import dataclasses
 import json
 import os
 import subprocess
@@ -171,28 +172,6 @@ def test_from_sb3_inverts_the_export():
 
 
 @pytest.mark.slow
-def test_value_warmup_holds_the_policy_then_releases_it():
-    cfg = ppo_jax.PPOConfig(
-        num_envs=32, num_steps=16, num_minibatches=2, updates_per_call=2, vf_warmup_updates=2
-    )
-    params = core.make_params(tracks.get("seed_sector"), start="anywhere", randomize_start=True)
-    state = ppo_jax.make_init(cfg, params, 4)(jax.vmap(jax.random.PRNGKey)(jnp.arange(1)))
-    chunk = ppo_jax.make_train_chunk(cfg, params, 4, 1)
-    pi0, vf0, std0 = (
-        jax.tree_util.tree_map(np.asarray, state.net[k]) for k in ("pi", "vf", "log_std")
-    )
-    state, _ = chunk(state)  # updates 0 and 1: the critic only
-    same = lambda a, b: all(
-        np.array_equal(x, y)
-        for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b))
-    )
-    assert same(state.net["pi"], pi0) and same(state.net["log_std"], std0)
-    assert not same(state.net["vf"], vf0)
-    state, _ = chunk(state)  # updates 2 and 3: everything
-    assert not same(state.net["pi"], pi0)
-
-
-@pytest.mark.slow
 def test_repeated_action_equals_that_many_steps_and_freezes_at_the_end():
     params = core.make_params(tracks.get("seed_sector"), start="anywhere", randomize_start=True)
     obs, state = jax.vmap(core.reset, (0, None))(jax.random.split(jax.random.PRNGKey(2), 4), params)
@@ -331,16 +310,19 @@ def test_off_track_margin_sets_where_the_road_ends(margin):
 # --- Training ---------------------------------------------------------------------------
 
 
+# The training test's config and envs, also the sharded test's (its initial states are then
+# that program's, from the persistent compilation cache).
+TRAINING = ppo_jax.PPOConfig(num_envs=64, num_steps=32, num_minibatches=4, updates_per_call=15)
+TRAINING_ENVS = dict(start="anywhere", crash_forfeit="gain", randomize_start=True)
+
+
 @pytest.mark.slow
 def test_training_improves_the_return_on_a_tiny_budget():
     """A few PPO iterations must raise the batch reward of the fresh policy (it learns
     something) and every metric stays finite."""
-    cfg = ppo_jax.PPOConfig(num_envs=64, num_steps=32, num_minibatches=4, updates_per_call=15)
-    params = core.make_params(
-        tracks.get("seed_sector"), start="anywhere", crash_forfeit="gain", randomize_start=True
-    )
-    init = ppo_jax.make_init(cfg, params, 45)
-    chunk = ppo_jax.make_train_chunk(cfg, params, 45, 1)
+    params = core.make_params(tracks.get("seed_sector"), **TRAINING_ENVS)
+    init = ppo_jax.make_init(TRAINING, params, 45)
+    chunk = ppo_jax.make_train_chunk(TRAINING, params, 45, 1)
     state = init(jax.vmap(jax.random.PRNGKey)(jnp.arange(1)))
     rewards = []
     for _ in range(3):
@@ -352,19 +334,23 @@ def test_training_improves_the_return_on_a_tiny_budget():
 
 @pytest.mark.slow
 def test_sharded_training_over_two_devices_runs(tmp_path):
+    """One update of two seeds, the env batch split over two (host) devices."""
     code = (
         "import jax, jax.numpy as jnp, numpy as np\n"
+        "from f1_env.util import jax_cache\n"
+        "jax_cache.enable()\n"
         "from agents.jaxrl import ppo as ppo_jax\n"
         "from f1_env.envs import core\n"
         "from f1_env.track import builtin as tracks\n"
         "assert jax.device_count() == 2\n"
-        "cfg = ppo_jax.PPOConfig(num_envs=16, num_steps=8, num_minibatches=2,"
-        " updates_per_call=2)\n"
-        "p = core.make_params(tracks.get('seed_sector'), start='anywhere')\n"
-        "st = ppo_jax.make_init(cfg, p, 4)(jax.vmap(jax.random.PRNGKey)(jnp.arange(2)))\n"
+        f"cfg = ppo_jax.PPOConfig(num_envs={TRAINING.num_envs}, num_steps={TRAINING.num_steps},"
+        f" num_minibatches={TRAINING.num_minibatches}, updates_per_call=1)\n"
+        f"p = core.make_params(tracks.get('seed_sector'), **{TRAINING_ENVS!r})\n"
+        "st = ppo_jax.make_init(cfg, p, 45)(jax.vmap(jax.random.PRNGKey)(jnp.arange(2)))\n"
         "st = ppo_jax.shard_envs(st)\n"
         "assert len(st.obs.sharding.device_set) == 2\n"
-        "st, m = ppo_jax.make_train_chunk(cfg, p, 4, 2)(st)\n"
+        "st, m = ppo_jax.make_train_chunk(cfg, p, 45, 2)(st)\n"
+        "assert len(st.obs.sharding.device_set) == 2\n"
         "assert np.isfinite(np.asarray(m['reward'])).all()\n"
         "print('ok')\n"
     )
@@ -375,35 +361,77 @@ def test_sharded_training_over_two_devices_runs(tmp_path):
     assert proc.returncode == 0 and "ok" in proc.stdout, proc.stderr[-3000:]
 
 
+# train.py end to end: every run of this file trains the command policy of the shipped
+# ppo_seed_sector.yaml on a tiny budget and network, with the settings that let one compiled
+# set of programs serve the first run, its resumption and the run that goes on from its best
+# models (the learning rate constant, so the programs do not depend on the budget; raw
+# observations, as --init requires). Each decision is 10 env steps.
+TINY_PPO = """\
+ppo:
+  F1Lap-v0:
+    base: ppo_seed_sector.yaml
+    num_steps: 8
+    num_epochs: 1
+    num_minibatches: 2
+    pi_hidden: [16]
+    vf_hidden: [16]
+    anneal_lr: false
+    normalize_obs: false
+    vf_warmup_updates: 2
+    updates_per_call: 2
+"""
+N_ENVS = 16
+UPDATE = N_ENVS * 8 * 10  # env steps per update
+CHUNK = 2 * UPDATE  # env steps per host call (updates_per_call 2): one evaluation each
+
+
+def train(*args):
+    """``train.py ARGS`` in this process: the runs of a file share its compiled programs."""
+    from agents import cli
+
+    assert cli.main([str(a) for a in args]) == 0
+
+
 @pytest.fixture(scope="module")
-def jax_run(tmp_path_factory):
+def tiny_ppo(tmp_path_factory):
+    path = tmp_path_factory.mktemp("config") / "ppo_tiny.yaml"
+    path.write_text(TINY_PPO)
+    return path
+
+
+@pytest.fixture(scope="module")
+def jax_run(tmp_path_factory, tiny_ppo):
     out = tmp_path_factory.mktemp("jaxrun") / "ppo"
-    proc = run_script(
-        "train.py",
-        "--algo",
-        "ppo",
-        "--backend",
-        "jax",
-        "--seeds",
-        0,
-        1,
-        "--n-envs",
-        16,
-        "--timesteps",
-        16 * 32 * 20 * 2,
-        "--eval-freq",
-        1,
-        "--eval-episodes",
-        2,
-        "--checkpoint-freq",
-        10000,
-        "--out",
-        out,
-        "--verbose",
-        0,
-    )
-    assert proc.returncode == 0, proc.stderr[-3000:]
+    train("--algo", "ppo", "--backend", "jax", "--config", tiny_ppo, "--seeds", 0, 1,
+          "--n-envs", N_ENVS, "--timesteps", 2 * CHUNK, "--eval-freq", 1, "--eval-episodes", 2,
+          "--checkpoint-freq", 10 * CHUNK, "--out", out, "--verbose", 0)  # fmt: skip
     return out
+
+
+@pytest.mark.slow
+def test_value_warmup_holds_the_policy_then_releases_it(tiny_ppo):
+    """The run's own config, seeds and envs (the programs the runs below compile): the first
+    chunk (updates 0 and 1) trains the critic only, the second everything."""
+    from agents.jaxrl import run as jax_run
+
+    cfg, env_kwargs, _ = jax_run.load_config(tiny_ppo)
+    cfg = dataclasses.replace(cfg, num_envs=N_ENVS)
+    assert cfg.vf_warmup_updates == cfg.updates_per_call == 2
+    params = jax_run.make_train_params(env_kwargs, tracks.get("seed_sector"), N_ENVS)
+    state = ppo_jax.make_init(cfg, params, 4)(jax.vmap(jax.random.PRNGKey)(jnp.arange(2)))
+    chunk = ppo_jax.make_train_chunk(cfg, params, 4, 2)
+    pi0, vf0, std0 = (
+        jax.tree_util.tree_map(np.asarray, state.net[k]) for k in ("pi", "vf", "log_std")
+    )
+    state, _ = chunk(state)  # updates 0 and 1: the critic only
+    same = lambda a, b: all(
+        np.array_equal(x, y)
+        for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b))
+    )
+    assert same(state.net["pi"], pi0) and same(state.net["log_std"], std0)
+    assert not same(state.net["vf"], vf0)
+    state, _ = chunk(state)  # updates 2 and 3: everything
+    assert not same(state.net["pi"], pi0)
 
 
 @pytest.mark.slow
@@ -421,7 +449,8 @@ def test_jax_run_writes_models_records_and_curves(jax_run):
         rec = json.loads((folder / "run.json").read_text())
         assert rec["backend"] == "jax" and rec["seed"] == seed and rec["status"] == "finished"
         assert len(rec["evaluations"]) == 2 and rec["evaluations"][-1]["episodes"] == 2
-        assert rec["timesteps"] == 16 * 32 * 20 * 2
+        assert rec["timesteps"] == 2 * CHUNK
+        assert rec["hyperparams"]["num_envs"] == N_ENVS  # --n-envs over the config's 512
     assert (jax_run / "checkpoint.npz").stat().st_size > 0
     assert any((jax_run / "tb").rglob("events.out.tfevents.*"))
     summary = json.loads((jax_run / "run.json").read_text())
@@ -433,24 +462,16 @@ def test_jax_run_writes_models_records_and_curves(jax_run):
 def test_jax_model_loads_with_plain_sb3_and_in_evaluate(jax_run, tmp_path):
     from stable_baselines3 import PPO
 
+    from agents import evaluation
+
     model = PPO.load(jax_run / "seed_0" / "final_model.zip", device="cpu")
     assert model.observation_space.shape == (core.OBS_SIZE,)
     out = tmp_path / "eval"
-    proc = run_script(
-        "evaluate.py",
-        "--policy",
-        jax_run / "seed_0" / "final_model.zip",
-        "--track",
-        "seed_sector",
-        "--episodes",
-        1,
-        "--no-video",
-        "--no-optimal",
-        "--out",
-        out,
-        timeout=300,
-    )
-    assert proc.returncode == 0, proc.stderr[-3000:]
+    status = evaluation.main(
+        ["--policy", str(jax_run / "seed_0" / "final_model.zip"), "--track", "seed_sector",
+         "--episodes", "1", "--no-video", "--no-optimal", "--out", str(out)]
+    )  # fmt: skip
+    assert status == 0
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["drivers"]["final_model"]["episodes"] == 1
 
@@ -458,55 +479,33 @@ def test_jax_model_loads_with_plain_sb3_and_in_evaluate(jax_run, tmp_path):
 @pytest.mark.slow
 def test_jax_resume_continues_the_run(jax_run, tmp_path):
     out = tmp_path / "resumed"
-    proc = run_script(
-        "train.py",
-        "--algo",
-        "ppo",
-        "--backend",
-        "jax",
-        "--seeds",
-        0,
-        1,
-        "--n-envs",
-        16,
-        "--timesteps",
-        16 * 32 * 20 * 3,
-        "--eval-freq",
-        1,
-        "--eval-episodes",
-        2,
-        "--out",
-        out,
-        "--resume",
-        jax_run / "checkpoint.npz",
-        "--verbose",
-        0,
-    )
-    assert proc.returncode == 0, proc.stderr[-3000:]
+    train("--algo", "ppo", "--backend", "jax", "--seeds", 0, 1, "--n-envs", N_ENVS,
+          "--timesteps", 3 * CHUNK, "--eval-freq", 1, "--eval-episodes", 2, "--out", out,
+          "--resume", jax_run / "checkpoint.npz", "--verbose", 0)  # fmt: skip
     rec = json.loads((out / "seed_1" / "run.json").read_text())
-    assert rec["timesteps"] == 16 * 32 * 20 * 3 and len(rec["evaluations"]) == 3
+    assert rec["timesteps"] == 3 * CHUNK and len(rec["evaluations"]) == 3
+    first = json.loads((jax_run / "seed_1" / "run.json").read_text())["evaluations"]
+    assert rec["evaluations"][:2] == first  # the checkpoint's evaluations go on
 
 
-@pytest.mark.parametrize(
-    "args, message",
-    [
-        (["--backend", "tpu"], "invalid choice: 'tpu'"),
-        (["--backend", "jax", "--seeds", "0", "one"], "invalid int value: 'one'"),
-        (["--backend", "jax", "--seeds", "1", "1"], "repeated seed"),
-        (["--backend", "jax", "--algo", "sac", "--init", "RUN"], "--init is for --algo ppo"),
-        (["--backend", "jax", "--warm-start", "qss"], "--warm-start is for --backend sb3"),
-        (["--backend", "sb3", "--seeds", "0", "1"], "--seeds is for --backend jax"),
-        (["--backend", "jax", "--resume", "RUN/final_model.zip"], "SB3 checkpoint"),
-        (["--backend", "sb3", "--resume", "RUN/checkpoint.npz"], "jax-backend checkpoint"),
-        (["--backend", "jax", "--resume", "BAD/checkpoint.npz"], "not a jax-backend checkpoint"),
-        (["--backend", "sb3", "--init", "RUN/final_model.zip"], "--init is for --backend jax"),
-        (["--backend", "jax", "--init", "BAD/missing.zip"], "no such file or folder"),
-        (["--backend", "jax", "--init", "BAD/checkpoint.npz"], "not an SB3 PPO model"),
-        (["--backend", "jax", "--init", "BAD"], "no SB3 PPO model at"),
-    ],
-)
-@pytest.mark.slow
-def test_jax_backend_bad_input_exits_2_with_one_line(jax_run, tmp_path, args, message):
+BAD_INPUT = [
+    (["--backend", "tpu"], "invalid choice: 'tpu'"),
+    (["--backend", "jax", "--seeds", "0", "one"], "invalid int value: 'one'"),
+    (["--backend", "jax", "--seeds", "1", "1"], "repeated seed"),
+    (["--backend", "jax", "--algo", "sac", "--init", "RUN"], "--init is for --algo ppo"),
+    (["--backend", "jax", "--warm-start", "qss"], "--warm-start is for --backend sb3"),
+    (["--backend", "sb3", "--seeds", "0", "1"], "--seeds is for --backend jax"),
+    (["--backend", "jax", "--resume", "RUN/final_model.zip"], "SB3 checkpoint"),
+    (["--backend", "sb3", "--resume", "RUN/checkpoint.npz"], "jax-backend checkpoint"),
+    (["--backend", "jax", "--resume", "BAD/checkpoint.npz"], "not a jax-backend checkpoint"),
+    (["--backend", "sb3", "--init", "RUN/final_model.zip"], "--init is for --backend jax"),
+    (["--backend", "jax", "--init", "BAD/missing.zip"], "no such file or folder"),
+    (["--backend", "jax", "--init", "BAD/checkpoint.npz"], "not an SB3 PPO model"),
+    (["--backend", "jax", "--init", "BAD"], "no SB3 PPO model at"),
+]
+
+
+def bad_args(args, jax_run, tmp_path):
     bad = tmp_path / "bad"
     bad.mkdir()
     (bad / "checkpoint.npz").write_text("not a checkpoint")
@@ -518,49 +517,39 @@ def test_jax_backend_bad_input_exits_2_with_one_line(jax_run, tmp_path, args, me
     ]
     if "--algo" not in args:
         args = ["--algo", "ppo", *args]
-    out = tmp_path / "out"
-    proc = run_script("train.py", *args, "--timesteps", 1000, "--out", out, timeout=300)
-    assert proc.returncode == 2, proc.stderr[-2000:]
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and message in lines[0], proc.stderr
-    assert not out.exists()
+    return [*args, "--timesteps", "1000", "--out", str(tmp_path / "out")]
+
+
+@pytest.mark.parametrize("args, message", BAD_INPUT)
+@pytest.mark.slow
+def test_jax_backend_bad_input_is_refused_in_one_line(jax_run, tmp_path, args, message):
+    from agents import cli
+
+    with pytest.raises(cli.UsageError) as refused:
+        cli.main(bad_args(args, jax_run, tmp_path))
+    assert message in str(refused.value) and "\n" not in str(refused.value)
+    assert not (tmp_path / "out").exists()
 
 
 @pytest.mark.slow
-def test_jax_run_goes_on_from_each_seeds_best_model(jax_run, tmp_path):
+def test_jax_backend_bad_input_exits_2_with_one_line(jax_run, tmp_path):
+    """The command line's side of the refusals above: exit status 2, the one line on stderr."""
+    args, message = BAD_INPUT[8]
+    proc = run_script("train.py", *bad_args(args, jax_run, tmp_path), timeout=300)
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], proc.stderr
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.slow
+def test_jax_run_goes_on_from_each_seeds_best_model(jax_run, tiny_ppo, tmp_path):
     """--init with a run folder starts each seed from its own best model: the first
     evaluation, during the critic's warm-up, is that model's."""
-    cfg = tmp_path / "ft.yaml"
-    text = (ROOT / "agents" / "configs/ppo_finetune.yaml").read_text()
-    cfg.write_text(text.replace("vf_warmup_updates: 40", "vf_warmup_updates: 20"))
     out = tmp_path / "ft"
-    proc = run_script(
-        "train.py",
-        "--algo",
-        "ppo",
-        "--backend",
-        "jax",
-        "--seeds",
-        0,
-        1,
-        "--init",
-        jax_run,
-        "--config",
-        cfg,
-        "--n-envs",
-        16,
-        "--timesteps",
-        16 * 32 * 20,
-        "--eval-freq",
-        1,
-        "--eval-episodes",
-        2,
-        "--out",
-        out,
-        "--verbose",
-        0,
-    )
-    assert proc.returncode == 0, proc.stderr[-3000:]
+    train("--algo", "ppo", "--backend", "jax", "--seeds", 0, 1, "--init", jax_run, "--config",
+          tiny_ppo, "--n-envs", N_ENVS, "--timesteps", CHUNK, "--eval-freq", 1,
+          "--eval-episodes", 2, "--out", out, "--verbose", 0)  # fmt: skip
     for seed in (0, 1):
         rec = json.loads((out / f"seed_{seed}" / "run.json").read_text())
         assert rec["initial_policy"][seed].endswith(f"seed_{seed}/best_model.zip")
@@ -588,18 +577,20 @@ def test_zero_command_is_the_qss_driver_and_commands_move_its_targets():
 
     track = tracks.get("seed_sector")
     params = core.make_params(track, start="anywhere", randomize_start=True)
-    obs, _ = jax.vmap(core.reset, (0, None))(jax.random.split(jax.random.PRNGKey(4), 64), params)
+    reset = jax.jit(jax.vmap(core.reset, (0, None)))
+    obs, _ = reset(jax.random.split(jax.random.PRNGKey(4), 64), params)
     driver = QSSDriver(track)
-    plain = jax.vmap(driver.jax_policy)(obs)
-    cmd = lambda u: jax.vmap(lambda o: commanded_action(o, jnp.asarray(u), driver.params))(obs)
+    # One compiled program each, not an op-by-op vmap (a few hundred small compilations).
+    policy = jax.jit(jax.vmap(driver.jax_policy))
+    commanded = jax.jit(jax.vmap(lambda o, u: commanded_action(o, u, driver.params), (0, None)))
+    plain = policy(obs)
+    cmd = lambda u: commanded(obs, jnp.asarray(u, jnp.float32))
     np.testing.assert_array_equal(np.asarray(cmd([0.0, 0.0, 0.0])), np.asarray(plain))
     # A target 1 m to the left is the plain driver seen from a car 1 m further right.
     i = core.OBS_NAMES.index("n")
     shifted = obs.at[:, i].add(-1.0 / 6.0)
     np.testing.assert_allclose(
-        np.asarray(cmd([1.0 / COMMAND_LINE_M, 0.0, 0.0])),
-        np.asarray(jax.vmap(driver.jax_policy)(shifted)),
-        atol=1e-6,
+        np.asarray(cmd([1.0 / COMMAND_LINE_M, 0.0, 0.0])), np.asarray(policy(shifted)), atol=1e-6
     )
     steer = np.asarray(cmd([0.0, 0.0, 1.0]))[:, 0] - np.asarray(plain)[:, 0]
     unclipped = np.abs(np.asarray(plain)[:, 0]) < 0.85
@@ -607,7 +598,10 @@ def test_zero_command_is_the_qss_driver_and_commands_move_its_targets():
 
 
 @pytest.mark.slow
-def test_command_policy_run_exports_a_driver_that_drives_the_qss_driver(tmp_path):
+def test_command_policy_run_exports_a_driver_that_drives_the_qss_driver(jax_run):
+    """The run above trains the command policy of ppo_seed_sector.yaml: its best model is a
+    driver of F1LapCommands-v0, and plain SB3 on the env its zip records maps the command as
+    the core does."""
     import gymnasium as gym
     from stable_baselines3 import PPO
 
@@ -615,31 +609,25 @@ def test_command_policy_run_exports_a_driver_that_drives_the_qss_driver(tmp_path
     from f1_env.envs.qss_driver import commanded_action
     from f1_env.envs.wrappers import ActionInterface
 
-    out = tmp_path / "cmd"
-    proc = run_script(
-        "train.py", "--algo", "ppo", "--backend", "jax", "--config",
-        ROOT / "agents" / "configs/ppo_seed_sector.yaml", "--n-envs", 16, "--timesteps",
-        16 * 32 * 10 * 20, "--eval-freq", 1, "--eval-episodes", 2, "--out", out,
-        "--verbose", 0,
-    )  # fmt: skip
-    assert proc.returncode == 0, proc.stderr[-3000:]
+    out = jax_run / "seed_0"
     rec = json.loads((out / "run.json").read_text())
     assert rec["hyperparams"]["interface"] == "qss_commands"
-    assert rec["timesteps"] == 16 * 32 * 10 * 20
+    assert rec["hyperparams"]["action_repeat"] == 10
     track = tracks.get("seed_sector")
     driver = load_driver(str(out / "best_model.zip"), track)
     assert driver.env_id == "F1LapCommands-v0" and driver.action_repeat == 10
-    # Plain SB3 on the env the zip records: the wrapper maps the command as the core does.
     model = PPO.load(out / "best_model.zip", device="cpu")
     env = gym.make(model.f1lap_env["env_id"], **model.f1lap_env["env_kwargs"])
     while not isinstance(env, ActionInterface):
         env = env.env
     assert env.interface == "qss_commands" and env.action_repeat == 10
     params = core.make_params(track, start="anywhere", randomize_start=True)
-    obs, _ = jax.vmap(core.reset, (0, None))(jax.random.split(jax.random.PRNGKey(5), 50), params)
+    reset = jax.jit(jax.vmap(core.reset, (0, None)))
+    obs, _ = reset(jax.random.split(jax.random.PRNGKey(5), 50), params)
     obs = np.asarray(obs)
     command, _ = model.predict(obs, deterministic=True)
-    expected = jax.vmap(lambda o, u: commanded_action(o, u, params.vehicle))(obs, command)
+    assert np.abs(command).max() > 1e-3  # trained commands, not the fresh policy's zero
+    expected = jax.jit(jax.vmap(lambda o, u: commanded_action(o, u, params.vehicle)))(obs, command)
     mapped = np.stack([env.env_action(o, u) for o, u in zip(obs, command)])
     np.testing.assert_allclose(mapped, np.asarray(expected), atol=2e-5)  # torch vs XLA float32
 
