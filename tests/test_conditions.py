@@ -3,8 +3,9 @@ qualifying preset (docs/quali_car.md, docs/tracks.md#conditions, docs/physics.md
 
 Each physical check is against a closed-form number: the ISA atmosphere's density, drag and
 load with the flap open, the MGU-K's power at the wheels, the power-limited top speed. The
-optimal lap's checks (the energy limit, a real circuit against its 2022 pole) solve coarse
-meshes.
+optimal lap's checks (the energy limit, DRS zones and thin air) solve a coarse mesh of a short
+track. A real circuit's laps with its 2022 conditions (the optimal lap against the pole, the
+QSS driver) are ``benchmarks/real_circuits.py``'s validation (docs/real_circuits.md).
 """
 
 from __future__ import annotations
@@ -49,7 +50,7 @@ def test_air_density_is_the_isa_atmospheres():
 
 
 def test_a_tracks_air_density_is_the_one_the_physics_uses():
-    track = tracks.get("gp_circuit")
+    track = tracks.get("short_circuit")
     thin = track.with_conditions(air_density_kgpm3=0.9)
     assert track.air_density_kgpm3 is None and thin.air_density_kgpm3 == 0.9
     car_in_thin_air = VehicleParams().replace(**{"aero.air_density_kgpm3": 0.9})
@@ -165,13 +166,19 @@ def test_drs_top_speed_is_the_power_limited_one():
         assert 0.99 * expected < axle < expected
 
 
-def test_a_car_without_drs_is_unchanged_by_drs_zones():
+def short_circuit_with_drs():
     track = tracks.get("short_circuit")
-    zoned = track.with_conditions(drs_zones=conditions.drs_zones_on_straights(track, 2))
+    return track, track.with_conditions(drs_zones=conditions.drs_zones_on_straights(track, 2))
+
+
+def test_a_car_without_drs_is_unchanged_by_drs_zones():
+    track, zoned = short_circuit_with_drs()
     assert zoned.drs_zones
     assert float(qss.speed_profile(zoned).lap_time_s) == float(qss.speed_profile(track).lap_time_s)
-    # With DRS the QSS lap is faster, by less than a second on a short circuit.
-    gain = float(qss.speed_profile(track, QUALI).lap_time_s) - float(
+    # With DRS the QSS lap is faster, by less than a second on a short circuit: against the
+    # same car with a flap that does nothing (the same program as with one that works).
+    no_flap = QUALI.replace(**{"aero.drs_drag_reduction": 0.0, "aero.drs_downforce_loss": 0.0})
+    gain = float(qss.speed_profile(zoned, no_flap).lap_time_s) - float(
         qss.speed_profile(zoned, QUALI).lap_time_s
     )
     assert 0.0 < gain < 1.0
@@ -281,21 +288,34 @@ def cache(tmp_path_factory):
     return tmp_path_factory.mktemp("ocp_cache")
 
 
-@pytest.mark.slow
-def test_the_optimal_lap_keeps_to_its_mguk_energy(cache):
+@pytest.fixture(scope="module")
+def quali_laps(cache):
+    """The 2022 car's optimal lap of the seed sector's first 1 100 m (the fast C1, the C2
+    chicane) with Spielberg's 2022 air and two DRS zones, the second ending under braking
+    into C2 (as Spielberg's does into turn 3), at two MGU-K energies per lap."""
     track = Track.from_corners(
         [c for c in tracks.SEED_SECTOR_CORNERS if c[3] <= 1100.0],
         1100.0,
         tracks.HALF_WIDTH_M,
         False,
         start_speed_mps=tracks.SEED_SECTOR_START_SPEED_MPS,
+    ).with_conditions(
+        drs_zones=[(60.0, 380.0), (660.0, 820.0)],
+        air_density_kgpm3=CONDITIONS_2022["spielberg"].air_density_kgpm3,
     )
     laps = {}
     for energy in (0.5e6, 4.0e6):
         car = QUALI.replace(**{"powertrain.mguk_energy_per_lap_j": energy})
         # one gear schedule: the energy limit, not the schedule's iteration, is under test
         laps[energy] = optimal.min_time_lap(track, car, ds_m=10.0, gear_iterations=1, cache=cache)
-        assert laps[energy].converged, laps[energy].status
+    return track, laps
+
+
+@pytest.mark.slow
+def test_the_optimal_lap_keeps_to_its_mguk_energy(quali_laps):
+    _, laps = quali_laps
+    for lap in laps.values():
+        assert lap.converged and lap.status == "Solve_Succeeded", lap.status
     tight, loose = laps[0.5e6], laps[4.0e6]
     # 1.1 km takes ~15 s: at 120 kW, less the MGU-H's ~57 kW, the store could give ~0.9 MJ;
     # 0.5 MJ binds.
@@ -307,31 +327,33 @@ def test_the_optimal_lap_keeps_to_its_mguk_energy(cache):
 
 
 @pytest.mark.slow
-def test_optimal_lap_of_the_2022_car_at_spielberg_is_near_the_2022_pole(cache):
-    # The shortest comparable circuit, on the 10 m mesh that benchmarks/real_circuits.py solves.
-    cond = CONDITIONS_2022["spielberg"]
-    track = tracks.get("spielberg", conditions="2022")
-    lap = optimal.min_time_lap(track, VehicleParams.preset(cond.preset), ds_m=10.0, cache=cache)
-    assert lap.converged and lap.status == "Solve_Succeeded", lap.status
-    assert lap.options["gear_schedule_consistent"]
-    assert abs(lap.lap_time_s - cond.pole_s) / cond.pole_s < 0.04
-    assert lap.options["mguk_energy_j"] <= 4.0e6 * 1.001
+def test_the_2022_cars_optimal_lap_with_drs_and_a_circuits_air_beats_its_qss_reference(
+    quali_laps,
+):
+    """The OCP sees the track's conditions as the QSS reference does: its lap is the faster of
+    the two, and by no more than the width and the line are worth."""
+    track, laps = quali_laps
+    lap = laps[4.0e6]
+    assert lap.converged, lap.status
+    reference = float(qss.speed_profile(track, QUALI).lap_time_s)
+    assert 0.8 * reference < lap.lap_time_s < reference
 
 
 @pytest.mark.slow
-def test_the_qss_driver_laps_spielberg_with_the_2022_car_and_its_drs_zones():
-    # Its second DRS zone ends under braking into turn 3: a flap left part open under braking
-    # (closing in proportion to the pedal) took the driver off the road there.
+def test_the_qss_driver_laps_a_circuit_with_the_2022_car_and_its_drs_zones():
+    # A DRS zone that ends under braking (Spielberg's second, into turn 3): a flap left part
+    # open under braking (closing in proportion to the pedal) took the driver off the road there.
     from f1_env.envs.qss_driver import QSSDriver
     from f1_env.envs.simulate import simulate_lap
 
-    cond = CONDITIONS_2022["spielberg"]
-    track = tracks.get("spielberg", conditions="2022")
-    assert len(track.drs_zones) >= 2
-    params = VehicleParams.preset(cond.preset)
-    run = simulate_lap(track, QSSDriver(track, params), params)
+    _, track = short_circuit_with_drs()
+    profile = qss.speed_profile(track, QUALI)
+    speed = np.asarray(profile.speed_mps)
+    ends = [int(round(end / track.ds_m)) for _, end in track.drs_zones]
+    assert any(speed[i] < speed[i - 10] for i in ends)  # braking at a zone's end
+    run = simulate_lap(track, QSSDriver(track, QUALI), QUALI)
     assert run.completed
-    reference = float(qss.speed_profile(track, params).lap_time_s)
+    reference = float(profile.lap_time_s)
     assert reference < float(run.lap_time_s) < 1.05 * reference
 
 
@@ -353,21 +375,20 @@ def test_the_qss_driver_laps_spielberg_with_the_2022_car_and_its_drs_zones():
         ),
     ],
 )
-def test_the_real_circuit_benchmark_names_a_bad_option_before_solving(args, named):
-    import subprocess
-    import sys
-    from pathlib import Path
+def test_the_real_circuit_benchmark_names_a_bad_option_before_solving(
+    args, named, monkeypatch, capsys
+):
+    from benchmarks import real_circuits
 
-    root = Path(__file__).resolve().parents[1]
-    run = subprocess.run(
-        [sys.executable, str(root / "benchmarks" / "real_circuits.py"), *args],
-        capture_output=True,
-        text=True,
-        cwd=root,
-        timeout=120,
-    )
-    assert run.returncode == 2, run.stderr
-    assert named in run.stderr, run.stderr
+    def no_solving(*args, **kwargs):
+        raise AssertionError("the benchmark went on to solve")
+
+    for name in ("_validation_row", "_convergence_row", "_tyre_table"):
+        monkeypatch.setattr(real_circuits, name, no_solving)
+    with pytest.raises(SystemExit) as stop:
+        real_circuits.main(args)
+    assert stop.value.code == 2  # argparse's usage error
+    assert named in capsys.readouterr().err
 
 
 def test_the_track_limits_move_the_edges_out_only_in_their_ranges():
