@@ -183,7 +183,9 @@ def test_the_env_step_rewritten_matches_the_plain_step_with_far_fewer_kernels():
     fn = packed_step(one_env_params(params), flat)
     _, state = core.reset(jax.random.PRNGKey(0), params)
     state = flat.pack(state)
-    plain, fewer = jax.jit(fn), jax.jit(fk.few_kernels(fn))
+    # Each compiled once, run and counted: a jitted function's lower().compile() compiles anew.
+    a = np.zeros(3, np.float32)
+    plain, fewer = (jax.jit(f).lower(state, a).compile() for f in (fn, fk.few_kernels(fn)))
     for action in ([0.0, 0.5, -1.0], [0.2, 1.0, -1.0], [-0.1, -1.0, 0.8]):
         a = np.asarray(action, np.float32)
         for _ in range(20):
@@ -191,6 +193,5 @@ def test_the_env_step_rewritten_matches_the_plain_step_with_far_fewer_kernels():
             np.testing.assert_allclose(got, ref, rtol=1e-4, atol=1e-6)
             state = ref[core.OBS_SIZE : core.OBS_SIZE + flat.size]
     trips = int(params.num_substeps)
-    n_plain = _kernels(plain.lower(state, a).compile(), trips)
-    n_fewer = _kernels(fewer.lower(state, a).compile(), trips)
+    n_plain, n_fewer = _kernels(plain, trips), _kernels(fewer, trips)
     assert n_fewer < 0.5 * n_plain, (n_plain, n_fewer)
