@@ -1105,9 +1105,10 @@ def test_core_install_imports_and_steps_without_the_extras():
         "env = gymnasium.make('F1Lap-v0', render_mode='rgb_array')\n"
         "env.reset(seed=0)\n"
         "obs, *_ = env.step(np.zeros(3, np.float32))\n"
-        "venv = gymnasium.make_vec('F1Lap-v0', num_envs=2)\n"
+        # next_step_env's batch: its programs come from F1Lap's store, not compiled again
+        f"venv = gymnasium.make_vec('F1Lap-v0', num_envs={SMALL_BATCH}, randomize_start=True)\n"
         "venv.reset(seed=0)\n"
-        "venv.step(np.zeros((2, 3), np.float32))\n"
+        f"venv.step(np.zeros(({SMALL_BATCH}, 3), np.float32))\n"
         "try:\n"
         "    env.render()\n"
         "except gymnasium.error.DependencyNotInstalled as err:\n"
