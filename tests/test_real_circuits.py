@@ -125,8 +125,18 @@ def test_circuit_has_a_finite_qss_reference_lap(name):
 @pytest.mark.slow
 @pytest.mark.filterwarnings("ignore::UserWarning")  # Spa's fold, Suzuka's bridge, unsmoothed
 def test_smoothing_makes_the_qss_lap_faster_by_a_few_percent(name):
-    smooth = float(qss.speed_profile(tracks.get(name)).lap_time_s)
-    exact = float(qss.speed_profile(Track.from_csv(FILES[name], smoothing_m=0)).lap_time_s)
+    smoothed = tracks.get(name)
+    # The interpolating fit on a grid of as many points as the smoothed track's (spacing
+    # ~1.001 m, not 1 m): its QSS lap runs the program compiled for the smoothed track's grid
+    # instead of compiling one of its own.
+    length_m = Track.from_csv(FILES[name], smoothing_m=0, ds_m=10.0).length_m
+    exact_track = Track.from_csv(
+        FILES[name], smoothing_m=0, ds_m=length_m / (smoothed.s_m.size - 1)
+    )
+    assert exact_track.s_m.size == smoothed.s_m.size
+    assert exact_track.ds_m == pytest.approx(1.0, abs=0.01)
+    smooth = float(qss.speed_profile(smoothed).lap_time_s)
+    exact = float(qss.speed_profile(exact_track).lap_time_s)
     assert 0.90 * exact < smooth < exact
 
 
