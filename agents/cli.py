@@ -132,6 +132,21 @@ class Args:
     verbose: int = dataclasses.field(
         default=1, metadata={"help": "SB3 verbosity: 0 quiet, 1 training tables"}
     )
+    coordinator_address: str | None = dataclasses.field(
+        default=None,
+        metadata={
+            "help": "jax backend, several processes (jax.distributed): host:port of process 0 "
+            "(default: JAX_COORDINATOR_ADDRESS, or found in a SLURM job step)"
+        },
+    )
+    num_processes: int | None = dataclasses.field(
+        default=None,
+        metadata={"help": "jax backend: the number of processes (default: JAX_NUM_PROCESSES)"},
+    )
+    process_id: int | None = dataclasses.field(
+        default=None,
+        metadata={"help": "jax backend: this process's index (default: JAX_PROCESS_ID)"},
+    )
 
 
 class UsageError(Exception):
@@ -174,6 +189,10 @@ def check_args(args: Args) -> None:
             raise UsageError("--seeds is for --backend jax; --backend sb3 takes one --seed")
         if args.init is not None:
             raise UsageError("--init is for --backend jax (--backend sb3: --warm-start qss)")
+        if args.coordinator_address or args.num_processes or args.process_id is not None:
+            raise UsageError(
+                "--coordinator-address, --num-processes and --process-id are for --backend jax"
+            )
         if args.resume is not None and args.resume.suffix == ".npz":
             raise UsageError(f"--resume {args.resume}: a jax-backend checkpoint; use --backend jax")
     if args.warm_start != "none" and args.resume is not None:
@@ -234,8 +253,14 @@ def _versions() -> dict[str, str]:
 
 
 def _main_jax(args: Args) -> int:
+    from agents.jaxrl import distributed
     from agents.jaxrl import run as jax_run
 
+    if distributed.wanted(args.coordinator_address, args.num_processes):
+        try:
+            distributed.initialize(args.coordinator_address, args.num_processes, args.process_id)
+        except distributed.DistributedError as exc:
+            raise UsageError(str(exc)) from None
     seeds = args.seeds or [args.seed]
     tag = f"seed{seeds[0]}" if len(seeds) == 1 else "seeds" + "-".join(map(str, seeds))
     out = args.out or ROOT / "runs" / f"{args.algo}_jax_{args.track}_{tag}"
@@ -261,7 +286,8 @@ def _main_jax(args: Args) -> int:
         )
     except jax_run.RunError as exc:
         raise UsageError(str(exc)) from None
-    print(f"done: {out}", flush=True)
+    if distributed.writer():
+        print(f"done: {out}", flush=True)
     return 0
 
 

@@ -323,8 +323,12 @@ def run_sweep(trials: list[Trial], *, local: bool, address: str | None, cpus: fl
     except ImportError:
         raise SweepError("Ray is not installed: pip install 'f1lap[ray]', or --local") from None
     root = str(Path(__file__).resolve().parents[1])
-    ray.init(address=address, runtime_env={"env_vars": {"PYTHONPATH": root}},
-             include_dashboard=False, log_to_driver=False)  # fmt: skip
+    try:
+        ray.init(address=address, runtime_env={"env_vars": {"PYTHONPATH": root}},
+                 include_dashboard=False, log_to_driver=False)  # fmt: skip
+    except Exception as exc:  # noqa: BLE001 - Ray raises plain Exceptions here
+        where = f"--address {address}" if address else "a local Ray runtime"
+        raise SweepError(f"{where}: {str(exc).splitlines()[0]}") from None
     try:
         remote = ray.remote(num_cpus=cpus)(run_trial)
         refs = {remote.remote(t): i for i, t in enumerate(trials)}

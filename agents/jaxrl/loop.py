@@ -15,10 +15,9 @@ import math
 from pathlib import Path
 from typing import Any, Callable
 
-import jax
-
 from agents import interrupts
 from agents.drivers import save_with_env
+from agents.jaxrl import distributed
 from agents.jaxrl.budget import Budget
 from agents.jaxrl.checkpoints import BACKEND, intact, save_checkpoint
 from agents.jaxrl.records import RunLog, evaluation
@@ -63,16 +62,20 @@ class Training:
     # --- Pieces -----------------------------------------------------------------------
 
     def export(self, i: int, name: str) -> None:
-        """Seed ``i``'s policy as an SB3 zip ``name`` in its folder."""
-        net = self.learner.unstack(self.state.net, i)
-        stats = self.learner.unstack(self.state.stats, i)
+        """Seed ``i``'s policy as an SB3 zip ``name`` in its folder (by the writing process:
+        the networks are replicated)."""
+        if not distributed.writer():
+            return
+        net = self.learner.unstack(distributed.to_host(self.state.net), i)
+        stats = self.learner.unstack(distributed.to_host(self.state.stats), i)
         model = self.learner.to_sb3(net, stats, self.cfg, self.spaces_env)
         with replacing(self.log.records[i].folder / name, ".zip") as tmp:
             save_with_env(model, tmp, **self.driven)
 
     def evaluate_now(self) -> None:
         """Evaluate every seed's deterministic policy; export each seed's new best."""
-        completed, lap, progress = jax.device_get(self.evaluate(self.state.net, self.state.stats))
+        results = self.evaluate(self.state.net, self.state.stats)
+        completed, lap, progress = distributed.to_host(results)
         for i, rec in enumerate(self.log.records):
             ev = evaluation(self.steps, self.log.wall(), completed[i], lap[i], progress[i])
             if self.log.add_evaluation(i, ev):
@@ -101,7 +104,9 @@ class Training:
             wall_time_s=self.log.wall(),
             records=[dict(evaluations=r.evaluations, best=r.best) for r in records],
         )
-        save_checkpoint(self.out / "checkpoint.npz", self.state, meta)
+        state = distributed.to_host(self.state)  # every process: the env batch is gathered
+        if distributed.writer():
+            save_checkpoint(self.out / "checkpoint.npz", state, meta)
 
     def write(self, status: str) -> None:
         trained = (self.update - self.budget.start_update) * self.cfg.env_steps_per_update
@@ -118,7 +123,7 @@ class Training:
             length = self.budget.chunk_length(self.update)
             self.state, metrics = self.chunk(length)(self.state)
             self.update += length
-            self.log.log_metrics(jax.device_get(metrics), self.steps)
+            self.log.log_metrics(distributed.to_host(metrics), self.steps)
             if interrupts.pending() is not None:
                 break  # the end of the run evaluates and saves this state
             if self.steps >= next_eval or self.update >= self.budget.total_updates:

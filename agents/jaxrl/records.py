@@ -121,11 +121,13 @@ def write_curve_csv(rec: SeedRecord) -> None:
 
 class RunLog:
     """The run's records: ``record`` (the run-wide part of every ``run.json``), each seed's
-    :class:`SeedRecord`, the wall clock (continued from a resumed run's) and TensorBoard."""
+    :class:`SeedRecord`, the wall clock (continued from a resumed run's) and TensorBoard.
+    With ``writes=False`` (the other processes of a multi-process run) it keeps the records
+    and writes nothing."""
 
     def __init__(self, record: dict[str, Any], records: list[SeedRecord], out: Path, *,
-                 wall_offset_s: float, qss_driver_lap_s: float, title: str):  # fmt: skip
-        from torch.utils.tensorboard import SummaryWriter
+                 wall_offset_s: float, qss_driver_lap_s: float, title: str,
+                 writes: bool = True):  # fmt: skip
 
         self.record, self.records, self.out = record, records, out
         self.wall_offset_s, self.qss_driver_lap_s, self.title = (
@@ -134,7 +136,13 @@ class RunLog:
             title,
         )
         self.started = time.time()
-        self.writers = [SummaryWriter(str(out / "tb" / f"seed_{r.seed}")) for r in records]
+        self.writes = writes
+        if writes:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self.writers = [SummaryWriter(str(out / "tb" / f"seed_{r.seed}")) for r in records]
+        else:
+            self.writers = [_NoWriter() for _ in records]
 
     def wall(self) -> float:
         """Wall time of the run [s], a resumed run's before it included."""
@@ -165,6 +173,8 @@ class RunLog:
         """Every seed's ``run.json`` and ``curve.csv``, the summary of several seeds, and
         the learning curves; ``trained_steps``: env steps per seed trained in this session."""
         record, records = self.record, self.records
+        if not self.writes:
+            return
         record["status"] = status
         record["wall_time_s"] = round(self.wall(), 1)
         record["timesteps"] = int(timesteps)
@@ -203,3 +213,13 @@ class RunLog:
     def close(self) -> None:
         for w in self.writers:
             w.close()
+
+
+class _NoWriter:
+    """TensorBoard's writer that writes nothing."""
+
+    def add_scalar(self, *args, **kwargs) -> None:
+        pass
+
+    def close(self) -> None:
+        pass

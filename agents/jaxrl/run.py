@@ -28,6 +28,7 @@ import numpy as np
 
 from agents import configs, interrupts
 from agents.drivers import DriverLoadError, interface_of, read_env_record
+from agents.jaxrl import distributed
 from agents.jaxrl.budget import Budget, BudgetError, updates_for, updates_within
 from agents.jaxrl.checkpoints import BACKEND, CheckpointError, load_checkpoint, restore
 from agents.jaxrl.loop import Training
@@ -169,7 +170,8 @@ def _origin(cfg, env_kwargs: dict, init_paths) -> str:
 
 
 def _run_log(algo, track_name, track, seeds, records, out, cfg, env_kwargs, budget,
-             eval_params, init_paths, resume, meta, given: dict) -> RunLog:  # fmt: skip
+             eval_params, init_paths, resume, meta, given: dict,
+             writes: bool = True) -> RunLog:  # fmt: skip
     """The run's :class:`RunLog`: the record every ``run.json`` starts from (``given``: the
     arguments, the config's path, the versions), the seeds' records and TensorBoard."""
     import jax
@@ -181,6 +183,7 @@ def _run_log(algo, track_name, track, seeds, records, out, cfg, env_kwargs, budg
         config=given["config"], hyperparams=dataclasses.asdict(cfg), env_kwargs=env_kwargs,
         qss_lap_time_s=float(eval_params.ref_lap_time_s), qss_driver_lap_time_s=qss_driver_lap,
         versions=given["versions"], devices=[str(d) for d in jax.devices()],
+        processes=jax.process_count(),
         started=datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
         resumed_from=None if resume is None else str(resume),
         initial_policy=None if init_paths is None else [str(p) for p in init_paths],
@@ -189,7 +192,7 @@ def _run_log(algo, track_name, track, seeds, records, out, cfg, env_kwargs, budg
     title = f"{algo.upper()} (JAX) {_origin(cfg, env_kwargs, init_paths)} on {track_name}"
     wall_offset = 0.0 if meta is None else float(meta.get("wall_time_s", 0.0))
     return RunLog(record, records, out, title=title, qss_driver_lap_s=qss_driver_lap,
-                  wall_offset_s=wall_offset)  # fmt: skip
+                  wall_offset_s=wall_offset, writes=writes)  # fmt: skip
 
 
 def _carry_best_models(resume: Path, records: list[SeedRecord]) -> None:
@@ -210,6 +213,24 @@ def _carry_best_models(resume: Path, records: list[SeedRecord]) -> None:
                 shutil.copyfile(old / "best_model.zip", tmp)
         else:
             rec.best = None
+
+
+def _check_processes(algo: str, cfg) -> None:
+    """A run of several processes: PPO, its env batch divisible by the devices."""
+    import jax
+
+    if jax.process_count() == 1:
+        return
+    if algo != "ppo":
+        raise RunError(
+            f"the jax {algo.upper()} runs in one process (its replay buffer is sampled as a "
+            "whole); several processes train --algo ppo"
+        )
+    if cfg.num_envs % jax.device_count():
+        raise RunError(
+            f"num_envs {cfg.num_envs} does not divide over the {jax.device_count()} devices of "
+            f"the {jax.process_count()} processes"
+        )
 
 
 def _make_folders(folders: list[Path], out: Path) -> None:
@@ -266,6 +287,9 @@ def run(
     from f1_env.envs import core
     from f1_env.track import builtin as tracks
 
+    _check_processes(algo, cfg)
+    writes = distributed.writer()
+    verbose = verbose if writes else 0
     track = tracks.get(track_name)
     try:
         env_params = make_train_params(env_kwargs, track, cfg.num_envs)
@@ -277,8 +301,9 @@ def run(
     for rec, prev in zip(records, (meta or {}).get("records", [])):
         rec.evaluations, rec.best = prev["evaluations"], prev["best"]
     with interrupts.deferred():  # from here on a signal stops the run between chunks
-        _make_folders(folders, out)  # everything checked: the run writes into --out
-        if resume is not None:
+        if writes:  # everything checked: the run writes into --out
+            _make_folders(folders, out)
+        if resume is not None and writes:
             _carry_best_models(Path(resume), records)
         from f1_env.envs.gym_env import F1LapEnv
 
@@ -295,7 +320,7 @@ def run(
         log = _run_log(
             algo, track_name, track, seeds, records, out, cfg, env_kwargs, budget, eval_params,
             init_paths, resume, meta,
-            dict(args=args_record, config=str(config_path), versions=versions),
+            dict(args=args_record, config=str(config_path), versions=versions), writes,
         )  # fmt: skip
         training = Training(
             learner=learner, cfg=cfg, algo=algo, budget=budget, log=log, out=out,
