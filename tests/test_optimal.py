@@ -446,7 +446,10 @@ def test_a_start_too_fast_for_the_first_corner_is_flagged_not_timed(chicane):
 
 @pytest.mark.slow
 def test_ipopt_out_of_iterations_gives_no_lap_time(chicane):
-    lap = optimal.min_time_lap(chicane, ds_m=COARSE_DS_M, cache=False, max_iter=3)
+    # One gear schedule: each round that runs out of iterations would try the next schedule.
+    lap = optimal.min_time_lap(
+        chicane, ds_m=COARSE_DS_M, cache=False, max_iter=3, gear_iterations=1
+    )
     assert not lap.converged and lap.lap_time_s is None
     assert lap.status == "Maximum_Iterations_Exceeded"
     with pytest.raises(dataclasses.FrozenInstanceError):
