@@ -2,6 +2,7 @@
 train + enjoy through the zoo's own command lines, whose zip loads under plain SB3."""
 
 import inspect
+import json
 import os
 import subprocess
 import sys
@@ -42,18 +43,35 @@ def test_zoo_hyperparameters_name_real_arguments(algo):
         assert kwargs <= env_args, env_id
 
 
-def _zoo(module: str, *args: str, cwd: Path) -> subprocess.CompletedProcess:
+# Both zoo commands in one interpreter, each as ``python -m rl_zoo3.<command> ARGS`` runs it:
+# one start-up (torch, SB3, JAX) and one compile of the env instead of two.
+ZOO_COMMANDS = """
+import json, runpy, sys
+for argv in json.loads(sys.argv[1]):
+    sys.argv = argv
+    print("### " + argv[0], flush=True)
+    runpy.run_module(argv[0], run_name="__main__", alter_sys=True)
+"""
+
+
+def _zoo(*commands: tuple[str, list[str]], cwd: Path) -> dict[str, str]:
+    """Run ``rl_zoo3.<module> ARGS`` for each (module, ARGS) in turn; their stdout by module."""
     env = dict(
         os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])
     )
-    return subprocess.run(
-        [sys.executable, "-m", f"rl_zoo3.{module}", *args],
+    argvs = [[f"rl_zoo3.{module}", *args] for module, args in commands]
+    proc = subprocess.run(
+        [sys.executable, "-c", ZOO_COMMANDS, json.dumps(argvs)],
         cwd=cwd,
         env=env,
         capture_output=True,
         text=True,
         timeout=900,
     )
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    parts = proc.stdout.split("### rl_zoo3.")[1:]
+    assert [p.split("\n", 1)[0] for p in parts] == [m for m, _ in commands]
+    return {p.split("\n", 1)[0]: p for p in parts}
 
 
 @pytest.mark.slow
@@ -67,33 +85,13 @@ def test_zoo_train_and_enjoy_ppo_commands(tmp_path):
 
     env_id = "F1LapCommands-v0"
     common = ["--algo", "ppo", "--env", env_id, "--gym-packages", "f1_env"]
-    train = _zoo(
-        "train",
-        *common,
-        "--conf-file",
-        str(ZOO / "ppo.yml"),
-        "-n",
-        "256",
-        "--hyperparams",
-        "n_envs:2",
-        "n_steps:128",
-        "batch_size:64",
-        "--eval-freq",
-        "-1",
-        "--seed",
-        "0",
-        "--num-threads",
-        "1",
-        "--log-folder",
-        str(tmp_path),
-        cwd=tmp_path,
-    )
-    assert train.returncode == 0, train.stdout[-3000:] + train.stderr[-3000:]
-    assert "'start': 'anywhere'" in train.stdout  # the conf file's env_kwargs reached the env
-
-    enjoy = _zoo("enjoy", *common, "-f", str(tmp_path), "--no-render", "-n", "120", cwd=tmp_path)
-    assert enjoy.returncode == 0, enjoy.stdout[-3000:] + enjoy.stderr[-3000:]
-    assert "Episode Reward" in enjoy.stdout  # an episode ended within 120 decisions
+    train = [*common, "--conf-file", str(ZOO / "ppo.yml"), "-n", "256"]
+    train += ["--hyperparams", "n_envs:2", "n_steps:128", "batch_size:64", "--eval-freq", "-1"]
+    train += ["--seed", "0", "--num-threads", "1", "--log-folder", str(tmp_path)]
+    enjoy = [*common, "-f", str(tmp_path), "--no-render", "-n", "120"]
+    out = _zoo(("train", train), ("enjoy", enjoy), cwd=tmp_path)
+    assert "'start': 'anywhere'" in out["train"]  # the conf file's env_kwargs reached the env
+    assert "Episode Reward" in out["enjoy"]  # an episode ended within 120 decisions
 
     zip_path = tmp_path / "ppo" / f"{env_id}_1" / f"{env_id}.zip"
     assert zip_path.is_file()
