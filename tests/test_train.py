@@ -1,8 +1,12 @@
 """``train.py`` end to end on tiny budgets, the QSS warm start, and bad input.
 
-The scripts run as subprocesses, as a user runs them. The imitation pieces are also checked
-in-process: the JAX copy of a policy network must act exactly like the torch network, and a fit
-to the QSS driver must bring the policy's actions to the driver's.
+The training runs call the script's entry point (:func:`agents.cli.main`, all that
+``train.py`` runs besides turning the JAX cache on) in this process, on one track and one
+number of envs, so that they share the compiled env, evaluation and DAgger programs; the
+bad-input and console-script tests run the commands as subprocesses, as a user runs them. The
+imitation pieces are also checked in-process: the JAX copy of a policy network must act exactly
+like the torch network, and a fit to the QSS driver must bring the policy's actions to the
+driver's.
 """
 
 import json
@@ -18,6 +22,12 @@ pytestmark = pytest.mark.slow  # every test here trains or runs train.py
 
 ROOT = Path(__file__).resolve().parents[1]
 PRETRAINED_DIR = ROOT / "agents" / "pretrained"
+# Every training run: the seed sector on 2 envs. With sb3.yaml's n_steps of 1024 per env one
+# PPO rollout is 2048 steps.
+RUN_ARGS = ["--algo", "ppo", "--track", "seed_sector", "--n-envs", "2", "--eval-episodes", "1"]
+RUN_ARGS += ["--no-progress-bar", "--verbose", "0"]
+ROLLOUT = 2048
+DEMO_EPISODES = 4  # the QSS driver's recorded episodes, in the warm start and in-process alike
 
 
 def run_script(name, *args, timeout=600):
@@ -33,133 +43,96 @@ def run_script(name, *args, timeout=600):
     )
 
 
+def train(*args) -> int:
+    """``train.py ARGS`` in this process; its exit status."""
+    from agents import cli
+
+    return cli.main([*RUN_ARGS, *map(str, args)])
+
+
 @pytest.fixture(scope="module")
 def ppo_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("train") / "ppo"
-    proc = run_script(
-        "train.py",
-        "--algo",
-        "ppo",
-        "--track",
-        "short_circuit",
-        "--timesteps",
-        2048,
-        "--n-envs",
-        2,
-        "--eval-freq",
-        0,
-        "--eval-episodes",
-        1,
-        "--checkpoint-freq",
-        1024,
-        "--out",
-        out,
-        "--no-progress-bar",
-        "--verbose",
-        0,
-    )
-    assert proc.returncode == 0, proc.stderr[-3000:]
+    code = train("--timesteps", ROLLOUT, "--eval-freq", 0, "--checkpoint-freq", 1024, "--out", out)
+    assert code == 0
     return out
 
 
 def test_ppo_run_writes_model_record_and_logs(ppo_run):
     for name in ("final_model.zip", "best_model.zip", "run.json"):
         assert (ppo_run / name).stat().st_size > 0, name
-    assert list((ppo_run / "checkpoints").glob("*_steps.zip"))
+    saved = sorted(p.name for p in (ppo_run / "checkpoints").glob("*_steps.zip"))
+    assert saved == [f"ppo_seed_sector_seed0_{n}_steps.zip" for n in (1024, 2048)]
     assert any((ppo_run / "tb").rglob("events.out.tfevents.*"))
     rec = json.loads((ppo_run / "run.json").read_text())
     assert rec["status"] == "finished"
-    assert rec["timesteps"] >= 2048 and rec["seed"] == 0 and rec["n_envs"] == 2
+    assert rec["timesteps"] == ROLLOUT and rec["seed"] == 0 and rec["n_envs"] == 2
     assert rec["hyperparams"]["gamma"] == 0.999  # from agents/configs/sb3.yaml
     assert rec["last_evaluation"]["episodes"] == 1
+    assert rec["last_evaluation"]["timesteps"] == ROLLOUT  # evaluated at the end
     assert not list(ppo_run.rglob("*.tmp*"))  # every file was moved into place
 
 
 def test_trained_model_loads_in_evaluate(ppo_run, tmp_path):
+    from agents import evaluation
+
     out = tmp_path / "eval"
-    proc = run_script(
-        "evaluate.py",
-        "--policy",
-        ppo_run / "final_model.zip",
-        "--track",
-        "short_circuit",
-        "--episodes",
-        1,
-        "--no-video",
-        "--no-optimal",
-        "--out",
-        out,
-        timeout=300,
-    )
-    assert proc.returncode == 0, proc.stderr[-3000:]
+    args = ["--policy", ppo_run / "final_model.zip", "--track", "seed_sector", "--episodes", 1]
+    code = evaluation.main([*map(str, args), "--no-video", "--no-optimal", "--out", str(out)])
+    assert code == 0
     metrics = json.loads((out / "metrics.json").read_text())
     driver = metrics["drivers"]["final_model"]
     assert driver["episodes"] == 1 and 0.0 <= driver["completion_rate"] <= 1.0
 
 
 def test_resume_continues_from_a_checkpoint(ppo_run, tmp_path):
-    ckpt = sorted((ppo_run / "checkpoints").glob("*_steps.zip"))[0]
+    ckpt = ppo_run / "checkpoints" / "ppo_seed_sector_seed0_1024_steps.zip"
     out = tmp_path / "resumed"
-    proc = run_script(
-        "train.py",
-        "--algo",
-        "ppo",
-        "--track",
-        "short_circuit",
-        "--timesteps",
-        4096,
-        "--n-envs",
-        2,
-        "--eval-freq",
-        0,
-        "--eval-episodes",
-        1,
-        "--checkpoint-freq",
-        0,
-        "--out",
-        out,
-        "--resume",
-        ckpt,
-        "--no-progress-bar",
-        "--verbose",
-        0,
-    )
-    assert proc.returncode == 0, proc.stderr[-3000:]
+    code = train("--timesteps", 1024 + ROLLOUT, "--eval-freq", 0, "--checkpoint-freq", 0,
+                 "--out", out, "--resume", ckpt)  # fmt: skip
+    assert code == 0
     rec = json.loads((out / "run.json").read_text())
-    assert rec["initial_timesteps"] >= 1024 and rec["timesteps"] >= 4096
+    assert rec["resumed_from"] == str(ckpt)
+    # The checkpoint's steps count towards the budget: one rollout finishes it.
+    assert rec["initial_timesteps"] == 1024 and rec["timesteps"] == 1024 + ROLLOUT
 
 
-def test_qss_warm_start_alone(tmp_path):
+@pytest.fixture(scope="module")
+def qss():
+    """The seed sector and one QSS driver of it for every test that records the driver: the
+    DAgger recording program is compiled per driver (its policy is a static argument)."""
+    from f1_env.envs.qss_driver import QSSDriver
+    from f1_env.track import builtin as tracks
+
+    track = tracks.get("seed_sector")
+    return track, QSSDriver(track)
+
+
+def test_qss_warm_start_alone(tmp_path, qss, monkeypatch):
+    """``--warm-start qss --timesteps 0``: the DAgger rounds and nothing else, with the
+    fine-tuning config as the default; the fitted policy is evaluated and saved."""
+    from f1_env.envs import qss_driver
+
+    track, driver = qss
+
+    def shared_driver(t, params=None, gains=None):
+        # The run's own QSS driver of the track would be an equal one, compiled again.
+        assert t.name == track.name and params is None and gains is None
+        return driver
+
+    monkeypatch.setattr(qss_driver, "QSSDriver", shared_driver)
     out = tmp_path / "warm"
-    proc = run_script(
-        "train.py",
-        "--algo",
-        "ppo",
-        "--warm-start",
-        "qss",
-        "--timesteps",
-        0,
-        "--dagger-rounds",
-        2,
-        "--dagger-episodes",
-        4,
-        "--n-envs",
-        2,
-        "--eval-episodes",
-        1,
-        "--out",
-        out,
-        "--no-progress-bar",
-        "--verbose",
-        0,
-    )
-    assert proc.returncode == 0, proc.stderr[-3000:]
+    code = train("--warm-start", "qss", "--timesteps", 0, "--dagger-rounds", 2,
+                 "--dagger-episodes", DEMO_EPISODES, "--out", out)  # fmt: skip
+    assert code == 0
     rec = json.loads((out / "run.json").read_text())
     assert rec["args"]["config"].endswith("configs/sb3_dagger_finetune.yaml")
+    assert rec["hyperparams"]["learning_rate"] == 1.0e-5  # the fine-tuning config's
     rounds = rec["warm_start"]["rounds"]
     assert [r["round"] for r in rounds] == [0, 1]
     assert rounds[1]["samples"] > rounds[0]["samples"]  # round 1 added the learner's states
     assert rec["best_evaluation"]["timesteps"] == 0  # the warm-started policy was evaluated
+    assert rec["timesteps"] == 0 and rec["status"] == "finished"
     assert (out / "final_model.zip").is_file() and (out / "best_model.zip").is_file()
 
 
@@ -167,14 +140,11 @@ def test_qss_warm_start_alone(tmp_path):
 
 
 @pytest.fixture(scope="module")
-def demos():
+def demos(qss):
     from agents.sb3.imitation import qss_demonstrations
-    from f1_env.envs.qss_driver import QSSDriver
-    from f1_env.track import builtin as tracks
 
-    track = tracks.get("seed_sector")
-    driver = QSSDriver(track)
-    obs, act, reason, time_s = qss_demonstrations(track, driver, episodes=4, seed=3)
+    track, driver = qss
+    obs, act, reason, time_s = qss_demonstrations(track, driver, episodes=DEMO_EPISODES, seed=3)
     return track, driver, obs, act, reason, time_s
 
 
@@ -185,7 +155,7 @@ def _model(algo):
     from f1_env.envs.gym_env import F1LapEnv
 
     torch.set_num_threads(1)
-    env = F1LapEnv("seed_sector")
+    env = F1LapEnv("seed_sector", randomize_start=True)  # the training runs' evaluation env
     if algo == "sac":
         return SAC("MlpPolicy", env, device="cpu", seed=0, learning_starts=0)
     return PPO(
@@ -368,7 +338,7 @@ def test_a_signal_a_gc_callback_swallowed_still_stops_training_and_saves(
 
     monkeypatch.setattr(training.LapStatsCallback, "_on_step", lap_stats_then_signal)
     out = tmp_path / "run"
-    args = ["--algo", "ppo", "--track", "short_circuit", "--timesteps", "2048"]
+    args = ["--algo", "ppo", "--track", "seed_sector", "--timesteps", "2048"]
     args += ["--n-envs", "2", "--eval-freq", "0", "--eval-episodes", "1", "--out", str(out)]
     code = train_cli.main(args + ["--checkpoint-freq", "0", "--no-progress-bar", "--verbose", "0"])
     assert code == status
