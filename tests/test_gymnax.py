@@ -37,14 +37,42 @@ KWARGS = {
 }
 
 
+@pytest.fixture(scope="module")
+def made():
+    """Each id's (gymnax env, its params, the jitted step_env, the jitted batched reset and
+    step over 4 keys, the Gymnasium env), built on first use: every test of an id runs these
+    same compiled programs, a compile of several seconds each."""
+    built = {}
+
+    def get(env_id):
+        if env_id not in built:
+            env, params = f1_gymnax.make(env_id, **KWARGS[env_id])
+            built[env_id] = (
+                env,
+                params,
+                jax.jit(env.step_env),
+                jax.jit(jax.vmap(env.reset, in_axes=(0, None))),
+                jax.jit(jax.vmap(env.step, in_axes=(0, 0, 0, None))),
+                gymnasium.make(env_id, **KWARGS[env_id]),
+            )
+        return built[env_id]
+
+    yield get
+    for made_env in built.values():
+        made_env[-1].close()
+
+
 @pytest.fixture(scope="module", params=sorted(KWARGS))
-def pair(request):
+def pair(request, made):
     """(env id, gymnax env, its params, the jitted step_env, the Gymnasium env)."""
-    env_id = request.param
-    env, params = f1_gymnax.make(env_id, **KWARGS[env_id])
-    gym_env = gymnasium.make(env_id, **KWARGS[env_id])
-    yield env_id, env, params, jax.jit(env.step_env), gym_env
-    gym_env.close()
+    env, params, step_env, _, _, gym_env = made(request.param)
+    return request.param, env, params, step_env, gym_env
+
+
+@pytest.fixture(scope="module", params=sorted(KWARGS))
+def batched(request, made):
+    """(gymnax env, its params, the jitted step_env, the jitted batched reset and step)."""
+    return made(request.param)[:5]
 
 
 def test_it_agrees_step_for_step_with_the_gymnasium_env(pair):
@@ -75,85 +103,90 @@ def test_it_agrees_step_for_step_with_the_gymnasium_env(pair):
     assert int(state.time) >= 1
 
 
-def test_a_completed_lap_reports_the_gymnasium_env_s_lap_time():
+def test_a_completed_lap_reports_the_gymnasium_env_s_lap_time(made):
     """The QSS driver (zero commands) completes seed_sector: ``lap_time_s`` is NaN until the
     decision that completes it, then Gymnasium's ``info["lap_time_s"]``."""
-    env, params = f1_gymnax.make("F1LapCommands-v0", step_backend="xla")
-
-    def body(state, _):
-        _, state, reward, done, info = env.step_env(None, state, jnp.zeros(3), params)
-        return state, (reward, done, info["lap_time_s"], info["completed"])
-
+    env, params, step_env, _, _, gym_env = made("F1LapCommands-v0")
     _, state = env.reset(jax.random.PRNGKey(0), params)
-    n = params.max_steps_in_episode
-    _, (rewards, done, lap_time, completed) = jax.jit(
-        lambda s: jax.lax.scan(body, s, None, length=n)
-    )(state)
-    end = int(np.argmax(np.asarray(done)))
-    assert bool(completed[end]) and not np.asarray(completed[:end]).any()
-    assert np.isnan(np.asarray(lap_time[:end])).all()
+    rewards, lap_time, completed = [], [], []
+    zero, key = np.zeros(3, np.float32), jax.random.PRNGKey(0)  # step_env's compiled shapes
+    for _ in range(params.max_steps_in_episode):
+        _, state, reward, done, info = step_env(key, state, zero, params)
+        rewards.append(float(reward))
+        lap_time.append(float(info["lap_time_s"]))
+        completed.append(bool(info["completed"]))
+        if bool(done):
+            break
+    end = len(rewards) - 1
+    assert bool(done) and completed[end] and not any(completed[:end])
+    assert np.isnan(lap_time[:end]).all()
 
-    gym_env = gymnasium.make("F1LapCommands-v0", step_backend="xla")
     gym_env.reset(seed=0)
     total, k, over = 0.0, 0, False
     while not over:
         _, r, term, trunc, info = gym_env.step(np.zeros(3, np.float32))
         total, k, over = total + r, k + 1, term or trunc
     assert info["lap_completed"] and k == end + 1
-    assert float(lap_time[end]) == pytest.approx(info["lap_time_s"], abs=1e-3)
-    assert float(np.sum(rewards[: end + 1])) == pytest.approx(total, abs=1e-3)
+    assert lap_time[end] == pytest.approx(info["lap_time_s"], abs=1e-3)
+    assert float(np.sum(rewards)) == pytest.approx(total, abs=1e-3)
 
 
-def test_jit_and_vmap_over_keys(pair):
-    _, env, params, _, _ = pair
+def test_jit_and_vmap_over_keys(batched):
+    _, params, step_env, vreset, vstep = batched
     keys = jax.random.split(jax.random.PRNGKey(0), 4)
-    obs0, state0 = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))(keys, params)
+    obs0, state0 = vreset(keys, params)
     assert obs0.shape == (4, core.OBS_SIZE)
-    step = jax.jit(jax.vmap(env.step, in_axes=(0, 0, 0, None)))
     actions = jnp.zeros((4, 3)).at[:, 1].set(1.0)
-    obs, state, reward, done, info = step(keys, state0, actions, params)
+    obs, state, reward, done, info = vstep(keys, state0, actions, params)
     assert obs.shape == (4, core.OBS_SIZE) and reward.shape == done.shape == (4,)
     assert info["lap_time_s"].shape == (4,) and state.time.tolist() == [1, 1, 1, 1]
+    assert not np.asarray(done).any()  # so the batched step is step_env's, no reset
     one_state = jax.tree.map(lambda x: x[2], state0)
-    one = jax.jit(env.step)(keys[2], one_state, actions[2], params)
+    one = step_env(keys[2], one_state, actions[2], params)
     np.testing.assert_allclose(one[0], obs[2], atol=1e-6)
     assert float(one[2]) == pytest.approx(float(reward[2]), abs=1e-6)
 
 
-def test_gymnax_step_resets_an_ended_episode(pair):
+def test_gymnax_step_resets_an_ended_episode(batched):
     """Steering hard left off the track ends the episode; gymnax's ``step`` then returns the
-    reset observation and state (from its key), and ``info`` the ended decision's."""
-    _, env, params, _, _ = pair
-    step = jax.jit(env.step)
-    obs0, state = env.reset(jax.random.PRNGKey(5), params)
-    left = jnp.array([1.0, 1.0, -1.0])
+    reset observation and state (from its key), and ``info`` the ended decision's; the other
+    episodes of the batch go on."""
+    _, params, _, vreset, vstep = batched
+    _, state = vreset(jax.random.split(jax.random.PRNGKey(5), 4), params)
+    left = jnp.tile(jnp.array([1.0, 1.0, -1.0]), (4, 1))
     for k in range(params.max_steps_in_episode):
-        key = jax.random.PRNGKey(100 + k)
-        obs, state, reward, done, info = step(key, state, left, params)
-        if bool(done):
+        keys = jax.random.split(jax.random.PRNGKey(100 + k), 4)
+        before = state.time
+        obs, state, reward, done, info = vstep(keys, state, left, params)
+        if bool(done.any()):
             break
-    assert bool(done) and core.REASONS[int(info["reason"])] in ("off_track", "spun")
-    assert float(info["reward_crash"]) < 0 and not bool(info["completed"])
-    assert int(state.time) == 0 and not bool(state.core_state.done)
-    _, key_reset = jax.random.split(key)
-    obs_re, state_re = env.reset(key_reset, params)
-    np.testing.assert_array_equal(obs, obs_re)
+    done = np.asarray(done)
+    assert done.any()
+    ended = int(np.argmax(done))
+    assert core.REASONS[int(info["reason"][ended])] in ("off_track", "spun")
+    assert float(info["reward_crash"][ended]) < 0 and not bool(info["completed"][ended])
+    np.testing.assert_array_equal(np.asarray(state.time), np.where(done, 0, before + 1))
+    assert not np.asarray(state.core_state.done).any()
+    key_reset = jax.vmap(jax.random.split)(keys)[:, 1]
+    obs_re, state_re = vreset(key_reset, params)
+    np.testing.assert_array_equal(np.asarray(obs)[done], np.asarray(obs_re)[done])
     np.testing.assert_array_equal(
-        state.core_state.vehicle.vx_mps, state_re.core_state.vehicle.vx_mps
+        np.asarray(state.core_state.vehicle.vx_mps)[done],
+        np.asarray(state_re.core_state.vehicle.vx_mps)[done],
     )
+    if not done.all():  # the standard start is the same for every key: all end together
+        assert not np.array_equal(np.asarray(obs)[~done], np.asarray(obs_re)[~done])
 
 
-def test_the_spaces_and_the_gymnax_attributes():
-    env, params = f1_gymnax.make("F1LapCommands-v0")
+def test_the_spaces_and_the_gymnax_attributes(made):
+    env, params, *_, gym_env = made("F1LapCommands-v0")
     space = env.action_space(params)
     assert space.shape == (3,) and space.low == -1.0 and space.high == 1.0
     assert env.observation_space(params).shape == (core.OBS_SIZE,)
     assert env.num_actions == 3 and env.name == "F1LapCommands-v0"
     assert env.default_params is params and isinstance(params, core.EnvParams)
     assert env.action_repeat == 10
-    gym_env = gymnasium.make("F1LapCommands-v0", step_backend="xla")
     assert params.max_steps_in_episode == gym_env.spec.max_episode_steps
-    gym_env.close()
     obs, state = env.reset(jax.random.PRNGKey(0), params)
     np.testing.assert_allclose(env.get_obs(state, params), obs, atol=1e-6)
     assert not bool(env.is_terminal(state, params))
