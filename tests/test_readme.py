@@ -17,6 +17,8 @@ from pathlib import Path
 
 import pytest
 
+from f1_env.util import jax_cache
+
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
 DOCS = sorted((ROOT / "docs").glob("*.md"))
@@ -99,6 +101,10 @@ def _snippet_env() -> dict[str, str]:
     if folder and folder.lower() not in ("0", "off", "no", "false", "none"):
         env.setdefault("JAX_COMPILATION_CACHE_DIR", folder)
         env.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
+        # With a size limit, as every other process of the suite opens the folder: JAX then
+        # writes each entry's access time beside it under a file lock. A process without the
+        # limit writes entries without them, and the others' evictions then fail to read them.
+        env.setdefault("JAX_COMPILATION_CACHE_MAX_SIZE", str(jax_cache.MAX_SIZE_BYTES))
     return env
 
 
