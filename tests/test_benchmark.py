@@ -67,9 +67,9 @@ def test_a_driver_scores_as_a_plain_gymnasium_loop_on_its_env(tmp_path):
     assert qss["tracks"][0]["gap_to_qss_driver_pct"] == 0.0
     model = PPO.load(pretrained_path("ppo"))
     laps = []
+    env = gym.make(res["env_id"], track="seed_sector", randomize_start=True)
     for k in benchmark.STARTS:
-        env = gym.make(res["env_id"], track="seed_sector", randomize_start=True)
-        obs, _ = env.reset(seed=k)
+        obs, _ = env.reset(seed=k)  # a seeded reset starts where a fresh env's does
         while True:
             obs, _, terminated, truncated, info = env.step(
                 model.predict(obs, deterministic=True)[0]
@@ -77,6 +77,7 @@ def test_a_driver_scores_as_a_plain_gymnasium_loop_on_its_env(tmp_path):
             if terminated or truncated:
                 break
         laps.append(info["lap_time_s"])
+    env.close()
     np.testing.assert_allclose(row["lap_times_s"], laps, atol=1e-3)
     assert row["gap_to_qss_driver_pct"] == pytest.approx(
         100 * (np.mean(laps) / qss["tracks"][0]["mean_lap_time_s"] - 1), abs=0.01
