@@ -45,8 +45,13 @@ def pool_env(pool):
 
 @pytest.fixture(scope="module")
 def singles(pool):
-    """A plain single-track env per pool track, by name."""
-    return {t.name: gymnasium.make("F1Lap-v0", track=t, randomize_start=False) for t in pool}
+    """A plain single-track env per pool track, by name. XLA's step, as the pool's: the default
+    backend would build a Numba kernel for each in another process, which these tests never
+    wait for."""
+    return {
+        t.name: gymnasium.make("F1Lap-v0", track=t, randomize_start=False, step_backend="xla")
+        for t in pool
+    }
 
 
 def actions(seed: int, steps: int = STEPS) -> np.ndarray:
@@ -157,9 +162,10 @@ def test_random_pool_draws_the_first_procedural_circuits():
 
 
 def test_a_pool_of_one_track_is_that_track_alone():
-    alone = F1LapEnv(track="random_0")
+    alone = F1LapEnv(track="random_0", step_backend="xla")
     obs1, info1 = alone.reset(seed=0)
-    for env in (F1LapEnv(track=["random_0"]), F1LapEnv(track="random", track_pool=1)):
+    one = dict(step_backend="xla")
+    for env in (F1LapEnv(track=["random_0"], **one), F1LapEnv(track="random", track_pool=1, **one)):
         assert env.pool_names == alone.pool_names == ["random_0"]
         assert env._stacked is None and env.track is alone.track
         obs, info = env.reset(seed=0)
