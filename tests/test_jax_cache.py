@@ -54,3 +54,26 @@ def test_the_folder_follows_the_cache_root_and_off_turns_it_off(tmp_path, monkey
     env.pop("JAX_COMPILATION_CACHE_DIR", None)
     folder, _ = _run(env)
     assert folder == "None"
+
+
+def test_entries_written_without_the_size_limit_do_not_break_later_writes(tmp_path):
+    """A process that opened the folder with JAX's JAX_COMPILATION_CACHE_DIR alone writes its
+    entries without access times; a later process of the tools still writes its own."""
+    env = dict(os.environ, JAX_COMPILATION_CACHE_DIR=str(tmp_path / "jax"))
+    env.pop("F1LAP_JAX_CACHE", None)
+    other = PROGRAM.replace("print(jax_cache.enable())", "print('-')")
+    out = subprocess.run([sys.executable, "-c", other], env=env, capture_output=True, text=True,
+                         timeout=300)  # fmt: skip
+    assert out.returncode == 0, out.stderr[-2000:]
+    entries = lambda suffix: sorted((tmp_path / "jax").glob(f"*{suffix}"))
+    before = entries("-cache")
+    assert before and not entries("-atime")  # entries without access times
+    env = dict(os.environ, F1LAP_JAX_CACHE=str(tmp_path / "jax"))
+    env.pop("JAX_COMPILATION_CACHE_DIR", None)
+    out = subprocess.run([sys.executable, "-c", PROGRAM.replace("64.0", "65.0")], env=env,
+                         capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "Error writing persistent compilation cache" not in out.stderr, out.stderr[-2000:]
+    after = entries("-cache")
+    assert len(after) > len(before)  # this process's program was written
+    assert [p.name[:-6] for p in after] == [p.name[:-6] for p in entries("-atime")]

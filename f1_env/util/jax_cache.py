@@ -54,4 +54,22 @@ def enable() -> Path | None:
     jax.config.update("jax_compilation_cache_dir", str(folder))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", MIN_COMPILE_S)
     jax.config.update("jax_compilation_cache_max_size", MAX_SIZE_BYTES)
+    _give_access_times(folder)
     return folder
+
+
+def _give_access_times(folder: Path) -> None:
+    """An access time for every entry that has none. With a size limit JAX writes one beside
+    each entry (``<key>-atime``, under a file lock) and reads them all before it evicts; an
+    entry written by a process without the limit (``JAX_COMPILATION_CACHE_DIR`` alone) has
+    none, and every later write to the folder then fails with a warning."""
+    import time
+
+    stamp = time.time_ns().to_bytes(8, "little")
+    try:
+        for entry in folder.glob("*-cache"):
+            atime = entry.with_name(entry.name[: -len("-cache")] + "-atime")
+            if not atime.exists():
+                atime.write_bytes(stamp)
+    except OSError:  # a folder another process is changing: its next enable() sees it
+        pass
