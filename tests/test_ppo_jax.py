@@ -585,7 +585,10 @@ def test_zero_command_is_the_qss_driver_and_commands_move_its_targets():
     commanded = jax.jit(jax.vmap(lambda o, u: commanded_action(o, u, driver.params), (0, None)))
     plain = policy(obs)
     cmd = lambda u: commanded(obs, jnp.asarray(u, jnp.float32))
-    np.testing.assert_array_equal(np.asarray(cmd([0.0, 0.0, 0.0])), np.asarray(plain))
+    # Two programs that XLA fuses differently: equal to float32 rounding (a few ulps).
+    np.testing.assert_allclose(
+        np.asarray(cmd([0.0, 0.0, 0.0])), np.asarray(plain), rtol=2e-6, atol=1e-8
+    )
     # A target 1 m to the left is the plain driver seen from a car 1 m further right.
     i = core.OBS_NAMES.index("n")
     shifted = obs.at[:, i].add(-1.0 / 6.0)
