@@ -13,7 +13,7 @@ import pytest
 from agents.jaxrl import sac as sac_jax
 from f1_env.envs import core
 from f1_env.track import builtin as tracks
-from tests.test_ppo_jax import ROOT, run_script
+from tests.test_ppo_jax import train
 
 TINY = sac_jax.SACConfig(num_envs=8, gradient_steps=2, batch_size=16, buffer_size=64,
                          learning_starts=16, pi_hidden=(16, 16), qf_hidden=(16, 16),
@@ -113,31 +113,6 @@ def test_fresh_actor_is_the_qss_driver_with_its_noise(params):
 
 
 @pytest.mark.slow
-def test_buffer_wraps_and_critic_warmup_holds_the_actor(params):
-    cfg = dataclasses.replace(TINY, critic_warmup_updates=6)
-    states = sac_jax.make_init(cfg, params)(jax.vmap(jax.random.PRNGKey)(jnp.arange(1)))
-    actor0 = jax.tree_util.tree_map(np.asarray, states.net["actor"])
-    critics0 = jax.tree_util.tree_map(np.asarray, states.net["critics"])
-    chunk = sac_jax.make_train_chunk(cfg, params)
-    states, m = chunk(states)  # 4 iterations, 32 transitions: collect only (16 to start)
-    assert int(states.buffer.filled[0]) == 32 and np.isnan(m["critic_loss"]).all()
-    assert all(np.array_equal(a, b) for a, b in zip(jax.tree_util.tree_leaves(actor0),
-                                                    jax.tree_util.tree_leaves(
-                                                        states.net["actor"])))  # fmt: skip
-    states, m = chunk(states)  # iterations 4-7: updates, the actor held for 4 and 5
-    assert int(states.buffer.filled[0]) == 64 and int(states.buffer.pos[0]) == 0  # wrapped
-    assert np.isfinite(m["critic_loss"]).all()
-    assert not np.array_equal(np.asarray(states.net["critics"][0][0]["w"]), critics0[0][0]["w"])
-    moved = np.asarray(states.net["actor"]["mu"]["w"]) - actor0["mu"]["w"]
-    assert np.abs(moved).max() > 0  # released at iteration 6
-    states, _ = chunk(states)
-    assert int(states.buffer.filled[0]) == 64 and int(states.buffer.pos[0]) == 32
-    # The buffer's last writes are the transitions the envs just made: next_obs is the
-    # observation each env reached (before any reset), from an observation it was in.
-    assert np.isfinite(np.asarray(states.buffer.next_obs)).all()
-
-
-@pytest.mark.slow
 def test_exported_sb3_sac_acts_and_values_exactly_as_the_jax_networks(tmp_path):
     import torch
     from stable_baselines3 import SAC
@@ -177,26 +152,74 @@ def test_exported_sb3_sac_acts_and_values_exactly_as_the_jax_networks(tmp_path):
 # --- train.py end to end ----------------------------------------------------------------
 
 
+# train.py end to end: the runs of this file and the buffer test below share one config (so
+# one set of compiled programs): the shipped sac_seed_sector.yaml with a tiny buffer,
+# networks and budget, a constant actor learning rate (the programs then do not depend on the
+# budget, and the resumed run reuses them). A chunk is 8 iterations of 16 envs: 128
+# transitions, 2560 env steps (a decision is 20 env steps); the first chunk only collects,
+# the second trains the critics with the actor held, the third trains everything.
+TINY_SAC = """\
+sac:
+  F1Lap-v0:
+    base: sac_seed_sector.yaml
+    gradient_steps: 2
+    batch_size: 64
+    buffer_size: 256
+    learning_starts: 128
+    pi_hidden: [16, 16]
+    qf_hidden: [16, 16]
+    anneal_actor_lr: false
+    critic_warmup_updates: 16
+    updates_per_call: 8
+"""
+N_ENVS = 16
+CHUNK = N_ENVS * 8 * 20
+
+
 @pytest.fixture(scope="module")
 def sac_run(tmp_path_factory):
     folder = tmp_path_factory.mktemp("sacrun")
     config = folder / "sac_tiny.yaml"
-    config.write_text(
-        (ROOT / "agents" / "configs/sac_seed_sector.yaml")
-        .read_text()
-        .replace("buffer_size: 262144", "buffer_size: 1024")
-        .replace("learning_starts: 8192", "learning_starts: 128")
-        .replace("updates_per_call: 200", "updates_per_call: 8")
-        .replace("critic_warmup_updates: 2500", "critic_warmup_updates: 4")
-    )
+    config.write_text(TINY_SAC)
     out = folder / "sac"
-    proc = run_script(
-        "train.py", "--algo", "sac", "--backend", "jax", "--config", config, "--seeds", 0, 1,
-        "--n-envs", 16, "--timesteps", 16 * 20 * 8 * 3, "--eval-freq", 1, "--eval-episodes", 2,
-        "--checkpoint-freq", 10**6, "--out", out, "--verbose", 0,
-    )  # fmt: skip
-    assert proc.returncode == 0, proc.stderr[-3000:]
+    train("--algo", "sac", "--backend", "jax", "--config", config, "--seeds", 0, 1,
+          "--n-envs", N_ENVS, "--timesteps", 3 * CHUNK, "--eval-freq", 1, "--eval-episodes", 2,
+          "--checkpoint-freq", 10**6, "--out", out, "--verbose", 0)  # fmt: skip
     return out, config
+
+
+@pytest.mark.slow
+def test_buffer_wraps_and_critic_warmup_holds_the_actor(sac_run):
+    """The run's config, seeds and envs, chunk by chunk."""
+    from agents.jaxrl import run as jax_run
+
+    cfg, env_kwargs, _ = jax_run.load_config(sac_run[1], "sac")
+    cfg = dataclasses.replace(cfg, num_envs=N_ENVS)
+    assert (cfg.buffer_size, cfg.learning_starts, cfg.critic_warmup_updates) == (256, 128, 16)
+    params = jax_run.make_train_params(env_kwargs, tracks.get("seed_sector"), N_ENVS)
+    states = sac_jax.make_init(cfg, params)(jax.vmap(jax.random.PRNGKey)(jnp.arange(2)))
+    leaves = lambda tree: [np.asarray(x) for x in jax.tree_util.tree_leaves(tree)]
+    same = lambda a, b: all(np.array_equal(x, y) for x, y in zip(leaves(a), leaves(b)))
+    actor0, critics0 = leaves(states.net["actor"]), leaves(states.net["critics"])
+    alpha0 = np.asarray(states.net["log_alpha"])
+    chunk = sac_jax.make_train_chunk(cfg, params, 24, 2)
+    states, m = chunk(states)  # iterations 0-7, 128 transitions: collect only
+    assert (states.buffer.filled == 128).all() and (states.buffer.pos == 128).all()
+    assert np.isnan(m["critic_loss"]).all()
+    assert same(states.net["critics"], critics0)
+    states, m = chunk(states)  # iterations 8-15: the critics train, the actor is held
+    assert (states.buffer.filled == 256).all() and (states.buffer.pos == 0).all()  # wrapped
+    assert np.isfinite(m["critic_loss"]).all()
+    assert not same(states.net["critics"], critics0)
+    assert same(states.net["actor"], actor0)
+    assert np.array_equal(np.asarray(states.net["log_alpha"]), alpha0)
+    states, m = chunk(states)  # iterations 16-23: released
+    assert (states.buffer.filled == 256).all() and (states.buffer.pos == 128).all()
+    assert not same(states.net["actor"], actor0)
+    assert not np.array_equal(np.asarray(states.net["log_alpha"]), alpha0)
+    # The buffer's last writes are the transitions the envs just made: next_obs is the
+    # observation each env reached (before any reset), from an observation it was in.
+    assert np.isfinite(np.asarray(states.buffer.next_obs)).all()
 
 
 @pytest.mark.slow
@@ -209,7 +232,7 @@ def test_sac_run_writes_sb3_sac_models_that_drive_the_qss_driver(sac_run):
     for seed in (0, 1):
         rec = json.loads((out / f"seed_{seed}" / "run.json").read_text())
         assert rec["backend"] == "jax" and rec["algo"] == "sac" and rec["status"] == "finished"
-        assert rec["timesteps"] == 16 * 20 * 8 * 3 and len(rec["evaluations"]) == 3
+        assert rec["timesteps"] == 3 * CHUNK and len(rec["evaluations"]) == 3
         assert (out / f"seed_{seed}" / "learning_curve.png").stat().st_size > 0
         SAC.load(out / f"seed_{seed}" / "final_model.zip", device="cpu")
     driver = load_driver(str(out / "seed_0" / "best_model.zip"), tracks.get("seed_sector"))
@@ -219,17 +242,19 @@ def test_sac_run_writes_sb3_sac_models_that_drive_the_qss_driver(sac_run):
 
 @pytest.mark.slow
 def test_sac_run_resumes_and_rejects_the_other_algorithms_checkpoint(sac_run, tmp_path):
+    from agents import cli
+
     out, config = sac_run
     resumed = tmp_path / "resumed"
-    common = ["--backend", "jax", "--config", config, "--seeds", 0, 1, "--n-envs", 16,
+    common = ["--backend", "jax", "--config", config, "--seeds", 0, 1, "--n-envs", N_ENVS,
               "--eval-freq", 1, "--eval-episodes", 2, "--verbose", 0]  # fmt: skip
-    proc = run_script("train.py", "--algo", "sac", *common, "--timesteps", 16 * 20 * 8 * 4,
-                      "--resume", out / "checkpoint.npz", "--out", resumed)  # fmt: skip
-    assert proc.returncode == 0, proc.stderr[-3000:]
+    train("--algo", "sac", *common, "--timesteps", 4 * CHUNK, "--resume",
+          out / "checkpoint.npz", "--out", resumed)  # fmt: skip
     rec = json.loads((resumed / "seed_0" / "run.json").read_text())
-    assert rec["timesteps"] == 16 * 20 * 8 * 4 and len(rec["evaluations"]) == 4
+    assert rec["timesteps"] == 4 * CHUNK and len(rec["evaluations"]) == 4
     bad = tmp_path / "bad"
-    proc = run_script("train.py", "--algo", "ppo", *common[:2], "--seeds", 0, 1, "--timesteps",
-                      1000, "--resume", out / "checkpoint.npz", "--out", bad)  # fmt: skip
-    assert proc.returncode == 2 and "checkpoint of a jax sac run" in proc.stderr
-    assert len(proc.stderr.strip().splitlines()) == 1 and not bad.exists()
+    with pytest.raises(cli.UsageError) as refused:
+        cli.main(["--algo", "ppo", "--backend", "jax", "--seeds", "0", "1", "--timesteps", "1000",
+                  "--resume", str(out / "checkpoint.npz"), "--out", str(bad)])  # fmt: skip
+    assert "checkpoint of a jax sac run" in str(refused.value)
+    assert "\n" not in str(refused.value) and not bad.exists()
