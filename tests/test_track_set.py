@@ -25,19 +25,24 @@ def stacked(circuits):
     return core.make_params_set(circuits, start="anywhere", randomize_start=True)
 
 
-def test_stacked_params_are_each_tracks_own(circuits, stacked):
+@pytest.fixture(scope="module")
+def alone(circuits):
+    """Each circuit's own params, as the env of that track alone makes them."""
+    return [core.make_params(t, start="anywhere", randomize_start=True) for t in circuits]
+
+
+def test_stacked_params_are_each_tracks_own(circuits, stacked, alone):
     assert core.params_axis(stacked) == 0 and stacked.ref_lap_time_s.shape == (4,)
-    for k, track in enumerate(circuits):
-        alone = core.make_params(track, start="anywhere", randomize_start=True)
-        assert core.params_axis(alone) is None
+    for k in range(len(circuits)):
+        assert core.params_axis(alone[k]) is None
         mine = core.params_of(stacked, k)
-        for a, b in zip(jax.tree_util.tree_leaves(alone), jax.tree_util.tree_leaves(mine)):
+        for a, b in zip(jax.tree_util.tree_leaves(alone[k]), jax.tree_util.tree_leaves(mine)):
             # The set's QSS runs vmapped: float32 sums in another order.
             np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=2e-5, atol=2e-4)
 
 
 @pytest.mark.slow
-def test_n_different_tracks_step_as_each_alone(circuits, stacked):
+def test_n_different_tracks_step_as_each_alone(circuits, stacked, alone):
     keys = jax.random.split(jax.random.PRNGKey(0), len(circuits))
     rng = np.random.default_rng(1)
     actions = jnp.asarray(
@@ -48,11 +53,10 @@ def test_n_different_tracks_step_as_each_alone(circuits, stacked):
     for t in range(100):
         obs, state, reward, *_ = step(None, state, actions[t], stacked)
     one = jax.jit(core.step)
-    for k, track in enumerate(circuits):
-        alone = core.make_params(track, start="anywhere", randomize_start=True)
-        o, s = core.reset(keys[k], alone)
+    for k in range(len(circuits)):
+        o, s = core.reset(keys[k], alone[k])
         for t in range(100):
-            o, s, r, *_ = one(None, s, actions[t, k], alone)
+            o, s, r, *_ = one(None, s, actions[t, k], alone[k])
         np.testing.assert_allclose(np.asarray(o), np.asarray(obs[k]), atol=1e-4)
         np.testing.assert_allclose(float(s.vehicle.s_m), float(state.vehicle.s_m[k]), rtol=1e-5)
         assert float(r) == pytest.approx(float(reward[k]), abs=1e-4)
@@ -80,13 +84,19 @@ def test_resampled_lookups_agree_at_the_new_grid_points():
 
 
 @pytest.mark.slow
-def test_a_set_mixes_tracks_of_other_sizes_on_one_grid():
-    circuits = [tracks.get("gp_circuit"), tracks.get("short_circuit")]
-    params = core.make_params_set(circuits)
-    assert params.track.curvature_1pm.shape == (2, tracks.get("gp_circuit").s_m.size)
-    for k, track in enumerate(circuits):  # the short circuit on a finer grid: the same lap
-        lap = float(core.make_params(track).ref_lap_time_s)
-        assert float(params.ref_lap_time_s[k]) == pytest.approx(lap, rel=2e-3)
+def test_a_set_mixes_tracks_of_other_sizes_on_one_grid(circuits, alone):
+    """The short circuit (2 460 points) in a set of circuits of 6 001: on the set's finer
+    grid it laps as on its own. The set has the shape of ``stacked``: its QSS program is
+    that one."""
+    short = tracks.get("short_circuit")
+    mixed = [*circuits[:3], short]
+    params = core.make_params_set(mixed)
+    assert short.s_m.size < N_POINTS
+    assert params.track.curvature_1pm.shape == (4, N_POINTS)
+    laps = [float(a.ref_lap_time_s) for a in alone[:3]]
+    laps.append(float(core.make_params(short).ref_lap_time_s))
+    for k, lap in enumerate(laps):
+        assert float(params.ref_lap_time_s[k]) == pytest.approx(lap, rel=2e-3), k
 
 
 @pytest.mark.parametrize(
@@ -105,22 +115,29 @@ def test_bad_sets_are_named(args, kwargs, message):
 
 @pytest.mark.slow
 def test_a_jax_run_trains_on_procedural_circuits_and_evaluates_on_another_track(tmp_path):
+    """ppo_any_track.yaml with the tiny budget and network of tests/test_ppo_jax.py's runs
+    and 4 circuits of this file's size (the QSS program of ``stacked``), evaluated on
+    seed_sector as those runs are (their evaluation programs)."""
     import json
 
-    from tests.test_ppo_jax import ROOT, run_script
+    from tests.test_ppo_jax import CHUNK, N_ENVS, TINY_PPO, train
 
+    config = tmp_path / "any_tiny.yaml"
+    config.write_text(
+        TINY_PPO.replace("base: ppo_seed_sector.yaml", "base: ppo_any_track.yaml")
+        + f"    train_tracks:\n      random: 4\n      n_points: {N_POINTS}\n"
+    )
     out = tmp_path / "any"
-    proc = run_script(
-        "train.py", "--algo", "ppo", "--backend", "jax", "--config",
-        ROOT / "agents" / "configs/ppo_any_track.yaml", "--track", "short_circuit", "--n-envs", 8,
-        "--timesteps", 8 * 32 * 10 * 20, "--eval-freq", 1, "--eval-episodes", 1, "--out", out,
-        "--verbose", 0,
-    )  # fmt: skip
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    rec = json.loads((out / "run.json").read_text())
-    assert rec["env_kwargs"]["train_tracks"]["random"] == 512 and rec["track"] == "short_circuit"
-    assert rec["env_kwargs"]["train_tracks"]["widths"] == "varying"
-    assert rec["evaluations"][-1]["completion_rate"] == 1.0  # the QSS driver's commands
+    train("--algo", "ppo", "--backend", "jax", "--config", config, "--track", "seed_sector",
+          "--seeds", 0, 1, "--n-envs", N_ENVS, "--timesteps", 2 * CHUNK, "--eval-freq", 1,
+          "--eval-episodes", 2, "--out", out, "--verbose", 0)  # fmt: skip
+    for seed in (0, 1):
+        rec = json.loads((out / f"seed_{seed}" / "run.json").read_text())
+        spec = rec["env_kwargs"]["train_tracks"]
+        assert spec["random"] == 4 and spec["n_points"] == N_POINTS
+        assert spec["widths"] == "varying" and spec["first_seed"] == 1000000  # the shipped file's
+        assert rec["track"] == "seed_sector" and len(rec["evaluations"]) == 2
+        assert rec["evaluations"][-1]["completion_rate"] == 1.0  # the QSS driver's commands
 
 
 @pytest.mark.parametrize(
