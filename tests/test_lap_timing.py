@@ -24,7 +24,6 @@ from f1_env.envs.qss_driver import QSSDriver
 from f1_env.track import Track
 
 CIRCLE_POINTS = 600  # every circle's grid: one compiled step and QSS reference for all
-STADIUM_POINTS = 2000  # every stadium's grid: one compiled QSS reference for all
 
 
 def _circle(radius_m: float) -> Track:
@@ -130,13 +129,8 @@ def _stadium(straight_m, radius_m, step_m=5.0):
 @pytest.mark.parametrize("straight_m,radius_m", [(400.0, 60.0), (733.0, 85.0), (1210.0, 110.0)])
 @pytest.mark.slow
 def test_closed_csv_tracks_complete_with_a_lap_time_in_the_env(tmp_path, straight_m, radius_m):
-    path = _closed_csv(tmp_path / "stadium.csv", _stadium(straight_m, radius_m))
-    length_m = Track.from_csv(path, ds_m=10.0).length_m
-    track = Track.from_csv(path, ds_m=length_m / (STADIUM_POINTS - 1))
-    assert track.s_m.size == STADIUM_POINTS
-    # XLA's step: the one a single episode runs on a cold cache anyway (the Numba kernel would
-    # be built in the background for a later episode).
-    env = F1LapEnv(track=track, step_backend="xla")
+    track = Track.from_csv(_closed_csv(tmp_path / "stadium.csv", _stadium(straight_m, radius_m)))
+    env = F1LapEnv(track=track)
     driver = QSSDriver(track)
     obs, _ = env.reset(seed=0)
     for _ in range(20_000):
