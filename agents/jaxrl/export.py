@@ -116,7 +116,7 @@ def from_sb3(model) -> tuple[dict, ObsStats, dict]:
         raise ValueError("the SB3 policy's observation or action size is not F1Lap-v0's")
     log_std = jnp.asarray(policy.log_std.detach().numpy())
     n = core.OBS_SIZE
-    stats = ObsStats(jnp.asarray(1e6), jnp.zeros(n), jnp.full(n, 1.0 - OBS_VAR_EPS))
+    stats = ObsStats(jnp.asarray(1e6, jnp.float32), jnp.zeros(n), jnp.full(n, 1.0 - OBS_VAR_EPS))
     layout = dict(
         pi_hidden=tuple(int(l["w"].shape[1]) for l in pi[:-1]),
         vf_hidden=tuple(int(l["w"].shape[1]) for l in vf[:-1]),

@@ -65,7 +65,9 @@ class ObsStats(NamedTuple):
 
 
 def obs_stats_init(obs_size: int = core.OBS_SIZE) -> ObsStats:
-    return ObsStats(jnp.asarray(1e-4), jnp.zeros(obs_size), jnp.ones(obs_size))
+    # float32, not weakly typed: a restored or imported state then has the same types and
+    # runs the programs compiled for a fresh one
+    return ObsStats(jnp.asarray(1e-4, jnp.float32), jnp.zeros(obs_size), jnp.ones(obs_size))
 
 
 def obs_stats_update(stats: ObsStats, batch) -> ObsStats:

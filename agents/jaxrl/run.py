@@ -328,7 +328,8 @@ def run(
                 dataclasses.replace(cfg, updates_per_call=n), env_params, total, len(seeds)
             ),
             evaluate=learner.make_evaluate(cfg, eval_params, eval_episodes, eval_seed),
-            spaces_env=F1LapEnv(track_name), driven=driven_env(cfg, track_name),
+            spaces_env=F1LapEnv(track_name, step_backend="xla"),  # never steps
+            driven=driven_env(cfg, track_name),
             eval_freq=eval_freq, checkpoint_freq=checkpoint_freq, verbose=verbose,
         )  # fmt: skip
         if verbose:

@@ -48,7 +48,10 @@ def run(args, cfg: training.TrainConfig, out: Path, versions: dict) -> int:
 
     try:
         venv = F1LapSB3VecEnv(n_envs, seed=train_env_seed, track=args.track, **cfg.env_kwargs)
-        eval_env = F1LapEnv(args.track, **{**cfg.env_kwargs, "randomize_start": True})
+        # Its params and spaces serve the evaluations, which roll out the functional core:
+        # the XLA step, so that no Numba kernel is built for an env that never steps.
+        eval_kwargs = {**cfg.env_kwargs, "randomize_start": True, "step_backend": "xla"}
+        eval_env = F1LapEnv(args.track, **eval_kwargs)
     except (TypeError, ValueError) as exc:
         raise RunError(f"{args.config}: bad env_kwargs ({exc})") from None
     train_env = training.ScaleReward(venv, cfg.reward_scale)
