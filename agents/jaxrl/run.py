@@ -215,12 +215,35 @@ def _carry_best_models(resume: Path, records: list[SeedRecord]) -> None:
             rec.best = None
 
 
-def _check_processes(algo: str, cfg) -> None:
-    """A run of several processes: PPO, its env batch divisible by the devices."""
+def _config(config_path: Path, algo: str, num_envs: int | None):
+    """``(config, env_kwargs, n_timesteps)`` of the run: the file's, ``--n-envs`` on top."""
+    cfg, env_kwargs, n_timesteps = load_config(config_path, algo)
+    if num_envs is not None:
+        cfg = dataclasses.replace(cfg, num_envs=num_envs)
+        try:
+            cfg.check()
+        except ValueError as exc:
+            raise RunError(f"--n-envs {num_envs}: {exc}") from None
+    return cfg, env_kwargs, n_timesteps
+
+
+def _seed_records(seeds: list[int], out: Path, meta: dict | None):
+    """Each seed's folder (``out``, or ``out/seed_<k>`` for several) and record, a resumed
+    run's evaluations and best carried on."""
+    folders = [out] if len(seeds) == 1 else [out / f"seed_{s}" for s in seeds]
+    records = [SeedRecord(s, f) for s, f in zip(seeds, folders)]
+    for rec, prev in zip(records, (meta or {}).get("records", [])):
+        rec.evaluations, rec.best = prev["evaluations"], prev["best"]
+    return folders, records
+
+
+def _check_processes(algo: str, cfg) -> bool:
+    """A run of several processes: PPO, its env batch divisible by the devices. Returns
+    whether this process writes the run (:func:`agents.jaxrl.distributed.writer`)."""
     import jax
 
     if jax.process_count() == 1:
-        return
+        return True
     if algo != "ppo":
         raise RunError(
             f"the jax {algo.upper()} runs in one process (its replay buffer is sampled as a "
@@ -231,6 +254,7 @@ def _check_processes(algo: str, cfg) -> None:
             f"num_envs {cfg.num_envs} does not divide over the {jax.device_count()} devices of "
             f"the {jax.process_count()} processes"
         )
+    return distributed.writer()
 
 
 def _make_folders(folders: list[Path], out: Path) -> None:
@@ -268,13 +292,7 @@ def run(
     KeyboardInterrupt or :class:`agents.interrupts.Terminated` is raised again."""
     _check_seeds(seeds)
     learner = algo_module(algo)
-    cfg, env_kwargs, n_timesteps = load_config(config_path, algo)
-    if num_envs is not None:
-        cfg = dataclasses.replace(cfg, num_envs=num_envs)
-        try:
-            cfg.check()
-        except ValueError as exc:
-            raise RunError(f"--n-envs {num_envs}: {exc}") from None
+    cfg, env_kwargs, n_timesteps = _config(config_path, algo, num_envs)
     meta = leaves = initial = init_paths = None
     if resume is not None:
         meta, leaves, cfg = _resumed(resume, algo, seeds)
@@ -287,8 +305,7 @@ def run(
     from f1_env.envs import core
     from f1_env.track import builtin as tracks
 
-    _check_processes(algo, cfg)
-    writes = distributed.writer()
+    writes = _check_processes(algo, cfg)
     verbose = verbose if writes else 0
     track = tracks.get(track_name)
     try:
@@ -296,10 +313,7 @@ def run(
     except (TypeError, ValueError) as exc:
         raise RunError(f"{config_path}: bad env_kwargs ({exc})") from None
     eval_params = core.make_params(track, randomize_start=True)
-    folders = [out] if len(seeds) == 1 else [out / f"seed_{s}" for s in seeds]
-    records = [SeedRecord(s, f) for s, f in zip(seeds, folders)]
-    for rec, prev in zip(records, (meta or {}).get("records", [])):
-        rec.evaluations, rec.best = prev["evaluations"], prev["best"]
+    folders, records = _seed_records(seeds, out, meta)
     with interrupts.deferred():  # from here on a signal stops the run between chunks
         if writes:  # everything checked: the run writes into --out
             _make_folders(folders, out)
