@@ -20,6 +20,8 @@ Modules:
   0-100 and 0-200 km/h standing starts.
 * :mod:`validation.laps` -- #7-a-reference-the-car-can-drive and #integrator: the QSS reference,
   the QSS driver against it, the physics step, the float precision, friction use along a lap.
+* :mod:`validation.procedural_tracks` -- the procedural circuits' validity and F1 character
+  (``docs/tracks.md``), checked from their points, apart from the generator's own checks.
 * :mod:`validation.numpy_model` -- the independent NumPy/SciPy re-derivations they use;
   :mod:`validation.common` -- helpers shared by all of them.
 """
