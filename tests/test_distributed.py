@@ -24,10 +24,10 @@ TINY = {
 UPDATES = 3
 
 
-def command(config: Path, out: Path, *extra) -> list[str]:
+def command(config: Path, out: Path, updates: int, *extra) -> list[str]:
     return [sys.executable, str(ROOT / "train.py"), "--algo", "ppo", "--backend", "jax",
             "--config", str(config), "--track", "short_circuit",
-            "--timesteps", str(UPDATES * 8 * 8), "--eval-freq", "0", "--eval-episodes", "1",
+            "--timesteps", str(updates * 8 * 8), "--eval-freq", "0", "--eval-episodes", "1",
             "--checkpoint-freq", "0", "--out", str(out), *map(str, extra)]  # fmt: skip
 
 
@@ -37,59 +37,68 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+def run_both(config: Path, one: Path, two: Path, updates: int, extra) -> list[str]:
+    """The run in one process into ``one`` and, at the same time, in two into ``two``;
+    ``extra(folder)``: more arguments of the run into ``folder``. Returns the two processes'
+    outputs."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("JAX_COORD", "SLURM_"))}
+    address = f"127.0.0.1:{free_port()}"
+    flags = lambda i: ("--coordinator-address", address, "--num-processes", 2, "--process-id", i)
+    procs = [
+        subprocess.Popen(command(config, two, updates, *extra(two), *flags(i)), cwd=ROOT,
+                         env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        for i in (0, 1)
+    ]  # fmt: skip
+    alone = subprocess.run(command(config, one, updates, *extra(one)), cwd=ROOT, env=env,
+                           capture_output=True, text=True, timeout=900)  # fmt: skip
+    outputs = [p.communicate(timeout=900)[0] for p in procs]
+    assert alone.returncode == 0, alone.stderr[-3000:]
+    for p, text in zip(procs, outputs):
+        assert p.returncode == 0, text[-3000:]
+    return outputs
+
+
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
-    """(one-process run folder, two-process run folder) of the same tiny config."""
+    """(one-process run folder, two-process run folder, the two processes' outputs) of the
+    same tiny config."""
     tmp = tmp_path_factory.mktemp("distributed")
     config = tmp / "tiny.yaml"
     config.write_text(yaml.safe_dump({"ppo": {"F1Lap-v0": TINY}}))
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("JAX_COORD", "SLURM_"))}
-    address = f"127.0.0.1:{free_port()}"
-    two = [
-        subprocess.Popen(
-            command(
-                config,
-                tmp / "two",
-                "--coordinator-address",
-                address,
-                "--num-processes",
-                2,
-                "--process-id",
-                i,
-            ),
-            cwd=ROOT,
-            env=env,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-        )  # fmt: skip
-        for i in (0, 1)
-    ]
-    one = subprocess.run(command(config, tmp / "one"), cwd=ROOT, env=env, capture_output=True,
-                         text=True, timeout=900)  # fmt: skip
-    outputs = [p.communicate(timeout=900)[0] for p in two]
-    assert one.returncode == 0, one.stderr[-3000:]
-    for p, text in zip(two, outputs):
-        assert p.returncode == 0, text[-3000:]
+    outputs = run_both(config, tmp / "one", tmp / "two", UPDATES, lambda _: ())
     return tmp / "one", tmp / "two", outputs
 
 
-@pytest.mark.slow
-def test_two_processes_train_as_one_with_the_same_global_batch(runs):
-    one, two, _ = runs
+def assert_same_state(one: Path, two: Path, updates: int) -> None:
+    """Every array of the two runs' checkpoints (networks, optimiser, observation statistics,
+    envs, keys) equal to float32 tolerance, after ``updates`` updates."""
     meta1, leaves1 = load_checkpoint(one / "checkpoint.npz")
     meta2, leaves2 = load_checkpoint(two / "checkpoint.npz")
-    assert meta1["updates"] == meta2["updates"] == UPDATES
+    assert meta1["updates"] == meta2["updates"] == updates
     assert len(leaves1) == len(leaves2)
-    for a, b in zip(leaves1, leaves2):  # networks, optimiser, statistics, envs, keys
+    for a, b in zip(leaves1, leaves2):
         assert a.shape == b.shape and a.dtype == b.dtype
         if np.issubdtype(a.dtype, np.floating):
             np.testing.assert_allclose(a, b, rtol=2e-4, atol=2e-5)
         else:
             np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.slow
+def test_two_processes_train_as_one_with_the_same_global_batch(runs):
+    one, two, _ = runs
+    assert_same_state(one, two, UPDATES)
     record = json.loads((two / "run.json").read_text())
     assert (record["status"], record["processes"], len(record["devices"])) == ("finished", 2, 2)
     assert json.loads((one / "run.json").read_text())["processes"] == 1
+
+
+@pytest.mark.slow
+def test_two_processes_resume_as_one_process_resumes(runs, tmp_path):
+    one, two, _ = runs
+    resume = lambda folder: ("--resume", (one if folder.name == "one" else two) / "checkpoint.npz")
+    run_both(one.parent / "tiny.yaml", tmp_path / "one", tmp_path / "two", 2 * UPDATES, resume)
+    assert_same_state(tmp_path / "one", tmp_path / "two", 2 * UPDATES)
 
 
 @pytest.mark.slow
