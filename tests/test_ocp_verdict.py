@@ -67,8 +67,11 @@ def test_a_cached_lap_slower_than_the_qss_reference_is_solved_again(tmp_path, mo
 
     track = Track.from_corners([(50, 60, 90, 100, 40.0)], 200.0, 6.0, False, start_speed_mps=40.0)
     params = VehicleParams()
-    options = solve._options(track, params, "axle", 20.0, solve.WHOLE_CAR_MARGIN_M,
-                             solve.GRIP_MARGIN, None, 500, 5, 1e-8, True, None, 1)  # fmt: skip
+    options = solve._options(
+        track, params, model="axle", ds_m=20.0, edge_margin_m=solve.WHOLE_CAR_MARGIN_M,
+        grip_margin=solve.GRIP_MARGIN, start_speed_mps=None, max_iter=500, gear_iterations=5,
+        tol=1e-8, continuation=True, max_slip_ratio=None, starts=1,
+    )  # fmt: skip
     arrays = {name: np.zeros(11) for name in OptimalLap._ARRAYS}
     lap = OptimalLap(track_name=track.name, model="axle", converged=True, status="Solve_Succeeded",
                      lap_time_s=12.0, qss_lap_time_s=10.0, iterations=1, solve_time_s=1.0,
