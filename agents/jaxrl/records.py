@@ -128,7 +128,6 @@ class RunLog:
     def __init__(self, record: dict[str, Any], records: list[SeedRecord], out: Path, *,
                  wall_offset_s: float, qss_driver_lap_s: float, title: str,
                  writes: bool = True):  # fmt: skip
-
         self.record, self.records, self.out = record, records, out
         self.wall_offset_s, self.qss_driver_lap_s, self.title = (
             wall_offset_s,
