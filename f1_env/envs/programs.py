@@ -83,8 +83,8 @@ class _Loaded:
     def __call__(self, *args):
         if self._recompile is None:
             return self._fn(*args)
-        try:
-            out = self._fn(*args)
+        try:  # waited for: under JAX's asynchronous dispatch a failure shows when it is read
+            out = jax.block_until_ready(self._fn(*args))
         except jax.errors.JaxRuntimeError:
             self._fn = self._recompile()
             out = self._fn(*args)
