@@ -251,14 +251,14 @@ def wait_for_training(proc, timeout_s: float = 600.0) -> bool:
 @pytest.mark.slow
 def test_signals_at_random_moments_leave_consistent_runs_that_resume(tmp_path):
     """Each trial signals a run (SIGINT and SIGTERM in turn) at a random moment: every
-    fourth while it compiles, the others while it trains (chunks of 20 updates, evaluated
-    after each, about a second per chunk here). The run exits with the signal's status,
-    both models load, the checkpoint holds the updates run.json reports, and a resume
-    trains to the budget."""
+    fourth while it compiles, the others while it trains (30 chunks of 20 updates, evaluated
+    after each, about a second per chunk here, so the signal lands before the end). The run
+    exits with the signal's status, both models load, the checkpoint holds the updates
+    run.json reports, and a resume trains to the budget."""
     trials = int(os.environ.get("F1LAP_SIGNAL_TRIALS", 4))
     config = tiny_config(tmp_path, num_envs=32, num_steps=16, updates_per_call=20)
     per_update = 32 * 16
-    budget = 160 * per_update  # 8 chunks
+    budget = 600 * per_update  # 30 chunks: longer than the latest signal
     rng = random.Random(0)
     outcomes = []
     for k in range(trials):
