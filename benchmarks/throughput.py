@@ -18,9 +18,9 @@ Prints one table:
   down);
 * batched F1Lap-v0 env-steps/s (``gymnasium.make_vec(..., vectorization_mode=
   "vector_entry_point")``, random actions, its default next-step autoreset) at N = 64, 1024,
-  8192, the warm-up steps (the first compiles) excluded; target: >= 600 000 at N = 8192;
+  8192, the warm-up steps (the first compiles) excluded; target: >= 1 600 000 at N = 8192;
 * the functional core alone at N = 8192 (``jit(vmap(core.step))`` inside one ``lax.scan``,
-  no Python per step): the ceiling the adapters can reach;
+  no Python per step, on one core): what one core's XLA program does;
 * stable-baselines3 PPO training throughput (torch on 1 thread, 8 envs, ``n_steps=256``)
   with :class:`f1_env.envs.sb3.F1LapSB3VecEnv` against ``DummyVecEnv`` of 8 single F1Lap-v0 envs,
   after a warm-up ``learn``.
@@ -45,6 +45,7 @@ from pathlib import Path
 
 import gymnasium as gym
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 import f1_env  # noqa: F401  (registers F1Lap-v0)
@@ -56,7 +57,7 @@ from f1_env.util import jax_runtime
 
 SINGLE_TARGET_ENV = "HalfCheetah-v5"
 BATCH_SIZES = (64, 1024, 8192)
-BATCH_TARGET = (8192, 600_000.0)  # (N, env-steps/s)
+BATCH_TARGET = (8192, 1_600_000.0)  # (N, env-steps/s)
 WARMUP_S = 0.5  # single env: stepping before the clock starts (and >= 2 episode ends)
 BATCH_WARMUP_STEPS = 60  # batched: steps before the clock starts (the first compiles)
 
@@ -220,7 +221,8 @@ def batched_rate(num_envs: int, seconds: float, seed: int = 0) -> tuple[float, f
 
 def core_rate(num_envs: int, steps: int, seed: int = 0) -> float:
     """env-steps/s of ``vmap(core.step)`` in one jitted ``lax.scan`` (no autoreset, no Python
-    per step; ended episodes keep stepping from their last state)."""
+    per step; ended episodes keep stepping from their last state), every output of the step
+    (observation, reward, flags, info and state) summed so that XLA computes all of it."""
     params = core.make_params(tracks.get("seed_sector"))
     keys = jax.random.split(jax.random.PRNGKey(seed), num_envs)
 
@@ -232,8 +234,9 @@ def core_rate(num_envs: int, steps: int, seed: int = 0) -> float:
         stepped = fusion.computed_once(step, (dynamics.ROS2_STAGE,))  # as the batched env's
 
         def body(state, a):
-            obs, state, reward, *_ = stepped(state, a, one)
-            return state, reward.sum() + obs[:, 0].sum()
+            # Every output is read (the env returns them all): XLA would drop what is not.
+            out = stepped(state, a, one)
+            return out[1], sum(jnp.sum(x) for x in jax.tree_util.tree_leaves(out))
 
         return jax.lax.scan(body, state, actions)[1].sum()
 

@@ -691,49 +691,6 @@ def test_batched_env_pickles_and_steps_identically(next_step_env):
             np.testing.assert_array_equal(x, y)
 
 
-@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
-def test_batch_in_shards_steps_bit_for_bit_as_one(monkeypatch, mode):
-    """A batch stepped in shards (threads) returns exactly what one program over the whole
-    batch returns, resets and ends included, and a pickle carries the batch's state between
-    shard counts. (Shards of 16 envs, two AVX2 vectors: XLA's code for a batch of fewer envs
-    than a vector can round differently; sharded batches have shards of MIN_SHARD_ENVS.)"""
-    from f1_env.envs import vector_env
-
-    monkeypatch.setattr(vector_env, "MIN_SHARD_ENVS", 16)
-    runs = {}
-    for threads in ("1", "4"):
-        monkeypatch.setenv(vector_env.THREADS_ENV_VAR, threads)
-        venv = F1LapVectorEnv(64, track="short_circuit", autoreset_mode=mode)
-        assert venv._shards == int(threads)
-        out = [venv.reset(seed=4)[0]]
-        for k, a in enumerate(random_actions(24, (80, 64))):
-            if k == 40:  # into a process of another shard count, as it were
-                monkeypatch.setenv(vector_env.THREADS_ENV_VAR, "2")
-                venv = pickle.loads(pickle.dumps(venv))
-                assert venv._shards == 2
-            obs, reward, term, trunc, info = venv.step(a)
-            out += [obs, reward, term, trunc, info["reason"]]
-        runs[threads] = out
-    assert np.concatenate([x.ravel() for x in runs["1"][3::5]]).any()  # episodes ended
-    for x, y in zip(runs["1"], runs["4"]):
-        np.testing.assert_array_equal(x, y)
-
-
-def test_shard_count_divides_the_batch_and_checks_its_variable(monkeypatch):
-    from f1_env.envs import vector_env
-
-    monkeypatch.setenv(vector_env.THREADS_ENV_VAR, "4")
-    per = vector_env.MIN_SHARD_ENVS
-    assert [vector_env.shard_count(n) for n in (1, per, 2 * per, 3 * per, 8 * per)] == [
-        1, 1, 2, 3, 4,
-    ]  # fmt: skip
-    assert vector_env.shard_count(4 * per + 32) == 3  # equal shards of whole SIMD vectors
-    assert vector_env.shard_count(4 * per + 2) == 1
-    monkeypatch.setenv(vector_env.THREADS_ENV_VAR, "0")
-    with pytest.raises(ValueError, match="F1LAP_BATCH_THREADS = '0'"):
-        vector_env.shard_count(8 * per)
-
-
 def _start_method():
     import multiprocessing
 

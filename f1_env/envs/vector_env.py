@@ -4,8 +4,6 @@ Gymnasium's autoreset modes and its dict-of-arrays ``info``."""
 from __future__ import annotations
 
 import math
-import os
-from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import gymnasium as gym
@@ -187,9 +185,7 @@ class F1LapVectorEnv(VectorEnv):
             return state2, jnp.concatenate([obs2, *final, pack, splits], axis=1)
 
         # The programs kept from an earlier process are loaded, not traced (envs/programs.py).
-        # They run on shards of the batch, one per thread (shard_count).
-        self._shards = shard_count(self.num_envs)
-        n = self.num_envs // self._shards
+        n = self.num_envs
         spec = lambda shape, dtype: jax.ShapeDtypeStruct(shape, dtype)
         keys = spec((n, 2), np.uint32)
         tracks = [spec((n,), np.int32)] if pool else []
@@ -200,45 +196,20 @@ class F1LapVectorEnv(VectorEnv):
                       spec((), np.float32), *(tracks * 2)]  # fmt: skip
         self._step_b = programs.executable("vector step", lambda: step_b, step_specs, key)
 
-    def _slices(self):
-        m = self.num_envs // self._shards
-        return [slice(j * m, (j + 1) * m) for j in range(self._shards)]
-
-    def _run_shards(self, program, states, *arrays) -> tuple[list, np.ndarray]:
-        """``program`` on each shard of the batch, the shards in threads: the shard's state
-        (``states``, one per shard; None: no state argument) and each host array of
-        ``arrays`` cut to the shard. Returns the new state of each shard and the outputs
-        joined on the host."""
-        m = self.num_envs // self._shards
-        cuts = [[jnp.asarray(x[j * m : (j + 1) * m]) for x in arrays] for j in range(self._shards)]
-        lead = [()] * self._shards if states is None else [(st,) for st in states]
-        call = lambda j: _on_host(program(*lead[j], *cuts[j]))
-        if self._shards == 1:
-            results = [call(0)]
-        else:
-            pool = _thread_pool(self._shards)
-            results = [f.result() for f in [pool.submit(call, j) for j in range(self._shards)]]
-        return [r[0] for r in results], np.concatenate([r[1] for r in results])
-
     # Pickling and deepcopy: drop the compiled functions, rebuild them.
     def __getstate__(self):
         d = dict(self.__dict__)
         for k in ("_reset_b", "_step_b"):
             d.pop(k, None)
-        if d.get("_state") is not None:  # one state of the whole batch
-            join = lambda *shards: np.concatenate([np.asarray(x) for x in shards])
-            d["_state"] = jax.tree_util.tree_map(join, *d["_state"])
+        if d.get("_state") is not None:
+            d["_state"] = jax.tree_util.tree_map(np.asarray, d["_state"])
         return d
 
     def __setstate__(self, d):
         self.__dict__.update(d)
         self._build()
-        if self._state is not None:  # cut into this process's shards
-            m = self.num_envs // self._shards
-            cut = lambda j: jax.tree_util.tree_map(
-                lambda x: jnp.asarray(x[j * m : (j + 1) * m]), d["_state"]
-            )
-            self._state = [cut(j) for j in range(self._shards)]
+        if self._state is not None:
+            self._state = jax.tree_util.tree_map(jnp.asarray, self._state)
 
     def _draw_keys(self, idx):
         """The next reset key of each sub-env in ``idx``, from its own rng as the single env
@@ -286,14 +257,14 @@ class F1LapVectorEnv(VectorEnv):
         everyone = range(self.num_envs)
         if self._pool_params is None:
             keys = self._seeded(self._draw_keys(everyone), seeds)
-            self._state, obs = self._run_shards(self._reset_b, None, keys)
+            self._state, obs = self._reset_b(jnp.asarray(keys))
             self._next_keys = self._draw_keys(everyone)
         else:  # per sub-env: this reset's track and key, then the next reset's
             self._track_k = self._draw_tracks(everyone)
             keys = self._seeded(self._draw_keys(everyone), seeds)
             self._next_track_k = self._draw_tracks(everyone)
             self._next_keys = self._draw_keys(everyone)
-            self._state, obs = self._run_shards(self._reset_b, None, keys, self._track_k)
+            self._state, obs = self._reset_b(jnp.asarray(keys), jnp.asarray(self._track_k))
         self._pending[:] = False
         info = {"qss_lap_time_s": self._qss(), "_qss_lap_time_s": np.ones(self.num_envs, bool)}
         if self._pool_params is not None:
@@ -306,9 +277,11 @@ class F1LapVectorEnv(VectorEnv):
         a = check_action(actions, self.num_envs)
         pending = self._pending.copy()
         pool = self._pool_params is not None
-        ks = (self._track_k, self._next_track_k) if pool else ()
-        step = lambda state, *x: self._step_b(state, *x[:3], fusion.ONE, *x[3:])
-        self._state, out = self._run_shards(step, self._state, a, self._next_keys, pending, *ks)
+        ks = (jnp.asarray(self._track_k), jnp.asarray(self._next_track_k)) if pool else ()
+        self._state, out = self._step_b(
+            self._state, a, jnp.asarray(self._next_keys), jnp.asarray(pending), fusion.ONE, *ks
+        )
+        out = np.asarray(out)
         n_obs, n_pack, n_parts = core.OBS_SIZE, len(PACK), len(self._reward_names)
         same_step = self.autoreset_mode == AutoresetMode.SAME_STEP
         obs = out[:, :n_obs]
@@ -360,52 +333,6 @@ class F1LapVectorEnv(VectorEnv):
 
     def close_extras(self, **kwargs):
         self._state = None
-
-
-# Batches of at least this many envs per shard are stepped in shards, one per CPU core: XLA
-# runs the batch's step on one core, and the shards run side by side.
-MIN_SHARD_ENVS = 1024
-# Every shard is a whole number of SIMD vectors (16 float32: two AVX2, one AVX-512), where
-# XLA's code computes each env exactly as in the whole batch.
-SHARD_MULTIPLE = 16
-THREADS_ENV_VAR = "F1LAP_BATCH_THREADS"
-
-
-def shard_count(num_envs: int) -> int:
-    """How many shards (threads) the batched step runs in: the CPU cores this process may
-    use (``F1LAP_BATCH_THREADS`` if set), at most one per ``MIN_SHARD_ENVS`` envs, cutting
-    ``num_envs`` into equal shards of a multiple of ``SHARD_MULTIPLE`` (every shard runs the
-    same program, and computes each env bit for bit as the whole batch would)."""
-    value = os.environ.get(THREADS_ENV_VAR, "").strip()
-    if value:
-        if not value.isdigit() or int(value) < 1:
-            raise ValueError(f"{THREADS_ENV_VAR} = {value!r}: must be an integer >= 1")
-        cores = int(value)
-    else:
-        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
-        cores = cores or os.cpu_count() or 1
-    k = max(1, min(cores, num_envs // MIN_SHARD_ENVS))
-    while k > 1 and (num_envs % k or (num_envs // k) % SHARD_MULTIPLE):
-        k -= 1
-    return k
-
-
-_POOL: ThreadPoolExecutor | None = None
-
-
-def _thread_pool(workers: int) -> ThreadPoolExecutor:
-    """The threads the shards run in, shared by every batched env of the process."""
-    global _POOL
-    if _POOL is None or _POOL._max_workers < workers:
-        _POOL = ThreadPoolExecutor(workers, thread_name_prefix="f1lap-shard")
-    return _POOL
-
-
-def _on_host(result):
-    """A shard's ``(state, out)`` with ``out`` read to the host in the shard's thread (the
-    wait for its program, which holds no lock)."""
-    state, out = result
-    return state, np.asarray(out)
 
 
 def _batched_episode_info(splits, reasons, done, qss_lap_s) -> dict[str, np.ndarray]:
