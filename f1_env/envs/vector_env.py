@@ -277,10 +277,12 @@ class F1LapVectorEnv(VectorEnv):
         a = check_action(actions, self.num_envs)
         pending = self._pending.copy()
         pool = self._pool_params is not None
-        ks = (jnp.asarray(self._track_k), jnp.asarray(self._next_track_k)) if pool else ()
-        self._state, out = self._step_b(
-            self._state, a, jnp.asarray(self._next_keys), jnp.asarray(pending), fusion.ONE, *ks
-        )
+        # The host arrays go to the program as they are (copies: the renewal below writes them).
+        ks = (self._track_k.copy(), self._next_track_k.copy()) if pool else ()
+        keys = self._next_keys.copy()
+        self._state, out = self._step_b(self._state, a, keys, pending, fusion.ONE, *ks)
+        if pending.any():  # drawn while the step runs (JAX dispatches it asynchronously)
+            self._renew(pending)
         out = np.asarray(out)
         n_obs, n_pack, n_parts = core.OBS_SIZE, len(PACK), len(self._reward_names)
         same_step = self.autoreset_mode == AutoresetMode.SAME_STEP
@@ -303,8 +305,6 @@ class F1LapVectorEnv(VectorEnv):
             infos[f"_{k}"] = stepped
         for j, k in enumerate(self._reward_names):
             infos[k], infos[f"_{k}"] = parts[:, j], stepped
-        if pending.any():
-            self._renew(pending)
         if done.any():
             end = _batched_episode_info(splits, reasons, done, self._qss())
             if same_step:
