@@ -158,10 +158,15 @@ def as_traced_single_env_rate(seconds: float) -> float:
     """``xla_single_env_rate`` with the env's jitted step built from the program as
     traced, without :func:`f1_env.accel.few_kernels`: what the rewrite gains."""
     rewrite, gym_env.few_kernels = gym_env.few_kernels, lambda fn: fn
+    kept = gym_env.programs.executable
+    # Kept apart from the rewritten step that the store holds under the name "step".
+    gym_env.programs.executable = lambda name, *args: kept(
+        f"{name} as traced" if name == "step" else name, *args
+    )
     try:
         return xla_single_env_rate(seconds)
     finally:
-        gym_env.few_kernels = rewrite
+        gym_env.few_kernels, gym_env.programs.executable = rewrite, kept
 
 
 def async_single_env_rate(seconds: float) -> float:

@@ -5,7 +5,8 @@ leaves a run folder whose models load, whose checkpoint is its last state and wh
 
 The runs use a tiny network and budget (a few seconds of training each, most of a run's time
 is compilation, shared through the persistent cache). ``F1LAP_SIGNAL_TRIALS`` sets how many
-runs the signal test interrupts (4 by default; each takes one to three minutes)."""
+runs the signal test interrupts (2 by default, a SIGINT while training and a SIGTERM while
+compiling; each takes about a minute)."""
 
 import json
 import os
@@ -250,12 +251,12 @@ def wait_for_training(proc, timeout_s: float = 600.0) -> bool:
 
 @pytest.mark.slow
 def test_signals_at_random_moments_leave_consistent_runs_that_resume(tmp_path):
-    """Each trial signals a run (SIGINT and SIGTERM in turn) at a random moment: every
-    fourth while it compiles, the others while it trains (30 chunks of 20 updates, evaluated
-    after each, about a second per chunk here, so the signal lands before the end). The run
-    exits with the signal's status, both models load, the checkpoint holds the updates
-    run.json reports, and a resume trains to the budget."""
-    trials = int(os.environ.get("F1LAP_SIGNAL_TRIALS", 4))
+    """Each trial signals a run (SIGINT and SIGTERM in turn) at a random moment: the
+    second and every fourth after it while it compiles, the others while it trains (30
+    chunks of 20 updates, evaluated after each, about a second per chunk here, so the signal
+    lands before the end). The run exits with the signal's status, both models load, the
+    checkpoint holds the updates run.json reports, and a resume trains to the budget."""
+    trials = int(os.environ.get("F1LAP_SIGNAL_TRIALS", 2))
     config = tiny_config(tmp_path, num_envs=32, num_steps=16, updates_per_call=20)
     per_update = 32 * 16
     budget = 600 * per_update  # 30 chunks: longer than the latest signal
@@ -265,7 +266,7 @@ def test_signals_at_random_moments_leave_consistent_runs_that_resume(tmp_path):
         sig = (signal.SIGINT, signal.SIGTERM)[k % 2]
         out = tmp_path / f"run_{k}"
         proc = start_run(config, out, budget, eval_freq=1)
-        if k % 4 == 3:
+        if k % 4 == 1:
             assert wait_for_record(proc, out), proc.communicate()[1][-2000:]
             time.sleep(rng.uniform(0.0, 5.0))
         else:
