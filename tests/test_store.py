@@ -105,6 +105,23 @@ def test_a_kept_executable_that_does_not_run_is_compiled_again():
     assert loaded(1) == 2 and loaded(2) == 3 and calls == [1]
 
 
+def test_a_kept_executable_that_fails_when_its_output_is_read_is_compiled_again():
+    """Under JAX's asynchronous CPU dispatch (the batched env's) the call returns at once and
+    the failure shows when the output is waited for: the first call waits for it."""
+    calls = []
+
+    class Failing:  # an output whose computation failed
+        def block_until_ready(self):
+            raise jax.errors.JaxRuntimeError("NOT_FOUND: Function broadcast_fusion not found")
+
+    def recompile():
+        calls.append(1)
+        return lambda x: x + 1
+
+    loaded = programs._Loaded(lambda *args: Failing(), recompile)
+    assert loaded(1) == 2 and loaded(2) == 3 and calls == [1]
+
+
 CHILD = textwrap.dedent(
     """
     import json, sys, types
