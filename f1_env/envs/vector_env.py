@@ -281,7 +281,7 @@ class F1LapVectorEnv(VectorEnv):
         ks = (self._track_k.copy(), self._next_track_k.copy()) if pool else ()
         keys = self._next_keys.copy()
         self._state, out = self._step_b(self._state, a, keys, pending, fusion.ONE, *ks)
-        if pending.any():  # drawn while the step runs (JAX dispatches it asynchronously)
+        if pending.any():  # while the step runs, where JAX dispatches it asynchronously
             self._renew(pending)
         out = np.asarray(out)
         n_obs, n_pack, n_parts = core.OBS_SIZE, len(PACK), len(self._reward_names)
